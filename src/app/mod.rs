@@ -1,0 +1,1 @@
+//! Runtime (std): threads, queues, scheduling, deadline monitor, configuration.

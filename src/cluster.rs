@@ -1,0 +1,1 @@
+//! Connected components of the occupancy image and per-cluster point statistics.

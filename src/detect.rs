@@ -1,0 +1,2 @@
+//! The detection pipeline: ROI crop → voxel grid → ground → morphology → clusters →
+//! effective-obstacle fusion → box model and features.

@@ -1,0 +1,362 @@
+//! Region-of-interest crop and the fixed-size top-view voxel grid in the vehicle frame.
+//!
+//! The grid is aligned to the vehicle-frame origin, not to the cloud: cell `(i, j)` covers
+//! `x ∈ [i·cell, (i+1)·cell)`, `y ∈ [j·cell, (j+1)·cell)` for integer `i`, `j`, so the same
+//! place falls in the same cell in every frame. Only the cells the region of interest needs
+//! are used (`nx × ny ≤` the budget's `GRID_MAX_CELLS_X × GRID_MAX_CELLS_Y`). Cells are stored
+//! row-major with depth (x) as the row: `index = ix · ny + iy`.
+//!
+//! Each cell is a column with per-column statistics ([`Column`]): point count, lowest and
+//! highest z, the sum of z and a 64-bit mask of occupied height voxels (`z_cell` each, from
+//! the ROI's `z_min` up).
+
+use crate::config::budget::{GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GRID_Z_LEVELS};
+use crate::config::Roi;
+use crate::point::Point;
+
+/// Marker in the per-point cell index: the point is outside the region of interest.
+pub const NO_CELL: u32 = u32::MAX;
+
+/// Why a grid geometry was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GridError {
+    /// The cell size or height-voxel size is not a finite number > 0.
+    BadCellSize,
+    /// The region of interest is empty or not finite.
+    BadRoi,
+    /// The region of interest needs more cells along x than the budget holds.
+    TooManyCellsX,
+    /// The region of interest needs more cells along y than the budget holds.
+    TooManyCellsY,
+}
+
+/// Placement of the grid: cell size, first cell index and extent in cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridGeometry {
+    roi: Roi,
+    cell_m: f32,
+    z_cell_m: f32,
+    ix0: i32,
+    iy0: i32,
+    nx: usize,
+    ny: usize,
+}
+
+impl GridGeometry {
+    /// The geometry covering `roi` with square cells of `cell_m` and height voxels of
+    /// `z_cell_m` metres.
+    ///
+    /// # Errors
+    /// [`GridError`] when a size is not positive, the ROI is empty, or the ROI needs more cells
+    /// than `memory.toml` budgets.
+    pub fn new(roi: Roi, cell_m: f32, z_cell_m: f32) -> Result<Self, GridError> {
+        if !(cell_m.is_finite() && cell_m > 0.0 && z_cell_m.is_finite() && z_cell_m > 0.0) {
+            return Err(GridError::BadCellSize);
+        }
+        let finite = [roi.x_min, roi.x_max, roi.y_min, roi.y_max, roi.z_min, roi.z_max]
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite || roi.x_max <= roi.x_min || roi.y_max <= roi.y_min || roi.z_max <= roi.z_min {
+            return Err(GridError::BadRoi);
+        }
+        let ix0 = libm::floorf(roi.x_min / cell_m) as i32;
+        let iy0 = libm::floorf(roi.y_min / cell_m) as i32;
+        let ix1 = libm::ceilf(roi.x_max / cell_m) as i32;
+        let iy1 = libm::ceilf(roi.y_max / cell_m) as i32;
+        let nx = (ix1 - ix0).max(1) as usize;
+        let ny = (iy1 - iy0).max(1) as usize;
+        if nx > GRID_MAX_CELLS_X {
+            return Err(GridError::TooManyCellsX);
+        }
+        if ny > GRID_MAX_CELLS_Y {
+            return Err(GridError::TooManyCellsY);
+        }
+        Ok(Self { roi, cell_m, z_cell_m, ix0, iy0, nx, ny })
+    }
+
+    /// The region of interest this grid covers.
+    pub fn roi(&self) -> &Roi {
+        &self.roi
+    }
+
+    /// Cell edge length (m).
+    pub fn cell_m(&self) -> f32 {
+        self.cell_m
+    }
+
+    /// Height voxel size (m).
+    pub fn z_cell_m(&self) -> f32 {
+        self.z_cell_m
+    }
+
+    /// Cells along x (rows).
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Cells along y (columns of a row).
+    pub fn ny(&self) -> usize {
+        self.ny
+    }
+
+    /// Cells in use (`nx · ny`).
+    pub fn len(&self) -> usize {
+        self.nx * self.ny
+    }
+
+    /// Always false: a valid geometry has at least one cell.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Index of the cell holding `(x, y)`, `None` outside the grid.
+    #[inline]
+    pub fn cell_index(&self, x: f32, y: f32) -> Option<usize> {
+        if !(x.is_finite() && y.is_finite()) {
+            return None;
+        }
+        // Compare in floating point, so a far-away point cannot overflow an integer.
+        let fx = libm::floorf(x / self.cell_m) - self.ix0 as f32;
+        let fy = libm::floorf(y / self.cell_m) - self.iy0 as f32;
+        if !(fx >= 0.0 && fy >= 0.0 && fx < self.nx as f32 && fy < self.ny as f32) {
+            return None;
+        }
+        Some(fx as usize * self.ny + fy as usize)
+    }
+
+    /// Row (x) and column (y) of a cell index.
+    #[inline]
+    pub fn cell_rc(&self, index: usize) -> (usize, usize) {
+        (index / self.ny, index % self.ny)
+    }
+
+    /// Index of row `ix`, column `iy` (no bounds check beyond debug builds).
+    #[inline]
+    pub fn index(&self, ix: usize, iy: usize) -> usize {
+        debug_assert!(ix < self.nx && iy < self.ny);
+        ix * self.ny + iy
+    }
+
+    /// Vehicle-frame centre `(x, y)` of a cell.
+    #[inline]
+    pub fn cell_center(&self, index: usize) -> (f32, f32) {
+        let (r, c) = self.cell_rc(index);
+        self.rc_center(r as f32, c as f32)
+    }
+
+    /// Vehicle-frame position of fractional row/column coordinates (cell centres at `.0`).
+    #[inline]
+    pub fn rc_center(&self, r: f32, c: f32) -> (f32, f32) {
+        (
+            (self.ix0 as f32 + r + 0.5) * self.cell_m,
+            (self.iy0 as f32 + c + 0.5) * self.cell_m,
+        )
+    }
+
+    /// Height voxel of `z`, `None` outside `[z_min, z_min + 64·z_cell)`.
+    #[inline]
+    pub fn z_level(&self, z: f32) -> Option<u32> {
+        let l = libm::floorf((z - self.roi.z_min) / self.z_cell_m);
+        if l.is_nan() || l < 0.0 || l >= GRID_Z_LEVELS as f32 {
+            return None;
+        }
+        Some(l as u32)
+    }
+
+    /// Bottom height (m) of height voxel `level`.
+    #[inline]
+    pub fn z_of_level(&self, level: u32) -> f32 {
+        self.roi.z_min + level as f32 * self.z_cell_m
+    }
+}
+
+/// Statistics of the points in one grid column.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Column {
+    /// Points in the column.
+    pub count: u32,
+    /// Lowest z (m); `+∞` when empty.
+    pub z_min: f32,
+    /// Highest z (m); `−∞` when empty.
+    pub z_max: f32,
+    /// Sum of z (m), for the mean height.
+    pub z_sum: f32,
+    /// Bit `l` set when height voxel `l` holds a point.
+    pub z_bits: u64,
+}
+
+impl Column {
+    /// An empty column.
+    pub const EMPTY: Column =
+        Column { count: 0, z_min: f32::INFINITY, z_max: f32::NEG_INFINITY, z_sum: 0.0, z_bits: 0 };
+
+    /// Mean z of the column's points, `None` when empty.
+    pub fn z_mean(&self) -> Option<f32> {
+        (self.count > 0).then(|| self.z_sum / self.count as f32)
+    }
+}
+
+/// What happened to the points offered to [`VoxelGrid::insert`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct InsertStats {
+    /// Points binned into a column.
+    pub in_grid: u32,
+    /// Points outside the region of interest (cropped, not an error).
+    pub outside_roi: u32,
+}
+
+/// The top-view voxel grid on caller-provided column storage.
+pub struct VoxelGrid<'a> {
+    geom: GridGeometry,
+    cols: &'a mut [Column],
+}
+
+/// Why a grid could not be built on the given storage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StorageError {
+    /// The storage holds fewer elements than the geometry (or the budget) needs.
+    TooSmall,
+}
+
+impl<'a> VoxelGrid<'a> {
+    /// Columns of storage the budget asks for.
+    pub const STORAGE_LEN: usize = crate::config::budget::GRID_MAX_CELLS;
+
+    /// A cleared grid of `geom` on `storage`.
+    ///
+    /// # Errors
+    /// [`StorageError::TooSmall`] when `storage` holds fewer than `geom.len()` columns.
+    pub fn new(geom: GridGeometry, storage: &'a mut [Column]) -> Result<Self, StorageError> {
+        if storage.len() < geom.len() {
+            return Err(StorageError::TooSmall);
+        }
+        let mut g = Self { geom, cols: storage };
+        g.clear();
+        Ok(g)
+    }
+
+    /// The grid's geometry.
+    pub fn geometry(&self) -> &GridGeometry {
+        &self.geom
+    }
+
+    /// The columns in use, indexed as [`GridGeometry::cell_index`].
+    pub fn columns(&self) -> &[Column] {
+        &self.cols[..self.geom.len()]
+    }
+
+    /// Empty every column in use.
+    pub fn clear(&mut self) {
+        let n = self.geom.len();
+        self.cols[..n].fill(Column::EMPTY);
+    }
+
+    /// Bin `points` into the columns; `point_cell[i]` receives the cell of `points[i]` or
+    /// [`NO_CELL`] when the point is outside the region of interest. Points past
+    /// `point_cell.len()` are not binned and count as outside.
+    pub fn insert(&mut self, points: &[Point], point_cell: &mut [u32]) -> InsertStats {
+        let mut stats = InsertStats::default();
+        let roi = self.geom.roi;
+        for (i, p) in points.iter().enumerate() {
+            let Some(slot) = point_cell.get_mut(i) else {
+                stats.outside_roi += (points.len() - i) as u32;
+                break;
+            };
+            *slot = NO_CELL;
+            if !roi.contains(p.x, p.y, p.z) {
+                stats.outside_roi += 1;
+                continue;
+            }
+            let Some(c) = self.geom.cell_index(p.x, p.y) else {
+                stats.outside_roi += 1;
+                continue;
+            };
+            let col = &mut self.cols[c];
+            col.count += 1;
+            col.z_min = col.z_min.min(p.z);
+            col.z_max = col.z_max.max(p.z);
+            col.z_sum += p.z;
+            if let Some(l) = self.geom.z_level(p.z) {
+                col.z_bits |= 1u64 << l;
+            }
+            *slot = c as u32;
+            stats.in_grid += 1;
+        }
+        stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn roi() -> Roi {
+        Roi { x_min: -1.0, x_max: 3.0, y_min: -2.0, y_max: 2.0, z_min: -3.2, z_max: 3.2 }
+    }
+
+    #[test]
+    fn grid_is_aligned_to_the_origin() {
+        let g = GridGeometry::new(roi(), 0.5, 0.1).unwrap();
+        assert_eq!((g.nx(), g.ny()), (8, 8));
+        // x = 0.0 starts a cell whatever the ROI's minimum.
+        let a = g.cell_index(0.0, 0.0).unwrap();
+        let b = g.cell_index(0.49, 0.49).unwrap();
+        let c = g.cell_index(0.5, 0.0).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        let (cx, cy) = g.cell_center(a);
+        assert!((cx - 0.25).abs() < 1e-6 && (cy - 0.25).abs() < 1e-6);
+        // A shifted ROI keeps the cell boundaries.
+        let shifted = Roi { x_min: -0.9, ..roi() };
+        let g2 = GridGeometry::new(shifted, 0.5, 0.1).unwrap();
+        let (cx2, _) = g2.cell_center(g2.cell_index(0.2, 0.2).unwrap());
+        assert!((cx2 - 0.25).abs() < 1e-6);
+        assert_eq!(g.cell_index(3.5, 0.0), None);
+        assert_eq!(g.cell_index(f32::NAN, 0.0), None);
+        assert_eq!(g.cell_index(3.0e38, -3.0e38), None);
+        assert_eq!(g.cell_index(f32::INFINITY, 0.0), None);
+    }
+
+    #[test]
+    fn geometry_refuses_bad_sizes_and_over_budget_rois() {
+        assert_eq!(GridGeometry::new(roi(), 0.0, 0.1), Err(GridError::BadCellSize));
+        assert_eq!(GridGeometry::new(roi(), f32::NAN, 0.1), Err(GridError::BadCellSize));
+        let empty = Roi { x_max: -1.0, ..roi() };
+        assert_eq!(GridGeometry::new(empty, 0.5, 0.1), Err(GridError::BadRoi));
+        let huge = Roi { x_min: 0.0, x_max: 1000.0, ..roi() };
+        assert_eq!(GridGeometry::new(huge, 0.1, 0.1), Err(GridError::TooManyCellsX));
+    }
+
+    #[test]
+    fn insert_bins_points_and_counts_the_crop() {
+        let g = GridGeometry::new(roi(), 0.5, 0.1).unwrap();
+        let mut storage = [Column::EMPTY; 64];
+        let mut grid = VoxelGrid::new(g, &mut storage).unwrap();
+        let pts = [
+            Point::new(0.1, 0.1, -1.0, 0.0),
+            Point::new(0.2, 0.3, 0.5, 0.0),
+            Point::new(9.0, 0.0, 0.0, 0.0),
+            Point::new(0.1, 0.1, 5.0, 0.0),
+        ];
+        let mut cells = [0u32; 4];
+        let s = grid.insert(&pts, &mut cells);
+        assert_eq!(s, InsertStats { in_grid: 2, outside_roi: 2 });
+        assert_eq!(cells[0], cells[1]);
+        assert_eq!(cells[2], NO_CELL);
+        assert_eq!(cells[3], NO_CELL);
+        let col = grid.columns()[cells[0] as usize];
+        assert_eq!(col.count, 2);
+        assert_eq!((col.z_min, col.z_max), (-1.0, 0.5));
+        assert_eq!(col.z_bits.count_ones(), 2);
+        assert!((col.z_mean().unwrap() + 0.25).abs() < 1e-6);
+        grid.clear();
+        assert!(grid.columns().iter().all(|c| *c == Column::EMPTY));
+    }
+
+    #[test]
+    fn storage_must_cover_the_geometry() {
+        let g = GridGeometry::new(roi(), 0.5, 0.1).unwrap();
+        let mut small = [Column::EMPTY; 10];
+        assert!(matches!(VoxelGrid::new(g, &mut small), Err(StorageError::TooSmall)));
+    }
+}

@@ -1,0 +1,1 @@
+//! Road / ground segmentation without an assumed sensor height or a flat world.

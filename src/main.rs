@@ -1,0 +1,54 @@
+//! `ugv-perception`: the perception task and its tools.
+//!
+//! Each subcommand lives in its own module under `ugv_perception::tools`.
+
+use std::process::ExitCode;
+use ugv_perception::tools;
+
+type Command = fn(&[String]) -> anyhow::Result<ExitCode>;
+
+/// (name, one-line help, entry point). Keep names stable: other tools call them.
+const COMMANDS: &[(&str, &str, Command)] = &[
+    ("run", "run the perception task (default: the embedded recorded scenario)", tools::run::main),
+    ("detect", "detect obstacles in one float32 x y z reflectance frame", tools::detect::main),
+    ("eval", "score detection on labelled KITTI / Argoverse 2 frames", tools::eval::main),
+    ("ground-eval", "score ground segmentation point by point on SemanticKITTI", tools::ground_eval::main),
+    ("bench", "benchmark the detection stages (p50 / p99 / max)", tools::bench::main),
+    ("memory-map", "print the memory map: region, capacity, bytes used, budget", tools::memory_map::main),
+    ("scan-dump", "print the scans of a SICK recording", tools::scan_dump::main),
+    ("dst", "combine mass functions from a JSON file (Dempster / Yager)", tools::dst::main),
+    ("train", "train the BP network and export the int8 blob", tools::train::main),
+];
+
+fn usage() -> String {
+    let mut s = String::from("usage: ugv-perception <command> [args]\n\ncommands:\n");
+    for (name, help, _) in COMMANDS {
+        s.push_str(&format!("  {name:<12} {help}\n"));
+    }
+    s.push_str("\n`ugv-perception <command> --help` describes a command's arguments.\n");
+    s
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    let Some(cmd) = args.get(1) else {
+        eprint!("{}", usage());
+        return ExitCode::from(2);
+    };
+    if cmd == "--help" || cmd == "-h" || cmd == "help" {
+        print!("{}", usage());
+        return ExitCode::SUCCESS;
+    }
+    let Some((_, _, entry)) = COMMANDS.iter().find(|(name, _, _)| name == cmd) else {
+        eprintln!("error: unknown command `{cmd}`\n");
+        eprint!("{}", usage());
+        return ExitCode::from(2);
+    };
+    match entry(&args[2..]) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Top-view occupancy image and depth-adaptive / traditional dilation and erosion.

@@ -1,0 +1,1 @@
+//! The back-propagation network: int8-quantized inference without allocation.

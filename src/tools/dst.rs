@@ -1,0 +1,11 @@
+//! `ugv-perception dst`: not built yet.
+
+use std::process::ExitCode;
+
+/// Entry point of the subcommand.
+///
+/// # Errors
+/// Always, until the command is built.
+pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
+    anyhow::bail!("`dst` is not built yet")
+}

@@ -1,0 +1,11 @@
+//! `ugv-perception eval`: not built yet.
+
+use std::process::ExitCode;
+
+/// Entry point of the subcommand.
+///
+/// # Errors
+/// Always, until the command is built.
+pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
+    anyhow::bail!("`eval` is not built yet")
+}

@@ -1,0 +1,11 @@
+//! `ugv-perception memory-map`: not built yet.
+
+use std::process::ExitCode;
+
+/// Entry point of the subcommand.
+///
+/// # Errors
+/// Always, until the command is built.
+pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
+    anyhow::bail!("`memory-map` is not built yet")
+}

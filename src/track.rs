@@ -1,0 +1,1 @@
+//! Kalman tracking of obstacles: fixed-capacity track table, gated association.
