@@ -1,1 +1,379 @@
-//! Connected components of the occupancy image and per-cluster point statistics.
+//! Connected components of the closed occupancy image and per-cluster point statistics.
+//!
+//! [`label_components`] gives every occupied cell of the closed image a cluster label
+//! (8-connectivity, flood fill on a caller-provided stack, O(cells)). Labels run from 1;
+//! [`NO_LABEL`] marks a free cell or a component past the budget's `max_clusters` (those are
+//! counted, never silently lost). [`ClusterAcc`] then gathers, in one pass over the points,
+//! what the box model and the features need: moments up to second order (in `f64`, relative to
+//! a reference point so that the covariance does not cancel), height and reflectance
+//! statistics, and the extent of the cluster's cells projected on a fan of directions for the
+//! oriented box.
+
+use crate::grid::GridGeometry;
+
+/// Label of a cell that belongs to no cluster.
+pub const NO_LABEL: u16 = 0;
+
+/// Directions (over 90°) on which cluster extents are projected to fit the box yaw.
+pub const YAW_STEPS: usize = 30;
+
+/// Why labelling refused to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClusterError {
+    /// The image, label or stack buffer is shorter than the geometry's cell count.
+    BufferTooSmall,
+}
+
+/// What [`label_components`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LabelStats {
+    /// Clusters labelled (labels `1..=clusters`).
+    pub clusters: u16,
+    /// Components not labelled because `max_clusters` was reached.
+    pub dropped: u32,
+}
+
+/// Label the 8-connected components of `image` (non-zero = set) into `labels`.
+///
+/// At most `max_clusters` (≤ 65535) components get a label; the rest are counted in
+/// [`LabelStats::dropped`] and left at [`NO_LABEL`]. `stack` needs one entry per cell.
+///
+/// # Errors
+/// [`ClusterError::BufferTooSmall`] when a buffer holds fewer than `geom.len()` entries.
+pub fn label_components(
+    geom: &GridGeometry,
+    image: &[u8],
+    labels: &mut [u16],
+    stack: &mut [u32],
+    max_clusters: usize,
+) -> Result<LabelStats, ClusterError> {
+    let (nx, ny) = (geom.nx(), geom.ny());
+    let n = nx * ny;
+    if image.len() < n || labels.len() < n || stack.len() < n {
+        return Err(ClusterError::BufferTooSmall);
+    }
+    let max_clusters = max_clusters.min(u16::MAX as usize);
+    labels[..n].fill(NO_LABEL);
+    let mut stats = LabelStats::default();
+    // Cells of dropped components are marked visited with a sentinel, then cleared.
+    const VISITED: u16 = u16::MAX;
+    for seed in 0..n {
+        if image[seed] == 0 || labels[seed] != NO_LABEL {
+            continue;
+        }
+        let label = if (stats.clusters as usize) < max_clusters {
+            stats.clusters += 1;
+            stats.clusters
+        } else {
+            stats.dropped += 1;
+            VISITED
+        };
+        // Flood fill; a cell is labelled when pushed, so each cell is pushed at most once
+        // and the stack cannot overflow.
+        let mut top = 0usize;
+        labels[seed] = label;
+        stack[top] = seed as u32;
+        top += 1;
+        while top > 0 {
+            top -= 1;
+            let i = stack[top] as usize;
+            let (r, c) = (i / ny, i % ny);
+            let (r0, r1) = (r.saturating_sub(1), (r + 1).min(nx - 1));
+            let (c0, c1) = (c.saturating_sub(1), (c + 1).min(ny - 1));
+            for rr in r0..=r1 {
+                for cc in c0..=c1 {
+                    let j = rr * ny + cc;
+                    if image[j] != 0 && labels[j] == NO_LABEL {
+                        labels[j] = label;
+                        stack[top] = j as u32;
+                        top += 1;
+                    }
+                }
+            }
+        }
+    }
+    if stats.dropped > 0 {
+        for l in labels[..n].iter_mut() {
+            if *l == VISITED {
+                *l = NO_LABEL;
+            }
+        }
+    }
+    Ok(stats)
+}
+
+/// Unit vectors of the [`YAW_STEPS`] projection directions over `[0, 90°)`.
+pub fn yaw_directions() -> [(f32, f32); YAW_STEPS] {
+    let mut d = [(0.0f32, 0.0f32); YAW_STEPS];
+    for (k, v) in d.iter_mut().enumerate() {
+        let a = k as f32 * (core::f32::consts::FRAC_PI_2 / YAW_STEPS as f32);
+        *v = (libm::cosf(a), libm::sinf(a));
+    }
+    d
+}
+
+/// Statistics of one cluster, accumulated point by point and cell by cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClusterAcc {
+    /// Obstacle points in the cluster.
+    pub n: u32,
+    /// Reference point (first point seen); moments are relative to it.
+    pub origin: [f32; 3],
+    /// Σ d, d = p − origin (x, y, z).
+    pub sum: [f64; 3],
+    /// Σ d dᵀ: xx, xy, xz, yy, yz, zz.
+    pub sum_sq: [f64; 6],
+    /// Σ reflectance.
+    pub refl_sum: f64,
+    /// Σ reflectance².
+    pub refl_sum_sq: f64,
+    /// Lowest obstacle point (m).
+    pub z_min: f32,
+    /// Highest obstacle point (m).
+    pub z_max: f32,
+    /// Σ ground height under the cluster's cells that have one (m).
+    pub ground_sum: f32,
+    /// Cells contributing to `ground_sum`.
+    pub ground_cells: u32,
+    /// Occupied (raw, before closing) cells of the cluster.
+    pub cells: u32,
+    /// Occupied height voxels over the cluster's cells.
+    pub voxels: u32,
+    /// Per direction k: (min, max) of the cells' projections on direction k and on its normal.
+    pub extent: [[f32; 4]; YAW_STEPS],
+}
+
+impl ClusterAcc {
+    /// An empty accumulator.
+    pub const EMPTY: ClusterAcc = ClusterAcc {
+        n: 0,
+        origin: [0.0; 3],
+        sum: [0.0; 3],
+        sum_sq: [0.0; 6],
+        refl_sum: 0.0,
+        refl_sum_sq: 0.0,
+        z_min: f32::INFINITY,
+        z_max: f32::NEG_INFINITY,
+        ground_sum: 0.0,
+        ground_cells: 0,
+        cells: 0,
+        voxels: 0,
+        extent: [[
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ]; YAW_STEPS],
+    };
+
+    /// Bytes of one accumulator.
+    pub const BYTES: usize = core::mem::size_of::<ClusterAcc>();
+
+    /// Add one obstacle point.
+    #[inline]
+    pub fn add_point(&mut self, x: f32, y: f32, z: f32, reflectance: f32) {
+        if self.n == 0 {
+            self.origin = [x, y, z];
+        }
+        self.n += 1;
+        let d = [
+            (x - self.origin[0]) as f64,
+            (y - self.origin[1]) as f64,
+            (z - self.origin[2]) as f64,
+        ];
+        self.sum[0] += d[0];
+        self.sum[1] += d[1];
+        self.sum[2] += d[2];
+        self.sum_sq[0] += d[0] * d[0];
+        self.sum_sq[1] += d[0] * d[1];
+        self.sum_sq[2] += d[0] * d[2];
+        self.sum_sq[3] += d[1] * d[1];
+        self.sum_sq[4] += d[1] * d[2];
+        self.sum_sq[5] += d[2] * d[2];
+        let r = reflectance as f64;
+        self.refl_sum += r;
+        self.refl_sum_sq += r * r;
+        self.z_min = self.z_min.min(z);
+        self.z_max = self.z_max.max(z);
+    }
+
+    /// Add one occupied cell centred at `(cx, cy)` with half-size `half` (m), its occupied
+    /// height voxels and the ground height under it, if known.
+    #[inline]
+    pub fn add_cell(
+        &mut self,
+        cx: f32,
+        cy: f32,
+        half: f32,
+        voxels: u32,
+        ground: Option<f32>,
+        dirs: &[(f32, f32); YAW_STEPS],
+    ) {
+        self.cells += 1;
+        self.voxels += voxels;
+        if let Some(g) = ground {
+            self.ground_sum += g;
+            self.ground_cells += 1;
+        }
+        for (e, &(c, s)) in self.extent.iter_mut().zip(dirs.iter()) {
+            // A cell's square projects onto a unit direction with half-width
+            // half·(|c| + |s|).
+            let pad = half * (libm::fabsf(c) + libm::fabsf(s));
+            let u = cx * c + cy * s;
+            let v = -cx * s + cy * c;
+            e[0] = e[0].min(u - pad);
+            e[1] = e[1].max(u + pad);
+            e[2] = e[2].min(v - pad);
+            e[3] = e[3].max(v + pad);
+        }
+    }
+
+    /// Mean of the points, `None` when empty.
+    pub fn mean(&self) -> Option<[f32; 3]> {
+        if self.n == 0 {
+            return None;
+        }
+        let n = self.n as f64;
+        Some([
+            self.origin[0] + (self.sum[0] / n) as f32,
+            self.origin[1] + (self.sum[1] / n) as f32,
+            self.origin[2] + (self.sum[2] / n) as f32,
+        ])
+    }
+
+    /// Sample covariance (n − 1) of the points as xx, xy, xz, yy, yz, zz; `None` below 2 points.
+    pub fn covariance(&self) -> Option<[f64; 6]> {
+        if self.n < 2 {
+            return None;
+        }
+        let n = self.n as f64;
+        let m = [self.sum[0] / n, self.sum[1] / n, self.sum[2] / n];
+        let pairs = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+        let mut c = [0.0f64; 6];
+        for (k, (a, b)) in pairs.iter().enumerate() {
+            c[k] = (self.sum_sq[k] - n * m[*a] * m[*b]) / (n - 1.0);
+        }
+        Some(c)
+    }
+
+    /// Sample variance (n − 1) of the reflectance; `None` below 2 points.
+    pub fn reflectance_variance(&self) -> Option<f64> {
+        if self.n < 2 {
+            return None;
+        }
+        let n = self.n as f64;
+        let mean = self.refl_sum / n;
+        Some(((self.refl_sum_sq - n * mean * mean) / (n - 1.0)).max(0.0))
+    }
+
+    /// Mean ground height under the cluster's cells, `None` when no cell has one.
+    pub fn ground(&self) -> Option<f32> {
+        (self.ground_cells > 0).then(|| self.ground_sum / self.ground_cells as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::config::Roi;
+
+    fn geom() -> GridGeometry {
+        let roi = Roi {
+            x_min: 0.0,
+            x_max: 1.0,
+            y_min: 0.0,
+            y_max: 1.0,
+            ..Roi::default()
+        };
+        GridGeometry::new(roi, 0.1, 0.1).unwrap()
+    }
+
+    #[test]
+    fn components_are_8_connected_and_capped() {
+        let g = geom();
+        let mut img = [0u8; 100];
+        // A diagonal pair (one component), a separate pair, a lone cell.
+        img[0] = 1;
+        img[11] = 1;
+        img[5] = 1;
+        img[6] = 1;
+        img[99] = 1;
+        let mut labels = [0xa5a5u16; 100];
+        let mut stack = [0u32; 100];
+        let s = label_components(&g, &img, &mut labels, &mut stack, 10).unwrap();
+        assert_eq!(
+            s,
+            LabelStats {
+                clusters: 3,
+                dropped: 0
+            }
+        );
+        assert_eq!(labels[0], labels[11]);
+        assert_eq!(labels[5], labels[6]);
+        assert_ne!(labels[0], labels[5]);
+        assert_ne!(labels[99], NO_LABEL);
+        assert_eq!(labels[1], NO_LABEL);
+        let s = label_components(&g, &img, &mut labels, &mut stack, 2).unwrap();
+        assert_eq!(
+            s,
+            LabelStats {
+                clusters: 2,
+                dropped: 1
+            }
+        );
+        assert_eq!(labels[99], NO_LABEL);
+        assert!(labels.iter().all(|l| *l <= 2));
+        let mut short = [0u16; 5];
+        assert_eq!(
+            label_components(&g, &img, &mut short, &mut stack, 2),
+            Err(ClusterError::BufferTooSmall)
+        );
+    }
+
+    #[test]
+    fn a_full_image_is_one_component() {
+        let g = geom();
+        let img = [1u8; 100];
+        let mut labels = [0u16; 100];
+        let mut stack = [0u32; 100];
+        let s = label_components(&g, &img, &mut labels, &mut stack, 10).unwrap();
+        assert_eq!(s.clusters, 1);
+        assert!(labels.iter().all(|l| *l == 1));
+    }
+
+    #[test]
+    fn moments_give_mean_covariance_and_variance() {
+        let mut a = ClusterAcc::EMPTY;
+        // Far from the origin: the reference point keeps the covariance exact.
+        for (i, (x, r)) in [(1000.0f32, 0.1f32), (1001.0, 0.2), (1002.0, 0.3)]
+            .iter()
+            .enumerate()
+        {
+            a.add_point(*x, 2.0 * i as f32, 5.0, *r);
+        }
+        let m = a.mean().unwrap();
+        assert!((m[0] - 1001.0).abs() < 1e-3 && (m[1] - 2.0).abs() < 1e-6);
+        let c = a.covariance().unwrap();
+        assert!((c[0] - 1.0).abs() < 1e-9, "var x {}", c[0]);
+        assert!((c[1] - 2.0).abs() < 1e-9 && (c[3] - 4.0).abs() < 1e-9);
+        assert!(c[5].abs() < 1e-12);
+        assert!((a.reflectance_variance().unwrap() - 0.01).abs() < 1e-7);
+        assert_eq!((a.z_min, a.z_max), (5.0, 5.0));
+        assert_eq!(ClusterAcc::EMPTY.covariance(), None);
+    }
+
+    #[test]
+    fn cell_extents_follow_the_directions() {
+        let dirs = yaw_directions();
+        let mut a = ClusterAcc::EMPTY;
+        a.add_cell(1.0, 0.0, 0.05, 3, Some(-1.5), &dirs);
+        a.add_cell(2.0, 0.0, 0.05, 1, None, &dirs);
+        // Direction 0 is the x axis: extent 0.95 .. 2.05, normal -0.05 .. 0.05.
+        let e = a.extent[0];
+        assert!((e[0] - 0.95).abs() < 1e-6 && (e[1] - 2.05).abs() < 1e-6);
+        assert!((e[2] + 0.05).abs() < 1e-6 && (e[3] - 0.05).abs() < 1e-6);
+        assert_eq!((a.cells, a.voxels), (2, 4));
+        assert_eq!(a.ground(), Some(-1.5));
+    }
+}

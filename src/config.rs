@@ -40,7 +40,14 @@ impl Default for Roi {
     /// band of −3.2 … +3.2 m around the sensor that holds the ground of a car-roof or
     /// bumper-mounted sensor alike (nothing assumes where the ground is inside it).
     fn default() -> Self {
-        Self { x_min: 0.0, x_max: 20.0, y_min: -10.0, y_max: 10.0, z_min: -3.2, z_max: 3.2 }
+        Self {
+            x_min: 0.0,
+            x_max: 20.0,
+            y_min: -10.0,
+            y_max: 10.0,
+            z_min: -3.2,
+            z_max: 3.2,
+        }
     }
 }
 

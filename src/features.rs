@@ -1,1 +1,369 @@
 //! The oriented box model and the feature vector of paper 000 §3.2.
+//!
+//! **Box model.** The yaw is fitted as the minimum-area rectangle of the cluster's occupied
+//! top-view cells: the cells' squares are projected on [`YAW_STEPS`] directions over 90°
+//! (3° apart) and the direction whose bounding rectangle has the least area wins. `length` is
+//! the longer side and `yaw` its direction, in `(−π/2, π/2]` about z (a box has no front, so
+//! yaw is defined modulo π). The bottom is the ground under the cluster where the ground
+//! segmentation knows it (and it lies below the lowest point), else the lowest point; the top
+//! is the highest point. `(x, y, z)` is the box centre.
+//!
+//! **Features** ([`FeatureVector`]): area = length × width (Eq. 12), volume = area × height
+//! (Eq. 13), 3-D voxel density = occupied voxels / voxels of the box (Eq. 14), reflectance
+//! variance — the true sample variance Σ(r − r̄)² / (n − 1) (the paper's Eq. 15 lacks the
+//! square), the eigenvalues of the point covariance (Eq. 16, nalgebra's symmetric
+//! eigen-decomposition, descending), the point count and the horizontal range of the centre.
+//!
+//! [`from_points`] computes the same box and features for a cut-out object (training data),
+//! with a local grid aligned like the vehicle-frame grid, so training and detection see one
+//! feature definition.
+
+use crate::cluster::{yaw_directions, ClusterAcc, YAW_STEPS};
+use crate::point::Point;
+use core::f32::consts::{FRAC_PI_2, PI};
+
+/// An oriented 3-D box in the vehicle frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BoxModel {
+    /// Centre, forward (m).
+    pub x: f32,
+    /// Centre, left (m).
+    pub y: f32,
+    /// Centre, up (m).
+    pub z: f32,
+    /// Longer horizontal side (m).
+    pub length: f32,
+    /// Shorter horizontal side (m).
+    pub width: f32,
+    /// Vertical size, ground (or lowest point) to highest point (m).
+    pub height: f32,
+    /// Direction of `length` about z (rad, `(−π/2, π/2]`).
+    pub yaw: f32,
+}
+
+/// Number of values in [`FeatureVector::to_array`].
+pub const FEATURE_LEN: usize = 9;
+
+/// The feature vector of one obstacle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FeatureVector {
+    /// Footprint area, length × width (m²).
+    pub area: f32,
+    /// Box volume, area × height (m³).
+    pub volume: f32,
+    /// Occupied voxels / voxels of the box, 0–1.
+    pub density: f32,
+    /// Sample variance of the reflectance (KITTI scale 0–1, so 0–0.25).
+    pub reflectance_variance: f32,
+    /// Eigenvalues of the point covariance (m²), largest first.
+    pub eigenvalues: [f32; 3],
+    /// Points in the obstacle.
+    pub points: u32,
+    /// Horizontal range of the box centre from the vehicle-frame origin (m).
+    pub range: f32,
+}
+
+impl FeatureVector {
+    /// Names of the values of [`FeatureVector::to_array`], in order.
+    pub const NAMES: [&'static str; FEATURE_LEN] = [
+        "area",
+        "volume",
+        "density",
+        "reflectance_variance",
+        "eigen1",
+        "eigen2",
+        "eigen3",
+        "points",
+        "range",
+    ];
+
+    /// The features as one array (order of [`FeatureVector::NAMES`]).
+    pub fn to_array(&self) -> [f32; FEATURE_LEN] {
+        [
+            self.area,
+            self.volume,
+            self.density,
+            self.reflectance_variance,
+            self.eigenvalues[0],
+            self.eigenvalues[1],
+            self.eigenvalues[2],
+            self.points as f32,
+            self.range,
+        ]
+    }
+}
+
+/// Wrap an angle into `(−π/2, π/2]`.
+fn wrap_half_pi(mut a: f32) -> f32 {
+    while a > FRAC_PI_2 {
+        a -= PI;
+    }
+    while a <= -FRAC_PI_2 {
+        a += PI;
+    }
+    a
+}
+
+/// Fit the oriented box of a cluster; `None` when it has no point or no cell.
+pub fn fit_box(acc: &ClusterAcc) -> Option<BoxModel> {
+    if acc.n == 0 || acc.cells == 0 {
+        return None;
+    }
+    let dirs = yaw_directions();
+    let mut best = 0usize;
+    let mut best_area = f32::INFINITY;
+    for (k, e) in acc.extent.iter().enumerate() {
+        let area = (e[1] - e[0]) * (e[3] - e[2]);
+        // Ties (within 0.1 %) go to the lower index, so an axis-aligned box keeps yaw 0.
+        if area < best_area * 0.999 {
+            best_area = area;
+            best = k;
+        }
+    }
+    let e = acc.extent[best];
+    let (c, s) = dirs[best];
+    let (du, dv) = (e[1] - e[0], e[3] - e[2]);
+    let (uc, vc) = ((e[0] + e[1]) * 0.5, (e[2] + e[3]) * 0.5);
+    let angle = best as f32 * (FRAC_PI_2 / YAW_STEPS as f32);
+    let (length, width, yaw) = if du >= dv {
+        (du, dv, angle)
+    } else {
+        (dv, du, wrap_half_pi(angle + FRAC_PI_2))
+    };
+    let top = acc.z_max;
+    let bottom = match acc.ground() {
+        Some(g) if g <= acc.z_min => g,
+        _ => acc.z_min,
+    };
+    Some(BoxModel {
+        x: uc * c - vc * s,
+        y: uc * s + vc * c,
+        z: (top + bottom) * 0.5,
+        length,
+        width,
+        height: top - bottom,
+        yaw: wrap_half_pi(yaw),
+    })
+}
+
+/// Eigenvalues (descending) of a symmetric covariance given as xx, xy, xz, yy, yz, zz.
+pub fn covariance_eigenvalues(c: &[f64; 6]) -> [f32; 3] {
+    let m = nalgebra::Matrix3::new(
+        c[0] as f32,
+        c[1] as f32,
+        c[2] as f32,
+        c[1] as f32,
+        c[3] as f32,
+        c[4] as f32,
+        c[2] as f32,
+        c[4] as f32,
+        c[5] as f32,
+    );
+    let ev = m.symmetric_eigenvalues();
+    let mut v = [ev[0].max(0.0), ev[1].max(0.0), ev[2].max(0.0)];
+    // Sort descending without panicking on NaN (NaN sorts last).
+    v.sort_unstable_by(|a, b| b.partial_cmp(a).unwrap_or(core::cmp::Ordering::Less));
+    v
+}
+
+/// The feature vector of a cluster and its box; `cell_m` and `z_cell_m` are the grid's cell
+/// and height-voxel sizes (for the voxel density).
+pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> FeatureVector {
+    let area = b.length * b.width;
+    let box_cells = (area / (cell_m * cell_m)).max(1.0);
+    let box_levels = libm::ceilf(b.height / z_cell_m).max(1.0);
+    let density = (acc.voxels as f32 / (box_cells * box_levels)).clamp(0.0, 1.0);
+    let eigenvalues = acc
+        .covariance()
+        .map(|c| covariance_eigenvalues(&c))
+        .unwrap_or([0.0; 3]);
+    FeatureVector {
+        area,
+        volume: area * b.height,
+        density,
+        reflectance_variance: acc.reflectance_variance().unwrap_or(0.0) as f32,
+        eigenvalues,
+        points: acc.n,
+        range: libm::sqrtf(b.x * b.x + b.y * b.y),
+    }
+}
+
+/// Edge of the local grid of [`from_points`], in cells (objects up to 64 cells across).
+pub const OBJECT_GRID: usize = 64;
+
+/// What [`from_points`] skipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ObjectDrops {
+    /// Points with a NaN or infinite component.
+    pub non_finite: u32,
+    /// Points outside the 64 × 64-cell local grid or its 64 height voxels.
+    pub outside: u32,
+}
+
+/// Box model and features of one cut-out object (all its points belong to it), with cells
+/// and voxels aligned to the vehicle-frame origin exactly as in the detection grid.
+/// `ground_z` is the ground height under the object when known. The local grid spans
+/// [`OBJECT_GRID`] cells (6.4 m at 0.1 m) and 64 height voxels from the object's lowest
+/// corner; points beyond are counted in [`ObjectDrops`]. Returns `None` when no point is usable or a size is not positive.
+pub fn from_points(
+    points: &[Point],
+    cell_m: f32,
+    z_cell_m: f32,
+    ground_z: Option<f32>,
+) -> Option<(BoxModel, FeatureVector, ObjectDrops)> {
+    if !(cell_m > 0.0 && z_cell_m > 0.0) {
+        return None;
+    }
+    let mut drops = ObjectDrops::default();
+    // The local grid starts at the lowest cell / voxel of the object's finite points.
+    let mut lo = [f32::INFINITY; 3];
+    for p in points.iter().filter(|p| p.is_finite()) {
+        lo = [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)];
+    }
+    if !lo[0].is_finite() {
+        return None;
+    }
+    let ix0 = libm::floorf(lo[0] / cell_m);
+    let iy0 = libm::floorf(lo[1] / cell_m);
+    let iz0 = libm::floorf(lo[2] / z_cell_m);
+    let mut bits = [0u64; OBJECT_GRID * OBJECT_GRID];
+    let mut acc = ClusterAcc::EMPTY;
+    for p in points {
+        if !p.is_finite() {
+            drops.non_finite += 1;
+            continue;
+        }
+        let fx = libm::floorf(p.x / cell_m) - ix0;
+        let fy = libm::floorf(p.y / cell_m) - iy0;
+        let fz = libm::floorf(p.z / z_cell_m) - iz0;
+        let g = OBJECT_GRID as f32;
+        if !(fx >= 0.0 && fy >= 0.0 && fz >= 0.0 && fx < g && fy < g && fz < 64.0) {
+            drops.outside += 1;
+            continue;
+        }
+        bits[fx as usize * OBJECT_GRID + fy as usize] |= 1u64 << (fz as u32);
+        acc.add_point(p.x, p.y, p.z, p.reflectance);
+    }
+    let dirs = yaw_directions();
+    for (i, b) in bits.iter().enumerate() {
+        if *b == 0 {
+            continue;
+        }
+        let cx = (ix0 + (i / OBJECT_GRID) as f32 + 0.5) * cell_m;
+        let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
+        acc.add_cell(cx, cy, cell_m * 0.5, b.count_ones(), ground_z, &dirs);
+    }
+    let b = fit_box(&acc)?;
+    let f = features(&acc, &b, cell_m, z_cell_m);
+    Some((b, f, drops))
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::vec::Vec;
+
+    /// A solid box of points on a 5 cm lattice, rotated by `yaw`.
+    fn solid_box(cx: f32, cy: f32, l: f32, w: f32, h: f32, yaw: f32) -> Vec<Point> {
+        let mut v = Vec::new();
+        let (c, s) = (libm::cosf(yaw), libm::sinf(yaw));
+        let step = 0.05;
+        let (nl, nw, nh) = ((l / step) as i32, (w / step) as i32, (h / step) as i32);
+        for i in 0..=nl {
+            for j in 0..=nw {
+                for k in 0..=nh {
+                    let u = -l / 2.0 + i as f32 * step;
+                    let vv = -w / 2.0 + j as f32 * step;
+                    let refl = if (i + j + k) % 2 == 0 { 0.2 } else { 0.4 };
+                    v.push(Point::new(
+                        cx + u * c - vv * s,
+                        cy + u * s + vv * c,
+                        k as f32 * step,
+                        refl,
+                    ));
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn box_of_an_axis_aligned_car() {
+        let pts = solid_box(10.0, 2.0, 4.0, 1.8, 1.5, 0.0);
+        let (b, f, d) = from_points(&pts, 0.1, 0.1, Some(0.0)).unwrap();
+        assert_eq!(d, ObjectDrops::default());
+        assert!((b.x - 10.0).abs() < 0.1 && (b.y - 2.0).abs() < 0.1, "{b:?}");
+        assert!(
+            (b.length - 4.0).abs() < 0.25 && (b.width - 1.8).abs() < 0.25,
+            "{b:?}"
+        );
+        assert!((b.height - 1.5).abs() < 0.01);
+        assert!(b.yaw.abs() < 0.06, "yaw {}", b.yaw);
+        assert!((f.area - b.length * b.width).abs() < 1e-4);
+        assert!((f.volume - f.area * b.height).abs() < 1e-3);
+        assert!(
+            f.density > 0.8 && f.density <= 1.0,
+            "solid box density {}",
+            f.density
+        );
+        // Reflectance alternates 0.2 / 0.4: variance ≈ 0.01.
+        assert!((f.reflectance_variance - 0.01).abs() < 1e-3);
+        assert!(f.eigenvalues[0] >= f.eigenvalues[1] && f.eigenvalues[1] >= f.eigenvalues[2]);
+        // Uniform on [-2, 2]: variance 4/3.
+        assert!((f.eigenvalues[0] - 4.0 / 3.0).abs() < 0.1);
+        assert!((f.range - libm::sqrtf(104.0)).abs() < 0.1);
+        assert_eq!(f.points as usize, pts.len());
+    }
+
+    #[test]
+    fn yaw_is_fitted_for_rotated_boxes() {
+        for deg in [-80.0f32, -45.0, -20.0, 12.0, 33.0, 60.0, 89.0] {
+            let yaw = deg.to_radians();
+            let pts = solid_box(8.0, -3.0, 4.2, 1.7, 1.4, yaw);
+            let (b, _, _) = from_points(&pts, 0.1, 0.1, None).unwrap();
+            let err = wrap_half_pi(b.yaw - yaw).abs();
+            assert!(
+                err < 4f32.to_radians(),
+                "yaw {deg}: got {}",
+                b.yaw.to_degrees()
+            );
+            assert!(
+                (b.length - 4.2).abs() < 0.4 && (b.width - 1.7).abs() < 0.4,
+                "{deg}: {b:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_points_are_counted_not_fatal() {
+        let mut pts = solid_box(5.0, 0.0, 0.5, 0.5, 1.7, 0.0);
+        pts.push(Point::new(f32::NAN, 0.0, 0.0, 0.0));
+        pts.push(Point::new(500.0, 0.0, 0.0, 0.0));
+        let (_, f, d) = from_points(&pts, 0.1, 0.1, None).unwrap();
+        assert_eq!(
+            d,
+            ObjectDrops {
+                non_finite: 1,
+                outside: 1
+            }
+        );
+        assert_eq!(f.points as usize, pts.len() - 2);
+        assert!(from_points(&[], 0.1, 0.1, None).is_none());
+        assert!(from_points(&pts, 0.0, 0.1, None).is_none());
+        let one = [Point::new(1.0, 1.0, 1.0, 0.5)];
+        let (b, f, _) = from_points(&one, 0.1, 0.1, None).unwrap();
+        assert_eq!(f.eigenvalues, [0.0; 3]);
+        assert!(b.length > 0.0 && f.reflectance_variance == 0.0);
+    }
+
+    #[test]
+    fn eigenvalues_of_a_known_matrix() {
+        // diag(3, 2, 1) rotated about z stays {3, 2, 1}.
+        let c = [2.5, 0.5, 0.0, 2.5, 0.0, 1.0];
+        let e = covariance_eigenvalues(&c);
+        assert!(
+            (e[0] - 3.0).abs() < 1e-5 && (e[1] - 2.0).abs() < 1e-5 && (e[2] - 1.0).abs() < 1e-5
+        );
+    }
+}

@@ -53,9 +53,11 @@ impl GridGeometry {
         if !(cell_m.is_finite() && cell_m > 0.0 && z_cell_m.is_finite() && z_cell_m > 0.0) {
             return Err(GridError::BadCellSize);
         }
-        let finite = [roi.x_min, roi.x_max, roi.y_min, roi.y_max, roi.z_min, roi.z_max]
-            .iter()
-            .all(|v| v.is_finite());
+        let finite = [
+            roi.x_min, roi.x_max, roi.y_min, roi.y_max, roi.z_min, roi.z_max,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
         if !finite || roi.x_max <= roi.x_min || roi.y_max <= roi.y_min || roi.z_max <= roi.z_min {
             return Err(GridError::BadRoi);
         }
@@ -71,7 +73,15 @@ impl GridGeometry {
         if ny > GRID_MAX_CELLS_Y {
             return Err(GridError::TooManyCellsY);
         }
-        Ok(Self { roi, cell_m, z_cell_m, ix0, iy0, nx, ny })
+        Ok(Self {
+            roi,
+            cell_m,
+            z_cell_m,
+            ix0,
+            iy0,
+            nx,
+            ny,
+        })
     }
 
     /// The region of interest this grid covers.
@@ -187,8 +197,13 @@ pub struct Column {
 
 impl Column {
     /// An empty column.
-    pub const EMPTY: Column =
-        Column { count: 0, z_min: f32::INFINITY, z_max: f32::NEG_INFINITY, z_sum: 0.0, z_bits: 0 };
+    pub const EMPTY: Column = Column {
+        count: 0,
+        z_min: f32::INFINITY,
+        z_max: f32::NEG_INFINITY,
+        z_sum: 0.0,
+        z_bits: 0,
+    };
 
     /// Mean z of the column's points, `None` when empty.
     pub fn z_mean(&self) -> Option<f32> {
@@ -230,7 +245,10 @@ impl<'a> VoxelGrid<'a> {
         if storage.len() < geom.len() {
             return Err(StorageError::TooSmall);
         }
-        let mut g = Self { geom, cols: storage };
+        let mut g = Self {
+            geom,
+            cols: storage,
+        };
         g.clear();
         Ok(g)
     }
@@ -291,7 +309,14 @@ mod tests {
     use super::*;
 
     fn roi() -> Roi {
-        Roi { x_min: -1.0, x_max: 3.0, y_min: -2.0, y_max: 2.0, z_min: -3.2, z_max: 3.2 }
+        Roi {
+            x_min: -1.0,
+            x_max: 3.0,
+            y_min: -2.0,
+            y_max: 2.0,
+            z_min: -3.2,
+            z_max: 3.2,
+        }
     }
 
     #[test]
@@ -307,7 +332,10 @@ mod tests {
         let (cx, cy) = g.cell_center(a);
         assert!((cx - 0.25).abs() < 1e-6 && (cy - 0.25).abs() < 1e-6);
         // A shifted ROI keeps the cell boundaries.
-        let shifted = Roi { x_min: -0.9, ..roi() };
+        let shifted = Roi {
+            x_min: -0.9,
+            ..roi()
+        };
         let g2 = GridGeometry::new(shifted, 0.5, 0.1).unwrap();
         let (cx2, _) = g2.cell_center(g2.cell_index(0.2, 0.2).unwrap());
         assert!((cx2 - 0.25).abs() < 1e-6);
@@ -319,12 +347,28 @@ mod tests {
 
     #[test]
     fn geometry_refuses_bad_sizes_and_over_budget_rois() {
-        assert_eq!(GridGeometry::new(roi(), 0.0, 0.1), Err(GridError::BadCellSize));
-        assert_eq!(GridGeometry::new(roi(), f32::NAN, 0.1), Err(GridError::BadCellSize));
-        let empty = Roi { x_max: -1.0, ..roi() };
+        assert_eq!(
+            GridGeometry::new(roi(), 0.0, 0.1),
+            Err(GridError::BadCellSize)
+        );
+        assert_eq!(
+            GridGeometry::new(roi(), f32::NAN, 0.1),
+            Err(GridError::BadCellSize)
+        );
+        let empty = Roi {
+            x_max: -1.0,
+            ..roi()
+        };
         assert_eq!(GridGeometry::new(empty, 0.5, 0.1), Err(GridError::BadRoi));
-        let huge = Roi { x_min: 0.0, x_max: 1000.0, ..roi() };
-        assert_eq!(GridGeometry::new(huge, 0.1, 0.1), Err(GridError::TooManyCellsX));
+        let huge = Roi {
+            x_min: 0.0,
+            x_max: 1000.0,
+            ..roi()
+        };
+        assert_eq!(
+            GridGeometry::new(huge, 0.1, 0.1),
+            Err(GridError::TooManyCellsX)
+        );
     }
 
     #[test]
@@ -340,7 +384,13 @@ mod tests {
         ];
         let mut cells = [0u32; 4];
         let s = grid.insert(&pts, &mut cells);
-        assert_eq!(s, InsertStats { in_grid: 2, outside_roi: 2 });
+        assert_eq!(
+            s,
+            InsertStats {
+                in_grid: 2,
+                outside_roi: 2
+            }
+        );
         assert_eq!(cells[0], cells[1]);
         assert_eq!(cells[2], NO_CELL);
         assert_eq!(cells[3], NO_CELL);
@@ -357,6 +407,9 @@ mod tests {
     fn storage_must_cover_the_geometry() {
         let g = GridGeometry::new(roi(), 0.5, 0.1).unwrap();
         let mut small = [Column::EMPTY; 10];
-        assert!(matches!(VoxelGrid::new(g, &mut small), Err(StorageError::TooSmall)));
+        assert!(matches!(
+            VoxelGrid::new(g, &mut small),
+            Err(StorageError::TooSmall)
+        ));
     }
 }

@@ -9,15 +9,51 @@ type Command = fn(&[String]) -> anyhow::Result<ExitCode>;
 
 /// (name, one-line help, entry point). Keep names stable: other tools call them.
 const COMMANDS: &[(&str, &str, Command)] = &[
-    ("run", "run the perception task (default: the embedded recorded scenario)", tools::run::main),
-    ("detect", "detect obstacles in one float32 x y z reflectance frame", tools::detect::main),
-    ("eval", "score detection on labelled KITTI / Argoverse 2 frames", tools::eval::main),
-    ("ground-eval", "score ground segmentation point by point on SemanticKITTI", tools::ground_eval::main),
-    ("bench", "benchmark the detection stages (p50 / p99 / max)", tools::bench::main),
-    ("memory-map", "print the memory map: region, capacity, bytes used, budget", tools::memory_map::main),
-    ("scan-dump", "print the scans of a SICK recording", tools::scan_dump::main),
-    ("dst", "combine mass functions from a JSON file (Dempster / Yager)", tools::dst::main),
-    ("train", "train the BP network and export the int8 blob", tools::train::main),
+    (
+        "run",
+        "run the perception task (default: the embedded recorded scenario)",
+        tools::run::main,
+    ),
+    (
+        "detect",
+        "detect obstacles in one float32 x y z reflectance frame",
+        tools::detect::main,
+    ),
+    (
+        "eval",
+        "score detection on labelled KITTI / Argoverse 2 frames",
+        tools::eval::main,
+    ),
+    (
+        "ground-eval",
+        "score ground segmentation point by point on SemanticKITTI",
+        tools::ground_eval::main,
+    ),
+    (
+        "bench",
+        "benchmark the detection stages (p50 / p99 / max)",
+        tools::bench::main,
+    ),
+    (
+        "memory-map",
+        "print the memory map: region, capacity, bytes used, budget",
+        tools::memory_map::main,
+    ),
+    (
+        "scan-dump",
+        "print the scans of a SICK recording",
+        tools::scan_dump::main,
+    ),
+    (
+        "dst",
+        "combine mass functions from a JSON file (Dempster / Yager)",
+        tools::dst::main,
+    ),
+    (
+        "train",
+        "train the BP network and export the int8 blob",
+        tools::train::main,
+    ),
 ];
 
 fn usage() -> String {

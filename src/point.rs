@@ -21,13 +21,21 @@ pub struct Point {
 impl Point {
     /// A point from its four components.
     pub const fn new(x: f32, y: f32, z: f32, reflectance: f32) -> Self {
-        Self { x, y, z, reflectance }
+        Self {
+            x,
+            y,
+            z,
+            reflectance,
+        }
     }
 
     /// True when all four components are finite.
     #[inline]
     pub fn is_finite(&self) -> bool {
-        self.x.is_finite() && self.y.is_finite() && self.z.is_finite() && self.reflectance.is_finite()
+        self.x.is_finite()
+            && self.y.is_finite()
+            && self.z.is_finite()
+            && self.reflectance.is_finite()
     }
 
     /// Horizontal range from the vehicle-frame origin (m).
@@ -68,7 +76,11 @@ pub const XYZR_RECORD_LEN: usize = 16;
 impl<'a> Frame<'a> {
     /// An empty frame whose capacity is `storage.len()`.
     pub fn new(storage: &'a mut [Point]) -> Self {
-        Self { points: storage, len: 0, drops: FrameDrops::default() }
+        Self {
+            points: storage,
+            len: 0,
+            drops: FrameDrops::default(),
+        }
     }
 
     /// Empty the frame and its drop counters, keeping the storage.
@@ -145,13 +157,25 @@ mod tests {
     fn push_counts_non_finite_and_overflow() {
         let mut storage = [Point::default(); 2];
         let mut f = Frame::new(&mut storage);
-        assert_eq!(f.push(Point::new(f32::NAN, 0.0, 0.0, 0.0)), Err(Drop::NonFinite));
-        assert_eq!(f.push(Point::new(0.0, f32::INFINITY, 0.0, 0.0)), Err(Drop::NonFinite));
+        assert_eq!(
+            f.push(Point::new(f32::NAN, 0.0, 0.0, 0.0)),
+            Err(Drop::NonFinite)
+        );
+        assert_eq!(
+            f.push(Point::new(0.0, f32::INFINITY, 0.0, 0.0)),
+            Err(Drop::NonFinite)
+        );
         assert!(f.push(Point::new(1.0, 2.0, 3.0, 0.5)).is_ok());
         assert!(f.push(Point::new(1.0, 2.0, 3.0, 0.5)).is_ok());
         assert_eq!(f.push(Point::new(1.0, 2.0, 3.0, 0.5)), Err(Drop::Overflow));
         assert_eq!(f.len(), 2);
-        assert_eq!(f.drops(), FrameDrops { non_finite: 2, overflow: 1 });
+        assert_eq!(
+            f.drops(),
+            FrameDrops {
+                non_finite: 2,
+                overflow: 1
+            }
+        );
         f.clear();
         assert!(f.is_empty());
         assert_eq!(f.drops(), FrameDrops::default());

@@ -24,17 +24,23 @@ impl Instant {
 
     /// The instant `millis` milliseconds after the epoch.
     pub const fn from_millis(millis: i64) -> Self {
-        Self { micros: millis * 1000 }
+        Self {
+            micros: millis * 1000,
+        }
     }
 
     /// Time elapsed from `earlier` to `self` (negative if `earlier` is later).
     pub const fn since(self, earlier: Instant) -> Duration {
-        Duration { micros: self.micros - earlier.micros }
+        Duration {
+            micros: self.micros - earlier.micros,
+        }
     }
 
     /// `self` moved by `d`, saturating at the ends of the range.
     pub const fn add(self, d: Duration) -> Instant {
-        Instant { micros: self.micros.saturating_add(d.micros) }
+        Instant {
+            micros: self.micros.saturating_add(d.micros),
+        }
     }
 }
 
@@ -46,7 +52,9 @@ impl Duration {
 
     /// A duration of `millis` milliseconds.
     pub const fn from_millis(millis: i64) -> Self {
-        Self { micros: millis * 1000 }
+        Self {
+            micros: millis * 1000,
+        }
     }
 
     /// The duration in seconds, for arithmetic in physical units.
