@@ -1,1 +1,3 @@
 //! Runtime (std): threads, queues, scheduling, deadline monitor, configuration.
+
+pub mod queue;
