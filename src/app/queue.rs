@@ -136,6 +136,103 @@ impl<T> core::fmt::Debug for DropOldestQueue<T> {
     }
 }
 
+/// A pool of preallocated boxed slots handed from one producer to consumers by pointer,
+/// with drop-oldest semantics: the zero-copy way to move large records (a `Scan` is tens of
+/// kilobytes) through a [`DropOldestQueue`].
+///
+/// All `depth + 2` slots are allocated in [`SlotChannel::new`] (queue depth, plus one being
+/// filled by the producer and one held by a consumer); afterwards slots only circulate
+/// between the free list and the queue, so nothing is allocated or freed.
+pub struct SlotChannel<T> {
+    full: DropOldestQueue<Box<T>>,
+    free: ArrayQueue<Box<T>>,
+    starved: AtomicU64,
+}
+
+impl<T> SlotChannel<T> {
+    /// Bytes of slot storage for a channel of `depth` (the boxed records and queue slots).
+    pub const fn storage_bytes(depth: usize) -> usize {
+        (depth + 2) * core::mem::size_of::<T>()
+            + DropOldestQueue::<Box<T>>::storage_bytes(depth)
+            + (depth + 2) * 2 * core::mem::size_of::<usize>()
+    }
+
+    /// Allocates `depth + 2` slots with `make` and a queue of `depth`.
+    ///
+    /// # Errors
+    /// [`QueueError::ZeroCapacity`] when `depth` is 0.
+    pub fn new(depth: usize, mut make: impl FnMut() -> Box<T>) -> Result<Self, QueueError> {
+        let full = DropOldestQueue::new(depth)?;
+        let free = ArrayQueue::new(depth + 2);
+        for _ in 0..depth + 2 {
+            let _ = free.push(make());
+        }
+        Ok(Self {
+            full,
+            free,
+            starved: AtomicU64::new(0),
+        })
+    }
+
+    /// A free slot for the producer to fill (its old contents are stale; clear it). When every
+    /// slot is queued or held, the oldest queued record is taken back and counted as dropped.
+    /// `None` only when consumers hold every slot (counted in [`SlotChannel::starved`]).
+    pub fn acquire(&self) -> Option<Box<T>> {
+        if let Some(b) = self.free.pop() {
+            return Some(b);
+        }
+        if let Some(b) = self.full.queue.pop() {
+            self.full.dropped.fetch_add(1, Ordering::Relaxed);
+            return Some(b);
+        }
+        self.starved.fetch_add(1, Ordering::Relaxed);
+        None
+    }
+
+    /// Queues a filled slot; a displaced oldest record goes back to the free list and is
+    /// counted as dropped. Returns true when a record was dropped.
+    pub fn publish(&self, slot: Box<T>) -> bool {
+        match self.full.push(slot) {
+            Some(old) => {
+                self.release(old);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Takes the oldest queued record, if any; hand it back with [`SlotChannel::release`].
+    pub fn try_recv(&self) -> Option<Box<T>> {
+        self.full.try_pop()
+    }
+
+    /// Returns a slot to the free list.
+    pub fn release(&self, slot: Box<T>) {
+        // The free list has room for every slot ever made, so this cannot fail; if a caller
+        // released a slot not made here, it is freed (never panics).
+        let _ = self.free.push(slot);
+    }
+
+    /// Times [`SlotChannel::acquire`] found no slot at all.
+    pub fn starved(&self) -> u64 {
+        self.starved.load(Ordering::Relaxed)
+    }
+
+    /// The queue's counters (`dropped` includes records taken back by `acquire`).
+    pub fn counters(&self) -> QueueCounters {
+        self.full.counters()
+    }
+}
+
+impl<T> core::fmt::Debug for SlotChannel<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("SlotChannel")
+            .field("counters", &self.counters())
+            .field("free", &self.free.len())
+            .finish()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -248,5 +345,46 @@ mod tests {
             seen.iter().all(|&s| s == 1),
             "an item was lost or duplicated"
         );
+    }
+
+    #[test]
+    fn slot_channel_recycles_without_losing_slots() {
+        let ch = SlotChannel::new(2, || Box::new([0u32; 64])).unwrap();
+        let mut published = 0u32;
+        for round in 0..10u32 {
+            let mut s = ch.acquire().expect("a free slot");
+            s[0] = round;
+            ch.publish(s);
+            published += 1;
+        }
+        let c = ch.counters();
+        assert_eq!(c.pushed, u64::from(published));
+        assert_eq!(c.dropped, 8);
+        let a = ch.try_recv().unwrap();
+        let b = ch.try_recv().unwrap();
+        assert_eq!((a[0], b[0]), (8, 9));
+        assert!(ch.try_recv().is_none());
+        ch.release(a);
+        ch.release(b);
+        // All four slots are free again: four acquires succeed without touching the queue.
+        let held: Vec<_> = (0..4).map(|_| ch.acquire().unwrap()).collect();
+        assert!(ch.acquire().is_none());
+        assert_eq!(ch.starved(), 1);
+        drop(held);
+    }
+
+    #[test]
+    fn slot_channel_acquire_takes_back_the_oldest_when_all_are_queued() {
+        let ch = SlotChannel::new(1, || Box::new(0u8)).unwrap();
+        let a = ch.acquire().unwrap();
+        let b = ch.acquire().unwrap();
+        ch.publish(a);
+        // Slots: one queued, one held by us (b), one free.
+        let c = ch.acquire().unwrap();
+        // Now none is free: the queued one is taken back and counted.
+        let d = ch.acquire().unwrap();
+        assert_eq!(ch.counters().dropped, 1);
+        assert!(ch.try_recv().is_none());
+        drop((b, c, d));
     }
 }

@@ -4,6 +4,10 @@
 //! | --- | --- |
 //! | [`health`] | per-sensor counters for the status heartbeat |
 //! | [`pty`] | pseudo-terminal pairs standing in for serial ports |
+//! | [`emulator_lms2xx`] | an emulated LMS2xx on a pty master (tests, replay) |
 
+pub mod camera;
+pub mod camera_v4l2;
+pub mod emulator_lms2xx;
 pub mod health;
 pub mod pty;
