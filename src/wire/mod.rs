@@ -9,7 +9,7 @@
 //! | [`lms2xx`] | SICK LMS2xx binary telegrams (RS-232/RS-422), `B0` scans, requests |
 //! | [`cola`] | SICK CoLa-A / CoLa-B framing, `LMDscandata`, `sFA`, requests |
 //! | [`scan`] | the fixed-size [`scan::Scan`] record and its conversion to points |
-| [`can`] | CAN frames (see that module) |
+//! | [`can`] | CAN frames (see that module) |
 #![deny(unsafe_code)]
 
 pub mod can;
