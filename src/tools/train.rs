@@ -1,11 +1,172 @@
-//! `ugv-perception train`: not built yet.
+//! `ugv-perception train`: train the BP network on real objects, quantize it to int8, write
+//! the blob, and report float vs int8 accuracy, the confusion matrices, the logistic-regression
+//! baseline and (with `--table6`) paper 000's feature-combination table, all on the held-out
+//! split.
+//!
+//! The blob written for the default configuration is the one committed as
+//! `src/nn/weights_<profile>.bin` (`tests/nn_blob.rs` checks that they match).
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+
+use crate::features::FeatureVector;
+use crate::nn::data;
+use crate::nn::train::{self, progress_bar, TrainConfig, FEATURE_SETS};
+use crate::nn::Profile;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "ugv-perception train",
+    about = "train the BP network and export the int8 blob"
+)]
+struct Args {
+    /// Class profile: urban or offroad.
+    #[arg(long, default_value = "urban")]
+    profile: String,
+    /// Epochs of on-line back-propagation.
+    #[arg(long, default_value_t = 2000)]
+    epochs: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 0.1)]
+    lr: f32,
+    /// Seed of the weights, shuffles and split.
+    #[arg(long, default_value_t = 2026)]
+    seed: u64,
+    /// Feature set of paper 000's Table 6: A, B, C, D, or E (D + point count + range).
+    #[arg(long, default_value = "E")]
+    features: String,
+    /// Write the int8 blob here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also train every feature set A–E and print the Table 6 comparison.
+    #[arg(long)]
+    table6: bool,
+    /// Data root (default ../shared/data/lidar beside the crate).
+    #[arg(long)]
+    data: Option<PathBuf>,
+}
+
+fn mask_of(name: &str) -> Result<u32> {
+    FEATURE_SETS
+        .iter()
+        .find(|(n, _, _)| n.eq_ignore_ascii_case(name))
+        .map(|(_, _, m)| *m)
+        .with_context(|| format!("unknown feature set `{name}` (A, B, C, D or E)"))
+}
+
+fn features_of(mask: u32) -> String {
+    FeatureVector::NAMES
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| mask & (1 << k) != 0)
+        .map(|(_, n)| *n)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
 
 /// Entry point of the subcommand.
 ///
 /// # Errors
-/// Always, until the command is built.
-pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`train` is not built yet")
+/// Bad arguments, missing or malformed data, an unwritable output file.
+pub fn main(args: &[String]) -> Result<ExitCode> {
+    let a = match Args::try_parse_from(
+        std::iter::once("train".to_string()).chain(args.iter().cloned()),
+    ) {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = e.print();
+            return Ok(if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            });
+        }
+    };
+    let profile = Profile::from_name(&a.profile)
+        .with_context(|| format!("unknown profile `{}`", a.profile))?;
+    let root = a.data.clone().unwrap_or_else(data::default_root);
+    let (samples, stats, missing) = data::load_all(&root)?;
+    for m in &missing {
+        eprintln!("warning: {m} not found, skipped");
+    }
+    if samples.is_empty() {
+        bail!("no training objects found under {}", root.display());
+    }
+    let classes = profile.classes();
+    println!(
+        "data: {} objects ({} boxes with < {} points skipped, {} without features, {} points outside the 6.4 m object grid)",
+        samples.len(),
+        stats.too_few_points,
+        data::MIN_POINTS,
+        stats.no_features,
+        stats.points_outside
+    );
+    for src in ["lidarnet", "kitti", "argoverse2"] {
+        let n = samples.iter().filter(|s| s.source == src).count();
+        println!("  {src}: {n}");
+    }
+    let cfg = TrainConfig {
+        lr: a.lr,
+        epochs: a.epochs,
+        seed: a.seed,
+        feature_mask: mask_of(&a.features)?,
+        ..Default::default()
+    };
+    println!(
+        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}",
+        cfg.feature_mask.count_ones(),
+        cfg.hidden1,
+        cfg.hidden2,
+        classes.len(),
+        features_of(cfg.feature_mask),
+        cfg.lr,
+        cfg.epochs,
+        cfg.seed
+    );
+    let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
+    let out = train::run(&samples, profile, &cfg, Some(&bar));
+    bar.finish_and_clear();
+    println!("classes:   {}", classes.join(", "));
+    println!("train:     {:?}", out.counts.0);
+    println!("held out:  {:?}", out.counts.1);
+    println!(
+        "held-out accuracy: float {:.2} %, int8 {:.2} %, logistic regression {:.2} %; int8 differs from float on {} of {} objects",
+        100.0 * out.float_confusion.accuracy(),
+        100.0 * out.int8_confusion.accuracy(),
+        100.0 * out.logreg_confusion.accuracy(),
+        out.int8_disagreements,
+        out.counts.1.iter().sum::<usize>()
+    );
+    println!("float confusion:\n{}", out.float_confusion.render(classes));
+    println!("int8 confusion:\n{}", out.int8_confusion.render(classes));
+    println!(
+        "logistic regression confusion:\n{}",
+        out.logreg_confusion.render(classes)
+    );
+    if let Some(p) = &a.out {
+        std::fs::write(p, &out.blob).with_context(|| format!("writing {}", p.display()))?;
+        println!("wrote {} ({} bytes)", p.display(), out.blob.len());
+    }
+    if a.table6 {
+        println!("\nTable 6 (held out): set | features | float BP | int8 BP | logistic regression");
+        for (name, desc, mask) in FEATURE_SETS {
+            let c = TrainConfig {
+                feature_mask: mask,
+                ..cfg
+            };
+            let bar = progress_bar(c.epochs, &format!("{} {name}", a.profile));
+            let o = train::run(&samples, profile, &c, Some(&bar));
+            bar.finish_and_clear();
+            println!(
+                "| {name} | {desc} | {:.2} % | {:.2} % | {:.2} % |",
+                100.0 * o.float_confusion.accuracy(),
+                100.0 * o.int8_confusion.accuracy(),
+                100.0 * o.logreg_confusion.accuracy()
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,419 @@
+//! Training data for the network (std): real objects cut from the shared LiDAR data, turned
+//! into feature vectors by the project's own [`crate::features::from_points`].
+//!
+//! Sources (all under `../shared/data/lidar/` relative to the crate root by default):
+//! - `lidarnet_objects/lidarnet_objects.csv`: LiDARNet objects (car, pedestrian, bush,
+//!   pole/trunk), one point a line. Its y axis is vertical and its unit is 0.2 m (a pedestrian
+//!   is ≈ 8.3 units tall, a car ≈ 7.5 units high and ≈ 18 units long), so a point
+//!   `(x, y, z)` becomes `(0.2 x, 0.2 z, 0.2 y)` metres (x forward, y left, z up). No intensity:
+//!   the reflectance is 0, so these objects have zero reflectance variance.
+//! - `kitti_full/training` and `kitti_reduced/training`: every labelled box (`label_2`, camera
+//!   frame) with the velodyne points inside it (via `calib`'s `R0_rect · Tr_velo_to_cam`).
+//! - `argoverse2/*.txt`: every labelled box (ego frame) with the sweep's points inside it
+//!   (intensity 0–255 scaled to 0–1).
+//!
+//! Points within [`GROUND_MARGIN_M`] of a box's bottom face are left out (the detector removes
+//! the ground before clustering), and boxes with fewer than [`MIN_POINTS`] points are skipped
+//! (counted). Each sample carries a *group* (LiDARNet object, KITTI frame, Argoverse log) so
+//! the held-out split never puts views of one scene on both sides.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use crate::features::{from_points, FEATURE_LEN};
+use crate::nn::Profile;
+use crate::point::Point;
+
+/// Boxes with fewer points than this are skipped.
+pub const MIN_POINTS: usize = 20;
+/// Points this close above a box's bottom face count as ground and are left out (m).
+pub const GROUND_MARGIN_M: f32 = 0.15;
+/// LiDARNet's unit in metres.
+pub const LIDARNET_UNIT_M: f32 = 0.2;
+/// Cell and height-voxel size used for the features (the detection grid's default, m).
+pub const CELL_M: f32 = crate::config::budget::GRID_DEFAULT_CELL_MM as f32 / 1000.0;
+/// Height-voxel size (m).
+pub const Z_CELL_M: f32 = crate::config::budget::GRID_DEFAULT_Z_CELL_MM as f32 / 1000.0;
+
+/// One labelled object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// The feature vector ([`crate::features::FeatureVector::to_array`]).
+    pub features: [f32; FEATURE_LEN],
+    /// The dataset's own label, lower case (`car`, `pedestrian`, `bush`, `pole`, `van`, …).
+    pub label: String,
+    /// Split group: objects of one group are all trained on or all held out.
+    pub group: String,
+    /// Dataset name (`lidarnet`, `kitti`, `argoverse2`).
+    pub source: &'static str,
+}
+
+/// What loading skipped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LoadStats {
+    /// Boxes with fewer than [`MIN_POINTS`] points.
+    pub too_few_points: usize,
+    /// Boxes whose features could not be computed.
+    pub no_features: usize,
+    /// Points outside the feature code's local grid (objects larger than 6.4 m).
+    pub points_outside: u64,
+}
+
+/// The profile's class index of a dataset label; `None` for labels not used (`dontcare`).
+pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
+    let l = label.to_ascii_lowercase();
+    let l = l.as_str();
+    if l == "dontcare" {
+        return None;
+    }
+    Some(match profile {
+        Profile::Urban => match l {
+            "car" | "regular_vehicle" => 0,
+            "pedestrian" | "person_sitting" | "official_signaler" => 1,
+            "cyclist" | "bicyclist" | "motorcyclist" => 2,
+            "van" | "truck" | "tram" | "large_vehicle" | "bus" | "box_truck" | "school_bus"
+            | "articulated_bus" | "vehicular_trailer" | "truck_cab" => 3,
+            _ => 4,
+        },
+        Profile::OffRoad => match l {
+            "rock" | "stone" => 0,
+            "pole" | "trunk" => 1,
+            "bush" | "shrub" | "vegetation" => 2,
+            "water" => 3,
+            _ => 4,
+        },
+    })
+}
+
+/// The default data root: `../shared/data/lidar` beside the crate.
+pub fn default_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/lidar")
+}
+
+fn push(
+    out: &mut Vec<Sample>,
+    stats: &mut LoadStats,
+    pts: &[Point],
+    label: &str,
+    group: String,
+    source: &'static str,
+) {
+    if pts.len() < MIN_POINTS {
+        stats.too_few_points += 1;
+        return;
+    }
+    match from_points(pts, CELL_M, Z_CELL_M, None) {
+        Some((_, f, drops)) => {
+            stats.points_outside += drops.outside as u64;
+            out.push(Sample {
+                features: f.to_array(),
+                label: label.to_ascii_lowercase(),
+                group,
+                source,
+            });
+        }
+        None => stats.no_features += 1,
+    }
+}
+
+/// Load the LiDARNet objects CSV.
+///
+/// # Errors
+/// Unreadable file or a malformed line (with its line number).
+pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+    let text =
+        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let mut objects: BTreeMap<u32, (String, Vec<Point>)> = BTreeMap::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 6 {
+            bail!(
+                "{}:{}: expected 6 fields, got {}",
+                csv.display(),
+                i + 1,
+                f.len()
+            );
+        }
+        let id: u32 = f[0]
+            .parse()
+            .with_context(|| format!("{}:{}: object id", csv.display(), i + 1))?;
+        let num = |s: &str| -> Result<f32> {
+            s.trim()
+                .parse::<f32>()
+                .with_context(|| format!("{}:{}: bad number `{s}`", csv.display(), i + 1))
+        };
+        let (x, y, z) = (num(f[3])?, num(f[4])?, num(f[5])?);
+        let u = LIDARNET_UNIT_M;
+        let e = objects
+            .entry(id)
+            .or_insert_with(|| (f[1].to_string(), Vec::new()));
+        e.1.push(Point::new(x * u, z * u, y * u, 0.0));
+    }
+    for (id, (label, pts)) in objects {
+        push(
+            out,
+            stats,
+            &pts,
+            &label,
+            format!("lidarnet/{id}"),
+            "lidarnet",
+        );
+    }
+    Ok(())
+}
+
+fn read_bin(path: &Path, intensity_scale: f32) -> Result<Vec<Point>> {
+    let b = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if b.len() % 16 != 0 {
+        bail!(
+            "{}: length {} is not a multiple of 16",
+            path.display(),
+            b.len()
+        );
+    }
+    Ok(b.chunks_exact(16)
+        .map(|c| {
+            let f = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
+            Point::new(f(0), f(4), f(8), f(12) * intensity_scale)
+        })
+        .filter(Point::is_finite)
+        .collect())
+}
+
+fn parse_floats(s: &str) -> Result<Vec<f64>> {
+    s.split_whitespace()
+        .map(|t| {
+            t.parse::<f64>()
+                .with_context(|| format!("bad number `{t}`"))
+        })
+        .collect()
+}
+
+/// Load one KITTI `training` directory (`velodyne` or `velodyne_reduced`, `label_2`, `calib`).
+///
+/// # Errors
+/// Unreadable or malformed files.
+pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+    let velo_dir = if dir.join("velodyne").is_dir() {
+        dir.join("velodyne")
+    } else {
+        dir.join("velodyne_reduced")
+    };
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(dir.join("label_2"))
+        .with_context(|| format!("listing {}/label_2", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "txt"))
+        .collect();
+    frames.sort();
+    for label_path in frames {
+        let stem = label_path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let calib = std::fs::read_to_string(dir.join("calib").join(format!("{stem}.txt")))
+            .with_context(|| format!("reading calib of {stem}"))?;
+        let mut r0 = None;
+        let mut tr = None;
+        for line in calib.lines() {
+            if let Some(v) = line.strip_prefix("R0_rect:") {
+                r0 = Some(parse_floats(v)?);
+            } else if let Some(v) = line.strip_prefix("Tr_velo_to_cam:") {
+                tr = Some(parse_floats(v)?);
+            }
+        }
+        let (Some(r0), Some(tr)) = (r0, tr) else {
+            bail!("calib of {stem}: R0_rect or Tr_velo_to_cam missing")
+        };
+        if r0.len() != 9 || tr.len() != 12 {
+            bail!("calib of {stem}: R0_rect needs 9 values, Tr_velo_to_cam 12");
+        }
+        let pts = read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
+        // Camera-rectified coordinates of every point.
+        let cam: Vec<[f64; 3]> = pts
+            .iter()
+            .map(|p| {
+                let v = [p.x as f64, p.y as f64, p.z as f64];
+                let mut c = [0.0; 3];
+                for (r, cr) in c.iter_mut().enumerate() {
+                    *cr = tr[r * 4] * v[0]
+                        + tr[r * 4 + 1] * v[1]
+                        + tr[r * 4 + 2] * v[2]
+                        + tr[r * 4 + 3];
+                }
+                let mut d = [0.0; 3];
+                for (r, dr) in d.iter_mut().enumerate() {
+                    *dr = r0[r * 3] * c[0] + r0[r * 3 + 1] * c[1] + r0[r * 3 + 2] * c[2];
+                }
+                d
+            })
+            .collect();
+        let labels = std::fs::read_to_string(&label_path)?;
+        for line in labels.lines() {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() < 15 || f[0] == "DontCare" {
+                continue;
+            }
+            let v: Vec<f64> = f[8..15]
+                .iter()
+                .map(|t| t.parse::<f64>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("{}: bad box `{line}`", label_path.display()))?;
+            let (h, w, l, cx, cy, cz, ry) = (v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+            let (c, s) = (ry.cos(), ry.sin());
+            let inside: Vec<Point> = cam
+                .iter()
+                .zip(&pts)
+                .filter(|(q, _)| {
+                    let (dx, dy, dz) = (q[0] - cx, q[1] - cy, q[2] - cz);
+                    let lx = c * dx - s * dz;
+                    let lz = s * dx + c * dz;
+                    lx.abs() <= l / 2.0
+                        && lz.abs() <= w / 2.0
+                        && dy >= -h
+                        && dy <= -(GROUND_MARGIN_M as f64)
+                })
+                .map(|(_, p)| *p)
+                .collect();
+            push(
+                out,
+                stats,
+                &inside,
+                f[0],
+                format!("kitti/{}/{stem}", dir.display()),
+                "kitti",
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Load every Argoverse 2 sweep (`*.bin` + `*.txt`) of a directory; the group is the log id
+/// (the file name before `_`).
+///
+/// # Errors
+/// Unreadable or malformed files.
+pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+    let mut sweeps: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "txt"))
+        .collect();
+    sweeps.sort();
+    for txt in sweeps {
+        let stem = txt
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let log = stem.split('_').next().unwrap_or_default().to_string();
+        let pts = read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
+        for line in std::fs::read_to_string(&txt)?.lines() {
+            if line.starts_with('#') || line.trim().is_empty() {
+                continue;
+            }
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() < 8 {
+                bail!("{}: short line `{line}`", txt.display());
+            }
+            let v: Vec<f32> = f[1..8]
+                .iter()
+                .map(|t| t.parse::<f32>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("{}: bad box `{line}`", txt.display()))?;
+            let (cx, cy, cz, l, w, h, yaw) = (v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+            let (c, s) = (yaw.cos(), yaw.sin());
+            let inside: Vec<Point> = pts
+                .iter()
+                .filter(|p| {
+                    let (dx, dy, dz) = (p.x - cx, p.y - cy, p.z - cz);
+                    let lx = c * dx + s * dy;
+                    let ly = -s * dx + c * dy;
+                    lx.abs() <= l / 2.0
+                        && ly.abs() <= w / 2.0
+                        && dz <= h / 2.0
+                        && dz >= -h / 2.0 + GROUND_MARGIN_M
+                })
+                .copied()
+                .collect();
+            push(
+                out,
+                stats,
+                &inside,
+                f[0],
+                format!("argoverse2/{log}"),
+                "argoverse2",
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Load every source found under `root` (missing sources are skipped, listed in the second
+/// return value).
+///
+/// # Errors
+/// A source that exists but cannot be read.
+pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
+    let mut out = Vec::new();
+    let mut stats = LoadStats::default();
+    let mut missing = Vec::new();
+    let csv = root.join("lidarnet_objects/lidarnet_objects.csv");
+    if csv.is_file() {
+        load_lidarnet(&csv, &mut out, &mut stats)?;
+    } else {
+        missing.push(csv.display().to_string());
+    }
+    for k in ["kitti_full/training", "kitti_reduced/training"] {
+        let d = root.join(k);
+        if d.join("label_2").is_dir() {
+            load_kitti(&d, &mut out, &mut stats)?;
+        } else {
+            missing.push(d.display().to_string());
+        }
+    }
+    let av = root.join("argoverse2");
+    if av.is_dir() {
+        load_argoverse2(&av, &mut out, &mut stats)?;
+    } else {
+        missing.push(av.display().to_string());
+    }
+    Ok((out, stats, missing))
+}
+
+/// Deterministic group split: the groups are shuffled with `seed` and every fourth group
+/// (25 %) of each dataset is held out. Returns (train indices, held-out indices).
+pub fn split(samples: &[Sample], seed: u64) -> (Vec<usize>, Vec<usize>) {
+    let mut groups: BTreeMap<(&str, &str), Vec<usize>> = BTreeMap::new();
+    for (i, s) in samples.iter().enumerate() {
+        groups
+            .entry((s.source, s.group.as_str()))
+            .or_default()
+            .push(i);
+    }
+    let mut by_source: BTreeMap<&str, Vec<Vec<usize>>> = BTreeMap::new();
+    for ((src, _), idx) in groups {
+        by_source.entry(src).or_default().push(idx);
+    }
+    let mut rng = crate::nn::train::Rng::new(seed ^ 0x5917_u64);
+    let (mut train, mut test) = (Vec::new(), Vec::new());
+    for (_, mut gs) in by_source {
+        rng.shuffle(&mut gs);
+        let n_test = (gs.len() + 2) / 4;
+        for (k, g) in gs.into_iter().enumerate() {
+            if k < n_test {
+                test.extend(g);
+            } else {
+                train.extend(g);
+            }
+        }
+    }
+    train.sort_unstable();
+    test.sort_unstable();
+    (train, test)
+}

@@ -1,0 +1,704 @@
+//! Float32 training of the BP network, post-training int8 quantization, evaluation and the
+//! logistic-regression baseline (std; used by `ugv-perception train` and the blob test).
+//!
+//! Training: on-line back-propagation (one sample at a time, shuffled each epoch with a
+//! seeded generator), learning rate 0.1 and 2000 epochs by default (paper 000), sigmoid hidden
+//! units, soft-max outputs with the cross-entropy loss (its gradient at the output is
+//! `p − y`), Xavier-uniform initial weights. Everything is deterministic for a seed: the same
+//! data and seed give the same weights, bit for bit, on one build.
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::{
+    blob, default_transform, QLayer, QuantNet, Transform, ACT_SCALE, HIDDEN1, HIDDEN2, INPUT_SCALE,
+    LOGIT_ONE, MAX_INPUTS, MAX_OUTPUTS, PREACT_SCALE,
+};
+use crate::features::FEATURE_LEN;
+use crate::nn::data::{self, Sample};
+use crate::nn::Profile;
+
+/// Small deterministic generator (splitmix64).
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// A generator from a seed.
+    pub fn new(seed: u64) -> Self {
+        Rng(seed)
+    }
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+    /// Fisher–Yates shuffle.
+    pub fn shuffle<T>(&mut self, v: &mut [T]) {
+        for i in (1..v.len()).rev() {
+            let j = (self.next_u64() % (i as u64 + 1)) as usize;
+            v.swap(i, j);
+        }
+    }
+}
+
+/// Feature subsets of paper 000's Table 6 (bit k ⇔ `FeatureVector::NAMES[k]`).
+pub const FEATURE_SETS: [(&str, &str, u32); 5] = [
+    ("A", "area + volume", 0b11),
+    ("B", "A + voxel density", 0b111),
+    ("C", "B + reflectance variance", 0b1111),
+    ("D", "C + covariance eigenvalues", 0b111_1111),
+    ("E", "D + point count + range", 0b1_1111_1111),
+];
+
+/// The feature set the embedded networks use.
+pub const DEPLOYED_FEATURES: u32 = 0b1_1111_1111;
+
+/// Training parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainConfig {
+    /// Learning rate (paper: 0.1).
+    pub lr: f32,
+    /// Epochs (paper: 2000).
+    pub epochs: usize,
+    /// Seed of the initial weights, the shuffles and the split.
+    pub seed: u64,
+    /// First hidden layer width (paper: 50).
+    pub hidden1: usize,
+    /// Second hidden layer width (paper: 30).
+    pub hidden2: usize,
+    /// Input features (bit mask over `FeatureVector::NAMES`).
+    pub feature_mask: u32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            lr: 0.1,
+            epochs: 2000,
+            seed: 2026,
+            hidden1: HIDDEN1,
+            hidden2: HIDDEN2,
+            feature_mask: DEPLOYED_FEATURES,
+        }
+    }
+}
+
+/// Input preprocessing: feature selection, transform, standardisation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Standardizer {
+    /// Selected features.
+    pub mask: u32,
+    /// Per input: transform.
+    pub transform: Vec<Transform>,
+    /// Per input: mean after the transform.
+    pub mean: Vec<f32>,
+    /// Per input: 1 / standard deviation (1 when the deviation is 0).
+    pub inv_std: Vec<f32>,
+}
+
+impl Standardizer {
+    /// Fit on training feature vectors.
+    pub fn fit(samples: &[&[f32; FEATURE_LEN]], mask: u32) -> Self {
+        let feats: Vec<usize> = (0..FEATURE_LEN).filter(|k| mask & (1 << k) != 0).collect();
+        let transform: Vec<Transform> = feats.iter().map(|&k| default_transform(k)).collect();
+        let n = samples.len().max(1) as f64;
+        let mut mean = Vec::new();
+        let mut inv_std = Vec::new();
+        for (j, &k) in feats.iter().enumerate() {
+            let vals: Vec<f64> = samples
+                .iter()
+                .map(|s| transform[j].apply(s[k]) as f64)
+                .collect();
+            let m = vals.iter().sum::<f64>() / n;
+            let var = vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n;
+            mean.push(m as f32);
+            inv_std.push(if var > 1e-12 {
+                (1.0 / var.sqrt()) as f32
+            } else {
+                1.0
+            });
+        }
+        Standardizer {
+            mask,
+            transform,
+            mean,
+            inv_std,
+        }
+    }
+
+    /// Number of inputs.
+    pub fn len(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// True when no feature is selected.
+    pub fn is_empty(&self) -> bool {
+        self.mean.is_empty()
+    }
+
+    /// Standardised inputs of one feature vector (same arithmetic as the int8 input stage).
+    pub fn apply(&self, f: &[f32; FEATURE_LEN]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.len());
+        let mut j = 0;
+        for (k, &x) in f.iter().enumerate() {
+            if self.mask & (1 << k) != 0 {
+                out.push((self.transform[j].apply(x) - self.mean[j]) * self.inv_std[j]);
+                j += 1;
+            }
+        }
+        out
+    }
+}
+
+fn sigmoid(z: f32) -> f32 {
+    1.0 / (1.0 + (-z).exp())
+}
+
+/// A float32 multi-layer perceptron `in → h1 → h2 → out`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    /// Layer widths.
+    pub sizes: [usize; 4],
+    /// Weights per layer, row-major `[out][in]`.
+    pub w: [Vec<f32>; 3],
+    /// Biases per layer.
+    pub b: [Vec<f32>; 3],
+}
+
+impl Mlp {
+    /// Xavier-uniform initial weights, zero biases.
+    pub fn new(sizes: [usize; 4], rng: &mut Rng) -> Self {
+        let mk = |o: usize, i: usize, rng: &mut Rng| {
+            let a = (6.0 / (o + i) as f32).sqrt();
+            (0..o * i)
+                .map(|_| (rng.unit() * 2.0 - 1.0) * a)
+                .collect::<Vec<f32>>()
+        };
+        let w = [
+            mk(sizes[1], sizes[0], rng),
+            mk(sizes[2], sizes[1], rng),
+            mk(sizes[3], sizes[2], rng),
+        ];
+        let b = [
+            vec![0.0; sizes[1]],
+            vec![0.0; sizes[2]],
+            vec![0.0; sizes[3]],
+        ];
+        Mlp { sizes, w, b }
+    }
+
+    fn layer(&self, l: usize, x: &[f32], out: &mut [f32]) {
+        let n_in = self.sizes[l];
+        for (o, v) in out.iter_mut().enumerate() {
+            let row = &self.w[l][o * n_in..(o + 1) * n_in];
+            *v = self.b[l][o] + row.iter().zip(x).map(|(w, x)| w * x).sum::<f32>();
+        }
+    }
+
+    /// Forward pass: (hidden 1, hidden 2, logits).
+    pub fn forward(&self, x: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let mut h1 = vec![0.0; self.sizes[1]];
+        self.layer(0, x, &mut h1);
+        h1.iter_mut().for_each(|v| *v = sigmoid(*v));
+        let mut h2 = vec![0.0; self.sizes[2]];
+        self.layer(1, &h1, &mut h2);
+        h2.iter_mut().for_each(|v| *v = sigmoid(*v));
+        let mut z = vec![0.0; self.sizes[3]];
+        self.layer(2, &h2, &mut z);
+        (h1, h2, z)
+    }
+
+    /// Predicted class (arg-max of the logits, ties to the lowest index).
+    pub fn predict(&self, x: &[f32]) -> usize {
+        argmax(&self.forward(x).2)
+    }
+
+    /// One on-line back-propagation step on sample `(x, y)` with learning rate `lr`.
+    pub fn step(&mut self, x: &[f32], y: usize, lr: f32) {
+        let (h1, h2, z) = self.forward(x);
+        let p = softmax(&z);
+        let d3: Vec<f32> = p
+            .iter()
+            .enumerate()
+            .map(|(c, &pc)| pc - if c == y { 1.0 } else { 0.0 })
+            .collect();
+        let mut d2 = vec![0.0; self.sizes[2]];
+        for (o, &d) in d3.iter().enumerate() {
+            for (i, di) in d2.iter_mut().enumerate() {
+                *di += d * self.w[2][o * self.sizes[2] + i];
+            }
+        }
+        for (di, &h) in d2.iter_mut().zip(&h2) {
+            *di *= h * (1.0 - h);
+        }
+        let mut d1 = vec![0.0; self.sizes[1]];
+        for (o, &d) in d2.iter().enumerate() {
+            for (i, di) in d1.iter_mut().enumerate() {
+                *di += d * self.w[1][o * self.sizes[1] + i];
+            }
+        }
+        for (di, &h) in d1.iter_mut().zip(&h1) {
+            *di *= h * (1.0 - h);
+        }
+        for (l, (d, inp)) in [(&d1, x), (&d2, &h1[..]), (&d3, &h2[..])]
+            .into_iter()
+            .enumerate()
+        {
+            let n_in = self.sizes[l];
+            for (o, &g) in d.iter().enumerate() {
+                let row = &mut self.w[l][o * n_in..(o + 1) * n_in];
+                for (w, &xi) in row.iter_mut().zip(inp) {
+                    *w -= lr * g * xi;
+                }
+                self.b[l][o] -= lr * g;
+            }
+        }
+    }
+}
+
+/// Index of the largest value (ties: lowest index).
+pub fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate() {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Soft-max.
+pub fn softmax(z: &[f32]) -> Vec<f32> {
+    let m = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f32> = z.iter().map(|v| (v - m).exp()).collect();
+    let s: f32 = e.iter().sum();
+    e.iter().map(|v| v / s).collect()
+}
+
+/// Train a network on standardised inputs; `progress` ticks once per epoch.
+pub fn train_mlp(
+    x: &[Vec<f32>],
+    y: &[usize],
+    n_out: usize,
+    cfg: &TrainConfig,
+    progress: Option<&ProgressBar>,
+) -> Mlp {
+    let mut rng = Rng::new(cfg.seed);
+    let n_in = x.first().map_or(0, Vec::len);
+    let mut net = Mlp::new([n_in, cfg.hidden1, cfg.hidden2, n_out], &mut rng);
+    let mut order: Vec<usize> = (0..x.len()).collect();
+    for _ in 0..cfg.epochs {
+        rng.shuffle(&mut order);
+        for &i in &order {
+            net.step(&x[i], y[i], cfg.lr);
+        }
+        if let Some(p) = progress {
+            p.inc(1);
+        }
+    }
+    net
+}
+
+/// `M = m0 · 2^-shift` with `m0 ∈ [2^30, 2^31)` (`(0, 0)` for `M ≤ 0`).
+pub fn quantize_multiplier(m: f64) -> (i32, u8) {
+    if !(m > 0.0 && m.is_finite()) {
+        return (0, 0);
+    }
+    let mut e: i32 = 0;
+    let mut f = m;
+    while f < 0.5 && e < 62 {
+        f *= 2.0;
+        e += 1;
+    }
+    while f >= 1.0 && e > -31 {
+        f /= 2.0;
+        e -= 1;
+    }
+    let mut m0 = (f * 2f64.powi(31)).round() as i64;
+    let mut shift = 31 + e;
+    if m0 >= 1i64 << 31 {
+        m0 >>= 1;
+        shift -= 1;
+    }
+    (m0 as i32, shift.clamp(0, 62) as u8)
+}
+
+fn quantize_layer<const O: usize, const I: usize>(
+    w: &[f32],
+    b: &[f32],
+    n_out: usize,
+    n_in: usize,
+    in_scale: f64,
+    out_scale: f64,
+) -> QLayer<O, I> {
+    let mut l = QLayer::<O, I>::ZERO;
+    l.n_out = n_out;
+    l.n_in = n_in;
+    for o in 0..n_out {
+        let row = &w[o * n_in..(o + 1) * n_in];
+        let max = row.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
+        let sw = if max > 0.0 { max / 127.0 } else { 1.0 };
+        for (i, &v) in row.iter().enumerate() {
+            l.w[o][i] = (v as f64 / sw).round().clamp(-127.0, 127.0) as i8;
+        }
+        let acc_scale = in_scale * sw;
+        l.bias[o] = (b[o] as f64 / acc_scale)
+            .round()
+            .clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+        let (m0, s) = quantize_multiplier(acc_scale / out_scale);
+        l.mult[o] = m0;
+        l.shift[o] = s;
+    }
+    l
+}
+
+/// Post-training symmetric int8 quantization (per-output-channel weight scales).
+pub fn quantize(net: &Mlp, st: &Standardizer, profile: Profile, reliability: f32) -> QuantNet {
+    let [n_in, h1, h2, n_out] = net.sizes;
+    let mut q = QuantNet {
+        profile,
+        feature_mask: st.mask,
+        reliability: reliability.clamp(0.0, 1.0),
+        n_in,
+        transform: [Transform::Identity; MAX_INPUTS],
+        mean: [0.0; MAX_INPUTS],
+        inv_std: [0.0; MAX_INPUTS],
+        lut: [0; 256],
+        l1: quantize_layer(
+            &net.w[0],
+            &net.b[0],
+            h1,
+            n_in,
+            INPUT_SCALE as f64,
+            PREACT_SCALE as f64,
+        ),
+        l2: quantize_layer(
+            &net.w[1],
+            &net.b[1],
+            h2,
+            h1,
+            ACT_SCALE as f64,
+            PREACT_SCALE as f64,
+        ),
+        l3: quantize_layer(
+            &net.w[2],
+            &net.b[2],
+            n_out,
+            h2,
+            ACT_SCALE as f64,
+            1.0 / LOGIT_ONE as f64,
+        ),
+    };
+    for k in 0..n_in.min(MAX_INPUTS) {
+        q.transform[k] = st.transform[k];
+        q.mean[k] = st.mean[k];
+        q.inv_std[k] = st.inv_std[k];
+    }
+    for (i, v) in q.lut.iter_mut().enumerate() {
+        let z = (i as f32 - 128.0) * PREACT_SCALE;
+        *v = (sigmoid(z) / ACT_SCALE).round().clamp(0.0, 127.0) as i8;
+    }
+    q
+}
+
+/// Multinomial logistic regression (the paper's linear baseline, Fig. 11 / Method 5):
+/// full-batch gradient descent on the soft-max cross-entropy with a small L2 penalty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogReg {
+    /// Weights `[class][input]`.
+    pub w: Vec<Vec<f32>>,
+    /// Biases per class.
+    pub b: Vec<f32>,
+}
+
+impl LogReg {
+    /// Fit with learning rate `lr` for `epochs` full-batch steps.
+    pub fn fit(x: &[Vec<f32>], y: &[usize], n_out: usize, lr: f32, epochs: usize) -> Self {
+        let n_in = x.first().map_or(0, Vec::len);
+        let mut m = LogReg {
+            w: vec![vec![0.0; n_in]; n_out],
+            b: vec![0.0; n_out],
+        };
+        let l2 = 1e-4f32;
+        let n = x.len().max(1) as f32;
+        for _ in 0..epochs {
+            let mut gw = vec![vec![0.0f32; n_in]; n_out];
+            let mut gb = vec![0.0f32; n_out];
+            for (xi, &yi) in x.iter().zip(y) {
+                let p = softmax(&m.logits(xi));
+                for c in 0..n_out {
+                    let d = p[c] - if c == yi { 1.0 } else { 0.0 };
+                    gb[c] += d;
+                    for (g, &v) in gw[c].iter_mut().zip(xi) {
+                        *g += d * v;
+                    }
+                }
+            }
+            for c in 0..n_out {
+                m.b[c] -= lr * gb[c] / n;
+                for (w, g) in m.w[c].iter_mut().zip(&gw[c]) {
+                    *w -= lr * (g / n + l2 * *w);
+                }
+            }
+        }
+        m
+    }
+    /// Logits of one input.
+    pub fn logits(&self, x: &[f32]) -> Vec<f32> {
+        self.w
+            .iter()
+            .zip(&self.b)
+            .map(|(w, b)| b + w.iter().zip(x).map(|(a, v)| a * v).sum::<f32>())
+            .collect()
+    }
+    /// Predicted class.
+    pub fn predict(&self, x: &[f32]) -> usize {
+        argmax(&self.logits(x))
+    }
+}
+
+/// A confusion matrix `m[truth][predicted]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Confusion {
+    /// Counts.
+    pub m: Vec<Vec<usize>>,
+}
+
+impl Confusion {
+    /// From pairs (truth, predicted) over `n` classes.
+    pub fn new(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Self {
+        let mut m = vec![vec![0; n]; n];
+        for (t, p) in pairs {
+            if t < n && p < n {
+                m[t][p] += 1;
+            }
+        }
+        Confusion { m }
+    }
+    /// Share of correct answers (0 when empty).
+    pub fn accuracy(&self) -> f64 {
+        let total: usize = self.m.iter().flatten().sum();
+        let ok: usize = (0..self.m.len()).map(|i| self.m[i][i]).sum();
+        if total == 0 {
+            0.0
+        } else {
+            ok as f64 / total as f64
+        }
+    }
+    /// The matrix as text, rows = truth, columns = prediction.
+    pub fn render(&self, names: &[&str]) -> String {
+        let mut s = format!("{:>14}", "truth \\ pred");
+        for n in names {
+            s.push_str(&format!(" {:>8}", &n[..n.len().min(8)]));
+        }
+        s.push('\n');
+        for (i, row) in self.m.iter().enumerate() {
+            s.push_str(&format!("{:>14}", names.get(i).copied().unwrap_or("?")));
+            for v in row {
+                s.push_str(&format!(" {v:>8}"));
+            }
+            s.push('\n');
+        }
+        s
+    }
+}
+
+/// Everything one training run produces.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The float network.
+    pub mlp: Mlp,
+    /// Its preprocessing.
+    pub standardizer: Standardizer,
+    /// The quantized network (reliability = held-out int8 accuracy).
+    pub quant: QuantNet,
+    /// The blob of `quant`.
+    pub blob: Vec<u8>,
+    /// Held-out confusion, float network.
+    pub float_confusion: Confusion,
+    /// Held-out confusion, int8 network.
+    pub int8_confusion: Confusion,
+    /// Held-out confusion, logistic regression on the same inputs.
+    pub logreg_confusion: Confusion,
+    /// Held-out objects whose int8 class differs from the float class.
+    pub int8_disagreements: usize,
+    /// Training and held-out sample counts per class.
+    pub counts: (Vec<usize>, Vec<usize>),
+}
+
+/// Samples labelled for `profile`: (features, class).
+pub fn labelled(samples: &[Sample], profile: Profile) -> Vec<([f32; FEATURE_LEN], usize)> {
+    samples
+        .iter()
+        .filter_map(|s| data::class_of(profile, &s.label).map(|c| (s.features, c)))
+        .collect()
+}
+
+/// Train, quantize and evaluate on the group split of `samples` (held-out objects never
+/// trained on, nor used for the standardisation).
+pub fn run(
+    samples: &[Sample],
+    profile: Profile,
+    cfg: &TrainConfig,
+    progress: Option<&ProgressBar>,
+) -> Outcome {
+    let n_out = profile.classes().len();
+    let (tr, te) = data::split(samples, cfg.seed);
+    let pick = |idx: &[usize]| -> Vec<([f32; FEATURE_LEN], usize)> {
+        idx.iter()
+            .filter_map(|&i| {
+                data::class_of(profile, &samples[i].label).map(|c| (samples[i].features, c))
+            })
+            .collect()
+    };
+    let (train, test) = (pick(&tr), pick(&te));
+    let st = Standardizer::fit(
+        &train.iter().map(|s| &s.0).collect::<Vec<_>>(),
+        cfg.feature_mask,
+    );
+    let xtr: Vec<Vec<f32>> = train.iter().map(|s| st.apply(&s.0)).collect();
+    let ytr: Vec<usize> = train.iter().map(|s| s.1).collect();
+    let mlp = train_mlp(&xtr, &ytr, n_out, cfg, progress);
+    let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
+    let float_pred: Vec<usize> = xte.iter().map(|x| mlp.predict(x)).collect();
+    let float_confusion =
+        Confusion::new(n_out, test.iter().zip(&float_pred).map(|(s, &p)| (s.1, p)));
+    // Quantize once to measure, then again with the measured reliability.
+    let q0 = quantize(&mlp, &st, profile, 1.0);
+    let int8_pred: Vec<usize> = test
+        .iter()
+        .map(|s| q0.infer_array(&s.0).class as usize)
+        .collect();
+    let int8_confusion = Confusion::new(n_out, test.iter().zip(&int8_pred).map(|(s, &p)| (s.1, p)));
+    let quant = quantize(&mlp, &st, profile, int8_confusion.accuracy() as f32);
+    let mut buf = vec![0u8; blob::MAX_BLOB_BYTES];
+    let len = blob::emit(&quant, &mut buf).unwrap_or(0);
+    buf.truncate(len);
+    let lr = LogReg::fit(&xtr, &ytr, n_out, cfg.lr, cfg.epochs);
+    let logreg_confusion = Confusion::new(
+        n_out,
+        test.iter().zip(&xte).map(|(s, x)| (s.1, lr.predict(x))),
+    );
+    let mut ctr = vec![0; n_out];
+    let mut cte = vec![0; n_out];
+    train.iter().for_each(|s| ctr[s.1] += 1);
+    test.iter().for_each(|s| cte[s.1] += 1);
+    Outcome {
+        int8_disagreements: float_pred
+            .iter()
+            .zip(&int8_pred)
+            .filter(|(a, b)| a != b)
+            .count(),
+        mlp,
+        standardizer: st,
+        quant,
+        blob: buf,
+        float_confusion,
+        int8_confusion,
+        logreg_confusion,
+        counts: (ctr, cte),
+    }
+}
+
+/// A progress bar over `epochs` (hidden when standard error is not a terminal).
+pub fn progress_bar(epochs: usize, label: &str) -> ProgressBar {
+    let p = ProgressBar::new(epochs as u64);
+    p.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} epochs {elapsed_precise}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    p.set_prefix(label.to_string());
+    p
+}
+
+/// The sizes the blob format and capacities allow (for checks).
+pub const fn fits(n_in: usize, n_out: usize) -> bool {
+    n_in <= MAX_INPUTS && n_out <= MAX_OUTPUTS
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn multiplier_roundtrip() {
+        for m in [1e-6, 0.0123, 0.5, 0.99999, 1.0, 3.75, 1234.5] {
+            let (m0, s) = quantize_multiplier(m);
+            assert!((1 << 30..=i32::MAX).contains(&m0), "{m}: {m0}");
+            let back = m0 as f64 / 2f64.powi(s as i32);
+            assert!((back - m).abs() / m < 1e-8, "{m} → {back}");
+        }
+        assert_eq!(quantize_multiplier(0.0), (0, 0));
+        assert_eq!(super::super::requantize(1000, 1 << 30, 31), 500);
+        assert_eq!(super::super::requantize(-1000, 1 << 30, 31), -500);
+    }
+
+    /// Two well separated blobs in 2-D: the network must learn them and the int8 network must
+    /// agree with the float one.
+    #[test]
+    fn learns_a_separable_problem_and_int8_agrees() {
+        let mut rng = Rng::new(7);
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        let mut raw = Vec::new();
+        for i in 0..200 {
+            let c = i % 2;
+            let cx = if c == 0 { -1.5 } else { 1.5 };
+            let p = [cx + rng.unit() - 0.5, rng.unit() * 2.0 - 1.0];
+            let mut f = [0.0f32; FEATURE_LEN];
+            f[2] = p[0];
+            f[3] = p[1];
+            raw.push(f);
+            y.push(c);
+        }
+        let st = Standardizer::fit(&raw.iter().collect::<Vec<_>>(), 0b1100);
+        for f in &raw {
+            x.push(st.apply(f));
+        }
+        let cfg = TrainConfig {
+            epochs: 30,
+            hidden1: 8,
+            hidden2: 6,
+            ..Default::default()
+        };
+        let net = train_mlp(&x, &y, 2, &cfg, None);
+        let acc = x
+            .iter()
+            .zip(&y)
+            .filter(|(xi, &yi)| net.predict(xi) == yi)
+            .count();
+        assert!(acc >= 196, "float accuracy {acc}/200");
+        let q = quantize(&net, &st, Profile::Urban, 0.9);
+        let agree = raw
+            .iter()
+            .zip(&x)
+            .filter(|(f, xi)| q.infer_array(f).class as usize == net.predict(xi))
+            .count();
+        assert!(agree >= 196, "int8 agrees on {agree}/200");
+        // Same seed, same weights.
+        assert_eq!(train_mlp(&x, &y, 2, &cfg, None), net);
+        let lr = LogReg::fit(&x, &y, 2, 0.5, 200);
+        assert!(
+            x.iter()
+                .zip(&y)
+                .filter(|(xi, &yi)| lr.predict(xi) == yi)
+                .count()
+                >= 196
+        );
+    }
+
+    #[test]
+    fn confusion_accuracy() {
+        let c = Confusion::new(2, [(0, 0), (0, 1), (1, 1), (1, 1)].into_iter());
+        assert_eq!(c.m, vec![vec![1, 1], vec![0, 2]]);
+        assert!((c.accuracy() - 0.75).abs() < 1e-12);
+        assert!(c.render(&["a", "b"]).contains('2'));
+    }
+}
