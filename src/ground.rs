@@ -1,1 +1,1336 @@
 //! Road / ground segmentation without an assumed sensor height or a flat world.
+//!
+//! The map works on a coarse **patch lattice** laid over the voxel grid (a patch is
+//! `k × k` grid cells, about 0.5 m): each patch's measurement is the lowest point of its
+//! columns. A method decides which patches show the ground, the ground height is then known
+//! at those patches and is carried into every other patch (under cars, in shadows, beyond
+//! the last ring) by a nearest-ground propagation over the lattice. Each grid cell receives
+//! the ground height of its patch; a point is ground when it lies
+//! at most [`GroundConfig::point_tol_m`] above the ground height of its cell.
+//!
+//! Three methods ([`GroundMethod`]), all free of any sensor height:
+//! - [`GroundMethod::LowerEnvelope`] (default): a progressive morphological opening of the
+//!   patch heights (erosion then dilation with growing square windows, as in Zhang et al.'s
+//!   progressive morphological filter). An opening leaves any plane unchanged, so slopes and
+//!   ramps of any gradient and any ground height pass; objects narrower than the largest
+//!   window stand out above the opened surface by more than a window-dependent height
+//!   threshold and are removed. Kerbs (a step smaller than the threshold) stay ground.
+//! - [`GroundMethod::ProbabilityMarkov`] — paper 001's probability test: a patch is an
+//!   obstacle with probability `Φ((Δz − δ)/σ)` where `Δz` is the height of its points over
+//!   the lowest point of the patch and its 8 neighbours ("searching the target point within
+//!   adjacent areas in the 2D lattice map"), `δ` the barrier height and `σ` the range-dependent
+//!   measurement noise; a first-order Markov chain (two states, stay probability `a`) along
+//!   the lattice rows and then the columns smooths the labels (forward–backward).
+//! - [`GroundMethod::GlobalPlane`] — paper 000's road segmentation read literally: the road is
+//!   the dominant lowest level of the voxel map, a single plane fitted (least squares, two
+//!   rounds) to the flat, low patches. It copes with a tilted sensor but assumes a flat world.
+//!
+//! Promises: no allocation (storage comes from the caller, sized by `memory.toml` `[grid]`
+//! and `[ground]`), no panic on any input, every height written is finite (NaN-free), and the
+//! same input always gives the same output.
+
+use crate::config::budget::{
+    GRID_MAX_CELLS, GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GROUND_MAX_PATCHES,
+};
+use crate::grid::{Column, GridGeometry, VoxelGrid};
+
+/// Longest lattice line a filter pass handles (the larger grid side).
+const LINE_MAX: usize = if GRID_MAX_CELLS_X > GRID_MAX_CELLS_Y {
+    GRID_MAX_CELLS_X
+} else {
+    GRID_MAX_CELLS_Y
+};
+/// Largest opening radius in patches (larger requests are clamped).
+const MAX_RADIUS: usize = 64;
+/// Padded line buffer length of the van Herk / Gil–Werman filter.
+const PAD_LINE: usize = LINE_MAX + 2 * MAX_RADIUS + 2;
+
+/// Which ground segmentation runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroundMethod {
+    /// Progressive morphological opening of the lowest-point lattice (the default).
+    LowerEnvelope,
+    /// Paper 001: probability test over lattice neighbours plus first-order Markov smoothing.
+    ProbabilityMarkov,
+    /// Paper 000 read literally: one plane through the dominant lowest level.
+    GlobalPlane,
+}
+
+impl GroundMethod {
+    /// Short name for tables and command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            GroundMethod::LowerEnvelope => "lower-envelope",
+            GroundMethod::ProbabilityMarkov => "prob-markov",
+            GroundMethod::GlobalPlane => "global-plane",
+        }
+    }
+}
+
+/// Parameters of the ground segmentation. [`Default`] is the recommended method and values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundConfig {
+    /// Method to run. Default [`GroundMethod::LowerEnvelope`].
+    pub method: GroundMethod,
+    /// Patch edge (m), rounded to whole grid cells (at least one). Default 0.5 m. The patch
+    /// is enlarged when the lattice would exceed `memory.toml` `[ground] max_patches`.
+    pub patch_m: f32,
+    /// A point is ground when `z ≤ ground height + point_tol_m`. Default 0.2 m.
+    pub point_tol_m: f32,
+    /// Lower envelope: largest opening window half-width (m). Default 4 m (removes objects
+    /// up to about 8 m across: cars, vans, buses seen side-on).
+    pub max_window_m: f32,
+    /// Lower envelope: height a patch's lowest point may stand above the opened surface and
+    /// still be ground, at the smallest window (m). Default 0.15 m: a kerb stays ground, the
+    /// sill of a car (0.2–0.4 m) whose patch shows no road does not.
+    pub dh0_m: f32,
+    /// Lower envelope: growth of that threshold per metre of window half-width (Zhang's
+    /// slope term). Default 0: an opening leaves planes unchanged, so slopes need no
+    /// allowance, and a growing threshold let car sills through on Argoverse 2 (measured).
+    pub dh_slope: f32,
+    /// Lower envelope: cap of the height threshold (m). Default 0.15 m.
+    pub dh_max_m: f32,
+    /// Lower envelope: a rejected patch is ground again when its lowest point is at most
+    /// `regrow_step_m + regrow_grade · d` above a ground patch at distance `d` ≤
+    /// [`GroundConfig::regrow_radius_m`]. Default 0.1 m.
+    pub regrow_step_m: f32,
+    /// Lower envelope: grade allowed by the regrowth (rise per metre). Default 0.15.
+    pub regrow_grade: f32,
+    /// Lower envelope: a regrown patch must be flat: all its points within this height of its
+    /// lowest point (m). Default 0.25 m.
+    pub regrow_flat_m: f32,
+    /// Lower envelope: reach of the regrowth (m, at most 4 patches; below one patch
+    /// disables it). Default 0.75 m (the 8 neighbours of a 0.5 m patch).
+    pub regrow_radius_m: f32,
+    /// Probability test: barrier height `δ` (m). Default 0.25 m.
+    pub barrier_m: f32,
+    /// Probability test: measurement noise at zero range (m). Default 0.03 m.
+    pub sigma0_m: f32,
+    /// Probability test: growth of the noise per metre of range. Default 0.002.
+    pub sigma_per_m: f32,
+    /// Probability test: posterior probability of "obstacle" above which a patch is not
+    /// ground. Default 0.5.
+    pub prob_threshold: f32,
+    /// Probability test: Markov chain probability that a neighbour keeps the label.
+    /// Default 0.8.
+    pub markov_stay: f32,
+    /// Global plane: half-height of the band around the plane that counts as road (m).
+    /// Default 0.25 m.
+    pub plane_band_m: f32,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        Self {
+            method: GroundMethod::LowerEnvelope,
+            patch_m: 0.5,
+            point_tol_m: 0.2,
+            max_window_m: 4.0,
+            dh0_m: 0.15,
+            dh_slope: 0.0,
+            dh_max_m: 0.15,
+            regrow_step_m: 0.1,
+            regrow_grade: 0.15,
+            regrow_radius_m: 0.75,
+            regrow_flat_m: 0.25,
+            barrier_m: 0.25,
+            sigma0_m: 0.03,
+            sigma_per_m: 0.002,
+            prob_threshold: 0.5,
+            markov_stay: 0.8,
+            plane_band_m: 0.25,
+        }
+    }
+}
+
+/// Ground estimate of one grid cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundCell {
+    /// Estimated ground height under the cell (m), finite; meaningful once segmented with
+    /// ground found ([`GroundMap::ground_height`] says so).
+    pub height: f32,
+}
+
+impl GroundCell {
+    /// A cell with no estimate.
+    pub const UNKNOWN: GroundCell = GroundCell { height: 0.0 };
+}
+
+/// Working state of one lattice patch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundPatch {
+    /// Lowest point of the patch (m), `+∞` when empty.
+    low: f32,
+    /// Highest point of the patch (m), `−∞` when empty.
+    top: f32,
+    /// Ground height estimate (m), `NaN`-free once segmented.
+    g: f32,
+    /// Scratch: filtered surface / obstacle probability / fill distance.
+    s: f32,
+    /// Points in the patch.
+    n: u32,
+    /// True when the patch is a ground measurement.
+    ground: bool,
+    /// True when the rejection is provisional (lattice border, see `regrow`).
+    soft: bool,
+}
+
+impl GroundPatch {
+    /// An empty patch.
+    pub const EMPTY: GroundPatch = GroundPatch {
+        low: f32::INFINITY,
+        top: f32::NEG_INFINITY,
+        g: 0.0,
+        s: 0.0,
+        n: 0,
+        ground: false,
+        soft: false,
+    };
+}
+
+/// Why segmentation could not run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroundError {
+    /// The cell storage is shorter than the grid's cell count.
+    CellStorageTooSmall,
+    /// The patch storage is empty.
+    PatchStorageTooSmall,
+}
+
+/// Counts from one [`GroundMap::segment`] run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GroundStats {
+    /// Patch edge actually used, in grid cells.
+    pub patch_cells: u32,
+    /// Patches holding points.
+    pub occupied_patches: u32,
+    /// Patches accepted as ground measurements.
+    pub ground_patches: u32,
+}
+
+/// Per-cell ground height and class on caller-provided storage.
+pub struct GroundMap<'a> {
+    cells: &'a mut [GroundCell],
+    patches: &'a mut [GroundPatch],
+    ncells: usize,
+    pk: usize,
+    pnx: usize,
+    pny: usize,
+    tol: f32,
+    any_ground: bool,
+}
+
+impl<'a> GroundMap<'a> {
+    /// Cells of storage the budget asks for (one per grid cell).
+    pub const STORAGE_LEN: usize = GRID_MAX_CELLS;
+    /// Patches of storage the budget asks for (`memory.toml` `[ground] max_patches`).
+    pub const PATCH_STORAGE_LEN: usize = GROUND_MAX_PATCHES;
+    /// Bytes of the budgeted storage (region `ground`).
+    pub const BYTES: usize = Self::STORAGE_LEN * core::mem::size_of::<GroundCell>()
+        + Self::PATCH_STORAGE_LEN * core::mem::size_of::<GroundPatch>();
+
+    /// A map on `cells` (at least the grid's cell count) and `patches` (any non-zero length;
+    /// fewer patches mean coarser patches).
+    pub fn new(cells: &'a mut [GroundCell], patches: &'a mut [GroundPatch]) -> Self {
+        Self {
+            cells,
+            patches,
+            ncells: 0,
+            pk: 1,
+            pnx: 0,
+            pny: 0,
+            tol: 0.0,
+            any_ground: false,
+        }
+    }
+
+    /// Segment the ground of `grid` with `cfg`. Replaces any earlier result.
+    ///
+    /// # Errors
+    /// [`GroundError`] when the storage cannot hold the grid; the map is then all unknown.
+    pub fn segment(
+        &mut self,
+        grid: &VoxelGrid,
+        cfg: &GroundConfig,
+    ) -> Result<GroundStats, GroundError> {
+        let geom = *grid.geometry();
+        self.ncells = 0;
+        self.any_ground = false;
+        self.tol = finite_or(cfg.point_tol_m, 0.2).max(0.0);
+        if self.cells.len() < geom.len() {
+            return Err(GroundError::CellStorageTooSmall);
+        }
+        if self.patches.is_empty() {
+            return Err(GroundError::PatchStorageTooSmall);
+        }
+        self.ncells = geom.len();
+        // Patch size in cells: requested, enlarged until the lattice fits the storage.
+        let want = libm::roundf(finite_or(cfg.patch_m, 0.5) / geom.cell_m());
+        let mut pk = if (1.0..4096.0).contains(&want) {
+            want as usize
+        } else {
+            1
+        };
+        let (nx, ny) = (geom.nx(), geom.ny());
+        while nx.div_ceil(pk) * ny.div_ceil(pk) > self.patches.len() || nx.div_ceil(pk) > LINE_MAX {
+            pk += 1;
+        }
+        self.pk = pk;
+        self.pnx = nx.div_ceil(pk);
+        self.pny = ny.div_ceil(pk);
+        let np = self.pnx * self.pny;
+        let patches = &mut self.patches[..np];
+        patches.fill(GroundPatch::EMPTY);
+        let mut stats = GroundStats {
+            patch_cells: pk as u32,
+            ..GroundStats::default()
+        };
+
+        // Patch measurements from the column statistics.
+        for (r, row) in grid.columns().chunks_exact(ny).enumerate() {
+            let prow = &mut patches[(r / pk) * self.pny..(r / pk + 1) * self.pny];
+            for (cols, p) in row.chunks(pk).zip(prow.iter_mut()) {
+                // Branch-free: an empty column holds (0, +∞, −∞), neutral for all three.
+                for col in cols {
+                    p.n += col.count;
+                    p.low = fmin(p.low, col.z_min);
+                    p.top = fmax(p.top, col.z_max);
+                }
+            }
+        }
+        stats.occupied_patches = patches.iter().filter(|p| p.n > 0).count() as u32;
+
+        let lat = Lattice {
+            nx: self.pnx,
+            ny: self.pny,
+        };
+        let patch_m = pk as f32 * geom.cell_m();
+        match cfg.method {
+            GroundMethod::LowerEnvelope => lower_envelope(patches, lat, patch_m, cfg),
+            GroundMethod::ProbabilityMarkov => probability_markov(patches, lat, &geom, pk, cfg),
+            GroundMethod::GlobalPlane => {}
+        }
+        let plane = if cfg.method == GroundMethod::GlobalPlane {
+            global_plane(patches, lat, &geom, pk, cfg)
+        } else {
+            None
+        };
+        stats.ground_patches = patches.iter().filter(|p| p.ground).count() as u32;
+        self.any_ground = stats.ground_patches > 0;
+        if !self.any_ground {
+            return Ok(stats);
+        }
+        if plane.is_none() {
+            fill(patches, lat);
+        }
+
+        // Per-cell height: runs of `pk` cells share their patch's value.
+        let cells = self.cells[..self.ncells].chunks_exact_mut(ny);
+        for (r, crow) in cells.enumerate() {
+            let prow = &patches[(r / pk) * self.pny..(r / pk + 1) * self.pny];
+            match plane {
+                Some(pl) => {
+                    let (x, y0) = geom.rc_center(r as f32, 0.0);
+                    let step = pl.c * geom.cell_m();
+                    let mut z = pl.at(x, y0);
+                    for cell in crow.iter_mut() {
+                        cell.height = z;
+                        z += step;
+                    }
+                }
+                None => {
+                    for (run, patch) in crow.chunks_mut(pk).zip(prow) {
+                        run.fill(GroundCell { height: patch.g });
+                    }
+                }
+            }
+        }
+        Ok(stats)
+    }
+
+    /// Number of cells of the last segmented grid.
+    pub fn len(&self) -> usize {
+        self.ncells
+    }
+
+    /// True when nothing has been segmented.
+    pub fn is_empty(&self) -> bool {
+        self.ncells == 0
+    }
+
+    /// The cells of the last segmentation (indexed as the grid).
+    pub fn cells(&self) -> &[GroundCell] {
+        &self.cells[..self.ncells]
+    }
+
+    /// Patch edge of the last segmentation, in grid cells.
+    pub fn patch_cells(&self) -> usize {
+        self.pk
+    }
+
+    /// Estimated ground z under `cell` (interpolated where the cell shows no ground);
+    /// `None` when the cell is out of range or no ground was found anywhere.
+    #[inline]
+    pub fn ground_height(&self, cell: usize) -> Option<f32> {
+        if !self.any_ground {
+            return None;
+        }
+        self.cells[..self.ncells].get(cell).map(|c| c.height)
+    }
+
+    /// True when a point of height `z` in `cell` is ground (at most the point tolerance above
+    /// the ground height). False for an out-of-range cell, a non-finite `z`, or when no
+    /// ground is known.
+    #[inline]
+    pub fn is_ground(&self, cell: usize, z: f32) -> bool {
+        match self.ground_height(cell) {
+            Some(g) => z <= g + self.tol,
+            None => false,
+        }
+    }
+
+    /// True when `col` (the grid column of `cell`) holds a point above the ground tolerance:
+    /// the cell belongs in the obstacle occupancy image. With no ground known, every
+    /// occupied column counts.
+    #[inline]
+    pub fn is_obstacle_column(&self, cell: usize, col: &Column) -> bool {
+        match self.ground_height(cell) {
+            Some(g) => col.z_max > g + self.tol,
+            None => col.count > 0,
+        }
+    }
+
+    /// The point tolerance of the last segmentation (m).
+    pub fn point_tol_m(&self) -> f32 {
+        self.tol
+    }
+
+    /// Height of `z` above the ground of `cell`, `None` as [`GroundMap::ground_height`].
+    #[inline]
+    pub fn height_above_ground(&self, cell: usize, z: f32) -> Option<f32> {
+        self.ground_height(cell).map(|g| z - g)
+    }
+}
+
+/// Minimum of two non-NaN values (one instruction; `f32::min` also handles NaN).
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// Maximum of two non-NaN values.
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if b > a {
+        b
+    } else {
+        a
+    }
+}
+
+#[inline]
+fn finite_or(v: f32, d: f32) -> f32 {
+    if v.is_finite() {
+        v
+    } else {
+        d
+    }
+}
+
+/// Dimensions of the patch lattice (`index = r · ny + c`).
+#[derive(Clone, Copy)]
+struct Lattice {
+    nx: usize,
+    ny: usize,
+}
+
+/// Scratch buffers of one filter pass (padded signal, forward and backward block extrema).
+struct Scratch {
+    line: [f32; LINE_MAX],
+    f: [f32; PAD_LINE],
+    g: [f32; PAD_LINE],
+    h: [f32; PAD_LINE],
+}
+
+impl Scratch {
+    fn new() -> Self {
+        Self {
+            line: [0.0; LINE_MAX],
+            f: [0.0; PAD_LINE],
+            g: [0.0; PAD_LINE],
+            h: [0.0; PAD_LINE],
+        }
+    }
+}
+
+/// Min (`is_min`) or max filter over `[i − r, i + r]` of `s.line[..n]` in place, van Herk /
+/// Gil–Werman (three comparisons per element whatever `r`). Values outside the line are the
+/// identity.
+fn filter_line(s: &mut Scratch, n: usize, r: usize, is_min: bool) {
+    if r == 0 || n == 0 || n > LINE_MAX {
+        return;
+    }
+    let r = r.min(MAX_RADIUS);
+    let id = if is_min {
+        f32::INFINITY
+    } else {
+        f32::NEG_INFINITY
+    };
+    let op = |a: f32, b: f32| if is_min { a.min(b) } else { a.max(b) };
+    let w = 2 * r + 1;
+    // Padded signal: r identities, the line, then identities up to a whole number of blocks.
+    let len = (n + 2 * r).div_ceil(w) * w;
+    if len > PAD_LINE {
+        return;
+    }
+    let (f, g, h) = (&mut s.f[..len], &mut s.g[..len], &mut s.h[..len]);
+    f[..r].fill(id);
+    f[r..r + n].copy_from_slice(&s.line[..n]);
+    f[r + n..].fill(id);
+    for b in (0..len).step_by(w) {
+        let (fb, gb, hb) = (&f[b..b + w], &mut g[b..b + w], &mut h[b..b + w]);
+        gb[0] = fb[0];
+        for j in 1..w {
+            gb[j] = op(gb[j - 1], fb[j]);
+        }
+        hb[w - 1] = fb[w - 1];
+        for j in (0..w - 1).rev() {
+            hb[j] = op(hb[j + 1], fb[j]);
+        }
+    }
+    // Window of output i (padded centre i + r) is [i, i + 2r] in padded coordinates.
+    for (i, out) in s.line[..n].iter_mut().enumerate() {
+        *out = op(h[i], g[i + 2 * r]);
+    }
+}
+
+/// Apply a separable square min or max filter of radius `r` to the `s` field.
+fn filter_2d(p: &mut [GroundPatch], lat: Lattice, r: usize, is_min: bool, s: &mut Scratch) {
+    for row in 0..lat.nx {
+        let src = &mut p[row * lat.ny..(row + 1) * lat.ny];
+        for (v, q) in s.line.iter_mut().zip(src.iter()) {
+            *v = q.s;
+        }
+        filter_line(s, lat.ny, r, is_min);
+        for (v, q) in s.line.iter().zip(src.iter_mut()) {
+            q.s = *v;
+        }
+    }
+    for col in 0..lat.ny {
+        for (rr, v) in s.line[..lat.nx].iter_mut().enumerate() {
+            *v = p[rr * lat.ny + col].s;
+        }
+        filter_line(s, lat.nx, r, is_min);
+        for (rr, v) in s.line[..lat.nx].iter().enumerate() {
+            p[rr * lat.ny + col].s = *v;
+        }
+    }
+}
+
+/// Progressive morphological opening of the lowest points; marks ground patches and leaves
+/// the opened surface as the estimate for the others.
+fn lower_envelope(p: &mut [GroundPatch], lat: Lattice, patch_m: f32, cfg: &GroundConfig) {
+    for q in p.iter_mut() {
+        q.ground = q.n > 0;
+        q.soft = false;
+        q.s = q.low;
+    }
+    let max_r = libm::ceilf(finite_or(cfg.max_window_m, 4.0).max(0.0) / patch_m);
+    let max_r = if max_r >= 1.0 {
+        (max_r as usize).min(MAX_RADIUS)
+    } else {
+        1
+    };
+    let dh0 = finite_or(cfg.dh0_m, 0.2);
+    let slope = finite_or(cfg.dh_slope, 0.15);
+    let dh_max = finite_or(cfg.dh_max_m, 0.5);
+    let mut scratch = Scratch::new();
+    let mut r = 1usize;
+    loop {
+        // Opening: erosion (min, empty = +∞ is neutral) then dilation (max, no data = −∞).
+        filter_2d(p, lat, r, true, &mut scratch);
+        for q in p.iter_mut() {
+            if !q.s.is_finite() {
+                q.s = f32::NEG_INFINITY;
+            }
+        }
+        filter_2d(p, lat, r, false, &mut scratch);
+        let dh = (dh0 + slope * r as f32 * patch_m).min(dh_max);
+        for (i, q) in p.iter_mut().enumerate() {
+            if q.ground && q.low - q.s > dh {
+                q.ground = false;
+                // Within r of the lattice border the window is clipped and the opening of a
+                // slope comes out too low: such a rejection is only provisional.
+                let (pr, pc) = (i / lat.ny, i % lat.ny);
+                let d = pr.min(lat.nx - 1 - pr).min(pc).min(lat.ny - 1 - pc);
+                q.soft = d < r;
+            }
+            // Next window opens the surface found so far (granulometry: same as opening the
+            // raw heights); keep the raw value where the opening has no data.
+            if !q.s.is_finite() {
+                q.s = q.low;
+            }
+        }
+        if r >= max_r {
+            break;
+        }
+        r = (r * 2).min(max_r);
+    }
+    regrow(p, lat, patch_m, cfg);
+    for q in p.iter_mut() {
+        q.g = if q.ground { q.low } else { q.s };
+    }
+}
+
+/// Give back the ground status to provisionally rejected patches (near the lattice border,
+/// where the clipped windows bias the opening low on a slope) that continue a neighbouring
+/// ground patch smoothly: lowest point at most `regrow_step_m + regrow_grade · distance`
+/// above a ground patch within `regrow_radius_m`. Two sweeps (forward, backward) let the
+/// ground climb a grade towards the border. (Regrowing every rejected patch was measured:
+/// it climbs onto vegetation and lowers SemanticKITTI precision by 2 points.)
+fn regrow(p: &mut [GroundPatch], lat: Lattice, patch_m: f32, cfg: &GroundConfig) {
+    let step = finite_or(cfg.regrow_step_m, 0.1);
+    let grade = finite_or(cfg.regrow_grade, 0.15);
+    let flat = finite_or(cfg.regrow_flat_m, 0.25);
+    let reach = finite_or(cfg.regrow_radius_m, 0.75).max(0.0);
+    let rad = libm::floorf(reach / patch_m);
+    let rad = if rad >= 1.0 {
+        (rad as i32).min(4)
+    } else {
+        return;
+    };
+    // Allowed rise per neighbour offset, precomputed.
+    let side = (2 * rad + 1) as usize;
+    let mut allow = [0.0f32; 81];
+    for dr in -rad..=rad {
+        for dc in -rad..=rad {
+            let d = libm::sqrtf((dr * dr + dc * dc) as f32) * patch_m;
+            // Outside the circle of reach: never (−∞ allowance).
+            allow[(dr + rad) as usize * side + (dc + rad) as usize] = if d <= reach + 1e-4 {
+                step + grade * d
+            } else {
+                f32::NEG_INFINITY
+            };
+        }
+    }
+    let (nx, ny) = (lat.nx as i32, lat.ny as i32);
+    let visit = |p: &mut [GroundPatch], r: i32, c: i32| {
+        let i = (r * ny + c) as usize;
+        // Only flat patches (all points within `flat` of the lowest): ground on a grade is
+        // flat at this scale, a bush or a car body is not.
+        if p[i].ground || !p[i].soft || p[i].n == 0 || p[i].top - p[i].low > flat {
+            return;
+        }
+        let low = p[i].low;
+        for dr in -rad..=rad {
+            let rr = r + dr;
+            if rr < 0 || rr >= nx {
+                continue;
+            }
+            for dc in -rad..=rad {
+                let cc = c + dc;
+                if cc < 0 || cc >= ny {
+                    continue;
+                }
+                let q = &p[(rr * ny + cc) as usize];
+                let a = allow[(dr + rad) as usize * side + (dc + rad) as usize];
+                if q.ground && low <= q.low + a {
+                    p[i].ground = true;
+                    return;
+                }
+            }
+        }
+    };
+    for r in 0..nx {
+        for c in 0..ny {
+            visit(p, r, c);
+        }
+    }
+    for r in (0..nx).rev() {
+        for c in (0..ny).rev() {
+            visit(p, r, c);
+        }
+    }
+}
+
+/// Standard normal CDF via the complementary error function.
+fn phi(x: f32) -> f32 {
+    0.5 * libm::erfcf(-x * core::f32::consts::FRAC_1_SQRT_2)
+}
+
+/// Paper 001: probability test of each patch against its neighbourhood, then a first-order
+/// Markov chain along rows and columns (forward–backward) to smooth the labels.
+fn probability_markov(
+    p: &mut [GroundPatch],
+    lat: Lattice,
+    geom: &GridGeometry,
+    pk: usize,
+    cfg: &GroundConfig,
+) {
+    let delta = finite_or(cfg.barrier_m, 0.25);
+    let s0 = finite_or(cfg.sigma0_m, 0.03).max(1e-3);
+    let sk = finite_or(cfg.sigma_per_m, 0.002).max(0.0);
+    // s = P(obstacle) per patch; empty patches are uninformative (0.5).
+    for r in 0..lat.nx {
+        for c in 0..lat.ny {
+            let i = r * lat.ny + c;
+            if p[i].n == 0 {
+                p[i].s = 0.5;
+                continue;
+            }
+            let mut low = p[i].low;
+            for dr in -1i32..=1 {
+                for dc in -1i32..=1 {
+                    let (rr, cc) = (r as i32 + dr, c as i32 + dc);
+                    if rr >= 0 && cc >= 0 && (rr as usize) < lat.nx && (cc as usize) < lat.ny {
+                        low = low.min(p[rr as usize * lat.ny + cc as usize].low);
+                    }
+                }
+            }
+            let (x, y) = geom.rc_center(
+                (r * pk) as f32 + 0.5 * (pk as f32 - 1.0),
+                (c * pk) as f32 + 0.5 * (pk as f32 - 1.0),
+            );
+            let range = libm::sqrtf(x * x + y * y);
+            let sigma = core::f32::consts::SQRT_2 * (s0 + sk * range);
+            let dz = p[i].top - low;
+            p[i].s = phi((dz - delta) / sigma).clamp(1e-4, 1.0 - 1e-4);
+        }
+    }
+    let stay = finite_or(cfg.markov_stay, 0.8).clamp(0.5, 0.999);
+    let mut buf = [0.0f32; LINE_MAX];
+    for row in 0..lat.nx {
+        let l = &mut buf[..lat.ny];
+        for (c, v) in l.iter_mut().enumerate() {
+            *v = p[row * lat.ny + c].s;
+        }
+        forward_backward(l, stay);
+        for (c, v) in l.iter().enumerate() {
+            p[row * lat.ny + c].s = *v;
+        }
+    }
+    for col in 0..lat.ny {
+        let l = &mut buf[..lat.nx];
+        for (r, v) in l.iter_mut().enumerate() {
+            *v = p[r * lat.ny + col].s;
+        }
+        forward_backward(l, stay);
+        for (r, v) in l.iter().enumerate() {
+            p[r * lat.ny + col].s = *v;
+        }
+    }
+    let thr = finite_or(cfg.prob_threshold, 0.5);
+    for q in p.iter_mut() {
+        q.ground = q.n > 0 && q.s <= thr;
+        q.g = q.low;
+    }
+}
+
+/// Posterior P(obstacle) of a two-state chain with emissions `e[t] = P(obstacle | data_t)`
+/// (used as likelihood ratios) and stay probability `a`, written back into `e`.
+fn forward_backward(e: &mut [f32], a: f32) {
+    let n = e.len();
+    if n == 0 || n > LINE_MAX {
+        return;
+    }
+    // alpha[t] = P(obstacle at t | e[..=t]) (normalised two-state forward message).
+    let mut alpha = [0.0f32; LINE_MAX];
+    let mut prev = 0.5f32;
+    for t in 0..n {
+        let pred = prev * a + (1.0 - prev) * (1.0 - a);
+        let o = pred * e[t];
+        let f = (1.0 - pred) * (1.0 - e[t]);
+        prev = if o + f > 0.0 { o / (o + f) } else { 0.5 };
+        alpha[t] = prev;
+    }
+    // beta message as P-form: b = P(e[t+1..] | obstacle) / (sum), normalised.
+    let mut b = 0.5f32;
+    for t in (0..n).rev() {
+        let o = alpha[t] * b;
+        let f = (1.0 - alpha[t]) * (1.0 - b);
+        let post = if o + f > 0.0 { o / (o + f) } else { 0.5 };
+        // Message to t − 1: include e[t] and the transition.
+        let lo = e[t] * b;
+        let lf = (1.0 - e[t]) * (1.0 - b);
+        let (mo, mf) = (a * lo + (1.0 - a) * lf, (1.0 - a) * lo + a * lf);
+        b = if mo + mf > 0.0 { mo / (mo + mf) } else { 0.5 };
+        e[t] = post;
+    }
+}
+
+/// A plane `z = a + b·x + c·y`.
+#[derive(Clone, Copy)]
+struct Plane {
+    a: f32,
+    b: f32,
+    c: f32,
+}
+
+impl Plane {
+    #[inline]
+    fn at(&self, x: f32, y: f32) -> f32 {
+        self.a + self.b * x + self.c * y
+    }
+}
+
+/// Least-squares plane through the points selected by `keep`, `None` when degenerate.
+fn fit_plane(
+    p: &[GroundPatch],
+    lat: Lattice,
+    geom: &GridGeometry,
+    pk: usize,
+    keep: impl Fn(&GroundPatch, f32, f32) -> bool,
+) -> Option<Plane> {
+    // Normal equations in f64 around the centroid for conditioning.
+    let (mut n, mut sx, mut sy, mut sz) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let (mut sxx, mut syy, mut sxy, mut sxz, mut syz) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+    for r in 0..lat.nx {
+        for c in 0..lat.ny {
+            let q = &p[r * lat.ny + c];
+            if q.n == 0 {
+                continue;
+            }
+            let (x, y) = patch_xy(geom, pk, r, c);
+            if !keep(q, x, y) {
+                continue;
+            }
+            let (x, y, z) = (x as f64, y as f64, q.low as f64);
+            n += 1.0;
+            sx += x;
+            sy += y;
+            sz += z;
+            sxx += x * x;
+            syy += y * y;
+            sxy += x * y;
+            sxz += x * z;
+            syz += y * z;
+        }
+    }
+    if n < 3.0 {
+        return (n > 0.0).then(|| Plane {
+            a: (sz / n) as f32,
+            b: 0.0,
+            c: 0.0,
+        });
+    }
+    let (mx, my, mz) = (sx / n, sy / n, sz / n);
+    let cxx = sxx / n - mx * mx;
+    let cyy = syy / n - my * my;
+    let cxy = sxy / n - mx * my;
+    let cxz = sxz / n - mx * mz;
+    let cyz = syz / n - my * mz;
+    let det = cxx * cyy - cxy * cxy;
+    if det.is_nan() || det.abs() <= 1e-9 {
+        return Some(Plane {
+            a: mz as f32,
+            b: 0.0,
+            c: 0.0,
+        });
+    }
+    let b = (cxz * cyy - cyz * cxy) / det;
+    let c = (cyz * cxx - cxz * cxy) / det;
+    let a = mz - b * mx - c * my;
+    let pl = Plane {
+        a: a as f32,
+        b: b as f32,
+        c: c as f32,
+    };
+    (pl.a.is_finite() && pl.b.is_finite() && pl.c.is_finite()).then_some(pl)
+}
+
+/// Centre of patch `(r, c)` in the vehicle frame.
+fn patch_xy(geom: &GridGeometry, pk: usize, r: usize, c: usize) -> (f32, f32) {
+    let half = 0.5 * (pk as f32 - 1.0);
+    geom.rc_center((r * pk) as f32 + half, (c * pk) as f32 + half)
+}
+
+/// Paper 000: the road is the dominant lowest level; one plane through it.
+fn global_plane(
+    p: &mut [GroundPatch],
+    lat: Lattice,
+    geom: &GridGeometry,
+    pk: usize,
+    cfg: &GroundConfig,
+) -> Option<Plane> {
+    let band = finite_or(cfg.plane_band_m, 0.25).max(0.01);
+    let flat = finite_or(cfg.barrier_m, 0.25);
+    // Histogram of the lowest points of flat patches over the grid's height band (0.1 m bins).
+    const BINS: usize = 128;
+    let roi = geom.roi();
+    let bin_m = ((roi.z_max - roi.z_min) / BINS as f32).max(1e-3);
+    let mut hist = [0u32; BINS];
+    for q in p.iter() {
+        if q.n > 0 && q.top - q.low <= flat {
+            let b = libm::floorf((q.low - roi.z_min) / bin_m);
+            if b >= 0.0 && b < BINS as f32 {
+                hist[b as usize] += 1;
+            }
+        }
+    }
+    // Dominant level = the densest 3-bin window.
+    let mut best = (0u32, 0usize);
+    for b in 0..BINS {
+        let s = hist[b]
+            + if b > 0 { hist[b - 1] } else { 0 }
+            + if b + 1 < BINS { hist[b + 1] } else { 0 };
+        if s > best.0 {
+            best = (s, b);
+        }
+    }
+    if best.0 == 0 {
+        for q in p.iter_mut() {
+            q.ground = false;
+        }
+        return None;
+    }
+    let level = roi.z_min + (best.1 as f32 + 0.5) * bin_m;
+    let mut plane = fit_plane(p, lat, geom, pk, |q, _, _| {
+        q.top - q.low <= flat && (q.low - level).abs() <= band
+    })?;
+    for _ in 0..2 {
+        let pl = plane;
+        plane = fit_plane(p, lat, geom, pk, |q, x, y| {
+            (q.low - pl.at(x, y)).abs() <= band
+        })
+        .unwrap_or(pl);
+    }
+    for r in 0..lat.nx {
+        for c in 0..lat.ny {
+            let (x, y) = patch_xy(geom, pk, r, c);
+            let q = &mut p[r * lat.ny + c];
+            q.g = plane.at(x, y);
+            q.ground = q.n > 0 && (q.low - q.g).abs() <= band;
+        }
+    }
+    Some(plane)
+}
+
+/// Carry the ground height into every patch: ground patches keep their value, the others
+/// take the value of the nearest ground patch (two-pass chamfer propagation: the first-order
+/// "ground continues as it was" prediction over the lattice).
+fn fill(p: &mut [GroundPatch], lat: Lattice) {
+    // s = distance (in patches) to the source of g; 0 for measured ground.
+    for q in p.iter_mut() {
+        if q.ground {
+            q.s = 0.0;
+        } else {
+            q.s = f32::INFINITY;
+            q.g = 0.0;
+        }
+    }
+    const D: f32 = core::f32::consts::SQRT_2;
+    let (nx, ny) = (lat.nx, lat.ny);
+    let relax = |p: &mut [GroundPatch], i: usize, j: usize, w: f32| {
+        let d = p[j].s + w;
+        if d < p[i].s {
+            p[i].s = d;
+            p[i].g = p[j].g;
+        }
+    };
+    for r in 0..nx {
+        for c in 0..ny {
+            let i = r * ny + c;
+            if c > 0 {
+                relax(p, i, i - 1, 1.0);
+            }
+            if r > 0 {
+                relax(p, i, i - ny, 1.0);
+                if c > 0 {
+                    relax(p, i, i - ny - 1, D);
+                }
+                if c + 1 < ny {
+                    relax(p, i, i - ny + 1, D);
+                }
+            }
+        }
+    }
+    for r in (0..nx).rev() {
+        for c in (0..ny).rev() {
+            let i = r * ny + c;
+            if c + 1 < ny {
+                relax(p, i, i + 1, 1.0);
+            }
+            if r + 1 < nx {
+                relax(p, i, i + ny, 1.0);
+                if c + 1 < ny {
+                    relax(p, i, i + ny + 1, D);
+                }
+                if c > 0 {
+                    relax(p, i, i + ny - 1, D);
+                }
+            }
+        }
+    }
+    for q in p.iter_mut() {
+        if !q.g.is_finite() {
+            q.g = 0.0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Roi;
+    use crate::grid::NO_CELL;
+    use crate::point::Point;
+
+    /// Storage for a synthetic scene, sized by the budget (on the heap: too large for a
+    /// test thread's stack).
+    struct Scene {
+        cols: Vec<Column>,
+        cells: Vec<GroundCell>,
+        patches: Vec<GroundPatch>,
+    }
+
+    fn scene() -> Scene {
+        Scene {
+            cols: vec![Column::EMPTY; GRID_MAX_CELLS],
+            cells: vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
+            patches: vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
+        }
+    }
+
+    /// Ground samples every `step` m following `ground(x, y)`, plus a solid box
+    /// `x0..x1 × y0..y1` standing `h` m on the ground (its faces sampled; no ground under it).
+    fn make_points(
+        ground: impl Fn(f32, f32) -> f32,
+        boxes: &[(f32, f32, f32, f32, f32)],
+        step: f32,
+    ) -> (Vec<Point>, Vec<bool>) {
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        let inside = |x: f32, y: f32| {
+            boxes
+                .iter()
+                .any(|b| x >= b.0 && x < b.1 && y >= b.2 && y < b.3)
+        };
+        let n = (20.0 / step) as i32;
+        for i in 0..n {
+            for j in 0..n {
+                let (x, y) = (0.05 + i as f32 * step, -9.95 + j as f32 * step);
+                if inside(x, y) {
+                    continue;
+                }
+                pts.push(Point::new(x, y, ground(x, y), 0.1));
+                truth.push(true);
+            }
+        }
+        for &(x0, x1, y0, y1, h) in boxes {
+            let mut x = x0;
+            while x < x1 {
+                let mut y = y0;
+                while y < y1 {
+                    // The box stands on the local ground (sheared on a slope).
+                    let g = ground(x, y);
+                    // Top face and the vertical faces from 0.3 m up.
+                    pts.push(Point::new(x, y, g + h, 0.5));
+                    truth.push(false);
+                    let edge = x - x0 < step || x1 - x <= step || y - y0 < step || y1 - y <= step;
+                    if edge {
+                        let mut z = 0.3;
+                        while z < h {
+                            pts.push(Point::new(x, y, g + z, 0.5));
+                            truth.push(false);
+                            z += step;
+                        }
+                    }
+                    y += step;
+                }
+                x += step;
+            }
+        }
+        (pts, truth)
+    }
+
+    /// Segment `pts` with `cfg` and return (wrong calls, map heights checker result).
+    fn run(
+        s: &mut Scene,
+        pts: &[Point],
+        truth: &[bool],
+        cfg: &GroundConfig,
+        ground: impl Fn(f32, f32) -> f32,
+    ) -> (usize, f32) {
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut pc = vec![NO_CELL; pts.len()];
+        grid.insert(pts, &mut pc);
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        let st = map.segment(&grid, cfg).unwrap();
+        assert!(st.ground_patches > 0);
+        let mut wrong = 0;
+        for ((p, &c), &t) in pts.iter().zip(&pc).zip(truth) {
+            if c == NO_CELL {
+                continue;
+            }
+            if map.is_ground(c as usize, p.z) != t {
+                wrong += 1;
+            }
+        }
+        // Largest height error over all cells (including those under the box).
+        let mut worst = 0.0f32;
+        for i in 0..geom.len() {
+            let h = map.ground_height(i).unwrap();
+            assert!(h.is_finite());
+            let (x, y) = geom.cell_center(i);
+            worst = worst.max((h - ground(x, y)).abs());
+        }
+        (wrong, worst)
+    }
+
+    const CAR: (f32, f32, f32, f32, f32) = (8.0, 12.0, -1.0, 1.0, 1.5);
+    const ALL: [GroundMethod; 3] = [
+        GroundMethod::LowerEnvelope,
+        GroundMethod::ProbabilityMarkov,
+        GroundMethod::GlobalPlane,
+    ];
+
+    #[test]
+    fn flat_ground_at_any_height() {
+        let mut s = scene();
+        for z0 in [-1.73f32, 0.0, -2.9, 1.0] {
+            let g = move |_: f32, _: f32| z0;
+            let (pts, truth) = make_points(g, &[CAR], 0.1);
+            for m in ALL {
+                let cfg = GroundConfig {
+                    method: m,
+                    ..GroundConfig::default()
+                };
+                let (wrong, worst) = run(&mut s, &pts, &truth, &cfg, g);
+                assert_eq!(wrong, 0, "{m:?} at z0 = {z0}");
+                assert!(worst < 0.05, "{m:?} at z0 = {z0}: height error {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn sloped_ground_passes_the_local_methods() {
+        let mut s = scene();
+        // 12 % grade along x and 5 % across, starting below the sensor.
+        let g = |x: f32, y: f32| -1.8 + 0.12 * x + 0.05 * y;
+        let (pts, truth) = make_points(g, &[CAR], 0.1);
+        for m in ALL {
+            let cfg = GroundConfig {
+                method: m,
+                ..GroundConfig::default()
+            };
+            let (wrong, worst) = run(&mut s, &pts, &truth, &cfg, g);
+            assert_eq!(wrong, 0, "{m:?}");
+            // Under the box the height is carried from the nearest ground patch: up to the
+            // box's half-length of grade (1 m · 12 %) plus one patch (0.5 m · 13 %).
+            assert!(worst < 0.2, "{m:?}: height error {worst}");
+        }
+    }
+
+    #[test]
+    fn curved_ramp_needs_a_local_method() {
+        let mut s = scene();
+        // Flat for 8 m, then a ramp bending up at 15 %: no single plane fits.
+        let g = |x: f32, _: f32| {
+            if x < 8.0 {
+                -0.2
+            } else {
+                -0.2 + 0.15 * (x - 8.0)
+            }
+        };
+        let (pts, truth) = make_points(g, &[(3.0, 5.0, 2.0, 4.0, 1.2)], 0.1);
+        let le = GroundConfig::default();
+        let (wrong, worst) = run(&mut s, &pts, &truth, &le, g);
+        assert_eq!(wrong, 0);
+        assert!(worst < 0.12, "height error {worst}");
+        let gp = GroundConfig {
+            method: GroundMethod::GlobalPlane,
+            ..GroundConfig::default()
+        };
+        let (wrong_plane, _) = run(&mut s, &pts, &truth, &gp, g);
+        assert!(
+            wrong_plane > 1000,
+            "a single plane should fail on the bend: {wrong_plane}"
+        );
+    }
+
+    #[test]
+    fn kerb_stays_ground_and_a_wall_does_not() {
+        let mut s = scene();
+        // Road at −1.7, a 0.15 m kerb up to the sidewalk for y > 4, a 2 m wall at y ≥ 8.
+        let g = |_: f32, y: f32| if y > 4.0 { -1.55 } else { -1.7 };
+        let wall = (0.0, 20.0, 8.0, 8.3, 2.0);
+        let (pts, truth) = make_points(g, &[wall, CAR], 0.1);
+        for m in [GroundMethod::LowerEnvelope, GroundMethod::ProbabilityMarkov] {
+            let cfg = GroundConfig {
+                method: m,
+                ..GroundConfig::default()
+            };
+            let (wrong, _) = run(&mut s, &pts, &truth, &cfg, g);
+            assert_eq!(wrong, 0, "{m:?}");
+        }
+    }
+
+    #[test]
+    fn empty_grid_has_no_ground_and_does_not_panic() {
+        let mut s = scene();
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        for m in ALL {
+            let cfg = GroundConfig {
+                method: m,
+                ..GroundConfig::default()
+            };
+            let st = map.segment(&grid, &cfg).unwrap();
+            assert_eq!(st.ground_patches, 0);
+            assert_eq!(st.occupied_patches, 0);
+            assert_eq!(map.ground_height(0), None);
+            assert!(!map.is_ground(0, -100.0));
+            assert!(!map.is_obstacle_column(0, &Column::EMPTY));
+        }
+        assert_eq!(map.ground_height(usize::MAX), None);
+        assert!(!map.is_ground(usize::MAX, 0.0));
+    }
+
+    #[test]
+    fn too_small_storage_is_refused() {
+        let mut s = scene();
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut few = [GroundCell::UNKNOWN; 10];
+        let mut map = GroundMap::new(&mut few, &mut s.patches);
+        assert_eq!(
+            map.segment(&grid, &GroundConfig::default()),
+            Err(GroundError::CellStorageTooSmall)
+        );
+        assert_eq!(map.ground_height(0), None);
+        let mut none: [GroundPatch; 0] = [];
+        let mut map = GroundMap::new(&mut s.cells, &mut none);
+        assert_eq!(
+            map.segment(&grid, &GroundConfig::default()),
+            Err(GroundError::PatchStorageTooSmall)
+        );
+    }
+
+    #[test]
+    fn small_patch_storage_coarsens_the_patches() {
+        let mut s = scene();
+        let g = |_: f32, _: f32| -1.0;
+        let (pts, _) = make_points(g, &[CAR], 0.1);
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut pc = vec![NO_CELL; pts.len()];
+        grid.insert(&pts, &mut pc);
+        let mut patches = [GroundPatch::EMPTY; 100];
+        let mut map = GroundMap::new(&mut s.cells, &mut patches);
+        let st = map.segment(&grid, &GroundConfig::default()).unwrap();
+        assert_eq!(st.patch_cells, 20);
+        assert!((map.ground_height(0).unwrap() + 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_config_values_fall_back_and_stay_finite() {
+        let mut s = scene();
+        let g = |x: f32, _: f32| -1.0 + 0.05 * x;
+        let (pts, _) = make_points(g, &[CAR], 0.2);
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut pc = vec![NO_CELL; pts.len()];
+        grid.insert(&pts, &mut pc);
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        for m in ALL {
+            let cfg = GroundConfig {
+                method: m,
+                patch_m: f32::NAN,
+                point_tol_m: f32::INFINITY,
+                max_window_m: -3.0,
+                dh0_m: f32::NAN,
+                barrier_m: f32::NEG_INFINITY,
+                sigma0_m: 0.0,
+                markov_stay: 7.0,
+                plane_band_m: f32::NAN,
+                ..GroundConfig::default()
+            };
+            map.segment(&grid, &cfg).unwrap();
+            assert!(map.point_tol_m().is_finite());
+            for i in 0..geom.len() {
+                if let Some(h) = map.ground_height(i) {
+                    assert!(h.is_finite(), "{m:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn van_herk_filter_matches_the_naive_window() {
+        let mut s = Scratch::new();
+        let data: [f32; 23] = core::array::from_fn(|i| ((i * 7919) % 13) as f32 - 6.0);
+        for r in [1usize, 2, 3, 5, 11, 30] {
+            for is_min in [true, false] {
+                s.line[..23].copy_from_slice(&data);
+                filter_line(&mut s, 23, r, is_min);
+                for i in 0..23usize {
+                    let w = &data[i.saturating_sub(r)..(i + r + 1).min(23)];
+                    let want = if is_min {
+                        w.iter().copied().fold(f32::INFINITY, f32::min)
+                    } else {
+                        w.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+                    };
+                    assert_eq!(s.line[i], want, "r {r} min {is_min} i {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn markov_chain_smooths_an_isolated_label() {
+        let mut e = [0.9f32; 9];
+        e[4] = 0.3;
+        forward_backward(&mut e, 0.8);
+        assert!(
+            e[4] > 0.5,
+            "isolated traversable reading is overruled: {}",
+            e[4]
+        );
+        let mut flat = [0.5f32; 5];
+        forward_backward(&mut flat, 0.8);
+        assert!(flat.iter().all(|v| (v - 0.5).abs() < 1e-6));
+        let mut strong = [0.1f32; 9];
+        strong[4] = 0.9999;
+        forward_backward(&mut strong, 0.8);
+        assert!(strong[4] > 0.5, "strong evidence survives: {}", strong[4]);
+        assert!(strong[0] < 0.2);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        #[test]
+        fn random_frames_never_give_nan(
+            raw in proptest::collection::vec((-5.0f32..25.0, -12.0f32..12.0, -4.0f32..4.0), 0..400),
+            method in 0usize..3,
+        ) {
+            let mut s = scene();
+            let pts: Vec<Point> = raw.iter().map(|&(x, y, z)| Point::new(x, y, z, 0.0)).collect();
+            let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+            let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+            let mut pc = vec![NO_CELL; pts.len()];
+            grid.insert(&pts, &mut pc);
+            let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+            let cfg = GroundConfig { method: ALL[method], ..GroundConfig::default() };
+            let st = map.segment(&grid, &cfg).unwrap();
+            proptest::prop_assert!(st.ground_patches <= st.occupied_patches);
+            for i in 0..geom.len() {
+                if let Some(h) = map.ground_height(i) {
+                    proptest::prop_assert!(h.is_finite());
+                }
+            }
+            // The lowest point of the frame is always ground when anything is.
+            if let Some((k, _)) = pts.iter().enumerate().filter(|(k, _)| pc[*k] != NO_CELL)
+                .min_by(|a, b| a.1.z.total_cmp(&b.1.z)) {
+                if st.ground_patches > 0 && cfg.method != GroundMethod::GlobalPlane {
+                    proptest::prop_assert!(map.is_ground(pc[k] as usize, pts[k].z));
+                }
+            }
+        }
+    }
+}
