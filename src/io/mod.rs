@@ -8,6 +8,10 @@
 
 pub mod camera;
 pub mod camera_v4l2;
+pub mod cola_tcp;
+pub mod emulator_cola;
 pub mod emulator_lms2xx;
 pub mod health;
+pub mod lms2xx_serial;
 pub mod pty;
+pub mod record;

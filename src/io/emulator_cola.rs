@@ -1,0 +1,603 @@
+//! An emulated SICK LMS1xx/LMS5xx/TiM/MRS on a loopback TCP port that replays a real
+//! recording byte for byte, for tests and hardware-in-the-loop replay.
+//!
+//! A [`Recording`] is read from the `*.telegrams.txt` conversions in `shared/data/sick`
+//! (`<t_rel_s> <A|B> <H>D|D>H> <hex frame>` per line). The emulator answers each request of a
+//! client with the answer the real device gave in the recording: the reply that followed the
+//! byte-identical recorded request (counted as `exact`), else the reply to a recorded request
+//! of the same command and name (`by_name`), else a synthesized `sFA` error 3 "variable
+//! unknown" (`unknown`). After the client subscribes to `LMDscandata`, it sends every
+//! recorded `sSN LMDscandata` frame in order — duplicates included — paced by the recorded
+//! times scaled by [`ColaEmuConfig::time_scale`]. The scan cursor carries over between
+//! connections, as a real device keeps scanning while a client reconnects.
+//!
+//! Faults ([`ColaFaults`]): close the connection after a number of scans, or go silent while
+//! keeping it open. The emulator allocates freely: it is a test double, not a driver.
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// CoLa framing of a recorded frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecFraming {
+    /// ASCII STX … ETX.
+    A,
+    /// Binary 02020202 + length + payload + XOR.
+    B,
+}
+
+/// One recorded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedFrame {
+    /// Seconds since the first frame of the recording.
+    pub t_s: f64,
+    /// Framing.
+    pub framing: RecFraming,
+    /// True for device → host.
+    pub from_device: bool,
+    /// The whole frame as it was on the wire.
+    pub bytes: Vec<u8>,
+    /// True when the frame was made up by [`Recording::cola_a_from_telegram`], not recorded.
+    pub synthesized: bool,
+}
+
+impl RecordedFrame {
+    /// The payload (without markers, length and checksum), empty for a malformed frame.
+    pub fn payload(&self) -> &[u8] {
+        payload_of(self.framing, &self.bytes).unwrap_or(&[])
+    }
+
+    /// Command type and name (`sSN`, `LMDscandata`), `None` if the payload has none.
+    pub fn command(&self) -> Option<(&[u8], &[u8])> {
+        command_of(self.payload())
+    }
+}
+
+fn payload_of(framing: RecFraming, b: &[u8]) -> Option<&[u8]> {
+    match framing {
+        RecFraming::A => {
+            (b.len() >= 2 && b[0] == 0x02 && b[b.len() - 1] == 0x03).then(|| &b[1..b.len() - 1])
+        }
+        RecFraming::B => {
+            if b.len() < 9 || b[..4] != [2, 2, 2, 2] {
+                return None;
+            }
+            let n = u32::from_be_bytes([b[4], b[5], b[6], b[7]]) as usize;
+            (b.len() == n + 9).then(|| &b[8..8 + n])
+        }
+    }
+}
+
+fn command_of(p: &[u8]) -> Option<(&[u8], &[u8])> {
+    let kind = p.get(..3)?;
+    if kind == b"sFA" {
+        return Some((kind, &[]));
+    }
+    let rest = p.get(4..)?;
+    let end = rest.iter().position(|&b| b == b' ').unwrap_or(rest.len());
+    Some((kind, &rest[..end]))
+}
+
+/// The answer kind for a request kind (`sRN` → `sRA`, …).
+fn answer_kind(req: &[u8]) -> Option<&'static [u8]> {
+    Some(match req {
+        b"sRN" => b"sRA",
+        b"sWN" => b"sWA",
+        b"sMN" => b"sAN",
+        b"sEN" => b"sEA",
+        _ => return None,
+    })
+}
+
+/// A device recording: frames in both directions, in order.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// All frames.
+    pub frames: Vec<RecordedFrame>,
+}
+
+impl Recording {
+    /// Reads a `*.telegrams.txt` file.
+    ///
+    /// # Errors
+    /// The file cannot be read, or a line is malformed (bad framing letter, direction or hex).
+    pub fn load_telegrams_txt(path: &Path) -> std::io::Result<Self> {
+        let text = std::fs::read_to_string(path)?;
+        let bad = |n: usize| {
+            std::io::Error::new(
+                ErrorKind::InvalidData,
+                format!("{}:{n}: malformed line", path.display()),
+            )
+        };
+        let mut frames = Vec::new();
+        for (n, line) in text.lines().enumerate() {
+            if line.starts_with('#') || line.trim().is_empty() {
+                continue;
+            }
+            let mut it = line.split(' ');
+            let (Some(t), Some(f), Some(d), Some(h)) = (it.next(), it.next(), it.next(), it.next())
+            else {
+                return Err(bad(n + 1));
+            };
+            let t_s: f64 = t.parse().map_err(|_| bad(n + 1))?;
+            let framing = match f {
+                "A" => RecFraming::A,
+                "B" => RecFraming::B,
+                _ => return Err(bad(n + 1)),
+            };
+            let from_device = match d {
+                "D>H" => true,
+                "H>D" => false,
+                _ => return Err(bad(n + 1)),
+            };
+            let bytes = decode_hex(h).ok_or_else(|| bad(n + 1))?;
+            frames.push(RecordedFrame {
+                t_s,
+                framing,
+                from_device,
+                bytes,
+                synthesized: false,
+            });
+        }
+        Ok(Self { frames })
+    }
+
+    /// A CoLa-A session around one real CoLa-A `sSN LMDscandata` telegram (there is no
+    /// recorded CoLa-A start-up): synthesized answers to the driver's start-up requests, then
+    /// `copies` copies of the telegram, copy `k` with telegram and scan counters (tokens 7
+    /// and 8) raised by `k`, every other byte as recorded, `interval_s` apart.
+    ///
+    /// # Errors
+    /// The telegram is not a CoLa-A frame with at least nine tokens of hex counters.
+    pub fn cola_a_from_telegram(
+        telegram: &[u8],
+        copies: usize,
+        interval_s: f64,
+    ) -> std::io::Result<Self> {
+        let bad =
+            || std::io::Error::new(ErrorKind::InvalidData, "not a CoLa-A LMDscandata telegram");
+        let p = payload_of(RecFraming::A, telegram).ok_or_else(bad)?;
+        let mut frames = Vec::new();
+        let syn = |t: f64, from_device: bool, text: &str| RecordedFrame {
+            t_s: t,
+            framing: RecFraming::A,
+            from_device,
+            bytes: [&[0x02u8][..], text.as_bytes(), &[0x03]].concat(),
+            synthesized: true,
+        };
+        for (req, ans) in [
+            ("sMN SetAccessMode 03 F4724744", "sAN SetAccessMode 1"),
+            ("sRN FirmwareVersion", "sRA FirmwareVersion 5 V1.00"),
+            ("sRN DeviceIdent", "sRA DeviceIdent 8 MRS1xxxx 8 1.0.0.0R"),
+            ("sMN LMCstartmeas", "sAN LMCstartmeas 0"),
+            ("sMN Run", "sAN Run 1"),
+            ("sEN LMDscandata 1", "sEA LMDscandata 1"),
+        ] {
+            frames.push(syn(0.0, false, req));
+            frames.push(syn(0.0, true, ans));
+        }
+        let tokens: Vec<&[u8]> = p.split(|&b| b == b' ').collect();
+        if tokens.len() < 9 || tokens[0] != b"sSN" || tokens[1] != b"LMDscandata" {
+            return Err(bad());
+        }
+        let hex = |t: &[u8]| {
+            core::str::from_utf8(t)
+                .ok()
+                .and_then(|s| u32::from_str_radix(s, 16).ok())
+        };
+        let (tc, sc) = (
+            hex(tokens[7]).ok_or_else(bad)?,
+            hex(tokens[8]).ok_or_else(bad)?,
+        );
+        for k in 0..copies {
+            let mut out = vec![0x02u8];
+            for (i, t) in tokens.iter().enumerate() {
+                if i > 0 {
+                    out.push(b' ');
+                }
+                match i {
+                    7 => {
+                        out.extend_from_slice(format!("{:X}", (tc + k as u32) & 0xFFFF).as_bytes())
+                    }
+                    8 => {
+                        out.extend_from_slice(format!("{:X}", (sc + k as u32) & 0xFFFF).as_bytes())
+                    }
+                    _ => out.extend_from_slice(t),
+                }
+            }
+            out.push(0x03);
+            frames.push(RecordedFrame {
+                t_s: 0.1 + k as f64 * interval_s,
+                framing: RecFraming::A,
+                from_device: true,
+                bytes: out,
+                synthesized: k > 0,
+            });
+        }
+        Ok(Self { frames })
+    }
+
+    /// Indices of the recorded `sSN LMDscandata` frames sent after the subscription.
+    pub fn scan_indices(&self) -> Vec<usize> {
+        self.frames
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.from_device && f.command() == Some((b"sSN", b"LMDscandata")))
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// The recorded answer to a request `payload`: (frame index, exact match).
+    fn answer_for(&self, payload: &[u8]) -> Option<(usize, bool)> {
+        let (kind, name) = command_of(payload)?;
+        let want = answer_kind(kind)?;
+        let reply_after = |i: usize| {
+            self.frames[i + 1..]
+                .iter()
+                .position(|f| {
+                    f.from_device
+                        && match f.command() {
+                            Some((k, n)) => (k == want && n == name) || k == b"sFA",
+                            None => false,
+                        }
+                })
+                .map(|p| i + 1 + p)
+        };
+        let requests = || {
+            self.frames
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| !f.from_device)
+        };
+        for (i, f) in requests() {
+            if f.payload() == payload {
+                if let Some(r) = reply_after(i) {
+                    return Some((r, true));
+                }
+            }
+        }
+        for (i, f) in requests() {
+            if f.command() == Some((kind, name)) {
+                if let Some(r) = reply_after(i) {
+                    return Some((r, false));
+                }
+            }
+        }
+        None
+    }
+}
+
+fn decode_hex(h: &str) -> Option<Vec<u8>> {
+    if h.len() % 2 != 0 {
+        return None;
+    }
+    (0..h.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(h.get(i..i + 2)?, 16).ok())
+        .collect()
+}
+
+/// Emulator settings.
+#[derive(Debug, Clone, Copy)]
+pub struct ColaEmuConfig {
+    /// Recorded time × this = replay time (1.0 real time, 0.1 ten times faster, 0 as fast
+    /// as the client reads).
+    pub time_scale: f64,
+}
+
+impl Default for ColaEmuConfig {
+    fn default() -> Self {
+        Self { time_scale: 0.1 }
+    }
+}
+
+/// Faults to inject while the emulator runs.
+#[derive(Debug, Default)]
+pub struct ColaFaults {
+    /// Close the connection after this many more scans (0 = off; fires once).
+    pub drop_after_scans: AtomicU32,
+    /// Stop sending (connection stays open) after this many more scans (0 = off), until the
+    /// next connection.
+    pub stall_after_scans: AtomicU32,
+    /// Refuse connections while set (accept and close at once).
+    pub refuse: AtomicBool,
+}
+
+/// What the emulator did.
+#[derive(Debug, Default)]
+pub struct ColaEmuStats {
+    /// Connections accepted (and served).
+    pub connections: AtomicU64,
+    /// Requests answered with the reply to the byte-identical recorded request.
+    pub exact: AtomicU64,
+    /// Requests answered with the reply to a recorded request of the same name.
+    pub by_name: AtomicU64,
+    /// Requests the recording has no answer for (answered with a synthesized `sFA 3`).
+    pub unknown: AtomicU64,
+    /// Answers sent that were synthesized, not recorded.
+    pub synthesized_sent: AtomicU64,
+    /// Scan frames sent.
+    pub scans_sent: AtomicU64,
+    /// Position of the next scan to send (carries over between connections).
+    pub cursor: AtomicUsize,
+}
+
+/// A running emulator on `127.0.0.1:<ephemeral>`.
+#[derive(Debug)]
+pub struct ColaEmulator {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    /// Faults to inject.
+    pub faults: Arc<ColaFaults>,
+    /// What it did.
+    pub stats: Arc<ColaEmuStats>,
+    /// Payload of every request received, in order (for assertions).
+    pub requests: Arc<Mutex<Vec<Vec<u8>>>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl ColaEmulator {
+    /// Binds an ephemeral loopback port and starts serving `rec`.
+    ///
+    /// # Errors
+    /// Binding or spawning fails.
+    pub fn start(rec: Recording, cfg: ColaEmuConfig) -> std::io::Result<Self> {
+        let listener = TcpListener::bind("127.0.0.1:0")?;
+        listener.set_nonblocking(true)?;
+        let addr = listener.local_addr()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let faults = Arc::new(ColaFaults::default());
+        let stats = Arc::new(ColaEmuStats::default());
+        let requests = Arc::new(Mutex::new(Vec::new()));
+        let server = Server {
+            rec: Arc::new(rec),
+            cfg,
+            stop: Arc::clone(&stop),
+            faults: Arc::clone(&faults),
+            stats: Arc::clone(&stats),
+            requests: Arc::clone(&requests),
+        };
+        let thread = std::thread::Builder::new()
+            .name("cola-emulator".into())
+            .spawn(move || server.run(&listener))?;
+        Ok(Self {
+            addr,
+            stop,
+            faults,
+            stats,
+            requests,
+            thread: Some(thread),
+        })
+    }
+
+    /// The address to connect to.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+}
+
+impl Drop for ColaEmulator {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+struct Server {
+    rec: Arc<Recording>,
+    cfg: ColaEmuConfig,
+    stop: Arc<AtomicBool>,
+    faults: Arc<ColaFaults>,
+    stats: Arc<ColaEmuStats>,
+    requests: Arc<Mutex<Vec<Vec<u8>>>>,
+}
+
+impl Server {
+    fn run(&self, listener: &TcpListener) {
+        let scans = self.rec.scan_indices();
+        while !self.stop.load(Ordering::Relaxed) {
+            match listener.accept() {
+                Ok((sock, _)) => {
+                    if self.faults.refuse.load(Ordering::Relaxed) {
+                        drop(sock);
+                        continue;
+                    }
+                    self.stats.connections.fetch_add(1, Ordering::Relaxed);
+                    let _ = self.serve(sock, &scans);
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                    std::thread::sleep(Duration::from_millis(2))
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(2)),
+            }
+        }
+    }
+
+    fn serve(&self, mut sock: TcpStream, scans: &[usize]) -> std::io::Result<()> {
+        sock.set_nonblocking(false)?;
+        sock.set_read_timeout(Some(Duration::from_millis(2)))?;
+        sock.set_nodelay(true)?;
+        let framing = self.rec.frames.first().map_or(RecFraming::B, |f| f.framing);
+        let mut rx: Vec<u8> = Vec::new();
+        let mut buf = [0u8; 4096];
+        let mut subscribed_at: Option<(Instant, f64)> = None;
+        let mut stalled = false;
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            match sock.read(&mut buf) {
+                Ok(0) => return Ok(()),
+                Ok(n) => rx.extend_from_slice(&buf[..n]),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+                Err(e) => return Err(e),
+            }
+            while let Some(frame) = take_frame(framing, &mut rx) {
+                let Some(payload) = payload_of(framing, &frame) else {
+                    continue;
+                };
+                self.requests
+                    .lock()
+                    .map(|mut r| r.push(payload.to_vec()))
+                    .ok();
+                match self.rec.answer_for(payload) {
+                    Some((i, exact)) => {
+                        let f = &self.rec.frames[i];
+                        (if exact {
+                            &self.stats.exact
+                        } else {
+                            &self.stats.by_name
+                        })
+                        .fetch_add(1, Ordering::Relaxed);
+                        if f.synthesized {
+                            self.stats.synthesized_sent.fetch_add(1, Ordering::Relaxed);
+                        }
+                        sock.write_all(&f.bytes)?;
+                    }
+                    None => {
+                        self.stats.unknown.fetch_add(1, Ordering::Relaxed);
+                        self.stats.synthesized_sent.fetch_add(1, Ordering::Relaxed);
+                        let sfa: Vec<u8> = match framing {
+                            RecFraming::A => b"\x02sFA 3\x03".to_vec(),
+                            RecFraming::B => {
+                                let p = b"sFA\x00\x03";
+                                let x = p.iter().fold(0u8, |a, &b| a ^ b);
+                                [&[2, 2, 2, 2, 0, 0, 0, p.len() as u8][..], p, &[x]].concat()
+                            }
+                        };
+                        sock.write_all(&sfa)?;
+                    }
+                }
+                if command_of(payload) == Some((b"sEN", b"LMDscandata")) {
+                    let on = payload.last() == Some(&1) || payload.ends_with(b" 1");
+                    let cur = self.stats.cursor.load(Ordering::Relaxed);
+                    let t0 = scans.get(cur).map_or(0.0, |&i| self.rec.frames[i].t_s);
+                    subscribed_at = on.then(|| (Instant::now(), t0));
+                }
+            }
+            let Some((start, t0)) = subscribed_at else {
+                continue;
+            };
+            if stalled {
+                continue;
+            }
+            // Send every scan that is due.
+            loop {
+                let cur = self.stats.cursor.load(Ordering::Relaxed);
+                let Some(&i) = scans.get(cur) else { break };
+                let f = &self.rec.frames[i];
+                let due = Duration::from_secs_f64(((f.t_s - t0) * self.cfg.time_scale).max(0.0));
+                if start.elapsed() < due {
+                    break;
+                }
+                sock.write_all(&f.bytes)?;
+                if f.synthesized {
+                    self.stats.synthesized_sent.fetch_add(1, Ordering::Relaxed);
+                }
+                self.stats.cursor.store(cur + 1, Ordering::Relaxed);
+                self.stats.scans_sent.fetch_add(1, Ordering::Relaxed);
+                if countdown(&self.faults.drop_after_scans) {
+                    return Ok(()); // closes the socket
+                }
+                if countdown(&self.faults.stall_after_scans) {
+                    stalled = true;
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Decrements a non-zero counter; true when it reaches zero now.
+fn countdown(c: &AtomicU32) -> bool {
+    let v = c.load(Ordering::Relaxed);
+    if v == 0 {
+        return false;
+    }
+    c.store(v - 1, Ordering::Relaxed);
+    v == 1
+}
+
+/// Cuts the first complete frame out of `rx` (dropping garbage before it).
+fn take_frame(framing: RecFraming, rx: &mut Vec<u8>) -> Option<Vec<u8>> {
+    match framing {
+        RecFraming::A => {
+            let s = rx.iter().position(|&b| b == 0x02)?;
+            let e = rx[s..].iter().position(|&b| b == 0x03)? + s;
+            let f = rx[s..=e].to_vec();
+            rx.drain(..=e);
+            Some(f)
+        }
+        RecFraming::B => {
+            let s = rx.windows(4).position(|w| w == [2, 2, 2, 2])?;
+            rx.drain(..s);
+            if rx.len() < 8 {
+                return None;
+            }
+            let n = u32::from_be_bytes([rx[4], rx[5], rx[6], rx[7]]) as usize + 9;
+            if rx.len() < n {
+                return None;
+            }
+            Some(rx.drain(..n).collect())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn payload_and_command_of_both_framings() {
+        let b = decode_hex("0202020200000011734e454e204c4d447363616e646174612001").unwrap();
+        // Not a real frame (length 0x11 but 17 bytes + missing xor): refused.
+        assert_eq!(payload_of(RecFraming::B, &b), None);
+        let good = decode_hex("0202020200000011734541204c4d447363616e6461746120013c").unwrap();
+        assert_eq!(
+            command_of(payload_of(RecFraming::B, &good).unwrap()),
+            Some((&b"sEA"[..], &b"LMDscandata"[..]))
+        );
+        assert_eq!(command_of(b"sFA\x00\x03"), Some((&b"sFA"[..], &b""[..])));
+        assert_eq!(
+            payload_of(RecFraming::A, b"\x02sMN Run\x03"),
+            Some(&b"sMN Run"[..])
+        );
+    }
+
+    #[test]
+    fn frames_are_cut_from_a_split_stream() {
+        let mut rx = b"xx\x02sMN Run\x03\x02sRN Fi".to_vec();
+        assert_eq!(
+            take_frame(RecFraming::A, &mut rx),
+            Some(b"\x02sMN Run\x03".to_vec())
+        );
+        assert_eq!(take_frame(RecFraming::A, &mut rx), None);
+        rx.extend_from_slice(b"rmwareVersion\x03");
+        assert_eq!(
+            take_frame(RecFraming::A, &mut rx),
+            Some(b"\x02sRN FirmwareVersion\x03".to_vec())
+        );
+    }
+
+    #[test]
+    fn cola_a_session_rewrites_only_the_counters() {
+        let t = b"\x02sSN LMDscandata 1 0 107FA24 0 0 3FB0 3FB0 9B6285F9 rest of it\x03";
+        let r = Recording::cola_a_from_telegram(t, 3, 0.02).unwrap();
+        let s = r.scan_indices();
+        assert_eq!(s.len(), 3);
+        assert_eq!(r.frames[s[0]].bytes, t.to_vec());
+        assert_eq!(
+            r.frames[s[2]].bytes,
+            b"\x02sSN LMDscandata 1 0 107FA24 0 0 3FB2 3FB2 9B6285F9 rest of it\x03".to_vec()
+        );
+        assert_eq!(r.answer_for(b"sMN Run"), Some((9, true)));
+        assert_eq!(r.answer_for(b"sRN Nothing"), None);
+    }
+}
