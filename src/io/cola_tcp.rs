@@ -418,8 +418,7 @@ impl<F: Format> Link<'_, '_, F> {
         })? {
             return Err(ColaError::Refused);
         }
-        let mut id = DeviceIdentity::default();
-        id.firmware = self
+        let firmware = self
             .transact(
                 &Request::Read("FirmwareVersion"),
                 Kind::ReadReply,
@@ -429,6 +428,10 @@ impl<F: Format> Link<'_, '_, F> {
                 |b| split_string(framing, b).map(|(s, _)| Label::new(s)),
             )?
             .ok_or(ColaError::Malformed)?;
+        let mut id = DeviceIdentity {
+            firmware,
+            ..DeviceIdentity::default()
+        };
         if cfg.read_device_ident {
             let (n, v) = self
                 .transact(

@@ -556,10 +556,9 @@ mod tests {
 
     #[test]
     fn payload_and_command_of_both_framings() {
-        let b = decode_hex("0202020200000011734e454e204c4d447363616e646174612001").unwrap();
-        // Not a real frame (length 0x11 but 17 bytes + missing xor): refused.
-        assert_eq!(payload_of(RecFraming::B, &b), None);
         let good = decode_hex("0202020200000011734541204c4d447363616e6461746120013c").unwrap();
+        // One byte short of its declared length: refused.
+        assert_eq!(payload_of(RecFraming::B, &good[..good.len() - 1]), None);
         assert_eq!(
             command_of(payload_of(RecFraming::B, &good).unwrap()),
             Some((&b"sEA"[..], &b"LMDscandata"[..]))
