@@ -28,10 +28,13 @@
 //! counted and make the corridor invalid), no clock, no panic; non-finite inputs are ignored.
 
 use crate::config::budget;
-use crate::track::{Track, TrackState};
+use crate::time::Instant;
+use crate::track::{Detection, EgoMotion, Track, TrackParams, TrackState, TrackTable, UpdateStats};
 use crate::wire::can::messages::{
-    BrakeRequest, SteerCorridor, STEER_LOOKAHEAD_M, TRACK_NONE, TTC_NONE_S,
+    encode, encode_obstacle_list, list_frames, track_state, BrakeRequest, ListError, ObstacleRepr,
+    SteerCorridor, TxCounters, STEER_LOOKAHEAD_M, TRACK_NONE, TTC_NONE_S,
 };
+use crate::wire::can::CanFrame;
 
 /// Obstacles one corridor evaluation considers (`memory.toml` `[tracks] max_tracks`).
 pub const MAX_OBSTACLES: usize = budget::TRACKS_MAX_TRACKS;
@@ -516,6 +519,138 @@ pub fn steering_corridor(
         out.right_m[i] = right;
     }
     (out, stats)
+}
+
+/// Frames [`VehicleOutput::cycle`] writes for `n` obstacles: brake request, steering
+/// corridor, then the obstacle list.
+pub const fn frames_per_cycle(n: usize) -> usize {
+    2 + list_frames(n)
+}
+
+/// What one [`VehicleOutput::cycle`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleResult {
+    /// The brake request sent.
+    pub brake: BrakeRequest,
+    /// The steering corridor sent.
+    pub steer: SteerCorridor,
+    /// Obstacles in the list.
+    pub obstacles: usize,
+    /// Frames written.
+    pub frames: usize,
+    /// The tracker's step.
+    pub tracking: UpdateStats,
+}
+
+/// The behaviour behind the perception's output frames: tracking, corridor, brake logic,
+/// steering corridor and the obstacle list, one call per perception cycle.
+#[derive(Debug, Clone)]
+pub struct VehicleOutput<const N: usize = MAX_OBSTACLES> {
+    /// The track table.
+    pub tracks: TrackTable<N>,
+    /// The brake logic with its hysteresis state.
+    pub brake: BrakeLogic,
+    /// Corridor parameters.
+    pub corridor: CorridorParams,
+    counters: TxCounters,
+    cycle: u16,
+    boxes: [ObstacleBox; N],
+    reprs: [ObstacleRepr; N],
+}
+
+impl<const N: usize> VehicleOutput<N> {
+    /// Size in bytes (`memory.toml` region `[tracks]`: the track table and the per-cycle
+    /// obstacle arrays).
+    pub const BYTES: usize = core::mem::size_of::<Self>();
+
+    /// A fresh output stage.
+    pub fn new(track: TrackParams, brake: BrakeParams, corridor: CorridorParams) -> Self {
+        Self {
+            tracks: TrackTable::new(track),
+            brake: BrakeLogic::new(brake),
+            corridor,
+            counters: TxCounters::default(),
+            cycle: 0,
+            boxes: [ObstacleBox::default(); N],
+            reprs: [ObstacleRepr::default(); N],
+        }
+    }
+
+    /// One perception cycle at `now` (the scan time): track `detections`, decide brake and
+    /// steering corridor for `ego`, and encode brake request, steering corridor and obstacle
+    /// list (nearest first) into `out`. `untrusted` (the status is not Ok) sets
+    /// `Brk_Degraded` and clears `Str_Valid`.
+    ///
+    /// # Errors
+    /// [`ListError::OutputTooSmall`] when `out` holds fewer than
+    /// [`frames_per_cycle`]`(N)` frames; nothing is tracked then.
+    pub fn cycle(
+        &mut self,
+        now: Instant,
+        ego: EgoMotion,
+        detections: &[Detection],
+        untrusted: bool,
+        out: &mut [CanFrame],
+    ) -> Result<CycleResult, ListError> {
+        if out.len() < frames_per_cycle(N) {
+            return Err(ListError::OutputTooSmall);
+        }
+        let tracking = self.tracks.update(now, ego, detections);
+        let corridor = Corridor::from_motion(ego.speed_mps, ego.yaw_rate_rps, self.corridor);
+        let mut n = 0;
+        for t in self.tracks.iter() {
+            if n < N {
+                self.boxes[n] = ObstacleBox::from_track(t);
+                n += 1;
+            }
+        }
+        let boxes = &mut self.boxes[..n];
+        boxes.sort_unstable_by(|a, b| {
+            let ra = a.x * a.x + a.y * a.y;
+            let rb = b.x * b.x + b.y * b.y;
+            ra.total_cmp(&rb).then(a.id.cmp(&b.id))
+        });
+        let brake = self.brake.step(&corridor, boxes, untrusted);
+        let (steer, _) = steering_corridor(&corridor, boxes, !untrusted);
+        for (b, r) in boxes.iter().zip(self.reprs.iter_mut()) {
+            let t = self.tracks.get(b.id);
+            *r = ObstacleRepr {
+                track_id: b.id,
+                class: b.class,
+                track_state: match t.map(|t| t.state) {
+                    Some(TrackState::Confirmed) => track_state::CONFIRMED,
+                    Some(TrackState::Coasted) => track_state::COASTED,
+                    _ => track_state::TENTATIVE,
+                },
+                in_path: corridor.hit(b).is_some(),
+                bel: b.bel,
+                pl: b.pl,
+                position_m: [b.x, b.y, t.map_or(0.0, |t| t.z)],
+                size_m: [b.length, b.width, t.map_or(0.0, |t| t.size[2])],
+                yaw_rad: b.yaw,
+                velocity_mps: [b.vx, b.vy],
+                age_s: t.map_or(0.0, |t| t.age_s(now)),
+            };
+        }
+        out[0] = encode(&brake, &mut self.counters.brake);
+        out[1] = encode(&steer, &mut self.counters.steer);
+        let ts = (now.micros.max(0) / 1000) as u32;
+        let listed = encode_obstacle_list(
+            self.cycle,
+            ts,
+            &self.reprs[..n],
+            &mut self.counters,
+            &mut out[2..],
+        )?;
+        self.cycle = self.cycle.wrapping_add(1);
+        Ok(CycleResult {
+            brake,
+            steer,
+            obstacles: n,
+            frames: 2 + listed,
+            tracking,
+        })
+    }
 }
 
 #[cfg(test)]

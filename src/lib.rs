@@ -22,6 +22,7 @@
 //! | [`wire`] | byte formats: SICK telegrams, CAN frames |
 //! | [`track`] | Kalman tracking of obstacles |
 //! | [`corridor`] | driving corridor, brake request, steering corridor |
+//! | [`status`] | status / fault logic behind the CAN heartbeat |
 //! | [`time`] | integer-tick time types |
 //!
 //! The **std layer** (feature `std`, on by default) holds the drivers ([`io`]), the runtime
@@ -41,6 +42,7 @@ pub mod ground;
 pub mod morph;
 pub mod nn;
 pub mod point;
+pub mod status;
 pub mod time;
 pub mod track;
 pub mod wire;

@@ -131,3 +131,98 @@ pub fn pick_values(def: &MessageDef, pick: Pick, rng: &mut Rng) -> [f64; MAX_SIG
     }
     v
 }
+
+use ugv_perception::corridor::{frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput};
+use ugv_perception::io::can::{CanBackend, TxQueue, TxWorker};
+use ugv_perception::status::{MonitorParams, StatusMonitor};
+use ugv_perception::time::{Duration, Instant};
+use ugv_perception::track::{Detection, EgoMotion, TrackParams};
+use ugv_perception::wire::can::messages::{encode, sensor, VehMotion};
+use ugv_perception::wire::can::{AliveCounter, CanFrame};
+
+/// Tracks in the replayed run's output stage.
+pub const RUN_TRACKS: usize = 16;
+
+/// A replayed run on a simulated clock: the vehicle drives at 8 m/s towards a static
+/// obstacle in its path, past one beside the path, while a pedestrian crosses. Every 10 ms
+/// the transmit worker runs; every 20 ms a `VEH_Motion` frame arrives; every 100 ms a
+/// perception cycle runs. All frames go through the real `TxQueue` and `TxWorker` into
+/// `backend`. Returns the backend and the number of frames sent.
+pub fn replay_run<B: CanBackend>(backend: B, seconds: i64) -> (B, u64) {
+    let t0 = Instant::from_millis(0);
+    let mut out: VehicleOutput<RUN_TRACKS> = VehicleOutput::new(
+        TrackParams::default(),
+        BrakeParams::default(),
+        CorridorParams::default(),
+    );
+    let mut monitor = StatusMonitor::new(MonitorParams::default(), t0);
+    let queue = TxQueue::from_budget();
+    let mut worker = TxWorker::new(backend);
+    let mut frames =
+        vec![CanFrame::new_standard8(0, [0; 8]).unwrap(); frames_per_cycle(RUN_TRACKS)];
+    let mut veh_counter = AliveCounter::new();
+    let speed = 8.0f32;
+    for tick in 0..=(seconds * 100) {
+        let now = Instant::from_millis(tick * 10);
+        let t = tick as f32 * 0.01;
+        if tick % 2 == 0 {
+            let m = VehMotion {
+                speed_valid: true,
+                yaw_rate_valid: true,
+                speed_mps: speed,
+                yaw_rate_rps: 0.0,
+            };
+            monitor.vehicle_frame(now, &encode(&m, &mut veh_counter));
+        }
+        if tick % 10 == 0 {
+            let start = now;
+            let det = |x: f32, y: f32, class: u8, bel: f32, pl: f32| Detection {
+                x,
+                y,
+                z: -0.8,
+                length: 0.8,
+                width: 0.8,
+                height: 1.0,
+                yaw: 0.1,
+                class,
+                bel,
+                pl,
+                points: 50,
+            };
+            let dets = [
+                det(45.0 - speed * t, 0.2, 5, 0.55, 0.9),
+                det(30.0 - speed * t, 4.0, 7, 0.3, 0.8),
+                det(25.0 - speed * t + 0.0, -6.0 + 1.2 * t, 2, 0.1, 0.7),
+            ];
+            let visible: Vec<Detection> = dets.iter().copied().filter(|d| d.x > 0.5).collect();
+            monitor.sensor_seen(sensor::LASER_FRONT, now);
+            let ego = EgoMotion {
+                speed_mps: speed,
+                yaw_rate_rps: 0.0,
+            };
+            let untrusted = monitor.output_untrusted(now);
+            let r = out
+                .cycle(now, ego, &visible, untrusted, &mut frames)
+                .expect("frames fit");
+            for f in &frames[..r.frames] {
+                queue.push(*f);
+            }
+            monitor.cycle_finished(now, Duration::from_micros(3_000 + (tick % 7) * 100));
+            let _ = start;
+        }
+        monitor.set_tx_counts(queue.counts().to_tx_counts());
+        if let Some((_, hb)) = monitor.poll(now) {
+            for f in hb {
+                queue.push(f);
+            }
+        }
+        worker.service(&queue, now, usize::MAX);
+    }
+    let sent = queue.counts().sent;
+    assert_eq!(
+        queue.counts().to_tx_counts().dropped,
+        0,
+        "the run loses no frame"
+    );
+    (worker.into_inner(), sent)
+}
