@@ -416,7 +416,7 @@ fn normalise(mut acc: [f64; MAX_SUBSETS], n: u8) -> Result<(Mass, f64), DstError
     }
     let k = acc[0];
     acc[0] = 0.0;
-    for v in acc.iter_mut() {
+    for v in acc.iter_mut().take(theta(n) as usize + 1) {
         *v /= nonempty;
     }
     Ok((Mass { m: acc, n }, k))

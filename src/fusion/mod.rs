@@ -3,6 +3,9 @@
 //! - [`dst`]: mass functions over a frame of at most 8 classes, Dempster's rule and friends.
 //! - [`bpa`]: paper 001's basic probability assignment by fuzzy interpolation, and feature
 //!   evidence (penetration rate, covariance shape) as mass functions.
+//! - [`classify`]: one obstacle's class decision fusing the int8 network, the feature
+//!   evidence and the camera.
 
 pub mod bpa;
+pub mod classify;
 pub mod dst;

@@ -183,17 +183,18 @@ impl<const O: usize, const I: usize> QLayer<O, I> {
     };
 
     /// Integer forward pass: `acc = bias + Σ w·x` in int32, requantized by `mult`/`shift`.
-    /// `x` must hold at least `n_in` values (checked at parse time; short slices read as 0).
+    /// Weights at inputs `≥ n_in` must be zero (as [`blob::parse`] and the training program
+    /// build them).
     #[inline]
     fn accumulate(&self, x: &[i8; I], out: &mut [i32; O]) {
-        let n_in = self.n_in.min(I);
+        // The whole fixed-length row is summed: weights past `n_in` are zero (the parser
+        // starts from an all-zero layer), and a constant length lets the compiler vectorize.
         for (o, out_o) in out.iter_mut().enumerate().take(self.n_out.min(O)) {
-            let acc = self.w[o][..n_in]
+            let acc = self.w[o]
                 .iter()
-                .zip(&x[..n_in])
-                .fold(self.bias[o], |a, (&w, &v)| {
-                    a.wrapping_add(w as i32 * v as i32)
-                });
+                .zip(x.iter())
+                .fold(0i32, |a, (&w, &v)| a.wrapping_add(w as i32 * v as i32))
+                .wrapping_add(self.bias[o]);
             *out_o = requantize(acc, self.mult[o], self.shift[o]);
         }
     }

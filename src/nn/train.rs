@@ -530,6 +530,8 @@ pub struct Outcome {
     pub int8_disagreements: usize,
     /// Training and held-out sample counts per class.
     pub counts: (Vec<usize>, Vec<usize>),
+    /// The held-out objects (features, class).
+    pub test: Vec<([f32; FEATURE_LEN], usize)>,
 }
 
 /// Samples labelled for `profile`: (features, class).
@@ -603,6 +605,7 @@ pub fn run(
         int8_confusion,
         logreg_confusion,
         counts: (ctr, cte),
+        test,
     }
 }
 

@@ -13,6 +13,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 
 use crate::features::FeatureVector;
+use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
 use crate::nn::data;
 use crate::nn::train::{self, progress_bar, TrainConfig, FEATURE_SETS};
 use crate::nn::Profile;
@@ -65,6 +66,57 @@ fn features_of(mask: u32) -> String {
         .map(|(_, n)| *n)
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// The feature vector of a [`FeatureVector::to_array`] array.
+fn from_array(f: &[f32; crate::features::FEATURE_LEN]) -> FeatureVector {
+    FeatureVector {
+        area: f[0],
+        volume: f[1],
+        density: f[2],
+        reflectance_variance: f[3],
+        eigenvalues: [f[4], f[5], f[6]],
+        points: f[7].max(0.0) as u32,
+        range: f[8],
+    }
+}
+
+/// Held-out accuracy of the fused decision (network + covariance-shape evidence; no
+/// penetration or camera for cut-out objects) next to the network alone.
+fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
+    let config = ClassifierConfig::for_profile(profile).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let c = Classifier::with(out.quant, config).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let (mut best_ok, mut decided, mut decided_ok, mut unknown) = (0usize, 0usize, 0usize, 0usize);
+    let mut reasons = [0usize; 3];
+    for (f, y) in &out.test {
+        let r = c.classify(&from_array(f), &Evidence::default());
+        best_ok += usize::from(r.decision.best as usize == *y);
+        match r.decision.verdict {
+            Ok(k) => {
+                decided += 1;
+                decided_ok += usize::from(k as usize == *y);
+            }
+            Err(why) => {
+                unknown += 1;
+                reasons[why as usize] += 1;
+            }
+        }
+    }
+    let n = out.test.len().max(1) as f64;
+    println!(
+        "fused decision (int8 net discounted by {:.3} + shape evidence): best class {:.2} %; {} unknown ({:.1} %), {:.2} % correct among the {} decided",
+        out.quant.reliability,
+        100.0 * best_ok as f64 / n,
+        unknown,
+        100.0 * unknown as f64 / n,
+        100.0 * decided_ok as f64 / decided.max(1) as f64,
+        decided
+    );
+    println!(
+        "  unknown because of: conflict {}, ignorance {}, ambiguity {}",
+        reasons[0], reasons[1], reasons[2]
+    );
+    Ok(())
 }
 
 /// Entry point of the subcommand.
@@ -146,6 +198,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         "logistic regression confusion:\n{}",
         out.logreg_confusion.render(classes)
     );
+    report_fusion(&out, profile)?;
     if let Some(p) = &a.out {
         std::fs::write(p, &out.blob).with_context(|| format!("writing {}", p.display()))?;
         println!("wrote {} ({} bytes)", p.display(), out.blob.len());
