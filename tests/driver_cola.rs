@@ -193,6 +193,13 @@ fn replay_one(file: &str, points: usize, firmware: &str, ident: Option<(&str, &s
 
 #[test]
 fn lms111_recording_replays_with_its_duplicates_removed() {
+    // SOURCES.md: scans 18, 34 and 50 appear twice in this capture.
+    if let Some(p) = data("20210302_lms111.pcapng.json.telegrams.txt") {
+        assert_eq!(
+            expect(&Recording::load_telegrams_txt(&p).unwrap()).duplicates,
+            3
+        );
+    }
     replay_one(
         "20210302_lms111.pcapng.json.telegrams.txt",
         541,

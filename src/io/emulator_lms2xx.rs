@@ -199,6 +199,7 @@ struct Device {
     scan_no: u64,
     rx: Vec<u8>,
     tx: Vec<u8>,
+    scan_data: Vec<u8>,
     next_scan: Instant,
     garbage_seed: u32,
 }
@@ -231,6 +232,7 @@ impl Device {
             scan_no: 0,
             rx: Vec::with_capacity(4096),
             tx: Vec::with_capacity(1024),
+            scan_data: Vec::with_capacity(1024),
             next_scan: Instant::now(),
             garbage_seed: 0x1234_5678,
         }
@@ -473,7 +475,9 @@ impl Device {
     fn build_scan(&mut self) {
         let n = usize::from(self.values());
         let mm = self.config[CONFIG_UNITS_OFFSET] == 1;
-        let mut data = Vec::with_capacity(2 + 2 * n);
+        // Reused buffer: the streaming path allocates nothing (tests count allocations).
+        let mut data = std::mem::take(&mut self.scan_data);
+        data.clear();
         let count_word: u16 = n as u16 | if mm { 0x4000 } else { 0 };
         data.extend_from_slice(&count_word.to_le_bytes());
         for i in 0..n {
@@ -483,6 +487,7 @@ impl Device {
         }
         let st = self.status_byte();
         self.frame(0xB0, &data, Some(st));
+        self.scan_data = data;
         self.scan_no += 1;
         self.stats.scans_sent.fetch_add(1, Ordering::Relaxed);
     }

@@ -1,11 +1,24 @@
-//! Drivers (std): serial ports, TCP, camera and CAN backends. No allocation after open.
+//! Drivers (std): serial ports, TCP, camera and CAN inputs. No allocation after open.
+//!
+//! Each driver runs one reader thread that owns its device, turns bytes into fixed-size
+//! records decoded by [`crate::wire`] and hands them over through a preallocated
+//! drop-oldest channel ([`crate::app::queue`]); its counters live in a shared
+//! [`health::DriverHealth`]. `tests/driver_alloc.rs` proves with a counting allocator that
+//! the serial and TCP drivers allocate nothing while streaming.
 //!
 //! | module | what |
 //! | --- | --- |
 //! | [`can`] | CAN backends (SocketCAN, slcan, candump log) and the transmit path |
-//! | [`health`] | per-sensor counters for the status heartbeat |
+//! | [`health`] | per-sensor counters for the status heartbeat, monotonic clock |
+//! | [`record`] | the [`record::ScanRecord`] a scanner driver emits and its channel |
+//! | [`lms2xx_serial`] | SICK LMS2xx over RS-232/RS-422 (`serialport`) |
+//! | [`cola_tcp`] | SICK LMS1xx/LMS5xx/TiM/MRS over TCP, CoLa-A or CoLa-B |
+//! | [`camera`] | [`camera::FrameSource`], frame pool, frame file format and replay, capture thread |
+//! | [`camera_v4l2`] | V4L2 capture (YUYV, mmap) behind [`camera::FrameSource`] |
+//! | [`odometry`] | vehicle speed and yaw rate from the DBC's `VEH_Motion` frame |
 //! | [`pty`] | pseudo-terminal pairs standing in for serial ports |
 //! | [`emulator_lms2xx`] | an emulated LMS2xx on a pty master (tests, replay) |
+//! | [`emulator_cola`] | a loopback TCP scanner replaying real recordings (tests, replay) |
 
 pub mod camera;
 pub mod camera_v4l2;
@@ -15,5 +28,6 @@ pub mod emulator_cola;
 pub mod emulator_lms2xx;
 pub mod health;
 pub mod lms2xx_serial;
+pub mod odometry;
 pub mod pty;
 pub mod record;

@@ -1,0 +1,121 @@
+//! Proof of "no allocation after open": a counting global allocator watches the whole
+//! process while the LMS2xx serial driver and the CoLa TCP driver stream hundreds of scans
+//! (their emulators' streaming paths allocate nothing either). One test in its own binary,
+//! so no other test allocates meanwhile.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use ugv_perception::io::cola_tcp::{ColaConfig, ColaDriver};
+use ugv_perception::io::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
+use ugv_perception::io::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
+use ugv_perception::io::health::DriverHealth;
+use ugv_perception::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
+use ugv_perception::io::record::{scan_channel, ScanChannel};
+use ugv_perception::wire::cola::Framing;
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Pops (and releases) records until `n` more scans were pushed; returns how many popped.
+fn pump(ch: &ScanChannel, n: u64) -> u64 {
+    let target = ch.counters().pushed + n;
+    let end = Instant::now() + Duration::from_secs(30);
+    let mut popped = 0;
+    while ch.counters().pushed < target {
+        assert!(Instant::now() < end, "stream stalled: {:?}", ch.counters());
+        while let Some(r) = ch.try_recv() {
+            popped += 1;
+            ch.release(r);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    popped
+}
+
+#[test]
+fn streaming_allocates_nothing() {
+    // LMS2xx over a pty at 500 kBd.
+    let emu = Lms2xxEmulator::start(Lms2xxEmuConfig {
+        scan_interval: Duration::from_millis(2),
+        ..Default::default()
+    })
+    .unwrap();
+    let ch = Arc::new(scan_channel().unwrap());
+    let health = Arc::new(DriverHealth::new());
+    let drv = Lms2xxDriver::spawn(
+        Lms2xxConfig::new(emu.path().to_string_lossy()),
+        Arc::clone(&ch),
+        Arc::clone(&health),
+    )
+    .unwrap();
+    pump(&ch, 20); // open, initialise, warm up
+    let before = ALLOCS.load(Ordering::Relaxed);
+    assert!(
+        before > 0,
+        "the counting allocator sees the set-up allocations"
+    );
+    let popped = pump(&ch, 300);
+    let during = ALLOCS.load(Ordering::Relaxed) - before;
+    assert!(popped > 0);
+    assert_eq!(
+        during, 0,
+        "allocations while the LMS2xx driver streamed 300 scans"
+    );
+    drv.stop();
+    emu.stop().unwrap();
+
+    // CoLa-B over loopback, replaying the LMS511 recording as fast as it is read.
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/sick/20210302_lms511.pcapng.json.telegrams.txt");
+    if !path.exists() {
+        println!("SKIPPED: {} not found", path.display());
+        return;
+    }
+    let emu = ColaEmulator::start(
+        Recording::load_telegrams_txt(&path).unwrap(),
+        ColaEmuConfig { time_scale: 0.02 },
+    )
+    .unwrap();
+    let ch = Arc::new(scan_channel().unwrap());
+    let drv = ColaDriver::spawn(
+        ColaConfig::new(emu.addr(), Framing::B),
+        Arc::clone(&ch),
+        Arc::new(DriverHealth::new()),
+    )
+    .unwrap();
+    pump(&ch, 10);
+    let before = ALLOCS.load(Ordering::Relaxed);
+    pump(&ch, 150);
+    let during = ALLOCS.load(Ordering::Relaxed) - before;
+    assert_eq!(
+        during, 0,
+        "allocations while the CoLa driver streamed 150 scans"
+    );
+    drv.stop();
+}
