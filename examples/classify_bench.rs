@@ -3,7 +3,9 @@
 //! (`fusion::classify`). Run with `cargo run --release --example classify_bench`.
 //!
 //! Each figure is the median over 31 batches of the per-call time in a batch of calls on
-//! varied inputs (so nothing is hoisted out of the loop), plus the slowest batch.
+//! varied inputs (so nothing is hoisted out of the loop), plus the slowest batch. Two clocks:
+//! wall time, and the thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), which leaves out the
+//! time the thread was preempted — on a shared machine the CPU-time figure is the cost.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -15,20 +17,45 @@ use ugv_perception::nn::Profile;
 
 const BATCHES: usize = 31;
 
-fn time_per_call(calls: usize, mut f: impl FnMut(usize)) -> (f64, f64) {
+/// CPU time of the calling thread (ns).
+fn thread_cpu_ns() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the call only writes into it.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 * 1e9 + ts.tv_nsec as f64
+}
+
+/// (wall median, wall slowest, CPU median, CPU slowest) per call, ns.
+fn time_per_call(calls: usize, mut f: impl FnMut(usize)) -> [f64; 4] {
     for i in 0..calls {
         f(i); // warm-up
     }
-    let mut per = Vec::with_capacity(BATCHES);
+    let mut wall = Vec::with_capacity(BATCHES);
+    let mut cpu = Vec::with_capacity(BATCHES);
     for _ in 0..BATCHES {
         let t = Instant::now();
+        let c = thread_cpu_ns();
         for i in 0..calls {
             f(i);
         }
-        per.push(t.elapsed().as_secs_f64() * 1e9 / calls as f64);
+        cpu.push((thread_cpu_ns() - c) / calls as f64);
+        wall.push(t.elapsed().as_secs_f64() * 1e9 / calls as f64);
     }
-    per.sort_by(|a, b| a.total_cmp(b));
-    (per[BATCHES / 2], per[BATCHES - 1])
+    wall.sort_by(|a, b| a.total_cmp(b));
+    cpu.sort_by(|a, b| a.total_cmp(b));
+    [
+        wall[BATCHES / 2],
+        wall[BATCHES - 1],
+        cpu[BATCHES / 2],
+        cpu[BATCHES - 1],
+    ]
 }
 
 fn features(i: usize) -> FeatureVector {
@@ -54,7 +81,7 @@ fn main() {
     };
     let inputs: Vec<FeatureVector> = (0..1024).map(features).collect();
 
-    let (nn_p50, nn_max) = time_per_call(20_000, |i| {
+    let nn = time_per_call(20_000, |i| {
         black_box(classifier.net.infer(black_box(&inputs[i % inputs.len()])));
     });
 
@@ -86,11 +113,11 @@ fn main() {
             s
         })
         .collect();
-    let (ds_p50, ds_max) = time_per_call(20_000, |i| {
+    let ds = time_per_call(20_000, |i| {
         black_box(dst::dempster_n(black_box(&sources[i % sources.len()]))).ok();
     });
 
-    let (cl_p50, cl_max) = time_per_call(5_000, |i| {
+    let cl = time_per_call(5_000, |i| {
         let ev = Evidence {
             penetration: Some((i % 10) as f64 / 10.0),
             camera: None,
@@ -98,19 +125,20 @@ fn main() {
         black_box(classifier.classify(black_box(&inputs[i % inputs.len()]), &ev));
     });
 
-    println!("classification benchmarks (median / slowest of {BATCHES} batches, per call)");
-    println!("| stage | median | slowest batch | target |");
-    println!("| --- | --- | --- | --- |");
-    println!(
-        "| int8 BP network, one object (9-50-30-5) | {:.0} ns | {:.0} ns | < 5 µs |",
-        nn_p50, nn_max
-    );
-    println!(
-        "| Dempster, 3 sources × 5 classes | {:.0} ns | {:.0} ns | < 2 µs |",
-        ds_p50, ds_max
-    );
-    println!(
-        "| full decision (net + shape + penetration + camera slot) | {:.0} ns | {:.0} ns | — |",
-        cl_p50, cl_max
+    println!("classification benchmarks, per call (median / slowest of {BATCHES} batches)");
+    println!("| stage | CPU time median | CPU slowest | wall median | wall slowest | target |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    let row = |name: &str, t: [f64; 4], target: &str| {
+        println!(
+            "| {name} | {:.0} ns | {:.0} ns | {:.0} ns | {:.0} ns | {target} |",
+            t[2], t[3], t[0], t[1]
+        );
+    };
+    row("int8 BP network, one object (9-50-30-5)", nn, "< 5 µs");
+    row("Dempster, 3 sources × 5 classes", ds, "< 2 µs");
+    row(
+        "full decision (net + shape + penetration + camera slot)",
+        cl,
+        "—",
     );
 }

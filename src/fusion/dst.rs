@@ -136,20 +136,21 @@ impl core::fmt::Debug for Mass {
 }
 
 /// Focal elements of a mass function, gathered once so a combination loops only over them.
-struct Focal {
-    set: [Set; MAX_SUBSETS],
-    mass: [f64; MAX_SUBSETS],
+/// `N` is at least the number of subsets of the frame (32 for up to 5 classes, else 256).
+struct Focal<const N: usize> {
+    set: [Set; N],
+    mass: [f64; N],
     len: usize,
 }
 
-impl Focal {
+impl<const N: usize> Focal<N> {
     fn of(m: &[f64; MAX_SUBSETS], n: u8) -> Self {
         let mut f = Focal {
-            set: [0; MAX_SUBSETS],
-            mass: [0.0; MAX_SUBSETS],
+            set: [0; N],
+            mass: [0.0; N],
             len: 0,
         };
-        let top = theta(n) as usize;
+        let top = (theta(n) as usize).min(N - 1);
         for (s, &v) in m.iter().enumerate().take(top + 1) {
             if v != 0.0 {
                 f.set[f.len] = s as Set;
@@ -161,18 +162,34 @@ impl Focal {
     }
 }
 
-/// Unnormalised conjunctive combination of two arrays (mass on ∅ included and propagated).
-fn conjunctive(a: &[f64; MAX_SUBSETS], b: &[f64; MAX_SUBSETS], n: u8) -> [f64; MAX_SUBSETS] {
-    let fa = Focal::of(a, n);
-    let fb = Focal::of(b, n);
+fn conjunctive_with<const N: usize>(
+    a: &[f64; MAX_SUBSETS],
+    b: &[f64; MAX_SUBSETS],
+    n: u8,
+) -> [f64; MAX_SUBSETS] {
+    let fb = Focal::<N>::of(b, n);
+    let (sets, masses) = (&fb.set[..fb.len], &fb.mass[..fb.len]);
     let mut out = [0.0; MAX_SUBSETS];
-    for i in 0..fa.len {
-        let (sa, ma) = (fa.set[i], fa.mass[i]);
-        for j in 0..fb.len {
-            out[(sa & fb.set[j]) as usize] += ma * fb.mass[j];
+    let top = theta(n) as usize;
+    for (sa, &ma) in a.iter().enumerate().take(top + 1) {
+        if ma == 0.0 {
+            continue;
+        }
+        let sa = sa as Set;
+        for (&sb, &mb) in sets.iter().zip(masses) {
+            out[(sa & sb) as usize] += ma * mb;
         }
     }
     out
+}
+
+/// Unnormalised conjunctive combination of two arrays (mass on ∅ included and propagated).
+fn conjunctive(a: &[f64; MAX_SUBSETS], b: &[f64; MAX_SUBSETS], n: u8) -> [f64; MAX_SUBSETS] {
+    if n <= 5 {
+        conjunctive_with::<32>(a, b, n)
+    } else {
+        conjunctive_with::<MAX_SUBSETS>(a, b, n)
+    }
 }
 
 impl Mass {

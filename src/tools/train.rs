@@ -116,6 +116,29 @@ fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
         "  unknown because of: conflict {}, ignorance {}, ambiguity {}",
         reasons[0], reasons[1], reasons[2]
     );
+    // Coverage / accuracy trade-off of the BetP threshold of the decision rule.
+    let mut line = String::from("  min BetP → answered / correct among answered:");
+    for t in [0.4, 0.5, 0.6, 0.7, 0.8, 0.9] {
+        let mut cc = c;
+        cc.config.rule.min_betp = t;
+        let (mut answered, mut ok) = (0usize, 0usize);
+        for (f, y) in &out.test {
+            if let Ok(k) = cc
+                .classify(&from_array(f), &Evidence::default())
+                .decision
+                .verdict
+            {
+                answered += 1;
+                ok += usize::from(k as usize == *y);
+            }
+        }
+        line.push_str(&format!(
+            " {t:.1}: {:.1} % / {:.2} %;",
+            100.0 * answered as f64 / n,
+            100.0 * ok as f64 / answered.max(1) as f64
+        ));
+    }
+    println!("{line}");
     Ok(())
 }
 
