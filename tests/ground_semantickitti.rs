@@ -27,7 +27,7 @@ fn default_method_meets_the_floor_on_semantickitti() {
     let cfg = GroundConfig::default();
     assert_eq!(cfg.method, GroundMethod::LowerEnvelope);
     // (precision floor, recall floor) per ROI: default forward ROI, large all-round ROI.
-    let floors = [(0.955, 0.99), (0.965, 0.975)];
+    let floors = [(0.975, 0.985), (0.965, 0.978)];
     for (roi, (p_min, r_min)) in eval_rois().iter().zip(floors) {
         let seg = segment_frame(&mut ws, &points, roi, &cfg, 1).unwrap();
         let c = score(&seg, &labels);

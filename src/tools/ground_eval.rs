@@ -479,7 +479,7 @@ sanity-checks on DIR/kitti_full/training and DIR/argoverse2 object boxes.
   --runs N     timed segmentation runs per method and frame (default 200)
   --tol M      point tolerance above the ground (default from GroundConfig)
   --patch M --dh0 M --dh-slope S --dh-max M --window M --barrier M
-  --regrow-step M --regrow-grade G --regrow-radius M --regrow-flat M
+  --border-grade G --fill-grade G --fill-reach M --no-bilinear
                override the other GroundConfig parameters (see `ground::GroundConfig`)
 ";
 
@@ -503,12 +503,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             "--dh-slope" => base.dh_slope = val()?.parse().context("--dh-slope")?,
             "--dh-max" => base.dh_max_m = val()?.parse().context("--dh-max")?,
             "--window" => base.max_window_m = val()?.parse().context("--window")?,
-            "--regrow-step" => base.regrow_step_m = val()?.parse().context("--regrow-step")?,
-            "--regrow-grade" => base.regrow_grade = val()?.parse().context("--regrow-grade")?,
-            "--regrow-radius" => {
-                base.regrow_radius_m = val()?.parse().context("--regrow-radius")?
-            }
-            "--regrow-flat" => base.regrow_flat_m = val()?.parse().context("--regrow-flat")?,
+            "--border-grade" => base.border_grade = val()?.parse().context("--border-grade")?,
+            "--fill-grade" => base.fill_max_grade = val()?.parse().context("--fill-grade")?,
+            "--fill-reach" => base.fill_extrapolate_m = val()?.parse().context("--fill-reach")?,
+            "--no-bilinear" => base.bilinear = false,
             "--barrier" => base.barrier_m = val()?.parse().context("--barrier")?,
             "-h" | "--help" => {
                 print!("{HELP}");
