@@ -474,6 +474,9 @@ fn fmax(a: f32, b: f32) -> f32 {
     }
 }
 
+// The map's storage must fit its `memory.toml` region: the build fails otherwise.
+const _: () = assert!(GroundMap::BYTES <= crate::config::budget::GROUND_BUDGET_BYTES);
+
 #[inline]
 fn finite_or(v: f32, d: f32) -> f32 {
     if v.is_finite() {
