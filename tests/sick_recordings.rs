@@ -257,3 +257,145 @@ fn cola_b_stream_framer_finds_every_frame_of_the_binary_dump() {
     assert_eq!(*counters.last().unwrap(), 45746);
     assert!(counters.windows(2).all(|w| w[1] == w[0].wrapping_add(1)));
 }
+
+/// Every recording in every container, through the reader and `scan-dump`'s engine:
+/// (file, distinct scans, points, duplicates, sFA answers).
+const CONTAINERS: &[(&str, u64, u64, u64, u64)] = &[
+    ("20210302_lms111.pcapng.json", 172, 172 * 541, 3, 0),
+    ("20210302_lms511.pcapng.json", 174, 174 * 1141, 0, 0),
+    (
+        "20210125-tim781s-scandata.pcapng.json",
+        140,
+        140 * 811,
+        0,
+        0,
+    ),
+    (
+        "20210722_143600_ros2_mrs1104_sick_scan_xd.pcapng.json",
+        96,
+        96 * 1101,
+        0,
+        2,
+    ),
+    ("mrs1xxx_test01_tcp_data.json", 43, 43 * 1101, 0, 0),
+    ("test.pcapng", 16, 16 * 811, 0, 0),
+    ("example.pcapng", 766, 766 * 811, 0, 0),
+    ("example.pcapng.cola.bin", 766, 766 * 811, 0, 0),
+    ("mrs1000.txt", 1, 1101, 0, 0),
+    ("test.pcapng.telegrams.txt", 16, 16 * 811, 0, 0),
+];
+
+#[test]
+fn every_container_parses_completely() {
+    use ugv_perception::tools::{recording, scan_dump};
+    let Some(dir) = data_dir() else { return };
+    for &(file, scans, points, dups, sfa) in CONTAINERS {
+        let rec = recording::read(&dir.join(file)).unwrap();
+        let mut decode_errors = Vec::new();
+        let s = scan_dump::process(
+            &rec,
+            ugv_perception::wire::lms2xx::ValueMode::default(),
+            |n| {
+                if let scan_dump::Note::DecodeError { what, .. } = n {
+                    decode_errors.push(what);
+                }
+            },
+        );
+        assert!(decode_errors.is_empty(), "{file}: {decode_errors:?}");
+        assert_eq!(
+            (s.scans, s.points, s.errors, s.duplicates),
+            (scans, points, 0, dups),
+            "{file}"
+        );
+        assert_eq!(s.device_errors, sfa, "{file}");
+        assert_eq!(s.dropped_bytes, 0, "{file}");
+        if file.ends_with(".pcapng") {
+            assert_eq!(rec.stats.gaps, 0, "{file}");
+        }
+    }
+}
+
+#[test]
+fn scan_dump_binary_prints_the_contract_line() {
+    let Some(dir) = data_dir() else { return };
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("scan-dump")
+        .arg(dir.join("20210302_lms111.pcapng.json"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let last = text.lines().last().unwrap();
+    assert_eq!(
+        last,
+        format!("scans=172 points={} errors=0 duplicates=3", 172 * 541)
+    );
+    assert_eq!(text.lines().filter(|l| l.starts_with("scans=")).count(), 1);
+    assert_eq!(text.lines().filter(|l| l.contains("DUPLICATE")).count(), 3);
+    assert!(text.contains("device: serial 0x114097A"));
+    // A missing file is a clear error, not a panic.
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["scan-dump", "/nonexistent/file.pcapng"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("nonexistent"));
+}
+
+#[test]
+fn raw_lms2xx_serial_dump_through_scan_dump() {
+    use ugv_perception::wire::lms2xx::{ScanReply, Unit, ACK};
+    // No LMS2xx recording exists: a synthetic dump with ACKs, a corrupted frame and garbage.
+    // Leading line noise without STX is garbage, not an error.
+    let mut dump = vec![0x55, 0xAA, 0x80];
+    let mut buf = [0u8; 900];
+    for k in 0..5u8 {
+        let values: Vec<u16> = (0..361u16).map(|i| 100 + i + u16::from(k)).collect();
+        let n = ScanReply {
+            address: 0x80,
+            unit: Unit::Mm,
+            partial_offset_qdeg: None,
+            values: &values,
+            indices: Some((k, 0)),
+            status: 0,
+        }
+        .emit(&mut buf)
+        .unwrap();
+        dump.push(ACK);
+        if k == 3 {
+            buf[100] ^= 0xFF;
+        }
+        dump.extend_from_slice(&buf[..n]);
+    }
+    let dir = std::env::temp_dir().join(format!("ugv-scan-dump-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("lms291.serial.bin");
+    std::fs::write(&path, &dump).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("scan-dump")
+        .arg(&path)
+        .args(["--lms2xx-mode", "16"])
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("via LMS2xx"), "{text}");
+    // The corrupted frame and the resynchronisation inside it count as one error.
+    assert_eq!(
+        text.lines().last().unwrap(),
+        "scans=4 points=1444 errors=1 duplicates=0"
+    );
+    // The five ACKs are seen; 0x06/0x15 bytes met while resynchronising inside the bad frame
+    // also read as ACK/NAK (a driver only looks for them while awaiting a reply).
+    let acks: u32 = text
+        .split("ack_nak=")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(acks >= 5, "{text}");
+}

@@ -8,6 +8,7 @@ pub mod dst;
 pub mod eval;
 pub mod ground_eval;
 pub mod memory_map;
+pub mod recording;
 pub mod run;
 pub mod scan_dump;
 pub mod train;

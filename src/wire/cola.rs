@@ -569,6 +569,26 @@ impl<'a> AsciiFields<'a> {
     }
 }
 
+/// Marks a space in [`HEX`].
+const HEX_SPACE: u8 = 0xFE;
+/// Hex digit values; [`HEX_SPACE`] for a space, 0xFF for anything else.
+const HEX: [u8; 256] = {
+    let mut t = [0xFFu8; 256];
+    let mut i = 0;
+    while i < 10 {
+        t[b'0' as usize + i] = i as u8;
+        i += 1;
+    }
+    let mut i = 0;
+    while i < 6 {
+        t[b'A' as usize + i] = 10 + i as u8;
+        t[b'a' as usize + i] = 10 + i as u8;
+        i += 1;
+    }
+    t[b' ' as usize] = HEX_SPACE;
+    t
+};
+
 fn fits(v: u32, width: usize) -> Result<u32, Error> {
     let signed = v as i32;
     match width {
@@ -612,8 +632,38 @@ impl<'a> Fields<'a> for AsciiFields<'a> {
         n: usize,
         mut sink: impl FnMut(usize, u32),
     ) -> Result<(), Error> {
+        // Hot loop: one table lookup per byte, no re-slicing.
+        let b = self.b;
+        let max_digits = 2 * width;
         for i in 0..n {
-            let v = fits(self.hex()?, width)?;
+            let start = self.pos;
+            let mut pos = start;
+            let mut v: u32 = 0;
+            while let Some(&c) = b.get(pos) {
+                let d = HEX[c as usize];
+                if d < 16 {
+                    v = (v << 4) | u32::from(d);
+                    pos += 1;
+                } else if d == HEX_SPACE {
+                    break;
+                } else {
+                    // Signed decimal or a bad byte: the general path decides.
+                    pos = usize::MAX;
+                    break;
+                }
+            }
+            let digits = pos.wrapping_sub(start);
+            if pos == usize::MAX || digits == 0 || digits > max_digits {
+                self.pos = start;
+                let v = fits(self.hex()?, width)?;
+                sink(i, v);
+                continue;
+            }
+            self.pos = if b.get(pos) == Some(&b' ') {
+                pos + 1
+            } else {
+                pos
+            };
             sink(i, v);
         }
         Ok(())
@@ -866,6 +916,151 @@ fn decode_body<'a, F: Fields<'a>>(f: &mut F, scan: &mut Scan, source: Source) ->
         return Err(Error::TrailingBytes);
     }
     Ok(())
+}
+
+/// Rewrite a CoLa-B `LMDscandata` payload as the CoLa-A payload the same device would send
+/// (every number as upper-case hex without leading zeros, floats as 8 hex digits, strings as
+/// length token + bytes). Lets a CoLa-A emulator replay the CoLa-B recordings; decoding the
+/// result gives the same [`Scan`].
+///
+/// Returns the CoLa-A payload length written to `out`.
+///
+/// # Errors
+/// [`Error::NotScanData`], the body errors of [`decode_scandata`], [`Error::BufferTooSmall`],
+/// [`Error::BadFrame`] when a string holds a byte CoLa-A cannot carry.
+pub fn transcode_scandata_b_to_a(payload_b: &[u8], out: &mut [u8]) -> Result<usize, Error> {
+    let m = parse_message(payload_b)?;
+    if !m.is_scandata() {
+        return Err(Error::NotScanData);
+    }
+    let mut w = AsciiWriter { out, n: 0 };
+    w.raw(payload_b.get(..3).ok_or(Error::BadCommand)?)?;
+    w.raw(b" ")?;
+    w.raw(m.name)?;
+    let mut f = BinFields { b: m.body, pos: 0 };
+    // Header: (width, count) runs.
+    for width in [2, 2, 4, 1, 1, 2, 2, 4, 4, 1, 1, 1, 1, 2, 4, 4] {
+        w.num(f.num(width)?)?;
+    }
+    let encoders = f.num(2)?;
+    w.num(encoders)?;
+    for _ in 0..encoders {
+        w.num(f.num(4)?)?;
+        w.num(f.num(2)?)?;
+    }
+    for width in [2usize, 1] {
+        let channels = f.num(2)?;
+        w.num(channels)?;
+        for _ in 0..channels {
+            let name = f.name()?;
+            let end = name
+                .iter()
+                .rposition(|&c| c != b' ' && c != 0)
+                .map_or(0, |p| p + 1);
+            w.token(name.get(..end).unwrap_or(&[]))?;
+            w.float(f.num(4)?)?;
+            w.float(f.num(4)?)?;
+            w.num(f.num(4)?)?;
+            w.num(f.num(2)?)?;
+            let count = f.num(2)?;
+            w.num(count)?;
+            let mut err = Ok(());
+            f.values(width, count as usize, |_, v| {
+                if err.is_ok() {
+                    err = w.num(v);
+                }
+            })?;
+            err?;
+        }
+    }
+    let flag = |f: &mut BinFields<'_>, w: &mut AsciiWriter<'_>| -> Result<bool, Error> {
+        if f.at_end() {
+            return Ok(false);
+        }
+        let v = f.num(2)?;
+        w.num(v)?;
+        match v {
+            0 => Ok(false),
+            1 => Ok(true),
+            _ => Err(Error::BadFlag),
+        }
+    };
+    if flag(&mut f, &mut w)? {
+        for _ in 0..6 {
+            w.float(f.num(4)?)?;
+        }
+        w.num(f.num(1)?)?;
+        w.num(f.num(1)?)?;
+    }
+    for _ in 0..2 {
+        if flag(&mut f, &mut w)? {
+            let s = f.string()?;
+            w.num(s.len() as u32)?;
+            w.token(s)?;
+        }
+    }
+    if flag(&mut f, &mut w)? {
+        for width in [2, 1, 1, 1, 1, 1, 4] {
+            w.num(f.num(width)?)?;
+        }
+    }
+    if flag(&mut f, &mut w)? {
+        w.token(f.fixed(4)?)?;
+        for _ in 0..3 {
+            w.num(f.num(4)?)?;
+        }
+    }
+    if !f.at_end() {
+        return Err(Error::TrailingBytes);
+    }
+    Ok(w.n)
+}
+
+struct AsciiWriter<'o> {
+    out: &'o mut [u8],
+    n: usize,
+}
+
+impl AsciiWriter<'_> {
+    fn raw(&mut self, b: &[u8]) -> Result<(), Error> {
+        let dst = self
+            .out
+            .get_mut(self.n..self.n + b.len())
+            .ok_or(Error::BufferTooSmall)?;
+        dst.copy_from_slice(b);
+        self.n += b.len();
+        Ok(())
+    }
+
+    fn token(&mut self, b: &[u8]) -> Result<(), Error> {
+        if b.iter().any(|c| !(0x20..=0x7E).contains(c)) {
+            return Err(Error::BadFrame);
+        }
+        self.raw(b" ")?;
+        self.raw(b)
+    }
+
+    fn hex(&mut self, v: u32, min_digits: usize) -> Result<(), Error> {
+        let mut digits = [0u8; 8];
+        let mut n = 0;
+        let mut x = v;
+        while n < 8 && (x != 0 || n < min_digits.max(1)) {
+            let d = (x & 0xF) as u8;
+            digits[7 - n] = if d < 10 { b'0' + d } else { b'A' + d - 10 };
+            x >>= 4;
+            n += 1;
+        }
+        self.raw(b" ")?;
+        self.raw(digits.get(8 - n..).unwrap_or(&[]))
+    }
+
+    fn num(&mut self, v: u32) -> Result<(), Error> {
+        self.hex(v, 1)
+    }
+
+    fn float(&mut self, bits: u32) -> Result<(), Error> {
+        self.hex(bits, 8)
+    }
 }
 
 /// A request a driver sends.
@@ -1283,6 +1478,111 @@ ANGL 3F800000 00000000 FFF8C088 9C4 3 1 2 3 \
         assert_eq!(
             decode_frame(Framing::B, &frame[..fl], &mut s),
             Err(Error::Truncated)
+        );
+    }
+
+    struct Buf {
+        b: [u8; 600],
+        n: usize,
+    }
+
+    impl Buf {
+        fn put(&mut self, x: &[u8]) {
+            self.b[self.n..self.n + x.len()].copy_from_slice(x);
+            self.n += x.len();
+        }
+        /// Copy one CoLa-A number of `width` bytes as big-endian bytes.
+        fn num(&mut self, f: &mut AsciiFields<'_>, width: usize) -> u32 {
+            let v = f.num(width).unwrap();
+            self.put(&v.to_be_bytes()[4 - width..]);
+            v
+        }
+        fn bytes(&self) -> &[u8] {
+            &self.b[..self.n]
+        }
+    }
+
+    #[test]
+    fn transcoding_b_to_a_keeps_every_field() {
+        // The CoLa-A test telegram is rewritten as CoLa-B field by field, then transcoded back.
+        let m = parse_message(MRS_A).unwrap();
+        let mut a = Scan::new();
+        decode_scandata(Framing::A, &m, &mut a).unwrap();
+        let mut b = Buf { b: [0; 600], n: 0 };
+        b.put(b"sSN LMDscandata ");
+        let mut f = AsciiFields::new(m.body);
+        // version .. measurement frequency, encoder count 1 and its block.
+        for w in [2, 2, 4, 1, 1, 2, 2, 4, 4, 1, 1, 1, 1, 2, 4, 4, 2, 4, 2] {
+            b.num(&mut f, w);
+        }
+        for width in [2usize, 1] {
+            let channels = b.num(&mut f, 2);
+            for _ in 0..channels {
+                // CoLa-B names are 5 bytes: "ANGL" is padded.
+                let name = f.name().unwrap();
+                b.put(name);
+                b.put(&b"     "[..5 - name.len()]);
+                for w in [4usize, 4, 4, 2] {
+                    b.num(&mut f, w);
+                }
+                let count = b.num(&mut f, 2);
+                for _ in 0..count {
+                    b.num(&mut f, width);
+                }
+            }
+        }
+        // Trailer: position block, name, comment, time, event.
+        b.num(&mut f, 2);
+        for w in [4, 4, 4, 4, 4, 4, 1, 1] {
+            b.num(&mut f, w);
+        }
+        for _ in 0..2 {
+            b.num(&mut f, 2);
+            let s = f.string().unwrap();
+            b.put(&(s.len() as u16).to_be_bytes());
+            b.put(s);
+        }
+        for w in [2, 2, 1, 1, 1, 1, 1, 4, 2] {
+            b.num(&mut f, w);
+        }
+        b.put(f.fixed(4).unwrap());
+        for _ in 0..3 {
+            b.num(&mut f, 4);
+        }
+        assert!(f.at_end());
+        let mut frame = [0u8; 700];
+        let fl = emit_frame(Framing::B, b.bytes(), &mut frame).unwrap();
+        let mut sb = Scan::new();
+        assert_eq!(decode_frame(Framing::B, &frame[..fl], &mut sb), Ok(true));
+        let mut out = [0u8; 1024];
+        let an = transcode_scandata_b_to_a(b.bytes(), &mut out).unwrap();
+        let mut sa = Scan::new();
+        let ma = parse_message(&out[..an]).unwrap();
+        decode_scandata(Framing::A, &ma, &mut sa).unwrap();
+        for s in [&sa, &sb] {
+            let mut h = s.header;
+            h.source = Source::None;
+            let mut ha = a.header;
+            ha.source = Source::None;
+            assert_eq!(h, ha);
+            assert_eq!(s.ranges_mm(0), a.ranges_mm(0));
+            assert_eq!(s.ranges_mm(1), a.ranges_mm(1));
+            assert_eq!(s.reflectivity(0), a.reflectivity(0));
+        }
+        let text = core::str::from_utf8(&out[..an]).unwrap();
+        assert!(
+            text.contains(" 3F800000 00000000 FFF8C088 9C4 3 "),
+            "{text}"
+        );
+        assert!(text.contains(" A front left 1 3 a b "), "{text}");
+        let mut small = [0u8; 40];
+        assert_eq!(
+            transcode_scandata_b_to_a(b.bytes(), &mut small),
+            Err(Error::BufferTooSmall)
+        );
+        assert_eq!(
+            transcode_scandata_b_to_a(b"sAN Run \x01", &mut out),
+            Err(Error::NotScanData)
         );
     }
 

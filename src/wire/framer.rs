@@ -96,6 +96,9 @@ pub struct FramerStats {
     pub overflow: u64,
     /// Bytes refused by [`Framer::push`] because the storage was full.
     pub refused_bytes: u64,
+    /// Runs of consecutive error drops between two good events (frame, ACK, NAK): one bad
+    /// frame and the resynchronisation attempts inside it count once.
+    pub error_runs: u64,
 }
 
 impl FramerStats {
@@ -111,6 +114,7 @@ pub struct Framer<'s, F: Format> {
     start: usize,
     end: usize,
     stats: FramerStats,
+    in_error_run: bool,
     _format: core::marker::PhantomData<F>,
 }
 
@@ -123,6 +127,7 @@ impl<'s, F: Format> Framer<'s, F> {
             start: 0,
             end: 0,
             stats: FramerStats::default(),
+            in_error_run: false,
             _format: core::marker::PhantomData,
         }
     }
@@ -132,6 +137,7 @@ impl<'s, F: Format> Framer<'s, F> {
         self.start = 0;
         self.end = 0;
         self.stats = FramerStats::default();
+        self.in_error_run = false;
     }
 
     /// Drop every buffered byte, keep the counters.
@@ -187,6 +193,10 @@ impl<'s, F: Format> Framer<'s, F> {
         let len = len.clamp(1, self.end - self.start);
         self.start += len;
         self.stats.dropped_bytes += len as u64;
+        if error != FrameError::Garbage && !self.in_error_run {
+            self.in_error_run = true;
+            self.stats.error_runs += 1;
+        }
         match error {
             FrameError::Garbage => self.stats.garbage += 1,
             FrameError::BadLength => self.stats.bad_length += 1,
@@ -210,6 +220,7 @@ impl<'s, F: Format> Framer<'s, F> {
                 let s = self.start;
                 self.start += len;
                 self.stats.frames += 1;
+                self.in_error_run = false;
                 self.buf.get(s..s + len).map(Event::Frame)
             }
             Step::Frame { .. } => {
@@ -220,11 +231,13 @@ impl<'s, F: Format> Framer<'s, F> {
             Step::Ack => {
                 self.start += 1;
                 self.stats.acks += 1;
+                self.in_error_run = false;
                 Some(Event::Ack)
             }
             Step::Nak => {
                 self.start += 1;
                 self.stats.naks += 1;
+                self.in_error_run = false;
                 Some(Event::Nak)
             }
             Step::Skip { len, error } => {
@@ -322,6 +335,7 @@ mod tests {
             assert_eq!(&out[1][..5], b"<\x03bcd");
             assert_eq!(&out[2][..2], b"<\x00");
             assert_eq!(fr.stats().bad_length, 1);
+            assert_eq!(fr.stats().error_runs, 1);
         }
     }
 

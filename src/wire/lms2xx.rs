@@ -413,7 +413,9 @@ impl<'a> TelegramRepr<'a> {
 
 /// The stream format for [`crate::wire::framer::Framer`]: LMS2xx telegrams plus lone
 /// ACK/NAK bytes. On a bad length or CRC it drops the STX byte only, so a frame starting
-/// inside the bad one is still found.
+/// inside the bad one is still found. While it resynchronises inside a bad frame, payload
+/// bytes 0x06 / 0x15 are reported as ACK / NAK too (the wire cannot tell them apart): a
+/// driver should heed ACK/NAK only while it awaits a reply.
 #[derive(Debug, Clone, Copy)]
 pub struct Lms2xx;
 
