@@ -139,6 +139,8 @@ pub struct ClusterAcc {
     pub cells: u32,
     /// Occupied height voxels over the cluster's cells.
     pub voxels: u32,
+    /// Union of the cells' height-voxel masks: the front view's height profile.
+    pub z_union: u64,
     /// Per direction k: (min, max) of the cells' projections on direction k and on its normal.
     pub extent: [[f32; 4]; YAW_STEPS],
 }
@@ -158,6 +160,7 @@ impl ClusterAcc {
         ground_cells: 0,
         cells: 0,
         voxels: 0,
+        z_union: 0,
         extent: [[
             f32::INFINITY,
             f32::NEG_INFINITY,
@@ -197,20 +200,21 @@ impl ClusterAcc {
         self.z_max = self.z_max.max(z);
     }
 
-    /// Add one occupied cell centred at `(cx, cy)` with half-size `half` (m), its occupied
-    /// height voxels and the ground height under it, if known.
+    /// Add one occupied cell centred at `(cx, cy)` with half-size `half` (m), its mask of
+    /// occupied height voxels and the ground height under it, if known.
     #[inline]
     pub fn add_cell(
         &mut self,
         cx: f32,
         cy: f32,
         half: f32,
-        voxels: u32,
+        z_bits: u64,
         ground: Option<f32>,
         dirs: &[(f32, f32); YAW_STEPS],
     ) {
         self.cells += 1;
-        self.voxels += voxels;
+        self.voxels += z_bits.count_ones();
+        self.z_union |= z_bits;
         if let Some(g) = ground {
             self.ground_sum += g;
             self.ground_cells += 1;
@@ -367,13 +371,13 @@ mod tests {
     fn cell_extents_follow_the_directions() {
         let dirs = yaw_directions();
         let mut a = ClusterAcc::EMPTY;
-        a.add_cell(1.0, 0.0, 0.05, 3, Some(-1.5), &dirs);
-        a.add_cell(2.0, 0.0, 0.05, 1, None, &dirs);
+        a.add_cell(1.0, 0.0, 0.05, 0b111, Some(-1.5), &dirs);
+        a.add_cell(2.0, 0.0, 0.05, 0b1000, None, &dirs);
         // Direction 0 is the x axis: extent 0.95 .. 2.05, normal -0.05 .. 0.05.
         let e = a.extent[0];
         assert!((e[0] - 0.95).abs() < 1e-6 && (e[1] - 2.05).abs() < 1e-6);
         assert!((e[2] + 0.05).abs() < 1e-6 && (e[3] - 0.05).abs() < 1e-6);
-        assert_eq!((a.cells, a.voxels), (2, 4));
+        assert_eq!((a.cells, a.voxels, a.z_union), (2, 4, 0b1111));
         assert_eq!(a.ground(), Some(-1.5));
     }
 }

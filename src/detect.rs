@@ -1,2 +1,555 @@
-//! The detection pipeline: ROI crop → voxel grid → ground → morphology → clusters →
-//! effective-obstacle fusion → box model and features.
+//! The detection pipeline: ROI crop → voxel grid → ground → occupancy → morphology →
+//! clusters → effective-obstacle fusion → box model and features (paper 000 Fig. 4).
+//!
+//! [`Detector`] owns no memory: it runs on [`DetectorBuffers`] the caller sizes once from the
+//! budget (`memory.toml`) and reuses every frame; nothing allocates, nothing reads a clock and
+//! no input makes it panic. The stages are separate methods ([`Detector::bin`],
+//! [`Detector::segment_ground`], [`Detector::occupancy`], [`Detector::morphology`],
+//! [`Detector::cluster`], [`Detector::finish`]) so a caller can time each;
+//! [`Detector::process`] runs them all. Everything dropped is counted in [`FrameStats`].
+//!
+//! Clusters are the connected components of the *dilated* occupancy image (the element joins
+//! the sparse returns of one object; see [`crate::morph`]); every occupied cell takes its
+//! component's label. The closed image (dilation then erosion) is the obstacle outline that
+//! [`Detector::closed_image`] exposes for the traversable map.
+//!
+//! Obstacle points are the points of the region of interest that are not ground and lie at
+//! most [`DetectConfig::max_height_m`] above the ground (higher returns — tree canopies,
+//! bridges, sign gantries — do not block a vehicle that passes under them). A cell is
+//! occupied when it holds at least [`DetectConfig::min_cell_points`] obstacle points.
+
+use crate::cluster::{label_components, yaw_directions, ClusterAcc, LabelStats, NO_LABEL};
+use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
+use crate::config::Roi;
+use crate::features::{features, fit_box, BoxModel, FeatureVector};
+use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
+use crate::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
+use crate::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
+use crate::morph::{self, Element, MorphScratch};
+use crate::point::Point;
+
+/// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
+const NOT_OBSTACLE: u32 = 1 << 31;
+
+/// Configuration of the detection pipeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectConfig {
+    /// Region of interest (default: forward 0–20 m, ±10 m).
+    pub roi: Roi,
+    /// Grid cell edge (m); default `memory.toml` `[grid] default_cell_mm`.
+    pub cell_m: f32,
+    /// Height voxel (m); default `memory.toml` `[grid] default_z_cell_mm`.
+    pub z_cell_m: f32,
+    /// Ground segmentation parameters.
+    pub ground: GroundConfig,
+    /// Structuring element of the closing (default depth-adaptive).
+    pub element: Element,
+    /// Obstacle points above the ground beyond this height are ignored (m, default 3.0).
+    pub max_height_m: f32,
+    /// Obstacle points a cell needs to be occupied (default 1).
+    pub min_cell_points: u16,
+    /// Points a cluster needs to become a candidate (default 5).
+    pub min_cluster_points: u32,
+    /// Front-view / top-view evidence.
+    pub effective: EffectiveConfig,
+}
+
+impl Default for DetectConfig {
+    fn default() -> Self {
+        use crate::config::budget::{GRID_DEFAULT_CELL_MM, GRID_DEFAULT_Z_CELL_MM};
+        Self {
+            roi: Roi::default(),
+            cell_m: GRID_DEFAULT_CELL_MM as f32 / 1000.0,
+            z_cell_m: GRID_DEFAULT_Z_CELL_MM as f32 / 1000.0,
+            ground: GroundConfig::default(),
+            element: Element::ADAPTIVE,
+            max_height_m: 3.0,
+            min_cell_points: 1,
+            min_cluster_points: 5,
+            effective: EffectiveConfig::default(),
+        }
+    }
+}
+
+/// One detected obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Oriented box in the vehicle frame.
+    pub bbox: BoxModel,
+    /// Feature vector (paper 000 §3.2).
+    pub features: FeatureVector,
+    /// Front/top-view evidence that it is an effective obstacle.
+    pub verdict: Verdict,
+    /// Its cluster label in the current frame.
+    pub cluster: u16,
+}
+
+/// Counts of one frame: where every input point and every cluster went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FrameStats {
+    /// Points offered.
+    pub input_points: u32,
+    /// Points binned into the grid (inside the ROI).
+    pub in_roi: u32,
+    /// Points outside the ROI (cropped).
+    pub outside_roi: u32,
+    /// Points classified ground.
+    pub ground_points: u32,
+    /// Non-ground points above `max_height_m` (overhangs).
+    pub overhang_points: u32,
+    /// Obstacle points.
+    pub obstacle_points: u32,
+    /// Points past the per-point buffer (frame larger than the budget: truncated, counted).
+    pub truncated_points: u32,
+    /// Occupied cells.
+    pub occupied_cells: u32,
+    /// Connected components labelled.
+    pub clusters: u32,
+    /// Components past `max_clusters` (counted, not labelled).
+    pub clusters_dropped: u32,
+    /// Clusters below `min_cluster_points`.
+    pub small_clusters: u32,
+    /// Candidates the evidence fusion rejected as not effective.
+    pub rejected: u32,
+    /// Effective obstacles past `max_obstacles` (counted, not reported).
+    pub obstacles_dropped: u32,
+    /// Obstacles reported.
+    pub obstacles: u32,
+}
+
+/// Why a detector could not be built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DetectError {
+    /// The ROI / cell configuration is invalid or exceeds the grid budget.
+    Grid(GridError),
+    /// A buffer is shorter than the budget's capacity.
+    BufferTooSmall,
+}
+
+/// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
+pub struct DetectorBuffers<'a> {
+    /// Grid columns: `GRID_MAX_CELLS`.
+    pub columns: &'a mut [Column],
+    /// Per-point cell index: `FRAME_MAX_POINTS`.
+    pub point_cell: &'a mut [u32],
+    /// Ground map cells: `GRID_MAX_CELLS`.
+    pub ground_cells: &'a mut [GroundCell],
+    /// Ground patches: `GROUND_MAX_PATCHES`.
+    pub ground_patches: &'a mut [GroundPatch],
+    /// Obstacle points per cell: `GRID_MAX_CELLS`.
+    pub cell_points: &'a mut [u16],
+    /// Obstacle height-voxel masks per cell: `GRID_MAX_CELLS`.
+    pub cell_bits: &'a mut [u64],
+    /// Occupancy image: `GRID_MAX_CELLS`.
+    pub occupancy: &'a mut [u8],
+    /// Closed image: `GRID_MAX_CELLS`.
+    pub closed: &'a mut [u8],
+    /// Morphology scratch.
+    pub morph: MorphScratch<'a>,
+    /// Cluster labels per cell: `GRID_MAX_CELLS`.
+    pub labels: &'a mut [u16],
+    /// Flood-fill stack: `GRID_MAX_CELLS`.
+    pub stack: &'a mut [u32],
+    /// Cluster accumulators: `CLUSTERS_MAX_CLUSTERS`.
+    pub clusters: &'a mut [ClusterAcc],
+}
+
+/// Byte sizes of the detector's buffers by `memory.toml` region, for the memory map.
+pub mod bytes {
+    use super::*;
+    use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
+    use core::mem::size_of;
+
+    /// Region `frame`: the points and the per-point cell index.
+    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
+    /// Region `grid`: the columns.
+    pub const GRID: usize = GRID_MAX_CELLS * size_of::<Column>();
+    /// Region `ground`.
+    pub const GROUND: usize = GroundMap::BYTES;
+    /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
+    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4) + morph::SCRATCH_BYTES;
+    /// Region `clusters`.
+    pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
+    /// Region `obstacles`: the obstacle list inside the detector.
+    pub const OBSTACLES: usize = size_of::<heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>>();
+}
+
+/// The detection pipeline on borrowed buffers.
+pub struct Detector<'a> {
+    cfg: DetectConfig,
+    grid: VoxelGrid<'a>,
+    point_cell: &'a mut [u32],
+    ground: GroundMap<'a>,
+    cell_points: &'a mut [u16],
+    cell_bits: &'a mut [u64],
+    occupancy: &'a mut [u8],
+    closed: &'a mut [u8],
+    morph: MorphScratch<'a>,
+    labels: &'a mut [u16],
+    stack: &'a mut [u32],
+    clusters: &'a mut [ClusterAcc],
+    label_stats: LabelStats,
+    ground_stats: GroundStats,
+    obstacles: heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>,
+    stats: FrameStats,
+    n_points: usize,
+}
+
+impl<'a> Detector<'a> {
+    /// A detector for `cfg` on `bufs`.
+    ///
+    /// # Errors
+    /// [`DetectError::Grid`] for an invalid ROI or cell size, or one needing more cells than
+    /// budgeted; [`DetectError::BufferTooSmall`] when a buffer is shorter than its capacity.
+    pub fn new(cfg: DetectConfig, bufs: DetectorBuffers<'a>) -> Result<Self, DetectError> {
+        let geom =
+            GridGeometry::new(cfg.roi, cfg.cell_m, cfg.z_cell_m).map_err(DetectError::Grid)?;
+        let n = geom.len();
+        let short = bufs.cell_points.len() < n
+            || bufs.cell_bits.len() < n
+            || bufs.occupancy.len() < n
+            || bufs.closed.len() < n
+            || bufs.labels.len() < n
+            || bufs.stack.len() < n
+            || bufs.ground_cells.len() < n
+            || bufs.ground_patches.is_empty()
+            || bufs.clusters.is_empty();
+        if short {
+            return Err(DetectError::BufferTooSmall);
+        }
+        let grid = VoxelGrid::new(geom, bufs.columns).map_err(|_| DetectError::BufferTooSmall)?;
+        Ok(Self {
+            cfg,
+            grid,
+            point_cell: bufs.point_cell,
+            ground: GroundMap::new(bufs.ground_cells, bufs.ground_patches),
+            cell_points: bufs.cell_points,
+            cell_bits: bufs.cell_bits,
+            occupancy: bufs.occupancy,
+            closed: bufs.closed,
+            morph: bufs.morph,
+            labels: bufs.labels,
+            stack: bufs.stack,
+            clusters: bufs.clusters,
+            label_stats: LabelStats::default(),
+            ground_stats: GroundStats::default(),
+            obstacles: heapless::Vec::new(),
+            stats: FrameStats::default(),
+            n_points: 0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DetectConfig {
+        &self.cfg
+    }
+
+    /// The grid geometry.
+    pub fn geometry(&self) -> &GridGeometry {
+        self.grid.geometry()
+    }
+
+    /// Change the structuring element (to compare adaptive and traditional on one frame).
+    pub fn set_element(&mut self, element: Element) {
+        self.cfg.element = element;
+    }
+
+    /// Counts of the last frame.
+    pub fn stats(&self) -> &FrameStats {
+        &self.stats
+    }
+
+    /// Counts of the last ground segmentation.
+    pub fn ground_stats(&self) -> &GroundStats {
+        &self.ground_stats
+    }
+
+    /// The ground map of the last frame.
+    pub fn ground(&self) -> &GroundMap<'a> {
+        &self.ground
+    }
+
+    /// The obstacles of the last frame.
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
+    /// The closed occupancy image of the last frame (`nx × ny`, row-major).
+    pub fn closed_image(&self) -> &[u8] {
+        &self.closed[..self.grid.geometry().len()]
+    }
+
+    /// True when point `i` of the last frame was an obstacle point.
+    pub fn is_obstacle_point(&self, i: usize) -> bool {
+        self.point_cell
+            .get(i)
+            .is_some_and(|c| *c & NOT_OBSTACLE == 0 && *c != NO_CELL)
+    }
+
+    /// Cluster label of point `i` of the last frame ([`NO_LABEL`] when none).
+    pub fn point_label(&self, i: usize) -> u16 {
+        match self.point_cell.get(i) {
+            Some(c) if *c & NOT_OBSTACLE == 0 && *c != NO_CELL => {
+                self.labels.get(*c as usize).copied().unwrap_or(NO_LABEL)
+            }
+            _ => NO_LABEL,
+        }
+    }
+
+    /// Stage 1–2: crop to the ROI and bin the points into the grid.
+    pub fn bin(&mut self, points: &[Point]) {
+        self.stats = FrameStats {
+            input_points: points.len() as u32,
+            ..FrameStats::default()
+        };
+        self.obstacles.clear();
+        self.grid.clear();
+        let n = points.len().min(self.point_cell.len());
+        self.n_points = n;
+        self.stats.truncated_points = (points.len() - n) as u32;
+        let s = self.grid.insert(&points[..n], &mut self.point_cell[..n]);
+        self.stats.in_roi = s.in_grid;
+        self.stats.outside_roi = s.outside_roi;
+    }
+
+    /// Stage 3: ground segmentation.
+    pub fn segment_ground(&mut self) {
+        // Storage was checked in `new`, so an error here cannot happen; should it, the map
+        // is all unknown and every point counts as an obstacle point (the safe side).
+        self.ground_stats = self
+            .ground
+            .segment(&self.grid, &self.cfg.ground)
+            .unwrap_or_default();
+    }
+
+    /// Stage 4a: obstacle points and the top-view occupancy image.
+    pub fn occupancy(&mut self, points: &[Point]) {
+        let geom = *self.grid.geometry();
+        let n = geom.len();
+        self.cell_points[..n].fill(0);
+        self.cell_bits[..n].fill(0);
+        for (p, c) in points[..self.n_points]
+            .iter()
+            .zip(self.point_cell.iter_mut())
+        {
+            if *c == NO_CELL {
+                continue;
+            }
+            let cell = *c as usize;
+            if self.ground.is_ground(cell, p.z) {
+                self.stats.ground_points += 1;
+                *c |= NOT_OBSTACLE;
+                continue;
+            }
+            if self
+                .ground
+                .height_above_ground(cell, p.z)
+                .is_some_and(|h| h > self.cfg.max_height_m)
+            {
+                self.stats.overhang_points += 1;
+                *c |= NOT_OBSTACLE;
+                continue;
+            }
+            self.stats.obstacle_points += 1;
+            self.cell_points[cell] = self.cell_points[cell].saturating_add(1);
+            if let Some(l) = geom.z_level(p.z) {
+                self.cell_bits[cell] |= 1u64 << l;
+            }
+        }
+        let min = self.cfg.min_cell_points.max(1);
+        let mut occupied = 0;
+        for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
+            *o = (*k >= min) as u8;
+            occupied += *o as u32;
+        }
+        self.stats.occupied_cells = occupied;
+    }
+
+    /// Stage 4b: closing of the occupancy image with the configured element.
+    pub fn morphology(&mut self) {
+        let geom = *self.grid.geometry();
+        // Buffers were checked in `new`; on an impossible error fall back to the raw image.
+        if morph::close(
+            &geom,
+            &self.cfg.element,
+            self.occupancy,
+            self.closed,
+            &mut self.morph,
+        )
+        .is_err()
+        {
+            let n = geom.len();
+            self.closed[..n].copy_from_slice(&self.occupancy[..n]);
+            self.morph.dilated[..n].copy_from_slice(&self.occupancy[..n]);
+        }
+    }
+
+    /// Stage 4c: connected components and per-cluster statistics.
+    pub fn cluster(&mut self, points: &[Point]) {
+        let geom = *self.grid.geometry();
+        let cap = self.clusters.len().min(CLUSTERS_MAX_CLUSTERS);
+        // Components of the *dilated* image: fragments of one object within the element's
+        // reach join, also at an outer corner where the erosion would cut them apart again.
+        self.label_stats =
+            label_components(&geom, self.morph.dilated, self.labels, self.stack, cap)
+                .unwrap_or_default();
+        self.stats.clusters = self.label_stats.clusters as u32;
+        self.stats.clusters_dropped = self.label_stats.dropped;
+        let k = self.label_stats.clusters as usize;
+        self.clusters[..k].fill(ClusterAcc::EMPTY);
+        for (p, c) in points[..self.n_points].iter().zip(self.point_cell.iter()) {
+            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+                continue;
+            }
+            let l = self.labels[*c as usize];
+            if l != NO_LABEL {
+                self.clusters[l as usize - 1].add_point(p.x, p.y, p.z, p.reflectance);
+            }
+        }
+        let dirs = yaw_directions();
+        let half = geom.cell_m() * 0.5;
+        for i in 0..geom.len() {
+            let l = self.labels[i];
+            if l == NO_LABEL || self.occupancy[i] == 0 {
+                continue;
+            }
+            let (cx, cy) = geom.cell_center(i);
+            self.clusters[l as usize - 1].add_cell(
+                cx,
+                cy,
+                half,
+                self.cell_bits[i],
+                self.ground.ground_height(i),
+                &dirs,
+            );
+        }
+    }
+
+    /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
+    /// keeps the effective obstacles.
+    pub fn finish(&mut self) {
+        let geom = *self.grid.geometry();
+        let k = self.label_stats.clusters as usize;
+        for (idx, acc) in self.clusters[..k].iter().enumerate() {
+            if acc.n < self.cfg.min_cluster_points {
+                self.stats.small_clusters += 1;
+                continue;
+            }
+            let Some(b) = fit_box(acc) else {
+                self.stats.small_clusters += 1;
+                continue;
+            };
+            let f = features(acc, &b, geom.cell_m(), geom.z_cell_m());
+            let front = front_view(acc, &b);
+            let verdict = effective::fuse(&b, &front, &self.cfg.effective);
+            if !verdict.keep {
+                self.stats.rejected += 1;
+                continue;
+            }
+            let o = Obstacle {
+                bbox: b,
+                features: f,
+                verdict,
+                cluster: idx as u16 + 1,
+            };
+            if self.obstacles.push(o).is_err() {
+                self.stats.obstacles_dropped += 1;
+            }
+        }
+        self.stats.obstacles = self.obstacles.len() as u32;
+    }
+
+    /// Run every stage on one frame; returns its obstacles.
+    pub fn process(&mut self, points: &[Point]) -> &[Obstacle] {
+        self.bin(points);
+        self.segment_ground();
+        self.occupancy(points);
+        self.morphology();
+        self.cluster(points);
+        self.finish();
+        &self.obstacles
+    }
+}
+
+/// The front-view measurements of a cluster: height and ground gap.
+fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
+    let ground_gap = acc.ground().map_or(0.0, |g| (acc.z_min - g).max(0.0));
+    FrontView {
+        height: b.height,
+        ground_gap,
+    }
+}
+
+#[cfg(feature = "std")]
+/// Heap storage for one [`Detector`], allocated once at start-up (std only).
+#[cfg(feature = "std")]
+pub struct DetectorStorage {
+    columns: std::vec::Vec<Column>,
+    point_cell: std::vec::Vec<u32>,
+    ground_cells: std::vec::Vec<GroundCell>,
+    ground_patches: std::vec::Vec<GroundPatch>,
+    cell_points: std::vec::Vec<u16>,
+    cell_bits: std::vec::Vec<u64>,
+    occupancy: std::vec::Vec<u8>,
+    closed: std::vec::Vec<u8>,
+    integral: std::vec::Vec<u32>,
+    radius: std::vec::Vec<u16>,
+    dilated: std::vec::Vec<u8>,
+    labels: std::vec::Vec<u16>,
+    stack: std::vec::Vec<u32>,
+    clusters: std::vec::Vec<ClusterAcc>,
+}
+
+#[cfg(feature = "std")]
+impl DetectorStorage {
+    /// Storage of the budgeted capacities (`memory.toml`).
+    pub fn new() -> Self {
+        use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
+        let cells = GRID_MAX_CELLS;
+        Self {
+            columns: std::vec![Column::EMPTY; cells],
+            point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
+            ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
+            ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
+            cell_points: std::vec![0; cells],
+            cell_bits: std::vec![0; cells],
+            occupancy: std::vec![0; cells],
+            closed: std::vec![0; cells],
+            integral: std::vec![0; morph::INTEGRAL_LEN],
+            radius: std::vec![0; cells],
+            dilated: std::vec![0; cells],
+            labels: std::vec![0; cells],
+            stack: std::vec![0; cells],
+            clusters: std::vec![ClusterAcc::EMPTY; CLUSTERS_MAX_CLUSTERS],
+        }
+    }
+
+    /// The buffers for [`Detector::new`].
+    pub fn buffers(&mut self) -> DetectorBuffers<'_> {
+        DetectorBuffers {
+            columns: &mut self.columns,
+            point_cell: &mut self.point_cell,
+            ground_cells: &mut self.ground_cells,
+            ground_patches: &mut self.ground_patches,
+            cell_points: &mut self.cell_points,
+            cell_bits: &mut self.cell_bits,
+            occupancy: &mut self.occupancy,
+            closed: &mut self.closed,
+            morph: MorphScratch {
+                integral: &mut self.integral,
+                radius: &mut self.radius,
+                dilated: &mut self.dilated,
+            },
+            labels: &mut self.labels,
+            stack: &mut self.stack,
+            clusters: &mut self.clusters,
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl Default for DetectorStorage {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -251,7 +251,7 @@ pub fn from_points(
         }
         let cx = (ix0 + (i / OBJECT_GRID) as f32 + 0.5) * cell_m;
         let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
-        acc.add_cell(cx, cy, cell_m * 0.5, b.count_ones(), ground_z, &dirs);
+        acc.add_cell(cx, cy, cell_m * 0.5, *b, ground_z, &dirs);
     }
     let b = fit_box(&acc)?;
     let f = features(&acc, &b, cell_m, z_cell_m);

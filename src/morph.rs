@@ -134,7 +134,8 @@ fn box_sum(integral: &[u32], w: usize, r0: usize, r1: usize, c0: usize, c1: usiz
 }
 
 /// Closing (dilation then erosion) of `occupancy` into `out` with `element`, both images
-/// `geom.nx() × geom.ny()` row-major (0 = free, 1 = occupied).
+/// `geom.nx() × geom.ny()` row-major (0 = free, 1 = occupied). The dilation stays in
+/// `scratch.dilated` for the caller (the clustering labels its components).
 ///
 /// # Errors
 /// [`MorphError::ImageTooSmall`] when an image holds fewer than `geom.len()` cells.

@@ -5,7 +5,9 @@
 //!   evidence (penetration rate, covariance shape) as mass functions.
 //! - [`classify`]: one obstacle's class decision fusing the int8 network, the feature
 //!   evidence and the camera.
+//! - [`effective`]: front-view and top-view evidence that a candidate is an effective obstacle.
 
 pub mod bpa;
 pub mod classify;
 pub mod dst;
+pub mod effective;

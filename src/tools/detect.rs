@@ -1,11 +1,187 @@
-//! `ugv-perception detect`: not built yet.
+//! `ugv-perception detect FILE.bin [--roi X_MIN,X_MAX,Y_MIN,Y_MAX] [--reflectance-scale S]`
+//!
+//! Reads one float32 `x y z reflectance` frame (KITTI velodyne layout) and prints one JSON
+//! object per obstacle per line with the keys `x`, `y`, `z` (box centre), `length`, `width`,
+//! `height`, `yaw`, `class`, `points` (input frame: x forward, y left, z up, metres), followed by
+//! extensions (`effective_bel`, `effective_pl`: the front/top-view evidence interval). This
+//! command line and output are a contract: extend, don't change. A summary of every counted
+//! drop goes to stderr.
 
+use crate::config::Roi;
+use crate::detect::{DetectConfig, Detector, DetectorStorage, FrameStats, Obstacle};
+use crate::morph::Element;
+use crate::point::{Frame, Point, XYZR_RECORD_LEN};
+use anyhow::{bail, Context};
+use clap::Parser;
+use std::io::Write;
 use std::process::ExitCode;
 
-/// Entry point of the subcommand.
+#[derive(Parser, Debug)]
+#[command(
+    name = "ugv-perception detect",
+    about = "Detect obstacles in one x y z reflectance frame"
+)]
+struct Args {
+    /// float32 little-endian x y z reflectance records (KITTI velodyne layout).
+    file: std::path::PathBuf,
+    /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX in metres (default 0,20,-10,10).
+    #[arg(long, value_parser = parse_roi)]
+    roi: Option<[f32; 4]>,
+    /// Multiply reflectance by S (e.g. 0.00392 = 1/255 for 0–255 data such as Argoverse 2).
+    #[arg(long, default_value_t = 1.0)]
+    reflectance_scale: f32,
+    /// Structuring element: adaptive (default) or traditional (fixed 0.5 m).
+    #[arg(long, default_value = "adaptive")]
+    element: String,
+}
+
+/// Parse `X_MIN,X_MAX,Y_MIN,Y_MAX`.
 ///
 /// # Errors
-/// Always, until the command is built.
-pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`detect` is not built yet")
+/// A message when there are not four finite numbers with min < max.
+pub fn parse_roi(s: &str) -> Result<[f32; 4], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("`{t}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+        return Err("expected four finite numbers X_MIN,X_MAX,Y_MIN,Y_MAX".into());
+    }
+    if v[0] >= v[1] || v[2] >= v[3] {
+        return Err("expected X_MIN < X_MAX and Y_MIN < Y_MAX".into());
+    }
+    Ok([v[0], v[1], v[2], v[3]])
+}
+
+/// The structuring element named `adaptive` or `traditional`.
+///
+/// # Errors
+/// For any other name.
+pub fn parse_element(s: &str) -> anyhow::Result<Element> {
+    match s {
+        "adaptive" => Ok(Element::ADAPTIVE),
+        "traditional" => Ok(Element::TRADITIONAL),
+        _ => bail!("unknown element `{s}` (adaptive | traditional)"),
+    }
+}
+
+/// A configuration with the ROI's x/y bounds replaced.
+pub fn config_with_roi(roi: Option<[f32; 4]>) -> DetectConfig {
+    let mut cfg = DetectConfig::default();
+    if let Some([x0, x1, y0, y1]) = roi {
+        cfg.roi = Roi {
+            x_min: x0,
+            x_max: x1,
+            y_min: y0,
+            y_max: y1,
+            ..cfg.roi
+        };
+    }
+    cfg
+}
+
+/// Read a whole `x y z reflectance` file into `storage` through a [`Frame`], so NaN points
+/// and points past the budget are counted. Returns (points stored, non-finite, overflow).
+///
+/// # Errors
+/// When the file cannot be read or its length is not a multiple of 16 bytes.
+pub fn read_xyzr(
+    path: &std::path::Path,
+    reflectance_scale: f32,
+    storage: &mut [Point],
+) -> anyhow::Result<(usize, u32, u32)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if bytes.len() % XYZR_RECORD_LEN != 0 {
+        bail!(
+            "{}: length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
+            path.display(),
+            bytes.len()
+        );
+    }
+    let mut frame = Frame::new(storage);
+    frame.extend_from_xyzr_le(&bytes, reflectance_scale);
+    let d = frame.drops();
+    Ok((frame.len(), d.non_finite, d.overflow))
+}
+
+/// One obstacle as the contract's JSON line.
+pub fn obstacle_json(o: &Obstacle) -> String {
+    let b = &o.bbox;
+    format!(
+        "{{\"x\":{:.3},\"y\":{:.3},\"z\":{:.3},\"length\":{:.3},\"width\":{:.3},\"height\":{:.3},\"yaw\":{:.4},\"class\":\"unknown\",\"points\":{},\"effective_bel\":{:.4},\"effective_pl\":{:.4}}}",
+        b.x, b.y, b.z, b.length, b.width, b.height, b.yaw, o.features.points, o.verdict.bel, o.verdict.pl
+    )
+}
+
+/// The frame's counters as one `key=value` line.
+pub fn stats_line(s: &FrameStats, non_finite: u32, overflow: u32) -> String {
+    format!(
+        "points={} non_finite={} over_budget={} in_roi={} outside_roi={} ground={} overhang={} obstacle_points={} clusters={} clusters_dropped={} small={} rejected={} obstacles={} obstacles_dropped={}",
+        s.input_points + non_finite + overflow,
+        non_finite,
+        overflow + s.truncated_points,
+        s.in_roi,
+        s.outside_roi,
+        s.ground_points,
+        s.overhang_points,
+        s.obstacle_points,
+        s.clusters,
+        s.clusters_dropped,
+        s.small_clusters,
+        s.rejected,
+        s.obstacles,
+        s.obstacles_dropped
+    )
+}
+
+/// Entry point.
+///
+/// # Errors
+/// Bad arguments, an unreadable file, a length not a multiple of 16, an invalid ROI.
+pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
+    let a = match Args::try_parse_from(
+        std::iter::once("detect".to_string()).chain(args.iter().cloned()),
+    ) {
+        Ok(a) => a,
+        Err(e) => {
+            e.print()?;
+            return Ok(if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            });
+        }
+    };
+    if !a.reflectance_scale.is_finite() {
+        bail!("--reflectance-scale must be finite");
+    }
+    let mut cfg = config_with_roi(a.roi);
+    cfg.element = parse_element(&a.element)?;
+    let mut points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
+    let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers())
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e:?}"))?;
+    det.process(&points[..n]);
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    for o in det.obstacles() {
+        writeln!(out, "{}", obstacle_json(o))?;
+    }
+    eprintln!("{}", stats_line(det.stats(), non_finite, overflow));
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roi_parsing() {
+        assert_eq!(parse_roi("0,20,-10,10"), Ok([0.0, 20.0, -10.0, 10.0]));
+        assert!(parse_roi("0,20,-10").is_err());
+        assert!(parse_roi("20,0,-10,10").is_err());
+        assert!(parse_roi("0,nan,-10,10").is_err());
+        assert!(parse_roi("a,b,c,d").is_err());
+    }
 }

@@ -11,4 +11,5 @@ pub mod memory_map;
 pub mod recording;
 pub mod run;
 pub mod scan_dump;
+pub mod scene;
 pub mod train;
