@@ -52,6 +52,9 @@ pub struct DetectConfig {
     pub min_cluster_points: u32,
     /// Front-view / top-view evidence.
     pub effective: EffectiveConfig,
+    /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
+    /// for evaluation. Default false.
+    pub report_rejected: bool,
 }
 
 impl Default for DetectConfig {
@@ -67,6 +70,7 @@ impl Default for DetectConfig {
             min_cell_points: 1,
             min_cluster_points: 5,
             effective: EffectiveConfig::default(),
+            report_rejected: false,
         }
     }
 }
@@ -444,7 +448,9 @@ impl<'a> Detector<'a> {
             let verdict = effective::fuse(&b, &front, &self.cfg.effective);
             if !verdict.keep {
                 self.stats.rejected += 1;
-                continue;
+                if !self.cfg.report_rejected {
+                    continue;
+                }
             }
             let o = Obstacle {
                 bbox: b,
@@ -535,11 +541,7 @@ impl DetectorStorage {
             cell_bits: &mut self.cell_bits,
             occupancy: &mut self.occupancy,
             closed: &mut self.closed,
-            morph: MorphScratch {
-                integral: &mut self.integral,
-                radius: &mut self.radius,
-                dilated: &mut self.dilated,
-            },
+            morph: MorphScratch::new(&mut self.integral, &mut self.radius, &mut self.dilated),
             labels: &mut self.labels,
             stack: &mut self.stack,
             clusters: &mut self.clusters,

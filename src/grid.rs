@@ -166,8 +166,9 @@ impl GridGeometry {
     /// Height voxel of `z`, `None` outside `[z_min, z_min + 64·z_cell)`.
     #[inline]
     pub fn z_level(&self, z: f32) -> Option<u32> {
-        let l = libm::floorf((z - self.roi.z_min) / self.z_cell_m);
-        if l.is_nan() || l < 0.0 || l >= GRID_Z_LEVELS as f32 {
+        let l = (z - self.roi.z_min) / self.z_cell_m;
+        // Negative and NaN fail the first test; truncation is floor for l ≥ 0.
+        if !(l >= 0.0 && l < GRID_Z_LEVELS as f32) {
             return None;
         }
         Some(l as u32)
@@ -273,28 +274,35 @@ impl<'a> VoxelGrid<'a> {
     /// [`NO_CELL`] when the point is outside the region of interest. Points past
     /// `point_cell.len()` are not binned and count as outside.
     pub fn insert(&mut self, points: &[Point], point_cell: &mut [u32]) -> InsertStats {
-        let mut stats = InsertStats::default();
-        let roi = self.geom.roi;
-        for (i, p) in points.iter().enumerate() {
-            let Some(slot) = point_cell.get_mut(i) else {
-                stats.outside_roi += (points.len() - i) as u32;
-                break;
-            };
-            *slot = NO_CELL;
+        let g = self.geom;
+        let roi = g.roi;
+        let n = points.len().min(point_cell.len());
+        let mut stats =
+            InsertStats { in_grid: 0, outside_roi: (points.len() - n) as u32 };
+        // Inside the ROI every offset from the grid's first cell is ≥ 0, so truncation is
+        // floor (no float floor in the loop); `min` guards the rounding at the far edge.
+        let inv = 1.0 / g.cell_m;
+        let inv_z = 1.0 / g.z_cell_m;
+        let ox = g.ix0 as f32 * g.cell_m;
+        let oy = g.iy0 as f32 * g.cell_m;
+        let (nx1, ny1) = (g.nx - 1, g.ny - 1);
+        for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
+            // `contains` is false for NaN.
             if !roi.contains(p.x, p.y, p.z) {
+                *slot = NO_CELL;
                 stats.outside_roi += 1;
                 continue;
             }
-            let Some(c) = self.geom.cell_index(p.x, p.y) else {
-                stats.outside_roi += 1;
-                continue;
-            };
+            let ix = (((p.x - ox) * inv) as usize).min(nx1);
+            let iy = (((p.y - oy) * inv) as usize).min(ny1);
+            let c = ix * g.ny + iy;
             let col = &mut self.cols[c];
             col.count += 1;
             col.z_min = col.z_min.min(p.z);
             col.z_max = col.z_max.max(p.z);
             col.z_sum += p.z;
-            if let Some(l) = self.geom.z_level(p.z) {
+            let l = ((p.z - roi.z_min) * inv_z) as u32;
+            if l < GRID_Z_LEVELS as u32 {
                 col.z_bits |= 1u64 << l;
             }
             *slot = c as u32;

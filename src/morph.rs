@@ -97,6 +97,15 @@ pub struct MorphScratch<'a> {
     pub radius: &'a mut [u16],
     /// The dilated image: at least `nx · ny` entries.
     pub dilated: &'a mut [u8],
+    /// Geometry and element `radius` was computed for (it is reused while they stay).
+    radius_for: Option<(GridGeometry, Element)>,
+}
+
+impl<'a> MorphScratch<'a> {
+    /// Scratch on the three buffers.
+    pub fn new(integral: &'a mut [u32], radius: &'a mut [u16], dilated: &'a mut [u8]) -> Self {
+        Self { integral, radius, dilated, radius_for: None }
+    }
 }
 
 /// Entries of [`MorphScratch::integral`] the grid budget needs.
@@ -157,24 +166,21 @@ pub fn close(
     {
         return Err(MorphError::ImageTooSmall);
     }
-    let MorphScratch {
-        integral,
-        radius,
-        dilated,
-    } = scratch;
-    // Element radius per cell, computed once per frame (cheap; geometry may change).
-    let cell = geom.cell_m();
-    for (i, r) in radius[..n].iter_mut().enumerate() {
-        let (x, y) = geom.cell_center(i);
-        *r = element.radius_cells(libm::sqrtf(x * x + y * y), cell);
+    let key = Some((*geom, *element));
+    let MorphScratch { integral, radius, dilated, radius_for } = scratch;
+    // Element radius per cell: computed when the geometry or the element changes.
+    if *radius_for != key {
+        let cell = geom.cell_m();
+        for (i, r) in radius[..n].iter_mut().enumerate() {
+            let (x, y) = geom.cell_center(i);
+            *r = element.radius_cells(libm::sqrtf(x * x + y * y), cell);
+        }
+        *radius_for = key;
     }
     // Dilation by scatter: every occupied cell paints its own element's square, through a
     // 2-D difference array (wrapping u32 arithmetic; the final counts are exact).
     integral[..(nx + 1) * w].fill(0);
-    for i in 0..n {
-        if occupancy[i] == 0 {
-            continue;
-        }
+    for (i, _) in occupancy[..n].iter().enumerate().filter(|(_, o)| **o != 0) {
         let (row, col) = (i / ny, i % ny);
         let k = radius[i] as usize;
         let (r0, r1) = (row.saturating_sub(k), (row + k + 1).min(nx));
@@ -205,13 +211,20 @@ pub fn close(
     // element's square (clipped to the image: outside counts as occupied) is full. The pair
     // makes the closing extensive even where the element size changes from cell to cell.
     build_integral(&dilated[..n], nx, ny, integral);
-    for i in 0..n {
-        let (row, col) = (i / ny, i % ny);
-        let k = radius[i] as usize;
-        let (r0, r1) = (row.saturating_sub(k), (row + k + 1).min(nx));
-        let (c0, c1) = (col.saturating_sub(k), (col + k + 1).min(ny));
-        let area = ((r1 - r0) * (c1 - c0)) as u32;
-        out[i] = (box_sum(integral, w, r0, r1, c0, c1) == area) as u8;
+    for row in 0..nx {
+        for col in 0..ny {
+            let i = row * ny + col;
+            // Only dilated cells can survive the erosion (their own square holds them).
+            if dilated[i] == 0 {
+                out[i] = 0;
+                continue;
+            }
+            let k = radius[i] as usize;
+            let (r0, r1) = (row.saturating_sub(k), (row + k + 1).min(nx));
+            let (c0, c1) = (col.saturating_sub(k), (col + k + 1).min(ny));
+            let area = ((r1 - r0) * (c1 - c0)) as u32;
+            out[i] = (box_sum(integral, w, r0, r1, c0, c1) == area) as u8;
+        }
     }
     Ok(())
 }
@@ -233,11 +246,7 @@ mod tests {
             )
         }
         fn scratch(&mut self) -> MorphScratch<'_> {
-            MorphScratch {
-                integral: &mut self.0,
-                radius: &mut self.1,
-                dilated: &mut self.2,
-            }
+            MorphScratch::new(&mut self.0, &mut self.1, &mut self.2)
         }
     }
 

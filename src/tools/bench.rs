@@ -1,11 +1,125 @@
-//! `ugv-perception bench`: not built yet.
+//! `ugv-perception bench [FILE.bin] [--runs N] [--element adaptive|traditional] [--cpu K]`:
+//! per-stage and whole-detection latency, p50 / p99 / max over N runs on one thread.
+//!
+//! Default frame: KITTI `kitti_full/training/velodyne/000000.bin` (120k points) from
+//! `../shared/data/lidar`, else the embedded scene. The detector and its buffers are set up
+//! once; every run re-processes the frame from scratch (grid cleared, nothing cached), as the
+//! vehicle loop does. `--cpu K` pins the thread to core K. This is a benchmark, not a test:
+//! the figures depend on the machine and its load.
 
+use super::eval::{timed_process, STAGES};
+use crate::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::point::Point;
+use clap::Parser;
 use std::process::ExitCode;
 
-/// Entry point of the subcommand.
+#[derive(Parser, Debug)]
+#[command(name = "ugv-perception bench", about = "Benchmark the detection stages")]
+struct Args {
+    /// Frame to process (float32 x y z reflectance).
+    file: Option<std::path::PathBuf>,
+    /// Timed runs (after 20 warm-up runs).
+    #[arg(long, default_value_t = 300)]
+    runs: usize,
+    /// Structuring element: adaptive or traditional.
+    #[arg(long, default_value = "adaptive")]
+    element: String,
+    /// Reflectance scale of the file.
+    #[arg(long, default_value_t = 1.0)]
+    reflectance_scale: f32,
+    /// Pin the benchmark thread to this CPU core.
+    #[arg(long)]
+    cpu: Option<usize>,
+}
+
+/// p50, p99 and max of `v` (sorted in place), in the same unit.
+pub fn percentiles(v: &mut [f64]) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0, 0.0);
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99), v[v.len() - 1])
+}
+
+fn pin(cpu: usize) -> anyhow::Result<()> {
+    // SAFETY: `set` is a plain bitmask on the stack, zeroed before use; the call only reads it.
+    #[allow(unsafe_code)]
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            anyhow::bail!("sched_setaffinity({cpu}): {}", std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// Entry point.
 ///
 /// # Errors
-/// Always, until the command is built.
-pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`bench` is not built yet")
+/// Bad arguments or an unreadable frame.
+pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
+    let a = match Args::try_parse_from(std::iter::once("bench".to_string()).chain(args.iter().cloned())) {
+        Ok(a) => a,
+        Err(e) => {
+            e.print()?;
+            return Ok(if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS });
+        }
+    };
+    if let Some(c) = a.cpu {
+        pin(c)?;
+    }
+    let mut storage_points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
+    let default = super::dataset::shared_lidar_dir().map(|d| d.join("kitti_full/training/velodyne/000000.bin"));
+    let (name, n) = match a.file.clone().or(default.filter(|p| p.exists())) {
+        Some(p) => {
+            let (n, _, _) = super::detect::read_xyzr(&p, a.reflectance_scale, &mut storage_points)?;
+            (p.display().to_string(), n)
+        }
+        None => {
+            let mut f = crate::point::Frame::new(&mut storage_points);
+            f.extend_from_xyzr_le(super::scene::DEFAULT_FRAME, 1.0);
+            ("embedded scene (../shared/data/lidar not found)".to_string(), f.len())
+        }
+    };
+    let points = &storage_points[..n];
+    let cfg = DetectConfig { element: super::detect::parse_element(&a.element)?, ..DetectConfig::default() };
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    for _ in 0..20 {
+        det.process(points);
+    }
+    let runs = a.runs.max(1);
+    let mut per_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(runs); STAGES.len()];
+    let mut total = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = timed_process(&mut det, points);
+        for (k, v) in t.iter().enumerate() {
+            per_stage[k].push(v * 1e3);
+        }
+        total.push(t.iter().sum::<f64>() * 1e3);
+    }
+    println!("frame: {name} ({n} points), element {}, {runs} runs, one thread", a.element);
+    println!("{:<10} {:>9} {:>9} {:>9}   (ms)", "stage", "p50", "p99", "max");
+    for (k, st) in STAGES.iter().enumerate() {
+        let (p50, p99, max) = percentiles(&mut per_stage[k]);
+        println!("{st:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}");
+    }
+    let (p50, p99, max) = percentiles(&mut total);
+    println!("{:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}", "total");
+    println!("obstacles: {}", det.obstacles().len());
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percentiles;
+
+    #[test]
+    fn percentiles_of_a_ramp() {
+        let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
+        assert_eq!(percentiles(&mut v), (51.0, 99.0, 100.0));
+        assert_eq!(percentiles(&mut []), (0.0, 0.0, 0.0));
+    }
 }

@@ -1,11 +1,338 @@
-//! `ugv-perception eval`: not built yet.
+//! `ugv-perception eval`: detection scored on labelled real frames.
+//!
+//! For each frame of each data set (KITTI layout, Argoverse 2 layout), the detector runs twice
+//! — depth-adaptive and traditional morphology — and its obstacles are matched to the labelled
+//! boxes:
+//! - **Scored objects**: cars, pedestrians and cyclists whose centre lies inside the region of
+//!   interest and whose box holds at least `--min-points` LiDAR points (default 20).
+//! - **Match gate**: a detection matches a labelled object when its box centre lies within
+//!   `max(1 m, half the object's longer side)` of the object's centre in the ground plane
+//!   (cars ≈ 2.1 m, pedestrians and cyclists 1 m). Greedy, nearest objects first; one detection
+//!   matches one object.
+//! - **Recall** of scored objects, by class, before (candidates) and after the front/top-view
+//!   evidence fusion keeps the effective obstacles.
+//! - **False detections** are judged on Argoverse 2 only, whose labels cover every road user and
+//!   many small objects (bollards, cones, signs) all around: a kept obstacle that matches no
+//!   labelled object of any class, and lies inside no labelled box, is false. KITTI labels only
+//!   some classes inside the camera's view, so its unmatched detections are reported, not
+//!   judged.
+//! - **Segmentation** (the paper's Table 5 comparison): *split* objects are scored objects
+//!   with more than one kept obstacle centred inside their box grown by 0.3 m; *merged*
+//!   obstacles hold the centres of two or more labelled objects.
+//! - **Time**: ms per frame per stage, mean and max (one thread, this machine; see `bench`
+//!   for percentiles).
 
+use super::dataset::{self, Class, Labelled, LabelledFrame};
+use crate::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use crate::morph::Element;
+use anyhow::bail;
+use clap::Parser;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
-/// Entry point of the subcommand.
+#[derive(Parser, Debug)]
+#[command(name = "ugv-perception eval", about = "Score detection on labelled KITTI / Argoverse 2 frames")]
+struct Args {
+    /// A KITTI-layout folder (velodyne[_reduced]/, label_2/, calib/); repeatable.
+    #[arg(long)]
+    kitti: Vec<PathBuf>,
+    /// An Argoverse 2 folder (*.bin + *.txt); repeatable.
+    #[arg(long)]
+    argoverse: Vec<PathBuf>,
+    /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX (default 0,20,-10,10).
+    #[arg(long, value_parser = super::detect::parse_roi)]
+    roi: Option<[f32; 4]>,
+    /// Points a labelled object needs inside its box to be scored.
+    #[arg(long, default_value_t = 20)]
+    min_points: usize,
+    /// Print one line per frame as well.
+    #[arg(long)]
+    verbose: bool,
+}
+
+/// Names of the timed stages, in pipeline order.
+pub const STAGES: [&str; 6] = ["grid", "ground", "occupancy", "morph", "cluster", "finish"];
+
+/// Run every stage on `points`, timing each (seconds).
+pub fn timed_process(det: &mut Detector<'_>, points: &[crate::point::Point]) -> [f64; 6] {
+    let mut t = [0.0; 6];
+    let mut lap = |k: usize, start: Instant| t[k] = start.elapsed().as_secs_f64();
+    let s = Instant::now();
+    det.bin(points);
+    lap(0, s);
+    let s = Instant::now();
+    det.segment_ground();
+    lap(1, s);
+    let s = Instant::now();
+    det.occupancy(points);
+    lap(2, s);
+    let s = Instant::now();
+    det.morphology();
+    lap(3, s);
+    let s = Instant::now();
+    det.cluster(points);
+    lap(4, s);
+    let s = Instant::now();
+    det.finish();
+    lap(5, s);
+    t
+}
+
+/// Match gate of a labelled object (m): `max(1, half its longer side)`.
+pub fn gate(l: &Labelled) -> f32 {
+    (0.5 * l.size[0].max(l.size[1])).max(1.0)
+}
+
+fn dist_xy(o: &Obstacle, l: &Labelled) -> f32 {
+    (o.bbox.x - l.center[0]).hypot(o.bbox.y - l.center[1])
+}
+
+/// Greedy matching: for each object (nearest first) the nearest free detection in its gate.
+/// Returns, per object, the index of its detection.
+pub fn match_objects(objects: &[Labelled], dets: &[&Obstacle]) -> Vec<Option<usize>> {
+    let mut order: Vec<usize> = (0..objects.len()).collect();
+    order.sort_by(|&a, &b| {
+        let r = |l: &Labelled| l.center[0].hypot(l.center[1]);
+        r(&objects[a]).total_cmp(&r(&objects[b]))
+    });
+    let mut used = vec![false; dets.len()];
+    let mut out = vec![None; objects.len()];
+    for i in order {
+        let mut best: Option<(usize, f32)> = None;
+        for (j, d) in dets.iter().enumerate() {
+            let dist = dist_xy(d, &objects[i]);
+            if !used[j] && dist <= gate(&objects[i]) && best.is_none_or(|(_, b)| dist < b) {
+                best = Some((j, dist));
+            }
+        }
+        if let Some((j, _)) = best {
+            used[j] = true;
+            out[i] = Some(j);
+        }
+    }
+    out
+}
+
+/// Counts for one morphology variant.
+#[derive(Debug, Default, Clone)]
+pub struct Score {
+    /// Scored objects per class (car, pedestrian, cyclist).
+    pub objects: [usize; 3],
+    /// Matched by a kept obstacle.
+    pub detected: [usize; 3],
+    /// Matched by a candidate before the evidence fusion.
+    pub candidates: [usize; 3],
+    /// Kept obstacles on Argoverse 2.
+    pub av2_kept: usize,
+    /// Of which false (no labelled object).
+    pub av2_false: usize,
+    /// Kept obstacles on KITTI matching no labelled object (not judged).
+    pub kitti_unmatched: usize,
+    /// Kept obstacles on KITTI.
+    pub kitti_kept: usize,
+    /// Scored objects split into several obstacles.
+    pub split: usize,
+    /// Obstacles holding two or more labelled centres.
+    pub merged: usize,
+    /// Per-stage seconds summed over frames.
+    pub stage_sum: [f64; 6],
+    /// Per-stage worst seconds.
+    pub stage_max: [f64; 6],
+    /// Worst whole-frame seconds.
+    pub total_max: f64,
+    /// Frames.
+    pub frames: usize,
+}
+
+fn class_index(c: Class) -> Option<usize> {
+    match c {
+        Class::Car => Some(0),
+        Class::Pedestrian => Some(1),
+        Class::Cyclist => Some(2),
+        _ => None,
+    }
+}
+
+/// Score one frame's detections into `s`. Returns a one-line summary.
+pub fn score_frame(f: &LabelledFrame, cfg: &DetectConfig, obstacles: &[Obstacle], min_points: usize, s: &mut Score) -> String {
+    let roi = cfg.roi;
+    let in_roi = |l: &Labelled| {
+        l.center[0] >= roi.x_min && l.center[0] < roi.x_max && l.center[1] >= roi.y_min && l.center[1] < roi.y_max
+    };
+    let scored: Vec<Labelled> = f
+        .labels
+        .iter()
+        .filter(|l| l.class.is_scored() && in_roi(l) && l.count_inside(&f.points) >= min_points)
+        .copied()
+        .collect();
+    let kept: Vec<&Obstacle> = obstacles.iter().filter(|o| o.verdict.keep).collect();
+    let all: Vec<&Obstacle> = obstacles.iter().collect();
+    let m_kept = match_objects(&scored, &kept);
+    let m_all = match_objects(&scored, &all);
+    let mut line = String::new();
+    for (i, l) in scored.iter().enumerate() {
+        let Some(k) = class_index(l.class) else { continue };
+        s.objects[k] += 1;
+        s.detected[k] += m_kept[i].is_some() as usize;
+        s.candidates[k] += m_all[i].is_some() as usize;
+        let grown = Labelled { size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6], ..*l };
+        let inside = kept
+            .iter()
+            .filter(|o| grown.contains(&crate::point::Point::new(o.bbox.x, o.bbox.y, l.center[2], 0.0)))
+            .count();
+        s.split += (inside > 1) as usize;
+    }
+    // Matching against every labelled object (any class, any size) for false detections.
+    let any = match_objects(&f.labels, &kept);
+    let mut matched = vec![false; kept.len()];
+    for j in any.into_iter().flatten() {
+        matched[j] = true;
+    }
+    let mut unexplained = 0;
+    for (j, o) in kept.iter().enumerate() {
+        let c = crate::point::Point::new(o.bbox.x, o.bbox.y, o.bbox.z, 0.0);
+        let in_box = f.labels.iter().any(|l| {
+            let tall = Labelled { size: [l.size[0], l.size[1], l.size[2] + 2.0], ..*l };
+            tall.contains(&c)
+        });
+        if !matched[j] && !in_box {
+            unexplained += 1;
+        }
+        let holds = f
+            .labels
+            .iter()
+            .filter(|l| {
+                let (cs, sn) = (o.bbox.yaw.cos(), o.bbox.yaw.sin());
+                let (dx, dy) = (l.center[0] - o.bbox.x, l.center[1] - o.bbox.y);
+                (dx * cs + dy * sn).abs() <= o.bbox.length * 0.5 && (-dx * sn + dy * cs).abs() <= o.bbox.width * 0.5
+            })
+            .count();
+        s.merged += (holds >= 2) as usize;
+    }
+    if f.source == "argoverse2" {
+        s.av2_kept += kept.len();
+        s.av2_false += unexplained;
+    } else {
+        s.kitti_kept += kept.len();
+        s.kitti_unmatched += unexplained;
+    }
+    let found = m_kept.iter().filter(|m| m.is_some()).count();
+    line.push_str(&format!(
+        "{}/{}: scored {} found {} kept {} unexplained {}",
+        f.source,
+        f.name,
+        scored.len(),
+        found,
+        kept.len(),
+        unexplained
+    ));
+    line
+}
+
+fn pct(a: usize, b: usize) -> String {
+    if b == 0 {
+        "   -  ".into()
+    } else {
+        format!("{:5.1}%", 100.0 * a as f64 / b as f64)
+    }
+}
+
+/// Print the report of both variants.
+pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
+    println!("scored objects: car/pedestrian/cyclist, centre in ROI, >= {min_points} points in box; gate max(1 m, half longer side)");
+    println!(
+        "{:<12} {:>9} {:>9} {:>9} {:>9} {:>11} {:>9} {:>7} {:>7} {:>10}",
+        "morphology", "recall", "car", "ped", "cyclist", "candidates", "AV2 prec", "split", "merged", "unmatched*"
+    );
+    for (name, s) in variants {
+        let tot = s.objects.iter().sum::<usize>();
+        let det = s.detected.iter().sum::<usize>();
+        let cand = s.candidates.iter().sum::<usize>();
+        println!(
+            "{:<12} {:>9} {:>9} {:>9} {:>9} {:>11} {:>9} {:>7} {:>7} {:>10}",
+            name,
+            format!("{det}/{tot}"),
+            pct(s.detected[0], s.objects[0]),
+            pct(s.detected[1], s.objects[1]),
+            pct(s.detected[2], s.objects[2]),
+            pct(cand, tot),
+            pct(s.av2_kept - s.av2_false, s.av2_kept),
+            s.split,
+            s.merged,
+            format!("{}/{}", s.kitti_unmatched, s.kitti_kept),
+        );
+    }
+    println!("* KITTI obstacles matching no label (KITTI labels only some classes in the camera view: not judged)");
+    for (name, s) in variants {
+        let n = s.frames.max(1) as f64;
+        let mut line = format!("{name:<12} ms/frame mean:");
+        for (k, st) in STAGES.iter().enumerate() {
+            line.push_str(&format!(" {st} {:.3}", 1e3 * s.stage_sum[k] / n));
+        }
+        line.push_str(&format!(" | total {:.3} (max {:.3}) over {} frames", 1e3 * s.stage_sum.iter().sum::<f64>() / n, 1e3 * s.total_max, s.frames));
+        println!("{line}");
+    }
+}
+
+/// Evaluate `frames` with both morphology variants.
+pub fn evaluate(frames: &[LabelledFrame], base: DetectConfig, min_points: usize, verbose: bool) -> anyhow::Result<Vec<(&'static str, Score)>> {
+    let mut storage = DetectorStorage::new();
+    let mut out = Vec::new();
+    for (name, element) in [("adaptive", Element::ADAPTIVE), ("traditional", Element::TRADITIONAL)] {
+        let cfg = DetectConfig { element, report_rejected: true, ..base };
+        let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+        let mut s = Score::default();
+        for f in frames {
+            let t = timed_process(&mut det, &f.points);
+            for k in 0..6 {
+                s.stage_sum[k] += t[k];
+                s.stage_max[k] = s.stage_max[k].max(t[k]);
+            }
+            s.total_max = s.total_max.max(t.iter().sum());
+            s.frames += 1;
+            let line = score_frame(f, &cfg, det.obstacles(), min_points, &mut s);
+            if verbose {
+                println!("{name:<12} {line}");
+            }
+        }
+        out.push((name, s));
+    }
+    Ok(out)
+}
+
+/// Entry point.
 ///
 /// # Errors
-/// Always, until the command is built.
-pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`eval` is not built yet")
+/// Bad arguments, unreadable data, or no data at all.
+pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
+    let a = match Args::try_parse_from(std::iter::once("eval".to_string()).chain(args.iter().cloned())) {
+        Ok(a) => a,
+        Err(e) => {
+            e.print()?;
+            return Ok(if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS });
+        }
+    };
+    let (mut kitti, mut argo) = (a.kitti, a.argoverse);
+    if kitti.is_empty() && argo.is_empty() {
+        let Some(d) = dataset::shared_lidar_dir() else {
+            bail!("no --kitti / --argoverse given and ../shared/data/lidar not found");
+        };
+        kitti = vec![d.join("kitti_full/training"), d.join("kitti_reduced/training")];
+        argo = vec![d.join("argoverse2")];
+    }
+    let mut frames = Vec::new();
+    for k in &kitti {
+        frames.extend(dataset::load_kitti(k)?);
+    }
+    for g in &argo {
+        frames.extend(dataset::load_argoverse(g)?);
+    }
+    if frames.is_empty() {
+        bail!("no frames found");
+    }
+    let cfg = super::detect::config_with_roi(a.roi);
+    let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
+    print_report(&variants, a.min_points);
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,11 +1,106 @@
-//! `ugv-perception memory-map`: not built yet.
+//! `ugv-perception memory-map`: the memory map, like a linker map — for every region of
+//! `memory.toml`, its capacity, the bytes the structures placed in it use, and its budget.
+//!
+//! The table [`regions`] is where a structure is placed in a region; `tests/memory_budget.rs`
+//! fails when a region's structures outgrow its budget or a region has no structure.
 
+use crate::config::budget as b;
 use std::process::ExitCode;
 
-/// Entry point of the subcommand.
+/// One line of the memory map.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Region {
+    /// Region name as in `memory.toml`.
+    pub name: &'static str,
+    /// Capacity in words a person reads.
+    pub capacity: String,
+    /// Bytes the region's structures use.
+    pub used: usize,
+    /// Byte budget from `memory.toml`.
+    pub budget: usize,
+}
+
+/// Every region with a structure placed in it.
+pub fn regions() -> Vec<Region> {
+    use crate::detect::bytes;
+    let budget = |name: &str| b::region_budget(name).unwrap_or(0);
+    let mut v = vec![
+        Region {
+            name: "frame",
+            capacity: format!("{} points", b::FRAME_MAX_POINTS),
+            used: bytes::FRAME,
+            budget: budget("frame"),
+        },
+        Region {
+            name: "grid",
+            capacity: format!(
+                "{}x{} cells x {} height voxels",
+                b::GRID_MAX_CELLS_X,
+                b::GRID_MAX_CELLS_Y,
+                b::GRID_Z_LEVELS
+            ),
+            used: bytes::GRID,
+            budget: budget("grid"),
+        },
+        Region {
+            name: "ground",
+            capacity: format!("{} cells, {} patches", b::GRID_MAX_CELLS, b::GROUND_MAX_PATCHES),
+            used: bytes::GROUND,
+            budget: budget("ground"),
+        },
+        Region {
+            name: "morph",
+            capacity: format!("{} cells (images, labels, scratch)", b::GRID_MAX_CELLS),
+            used: bytes::MORPH,
+            budget: budget("morph"),
+        },
+        Region {
+            name: "clusters",
+            capacity: format!("{} clusters", b::CLUSTERS_MAX_CLUSTERS),
+            used: bytes::CLUSTERS,
+            budget: budget("clusters"),
+        },
+        Region {
+            name: "obstacles",
+            capacity: format!("{} obstacles", b::OBSTACLES_MAX_OBSTACLES),
+            used: bytes::OBSTACLES,
+            budget: budget("obstacles"),
+        },
+    ];
+    v.sort_by_key(|r| b::REGIONS.iter().position(|(n, _)| *n == r.name));
+    v
+}
+
+/// Regions of `memory.toml` that no structure is placed in yet.
+pub fn unplaced() -> Vec<&'static str> {
+    let placed = regions();
+    b::REGIONS
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| !placed.iter().any(|r| r.name == *n))
+        .collect()
+}
+
+/// Entry point: prints the map; exits 1 when a region is over budget.
 ///
 /// # Errors
-/// Always, until the command is built.
+/// Never (the signature is the tools' common one).
 pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`memory-map` is not built yet")
+    let rs = regions();
+    println!("{:<10} {:<42} {:>12} {:>12} {:>6}", "region", "capacity", "used", "budget", "use%");
+    let mut over = false;
+    let (mut used, mut budget) = (0usize, 0usize);
+    for r in &rs {
+        let pct = if r.budget > 0 { 100.0 * r.used as f64 / r.budget as f64 } else { f64::INFINITY };
+        let flag = if r.used > r.budget { "  OVER BUDGET" } else { "" };
+        over |= r.used > r.budget;
+        used += r.used;
+        budget += r.budget;
+        println!("{:<10} {:<42} {:>12} {:>12} {:>5.1}%{flag}", r.name, r.capacity, r.used, r.budget, pct);
+    }
+    for n in unplaced() {
+        println!("{:<10} {:<42} {:>12} {:>12}", n, "(no structure placed yet)", "-", b::region_budget(n).unwrap_or(0));
+    }
+    println!("{:<10} {:<42} {:>12} {:>12}", "total", "", used, budget);
+    Ok(if over { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }

@@ -13,3 +13,4 @@ pub mod run;
 pub mod scan_dump;
 pub mod scene;
 pub mod train;
+pub mod dataset;

@@ -1,0 +1,350 @@
+//! Readers of the labelled LiDAR data sets used for evaluation and training data: the KITTI
+//! 3-D object layout (`velodyne/*.bin`, `label_2/*.txt`, `calib/*.txt`) and the Argoverse 2
+//! layout of `../shared/data/lidar/argoverse2` (`*.bin` + one `*.txt` of boxes per sweep).
+//!
+//! Every box comes out in the LiDAR / ego frame (x forward, y left, z up), centred, with the
+//! yaw of its length about z. KITTI's `label_2` box is the bottom-face centre in the rectified
+//! camera frame; it goes to the LiDAR frame through the inverse of `R0_rect · Tr_velo_to_cam`,
+//! its centre is lifted by half the height, and `yaw = −rotation_y − π/2`.
+
+use crate::point::Point;
+use anyhow::{bail, Context};
+use std::path::{Path, PathBuf};
+
+/// The evaluation classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Class {
+    /// Passenger car (KITTI `Car`, Argoverse `REGULAR_VEHICLE`).
+    Car,
+    /// Pedestrian.
+    Pedestrian,
+    /// Cyclist: rider and bicycle (KITTI `Cyclist`; Argoverse `BICYCLE`, `BICYCLIST`,
+    /// `MOTORCYCLE`, `MOTORCYCLIST`).
+    Cyclist,
+    /// Other vehicles: vans, trucks, buses, trailers.
+    OtherVehicle,
+    /// Anything else labelled (bollards, cones, signs, strollers, misc).
+    Other,
+}
+
+impl Class {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Class::Car => "car",
+            Class::Pedestrian => "pedestrian",
+            Class::Cyclist => "cyclist",
+            Class::OtherVehicle => "other_vehicle",
+            Class::Other => "other",
+        }
+    }
+
+    /// True for the classes whose recall is scored (car, pedestrian, cyclist).
+    pub fn is_scored(self) -> bool {
+        matches!(self, Class::Car | Class::Pedestrian | Class::Cyclist)
+    }
+
+    /// Class of a KITTI `type`; `None` for `DontCare`.
+    pub fn from_kitti(t: &str) -> Option<Class> {
+        Some(match t {
+            "Car" => Class::Car,
+            "Pedestrian" => Class::Pedestrian,
+            "Cyclist" => Class::Cyclist,
+            "Van" | "Truck" | "Tram" => Class::OtherVehicle,
+            "DontCare" => return None,
+            _ => Class::Other,
+        })
+    }
+
+    /// Class of an Argoverse 2 category.
+    pub fn from_argoverse(t: &str) -> Class {
+        match t {
+            "REGULAR_VEHICLE" => Class::Car,
+            "PEDESTRIAN" | "OFFICIAL_SIGNALER" => Class::Pedestrian,
+            "BICYCLE" | "BICYCLIST" | "MOTORCYCLE" | "MOTORCYCLIST" | "WHEELED_RIDER" => {
+                Class::Cyclist
+            }
+            "LARGE_VEHICLE" | "BUS" | "BOX_TRUCK" | "TRUCK" | "TRUCK_CAB" | "VEHICULAR_TRAILER"
+            | "ARTICULATED_BUS" | "SCHOOL_BUS" | "RAILED_VEHICLE" => Class::OtherVehicle,
+            _ => Class::Other,
+        }
+    }
+}
+
+/// A labelled box in the LiDAR frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Labelled {
+    /// Class.
+    pub class: Class,
+    /// Centre (m).
+    pub center: [f32; 3],
+    /// Length, width, height (m).
+    pub size: [f32; 3],
+    /// Yaw of the length about z (rad).
+    pub yaw: f32,
+}
+
+impl Labelled {
+    /// True when `p` lies inside the box.
+    pub fn contains(&self, p: &Point) -> bool {
+        let (c, s) = (self.yaw.cos(), self.yaw.sin());
+        let (dx, dy) = (p.x - self.center[0], p.y - self.center[1]);
+        let u = dx * c + dy * s;
+        let v = -dx * s + dy * c;
+        u.abs() <= self.size[0] * 0.5
+            && v.abs() <= self.size[1] * 0.5
+            && (p.z - self.center[2]).abs() <= self.size[2] * 0.5
+    }
+
+    /// Points of `points` inside the box.
+    pub fn count_inside(&self, points: &[Point]) -> usize {
+        let r = 0.5 * (self.size[0].hypot(self.size[1]));
+        points
+            .iter()
+            .filter(|p| (p.x - self.center[0]).abs() <= r && (p.y - self.center[1]).abs() <= r)
+            .filter(|p| self.contains(p))
+            .count()
+    }
+}
+
+/// One labelled frame.
+#[derive(Debug, Clone)]
+pub struct LabelledFrame {
+    /// Name (file stem) for reports.
+    pub name: String,
+    /// Which data set.
+    pub source: &'static str,
+    /// The points (reflectance on KITTI's 0–1 scale).
+    pub points: Vec<Point>,
+    /// The labelled boxes.
+    pub labels: Vec<Labelled>,
+}
+
+/// Read a float32 `x y z reflectance` file, scaling reflectance by `scale`.
+///
+/// # Errors
+/// Unreadable file, or a length that is not a multiple of 16.
+pub fn read_bin(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if bytes.len() % 16 != 0 {
+        bail!("{}: length {} is not a multiple of 16", path.display(), bytes.len());
+    }
+    let f = |r: &[u8], i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
+    Ok(bytes
+        .chunks_exact(16)
+        .map(|r| Point::new(f(r, 0), f(r, 4), f(r, 8), f(r, 12) * scale))
+        .filter(|p| p.is_finite())
+        .collect())
+}
+
+type M3 = [[f64; 3]; 3];
+
+fn parse_floats(line: &str, key: &str, n: usize) -> Option<Vec<f64>> {
+    let rest = line.strip_prefix(key)?.trim_start_matches(':');
+    let v: Vec<f64> = rest.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    (v.len() >= n).then_some(v)
+}
+
+/// LiDAR-from-camera transform of a KITTI calibration: (rotation, translation) such that
+/// `p_velo = R · p_rect + t`.
+///
+/// # Errors
+/// A file without `R0_rect` or `Tr_velo_to_cam`.
+pub fn kitti_rect_to_velo(calib: &str) -> anyhow::Result<(M3, [f64; 3])> {
+    let mut r0 = None;
+    let mut tr = None;
+    for line in calib.lines() {
+        if let Some(v) = parse_floats(line, "R0_rect", 9) {
+            r0 = Some(v);
+        }
+        if let Some(v) = parse_floats(line, "Tr_velo_to_cam", 12) {
+            tr = Some(v);
+        }
+    }
+    let (Some(r0), Some(tr)) = (r0, tr) else { bail!("calib lacks R0_rect or Tr_velo_to_cam") };
+    // p_rect = R0 (Rv p + tv)  ⇒  p = Rvᵀ (R0ᵀ p_rect − tv)   (R0, Rv orthonormal).
+    let rv = |i: usize, j: usize| tr[i * 4 + j];
+    let tv = [tr[3], tr[7], tr[11]];
+    let r0m = |i: usize, j: usize| r0[i * 3 + j];
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            // (Rvᵀ R0ᵀ)[i][j] = Σ_k Rv[k][i] R0[j][k]
+            *v = (0..3).map(|k| rv(k, i) * r0m(j, k)).sum();
+        }
+    }
+    let mut t = [0.0; 3];
+    for (i, ti) in t.iter_mut().enumerate() {
+        *ti = -(0..3).map(|k| rv(k, i) * tv[k]).sum::<f64>();
+    }
+    Ok((m, t))
+}
+
+/// Boxes of a KITTI `label_2` file in the LiDAR frame (DontCare skipped).
+///
+/// # Errors
+/// A line with too few fields.
+pub fn kitti_labels(label: &str, calib: &str) -> anyhow::Result<Vec<Labelled>> {
+    let (m, t) = kitti_rect_to_velo(calib)?;
+    let mut out = Vec::new();
+    for (i, line) in label.lines().enumerate() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.is_empty() {
+            continue;
+        }
+        let Some(class) = Class::from_kitti(f[0]) else { continue };
+        if f.len() < 15 {
+            bail!("label line {}: {} fields, expected 15", i + 1, f.len());
+        }
+        let n: Vec<f64> = f[8..15].iter().map(|s| s.parse().unwrap_or(f64::NAN)).collect();
+        let (h, w, l) = (n[0], n[1], n[2]);
+        // Bottom-face centre → box centre (camera y points down).
+        let pc = [n[3], n[4] - h / 2.0, n[5]];
+        let mut p = [0.0f64; 3];
+        for (i, pi) in p.iter_mut().enumerate() {
+            *pi = m[i][0] * pc[0] + m[i][1] * pc[1] + m[i][2] * pc[2] + t[i];
+        }
+        let yaw = -n[6] - std::f64::consts::FRAC_PI_2;
+        out.push(Labelled {
+            class,
+            center: [p[0] as f32, p[1] as f32, p[2] as f32],
+            size: [l as f32, w as f32, h as f32],
+            yaw: yaw as f32,
+        });
+    }
+    Ok(out)
+}
+
+/// Boxes of an Argoverse 2 sweep's `.txt` (`category cx cy cz length width height yaw n`).
+///
+/// # Errors
+/// A line with too few fields.
+pub fn argoverse_labels(text: &str) -> anyhow::Result<Vec<Labelled>> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() < 8 {
+            bail!("line {}: {} fields, expected at least 8", i + 1, f.len());
+        }
+        let n: Vec<f32> = f[1..8].iter().map(|s| s.parse().unwrap_or(f32::NAN)).collect();
+        out.push(Labelled {
+            class: Class::from_argoverse(f[0]),
+            center: [n[0], n[1], n[2]],
+            size: [n[3], n[4], n[5]],
+            yaw: n[6],
+        });
+    }
+    Ok(out)
+}
+
+/// All frames of a KITTI-layout folder (`velodyne` or `velodyne_reduced`, `label_2`,
+/// `calib`), sorted by name.
+///
+/// # Errors
+/// A missing folder or an unreadable file.
+pub fn load_kitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
+    let velo = ["velodyne", "velodyne_reduced"]
+        .iter()
+        .map(|d| dir.join(d))
+        .find(|p| p.is_dir())
+        .with_context(|| format!("{}: no velodyne/ or velodyne_reduced/", dir.display()))?;
+    let mut bins: Vec<PathBuf> = std::fs::read_dir(&velo)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
+        .collect();
+    bins.sort();
+    let mut out = Vec::new();
+    for bin in bins {
+        let stem = bin.file_stem().unwrap_or_default().to_string_lossy().to_string();
+        let label = std::fs::read_to_string(dir.join("label_2").join(format!("{stem}.txt")))
+            .with_context(|| format!("label_2/{stem}.txt"))?;
+        let calib = std::fs::read_to_string(dir.join("calib").join(format!("{stem}.txt")))
+            .with_context(|| format!("calib/{stem}.txt"))?;
+        out.push(LabelledFrame {
+            name: stem,
+            source: "kitti",
+            points: read_bin(&bin, 1.0)?,
+            labels: kitti_labels(&label, &calib)?,
+        });
+    }
+    Ok(out)
+}
+
+/// All sweeps of an Argoverse 2 folder (`*.bin` with a `*.txt` beside), intensity 0–255
+/// scaled to 0–1.
+///
+/// # Errors
+/// A missing folder or an unreadable file.
+pub fn load_argoverse(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
+    let mut bins: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
+        .collect();
+    bins.sort();
+    let mut out = Vec::new();
+    for bin in bins {
+        let txt = bin.with_extension("txt");
+        let labels = argoverse_labels(&std::fs::read_to_string(&txt).with_context(|| format!("{}", txt.display()))?)?;
+        out.push(LabelledFrame {
+            name: bin.file_stem().unwrap_or_default().to_string_lossy().to_string(),
+            source: "argoverse2",
+            points: read_bin(&bin, 1.0 / 255.0)?,
+            labels,
+        });
+    }
+    Ok(out)
+}
+
+/// The shared data folder beside the crate (`../shared/data/lidar`), if present.
+pub fn shared_lidar_dir() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/lidar");
+    p.is_dir().then_some(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kitti_box_lands_on_its_points() {
+        let Some(dir) = shared_lidar_dir() else {
+            eprintln!("SKIPPED: ../shared/data/lidar not found");
+            return;
+        };
+        let frames = load_kitti(&dir.join("kitti_full/training")).unwrap();
+        assert_eq!(frames.len(), 6);
+        // Frame 000000 has one pedestrian about 8.4 m ahead; its box must hold LiDAR points.
+        let f = &frames[0];
+        let ped = f.labels.iter().find(|l| l.class == Class::Pedestrian).unwrap();
+        assert!((ped.center[0] - 8.4).abs() < 1.0, "{ped:?}");
+        assert!(ped.count_inside(&f.points) > 50, "{}", ped.count_inside(&f.points));
+    }
+
+    #[test]
+    fn argoverse_counts_match_the_data_set() {
+        let Some(dir) = shared_lidar_dir() else {
+            eprintln!("SKIPPED: ../shared/data/lidar not found");
+            return;
+        };
+        let frames = load_argoverse(&dir.join("argoverse2")).unwrap();
+        assert_eq!(frames.len(), 3);
+        // The data set's own interior counts check the box test (same points, same boxes).
+        let txt = std::fs::read_to_string(dir.join("argoverse2").join(format!("{}.txt", frames[0].name))).unwrap();
+        let mut checked = 0;
+        for (line, l) in txt.lines().filter(|l| !l.starts_with('#')).zip(&frames[0].labels) {
+            let want: usize = line.split_whitespace().nth(8).unwrap().parse().unwrap();
+            if want >= 50 {
+                let got = l.count_inside(&frames[0].points);
+                let tol = (want as f32 * 0.1).max(5.0);
+                assert!((got as f32 - want as f32).abs() <= tol, "{line}: counted {got}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 5);
+    }
+}
