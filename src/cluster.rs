@@ -6,16 +6,13 @@
 //! counted, never silently lost). [`ClusterAcc`] then gathers, in one pass over the points,
 //! what the box model and the features need: moments up to second order (in `f64`, relative to
 //! a reference point so that the covariance does not cancel), height and reflectance
-//! statistics, and the extent of the cluster's cells projected on a fan of directions for the
-//! oriented box.
+//! statistics, and the cluster's occupied cells (height voxels, ground under them); the
+//! oriented box is fitted to the cells' convex hull in [`crate::features`].
 
 use crate::grid::GridGeometry;
 
 /// Label of a cell that belongs to no cluster.
 pub const NO_LABEL: u16 = 0;
-
-/// Directions (over 90°) on which cluster extents are projected to fit the box yaw.
-pub const YAW_STEPS: usize = 30;
 
 /// Why labelling refused to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,16 +99,6 @@ pub fn label_components(
     Ok(stats)
 }
 
-/// Unit vectors of the [`YAW_STEPS`] projection directions over `[0, 90°)`.
-pub fn yaw_directions() -> [(f32, f32); YAW_STEPS] {
-    let mut d = [(0.0f32, 0.0f32); YAW_STEPS];
-    for (k, v) in d.iter_mut().enumerate() {
-        let a = k as f32 * (core::f32::consts::FRAC_PI_2 / YAW_STEPS as f32);
-        *v = (libm::cosf(a), libm::sinf(a));
-    }
-    d
-}
-
 /// Statistics of one cluster, accumulated point by point and cell by cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClusterAcc {
@@ -141,8 +128,6 @@ pub struct ClusterAcc {
     pub voxels: u32,
     /// Union of the cells' height-voxel masks: the front view's height profile.
     pub z_union: u64,
-    /// Per direction k: (min, max) of the cells' projections on direction k and on its normal.
-    pub extent: [[f32; 4]; YAW_STEPS],
 }
 
 impl ClusterAcc {
@@ -161,12 +146,6 @@ impl ClusterAcc {
         cells: 0,
         voxels: 0,
         z_union: 0,
-        extent: [[
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-        ]; YAW_STEPS],
     };
 
     /// Bytes of one accumulator.
@@ -200,35 +179,16 @@ impl ClusterAcc {
         self.z_max = self.z_max.max(z);
     }
 
-    /// Add one occupied cell centred at `(cx, cy)` with half-size `half` (m), its mask of
-    /// occupied height voxels and the ground height under it, if known.
+    /// Add one occupied cell: its mask of occupied height voxels and the ground height under
+    /// it, if known.
     #[inline]
-    pub fn add_cell(
-        &mut self,
-        cx: f32,
-        cy: f32,
-        half: f32,
-        z_bits: u64,
-        ground: Option<f32>,
-        dirs: &[(f32, f32); YAW_STEPS],
-    ) {
+    pub fn add_cell(&mut self, z_bits: u64, ground: Option<f32>) {
         self.cells += 1;
         self.voxels += z_bits.count_ones();
         self.z_union |= z_bits;
         if let Some(g) = ground {
             self.ground_sum += g;
             self.ground_cells += 1;
-        }
-        for (e, &(c, s)) in self.extent.iter_mut().zip(dirs.iter()) {
-            // A cell's square projects onto a unit direction with half-width
-            // half·(|c| + |s|).
-            let pad = half * (libm::fabsf(c) + libm::fabsf(s));
-            let u = cx * c + cy * s;
-            let v = -cx * s + cy * c;
-            e[0] = e[0].min(u - pad);
-            e[1] = e[1].max(u + pad);
-            e[2] = e[2].min(v - pad);
-            e[3] = e[3].max(v + pad);
         }
     }
 
@@ -368,15 +328,10 @@ mod tests {
     }
 
     #[test]
-    fn cell_extents_follow_the_directions() {
-        let dirs = yaw_directions();
+    fn cells_add_voxels_and_ground() {
         let mut a = ClusterAcc::EMPTY;
-        a.add_cell(1.0, 0.0, 0.05, 0b111, Some(-1.5), &dirs);
-        a.add_cell(2.0, 0.0, 0.05, 0b1000, None, &dirs);
-        // Direction 0 is the x axis: extent 0.95 .. 2.05, normal -0.05 .. 0.05.
-        let e = a.extent[0];
-        assert!((e[0] - 0.95).abs() < 1e-6 && (e[1] - 2.05).abs() < 1e-6);
-        assert!((e[2] + 0.05).abs() < 1e-6 && (e[3] - 0.05).abs() < 1e-6);
+        a.add_cell(0b111, Some(-1.5));
+        a.add_cell(0b1000, None);
         assert_eq!((a.cells, a.voxels, a.z_union), (2, 4, 0b1111));
         assert_eq!(a.ground(), Some(-1.5));
     }

@@ -18,10 +18,10 @@
 //! bridges, sign gantries — do not block a vehicle that passes under them). A cell is
 //! occupied when it holds at least [`DetectConfig::min_cell_points`] obstacle points.
 
-use crate::cluster::{label_components, yaw_directions, ClusterAcc, LabelStats, NO_LABEL};
+use crate::cluster::{label_components, ClusterAcc, LabelStats, NO_LABEL};
 use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
 use crate::config::Roi;
-use crate::features::{features, fit_box, BoxModel, FeatureVector};
+use crate::features::{features, fit_box, BoxModel, FeatureVector, Hull};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
 use crate::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -194,6 +194,8 @@ pub struct Detector<'a> {
     clusters: &'a mut [ClusterAcc],
     label_stats: LabelStats,
     ground_stats: GroundStats,
+    /// Cluster l's cells are `stack[offsets[l] .. offsets[l + 1]]` after [`Detector::cluster`].
+    offsets: [u32; CLUSTERS_MAX_CLUSTERS + 2],
     obstacles: heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>,
     stats: FrameStats,
     n_points: usize,
@@ -237,6 +239,7 @@ impl<'a> Detector<'a> {
             clusters: bufs.clusters,
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
+            offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
             obstacles: heapless::Vec::new(),
             stats: FrameStats::default(),
             n_points: 0,
@@ -410,23 +413,30 @@ impl<'a> Detector<'a> {
                 self.clusters[l as usize - 1].add_point(p.x, p.y, p.z, p.reflectance);
             }
         }
-        let dirs = yaw_directions();
-        let half = geom.cell_m() * 0.5;
-        for i in 0..geom.len() {
-            let l = self.labels[i];
-            if l == NO_LABEL || self.occupancy[i] == 0 {
-                continue;
+        // The occupied cells of every cluster, grouped by label in row-major order (a
+        // counting sort into the flood-fill stack, free again after labelling): the hull of
+        // stage 6 needs them in that order.
+        let n = geom.len();
+        let off = &mut self.offsets[..k + 2];
+        off.fill(0);
+        for (l, o) in self.labels[..n].iter().zip(self.occupancy[..n].iter()) {
+            if *l != NO_LABEL && *o != 0 {
+                off[*l as usize] += 1;
             }
-            let (cx, cy) = geom.cell_center(i);
-            self.clusters[l as usize - 1].add_cell(
-                cx,
-                cy,
-                half,
-                self.cell_bits[i],
-                self.ground.ground_height(i),
-                &dirs,
-            );
         }
+        for l in 1..=k {
+            off[l] += off[l - 1];
+        }
+        let total = off[k];
+        for i in (0..n).rev() {
+            let l = self.labels[i] as usize;
+            if l != 0 && self.occupancy[i] != 0 {
+                off[l] -= 1;
+                self.stack[off[l] as usize] = i as u32;
+            }
+        }
+        // Now cluster l's cells are order[off[l] .. off[l + 1]].
+        off[k + 1] = total;
     }
 
     /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
@@ -434,12 +444,23 @@ impl<'a> Detector<'a> {
     pub fn finish(&mut self) {
         let geom = *self.grid.geometry();
         let k = self.label_stats.clusters as usize;
-        for (idx, acc) in self.clusters[..k].iter().enumerate() {
-            if acc.n < self.cfg.min_cluster_points {
+        let half = geom.cell_m() * 0.5;
+        let mut hull = Hull::new();
+        for idx in 0..k {
+            if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
                 continue;
             }
-            let Some(b) = fit_box(acc) else {
+            let (start, end) = (self.offsets[idx + 1] as usize, self.offsets[idx + 2] as usize);
+            hull.clear();
+            let acc = &mut self.clusters[idx];
+            for &i in &self.stack[start..end] {
+                let i = i as usize;
+                acc.add_cell(self.cell_bits[i], self.ground.ground_height(i));
+                hull.push(geom.cell_center(i));
+            }
+            let acc = &self.clusters[idx];
+            let Some(b) = hull.min_area_rect(half).and_then(|r| fit_box(acc, &r)) else {
                 self.stats.small_clusters += 1;
                 continue;
             };

@@ -1,10 +1,12 @@
 //! The oriented box model and the feature vector of paper 000 §3.2.
 //!
 //! **Box model.** The yaw is fitted as the minimum-area rectangle of the cluster's occupied
-//! top-view cells: the cells' squares are projected on [`YAW_STEPS`] directions over 90°
-//! (3° apart) and the direction whose bounding rectangle has the least area wins. `length` is
-//! the longer side and `yaw` its direction, in `(−π/2, π/2]` about z (a box has no front, so
-//! yaw is defined modulo π). The bottom is the ground under the cluster where the ground
+//! top-view cells: [`Hull`] builds the convex hull of the cell centres with Andrew's monotone
+//! chain as the cells arrive in row-major (x, then y) order — no sorting, no allocation — and
+//! [`Hull::min_area_rect`] tries the direction of every hull edge (the minimum-area enclosing
+//! rectangle has a side on a hull edge), padding each side by the cell's half-width projected
+//! on it. `length` is the longer side and `yaw` its direction, in `(−π/2, π/2]` about z (a box
+//! has no front, so yaw is defined modulo π). The bottom is the ground under the cluster where the ground
 //! segmentation knows it (and it lies below the lowest point), else the lowest point; the top
 //! is the highest point. `(x, y, z)` is the box centre.
 //!
@@ -18,7 +20,7 @@
 //! with a local grid aligned like the vehicle-frame grid, so training and detection see one
 //! feature definition.
 
-use crate::cluster::{yaw_directions, ClusterAcc, YAW_STEPS};
+use crate::cluster::ClusterAcc;
 use crate::point::Point;
 use core::f32::consts::{FRAC_PI_2, PI};
 
@@ -104,45 +106,175 @@ fn wrap_half_pi(mut a: f32) -> f32 {
     a
 }
 
-/// Fit the oriented box of a cluster; `None` when it has no point or no cell.
-pub fn fit_box(acc: &ClusterAcc) -> Option<BoxModel> {
-    if acc.n == 0 || acc.cells == 0 {
-        return None;
+/// Most hull vertices kept per chain (lattice hulls in a 256 × 256 grid have far fewer).
+pub const HULL_MAX: usize = 256;
+
+/// An oriented rectangle in the ground plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rect {
+    /// Centre x (m).
+    pub x: f32,
+    /// Centre y (m).
+    pub y: f32,
+    /// Longer side (m).
+    pub length: f32,
+    /// Shorter side (m).
+    pub width: f32,
+    /// Direction of the longer side (rad, `(−π/2, π/2]`).
+    pub yaw: f32,
+}
+
+/// Convex hull of points fed in ascending (x, then y) order (Andrew's monotone chain).
+pub struct Hull {
+    lower: [(f32, f32); HULL_MAX],
+    upper: [(f32, f32); HULL_MAX],
+    nl: usize,
+    nu: usize,
+    points: u32,
+    /// Points that could not be kept because a chain was full (the hull is then approximate).
+    pub overflow: u32,
+}
+
+#[inline]
+fn cross(o: (f32, f32), a: (f32, f32), b: (f32, f32)) -> f32 {
+    (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+}
+
+impl Default for Hull {
+    fn default() -> Self {
+        Self::new()
     }
-    let dirs = yaw_directions();
-    let mut best = 0usize;
-    let mut best_area = f32::INFINITY;
-    for (k, e) in acc.extent.iter().enumerate() {
-        let area = (e[1] - e[0]) * (e[3] - e[2]);
-        // Ties (within 0.1 %) go to the lower index, so an axis-aligned box keeps yaw 0.
-        if area < best_area * 0.999 {
-            best_area = area;
-            best = k;
+}
+
+impl Hull {
+    /// An empty hull.
+    pub const fn new() -> Self {
+        Self {
+            lower: [(0.0, 0.0); HULL_MAX],
+            upper: [(0.0, 0.0); HULL_MAX],
+            nl: 0,
+            nu: 0,
+            points: 0,
+            overflow: 0,
         }
     }
-    let e = acc.extent[best];
-    let (c, s) = dirs[best];
-    let (du, dv) = (e[1] - e[0], e[3] - e[2]);
-    let (uc, vc) = ((e[0] + e[1]) * 0.5, (e[2] + e[3]) * 0.5);
-    let angle = best as f32 * (FRAC_PI_2 / YAW_STEPS as f32);
-    let (length, width, yaw) = if du >= dv {
-        (du, dv, angle)
-    } else {
-        (dv, du, wrap_half_pi(angle + FRAC_PI_2))
-    };
+
+    /// Forget every point (the buffers stay).
+    pub fn clear(&mut self) {
+        self.nl = 0;
+        self.nu = 0;
+        self.points = 0;
+        self.overflow = 0;
+    }
+
+    /// Add the next point; points must come in ascending (x, then y) order.
+    #[inline]
+    pub fn push(&mut self, p: (f32, f32)) {
+        self.points += 1;
+        while self.nl >= 2 && cross(self.lower[self.nl - 2], self.lower[self.nl - 1], p) <= 0.0 {
+            self.nl -= 1;
+        }
+        while self.nu >= 2 && cross(self.upper[self.nu - 2], self.upper[self.nu - 1], p) >= 0.0 {
+            self.nu -= 1;
+        }
+        if self.nl < HULL_MAX && self.nu < HULL_MAX {
+            self.lower[self.nl] = p;
+            self.nl += 1;
+            self.upper[self.nu] = p;
+            self.nu += 1;
+        } else {
+            self.overflow += 1;
+        }
+    }
+
+    /// Hull vertices, counter-clockwise (lower chain, then upper chain backwards), into `out`;
+    /// returns how many.
+    fn vertices(&self, out: &mut [(f32, f32); 2 * HULL_MAX]) -> usize {
+        let mut n = 0;
+        for &p in &self.lower[..self.nl] {
+            out[n] = p;
+            n += 1;
+        }
+        // Skip the upper chain's ends: they are the lower chain's ends.
+        if self.nu > 2 {
+            for &p in self.upper[1..self.nu - 1].iter().rev() {
+                out[n] = p;
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// The minimum-area rectangle holding the squares of half-width `half` centred on the
+    /// points; `None` when no point was added.
+    pub fn min_area_rect(&self, half: f32) -> Option<Rect> {
+        if self.points == 0 {
+            return None;
+        }
+        let mut v = [(0.0f32, 0.0f32); 2 * HULL_MAX];
+        let n = self.vertices(&mut v);
+        let mut best: Option<(f32, f32, f32, f32, f32, f32, f32)> = None;
+        // Directions to try: every hull edge; a single point or a segment also tries the axis.
+        let tries = if n >= 2 { n } else { 1 };
+        for i in 0..tries {
+            let (c, s) = if n >= 2 {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let len = libm::sqrtf(dx * dx + dy * dy);
+                if len <= 0.0 {
+                    continue;
+                }
+                (dx / len, dy / len)
+            } else {
+                (1.0, 0.0)
+            };
+            let (mut u0, mut u1, mut w0, mut w1) =
+                (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+            for &(x, y) in &v[..n.max(1)] {
+                let u = x * c + y * s;
+                let w = -x * s + y * c;
+                u0 = u0.min(u);
+                u1 = u1.max(u);
+                w0 = w0.min(w);
+                w1 = w1.max(w);
+            }
+            // A cell's square projects onto a unit direction with half-width half·(|c| + |s|).
+            let pad = half * (libm::fabsf(c) + libm::fabsf(s));
+            let (du, dw) = (u1 - u0 + 2.0 * pad, w1 - w0 + 2.0 * pad);
+            let area = du * dw;
+            // Ties (within 0.1 %) keep the first direction found.
+            if best.is_none_or(|b| area < b.0 * 0.999) {
+                best = Some((area, c, s, (u0 + u1) * 0.5, (w0 + w1) * 0.5, du, dw));
+            }
+        }
+        let (_, c, s, uc, wc, du, dw) = best?;
+        let angle = libm::atan2f(s, c);
+        let (length, width, yaw) =
+            if du >= dw { (du, dw, angle) } else { (dw, du, angle + FRAC_PI_2) };
+        Some(Rect { x: uc * c - wc * s, y: uc * s + wc * c, length, width, yaw: wrap_half_pi(yaw) })
+    }
+}
+
+/// The oriented box of a cluster from its footprint rectangle; `None` when it has no point.
+/// The bottom is the ground under the cluster where known and below the lowest point, else
+/// the lowest point; the top is the highest point.
+pub fn fit_box(acc: &ClusterAcc, r: &Rect) -> Option<BoxModel> {
+    if acc.n == 0 {
+        return None;
+    }
     let top = acc.z_max;
     let bottom = match acc.ground() {
         Some(g) if g <= acc.z_min => g,
         _ => acc.z_min,
     };
     Some(BoxModel {
-        x: uc * c - vc * s,
-        y: uc * s + vc * c,
+        x: r.x,
+        y: r.y,
         z: (top + bottom) * 0.5,
-        length,
-        width,
+        length: r.length,
+        width: r.width,
         height: top - bottom,
-        yaw: wrap_half_pi(yaw),
+        yaw: r.yaw,
     })
 }
 
@@ -227,6 +359,7 @@ pub fn from_points(
     let iy0 = libm::floorf(lo[1] / cell_m);
     let iz0 = libm::floorf(lo[2] / z_cell_m);
     let mut bits = [0u64; OBJECT_GRID * OBJECT_GRID];
+
     let mut acc = ClusterAcc::EMPTY;
     for p in points {
         if !p.is_finite() {
@@ -244,16 +377,19 @@ pub fn from_points(
         bits[fx as usize * OBJECT_GRID + fy as usize] |= 1u64 << (fz as u32);
         acc.add_point(p.x, p.y, p.z, p.reflectance);
     }
-    let dirs = yaw_directions();
+    // Row-major over (x, y): the hull receives the cells in ascending order, as in the grid.
+    let mut hull = Hull::new();
     for (i, b) in bits.iter().enumerate() {
         if *b == 0 {
             continue;
         }
         let cx = (ix0 + (i / OBJECT_GRID) as f32 + 0.5) * cell_m;
         let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
-        acc.add_cell(cx, cy, cell_m * 0.5, *b, ground_z, &dirs);
+        acc.add_cell(*b, ground_z);
+        hull.push((cx, cy));
     }
-    let b = fit_box(&acc)?;
+    let rect = hull.min_area_rect(cell_m * 0.5)?;
+    let b = fit_box(&acc, &rect)?;
     let f = features(&acc, &b, cell_m, z_cell_m);
     Some((b, f, drops))
 }

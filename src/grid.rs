@@ -7,8 +7,8 @@
 //! row-major with depth (x) as the row: `index = ix · ny + iy`.
 //!
 //! Each cell is a column with per-column statistics ([`Column`]): point count, lowest and
-//! highest z, the sum of z and a 64-bit mask of occupied height voxels (`z_cell` each, from
-//! the ROI's `z_min` up).
+//! highest z. Height voxels (`z_cell` each, from the ROI's `z_min` up, 64 per column) are
+//! addressed by [`GridGeometry::z_level`].
 
 use crate::config::budget::{GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GRID_Z_LEVELS};
 use crate::config::Roi;
@@ -36,6 +36,8 @@ pub struct GridGeometry {
     roi: Roi,
     cell_m: f32,
     z_cell_m: f32,
+    inv_cell: f32,
+    inv_z_cell: f32,
     ix0: i32,
     iy0: i32,
     nx: usize,
@@ -77,6 +79,8 @@ impl GridGeometry {
             roi,
             cell_m,
             z_cell_m,
+            inv_cell: 1.0 / cell_m,
+            inv_z_cell: 1.0 / z_cell_m,
             ix0,
             iy0,
             nx,
@@ -126,8 +130,8 @@ impl GridGeometry {
             return None;
         }
         // Compare in floating point, so a far-away point cannot overflow an integer.
-        let fx = libm::floorf(x / self.cell_m) - self.ix0 as f32;
-        let fy = libm::floorf(y / self.cell_m) - self.iy0 as f32;
+        let fx = libm::floorf(x * self.inv_cell) - self.ix0 as f32;
+        let fy = libm::floorf(y * self.inv_cell) - self.iy0 as f32;
         if !(fx >= 0.0 && fy >= 0.0 && fx < self.nx as f32 && fy < self.ny as f32) {
             return None;
         }
@@ -166,7 +170,7 @@ impl GridGeometry {
     /// Height voxel of `z`, `None` outside `[z_min, z_min + 64·z_cell)`.
     #[inline]
     pub fn z_level(&self, z: f32) -> Option<u32> {
-        let l = (z - self.roi.z_min) / self.z_cell_m;
+        let l = (z - self.roi.z_min) * self.inv_z_cell;
         // Negative and NaN fail the first test; truncation is floor for l ≥ 0.
         if !(l >= 0.0 && l < GRID_Z_LEVELS as f32) {
             return None;
@@ -190,26 +194,11 @@ pub struct Column {
     pub z_min: f32,
     /// Highest z (m); `−∞` when empty.
     pub z_max: f32,
-    /// Sum of z (m), for the mean height.
-    pub z_sum: f32,
-    /// Bit `l` set when height voxel `l` holds a point.
-    pub z_bits: u64,
 }
 
 impl Column {
     /// An empty column.
-    pub const EMPTY: Column = Column {
-        count: 0,
-        z_min: f32::INFINITY,
-        z_max: f32::NEG_INFINITY,
-        z_sum: 0.0,
-        z_bits: 0,
-    };
-
-    /// Mean z of the column's points, `None` when empty.
-    pub fn z_mean(&self) -> Option<f32> {
-        (self.count > 0).then(|| self.z_sum / self.count as f32)
-    }
+    pub const EMPTY: Column = Column { count: 0, z_min: f32::INFINITY, z_max: f32::NEG_INFINITY };
 }
 
 /// What happened to the points offered to [`VoxelGrid::insert`].
@@ -281,8 +270,7 @@ impl<'a> VoxelGrid<'a> {
             InsertStats { in_grid: 0, outside_roi: (points.len() - n) as u32 };
         // Inside the ROI every offset from the grid's first cell is ≥ 0, so truncation is
         // floor (no float floor in the loop); `min` guards the rounding at the far edge.
-        let inv = 1.0 / g.cell_m;
-        let inv_z = 1.0 / g.z_cell_m;
+        let inv = g.inv_cell;
         let ox = g.ix0 as f32 * g.cell_m;
         let oy = g.iy0 as f32 * g.cell_m;
         let (nx1, ny1) = (g.nx - 1, g.ny - 1);
@@ -300,11 +288,6 @@ impl<'a> VoxelGrid<'a> {
             col.count += 1;
             col.z_min = col.z_min.min(p.z);
             col.z_max = col.z_max.max(p.z);
-            col.z_sum += p.z;
-            let l = ((p.z - roi.z_min) * inv_z) as u32;
-            if l < GRID_Z_LEVELS as u32 {
-                col.z_bits |= 1u64 << l;
-            }
             *slot = c as u32;
             stats.in_grid += 1;
         }
@@ -405,8 +388,9 @@ mod tests {
         let col = grid.columns()[cells[0] as usize];
         assert_eq!(col.count, 2);
         assert_eq!((col.z_min, col.z_max), (-1.0, 0.5));
-        assert_eq!(col.z_bits.count_ones(), 2);
-        assert!((col.z_mean().unwrap() + 0.25).abs() < 1e-6);
+        assert_eq!(g.z_level(-1.0), Some(22));
+        assert_eq!(g.z_level(-3.3), None);
+        assert_eq!(g.z_level(f32::NAN), None);
         grid.clear();
         assert!(grid.columns().iter().all(|c| *c == Column::EMPTY));
     }
