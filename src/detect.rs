@@ -451,7 +451,10 @@ impl<'a> Detector<'a> {
                 self.stats.small_clusters += 1;
                 continue;
             }
-            let (start, end) = (self.offsets[idx + 1] as usize, self.offsets[idx + 2] as usize);
+            let (start, end) = (
+                self.offsets[idx + 1] as usize,
+                self.offsets[idx + 2] as usize,
+            );
             hull.clear();
             let acc = &mut self.clusters[idx];
             for &i in &self.stack[start..end] {

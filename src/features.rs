@@ -228,8 +228,12 @@ impl Hull {
             } else {
                 (1.0, 0.0)
             };
-            let (mut u0, mut u1, mut w0, mut w1) =
-                (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+            let (mut u0, mut u1, mut w0, mut w1) = (
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+            );
             for &(x, y) in &v[..n.max(1)] {
                 let u = x * c + y * s;
                 let w = -x * s + y * c;
@@ -249,9 +253,18 @@ impl Hull {
         }
         let (_, c, s, uc, wc, du, dw) = best?;
         let angle = libm::atan2f(s, c);
-        let (length, width, yaw) =
-            if du >= dw { (du, dw, angle) } else { (dw, du, angle + FRAC_PI_2) };
-        Some(Rect { x: uc * c - wc * s, y: uc * s + wc * c, length, width, yaw: wrap_half_pi(yaw) })
+        let (length, width, yaw) = if du >= dw {
+            (du, dw, angle)
+        } else {
+            (dw, du, angle + FRAC_PI_2)
+        };
+        Some(Rect {
+            x: uc * c - wc * s,
+            y: uc * s + wc * c,
+            length,
+            width,
+            yaw: wrap_half_pi(yaw),
+        })
     }
 }
 

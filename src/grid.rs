@@ -198,7 +198,11 @@ pub struct Column {
 
 impl Column {
     /// An empty column.
-    pub const EMPTY: Column = Column { count: 0, z_min: f32::INFINITY, z_max: f32::NEG_INFINITY };
+    pub const EMPTY: Column = Column {
+        count: 0,
+        z_min: f32::INFINITY,
+        z_max: f32::NEG_INFINITY,
+    };
 }
 
 /// What happened to the points offered to [`VoxelGrid::insert`].
@@ -266,8 +270,10 @@ impl<'a> VoxelGrid<'a> {
         let g = self.geom;
         let roi = g.roi;
         let n = points.len().min(point_cell.len());
-        let mut stats =
-            InsertStats { in_grid: 0, outside_roi: (points.len() - n) as u32 };
+        let mut stats = InsertStats {
+            in_grid: 0,
+            outside_roi: (points.len() - n) as u32,
+        };
         // Inside the ROI every offset from the grid's first cell is ≥ 0, so truncation is
         // floor (no float floor in the loop); `min` guards the rounding at the far edge.
         let inv = g.inv_cell;

@@ -104,7 +104,12 @@ pub struct MorphScratch<'a> {
 impl<'a> MorphScratch<'a> {
     /// Scratch on the three buffers.
     pub fn new(integral: &'a mut [u32], radius: &'a mut [u16], dilated: &'a mut [u8]) -> Self {
-        Self { integral, radius, dilated, radius_for: None }
+        Self {
+            integral,
+            radius,
+            dilated,
+            radius_for: None,
+        }
     }
 }
 
@@ -167,7 +172,12 @@ pub fn close(
         return Err(MorphError::ImageTooSmall);
     }
     let key = Some((*geom, *element));
-    let MorphScratch { integral, radius, dilated, radius_for } = scratch;
+    let MorphScratch {
+        integral,
+        radius,
+        dilated,
+        radius_for,
+    } = scratch;
     // Element radius per cell: computed when the geometry or the element changes.
     if *radius_for != key {
         let cell = geom.cell_m();

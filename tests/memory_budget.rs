@@ -8,7 +8,11 @@ fn every_region_fits_its_budget() {
     let rs = regions();
     assert!(!rs.is_empty());
     for r in &rs {
-        assert!(r.budget > 0, "region {} has no budget in memory.toml", r.name);
+        assert!(
+            r.budget > 0,
+            "region {} has no budget in memory.toml",
+            r.name
+        );
         assert!(r.used > 0, "region {} reports no bytes", r.name);
         assert!(
             r.used <= r.budget,
@@ -23,7 +27,11 @@ fn every_region_fits_its_budget() {
 #[test]
 fn every_mapped_region_exists_in_memory_toml() {
     for r in regions() {
-        assert!(budget::region_budget(r.name).is_some(), "{} is not in memory.toml", r.name);
+        assert!(
+            budget::region_budget(r.name).is_some(),
+            "{} is not in memory.toml",
+            r.name
+        );
     }
     // Regions without a structure are listed, so none is forgotten silently.
     let un = unplaced();

@@ -14,7 +14,10 @@ use clap::Parser;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "ugv-perception bench", about = "Benchmark the detection stages")]
+#[command(
+    name = "ugv-perception bench",
+    about = "Benchmark the detection stages"
+)]
 struct Args {
     /// Frame to process (float32 x y z reflectance).
     file: Option<std::path::PathBuf>,
@@ -49,7 +52,10 @@ fn pin(cpu: usize) -> anyhow::Result<()> {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
         if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            anyhow::bail!("sched_setaffinity({cpu}): {}", std::io::Error::last_os_error());
+            anyhow::bail!(
+                "sched_setaffinity({cpu}): {}",
+                std::io::Error::last_os_error()
+            );
         }
     }
     Ok(())
@@ -60,18 +66,25 @@ fn pin(cpu: usize) -> anyhow::Result<()> {
 /// # Errors
 /// Bad arguments or an unreadable frame.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a = match Args::try_parse_from(std::iter::once("bench".to_string()).chain(args.iter().cloned())) {
+    let a = match Args::try_parse_from(
+        std::iter::once("bench".to_string()).chain(args.iter().cloned()),
+    ) {
         Ok(a) => a,
         Err(e) => {
             e.print()?;
-            return Ok(if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS });
+            return Ok(if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            });
         }
     };
     if let Some(c) = a.cpu {
         pin(c)?;
     }
     let mut storage_points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
-    let default = super::dataset::shared_lidar_dir().map(|d| d.join("kitti_full/training/velodyne/000000.bin"));
+    let default = super::dataset::shared_lidar_dir()
+        .map(|d| d.join("kitti_full/training/velodyne/000000.bin"));
     let (name, n) = match a.file.clone().or(default.filter(|p| p.exists())) {
         Some(p) => {
             let (n, _, _) = super::detect::read_xyzr(&p, a.reflectance_scale, &mut storage_points)?;
@@ -80,11 +93,17 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         None => {
             let mut f = crate::point::Frame::new(&mut storage_points);
             f.extend_from_xyzr_le(super::scene::DEFAULT_FRAME, 1.0);
-            ("embedded scene (../shared/data/lidar not found)".to_string(), f.len())
+            (
+                "embedded scene (../shared/data/lidar not found)".to_string(),
+                f.len(),
+            )
         }
     };
     let points = &storage_points[..n];
-    let cfg = DetectConfig { element: super::detect::parse_element(&a.element)?, ..DetectConfig::default() };
+    let cfg = DetectConfig {
+        element: super::detect::parse_element(&a.element)?,
+        ..DetectConfig::default()
+    };
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
     for _ in 0..20 {
@@ -100,8 +119,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         total.push(t.iter().sum::<f64>() * 1e3);
     }
-    println!("frame: {name} ({n} points), element {}, {runs} runs, one thread", a.element);
-    println!("{:<10} {:>9} {:>9} {:>9}   (ms)", "stage", "p50", "p99", "max");
+    println!(
+        "frame: {name} ({n} points), element {}, {runs} runs, one thread",
+        a.element
+    );
+    println!(
+        "{:<10} {:>9} {:>9} {:>9}   (ms)",
+        "stage", "p50", "p99", "max"
+    );
     for (k, st) in STAGES.iter().enumerate() {
         let (p50, p99, max) = percentiles(&mut per_stage[k]);
         println!("{st:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}");

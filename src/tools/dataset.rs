@@ -127,7 +127,11 @@ pub struct LabelledFrame {
 pub fn read_bin(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     if bytes.len() % 16 != 0 {
-        bail!("{}: length {} is not a multiple of 16", path.display(), bytes.len());
+        bail!(
+            "{}: length {} is not a multiple of 16",
+            path.display(),
+            bytes.len()
+        );
     }
     let f = |r: &[u8], i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
     Ok(bytes
@@ -141,7 +145,10 @@ type M3 = [[f64; 3]; 3];
 
 fn parse_floats(line: &str, key: &str, n: usize) -> Option<Vec<f64>> {
     let rest = line.strip_prefix(key)?.trim_start_matches(':');
-    let v: Vec<f64> = rest.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    let v: Vec<f64> = rest
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
     (v.len() >= n).then_some(v)
 }
 
@@ -161,7 +168,9 @@ pub fn kitti_rect_to_velo(calib: &str) -> anyhow::Result<(M3, [f64; 3])> {
             tr = Some(v);
         }
     }
-    let (Some(r0), Some(tr)) = (r0, tr) else { bail!("calib lacks R0_rect or Tr_velo_to_cam") };
+    let (Some(r0), Some(tr)) = (r0, tr) else {
+        bail!("calib lacks R0_rect or Tr_velo_to_cam")
+    };
     // p_rect = R0 (Rv p + tv)  ⇒  p = Rvᵀ (R0ᵀ p_rect − tv)   (R0, Rv orthonormal).
     let rv = |i: usize, j: usize| tr[i * 4 + j];
     let tv = [tr[3], tr[7], tr[11]];
@@ -192,11 +201,16 @@ pub fn kitti_labels(label: &str, calib: &str) -> anyhow::Result<Vec<Labelled>> {
         if f.is_empty() {
             continue;
         }
-        let Some(class) = Class::from_kitti(f[0]) else { continue };
+        let Some(class) = Class::from_kitti(f[0]) else {
+            continue;
+        };
         if f.len() < 15 {
             bail!("label line {}: {} fields, expected 15", i + 1, f.len());
         }
-        let n: Vec<f64> = f[8..15].iter().map(|s| s.parse().unwrap_or(f64::NAN)).collect();
+        let n: Vec<f64> = f[8..15]
+            .iter()
+            .map(|s| s.parse().unwrap_or(f64::NAN))
+            .collect();
         let (h, w, l) = (n[0], n[1], n[2]);
         // Bottom-face centre → box centre (camera y points down).
         let pc = [n[3], n[4] - h / 2.0, n[5]];
@@ -230,7 +244,10 @@ pub fn argoverse_labels(text: &str) -> anyhow::Result<Vec<Labelled>> {
         if f.len() < 8 {
             bail!("line {}: {} fields, expected at least 8", i + 1, f.len());
         }
-        let n: Vec<f32> = f[1..8].iter().map(|s| s.parse().unwrap_or(f32::NAN)).collect();
+        let n: Vec<f32> = f[1..8]
+            .iter()
+            .map(|s| s.parse().unwrap_or(f32::NAN))
+            .collect();
         out.push(Labelled {
             class: Class::from_argoverse(f[0]),
             center: [n[0], n[1], n[2]],
@@ -259,7 +276,11 @@ pub fn load_kitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
     bins.sort();
     let mut out = Vec::new();
     for bin in bins {
-        let stem = bin.file_stem().unwrap_or_default().to_string_lossy().to_string();
+        let stem = bin
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
         let label = std::fs::read_to_string(dir.join("label_2").join(format!("{stem}.txt")))
             .with_context(|| format!("label_2/{stem}.txt"))?;
         let calib = std::fs::read_to_string(dir.join("calib").join(format!("{stem}.txt")))
@@ -289,9 +310,15 @@ pub fn load_argoverse(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
     let mut out = Vec::new();
     for bin in bins {
         let txt = bin.with_extension("txt");
-        let labels = argoverse_labels(&std::fs::read_to_string(&txt).with_context(|| format!("{}", txt.display()))?)?;
+        let labels = argoverse_labels(
+            &std::fs::read_to_string(&txt).with_context(|| format!("{}", txt.display()))?,
+        )?;
         out.push(LabelledFrame {
-            name: bin.file_stem().unwrap_or_default().to_string_lossy().to_string(),
+            name: bin
+                .file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string(),
             source: "argoverse2",
             points: read_bin(&bin, 1.0 / 255.0)?,
             labels,
@@ -320,9 +347,17 @@ mod tests {
         assert_eq!(frames.len(), 6);
         // Frame 000000 has one pedestrian about 8.4 m ahead; its box must hold LiDAR points.
         let f = &frames[0];
-        let ped = f.labels.iter().find(|l| l.class == Class::Pedestrian).unwrap();
+        let ped = f
+            .labels
+            .iter()
+            .find(|l| l.class == Class::Pedestrian)
+            .unwrap();
         assert!((ped.center[0] - 8.4).abs() < 1.0, "{ped:?}");
-        assert!(ped.count_inside(&f.points) > 50, "{}", ped.count_inside(&f.points));
+        assert!(
+            ped.count_inside(&f.points) > 50,
+            "{}",
+            ped.count_inside(&f.points)
+        );
     }
 
     #[test]
@@ -334,14 +369,25 @@ mod tests {
         let frames = load_argoverse(&dir.join("argoverse2")).unwrap();
         assert_eq!(frames.len(), 3);
         // The data set's own interior counts check the box test (same points, same boxes).
-        let txt = std::fs::read_to_string(dir.join("argoverse2").join(format!("{}.txt", frames[0].name))).unwrap();
+        let txt = std::fs::read_to_string(
+            dir.join("argoverse2")
+                .join(format!("{}.txt", frames[0].name)),
+        )
+        .unwrap();
         let mut checked = 0;
-        for (line, l) in txt.lines().filter(|l| !l.starts_with('#')).zip(&frames[0].labels) {
+        for (line, l) in txt
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .zip(&frames[0].labels)
+        {
             let want: usize = line.split_whitespace().nth(8).unwrap().parse().unwrap();
             if want >= 50 {
                 let got = l.count_inside(&frames[0].points);
                 let tol = (want as f32 * 0.1).max(5.0);
-                assert!((got as f32 - want as f32).abs() <= tol, "{line}: counted {got}");
+                assert!(
+                    (got as f32 - want as f32).abs() <= tol,
+                    "{line}: counted {got}"
+                );
                 checked += 1;
             }
         }

@@ -32,7 +32,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser, Debug)]
-#[command(name = "ugv-perception eval", about = "Score detection on labelled KITTI / Argoverse 2 frames")]
+#[command(
+    name = "ugv-perception eval",
+    about = "Score detection on labelled KITTI / Argoverse 2 frames"
+)]
 struct Args {
     /// A KITTI-layout folder (velodyne[_reduced]/, label_2/, calib/); repeatable.
     #[arg(long)]
@@ -155,10 +158,19 @@ fn class_index(c: Class) -> Option<usize> {
 }
 
 /// Score one frame's detections into `s`. Returns a one-line summary.
-pub fn score_frame(f: &LabelledFrame, cfg: &DetectConfig, obstacles: &[Obstacle], min_points: usize, s: &mut Score) -> String {
+pub fn score_frame(
+    f: &LabelledFrame,
+    cfg: &DetectConfig,
+    obstacles: &[Obstacle],
+    min_points: usize,
+    s: &mut Score,
+) -> String {
     let roi = cfg.roi;
     let in_roi = |l: &Labelled| {
-        l.center[0] >= roi.x_min && l.center[0] < roi.x_max && l.center[1] >= roi.y_min && l.center[1] < roi.y_max
+        l.center[0] >= roi.x_min
+            && l.center[0] < roi.x_max
+            && l.center[1] >= roi.y_min
+            && l.center[1] < roi.y_max
     };
     let scored: Vec<Labelled> = f
         .labels
@@ -172,14 +184,26 @@ pub fn score_frame(f: &LabelledFrame, cfg: &DetectConfig, obstacles: &[Obstacle]
     let m_all = match_objects(&scored, &all);
     let mut line = String::new();
     for (i, l) in scored.iter().enumerate() {
-        let Some(k) = class_index(l.class) else { continue };
+        let Some(k) = class_index(l.class) else {
+            continue;
+        };
         s.objects[k] += 1;
         s.detected[k] += m_kept[i].is_some() as usize;
         s.candidates[k] += m_all[i].is_some() as usize;
-        let grown = Labelled { size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6], ..*l };
+        let grown = Labelled {
+            size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
+            ..*l
+        };
         let inside = kept
             .iter()
-            .filter(|o| grown.contains(&crate::point::Point::new(o.bbox.x, o.bbox.y, l.center[2], 0.0)))
+            .filter(|o| {
+                grown.contains(&crate::point::Point::new(
+                    o.bbox.x,
+                    o.bbox.y,
+                    l.center[2],
+                    0.0,
+                ))
+            })
             .count();
         s.split += (inside > 1) as usize;
     }
@@ -193,7 +217,10 @@ pub fn score_frame(f: &LabelledFrame, cfg: &DetectConfig, obstacles: &[Obstacle]
     for (j, o) in kept.iter().enumerate() {
         let c = crate::point::Point::new(o.bbox.x, o.bbox.y, o.bbox.z, 0.0);
         let in_box = f.labels.iter().any(|l| {
-            let tall = Labelled { size: [l.size[0], l.size[1], l.size[2] + 2.0], ..*l };
+            let tall = Labelled {
+                size: [l.size[0], l.size[1], l.size[2] + 2.0],
+                ..*l
+            };
             tall.contains(&c)
         });
         if !matched[j] && !in_box {
@@ -205,7 +232,8 @@ pub fn score_frame(f: &LabelledFrame, cfg: &DetectConfig, obstacles: &[Obstacle]
             .filter(|l| {
                 let (cs, sn) = (o.bbox.yaw.cos(), o.bbox.yaw.sin());
                 let (dx, dy) = (l.center[0] - o.bbox.x, l.center[1] - o.bbox.y);
-                (dx * cs + dy * sn).abs() <= o.bbox.length * 0.5 && (-dx * sn + dy * cs).abs() <= o.bbox.width * 0.5
+                (dx * cs + dy * sn).abs() <= o.bbox.length * 0.5
+                    && (-dx * sn + dy * cs).abs() <= o.bbox.width * 0.5
             })
             .count();
         s.merged += (holds >= 2) as usize;
@@ -243,7 +271,16 @@ pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
     println!("scored objects: car/pedestrian/cyclist, centre in ROI, >= {min_points} points in box; gate max(1 m, half longer side)");
     println!(
         "{:<12} {:>9} {:>9} {:>9} {:>9} {:>11} {:>9} {:>7} {:>7} {:>10}",
-        "morphology", "recall", "car", "ped", "cyclist", "candidates", "AV2 prec", "split", "merged", "unmatched*"
+        "morphology",
+        "recall",
+        "car",
+        "ped",
+        "cyclist",
+        "candidates",
+        "AV2 prec",
+        "split",
+        "merged",
+        "unmatched*"
     );
     for (name, s) in variants {
         let tot = s.objects.iter().sum::<usize>();
@@ -270,24 +307,42 @@ pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
         for (k, st) in STAGES.iter().enumerate() {
             line.push_str(&format!(" {st} {:.3}", 1e3 * s.stage_sum[k] / n));
         }
-        line.push_str(&format!(" | total {:.3} (max {:.3}) over {} frames", 1e3 * s.stage_sum.iter().sum::<f64>() / n, 1e3 * s.total_max, s.frames));
+        line.push_str(&format!(
+            " | total {:.3} (max {:.3}) over {} frames",
+            1e3 * s.stage_sum.iter().sum::<f64>() / n,
+            1e3 * s.total_max,
+            s.frames
+        ));
         println!("{line}");
     }
 }
 
 /// Evaluate `frames` with both morphology variants.
-pub fn evaluate(frames: &[LabelledFrame], base: DetectConfig, min_points: usize, verbose: bool) -> anyhow::Result<Vec<(&'static str, Score)>> {
+pub fn evaluate(
+    frames: &[LabelledFrame],
+    base: DetectConfig,
+    min_points: usize,
+    verbose: bool,
+) -> anyhow::Result<Vec<(&'static str, Score)>> {
     let mut storage = DetectorStorage::new();
     let mut out = Vec::new();
-    for (name, element) in [("adaptive", Element::ADAPTIVE), ("traditional", Element::TRADITIONAL)] {
-        let cfg = DetectConfig { element, report_rejected: true, ..base };
-        let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+    for (name, element) in [
+        ("adaptive", Element::ADAPTIVE),
+        ("traditional", Element::TRADITIONAL),
+    ] {
+        let cfg = DetectConfig {
+            element,
+            report_rejected: true,
+            ..base
+        };
+        let mut det = Detector::new(cfg, storage.buffers())
+            .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
         let mut s = Score::default();
         for f in frames {
             let t = timed_process(&mut det, &f.points);
-            for k in 0..6 {
-                s.stage_sum[k] += t[k];
-                s.stage_max[k] = s.stage_max[k].max(t[k]);
+            for (k, tk) in t.iter().enumerate() {
+                s.stage_sum[k] += tk;
+                s.stage_max[k] = s.stage_max[k].max(*tk);
             }
             s.total_max = s.total_max.max(t.iter().sum());
             s.frames += 1;
@@ -306,19 +361,28 @@ pub fn evaluate(frames: &[LabelledFrame], base: DetectConfig, min_points: usize,
 /// # Errors
 /// Bad arguments, unreadable data, or no data at all.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a = match Args::try_parse_from(std::iter::once("eval".to_string()).chain(args.iter().cloned())) {
-        Ok(a) => a,
-        Err(e) => {
-            e.print()?;
-            return Ok(if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS });
-        }
-    };
+    let a =
+        match Args::try_parse_from(std::iter::once("eval".to_string()).chain(args.iter().cloned()))
+        {
+            Ok(a) => a,
+            Err(e) => {
+                e.print()?;
+                return Ok(if e.use_stderr() {
+                    ExitCode::from(2)
+                } else {
+                    ExitCode::SUCCESS
+                });
+            }
+        };
     let (mut kitti, mut argo) = (a.kitti, a.argoverse);
     if kitti.is_empty() && argo.is_empty() {
         let Some(d) = dataset::shared_lidar_dir() else {
             bail!("no --kitti / --argoverse given and ../shared/data/lidar not found");
         };
-        kitti = vec![d.join("kitti_full/training"), d.join("kitti_reduced/training")];
+        kitti = vec![
+            d.join("kitti_full/training"),
+            d.join("kitti_reduced/training"),
+        ];
         argo = vec![d.join("argoverse2")];
     }
     let mut frames = Vec::new();

@@ -44,7 +44,11 @@ pub fn regions() -> Vec<Region> {
         },
         Region {
             name: "ground",
-            capacity: format!("{} cells, {} patches", b::GRID_MAX_CELLS, b::GROUND_MAX_PATCHES),
+            capacity: format!(
+                "{} cells, {} patches",
+                b::GRID_MAX_CELLS,
+                b::GROUND_MAX_PATCHES
+            ),
             used: bytes::GROUND,
             budget: budget("ground"),
         },
@@ -87,20 +91,44 @@ pub fn unplaced() -> Vec<&'static str> {
 /// Never (the signature is the tools' common one).
 pub fn main(_args: &[String]) -> anyhow::Result<ExitCode> {
     let rs = regions();
-    println!("{:<10} {:<42} {:>12} {:>12} {:>6}", "region", "capacity", "used", "budget", "use%");
+    println!(
+        "{:<10} {:<42} {:>12} {:>12} {:>6}",
+        "region", "capacity", "used", "budget", "use%"
+    );
     let mut over = false;
     let (mut used, mut budget) = (0usize, 0usize);
     for r in &rs {
-        let pct = if r.budget > 0 { 100.0 * r.used as f64 / r.budget as f64 } else { f64::INFINITY };
-        let flag = if r.used > r.budget { "  OVER BUDGET" } else { "" };
+        let pct = if r.budget > 0 {
+            100.0 * r.used as f64 / r.budget as f64
+        } else {
+            f64::INFINITY
+        };
+        let flag = if r.used > r.budget {
+            "  OVER BUDGET"
+        } else {
+            ""
+        };
         over |= r.used > r.budget;
         used += r.used;
         budget += r.budget;
-        println!("{:<10} {:<42} {:>12} {:>12} {:>5.1}%{flag}", r.name, r.capacity, r.used, r.budget, pct);
+        println!(
+            "{:<10} {:<42} {:>12} {:>12} {:>5.1}%{flag}",
+            r.name, r.capacity, r.used, r.budget, pct
+        );
     }
     for n in unplaced() {
-        println!("{:<10} {:<42} {:>12} {:>12}", n, "(no structure placed yet)", "-", b::region_budget(n).unwrap_or(0));
+        println!(
+            "{:<10} {:<42} {:>12} {:>12}",
+            n,
+            "(no structure placed yet)",
+            "-",
+            b::region_budget(n).unwrap_or(0)
+        );
     }
     println!("{:<10} {:<42} {:>12} {:>12}", "total", "", used, budget);
-    Ok(if over { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if over {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

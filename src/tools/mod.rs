@@ -3,6 +3,7 @@
 //! program and subcommand names.
 
 pub mod bench;
+pub mod dataset;
 pub mod detect;
 pub mod dst;
 pub mod eval;
@@ -13,4 +14,3 @@ pub mod run;
 pub mod scan_dump;
 pub mod scene;
 pub mod train;
-pub mod dataset;
