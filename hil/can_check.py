@@ -6,8 +6,11 @@ Modes (all print one JSON object on stdout and exit 0 when every check passed, 1
   tables  DBC RUST.json        the Rust signal tables equal the DBC's definitions
   encode  DBC CASES.json       cantools encodes each case's values into the same 8 bytes
   decode-log DBC FILE.log      decode a candump -L log: CRC, counters, DBC ranges
-  slcan   DBC PORT N           receive N frames with python-can's slcan interface from PORT
-                               and check them like decode-log
+  slcan   DBC PORT N [--send-motion]
+                               receive N frames with python-can's slcan interface from PORT
+                               and check them like decode-log; then optionally send three
+                               VEH_Motion frames (counters 0, 1, 2; 4.2 m/s, 0.1 rad/s)
+                               encoded by cantools
 
 The CRC is computed here independently of the Rust code: CRC-8 SAE J1850 (poly 0x1D,
 init 0xFF, xorout 0xFF) over the message's E2E_DataID (low byte, high byte) followed by data
@@ -184,7 +187,21 @@ def mode_decode_log(db, log_path):
     return out
 
 
-def mode_slcan(db, port, count):
+def motion_frames(db):
+    msg = db.get_message_by_name("VEH_Motion")
+    out = []
+    for counter in range(3):
+        data = bytearray(msg.encode({"Veh_CRC": 0, "Veh_Counter": counter, "Veh_SpeedValid": 1,
+                                     "Veh_YawRateValid": 1, "Veh_Speed": 4.2,
+                                     "Veh_YawRate": 0.1}, strict=True))
+        data[0] = e2e_crc(msg, data)
+        out.append(bytes(data))
+    return msg.frame_id, out
+
+
+def mode_slcan(db, port, count, send_motion=False):
+    import time
+
     import can
 
     bus = can.Bus(interface="slcan", channel=port, bitrate=500000, sleep_after_open=0)
@@ -199,6 +216,11 @@ def mode_slcan(db, port, count):
                 continue
             chk.feed(got, m.arbitration_id, bytes(m.data))
             got += 1
+        if send_motion:
+            frame_id, frames = motion_frames(db)
+            for data in frames:
+                bus.send(can.Message(arbitration_id=frame_id, is_extended_id=False, data=data))
+            time.sleep(0.3)
     finally:
         bus.shutdown()
     out = chk.summary(keep_signals=True)
@@ -222,7 +244,7 @@ def main(argv):
         out = mode_decode_log(db, argv[3])
         ok = not out["errors"]
     elif mode == "slcan":
-        out = mode_slcan(db, argv[3], int(argv[4]))
+        out = mode_slcan(db, argv[3], int(argv[4]), "--send-motion" in argv[5:])
         ok = not out["errors"]
     else:
         print(f"unknown mode {mode}", file=sys.stderr)

@@ -169,6 +169,9 @@ pub struct Slcan<P> {
     buf: [u8; 256],
     buf_pos: usize,
     buf_len: usize,
+    tail: [u8; MAX_LINE],
+    tail_pos: usize,
+    tail_len: usize,
     counts: SlcanCounts,
 }
 
@@ -207,6 +210,9 @@ impl<P: Read + Write> Slcan<P> {
             buf: [0; 256],
             buf_pos: 0,
             buf_len: 0,
+            tail: [0; MAX_LINE],
+            tail_pos: 0,
+            tail_len: 0,
             counts: SlcanCounts::default(),
         }
     }
@@ -242,17 +248,47 @@ impl<P: Read + Write> Slcan<P> {
     }
 }
 
+impl<P: Write> Slcan<P> {
+    /// Writes as much of the pending line as the port takes now.
+    fn flush_tail(&mut self) -> Result<(), TxError> {
+        while self.tail_pos < self.tail_len {
+            match self.port.write(&self.tail[self.tail_pos..self.tail_len]) {
+                Ok(0) => return Err(TxError::Io(ErrorKind::WriteZero)),
+                Ok(n) => self.tail_pos += n,
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    return Ok(())
+                }
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err(TxError::Io(e.kind())),
+            }
+        }
+        Ok(())
+    }
+
+    /// True when a partly written line is still waiting for the port.
+    pub fn has_pending_output(&self) -> bool {
+        self.tail_pos < self.tail_len
+    }
+}
+
 impl<P: Read + Write + Send> CanBackend for Slcan<P> {
     fn try_send(&mut self, frame: &CanFrame, _at: Instant) -> Result<(), TxError> {
-        let mut out = [0u8; MAX_LINE];
-        let n = encode_frame(frame, &mut out);
-        match self.port.write_all(&out[..n]) {
-            Ok(()) => Ok(()),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                Err(TxError::WouldBlock)
-            }
-            Err(e) => Err(TxError::Io(e.kind())),
+        // Finish a line a previous call could only partly write, so lines never interleave.
+        self.flush_tail()?;
+        if self.tail_pos < self.tail_len {
+            return Err(TxError::WouldBlock);
         }
+        let n = encode_frame(frame, &mut self.tail);
+        self.tail_pos = 0;
+        self.tail_len = n;
+        self.flush_tail()?;
+        if self.tail_pos == 0 {
+            // Nothing of this line went out: the frame is not sent.
+            self.tail_len = 0;
+            return Err(TxError::WouldBlock);
+        }
+        // Started: the rest follows on the next calls; the frame counts as sent.
+        Ok(())
     }
 
     fn try_recv(&mut self) -> Result<Option<RxEvent>, TxError> {
@@ -371,6 +407,57 @@ mod tests {
                 nacks: 1,
                 acks: 1
             }
+        );
+    }
+
+    /// Takes `room` bytes per call, then says "would block".
+    struct Trickle {
+        out: Vec<u8>,
+        room: usize,
+    }
+    impl Read for Trickle {
+        fn read(&mut self, _: &mut [u8]) -> std::io::Result<usize> {
+            Err(ErrorKind::WouldBlock.into())
+        }
+    }
+    impl Write for Trickle {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.room == 0 {
+                return Err(ErrorKind::WouldBlock.into());
+            }
+            let n = b.len().min(self.room);
+            self.room -= n;
+            self.out.extend_from_slice(&b[..n]);
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn partial_writes_never_interleave_lines() {
+        let mut s = Slcan::new(Trickle {
+            out: vec![],
+            room: 0,
+        });
+        let a = frame(0x100, &[1, 2, 3, 4]);
+        let b = frame(0x101, &[5, 6]);
+        assert_eq!(s.try_send(&a, Instant::default()), Err(TxError::WouldBlock));
+        s.get_mut().room = 5;
+        assert_eq!(
+            s.try_send(&a, Instant::default()),
+            Ok(()),
+            "started: committed"
+        );
+        assert!(s.has_pending_output());
+        assert_eq!(s.try_send(&b, Instant::default()), Err(TxError::WouldBlock));
+        s.get_mut().room = 100;
+        assert_eq!(s.try_send(&b, Instant::default()), Ok(()));
+        assert!(!s.has_pending_output());
+        assert_eq!(
+            s.get_mut().out.as_slice(),
+            b"t100401020304\rt10120506\r".as_slice()
         );
     }
 

@@ -24,6 +24,59 @@ pub struct SignalDef {
     pub min: f64,
     /// Largest physical value (DBC range).
     pub max: f64,
+    /// Smallest raw value (range ∩ bit width), computed by the constructors.
+    pub raw_min: i64,
+    /// Largest raw value (range ∩ bit width), computed by the constructors.
+    pub raw_max: i64,
+}
+
+const fn const_ceil(x: f64) -> i64 {
+    let q = x as i64;
+    if (q as f64) < x {
+        q + 1
+    } else {
+        q
+    }
+}
+
+const fn const_floor(x: f64) -> i64 {
+    let q = x as i64;
+    if (q as f64) > x {
+        q - 1
+    } else {
+        q
+    }
+}
+
+/// Raw limits of a signal: its range in raw steps, cut to its bit width.
+const fn limits(len: u8, signed: bool, factor: f64, offset: f64, min: f64, max: f64) -> (i64, i64) {
+    let len = if len == 0 {
+        1
+    } else if len > 63 {
+        63
+    } else {
+        len
+    };
+    let (lo_bits, hi_bits) = if signed {
+        (-(1i64 << (len - 1)), (1i64 << (len - 1)) - 1)
+    } else {
+        (0, (1i64 << len) - 1)
+    };
+    let mut lo = const_ceil((min - offset) / factor - 1e-9);
+    let mut hi = const_floor((max - offset) / factor + 1e-9);
+    if lo < lo_bits {
+        lo = lo_bits;
+    }
+    if lo > hi_bits {
+        lo = hi_bits;
+    }
+    if hi > hi_bits {
+        hi = hi_bits;
+    }
+    if hi < lo {
+        hi = lo;
+    }
+    (lo, hi)
 }
 
 impl SignalDef {
@@ -36,6 +89,7 @@ impl SignalDef {
         min: f64,
         max: f64,
     ) -> Self {
+        let (raw_min, raw_max) = limits(len, false, factor, 0.0, min, max);
         Self {
             name,
             start,
@@ -45,6 +99,8 @@ impl SignalDef {
             offset: 0.0,
             min,
             max,
+            raw_min,
+            raw_max,
         }
     }
 
@@ -57,6 +113,7 @@ impl SignalDef {
         min: f64,
         max: f64,
     ) -> Self {
+        let (raw_min, raw_max) = limits(len, true, factor, 0.0, min, max);
         Self {
             name,
             start,
@@ -66,6 +123,8 @@ impl SignalDef {
             offset: 0.0,
             min,
             max,
+            raw_min,
+            raw_max,
         }
     }
 
@@ -75,18 +134,8 @@ impl SignalDef {
     }
 
     /// Smallest and largest raw value this signal may carry (range ∩ bit width).
-    pub fn raw_limits(&self) -> (i64, i64) {
-        let len = u32::from(self.len.clamp(1, 64));
-        let (lo_bits, hi_bits) = if self.signed {
-            (-(1i128 << (len - 1)), (1i128 << (len - 1)) - 1)
-        } else {
-            (0, (1i128 << len) - 1)
-        };
-        let lo = libm::ceil((self.min - self.offset) / self.factor - 1e-9) as i128;
-        let hi = libm::floor((self.max - self.offset) / self.factor + 1e-9) as i128;
-        let lo = lo.clamp(lo_bits, hi_bits) as i64;
-        let hi = hi.clamp(lo_bits, hi_bits) as i64;
-        (lo, hi.max(lo))
+    pub const fn raw_limits(&self) -> (i64, i64) {
+        (self.raw_min, self.raw_max)
     }
 
     /// The raw value of `physical`, rounded half to even and saturated at the limits.
