@@ -205,3 +205,17 @@ fn stalled_perception_still_gets_heartbeats_saying_safe_state() {
     assert_eq!(last.1, SystemState::SafeState);
     assert!(last.2.has(Faults::PERCEPTION_STALL));
 }
+
+#[test]
+fn output_stage_fits_the_tracks_region() {
+    use ugv_perception::config::budget;
+    use ugv_perception::track::{TrackTable, MAX_TRACKS};
+    let bytes = VehicleOutput::<MAX_TRACKS>::BYTES;
+    println!(
+        "VehicleOutput<{MAX_TRACKS}> = {bytes} bytes, TrackTable = {} bytes, [tracks] budget {}",
+        TrackTable::<MAX_TRACKS>::BYTES,
+        budget::TRACKS_BUDGET_BYTES
+    );
+    assert!(bytes <= budget::TRACKS_BUDGET_BYTES);
+    assert!(TrackTable::<MAX_TRACKS>::BYTES < bytes);
+}
