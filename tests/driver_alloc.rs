@@ -60,32 +60,34 @@ fn pump(ch: &ScanChannel, n: u64) -> u64 {
 
 #[test]
 fn streaming_allocates_nothing() {
-    // LMS2xx over a pty at 500 kBd.
+    // LMS2xx over a pty at 500 kBd; scans 12 ms apart so reads also time out in between.
     let emu = Lms2xxEmulator::start(Lms2xxEmuConfig {
-        scan_interval: Duration::from_millis(2),
+        scan_interval: Duration::from_millis(12),
         ..Default::default()
     })
     .unwrap();
     let ch = Arc::new(scan_channel().unwrap());
     let health = Arc::new(DriverHealth::new());
-    let drv = Lms2xxDriver::spawn(
-        Lms2xxConfig::new(emu.path().to_string_lossy()),
-        Arc::clone(&ch),
-        Arc::clone(&health),
-    )
-    .unwrap();
-    pump(&ch, 20); // open, initialise, warm up
+    let mut cfg = Lms2xxConfig::new(emu.path().to_string_lossy());
+    cfg.stall_timeout = Duration::from_millis(100);
+    let drv = Lms2xxDriver::spawn(cfg, Arc::clone(&ch), Arc::clone(&health)).unwrap();
+    pump(&ch, 10); // open, initialise, warm up
     let before = ALLOCS.load(Ordering::Relaxed);
     assert!(
         before > 0,
         "the counting allocator sees the set-up allocations"
     );
-    let popped = pump(&ch, 300);
+    let popped = pump(&ch, 100);
+    // A stalled stream: time-out, re-initialisation (rate search, configuration), restart.
+    emu.faults.stall_after.store(1, Ordering::Relaxed);
+    pump(&ch, 20);
     let during = ALLOCS.load(Ordering::Relaxed) - before;
     assert!(popped > 0);
+    let h = health.snapshot();
+    assert!(h.timeouts >= 1 && h.reinits >= 1, "{h:?}");
     assert_eq!(
         during, 0,
-        "allocations while the LMS2xx driver streamed 300 scans"
+        "allocations while the LMS2xx driver streamed, timed out and re-initialised"
     );
     drv.stop();
     emu.stop().unwrap();
@@ -99,7 +101,10 @@ fn streaming_allocates_nothing() {
     }
     let emu = ColaEmulator::start(
         Recording::load_telegrams_txt(&path).unwrap(),
-        ColaEmuConfig { time_scale: 0.02 },
+        ColaEmuConfig {
+            time_scale: 0.02,
+            repeat: 1,
+        },
     )
     .unwrap();
     let ch = Arc::new(scan_channel().unwrap());

@@ -87,7 +87,14 @@ struct Run {
 }
 
 fn start(rec: Recording, framing: Framing, tweak: impl FnOnce(&mut ColaConfig)) -> Run {
-    let emu = ColaEmulator::start(rec, ColaEmuConfig { time_scale: 0.05 }).unwrap();
+    let emu = ColaEmulator::start(
+        rec,
+        ColaEmuConfig {
+            time_scale: 0.05,
+            repeat: 1,
+        },
+    )
+    .unwrap();
     let mut cfg = ColaConfig::new(emu.addr(), framing);
     cfg.silence_timeout = Duration::from_millis(400);
     cfg.backoff_min = Duration::from_millis(20);

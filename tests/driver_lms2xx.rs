@@ -26,7 +26,7 @@ fn rig(initial_baud: u32, mut cfg: impl FnMut(&mut Lms2xxConfig)) -> Rig {
     })
     .unwrap();
     let mut c = Lms2xxConfig::new(emu.path().to_string_lossy());
-    c.stall_timeout = Duration::from_millis(150);
+    c.stall_timeout = Duration::from_millis(400);
     cfg(&mut c);
     let channel = Arc::new(scan_channel().unwrap());
     let health = Arc::new(DriverHealth::new());

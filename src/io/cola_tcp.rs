@@ -69,6 +69,16 @@ pub struct ColaConfig {
 }
 
 impl ColaConfig {
+    /// Defaults for the device at `ip` on the conventional port of `framing` (CoLa-A 2111,
+    /// CoLa-B 2112).
+    pub fn for_device(ip: std::net::IpAddr, framing: Framing) -> Self {
+        let port = match framing {
+            Framing::A => cola::PORT_A,
+            Framing::B => cola::PORT_B,
+        };
+        Self::new(SocketAddr::new(ip, port), framing)
+    }
+
     /// Defaults for `addr`: authorised client, FirmwareVersion only, 1 s silence time-out,
     /// backoff 100 ms … 5 s.
     pub fn new(addr: SocketAddr, framing: Framing) -> Self {
@@ -567,6 +577,13 @@ mod tests {
             Some((&b"with space"[..], &b""[..]))
         );
         assert_eq!(split_string(Framing::A, b"zz x"), None);
+    }
+
+    #[test]
+    fn conventional_ports_by_framing() {
+        let ip = std::net::IpAddr::from([192, 168, 0, 1]);
+        assert_eq!(ColaConfig::for_device(ip, Framing::A).addr.port(), 2111);
+        assert_eq!(ColaConfig::for_device(ip, Framing::B).addr.port(), 2112);
     }
 
     #[test]

@@ -288,11 +288,17 @@ pub struct ColaEmuConfig {
     /// Recorded time × this = replay time (1.0 real time, 0.1 ten times faster, 0 as fast
     /// as the client reads).
     pub time_scale: f64,
+    /// Times the recorded scans are sent (1 = once; more loops the scan list, the timeline
+    /// continuing with the recording's mean scan period).
+    pub repeat: u32,
 }
 
 impl Default for ColaEmuConfig {
     fn default() -> Self {
-        Self { time_scale: 0.1 }
+        Self {
+            time_scale: 0.1,
+            repeat: 1,
+        }
     }
 }
 
@@ -420,6 +426,22 @@ impl Server {
         }
     }
 
+    /// Recorded time of scan number `p` of the (repeated) scan list.
+    fn timeline(&self, scans: &[usize], p: usize) -> f64 {
+        let n = scans.len();
+        if n == 0 {
+            return 0.0;
+        }
+        let t = |k: usize| self.rec.frames[scans[k]].t_s;
+        let span = t(n - 1) - t(0);
+        let period = if n > 1 {
+            span + span / (n - 1) as f64
+        } else {
+            0.0
+        };
+        (p / n) as f64 * period + t(p % n) - t(0)
+    }
+
     fn serve(&self, mut sock: TcpStream, scans: &[usize]) -> std::io::Result<()> {
         sock.set_nonblocking(false)?;
         sock.set_read_timeout(Some(Duration::from_millis(2)))?;
@@ -477,8 +499,7 @@ impl Server {
                 }
                 if command_of(payload) == Some((b"sEN", b"LMDscandata")) {
                     let on = payload.last() == Some(&1) || payload.ends_with(b" 1");
-                    let cur = self.stats.cursor.load(Ordering::Relaxed);
-                    let t0 = scans.get(cur).map_or(0.0, |&i| self.rec.frames[i].t_s);
+                    let t0 = self.timeline(scans, self.stats.cursor.load(Ordering::Relaxed));
                     subscribed_at = on.then(|| (Instant::now(), t0));
                 }
             }
@@ -491,9 +512,12 @@ impl Server {
             // Send every scan that is due.
             loop {
                 let cur = self.stats.cursor.load(Ordering::Relaxed);
-                let Some(&i) = scans.get(cur) else { break };
-                let f = &self.rec.frames[i];
-                let due = Duration::from_secs_f64(((f.t_s - t0) * self.cfg.time_scale).max(0.0));
+                if scans.is_empty() || cur >= scans.len() * self.cfg.repeat.max(1) as usize {
+                    break;
+                }
+                let f = &self.rec.frames[scans[cur % scans.len()]];
+                let t = self.timeline(scans, cur);
+                let due = Duration::from_secs_f64(((t - t0) * self.cfg.time_scale).max(0.0));
                 if start.elapsed() < due {
                     break;
                 }

@@ -241,7 +241,14 @@ impl Device {
     fn run(&mut self, stop: &AtomicBool) -> std::io::Result<()> {
         let mut buf = [0u8; 1024];
         while !stop.load(Ordering::Relaxed) {
-            let n = self.pty.read_master(&mut buf, Duration::from_millis(2))?;
+            let wait = if self.streaming {
+                self.next_scan
+                    .saturating_duration_since(Instant::now())
+                    .min(Duration::from_millis(2))
+            } else {
+                Duration::from_millis(2)
+            };
+            let n = self.pty.read_master(&mut buf, wait)?;
             if self.faults.dead.load(Ordering::Relaxed) {
                 self.rx.clear();
                 continue;
@@ -274,21 +281,34 @@ impl Device {
             .unwrap_or(false)
     }
 
-    /// Sends `tx` as the host would receive it: intact at matching rates, mangled otherwise.
+    /// Sends `tx` (or `extra`) as the host would receive it: intact at matching rates,
+    /// mangled otherwise. Allocates nothing (the allocation test watches the whole process).
     fn send(&mut self, bytes_from_tx: bool, extra: &[u8]) -> std::io::Result<()> {
-        let mut out = if bytes_from_tx {
+        let out = if bytes_from_tx {
             std::mem::take(&mut self.tx)
         } else {
-            extra.to_vec()
+            Vec::new()
         };
-        if !self.host_baud_matches() {
-            for b in &mut out {
-                // A receiver at the wrong rate sees framing errors: mostly 0x00 / 0xFF / junk.
-                *b = (*b).rotate_left(3) ^ 0xA5;
+        let src: &[u8] = if bytes_from_tx { &out } else { extra };
+        let r = if self.host_baud_matches() {
+            self.pty.write_master(src)
+        } else {
+            // A receiver at the wrong rate sees framing errors: junk bytes.
+            let mut chunk = [0u8; 64];
+            let mut r = Ok(());
+            for part in src.chunks(chunk.len()) {
+                for (d, &b) in chunk.iter_mut().zip(part) {
+                    *d = b.rotate_left(3) ^ 0xA5;
+                }
+                r = self.pty.write_master(&chunk[..part.len()]);
+                if r.is_err() {
+                    break;
+                }
             }
-        }
-        let r = self.pty.write_master(&out);
+            r
+        };
         if bytes_from_tx {
+            let mut out = out;
             out.clear();
             self.tx = out;
         }
@@ -329,7 +349,9 @@ impl Device {
             if self.rx.len() < total {
                 return Ok(());
             }
-            let frame: Vec<u8> = self.rx.drain(..total).collect();
+            let mut frame = [0u8; 812];
+            frame[..total].copy_from_slice(&self.rx[..total]);
+            self.rx.drain(..total);
             let crc = u16::from_le_bytes([frame[total - 2], frame[total - 1]]);
             if device_crc(&frame[..total - 2]) != crc {
                 self.stats.naks_sent.fetch_add(1, Ordering::Relaxed);

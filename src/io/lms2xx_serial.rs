@@ -28,6 +28,8 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant as StdInstant};
 
+use std::os::fd::AsRawFd;
+
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 
 use crate::io::health::{monotonic_now, DriverHealth, LinkState};
@@ -327,6 +329,13 @@ impl Link<'_> {
         let spare = self.framer.spare_mut();
         if spare.is_empty() {
             return Ok(0);
+        }
+        // Wait here rather than in `read`: serialport allocates an error message for every
+        // read that times out, and this loop must not allocate.
+        match crate::io::pty::poll_readable(self.port.as_raw_fd(), READ_SLICE) {
+            Ok(true) => {}
+            Ok(false) => return Ok(0),
+            Err(_) => return Err(Lms2xxError::Io),
         }
         match std::io::Read::read(&mut self.port, spare) {
             Ok(n) => {

@@ -153,6 +153,32 @@ impl PtyPair {
     }
 }
 
+/// Waits up to `timeout` until `fd` has bytes to read (or a hang-up / error to report).
+/// Returns false on time-out. Never allocates: drivers use it instead of a read time-out,
+/// because `serialport` builds a boxed error message for every timed-out read.
+///
+/// # Errors
+/// The OS error of `poll` (an interrupted wait counts as a time-out).
+pub fn poll_readable(fd: std::os::fd::RawFd, timeout: std::time::Duration) -> io::Result<bool> {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+    // SAFETY: one valid pollfd on the stack, count 1.
+    let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if rc < 0 {
+        let e = io::Error::last_os_error();
+        return if e.kind() == io::ErrorKind::Interrupted {
+            Ok(false)
+        } else {
+            Err(e)
+        };
+    }
+    Ok(rc > 0)
+}
+
 fn make_raw(fd: libc::c_int) -> io::Result<()> {
     // SAFETY: termios is plain old data; tcgetattr fills it, cfmakeraw edits it in place and
     // tcsetattr reads it.
