@@ -22,10 +22,12 @@ use crate::cluster::{label_components, ClusterAcc, LabelStats, NO_LABEL};
 use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
 use crate::config::Roi;
 use crate::features::{features, fit_box, BoxModel, FeatureVector, Hull};
+use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
 use crate::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::morph::{self, Element, MorphScratch};
+use crate::nn::Profile;
 use crate::point::Point;
 
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
@@ -75,6 +77,59 @@ impl Default for DetectConfig {
     }
 }
 
+/// The class decision of one obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClassDecision {
+    /// Class index in the profile's frame, `None` when the evidence says *unknown*.
+    pub class: Option<u8>,
+    /// The class of highest pignistic probability (also when unknown).
+    pub best: u8,
+    /// Belief of `best`.
+    pub bel: f32,
+    /// Plausibility of `best`.
+    pub pl: f32,
+    /// Dempster's conflict between the sources.
+    pub conflict: f32,
+}
+
+impl ClassDecision {
+    /// No classifier: unknown, vacuous interval [0, 1].
+    pub const UNKNOWN: ClassDecision = ClassDecision {
+        class: None,
+        best: 0,
+        bel: 0.0,
+        pl: 1.0,
+        conflict: 0.0,
+    };
+
+    /// The class name in `profile` (`"unknown"` when undecided).
+    pub fn name(&self, profile: Option<Profile>) -> &'static str {
+        match (self.class, profile) {
+            (Some(c), Some(p)) => p.classes().get(c as usize).copied().unwrap_or("unknown"),
+            _ => "unknown",
+        }
+    }
+
+    /// The CAN class code (`wire::can::messages::class`) of the decision.
+    pub fn can_code(&self, profile: Option<Profile>) -> u8 {
+        use crate::wire::can::messages::class as k;
+        let (Some(c), Some(p)) = (self.class, profile) else {
+            return k::UNKNOWN;
+        };
+        let table: [u8; 5] = match p {
+            Profile::Urban => [
+                k::CAR,
+                k::PEDESTRIAN,
+                k::CYCLIST,
+                k::OTHER_VEHICLE,
+                k::OTHER,
+            ],
+            Profile::OffRoad => [k::ROCK, k::TRUNK, k::SHRUB, k::WATER, k::OTHER],
+        };
+        table.get(c as usize).copied().unwrap_or(k::UNKNOWN)
+    }
+}
+
 /// One detected obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obstacle {
@@ -84,6 +139,8 @@ pub struct Obstacle {
     pub features: FeatureVector,
     /// Front/top-view evidence that it is an effective obstacle.
     pub verdict: Verdict,
+    /// Class decision (unknown when no classifier is set).
+    pub class: ClassDecision,
     /// Its cluster label in the current frame.
     pub cluster: u16,
 }
@@ -196,6 +253,7 @@ pub struct Detector<'a> {
     ground_stats: GroundStats,
     /// Cluster l's cells are `stack[offsets[l] .. offsets[l + 1]]` after [`Detector::cluster`].
     offsets: [u32; CLUSTERS_MAX_CLUSTERS + 2],
+    classifier: Option<Classifier>,
     obstacles: heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>,
     stats: FrameStats,
     n_points: usize,
@@ -240,6 +298,7 @@ impl<'a> Detector<'a> {
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
+            classifier: None,
             obstacles: heapless::Vec::new(),
             stats: FrameStats::default(),
             n_points: 0,
@@ -254,6 +313,17 @@ impl<'a> Detector<'a> {
     /// The grid geometry.
     pub fn geometry(&self) -> &GridGeometry {
         self.grid.geometry()
+    }
+
+    /// Classify every kept obstacle with `classifier` (its network, shape evidence and, where
+    /// present, the camera); `None` leaves the class unknown.
+    pub fn set_classifier(&mut self, classifier: Option<Classifier>) {
+        self.classifier = classifier;
+    }
+
+    /// The classifier's profile, if a classifier is set.
+    pub fn profile(&self) -> Option<Profile> {
+        self.classifier.as_ref().map(|c| c.net.profile)
     }
 
     /// Change the structuring element (to compare adaptive and traditional on one frame).
@@ -476,10 +546,27 @@ impl<'a> Detector<'a> {
                     continue;
                 }
             }
+            // The laser penetration rate needs beams traced through the box; not measured
+            // here, so that source is vacuous (the decision degrades, it does not fail).
+            let class = match &self.classifier {
+                Some(c) if verdict.keep => {
+                    let r = c.classify(&f, &Evidence::default());
+                    let d = r.decision;
+                    ClassDecision {
+                        class: d.verdict.ok(),
+                        best: d.best,
+                        bel: d.bel as f32,
+                        pl: d.pl as f32,
+                        conflict: r.conflict as f32,
+                    }
+                }
+                _ => ClassDecision::UNKNOWN,
+            };
             let o = Obstacle {
                 bbox: b,
                 features: f,
                 verdict,
+                class,
                 cluster: idx as u16 + 1,
             };
             if self.obstacles.push(o).is_err() {

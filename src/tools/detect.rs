@@ -3,13 +3,18 @@
 //! Reads one float32 `x y z reflectance` frame (KITTI velodyne layout) and prints one JSON
 //! object per obstacle per line with the keys `x`, `y`, `z` (box centre), `length`, `width`,
 //! `height`, `yaw`, `class`, `points` (input frame: x forward, y left, z up, metres), followed by
-//! extensions (`effective_bel`, `effective_pl`: the front/top-view evidence interval). This
+//! extensions: `bel`, `pl` (the [Bel, Pl] interval of the class decision), `conflict` (K
+//! between the fused sources), `best` (the most probable class, also when `class` is
+//! `unknown`), `effective_bel`, `effective_pl` (the front/top-view interval that the
+//! candidate is an effective obstacle). This
 //! command line and output are a contract: extend, don't change. A summary of every counted
 //! drop goes to stderr.
 
 use crate::config::Roi;
 use crate::detect::{DetectConfig, Detector, DetectorStorage, FrameStats, Obstacle};
+use crate::fusion::classify::Classifier;
 use crate::morph::Element;
+use crate::nn::Profile;
 use crate::point::{Frame, Point, XYZR_RECORD_LEN};
 use anyhow::{bail, Context};
 use clap::Parser;
@@ -33,6 +38,22 @@ struct Args {
     /// Structuring element: adaptive (default) or traditional (fixed 0.5 m).
     #[arg(long, default_value = "adaptive")]
     element: String,
+    /// Class profile: urban (car, pedestrian, cyclist, other_vehicle, other) or offroad
+    /// (rock, trunk, shrub, water, other).
+    #[arg(long, default_value = "urban")]
+    profile: String,
+}
+
+/// The class profile named `urban` or `offroad`.
+///
+/// # Errors
+/// For any other name.
+pub fn parse_profile(s: &str) -> anyhow::Result<Profile> {
+    match s {
+        "urban" => Ok(Profile::Urban),
+        "offroad" | "off-road" => Ok(Profile::OffRoad),
+        _ => bail!("unknown profile `{s}` (urban | offroad)"),
+    }
 }
 
 /// Parse `X_MIN,X_MAX,Y_MIN,Y_MAX`.
@@ -105,11 +126,26 @@ pub fn read_xyzr(
 }
 
 /// One obstacle as the contract's JSON line.
-pub fn obstacle_json(o: &Obstacle) -> String {
+pub fn obstacle_json(o: &Obstacle, profile: Option<Profile>) -> String {
     let b = &o.bbox;
+    let c = &o.class;
     format!(
-        "{{\"x\":{:.3},\"y\":{:.3},\"z\":{:.3},\"length\":{:.3},\"width\":{:.3},\"height\":{:.3},\"yaw\":{:.4},\"class\":\"unknown\",\"points\":{},\"effective_bel\":{:.4},\"effective_pl\":{:.4}}}",
-        b.x, b.y, b.z, b.length, b.width, b.height, b.yaw, o.features.points, o.verdict.bel, o.verdict.pl
+        "{{\"x\":{:.3},\"y\":{:.3},\"z\":{:.3},\"length\":{:.3},\"width\":{:.3},\"height\":{:.3},\"yaw\":{:.4},\"class\":\"{}\",\"points\":{},\"bel\":{:.4},\"pl\":{:.4},\"conflict\":{:.4},\"best\":\"{}\",\"effective_bel\":{:.4},\"effective_pl\":{:.4}}}",
+        b.x,
+        b.y,
+        b.z,
+        b.length,
+        b.width,
+        b.height,
+        b.yaw,
+        c.name(profile),
+        o.features.points,
+        c.bel,
+        c.pl,
+        c.conflict,
+        profile.and_then(|p| p.classes().get(c.best as usize).copied()).unwrap_or("unknown"),
+        o.verdict.bel,
+        o.verdict.pl
     )
 }
 
@@ -162,11 +198,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers())
         .map_err(|e| anyhow::anyhow!("invalid configuration: {e:?}"))?;
+    let profile = parse_profile(&a.profile)?;
+    let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+    det.set_classifier(Some(classifier));
     det.process(&points[..n]);
     let out = std::io::stdout();
     let mut out = out.lock();
     for o in det.obstacles() {
-        writeln!(out, "{}", obstacle_json(o))?;
+        writeln!(out, "{}", obstacle_json(o, det.profile()))?;
     }
     eprintln!("{}", stats_line(det.stats(), non_finite, overflow));
     Ok(ExitCode::SUCCESS)

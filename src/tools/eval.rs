@@ -19,6 +19,10 @@
 //! - **Segmentation** (the paper's Table 5 comparison): *split* objects are scored objects
 //!   with more than one kept obstacle centred inside their box grown by 0.3 m; *merged*
 //!   obstacles hold the centres of two or more labelled objects.
+//! - **Recognition**: over the matched scored objects, the share whose class decision (urban
+//!   profile) equals the label, with the confusion matrix and the *unknown* answers (counted
+//!   as not recognised). The network was trained on objects cut from these same frames and
+//!   LiDARNet, so on these frames this is an optimistic figure; `train` reports the held-out one.
 //! - **Time**: ms per frame per stage, mean and max (one thread, this machine; see `bench`
 //!   for percentiles).
 
@@ -134,6 +138,13 @@ pub struct Score {
     pub kitti_unmatched: usize,
     /// Kept obstacles on KITTI.
     pub kitti_kept: usize,
+    /// Recognition: matched scored objects whose class decision equals the label.
+    pub recognised: usize,
+    /// Matched scored objects decided *unknown*.
+    pub unknown: usize,
+    /// Confusion of matched scored objects: rows truth (car, pedestrian, cyclist), columns
+    /// the urban profile's classes then unknown.
+    pub confusion: [[usize; 6]; 3],
     /// Scored objects split into several obstacles.
     pub split: usize,
     /// Obstacles holding two or more labelled centres.
@@ -189,6 +200,13 @@ pub fn score_frame(
         };
         s.objects[k] += 1;
         s.detected[k] += m_kept[i].is_some() as usize;
+        if let Some(j) = m_kept[i] {
+            // Urban profile order: car, pedestrian, cyclist, other_vehicle, other.
+            let col = kept[j].class.class.map_or(5, |c| (c as usize).min(4));
+            s.confusion[k][col] += 1;
+            s.recognised += (col == k) as usize;
+            s.unknown += (col == 5) as usize;
+        }
         s.candidates[k] += m_all[i].is_some() as usize;
         let grown = Labelled {
             size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
@@ -302,6 +320,29 @@ pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
     }
     println!("* KITTI obstacles matching no label (KITTI labels only some classes in the camera view: not judged)");
     for (name, s) in variants {
+        let matched: usize = s.detected.iter().sum();
+        println!(
+            "{name:<12} recognition (urban profile, matched objects): {}/{} = {} correct, {} unknown",
+            s.recognised,
+            matched,
+            pct(s.recognised, matched),
+            s.unknown
+        );
+        println!(
+            "{:<14} {:>6} {:>6} {:>6} {:>6} {:>6} {:>7}",
+            "  truth\\pred", "car", "ped", "cycl", "o.veh", "other", "unknown"
+        );
+        for (k, row) in ["car", "pedestrian", "cyclist"]
+            .iter()
+            .zip(s.confusion.iter())
+        {
+            println!(
+                "  {k:<12} {:>6} {:>6} {:>6} {:>6} {:>6} {:>7}",
+                row[0], row[1], row[2], row[3], row[4], row[5]
+            );
+        }
+    }
+    for (name, s) in variants {
         let n = s.frames.max(1) as f64;
         let mut line = format!("{name:<12} ms/frame mean:");
         for (k, st) in STAGES.iter().enumerate() {
@@ -337,6 +378,9 @@ pub fn evaluate(
         };
         let mut det = Detector::new(cfg, storage.buffers())
             .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+        let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
+            .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+        det.set_classifier(Some(classifier));
         let mut s = Score::default();
         for f in frames {
             let t = timed_process(&mut det, &f.points);
