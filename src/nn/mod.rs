@@ -260,7 +260,8 @@ impl NetOutput {
         let top = self.logits_q8[..n].iter().copied().max().unwrap_or(0);
         let mut sum = 0.0;
         for (pi, &l) in p.iter_mut().zip(&self.logits_q8[..n]) {
-            *pi = libm::exp((l - top) as f64 / LOGIT_ONE as f64);
+            // i64: two saturated logits may be 2^32 apart.
+            *pi = libm::exp((l as i64 - top as i64) as f64 / LOGIT_ONE as f64);
             sum += *pi;
         }
         if sum > 0.0 {
