@@ -33,8 +33,7 @@ fn every_mapped_region_exists_in_memory_toml() {
             r.name
         );
     }
-    // Regions without a structure are listed, so none is forgotten silently.
+    // Every region holds a structure: a capacity nobody uses is a stale budget line.
     let un = unplaced();
-    eprintln!("regions without a structure yet: {un:?}");
-    assert!(un.len() < budget::REGIONS.len());
+    assert!(un.is_empty(), "regions without a structure: {un:?}");
 }

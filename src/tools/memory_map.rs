@@ -70,6 +70,71 @@ pub fn regions() -> Vec<Region> {
             used: bytes::OBSTACLES,
             budget: budget("obstacles"),
         },
+        Region {
+            name: "tracks",
+            capacity: format!(
+                "{} tracks (table + per-cycle obstacle arrays)",
+                b::TRACKS_MAX_TRACKS
+            ),
+            used: crate::corridor::VehicleOutput::<{ crate::corridor::MAX_OBSTACLES }>::BYTES,
+            budget: budget("tracks"),
+        },
+        Region {
+            name: "scan",
+            capacity: format!(
+                "{} points x {} echoes",
+                b::SCAN_MAX_SCAN_POINTS,
+                b::SCAN_MAX_ECHOES
+            ),
+            used: crate::wire::scan::SCAN_BYTES,
+            budget: budget("scan"),
+        },
+        Region {
+            name: "telegram",
+            capacity: format!(
+                "{} bytes per scanner connection",
+                b::TELEGRAM_MAX_TELEGRAM_BYTES
+            ),
+            used: crate::io::cola_tcp::RX_STORAGE_BYTES
+                .max(crate::io::lms2xx_serial::RX_STORAGE_BYTES),
+            budget: budget("telegram"),
+        },
+        Region {
+            name: "camera",
+            capacity: format!(
+                "{} frames of {}x{} YUYV",
+                b::CAMERA_POOL_DEPTH,
+                b::CAMERA_MAX_WIDTH,
+                b::CAMERA_MAX_HEIGHT
+            ),
+            used: crate::io::camera::FRAME_POOL_BYTES,
+            budget: budget("camera"),
+        },
+        Region {
+            name: "queues",
+            capacity: format!(
+                "scan {}, CAN rx {}, CAN tx {}",
+                b::QUEUES_SCAN_QUEUE_DEPTH,
+                b::QUEUES_CAN_RX_QUEUE_DEPTH,
+                b::QUEUES_CAN_TX_QUEUE_DEPTH
+            ),
+            used: crate::io::record::SCAN_CHANNEL_BYTES
+                + crate::io::odometry::ODOMETRY_QUEUE_BYTES
+                + crate::io::can::TxQueue::bytes(b::QUEUES_CAN_TX_QUEUE_DEPTH),
+            budget: budget("queues"),
+        },
+        Region {
+            name: "nn",
+            capacity: format!(
+                "{}-{}-{}-{} int8 network, classifier and masses",
+                b::NN_MAX_INPUTS,
+                b::NN_HIDDEN1,
+                b::NN_HIDDEN2,
+                b::NN_MAX_OUTPUTS
+            ),
+            used: crate::fusion::classify::Classifier::BYTES,
+            budget: budget("nn"),
+        },
     ];
     v.sort_by_key(|r| b::REGIONS.iter().position(|(n, _)| *n == r.name));
     v
