@@ -927,7 +927,8 @@ fn decode_body<'a, F: Fields<'a>>(f: &mut F, scan: &mut Scan, source: Source) ->
 ///
 /// # Errors
 /// [`Error::NotScanData`], the body errors of [`decode_scandata`], [`Error::BufferTooSmall`],
-/// [`Error::BadFrame`] when a string holds a byte CoLa-A cannot carry.
+/// [`Error::BadFrame`] when a string holds a byte CoLa-A cannot carry or a channel name is
+/// empty or holds a space.
 pub fn transcode_scandata_b_to_a(payload_b: &[u8], out: &mut [u8]) -> Result<usize, Error> {
     let m = parse_message(payload_b)?;
     if !m.is_scandata() {
@@ -957,7 +958,12 @@ pub fn transcode_scandata_b_to_a(payload_b: &[u8], out: &mut [u8]) -> Result<usi
                 .iter()
                 .rposition(|&c| c != b' ' && c != 0)
                 .map_or(0, |p| p + 1);
-            w.token(name.get(..end).unwrap_or(&[]))?;
+            let name = name.get(..end).unwrap_or(&[]);
+            // A CoLa-A name is one token: not empty, no space.
+            if name.is_empty() || name.contains(&b' ') {
+                return Err(Error::BadFrame);
+            }
+            w.token(name)?;
             w.float(f.num(4)?)?;
             w.float(f.num(4)?)?;
             w.num(f.num(4)?)?;
@@ -1579,6 +1585,23 @@ ANGL 3F800000 00000000 FFF8C088 9C4 3 1 2 3 \
         assert_eq!(
             transcode_scandata_b_to_a(b.bytes(), &mut small),
             Err(Error::BufferTooSmall)
+        );
+        // A channel name CoLa-A cannot carry as one token (found by the cola_b fuzz target):
+        // the CoLa-B scan still decodes (channel ignored), the transcoder refuses it.
+        let at = b.bytes().windows(5).position(|w| w == b"DIST2").unwrap();
+        let mut nul = Buf { b: b.b, n: b.n };
+        nul.b[at..at + 5].copy_from_slice(b"\0\0\0\0\0");
+        let m = parse_message(nul.bytes()).unwrap();
+        assert!(decode_scandata(Framing::B, &m, &mut sb).is_ok());
+        assert_eq!(sb.header.ignored_channels, 2);
+        assert_eq!(
+            transcode_scandata_b_to_a(nul.bytes(), &mut out),
+            Err(Error::BadFrame)
+        );
+        nul.b[at..at + 5].copy_from_slice(b"DI T2");
+        assert_eq!(
+            transcode_scandata_b_to_a(nul.bytes(), &mut out),
+            Err(Error::BadFrame)
         );
         assert_eq!(
             transcode_scandata_b_to_a(b"sAN Run \x01", &mut out),
