@@ -116,6 +116,8 @@ fn streaming_allocates_nothing() {
     .unwrap();
     pump(&ch, 10);
     let before = ALLOCS.load(Ordering::Relaxed);
+    // (A reconnection is not measured: the emulator itself allocates while it serves a new
+    // connection, so the count could not be attributed to the driver.)
     pump(&ch, 150);
     let during = ALLOCS.load(Ordering::Relaxed) - before;
     assert_eq!(

@@ -328,3 +328,60 @@ fn cola_a_streams_the_real_mrs1000_telegram() {
     );
     assert_eq!(run.health.snapshot().malformed, 0);
 }
+
+#[test]
+fn refused_connections_are_retried_with_doubling_backoff() {
+    let Some(path) = data("20210302_lms111.pcapng.json.telegrams.txt") else {
+        return;
+    };
+    let rec = Recording::load_telegrams_txt(&path).unwrap();
+    let e = expect(&rec);
+    let emu = ColaEmulator::start(
+        rec,
+        ColaEmuConfig {
+            time_scale: 0.05,
+            repeat: 1,
+        },
+    )
+    .unwrap();
+    emu.faults.refuse.store(true, Ordering::Relaxed);
+    let mut cfg = ColaConfig::new(emu.addr(), Framing::B);
+    cfg.backoff_min = Duration::from_millis(20);
+    cfg.backoff_max = Duration::from_millis(320);
+    let channel = Arc::new(scan_channel().unwrap());
+    let health = Arc::new(DriverHealth::new());
+    let driver = ColaDriver::spawn(cfg, Arc::clone(&channel), Arc::clone(&health)).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    emu.faults.refuse.store(false, Ordering::Relaxed);
+    let run = Run {
+        emu,
+        driver,
+        channel,
+        health,
+    };
+    run.drain(e.pairs.len() as u64, Duration::from_secs(30));
+    let at = run.emu.stats.refused_at.lock().unwrap().clone();
+    let gaps: Vec<u128> = at.windows(2).map(|w| (w[1] - w[0]).as_millis()).collect();
+    println!("refused attempts, gaps in ms: {gaps:?}");
+    // 20, 40, 80, 160, 320, 320, ... ms: far fewer attempts than a fixed 20 ms retry would make.
+    assert!(
+        (5..=12).contains(&at.len()),
+        "attempts {}: gaps {gaps:?}",
+        at.len()
+    );
+    assert!(
+        gaps.windows(2).all(|w| w[1] + 15 >= w[0]),
+        "gaps never shrink: {gaps:?}"
+    );
+    assert!(
+        gaps.last().is_some_and(|&g| (300..700).contains(&g)),
+        "capped at the maximum: {gaps:?}"
+    );
+    assert!(
+        gaps.first().is_some_and(|&g| g < 150),
+        "starts at the minimum: {gaps:?}"
+    );
+    let h = run.health.snapshot();
+    assert!(h.reconnects as usize >= at.len(), "{h:?}");
+    assert_eq!(h.scans, e.pairs.len() as u64);
+}

@@ -331,6 +331,8 @@ pub struct ColaEmuStats {
     pub scans_sent: AtomicU64,
     /// Position of the next scan to send (carries over between connections).
     pub cursor: AtomicUsize,
+    /// When each connection refused under [`ColaFaults::refuse`] arrived.
+    pub refused_at: Mutex<Vec<Instant>>,
 }
 
 /// A running emulator on `127.0.0.1:<ephemeral>`.
@@ -413,6 +415,11 @@ impl Server {
                 Ok((sock, _)) => {
                     if self.faults.refuse.load(Ordering::Relaxed) {
                         drop(sock);
+                        self.stats
+                            .refused_at
+                            .lock()
+                            .map(|mut v| v.push(Instant::now()))
+                            .ok();
                         continue;
                     }
                     self.stats.connections.fetch_add(1, Ordering::Relaxed);
