@@ -609,6 +609,20 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                     let seg = segment_frame(&mut ws, pts, &roi, &config_for(m, &base), 1)
                         .with_context(|| name.clone())?;
                     check_boxes(&seg, pts, boxes, &mut acc);
+                    if std::env::var_os("GROUND_EVAL_CLASSES").is_some() {
+                        let (mut below, mut n) = (0usize, 0usize);
+                        for (p, g) in pts.iter().zip(&seg.ground) {
+                            if g.is_none() {
+                                continue;
+                            }
+                            n += 1;
+                            let c = seg.geom.cell_index(p.x, p.y).unwrap_or(0);
+                            if seg.heights[c].is_some_and(|h| p.z < h - 0.3) {
+                                below += 1;
+                            }
+                        }
+                        println!("    {name}: {below} of {n} ROI points > 0.3 m below the ground");
+                    }
                     nf += 1;
                 }
                 if nf == 0 {
