@@ -399,3 +399,24 @@ fn raw_lms2xx_serial_dump_through_scan_dump() {
         .unwrap();
     assert!(acks >= 5, "{text}");
 }
+
+/// The recording checked into the repository (runs without `../shared`).
+#[test]
+fn in_repo_recording_dumps_as_documented() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("hil/recordings/tim781s_1s.pcapng");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("scan-dump")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        text.lines().last().unwrap(),
+        "scans=16 points=12976 errors=0 duplicates=0"
+    );
+    assert!(text.contains("device: serial 0x119FD06"), "{text}");
+    assert_eq!(text.lines().filter(|l| l.contains(" 811 pts ")).count(), 16);
+    let notice = std::fs::read_to_string(path.with_file_name("NOTICE")).unwrap();
+    assert!(notice.contains("scans=16 points=12976 errors=0 duplicates=0"));
+}

@@ -116,6 +116,14 @@ pub struct ColaA;
 #[derive(Debug, Clone, Copy)]
 pub struct ColaB;
 
+/// A big-endian u32 from the first four bytes (0 when shorter).
+fn be32(b: &[u8]) -> u32 {
+    match b.get(..4) {
+        Some(&[a, b, c, d]) => u32::from_be_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
 fn garbage_until_stx(buf: &[u8]) -> Step {
     let n = buf
         .iter()
@@ -176,7 +184,7 @@ impl Format for ColaB {
         let Some(len) = buf.get(4..8) else {
             return Step::NeedMore;
         };
-        let plen = u32::from_be_bytes([len[0], len[1], len[2], len[3]]) as usize;
+        let plen = be32(len) as usize;
         if plen == 0 || plen > MAX_FRAME_LEN - B_HEADER_LEN - 1 {
             return Step::Skip {
                 len: 1,
@@ -216,7 +224,7 @@ pub fn frame_payload(framing: Framing, frame: &[u8]) -> Result<&[u8], Error> {
                 return Err(Error::BadFrame);
             }
             let len = frame.get(4..8).ok_or(Error::BadFrame)?;
-            let plen = u32::from_be_bytes([len[0], len[1], len[2], len[3]]) as usize;
+            let plen = be32(len) as usize;
             if frame.len() != B_HEADER_LEN + plen + 1 {
                 return Err(Error::BadFrame);
             }
@@ -255,22 +263,34 @@ pub fn emit_frame(framing: Framing, payload: &[u8], out: &mut [u8]) -> Result<us
             if payload.iter().any(|b| !(0x20..=0x7E).contains(b)) {
                 return Err(Error::BadFrame);
             }
-            buf[0] = STX;
-            buf[n - 1] = ETX;
-            buf.get_mut(1..n - 1)
-                .ok_or(Error::BufferTooSmall)?
-                .copy_from_slice(payload);
+            let (first, rest) = buf.split_first_mut().ok_or(Error::BufferTooSmall)?;
+            let (last, mid) = rest.split_last_mut().ok_or(Error::BufferTooSmall)?;
+            *first = STX;
+            *last = ETX;
+            copy_exact(mid, payload)?;
         }
         Framing::B => {
-            buf[..4].copy_from_slice(&B_MAGIC);
-            buf[4..8].copy_from_slice(&(payload.len() as u32).to_be_bytes());
-            buf.get_mut(8..n - 1)
-                .ok_or(Error::BufferTooSmall)?
-                .copy_from_slice(payload);
-            buf[n - 1] = xor(payload);
+            let (head, rest) = buf
+                .split_at_mut_checked(B_HEADER_LEN)
+                .ok_or(Error::BufferTooSmall)?;
+            let (magic, len) = head.split_at_mut(4);
+            magic.copy_from_slice(&B_MAGIC);
+            len.copy_from_slice(&(payload.len() as u32).to_be_bytes());
+            let (sum, mid) = rest.split_last_mut().ok_or(Error::BufferTooSmall)?;
+            copy_exact(mid, payload)?;
+            *sum = xor(payload);
         }
     }
     Ok(n)
+}
+
+/// `dst.copy_from_slice(src)` that reports a length mismatch instead of panicking.
+fn copy_exact(dst: &mut [u8], src: &[u8]) -> Result<(), Error> {
+    if dst.len() != src.len() {
+        return Err(Error::BufferTooSmall);
+    }
+    dst.copy_from_slice(src);
+    Ok(())
 }
 
 /// Command type of a message (the first three bytes).
@@ -355,9 +375,11 @@ impl Message<'_> {
 /// [`Error::BadCommand`] when the payload is shorter than 4 bytes, the type does not start
 /// with `s` or no space follows it.
 pub fn parse_message(payload: &[u8]) -> Result<Message<'_>, Error> {
-    let t = payload.get(..3).ok_or(Error::BadCommand)?;
-    let kind = Kind::from_bytes([t[0], t[1], t[2]]);
-    if t[0] != b's' {
+    let Some(&[t0, t1, t2]) = payload.get(..3) else {
+        return Err(Error::BadCommand);
+    };
+    let kind = Kind::from_bytes([t0, t1, t2]);
+    if t0 != b's' {
         return Err(Error::BadCommand);
     }
     let rest = payload.get(3..).unwrap_or(&[]);
@@ -393,8 +415,10 @@ pub fn error_code(framing: Framing, m: &Message<'_>) -> Result<u16, Error> {
     }
     match framing {
         Framing::B => {
-            let b = m.body.get(..2).ok_or(Error::Truncated)?;
-            Ok(u16::from_be_bytes([b[0], b[1]]))
+            let Some(&[hi, lo]) = m.body.get(..2) else {
+                return Err(Error::Truncated);
+            };
+            Ok(u16::from_be_bytes([hi, lo]))
         }
         Framing::A => {
             let mut f = AsciiFields::new(m.body.strip_prefix(b" ").unwrap_or(m.body));
@@ -463,7 +487,9 @@ impl<'a> Fields<'a> for BinFields<'a> {
         let s = self.take(width * n)?;
         if width == 2 {
             for (i, c) in s.chunks_exact(2).enumerate() {
-                sink(i, u32::from(u16::from_be_bytes([c[0], c[1]])));
+                if let &[hi, lo] = c {
+                    sink(i, u32::from(u16::from_be_bytes([hi, lo])));
+                }
             }
         } else {
             for (i, &v) in s.iter().enumerate() {
@@ -1052,7 +1078,9 @@ impl AsciiWriter<'_> {
         let mut x = v;
         while n < 8 && (x != 0 || n < min_digits.max(1)) {
             let d = (x & 0xF) as u8;
-            digits[7 - n] = if d < 10 { b'0' + d } else { b'A' + d - 10 };
+            if let Some(slot) = digits.get_mut(7 - n) {
+                *slot = if d < 10 { b'0' + d } else { b'A' + d - 10 };
+            }
             x >>= 4;
             n += 1;
         }
