@@ -1264,6 +1264,38 @@ mod tests {
     }
 
     #[test]
+    fn same_input_gives_the_same_map() {
+        let g = |x: f32, y: f32| -1.0 + 0.04 * x - 0.02 * y;
+        let (pts, _) = make_points(g, &[CAR], 0.1);
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let mut first = Vec::new();
+        for round in 0..2 {
+            let mut s = scene();
+            // Dirty storage in the second round: results must not depend on old contents.
+            if round == 1 {
+                s.cells.fill(GroundCell { height: 123.0 });
+                s.patches.fill(GroundPatch {
+                    low: -7.0,
+                    ..GroundPatch::EMPTY
+                });
+            }
+            let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+            let mut pc = vec![NO_CELL; pts.len()];
+            grid.insert(&pts, &mut pc);
+            let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+            map.segment(&grid, &GroundConfig::default()).unwrap();
+            let heights: Vec<u32> = (0..geom.len())
+                .map(|i| map.ground_height(i).unwrap().to_bits())
+                .collect();
+            if round == 0 {
+                first = heights;
+            } else {
+                assert_eq!(first, heights);
+            }
+        }
+    }
+
+    #[test]
     fn too_small_storage_is_refused() {
         let mut s = scene();
         let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
