@@ -8,13 +8,21 @@
 //! vehicle's [`DriverHealth`]: CRC failures, repeated (stale) counters as duplicates, counter
 //! jumps as resynchronisations, silence beyond the DBC time-out as a time-out.
 //!
+//! [`OdometryDriver`] is the reader thread for a CAN device of its own (a second SocketCAN
+//! socket on the vehicle bus, an slcan adapter): it polls any [`CanBackend`] and feeds the
+//! input. Where one thread owns the only CAN device (the transmit thread of
+//! [`crate::io::can`]), that thread calls [`OdometryInput::on_frame`] instead.
+//!
 //! Nothing here allocates after [`OdometryInput::new`].
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 
 use crate::app::queue::{DropOldestQueue, QueueError};
 use crate::config::budget;
-use crate::io::health::{DriverHealth, LinkState};
+use crate::io::can::{CanBackend, RxEvent};
+use crate::io::health::{monotonic_now, DriverHealth, LinkState};
 use crate::time::{Duration, Instant};
 use crate::wire::can::e2e::{E2eError, E2eReceiver, E2eStatus};
 use crate::wire::can::messages::{decode, VehMotion, VEH_MOTION};
@@ -163,6 +171,79 @@ impl OdometryInput {
     /// True while the vehicle input is timed out.
     pub fn is_timed_out(&self) -> bool {
         self.timed_out
+    }
+}
+
+/// A reader thread that polls a CAN backend and feeds an [`OdometryInput`].
+#[derive(Debug)]
+pub struct OdometryDriver {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl OdometryDriver {
+    /// Starts the thread: it drains `backend` (at most 64 events per round), hands every frame
+    /// to `input` with the host time, checks the time-out, and sleeps `idle` when nothing is
+    /// waiting. Bus-error events and backend I/O errors are counted as malformed input in the
+    /// input's health.
+    ///
+    /// # Errors
+    /// The OS error when the thread cannot be spawned.
+    pub fn spawn<B: CanBackend + 'static>(
+        mut backend: B,
+        mut input: OdometryInput,
+        idle: std::time::Duration,
+    ) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("odometry".into())
+            .spawn(move || {
+                while !s.load(Ordering::Relaxed) {
+                    let mut idle_round = true;
+                    for _ in 0..64 {
+                        match backend.try_recv() {
+                            Ok(Some(RxEvent::Frame(f))) => {
+                                idle_round = false;
+                                input.on_frame(&f, monotonic_now());
+                            }
+                            Ok(Some(RxEvent::BusError)) | Err(_) => {
+                                input.health.add_malformed(1);
+                                break;
+                            }
+                            Ok(Some(RxEvent::Command(_))) => idle_round = false,
+                            Ok(None) => break,
+                        }
+                    }
+                    input.check_timeout(monotonic_now());
+                    if idle_round {
+                        std::thread::sleep(idle);
+                    }
+                }
+                input.health.set_state(LinkState::Idle);
+            })?;
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Stops the thread and waits for it.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for OdometryDriver {
+    fn drop(&mut self) {
+        self.shutdown();
     }
 }
 
