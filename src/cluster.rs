@@ -32,8 +32,14 @@ pub struct LabelStats {
 
 /// Label the 8-connected components of `image` (non-zero = set) into `labels`.
 ///
+/// Run-based two-pass labelling: each row's runs of set cells are found and joined to the
+/// overlapping (or diagonally touching) runs of the row above with a union–find whose root is
+/// always the run seen first; labels then follow the order in which components first appear
+/// in row-major order. `runs` receives the runs' column spans and `parent` the union–find
+/// forest; each needs one entry per cell (a row of `ny` cells holds at most `⌈ny/2⌉` runs).
+///
 /// At most `max_clusters` (≤ 65535) components get a label; the rest are counted in
-/// [`LabelStats::dropped`] and left at [`NO_LABEL`]. `stack` needs one entry per cell.
+/// [`LabelStats::dropped`] and left at [`NO_LABEL`].
 ///
 /// # Errors
 /// [`ClusterError::BufferTooSmall`] when a buffer holds fewer than `geom.len()` entries.
@@ -41,62 +47,115 @@ pub fn label_components(
     geom: &GridGeometry,
     image: &[u8],
     labels: &mut [u16],
-    stack: &mut [u32],
+    runs: &mut [u32],
+    parent: &mut [u32],
     max_clusters: usize,
 ) -> Result<LabelStats, ClusterError> {
     let (nx, ny) = (geom.nx(), geom.ny());
     let n = nx * ny;
-    if image.len() < n || labels.len() < n || stack.len() < n {
+    if image.len() < n || labels.len() < n || runs.len() < n || parent.len() < n {
         return Err(ClusterError::BufferTooSmall);
     }
-    let max_clusters = max_clusters.min(u16::MAX as usize);
-    labels[..n].fill(NO_LABEL);
-    let mut stats = LabelStats::default();
-    // Cells of dropped components are marked visited with a sentinel, then cleared.
-    const VISITED: u16 = u16::MAX;
-    for seed in 0..n {
-        if image[seed] == 0 || labels[seed] != NO_LABEL {
-            continue;
-        }
-        let label = if (stats.clusters as usize) < max_clusters {
-            stats.clusters += 1;
-            stats.clusters
-        } else {
-            stats.dropped += 1;
-            VISITED
-        };
-        // Flood fill; a cell is labelled when pushed, so each cell is pushed at most once
-        // and the stack cannot overflow.
-        let mut top = 0usize;
-        labels[seed] = label;
-        stack[top] = seed as u32;
-        top += 1;
-        while top > 0 {
-            top -= 1;
-            let i = stack[top] as usize;
-            let (r, c) = (i / ny, i % ny);
-            let (r0, r1) = (r.saturating_sub(1), (r + 1).min(nx - 1));
-            let (c0, c1) = (c.saturating_sub(1), (c + 1).min(ny - 1));
-            for rr in r0..=r1 {
-                for cc in c0..=c1 {
-                    let j = rr * ny + cc;
-                    if image[j] != 0 && labels[j] == NO_LABEL {
-                        labels[j] = label;
-                        stack[top] = j as u32;
-                        top += 1;
-                    }
-                }
+    let max_clusters = max_clusters.min(u16::MAX as usize) as u32;
+    // Pass 1: runs, unions with the previous row. A run is `c0 | c1 << 16` (c1 exclusive).
+    let mut nruns = 0usize;
+    let (mut prev_start, mut prev_end) = (0usize, 0usize);
+    for r in 0..nx {
+        let row = &image[r * ny..(r + 1) * ny];
+        let start = nruns;
+        let mut j = prev_start;
+        let mut c = 0usize;
+        while c < ny {
+            if row[c] == 0 {
+                c += 1;
+                continue;
             }
+            let c0 = c;
+            while c < ny && row[c] != 0 {
+                c += 1;
+            }
+            let k = nruns;
+            runs[k] = c0 as u32 | (c as u32) << 16;
+            parent[k] = k as u32;
+            nruns += 1;
+            // Runs of the row above that end before c0 − 1 cannot touch this or later runs.
+            while j < prev_end && (runs[j] >> 16) < c0 as u32 {
+                j += 1;
+            }
+            let mut i = j;
+            while i < prev_end && (runs[i] & 0xFFFF) <= c as u32 {
+                union(parent, i, k);
+                i += 1;
+            }
+        }
+        prev_start = start;
+        prev_end = nruns;
+    }
+    // Pass 2: compress (roots precede their members) and number the roots in order.
+    const FLAG: u32 = 1 << 31;
+    let mut stats = LabelStats::default();
+    for k in 0..nruns {
+        let p = parent[k] as usize;
+        if p == k {
+            parent[k] = if (stats.clusters as u32) < max_clusters {
+                stats.clusters += 1;
+                FLAG | stats.clusters as u32
+            } else {
+                stats.dropped += 1;
+                FLAG
+            };
+        } else {
+            // `p < k` and already resolved to its root's flagged label.
+            let root_label = parent[p];
+            parent[k] = if root_label & FLAG != 0 {
+                root_label
+            } else {
+                parent[root_label as usize]
+            };
         }
     }
-    if stats.dropped > 0 {
-        for l in labels[..n].iter_mut() {
-            if *l == VISITED {
-                *l = NO_LABEL;
+    // Pass 3: paint.
+    labels[..n].fill(NO_LABEL);
+    let mut k = 0usize;
+    for r in 0..nx {
+        let row = &image[r * ny..(r + 1) * ny];
+        let mut c = 0usize;
+        while c < ny {
+            if row[c] == 0 {
+                c += 1;
+                continue;
             }
+            let span = runs[k];
+            let (c0, c1) = ((span & 0xFFFF) as usize, (span >> 16) as usize);
+            let l = (parent[k] & !FLAG) as u16;
+            labels[r * ny + c0..r * ny + c1].fill(l);
+            c = c1;
+            k += 1;
         }
     }
     Ok(stats)
+}
+
+/// Root of run `k` with path halving.
+#[inline]
+fn find(parent: &mut [u32], mut k: usize) -> usize {
+    while parent[k] as usize != k {
+        let g = parent[parent[k] as usize];
+        parent[k] = g;
+        k = g as usize;
+    }
+    k
+}
+
+/// Join the sets of runs `a` and `b`; the smaller index stays the root.
+#[inline]
+fn union(parent: &mut [u32], a: usize, b: usize) {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra < rb {
+        parent[rb] = ra as u32;
+    } else if rb < ra {
+        parent[ra] = rb as u32;
+    }
 }
 
 /// Statistics of one cluster, accumulated point by point and cell by cell.
@@ -264,8 +323,8 @@ mod tests {
         img[6] = 1;
         img[99] = 1;
         let mut labels = [0xa5a5u16; 100];
-        let mut stack = [0u32; 100];
-        let s = label_components(&g, &img, &mut labels, &mut stack, 10).unwrap();
+        let (mut runs, mut parent) = ([0u32; 100], [0u32; 100]);
+        let s = label_components(&g, &img, &mut labels, &mut runs, &mut parent, 10).unwrap();
         assert_eq!(
             s,
             LabelStats {
@@ -278,7 +337,7 @@ mod tests {
         assert_ne!(labels[0], labels[5]);
         assert_ne!(labels[99], NO_LABEL);
         assert_eq!(labels[1], NO_LABEL);
-        let s = label_components(&g, &img, &mut labels, &mut stack, 2).unwrap();
+        let s = label_components(&g, &img, &mut labels, &mut runs, &mut parent, 2).unwrap();
         assert_eq!(
             s,
             LabelStats {
@@ -290,9 +349,111 @@ mod tests {
         assert!(labels.iter().all(|l| *l <= 2));
         let mut short = [0u16; 5];
         assert_eq!(
-            label_components(&g, &img, &mut short, &mut stack, 2),
+            label_components(&g, &img, &mut short, &mut runs, &mut parent, 2),
             Err(ClusterError::BufferTooSmall)
         );
+    }
+
+    /// Reference: flood fill. Label the 8-connected components of `image` (non-zero = set) into `labels`.
+    ///
+    /// At most `max_clusters` (≤ 65535) components get a label; the rest are counted in
+    /// [`LabelStats::dropped`] and left at [`NO_LABEL`]. `stack` needs one entry per cell.
+    ///
+    /// # Errors
+    /// [`ClusterError::BufferTooSmall`] when a buffer holds fewer than `geom.len()` entries.
+    fn flood_fill_reference(
+        geom: &GridGeometry,
+        image: &[u8],
+        labels: &mut [u16],
+        stack: &mut [u32],
+        max_clusters: usize,
+    ) -> Result<LabelStats, ClusterError> {
+        let (nx, ny) = (geom.nx(), geom.ny());
+        let n = nx * ny;
+        if image.len() < n || labels.len() < n || stack.len() < n {
+            return Err(ClusterError::BufferTooSmall);
+        }
+        let max_clusters = max_clusters.min(u16::MAX as usize);
+        labels[..n].fill(NO_LABEL);
+        let mut stats = LabelStats::default();
+        // Cells of dropped components are marked visited with a sentinel, then cleared.
+        const VISITED: u16 = u16::MAX;
+        for seed in 0..n {
+            if image[seed] == 0 || labels[seed] != NO_LABEL {
+                continue;
+            }
+            let label = if (stats.clusters as usize) < max_clusters {
+                stats.clusters += 1;
+                stats.clusters
+            } else {
+                stats.dropped += 1;
+                VISITED
+            };
+            // Flood fill; a cell is labelled when pushed, so each cell is pushed at most once
+            // and the stack cannot overflow.
+            let mut top = 0usize;
+            labels[seed] = label;
+            stack[top] = seed as u32;
+            top += 1;
+            while top > 0 {
+                top -= 1;
+                let i = stack[top] as usize;
+                let (r, c) = (i / ny, i % ny);
+                let (r0, r1) = (r.saturating_sub(1), (r + 1).min(nx - 1));
+                let (c0, c1) = (c.saturating_sub(1), (c + 1).min(ny - 1));
+                for rr in r0..=r1 {
+                    for cc in c0..=c1 {
+                        let j = rr * ny + cc;
+                        if image[j] != 0 && labels[j] == NO_LABEL {
+                            labels[j] = label;
+                            stack[top] = j as u32;
+                            top += 1;
+                        }
+                    }
+                }
+            }
+        }
+        if stats.dropped > 0 {
+            for l in labels[..n].iter_mut() {
+                if *l == VISITED {
+                    *l = NO_LABEL;
+                }
+            }
+        }
+        Ok(stats)
+    }
+
+    #[test]
+    fn runs_agree_with_a_flood_fill_on_random_images() {
+        let roi = Roi {
+            x_min: 0.0,
+            x_max: 3.7,
+            y_min: 0.0,
+            y_max: 2.9,
+            ..Roi::default()
+        };
+        let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+        let n = g.len();
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for density in [5u64, 30, 50, 70, 95] {
+            for cap in [3usize, 1000] {
+                let img: std::vec::Vec<u8> = (0..n)
+                    .map(|_| {
+                        seed ^= seed << 13;
+                        seed ^= seed >> 7;
+                        seed ^= seed << 17;
+                        (seed % 100 < density) as u8
+                    })
+                    .collect();
+                let (mut a, mut b) = (std::vec![0u16; n], std::vec![0u16; n]);
+                let (mut runs, mut parent, mut stack) =
+                    (std::vec![0u32; n], std::vec![0u32; n], std::vec![0u32; n]);
+                let sa = label_components(&g, &img, &mut a, &mut runs, &mut parent, cap).unwrap();
+                let sb = flood_fill_reference(&g, &img, &mut b, &mut stack, cap).unwrap();
+                assert_eq!(sa, sb, "density {density} cap {cap}");
+                assert_eq!(a, b, "density {density} cap {cap}");
+            }
+        }
     }
 
     #[test]
@@ -300,8 +461,8 @@ mod tests {
         let g = geom();
         let img = [1u8; 100];
         let mut labels = [0u16; 100];
-        let mut stack = [0u32; 100];
-        let s = label_components(&g, &img, &mut labels, &mut stack, 10).unwrap();
+        let (mut runs, mut parent) = ([0u32; 100], [0u32; 100]);
+        let s = label_components(&g, &img, &mut labels, &mut runs, &mut parent, 10).unwrap();
         assert_eq!(s.clusters, 1);
         assert!(labels.iter().all(|l| *l == 1));
     }

@@ -209,8 +209,10 @@ pub struct DetectorBuffers<'a> {
     pub morph: MorphScratch<'a>,
     /// Cluster labels per cell: `GRID_MAX_CELLS`.
     pub labels: &'a mut [u16],
-    /// Flood-fill stack: `GRID_MAX_CELLS`.
+    /// Run spans while labelling, then the cells grouped by cluster: `GRID_MAX_CELLS`.
     pub stack: &'a mut [u32],
+    /// Union–find forest of the labelling: `GRID_MAX_CELLS`.
+    pub parent: &'a mut [u32],
     /// Cluster accumulators: `CLUSTERS_MAX_CLUSTERS`.
     pub clusters: &'a mut [ClusterAcc],
 }
@@ -228,7 +230,7 @@ pub mod bytes {
     /// Region `ground`.
     pub const GROUND: usize = GroundMap::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
-    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4) + morph::SCRATCH_BYTES;
+    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4) + morph::SCRATCH_BYTES;
     /// Region `clusters`.
     pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
     /// Region `obstacles`: the obstacle list inside the detector.
@@ -248,6 +250,7 @@ pub struct Detector<'a> {
     morph: MorphScratch<'a>,
     labels: &'a mut [u16],
     stack: &'a mut [u32],
+    parent: &'a mut [u32],
     clusters: &'a mut [ClusterAcc],
     label_stats: LabelStats,
     ground_stats: GroundStats,
@@ -275,6 +278,7 @@ impl<'a> Detector<'a> {
             || bufs.closed.len() < n
             || bufs.labels.len() < n
             || bufs.stack.len() < n
+            || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
             || bufs.ground_patches.is_empty()
             || bufs.clusters.is_empty();
@@ -294,6 +298,7 @@ impl<'a> Detector<'a> {
             morph: bufs.morph,
             labels: bufs.labels,
             stack: bufs.stack,
+            parent: bufs.parent,
             clusters: bufs.clusters,
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
@@ -467,9 +472,15 @@ impl<'a> Detector<'a> {
         let cap = self.clusters.len().min(CLUSTERS_MAX_CLUSTERS);
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
-        self.label_stats =
-            label_components(&geom, self.morph.dilated, self.labels, self.stack, cap)
-                .unwrap_or_default();
+        self.label_stats = label_components(
+            &geom,
+            self.morph.dilated,
+            self.labels,
+            self.stack,
+            self.parent,
+            cap,
+        )
+        .unwrap_or_default();
         self.stats.clusters = self.label_stats.clusters as u32;
         self.stats.clusters_dropped = self.label_stats.dropped;
         let k = self.label_stats.clusters as usize;
@@ -484,7 +495,7 @@ impl<'a> Detector<'a> {
             }
         }
         // The occupied cells of every cluster, grouped by label in row-major order (a
-        // counting sort into the flood-fill stack, free again after labelling): the hull of
+        // counting sort into `stack`, free again after labelling): the hull of
         // stage 6 needs them in that order.
         let n = geom.len();
         let off = &mut self.offsets[..k + 2];
@@ -614,6 +625,7 @@ pub struct DetectorStorage {
     dilated: std::vec::Vec<u8>,
     labels: std::vec::Vec<u16>,
     stack: std::vec::Vec<u32>,
+    parent: std::vec::Vec<u32>,
     clusters: std::vec::Vec<ClusterAcc>,
 }
 
@@ -637,6 +649,7 @@ impl DetectorStorage {
             dilated: std::vec![0; cells],
             labels: std::vec![0; cells],
             stack: std::vec![0; cells],
+            parent: std::vec![0; cells],
             clusters: std::vec![ClusterAcc::EMPTY; CLUSTERS_MAX_CLUSTERS],
         }
     }
@@ -655,6 +668,7 @@ impl DetectorStorage {
             morph: MorphScratch::new(&mut self.integral, &mut self.radius, &mut self.dilated),
             labels: &mut self.labels,
             stack: &mut self.stack,
+            parent: &mut self.parent,
             clusters: &mut self.clusters,
         }
     }

@@ -292,8 +292,13 @@ impl<'a> VoxelGrid<'a> {
             let c = ix * g.ny + iy;
             let col = &mut self.cols[c];
             col.count += 1;
-            col.z_min = col.z_min.min(p.z);
-            col.z_max = col.z_max.max(p.z);
+            // `contains` passed, so p.z is finite: plain compares, no NaN handling needed.
+            if p.z < col.z_min {
+                col.z_min = p.z;
+            }
+            if p.z > col.z_max {
+                col.z_max = p.z;
+            }
             *slot = c as u32;
             stats.in_grid += 1;
         }

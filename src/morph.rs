@@ -131,12 +131,14 @@ pub enum MorphError {
 fn build_integral(img: &[u8], nx: usize, ny: usize, integral: &mut [u32]) {
     let w = ny + 1;
     integral[..w].fill(0);
-    for r in 0..nx {
+    for (r, row) in img[..nx * ny].chunks_exact(ny).enumerate() {
+        // Rows r (above) and r + 1 (being written) of the table, without bounds checks.
+        let (above, below) = integral[r * w..(r + 2) * w].split_at_mut(w);
+        below[0] = 0;
         let mut row_sum = 0u32;
-        integral[(r + 1) * w] = 0;
-        for c in 0..ny {
-            row_sum += (img[r * ny + c] != 0) as u32;
-            integral[(r + 1) * w + c + 1] = integral[r * w + c + 1] + row_sum;
+        for ((out, up), px) in below[1..].iter_mut().zip(&above[1..]).zip(row) {
+            row_sum += (*px != 0) as u32;
+            *out = up + row_sum;
         }
     }
 }
@@ -200,21 +202,24 @@ pub fn close(
         integral[r1 * w + c0] = integral[r1 * w + c0].wrapping_sub(1);
         integral[r1 * w + c1] = integral[r1 * w + c1].wrapping_add(1);
     }
+    // In place: S[r][c] = S[r − 1][c] + Σ_{c' ≤ c} D[r][c'] (row by row, running row sum).
     for r in 0..nx {
-        for c in 0..ny {
-            let up = if r > 0 { integral[(r - 1) * w + c] } else { 0 };
-            let left = if c > 0 { integral[r * w + c - 1] } else { 0 };
-            let diag = if r > 0 && c > 0 {
-                integral[(r - 1) * w + c - 1]
-            } else {
-                0
-            };
-            let v = integral[r * w + c]
-                .wrapping_add(up)
-                .wrapping_add(left)
-                .wrapping_sub(diag);
-            integral[r * w + c] = v;
-            dilated[r * ny + c] = (v != 0) as u8;
+        let mut row_sum = 0u32;
+        if r == 0 {
+            for (d, px) in integral[..ny].iter_mut().zip(dilated[..ny].iter_mut()) {
+                row_sum = row_sum.wrapping_add(*d);
+                *d = row_sum;
+                *px = (row_sum != 0) as u8;
+            }
+        } else {
+            let (above, cur) = integral[(r - 1) * w..(r + 1) * w].split_at_mut(w);
+            let px_row = &mut dilated[r * ny..(r + 1) * ny];
+            for ((d, up), px) in cur[..ny].iter_mut().zip(&above[..ny]).zip(px_row) {
+                row_sum = row_sum.wrapping_add(*d);
+                let v = up.wrapping_add(row_sum);
+                *d = v;
+                *px = (v != 0) as u8;
+            }
         }
     }
     // Erosion by gather, the adjoint of the scatter dilation: a cell is set when its own
