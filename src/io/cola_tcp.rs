@@ -40,6 +40,9 @@ use crate::wire::scan::Label;
 /// Receive storage per connection (memory.toml region `telegram`).
 pub const RX_STORAGE_BYTES: usize = budget::TELEGRAM_MAX_TELEGRAM_BYTES;
 
+// One connection's receive storage must fit the `telegram` region (checked at build time).
+const _: () = assert!(RX_STORAGE_BYTES <= budget::TELEGRAM_BUDGET_BYTES);
+
 /// Configuration of one CoLa TCP driver.
 #[derive(Debug, Clone)]
 pub struct ColaConfig {

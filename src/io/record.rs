@@ -55,6 +55,9 @@ pub const SCAN_RECORD_BYTES: usize = core::mem::size_of::<ScanRecord>();
 /// Bytes of a scan channel of the budgeted depth (memory.toml region `queues`).
 pub const SCAN_CHANNEL_BYTES: usize = ScanChannel::storage_bytes(budget::QUEUES_SCAN_QUEUE_DEPTH);
 
+// The scan channel must fit its memory.toml region (checked at build time).
+const _: () = assert!(SCAN_CHANNEL_BYTES <= budget::QUEUES_BUDGET_BYTES);
+
 /// A scan channel of depth `memory.toml [queues] scan_queue_depth`, all slots allocated now.
 ///
 /// # Errors
