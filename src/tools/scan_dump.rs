@@ -519,6 +519,33 @@ pub mod bench {
         }
     }
 
+    /// Mean µs per telegram of the whole path: the frames concatenated into one stream, pushed
+    /// through a [`Framer`] in 1460-byte pieces (one TCP segment), every frame decoded.
+    pub fn time_stream<F: Format>(framing: Framing, frames: &[Vec<u8>], rounds: usize) -> f64 {
+        let stream: Vec<u8> = frames.iter().flatten().copied().collect();
+        let mut storage = vec![0u8; cola::MAX_FRAME_LEN];
+        let mut scan = Box::new(Scan::new());
+        let mut decoded = 0usize;
+        let t = Instant::now();
+        for _ in 0..rounds.max(1) {
+            let mut fr = Framer::<F>::new(&mut storage);
+            for piece in stream.chunks(1460) {
+                let mut rest = piece;
+                while !rest.is_empty() {
+                    let n = fr.push(rest);
+                    rest = &rest[n..];
+                    while let Some(ev) = fr.next_event() {
+                        if let Event::Frame(f) = ev {
+                            decoded +=
+                                usize::from(cola::decode_frame(framing, f, &mut scan) == Ok(true));
+                        }
+                    }
+                }
+            }
+        }
+        t.elapsed().as_secs_f64() * 1e6 / decoded.max(1) as f64
+    }
+
     /// Time `rounds` decodes of each frame.
     pub fn time_frames(
         framing: Framing,
@@ -567,8 +594,8 @@ pub mod bench {
             files.to_vec()
         };
         println!(
-            "{:<56} {:<7} {:>6} {:>6} {:>9} {:>9} {:>9}  target",
-            "recording", "framing", "tgrams", "points", "p50 µs", "p99 µs", "max µs"
+            "{:<56} {:<7} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9}  target",
+            "recording", "framing", "tgrams", "points", "p50 µs", "p99 µs", "max µs", "stream µs"
         );
         let mut all_ok = true;
         for file in &files {
@@ -618,10 +645,14 @@ pub mod bench {
                     continue;
                 }
                 let (f, points) = time_frames(framing, frames, rounds)?;
+                let stream_us = match framing {
+                    Framing::A => time_stream::<ColaA>(framing, frames, rounds),
+                    Framing::B => time_stream::<ColaB>(framing, frames, rounds),
+                };
                 let ok = f.p99_us < target;
                 all_ok &= ok;
                 println!(
-                    "{:<56} {:<7} {:>6} {:>6} {:>9.2} {:>9.2} {:>9.2}  < {target} µs {}",
+                    "{:<56} {:<7} {:>6} {:>6} {:>9.2} {:>9.2} {:>9.2} {:>9.2}  < {target} µs {}",
                     name,
                     label,
                     frames.len(),
@@ -629,11 +660,15 @@ pub mod bench {
                     f.p50_us,
                     f.p99_us,
                     f.max_us,
+                    stream_us,
                     if ok { "ok" } else { "MISSED (p99)" }
                 );
             }
         }
-        println!("A(tr) = the CoLa-B telegrams transcoded to CoLa-A; {rounds} rounds, each decode timed alone");
+        println!("A(tr) = the CoLa-B telegrams transcoded to CoLa-A; {rounds} rounds, each decode timed alone;");
+        println!(
+            "stream = mean per telegram through the framer (1460-byte pieces) and the decoder"
+        );
         Ok(if all_ok {
             ExitCode::SUCCESS
         } else {

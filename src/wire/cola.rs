@@ -105,7 +105,14 @@ pub enum Framing {
 
 /// XOR of all bytes (the CoLa-B checksum).
 pub fn xor(bytes: &[u8]) -> u8 {
-    bytes.iter().fold(0, |a, &b| a ^ b)
+    // Eight bytes at a time, then fold the lanes.
+    let mut words = bytes.chunks_exact(8);
+    let mut acc = 0u64;
+    for w in &mut words {
+        acc ^= u64::from_le_bytes(w.try_into().unwrap_or([0; 8]));
+    }
+    let lanes = acc.to_le_bytes().iter().fold(0, |a, &b| a ^ b);
+    words.remainder().iter().fold(lanes, |a, &b| a ^ b)
 }
 
 /// Stream format of CoLa-A for [`crate::wire::framer::Framer`].
@@ -136,32 +143,57 @@ fn garbage_until_stx(buf: &[u8]) -> Step {
     }
 }
 
+/// Index of the first byte outside 0x20–0x7E. Checks 32-byte blocks without early exit
+/// first (the compiler vectorises that), then finds the byte inside the block.
+fn first_non_printable(b: &[u8]) -> Option<usize> {
+    let printable = |x: u8| x.wrapping_sub(0x20) < 0x5F;
+    let mut blocks = b.chunks_exact(32);
+    let mut at = 0;
+    for c in &mut blocks {
+        if c.iter().fold(true, |all, &x| all & printable(x)) {
+            at += 32;
+            continue;
+        }
+        return c.iter().position(|&x| !printable(x)).map(|p| at + p);
+    }
+    blocks
+        .remainder()
+        .iter()
+        .position(|&x| !printable(x))
+        .map(|p| at + p)
+}
+
 impl Format for ColaA {
     const MAX_FRAME_LEN: usize = MAX_FRAME_LEN;
 
     fn step(buf: &[u8]) -> Step {
+        Self::step_from(buf, 0)
+    }
+
+    fn step_from(buf: &[u8], scanned: usize) -> Step {
         match buf.first() {
             None => Step::NeedMore,
             Some(&STX) => {
-                for (i, &b) in buf.iter().enumerate().skip(1) {
-                    match b {
-                        ETX => return Step::Frame { len: i + 1 },
-                        STX => {
-                            return Step::Skip {
+                // Bytes before `scanned` were printable (checked by the previous call).
+                let from = scanned.max(1);
+                let rest = buf.get(from..).unwrap_or(&[]);
+                match first_non_printable(rest) {
+                    None => Step::NeedMore,
+                    Some(p) => {
+                        let i = from + p;
+                        match rest.get(p) {
+                            Some(&ETX) => Step::Frame { len: i + 1 },
+                            Some(&STX) => Step::Skip {
                                 len: i,
                                 error: FrameError::Unterminated,
-                            }
-                        }
-                        0x20..=0x7E => {}
-                        _ => {
-                            return Step::Skip {
+                            },
+                            _ => Step::Skip {
                                 len: i,
                                 error: FrameError::BadByte,
-                            }
+                            },
                         }
                     }
                 }
-                Step::NeedMore
             }
             Some(_) => garbage_until_stx(buf),
         }
@@ -1635,6 +1667,33 @@ ANGL 3F800000 00000000 FFF8C088 9C4 3 1 2 3 \
             transcode_scandata_b_to_a(b"sAN Run \x01", &mut out),
             Err(Error::NotScanData)
         );
+    }
+
+    #[test]
+    fn xor_matches_the_bytewise_fold() {
+        let mut b = [0u8; 61];
+        for (i, v) in b.iter_mut().enumerate() {
+            *v = (i as u8).wrapping_mul(37) ^ 0x5A;
+        }
+        for n in 0..b.len() {
+            assert_eq!(xor(&b[..n]), b[..n].iter().fold(0, |a, &x| a ^ x), "n={n}");
+        }
+    }
+
+    #[test]
+    fn non_printable_search_matches_the_plain_search() {
+        let mut b = [b'x'; 100];
+        assert_eq!(first_non_printable(&b), None);
+        for at in [0usize, 5, 31, 32, 33, 63, 64, 95, 99] {
+            for bad in [0x02u8, 0x03, 0x1F, 0x7F, 0xFF] {
+                b = [b'~'; 100];
+                b[at] = bad;
+                b[99.min(at + 3)] = 0x03;
+                let want = b.iter().position(|x| !(0x20..=0x7E).contains(x));
+                assert_eq!(first_non_printable(&b), want, "at {at} byte {bad:#x}");
+            }
+        }
+        assert_eq!(first_non_printable(b" \x7e"), None);
     }
 
     #[test]

@@ -58,6 +58,15 @@ pub trait Format {
     /// Decide about the front of `buf` (non-empty). Must return `Skip` with `len >= 1` or
     /// `Frame` with `1 <= len <= buf.len()` or `Ack`/`Nak`, or `NeedMore`.
     fn step(buf: &[u8]) -> Step;
+
+    /// [`Format::step`] with a hint: the previous call on a buffer with this same front
+    /// returned [`Step::NeedMore`] after looking at its first `scanned` bytes, which have not
+    /// changed since. A format that searches for an end marker resumes there instead of
+    /// rescanning (linear time for frames arriving in many pieces). Default: ignore the hint.
+    fn step_from(buf: &[u8], scanned: usize) -> Step {
+        let _ = scanned;
+        Self::step(buf)
+    }
 }
 
 /// What the framer found.
@@ -115,6 +124,8 @@ pub struct Framer<'s, F: Format> {
     end: usize,
     stats: FramerStats,
     in_error_run: bool,
+    /// Bytes at the front examined by the last `NeedMore` (0 after any consumption).
+    scanned: usize,
     _format: core::marker::PhantomData<F>,
 }
 
@@ -128,6 +139,7 @@ impl<'s, F: Format> Framer<'s, F> {
             end: 0,
             stats: FramerStats::default(),
             in_error_run: false,
+            scanned: 0,
             _format: core::marker::PhantomData,
         }
     }
@@ -136,6 +148,7 @@ impl<'s, F: Format> Framer<'s, F> {
     pub fn reset(&mut self) {
         self.start = 0;
         self.end = 0;
+        self.scanned = 0;
         self.stats = FramerStats::default();
         self.in_error_run = false;
     }
@@ -144,6 +157,7 @@ impl<'s, F: Format> Framer<'s, F> {
     pub fn discard_buffered(&mut self) {
         self.start = 0;
         self.end = 0;
+        self.scanned = 0;
     }
 
     /// Counters so far.
@@ -156,8 +170,10 @@ impl<'s, F: Format> Framer<'s, F> {
         self.end - self.start
     }
 
-    fn compact(&mut self) {
-        if self.start > 0 {
+    /// Move the unread bytes to the front when fewer than `want` bytes are free at the end
+    /// (so a frame arriving in many pieces is moved about once, not once per piece).
+    fn compact(&mut self, want: usize) {
+        if self.start > 0 && self.buf.len() - self.end < want {
             self.buf.copy_within(self.start..self.end, 0);
             self.end -= self.start;
             self.start = 0;
@@ -167,7 +183,7 @@ impl<'s, F: Format> Framer<'s, F> {
     /// Free space to read into directly (e.g. `port.read(framer.spare_mut())`), followed by
     /// [`Framer::commit`]. Empty when the storage is full of an unfinished frame.
     pub fn spare_mut(&mut self) -> &mut [u8] {
-        self.compact();
+        self.compact(self.buf.len() / 2);
         self.buf.get_mut(self.end..).unwrap_or(&mut [])
     }
 
@@ -179,7 +195,8 @@ impl<'s, F: Format> Framer<'s, F> {
     /// Copy bytes in; returns how many were taken. Bytes that do not fit are counted in
     /// [`FramerStats::refused_bytes`]; call [`Framer::next_event`] until `None` and push the rest.
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let spare = self.spare_mut();
+        self.compact(bytes.len());
+        let spare = self.buf.get_mut(self.end..).unwrap_or(&mut []);
         let n = spare.len().min(bytes.len());
         if let (Some(dst), Some(src)) = (spare.get_mut(..n), bytes.get(..n)) {
             dst.copy_from_slice(src);
@@ -215,7 +232,9 @@ impl<'s, F: Format> Framer<'s, F> {
             return None;
         }
         let front = self.buf.get(self.start..self.end)?;
-        match F::step(front) {
+        let scanned = self.scanned;
+        self.scanned = 0;
+        match F::step_from(front, scanned) {
             Step::Frame { len } if len >= 1 && len <= avail => {
                 let s = self.start;
                 self.start += len;
@@ -249,6 +268,7 @@ impl<'s, F: Format> Framer<'s, F> {
                     self.drop_bytes(1, FrameError::Overflow);
                     return Some(Event::Dropped(FrameError::Overflow));
                 }
+                self.scanned = avail;
                 None
             }
         }
