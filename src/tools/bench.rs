@@ -66,18 +66,9 @@ fn pin(cpu: usize) -> anyhow::Result<()> {
 /// # Errors
 /// Bad arguments or an unreadable frame.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a = match Args::try_parse_from(
-        std::iter::once("bench".to_string()).chain(args.iter().cloned()),
-    ) {
+    let a = match super::parse_args::<Args>("bench", args) {
         Ok(a) => a,
-        Err(e) => {
-            e.print()?;
-            return Ok(if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            });
-        }
+        Err(code) => return Ok(code),
     };
     if let Some(c) = a.cpu {
         pin(c)?;

@@ -175,18 +175,9 @@ pub fn stats_line(s: &FrameStats, non_finite: u32, overflow: u32) -> String {
 /// # Errors
 /// Bad arguments, an unreadable file, a length not a multiple of 16, an invalid ROI.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a = match Args::try_parse_from(
-        std::iter::once("detect".to_string()).chain(args.iter().cloned()),
-    ) {
+    let a = match super::parse_args::<Args>("detect", args) {
         Ok(a) => a,
-        Err(e) => {
-            e.print()?;
-            return Ok(if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            });
-        }
+        Err(code) => return Ok(code),
     };
     if !a.reflectance_scale.is_finite() {
         bail!("--reflectance-scale must be finite");

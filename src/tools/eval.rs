@@ -405,19 +405,10 @@ pub fn evaluate(
 /// # Errors
 /// Bad arguments, unreadable data, or no data at all.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a =
-        match Args::try_parse_from(std::iter::once("eval".to_string()).chain(args.iter().cloned()))
-        {
-            Ok(a) => a,
-            Err(e) => {
-                e.print()?;
-                return Ok(if e.use_stderr() {
-                    ExitCode::from(2)
-                } else {
-                    ExitCode::SUCCESS
-                });
-            }
-        };
+    let a = match super::parse_args::<Args>("eval", args) {
+        Ok(a) => a,
+        Err(code) => return Ok(code),
+    };
     let (mut kitti, mut argo) = (a.kitti, a.argoverse);
     if kitti.is_empty() && argo.is_empty() {
         let Some(d) = dataset::shared_lidar_dir() else {

@@ -14,3 +14,19 @@ pub mod run;
 pub mod scan_dump;
 pub mod scene;
 pub mod train;
+
+/// Parse a subcommand's arguments with clap. `Err(code)` when clap has already printed the
+/// help (exit 0) or a usage error (exit 2) and the command should end with that code.
+pub fn parse_args<T: clap::Parser>(
+    name: &str,
+    args: &[String],
+) -> Result<T, std::process::ExitCode> {
+    T::try_parse_from(std::iter::once(name.to_string()).chain(args.iter().cloned())).map_err(|e| {
+        let _ = e.print();
+        if e.use_stderr() {
+            std::process::ExitCode::from(2)
+        } else {
+            std::process::ExitCode::SUCCESS
+        }
+    })
+}

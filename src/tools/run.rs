@@ -100,18 +100,9 @@ fn enter_realtime() -> Vec<String> {
 /// # Errors
 /// Bad arguments, an unreadable scene, an unwritable log.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
-    let a = match Args::try_parse_from(
-        std::iter::once("run".to_string()).chain(args.iter().cloned()),
-    ) {
+    let a = match super::parse_args::<Args>("run", args) {
         Ok(a) => a,
-        Err(e) => {
-            e.print()?;
-            return Ok(if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            });
-        }
+        Err(code) => return Ok(code),
     };
     if !(a.speed.is_finite() && a.period_ms > 0) {
         bail!("--speed must be finite and --period-ms > 0");

@@ -147,18 +147,9 @@ fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
 /// # Errors
 /// Bad arguments, missing or malformed data, an unwritable output file.
 pub fn main(args: &[String]) -> Result<ExitCode> {
-    let a = match Args::try_parse_from(
-        std::iter::once("train".to_string()).chain(args.iter().cloned()),
-    ) {
+    let a = match super::parse_args::<Args>("train", args) {
         Ok(a) => a,
-        Err(e) => {
-            let _ = e.print();
-            return Ok(if e.use_stderr() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::SUCCESS
-            });
-        }
+        Err(code) => return Ok(code),
     };
     let profile = Profile::from_name(&a.profile)
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
