@@ -50,9 +50,9 @@ fn default_method_keeps_objects_and_finds_the_box_bottoms() {
     // (set, ROI index, max share of body points called ground, max mean |dz| in m).
     let floors = [
         ("kitti", 0, 0.005, 0.09),
-        ("av2", 0, 0.01, 0.04),
+        ("av2", 0, 0.008, 0.04),
         ("kitti", 1, 0.005, 0.07),
-        ("av2", 1, 0.012, 0.10),
+        ("av2", 1, 0.005, 0.09),
     ];
     let rois = eval_rois();
     for (set, roi_i, max_body, max_dz) in floors {

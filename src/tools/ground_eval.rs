@@ -479,7 +479,7 @@ sanity-checks on DIR/kitti_full/training and DIR/argoverse2 object boxes.
   --runs N     timed segmentation runs per method and frame (default 200)
   --tol M      point tolerance above the ground (default from GroundConfig)
   --patch M --dh0 M --dh-slope S --dh-max M --window M --barrier M
-  --border-grade G --fill-grade G --fill-reach M --no-bilinear
+  --border-grade G --fill-grade G --fill-reach M --no-bilinear --markov-smooth
                override the other GroundConfig parameters (see `ground::GroundConfig`)
 ";
 
@@ -506,6 +506,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             "--border-grade" => base.border_grade = val()?.parse().context("--border-grade")?,
             "--fill-grade" => base.fill_max_grade = val()?.parse().context("--fill-grade")?,
             "--fill-reach" => base.fill_extrapolate_m = val()?.parse().context("--fill-reach")?,
+            "--markov-smooth" => base.markov_smooth = true,
             "--no-bilinear" => base.bilinear = false,
             "--barrier" => base.barrier_m = val()?.parse().context("--barrier")?,
             "-h" | "--help" => {
