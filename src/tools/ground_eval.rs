@@ -20,6 +20,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+/// `println!` that ignores a closed stdout (`ground-eval | head` must not panic).
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($t)*);
+    }};
+}
+
 /// SemanticKITTI classes counted as ground.
 pub const GROUND_CLASSES: [u16; 5] = [40, 44, 48, 49, 72];
 /// Methods compared, default first.
@@ -435,7 +443,7 @@ fn print_error_classes(seg: &Segmented, points: &[Point], labels: &[u32]) {
     for ((pred, class), (n, sx, sy, sdz)) in by {
         let kind = if pred { "FP" } else { "FN" };
         let n_ = n as f64;
-        println!(
+        say!(
             "    {kind} class {class:>3}: {n:>6} (mean x {:.1}, y {:.1}, z above ground {:+.2})",
             sx / n_,
             sy / n_,
@@ -510,7 +518,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             "--no-bilinear" => base.bilinear = false,
             "--barrier" => base.barrier_m = val()?.parse().context("--barrier")?,
             "-h" | "--help" => {
-                print!("{HELP}");
+                say!("{HELP}");
                 return Ok(ExitCode::SUCCESS);
             }
             other => bail!("unknown argument {other:?}\n{HELP}"),
@@ -528,16 +536,23 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             labels.len()
         );
     }
-    println!("SemanticKITTI 000000: {} points; ground = road 40, parking 44, sidewalk 48, other-ground 49, terrain 72;", points.len());
-    println!(
+    say!("SemanticKITTI 000000: {} points; ground = road 40, parking 44, sidewalk 48, other-ground 49, terrain 72;", points.len());
+    say!(
         "unlabeled (0) and outlier (1) points are ignored; point tolerance {:.2} m\n",
         base.point_tol_m
     );
     for roi in eval_rois() {
-        println!("ROI {} (z {}..{})", roi.name, roi.roi.z_min, roi.roi.z_max);
-        println!(
+        say!("ROI {} (z {}..{})", roi.name, roi.roi.z_min, roi.roi.z_max);
+        say!(
             "  {:<16} {:>9} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8}",
-            "method", "precision", "recall", "F1", "min µs", "p50 µs", "p99 µs", "ignored"
+            "method",
+            "precision",
+            "recall",
+            "F1",
+            "min µs",
+            "p50 µs",
+            "p99 µs",
+            "ignored"
         );
         for m in METHODS {
             let mut seg = segment_frame(&mut ws, &points, &roi, &config_for(m, &base), runs)?;
@@ -548,7 +563,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             if std::env::var_os("GROUND_EVAL_CLASSES").is_some() {
                 print_error_classes(&seg, &points, &labels);
             }
-            println!(
+            say!(
                 "  {:<16} {:>9.4} {:>9.4} {:>7.4} {:>8.1} {:>8.1} {:>8.1} {:>8}",
                 m.name(),
                 c.precision(),
@@ -560,7 +575,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                 c.ignored
             );
         }
-        println!();
+        say!();
     }
 
     // Box frames.
@@ -594,13 +609,19 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             frames.push((name, read_points(&bin, 1.0 / 255.0)?, boxes));
         }
     }
-    println!("Object boxes with >= {MIN_BOX_POINTS} ROI points (KITTI label_2 via calib, Argoverse 2 ego boxes):");
-    println!("body = points > 0.3 m above the box bottom; dz = ground height under the box centre − box bottom");
+    say!("Object boxes with >= {MIN_BOX_POINTS} ROI points (KITTI label_2 via calib, Argoverse 2 ego boxes):");
+    say!("body = points > 0.3 m above the box bottom; dz = ground height under the box centre − box bottom");
     for roi in eval_rois() {
-        println!("ROI {}", roi.name);
-        println!(
+        say!("ROI {}", roi.name);
+        say!(
             "  {:<16} {:<28} {:>6} {:>8} {:>10} {:>9} {:>9}",
-            "method", "frames", "boxes", "body", "body→grnd", "mean dz", "mean|dz|"
+            "method",
+            "frames",
+            "boxes",
+            "body",
+            "body→grnd",
+            "mean dz",
+            "mean|dz|"
         );
         for m in METHODS {
             for set in ["kitti", "av2"] {
@@ -622,7 +643,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                                 below += 1;
                             }
                         }
-                        println!("    {name}: {below} of {n} ROI points > 0.3 m below the ground");
+                        say!("    {name}: {below} of {n} ROI points > 0.3 m below the ground");
                     }
                     nf += 1;
                 }
@@ -630,7 +651,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                     continue;
                 }
                 let dzn = acc.dz_boxes.max(1) as f64;
-                println!(
+                say!(
                     "  {:<16} {:<28} {:>6} {:>8} {:>9.2}% {:>+9.3} {:>9.3}",
                     m.name(),
                     format!("{set} ({nf} frames)"),
@@ -642,7 +663,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                 );
             }
         }
-        println!();
+        say!();
     }
     Ok(ExitCode::SUCCESS)
 }
