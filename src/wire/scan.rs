@@ -240,6 +240,42 @@ pub struct ScanHeader {
     pub event: Option<ScanEvent>,
 }
 
+impl ScanHeader {
+    /// The header of an empty scan (all zero, no optional blocks).
+    pub const EMPTY: ScanHeader = ScanHeader {
+        source: Source::None,
+        version: 0,
+        device_number: 0,
+        serial: 0,
+        device_status: [0; 2],
+        telegram_counter: 0,
+        scan_counter: 0,
+        time_since_startup_us: 0,
+        transmission_time_us: 0,
+        input_status: [0; 2],
+        output_status: [0; 2],
+        layer_angle_cdeg: 0,
+        scan_frequency_chz: 0,
+        measurement_frequency_hz: 0,
+        encoder_count: 0,
+        encoders: [Encoder {
+            position: 0,
+            speed: 0,
+        }; MAX_ENCODERS],
+        start_angle: 0,
+        angle_step: 0,
+        range_scale: 0.0,
+        reflectivity_full_scale: 0,
+        ignored_channels: 0,
+        partial_offset_qdeg: None,
+        position: None,
+        name: Label::EMPTY,
+        comment: Label::EMPTY,
+        time: None,
+        event: None,
+    };
+}
+
 /// One scan: header plus per-point ranges, reflectivity, angle and flags.
 ///
 /// Layout (row per echo): `range_mm[echo][i]`, `reflectivity[echo][i]`; `angle[i]` and
@@ -278,38 +314,7 @@ impl Scan {
     /// An empty scan (all zero).
     pub const fn new() -> Self {
         Self {
-            header: ScanHeader {
-                source: Source::None,
-                version: 0,
-                device_number: 0,
-                serial: 0,
-                device_status: [0; 2],
-                telegram_counter: 0,
-                scan_counter: 0,
-                time_since_startup_us: 0,
-                transmission_time_us: 0,
-                input_status: [0; 2],
-                output_status: [0; 2],
-                layer_angle_cdeg: 0,
-                scan_frequency_chz: 0,
-                measurement_frequency_hz: 0,
-                encoder_count: 0,
-                encoders: [Encoder {
-                    position: 0,
-                    speed: 0,
-                }; MAX_ENCODERS],
-                start_angle: 0,
-                angle_step: 0,
-                range_scale: 0.0,
-                reflectivity_full_scale: 0,
-                ignored_channels: 0,
-                partial_offset_qdeg: None,
-                position: None,
-                name: Label::EMPTY,
-                comment: Label::EMPTY,
-                time: None,
-                event: None,
-            },
+            header: ScanHeader::EMPTY,
             len: 0,
             echoes: 0,
             reflectivity_echoes: 0,
@@ -323,7 +328,7 @@ impl Scan {
     /// Forget the previous scan: header reset, no points, no echoes. The arrays are not
     /// wiped (every decoder writes each element it exposes).
     pub fn clear(&mut self) {
-        self.header = Scan::new().header;
+        self.header = ScanHeader::EMPTY;
         self.len = 0;
         self.echoes = 0;
         self.reflectivity_echoes = 0;
