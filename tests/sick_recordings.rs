@@ -138,6 +138,7 @@ fn telegram_conversions_decode_completely() {
         let mut dups = 0;
         let mut decoded = 0;
         let mut layers = HashSet::new();
+        let mut times: Vec<u32> = Vec::new();
         for (framing, from_device, bytes) in &frames {
             let payload = cola::frame_payload(*framing, bytes).unwrap();
             let m = cola::parse_message(payload).unwrap();
@@ -171,11 +172,24 @@ fn telegram_conversions_decode_completely() {
             layers.insert(h.layer_angle_cdeg);
             if !seen.insert((h.scan_counter, h.telegram_counter)) {
                 dups += 1;
+            } else {
+                times.push(h.time_since_startup_us);
             }
         }
         assert_eq!(seen.len(), e.scans, "{}", e.file);
         assert_eq!(decoded, e.scans + e.duplicates, "{}", e.file);
         assert_eq!(dups, e.duplicates, "{}", e.file);
+        // The device clock agrees with the announced frequency (median telegram interval;
+        // the MRS sends one layer per telegram at the announced rate).
+        let mut dt: Vec<u32> = times.windows(2).map(|w| w[1].wrapping_sub(w[0])).collect();
+        dt.sort_unstable();
+        let measured_hz = 1e6 / f64::from(dt[dt.len() / 2]);
+        let announced_hz = f64::from(e.freq_chz) / 100.0;
+        assert!(
+            (measured_hz - announced_hz).abs() / announced_hz < 0.05,
+            "{}: {measured_hz:.2} Hz measured, {announced_hz} Hz announced",
+            e.file
+        );
         if e.file.contains("mrs1104") {
             let want: HashSet<i16> = [-500, -250, 0, 250].into_iter().collect();
             assert_eq!(layers, want);
