@@ -147,7 +147,7 @@ impl Default for EffectiveConfig {
                 c: 3.0,
                 d: 4.5,
             },
-            ground_gap: (0.5, 1.2),
+            ground_gap: (1.2, 2.2),
             top: Commitment {
                 effective: 0.7,
                 not: 0.9,

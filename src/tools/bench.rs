@@ -30,6 +30,8 @@ struct Args {
     /// Reflectance scale of the file.
     #[arg(long, default_value_t = 1.0)]
     reflectance_scale: f32,
+    #[command(flatten)]
+    grid: super::detect::GridArgs,
     /// Pin the benchmark thread to this CPU core.
     #[arg(long)]
     cpu: Option<usize>,
@@ -93,7 +95,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let points = &storage_points[..n];
     let cfg = DetectConfig {
         element: super::detect::parse_element(&a.element)?,
-        ..DetectConfig::default()
+        ..a.grid.config()
     };
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;

@@ -29,9 +29,8 @@ use std::process::ExitCode;
 struct Args {
     /// float32 little-endian x y z reflectance records (KITTI velodyne layout).
     file: std::path::PathBuf,
-    /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX in metres (default 0,20,-10,10).
-    #[arg(long, value_parser = parse_roi)]
-    roi: Option<[f32; 4]>,
+    #[command(flatten)]
+    grid: GridArgs,
     /// Multiply reflectance by S (e.g. 0.00392 = 1/255 for 0–255 data such as Argoverse 2).
     #[arg(long, default_value_t = 1.0)]
     reflectance_scale: f32,
@@ -86,19 +85,59 @@ pub fn parse_element(s: &str) -> anyhow::Result<Element> {
     }
 }
 
-/// A configuration with the ROI's x/y bounds replaced.
-pub fn config_with_roi(roi: Option<[f32; 4]>) -> DetectConfig {
-    let mut cfg = DetectConfig::default();
-    if let Some([x0, x1, y0, y1]) = roi {
-        cfg.roi = Roi {
-            x_min: x0,
-            x_max: x1,
-            y_min: y0,
-            y_max: y1,
-            ..cfg.roi
-        };
+/// Region-of-interest and grid options shared by `detect`, `eval` and `bench`.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct GridArgs {
+    /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX in metres (default 0,20,-10,10).
+    #[arg(long, value_parser = parse_roi)]
+    pub roi: Option<[f32; 4]>,
+    /// Height band Z_MIN,Z_MAX kept, in metres (default -3.2,3.2; the 64 height voxels grow
+    /// to cover it). Widen it for a sensor mounted more than 3 m above the ground.
+    #[arg(long, value_parser = parse_pair)]
+    pub z_range: Option<[f32; 2]>,
+    /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells.
+    #[arg(long)]
+    pub cell: Option<f32>,
+}
+
+impl GridArgs {
+    /// The detection configuration these options describe.
+    pub fn config(&self) -> DetectConfig {
+        let mut cfg = DetectConfig::default();
+        if let Some([x0, x1, y0, y1]) = self.roi {
+            cfg.roi = Roi {
+                x_min: x0,
+                x_max: x1,
+                y_min: y0,
+                y_max: y1,
+                ..cfg.roi
+            };
+        }
+        if let Some([z0, z1]) = self.z_range {
+            cfg.roi.z_min = z0;
+            cfg.roi.z_max = z1;
+            cfg.z_cell_m = cfg.z_cell_m.max((z1 - z0) / 64.0);
+        }
+        if let Some(c) = self.cell {
+            cfg.cell_m = c;
+        }
+        cfg
     }
-    cfg
+}
+
+/// Parse `MIN,MAX`.
+///
+/// # Errors
+/// A message when there are not two finite numbers with min < max.
+pub fn parse_pair(s: &str) -> Result<[f32; 2], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("`{t}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if a.is_finite() && b.is_finite() && a < b => Ok([*a, *b]),
+        _ => Err("expected two finite numbers MIN,MAX with MIN < MAX".into()),
+    }
 }
 
 /// Read a whole `x y z reflectance` file into `storage` through a [`Frame`], so NaN points
@@ -182,7 +221,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if !a.reflectance_scale.is_finite() {
         bail!("--reflectance-scale must be finite");
     }
-    let mut cfg = config_with_roi(a.roi);
+    let mut cfg = a.grid.config();
     cfg.element = parse_element(&a.element)?;
     let mut points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
     let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;

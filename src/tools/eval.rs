@@ -47,9 +47,8 @@ struct Args {
     /// An Argoverse 2 folder (*.bin + *.txt); repeatable.
     #[arg(long)]
     argoverse: Vec<PathBuf>,
-    /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX (default 0,20,-10,10).
-    #[arg(long, value_parser = super::detect::parse_roi)]
-    roi: Option<[f32; 4]>,
+    #[command(flatten)]
+    grid: super::detect::GridArgs,
     /// Points a labelled object needs inside its box to be scored.
     #[arg(long, default_value_t = 20)]
     min_points: usize,
@@ -430,7 +429,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
-    let cfg = super::detect::config_with_roi(a.roi);
+    let cfg = a.grid.config();
     let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
     print_report(&variants, a.min_points);
     Ok(ExitCode::SUCCESS)
