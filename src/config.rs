@@ -55,11 +55,12 @@ impl Roi {
     /// True when the point lies inside the box (bounds included on the low side only).
     #[inline]
     pub fn contains(&self, x: f32, y: f32, z: f32) -> bool {
-        x >= self.x_min
-            && x < self.x_max
-            && y >= self.y_min
-            && y < self.y_max
-            && z >= self.z_min
-            && z < self.z_max
+        // Non-short-circuit `&`: one predictable branch at the caller instead of six.
+        (x >= self.x_min)
+            & (x < self.x_max)
+            & (y >= self.y_min)
+            & (y < self.y_max)
+            & (z >= self.z_min)
+            & (z < self.z_max)
     }
 }
