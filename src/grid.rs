@@ -280,17 +280,28 @@ impl<'a> VoxelGrid<'a> {
         let ox = g.ix0 as f32 * g.cell_m;
         let oy = g.iy0 as f32 * g.cell_m;
         let (nx1, ny1) = (g.nx - 1, g.ny - 1);
+        let ny = g.ny as u32;
+        let (nx1, ny1) = (nx1 as u32, ny1 as u32);
+        // Pass 1, branch-free: the cell of every point, NO_CELL outside the ROI (vectorises).
         for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
-            // `contains` is false for NaN.
-            if !roi.contains(p.x, p.y, p.z) {
-                *slot = NO_CELL;
-                stats.outside_roi += 1;
+            // `contains` is false for NaN; the casts saturate, so no value can overflow.
+            let ix = (((p.x - ox) * inv) as u32).min(nx1);
+            let iy = (((p.y - oy) * inv) as u32).min(ny1);
+            let c = ix * ny + iy;
+            *slot = if roi.contains(p.x, p.y, p.z) {
+                c
+            } else {
+                NO_CELL
+            };
+        }
+        // Pass 2: the column statistics of the points inside.
+        for (p, &c) in points[..n].iter().zip(point_cell[..n].iter()) {
+            if c == NO_CELL {
                 continue;
             }
-            let ix = (((p.x - ox) * inv) as usize).min(nx1);
-            let iy = (((p.y - oy) * inv) as usize).min(ny1);
-            let c = ix * g.ny + iy;
-            let col = &mut self.cols[c];
+            let Some(col) = self.cols.get_mut(c as usize) else {
+                continue;
+            };
             col.count += 1;
             // `contains` passed, so p.z is finite: plain compares, no NaN handling needed.
             if p.z < col.z_min {
@@ -299,9 +310,9 @@ impl<'a> VoxelGrid<'a> {
             if p.z > col.z_max {
                 col.z_max = p.z;
             }
-            *slot = c as u32;
             stats.in_grid += 1;
         }
+        stats.outside_roi += n as u32 - stats.in_grid;
         stats
     }
 }
