@@ -29,6 +29,21 @@ impl Point {
         }
     }
 
+    /// The point of one little-endian float32 `x y z reflectance` record (KITTI velodyne
+    /// layout), reflectance multiplied by `reflectance_scale`; bytes past the first 16 are
+    /// ignored and missing ones read as zero, so no slice length can make it panic.
+    #[inline]
+    pub fn from_xyzr_le(record: &[u8], reflectance_scale: f32) -> Self {
+        let f = |i: usize| {
+            let mut b = [0u8; 4];
+            for (k, v) in b.iter_mut().enumerate() {
+                *v = record.get(i + k).copied().unwrap_or(0);
+            }
+            f32::from_le_bytes(b)
+        };
+        Point::new(f(0), f(4), f(8), f(12) * reflectance_scale)
+    }
+
     /// True when all four components are finite.
     #[inline]
     pub fn is_finite(&self) -> bool {
@@ -142,8 +157,7 @@ impl<'a> Frame<'a> {
     pub fn extend_from_xyzr_le(&mut self, bytes: &[u8], reflectance_scale: f32) -> usize {
         let mut records = bytes.chunks_exact(XYZR_RECORD_LEN);
         for r in &mut records {
-            let f = |i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
-            let _ = self.push(Point::new(f(0), f(4), f(8), f(12) * reflectance_scale));
+            let _ = self.push(Point::from_xyzr_le(r, reflectance_scale));
         }
         records.remainder().len()
     }

@@ -167,24 +167,6 @@ pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -
     Ok(())
 }
 
-fn read_bin(path: &Path, intensity_scale: f32) -> Result<Vec<Point>> {
-    let b = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    if b.len() % 16 != 0 {
-        bail!(
-            "{}: length {} is not a multiple of 16",
-            path.display(),
-            b.len()
-        );
-    }
-    Ok(b.chunks_exact(16)
-        .map(|c| {
-            let f = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
-            Point::new(f(0), f(4), f(8), f(12) * intensity_scale)
-        })
-        .filter(Point::is_finite)
-        .collect())
-}
-
 fn parse_floats(s: &str) -> Result<Vec<f64>> {
     s.split_whitespace()
         .map(|t| {
@@ -233,7 +215,7 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
         if r0.len() != 9 || tr.len() != 12 {
             bail!("calib of {stem}: R0_rect needs 9 values, Tr_velo_to_cam 12");
         }
-        let pts = read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
+        let pts = crate::tools::dataset::read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
         // Camera-rectified coordinates of every point.
         let cam: Vec<[f64; 3]> = pts
             .iter()
@@ -312,7 +294,7 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
             .unwrap_or_default()
             .to_string();
         let log = stem.split('_').next().unwrap_or_default().to_string();
-        let pts = read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
+        let pts = crate::tools::dataset::read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
         for line in std::fs::read_to_string(&txt)?.lines() {
             if line.starts_with('#') || line.trim().is_empty() {
                 continue;

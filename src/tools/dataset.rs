@@ -7,7 +7,7 @@
 //! camera frame; it goes to the LiDAR frame through the inverse of `R0_rect · Tr_velo_to_cam`,
 //! its centre is lifted by half the height, and `yaw = −rotation_y − π/2`.
 
-use crate::point::Point;
+use crate::point::{Point, XYZR_RECORD_LEN};
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
 
@@ -120,25 +120,35 @@ pub struct LabelledFrame {
     pub labels: Vec<Labelled>,
 }
 
-/// Read a float32 `x y z reflectance` file, scaling reflectance by `scale`.
+/// Read every record of a float32 `x y z reflectance` file, scaling reflectance by `scale`;
+/// non-finite points are kept, so per-point label files stay aligned.
 ///
 /// # Errors
 /// Unreadable file, or a length that is not a multiple of 16.
-pub fn read_bin(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
+pub fn read_records(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    if bytes.len() % 16 != 0 {
+    if bytes.len() % XYZR_RECORD_LEN != 0 {
         bail!(
             "{}: length {} is not a multiple of 16",
             path.display(),
             bytes.len()
         );
     }
-    let f = |r: &[u8], i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
     Ok(bytes
-        .chunks_exact(16)
-        .map(|r| Point::new(f(r, 0), f(r, 4), f(r, 8), f(r, 12) * scale))
-        .filter(|p| p.is_finite())
+        .chunks_exact(XYZR_RECORD_LEN)
+        .map(|r| Point::from_xyzr_le(r, scale))
         .collect())
+}
+
+/// Read a float32 `x y z reflectance` file, scaling reflectance by `scale` and dropping
+/// non-finite points.
+///
+/// # Errors
+/// As [`read_records`].
+pub fn read_bin(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
+    let mut v = read_records(path, scale)?;
+    v.retain(Point::is_finite);
+    Ok(v)
 }
 
 type M3 = [[f64; 3]; 3];

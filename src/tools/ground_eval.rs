@@ -213,26 +213,7 @@ pub fn score(seg: &Segmented, labels: &[u32]) -> Confusion {
 }
 
 /// Read a float32 `x y z reflectance` file, keeping every record (labels stay aligned).
-///
-/// # Errors
-/// When the file cannot be read or its length is not a multiple of 16.
-pub fn read_points(path: &Path, reflectance_scale: f32) -> anyhow::Result<Vec<Point>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    if bytes.len() % 16 != 0 {
-        bail!(
-            "{}: length {} is not a multiple of 16",
-            path.display(),
-            bytes.len()
-        );
-    }
-    Ok(bytes
-        .chunks_exact(16)
-        .map(|r| {
-            let f = |i: usize| f32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
-            Point::new(f(0), f(4), f(8), f(12) * reflectance_scale)
-        })
-        .collect())
-}
+pub use super::dataset::read_records as read_points;
 
 /// Read a SemanticKITTI `.label` file.
 ///

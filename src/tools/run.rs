@@ -253,24 +253,34 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         let b = &result.brake;
         brake_cycles += b.request as u32;
         emergency_cycles += b.emergency as u32;
-        let state = beat
-            .as_ref()
-            .map_or("-".to_string(), |(s, _)| format!("{:?}", s.state));
-        writeln!(
+        // Written piece by piece: no String is built inside the loop.
+        write!(
             out,
-            "cycle {k:>3} t={:>6.3}s obstacles={:>2} tracks={:>2} brake={} emergency={} nearest_track={} distance={} ttc={} decel={:.2}m/s2 class={} pl={:.2} status={state}",
+            "cycle {k:>3} t={:>6.3}s obstacles={:>2} tracks={:>2} brake={} emergency={} ",
             now.micros as f64 * 1e-6,
             nd,
             output.tracks.iter().filter(|t| t.is_confirmed()).count(),
             b.request as u8,
             b.emergency as u8,
-            if b.obstacle_valid { b.track_id.to_string() } else { "-".into() },
-            if b.obstacle_valid { format!("{:.2}m", b.distance_m) } else { "-".into() },
-            if b.obstacle_valid { format!("{:.2}s", b.ttc_s) } else { "-".into() },
-            b.decel_mps2,
-            b.class,
-            b.pl
         )?;
+        if b.obstacle_valid {
+            write!(
+                out,
+                "nearest_track={} distance={:.2}m ttc={:.2}s",
+                b.track_id, b.distance_m, b.ttc_s
+            )?;
+        } else {
+            write!(out, "nearest_track=- distance=- ttc=-")?;
+        }
+        write!(
+            out,
+            " decel={:.2}m/s2 class={} pl={:.2} status=",
+            b.decel_mps2, b.class, b.pl
+        )?;
+        match beat.as_ref() {
+            Some((st, _)) => writeln!(out, "{:?}", st.state)?,
+            None => writeln!(out, "-")?,
+        }
     }
     if let Some(log) = log {
         log.into_inner().context("flushing the candump log")?;
