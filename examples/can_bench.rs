@@ -7,9 +7,11 @@
 
 use std::time::Instant as StdInstant;
 
-use ugv_perception::corridor::{frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput};
+use ugv_perception::decide::corridor::{
+    frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput,
+};
+use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams, MAX_TRACKS};
 use ugv_perception::time::Instant;
-use ugv_perception::track::{Detection, EgoMotion, TrackParams, MAX_TRACKS};
 use ugv_perception::wire::can::messages::{
     encode_obstacle_list, list_frames, ObstacleRepr, TxCounters,
 };

@@ -10,10 +10,10 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use ugv_perception::features::FeatureVector;
 use ugv_perception::fusion::classify::{Classifier, Evidence};
 use ugv_perception::fusion::dst::{self, Mass};
 use ugv_perception::nn::Profile;
+use ugv_perception::perception::features::FeatureVector;
 
 const BATCHES: usize = 31;
 

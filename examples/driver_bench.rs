@@ -16,14 +16,14 @@ use std::time::{Duration, Instant};
 
 use ugv_perception::io::camera::{FRAME_POOL_BYTES, FRAME_SLOT_BYTES};
 use ugv_perception::io::cola_tcp::{self, ColaConfig, ColaDriver};
-use ugv_perception::io::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
-use ugv_perception::io::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::io::health::DriverHealth;
 use ugv_perception::io::lms2xx_serial::{self, Lms2xxConfig, Lms2xxDriver};
 use ugv_perception::io::odometry::{ODOMETRY_QUEUE_BYTES, ODOMETRY_SAMPLE_BYTES};
 use ugv_perception::io::record::{
     scan_channel, ScanChannel, SCAN_CHANNEL_BYTES, SCAN_RECORD_BYTES,
 };
+use ugv_perception::testkit::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
+use ugv_perception::testkit::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::wire::cola::Framing;
 
 /// Consumes records for `secs` after a warm-up; returns (scans popped, dropped, seconds).

@@ -5,13 +5,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration as StdDuration;
 
 use proptest::prelude::*;
+use ugv_perception::decide::status::{MonitorParams, StatusMonitor};
+use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams, TrackTable};
 use ugv_perception::io::can::candump;
 use ugv_perception::io::can::slcan::{self, Slcan};
 use ugv_perception::io::can::{spawn_tx_thread, CanBackend, RxEvent, TxError, TxQueue};
 use ugv_perception::io::health::monotonic_now;
-use ugv_perception::status::{MonitorParams, StatusMonitor};
 use ugv_perception::time::Instant;
-use ugv_perception::track::{Detection, EgoMotion, TrackParams, TrackTable};
 use ugv_perception::wire::can::messages::{self, decode, Status, SystemState};
 use ugv_perception::wire::can::{CanFrame, CanId};
 

@@ -2,10 +2,12 @@
 //! emergency at the right time to collision, nothing for an obstacle beside the path, and a
 //! sensor time-out reported by the heartbeat within two scan periods.
 
-use ugv_perception::corridor::{frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput};
-use ugv_perception::status::{MonitorParams, SensorSpec, StatusMonitor};
+use ugv_perception::decide::corridor::{
+    frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput,
+};
+use ugv_perception::decide::status::{MonitorParams, SensorSpec, StatusMonitor};
+use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams};
 use ugv_perception::time::{Duration, Instant};
-use ugv_perception::track::{Detection, EgoMotion, TrackParams};
 use ugv_perception::wire::can::messages::{
     decode, sensor, BrakeRequest, Faults, SensorHealth, Status, SystemState, TRACK_NONE,
 };
@@ -209,7 +211,7 @@ fn stalled_perception_still_gets_heartbeats_saying_safe_state() {
 #[test]
 fn output_stage_fits_the_tracks_region() {
     use ugv_perception::config::budget;
-    use ugv_perception::track::{TrackTable, MAX_TRACKS};
+    use ugv_perception::decide::track::{TrackTable, MAX_TRACKS};
     let bytes = VehicleOutput::<MAX_TRACKS>::BYTES;
     println!(
         "VehicleOutput<{MAX_TRACKS}> = {bytes} bytes, TrackTable = {} bytes, [tracks] budget {}",

@@ -17,10 +17,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant as StdInstant};
 
 use can_support::{replay_run, root, s};
+use ugv_perception::decide::status::{MonitorParams, StatusMonitor};
 use ugv_perception::io::can::slcan::Slcan;
 use ugv_perception::io::can::{CanBackend, RxEvent, TxError};
-use ugv_perception::io::pty::PtyPair;
-use ugv_perception::status::{MonitorParams, StatusMonitor};
+use ugv_perception::testkit::pty::PtyPair;
 use ugv_perception::time::Instant;
 use ugv_perception::wire::can::messages::{decode, VehMotion};
 use ugv_perception::wire::can::CanFrame;

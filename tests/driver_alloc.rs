@@ -10,11 +10,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use ugv_perception::io::cola_tcp::{ColaConfig, ColaDriver};
-use ugv_perception::io::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
-use ugv_perception::io::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::io::health::DriverHealth;
 use ugv_perception::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
 use ugv_perception::io::record::{scan_channel, ScanChannel};
+use ugv_perception::testkit::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
+use ugv_perception::testkit::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::wire::cola::Framing;
 
 struct Counting;

@@ -9,9 +9,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use ugv_perception::io::cola_tcp::{ColaConfig, ColaDriver};
-use ugv_perception::io::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
 use ugv_perception::io::health::DriverHealth;
 use ugv_perception::io::record::{scan_channel, ScanChannel};
+use ugv_perception::testkit::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
 use ugv_perception::wire::cola::Framing;
 
 fn data(name: &str) -> Option<PathBuf> {

@@ -6,10 +6,12 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use ugv_perception::io::emulator_lms2xx::{synthetic_range_mm, Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::io::health::{DriverHealth, HealthSnapshot};
 use ugv_perception::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver, Units};
 use ugv_perception::io::record::{scan_channel, ScanChannel, ScanRecord};
+use ugv_perception::testkit::emulator_lms2xx::{
+    synthetic_range_mm, Lms2xxEmuConfig, Lms2xxEmulator,
+};
 use ugv_perception::wire::lms2xx::{Baud, Field, Resolution, ValueMode};
 
 struct Rig {

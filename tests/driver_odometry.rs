@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use ugv_perception::io::can::slcan::{encode_frame, Slcan, MAX_LINE};
 use ugv_perception::io::health::{DriverHealth, HealthSnapshot};
 use ugv_perception::io::odometry::{OdometryDriver, OdometryInput, OdometrySample};
-use ugv_perception::io::pty::PtyPair;
+use ugv_perception::testkit::pty::PtyPair;
 use ugv_perception::wire::can::messages::{encode_with_counter, VehMotion};
 use ugv_perception::wire::can::{CanFrame, CanId};
 

@@ -5,7 +5,7 @@
 //! under a box must match the box bottom. Floors sit a little below the measured figures
 //! (README "Ground segmentation"). Skips with a message when the data is absent.
 
-use ugv_perception::ground::GroundConfig;
+use ugv_perception::perception::ground::GroundConfig;
 use ugv_perception::tools::ground_eval::{
     check_boxes, default_data_dir, eval_rois, read_av2_boxes, read_kitti_boxes, read_points,
     segment_frame, BoxCheck, Workspace,

@@ -3,7 +3,7 @@
 //! precision and recall a little below the measured figures (README "Ground segmentation").
 //! Skips with a message when `../shared/data/lidar/semantickitti` is absent.
 
-use ugv_perception::ground::{GroundConfig, GroundMethod};
+use ugv_perception::perception::ground::{GroundConfig, GroundMethod};
 use ugv_perception::tools::ground_eval::{
     default_data_dir, eval_rois, read_labels, read_points, score, segment_frame, Workspace,
 };

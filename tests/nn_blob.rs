@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use ugv_perception::nn::{blob, data, train, Profile, OFFROAD_BLOB, URBAN_BLOB};
+use ugv_perception::nn::{blob, Profile, OFFROAD_BLOB, URBAN_BLOB};
+use ugv_perception::tools::train::{data, network as train};
 
 #[test]
 fn committed_blobs_match_the_training_output() {

@@ -4,8 +4,8 @@
 //! the weights) either is refused or gives a network whose inference does not panic.
 
 use proptest::prelude::*;
-use ugv_perception::features::FEATURE_LEN;
 use ugv_perception::nn::{blob, URBAN_BLOB};
+use ugv_perception::perception::features::FEATURE_LEN;
 
 fn with_crc(mut b: Vec<u8>) -> Vec<u8> {
     if b.len() >= 4 {

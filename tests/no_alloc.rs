@@ -6,8 +6,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use ugv_perception::detect::{DetectConfig, Detector, DetectorStorage};
-use ugv_perception::morph::Element;
+use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage};
+use ugv_perception::perception::morph::Element;
 use ugv_perception::point::{Frame, Point};
 
 struct Counting;

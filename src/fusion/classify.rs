@@ -23,9 +23,9 @@
 
 use super::bpa::{self, BpaError, FuzzyFeature, ShapeAffinity, SourceEvidence};
 use super::dst::{self, Decision, DecisionRule, DstError, Mass, MAX_CLASSES};
-use crate::features::FeatureVector;
 use crate::nn::blob::{self, BlobError};
 use crate::nn::{NetOutput, Profile, QuantNet};
+use crate::perception::features::FeatureVector;
 
 /// How the fused mass function was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -22,7 +22,7 @@
 //! [`EffectiveConfig::keep_betp`]; its [Bel, Pl] interval is reported with it.
 
 use super::dst::{dempster, singleton, theta, DstError, Mass};
-use crate::features::BoxModel;
+use crate::perception::features::BoxModel;
 
 /// Class index of "effective obstacle" in the two-class frame.
 pub const EFFECTIVE: u8 = 0;

@@ -35,9 +35,9 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::app::queue::{QueueError, SlotChannel};
 use crate::config::budget;
 use crate::io::health::{monotonic_now, DriverHealth, LinkState};
+use crate::sync::queue::{QueueError, SlotChannel};
 use crate::time::Instant;
 
 /// Bytes of pixel storage in one frame slot (the budget's largest YUYV frame).

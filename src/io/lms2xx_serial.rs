@@ -332,7 +332,7 @@ impl Link<'_> {
         }
         // Wait here rather than in `read`: serialport allocates an error message for every
         // read that times out, and this loop must not allocate.
-        match crate::io::pty::poll_readable(self.port.as_raw_fd(), READ_SLICE) {
+        match crate::testkit::pty::poll_readable(self.port.as_raw_fd(), READ_SLICE) {
             Ok(true) => {}
             Ok(false) => return Ok(0),
             Err(_) => return Err(Lms2xxError::Io),

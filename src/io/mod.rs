@@ -2,7 +2,7 @@
 //!
 //! Each driver runs one reader thread that owns its device, turns bytes into fixed-size
 //! records decoded by [`crate::wire`] and hands them over through a preallocated
-//! drop-oldest channel ([`crate::app::queue`]); its counters live in a shared
+//! drop-oldest channel ([`crate::sync::queue`]); its counters live in a shared
 //! [`health::DriverHealth`]. `tests/driver_alloc.rs` proves with a counting allocator that
 //! the serial and TCP drivers allocate nothing while streaming.
 //!
@@ -16,18 +16,13 @@
 //! | [`camera`] | [`camera::FrameSource`], frame pool, frame file format and replay, capture thread |
 //! | [`camera_v4l2`] | V4L2 capture (YUYV, mmap) behind [`camera::FrameSource`] |
 //! | [`odometry`] | vehicle speed and yaw rate from the DBC's `VEH_Motion` frame |
-//! | [`pty`] | pseudo-terminal pairs standing in for serial ports |
-//! | [`emulator_lms2xx`] | an emulated LMS2xx on a pty master (tests, replay) |
-//! | [`emulator_cola`] | a loopback TCP scanner replaying real recordings (tests, replay) |
 
 pub mod camera;
+#[cfg(feature = "v4l2")]
 pub mod camera_v4l2;
 pub mod can;
 pub mod cola_tcp;
-pub mod emulator_cola;
-pub mod emulator_lms2xx;
 pub mod health;
 pub mod lms2xx_serial;
 pub mod odometry;
-pub mod pty;
 pub mod record;

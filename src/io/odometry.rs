@@ -19,10 +19,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use crate::app::queue::{DropOldestQueue, QueueError};
 use crate::config::budget;
 use crate::io::can::{CanBackend, RxEvent};
 use crate::io::health::{monotonic_now, DriverHealth, LinkState};
+use crate::sync::queue::{DropOldestQueue, QueueError};
 use crate::time::{Duration, Instant};
 use crate::wire::can::e2e::{E2eError, E2eReceiver, E2eStatus};
 use crate::wire::can::messages::{decode, VehMotion, VEH_MOTION};

@@ -5,8 +5,8 @@
 //! records preallocated at start-up (depth `memory.toml [queues] scan_queue_depth`), so the
 //! reader thread decodes straight into a slot and nothing is copied or allocated per scan.
 
-use crate::app::queue::{QueueError, SlotChannel};
 use crate::config::budget;
+use crate::sync::queue::{QueueError, SlotChannel};
 use crate::time::Instant;
 use crate::wire::scan::Scan;
 

@@ -23,7 +23,7 @@
 //! the exact length and the CRC, so a parsed [`QuantNet`] can never index out of bounds.
 
 use super::{Profile, QLayer, QuantNet, Transform, HIDDEN1, HIDDEN2, MAX_INPUTS, MAX_OUTPUTS};
-use crate::features::FEATURE_LEN;
+use crate::perception::features::FEATURE_LEN;
 
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"UGVN";

@@ -2,7 +2,7 @@
 //!
 //! Architecture (paper 000 §3.2): `inputs → 50 → 30 → classes`, sigmoid hidden units, one
 //! output per class of the [`Profile`]. The float32 network is trained by the `train` tool
-//! ([`train`], std only) and exported after symmetric post-training quantization as a
+//! (`tools::train`, std only) and exported after symmetric post-training quantization as a
 //! versioned blob ([`blob`]) that the firmware embeds with `include_bytes!`
 //! ([`URBAN_BLOB`], [`OFFROAD_BLOB`]).
 //!
@@ -22,14 +22,10 @@
 //! [`budget`](crate::config::budget) capacities `NN_*`, checked when the blob is parsed).
 
 pub mod blob;
-#[cfg(feature = "std")]
-pub mod data;
-#[cfg(feature = "std")]
-pub mod train;
 
 use crate::config::budget;
-use crate::features::{FeatureVector, FEATURE_LEN};
 use crate::fusion::dst::{DstError, Mass};
+use crate::perception::features::{FeatureVector, FEATURE_LEN};
 
 /// Most network inputs (capacity from `memory.toml` [nn]).
 pub const MAX_INPUTS: usize = budget::NN_MAX_INPUTS;

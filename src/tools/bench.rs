@@ -8,7 +8,7 @@
 //! the figures depend on the machine and its load.
 
 use super::eval::{timed_process, STAGES};
-use crate::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use crate::point::Point;
 use clap::Parser;
 use std::process::ExitCode;

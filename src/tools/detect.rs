@@ -11,10 +11,10 @@
 //! drop goes to stderr.
 
 use crate::config::Roi;
-use crate::detect::{DetectConfig, Detector, DetectorStorage, FrameStats, Obstacle};
 use crate::fusion::classify::Classifier;
-use crate::morph::Element;
 use crate::nn::Profile;
+use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, FrameStats, Obstacle};
+use crate::perception::morph::Element;
 use crate::point::{Frame, Point, XYZR_RECORD_LEN};
 use anyhow::{bail, Context};
 use clap::Parser;

@@ -27,8 +27,8 @@
 //!   for percentiles).
 
 use super::dataset::{self, Class, Labelled, LabelledFrame};
-use crate::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
-use crate::morph::Element;
+use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use crate::perception::morph::Element;
 use anyhow::bail;
 use clap::Parser;
 use std::path::PathBuf;

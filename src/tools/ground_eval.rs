@@ -12,8 +12,8 @@
 //! the ground height found under the box centre against the box bottom.
 
 use crate::config::Roi;
-use crate::grid::{Column, GridGeometry, VoxelGrid, NO_CELL};
-use crate::ground::{GroundCell, GroundConfig, GroundMap, GroundMethod, GroundPatch};
+use crate::perception::grid::{Column, GridGeometry, VoxelGrid, NO_CELL};
+use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundMethod, GroundPatch};
 use crate::point::Point;
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};

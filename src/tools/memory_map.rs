@@ -22,7 +22,7 @@ pub struct Region {
 
 /// Every region with a structure placed in it.
 pub fn regions() -> Vec<Region> {
-    use crate::detect::bytes;
+    use crate::perception::detect::bytes;
     let budget = |name: &str| b::region_budget(name).unwrap_or(0);
     let mut v = vec![
         Region {
@@ -76,7 +76,9 @@ pub fn regions() -> Vec<Region> {
                 "{} tracks (table + per-cycle obstacle arrays)",
                 b::TRACKS_MAX_TRACKS
             ),
-            used: crate::corridor::VehicleOutput::<{ crate::corridor::MAX_OBSTACLES }>::BYTES,
+            used: crate::decide::corridor::VehicleOutput::<
+                { crate::decide::corridor::MAX_OBSTACLES },
+            >::BYTES,
             budget: budget("tracks"),
         },
         Region {

@@ -16,15 +16,15 @@
 //! `SCHED_FIFO`, `mlockall` and a pinned core, and warns (then runs anyway) without privileges.
 //! Everything is allocated before the first cycle.
 
-use crate::corridor::{frames_per_cycle, VehicleOutput, MAX_OBSTACLES};
-use crate::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::decide::corridor::{frames_per_cycle, VehicleOutput, MAX_OBSTACLES};
+use crate::decide::status::{MonitorParams, StatusMonitor};
+use crate::decide::track::{Detection, EgoMotion};
 use crate::fusion::classify::Classifier;
 use crate::io::can::candump::CandumpWriter;
 use crate::io::can::CanBackend;
+use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use crate::point::{Frame, Point};
-use crate::status::{MonitorParams, StatusMonitor};
 use crate::time::{Duration, Instant};
-use crate::track::{Detection, EgoMotion};
 use crate::wire::can::e2e::AliveCounter;
 use crate::wire::can::messages::{self, VehMotion};
 use crate::wire::can::CanFrame;

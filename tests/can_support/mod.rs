@@ -132,11 +132,13 @@ pub fn pick_values(def: &MessageDef, pick: Pick, rng: &mut Rng) -> [f64; MAX_SIG
     v
 }
 
-use ugv_perception::corridor::{frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput};
+use ugv_perception::decide::corridor::{
+    frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput,
+};
+use ugv_perception::decide::status::{MonitorParams, StatusMonitor};
+use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams};
 use ugv_perception::io::can::{CanBackend, TxQueue, TxWorker};
-use ugv_perception::status::{MonitorParams, StatusMonitor};
 use ugv_perception::time::{Duration, Instant};
-use ugv_perception::track::{Detection, EgoMotion, TrackParams};
 use ugv_perception::wire::can::messages::{encode, sensor, VehMotion};
 use ugv_perception::wire::can::{AliveCounter, CanFrame};
 

@@ -16,7 +16,7 @@
 //! (counted). A [`TxWorker`] on a low-priority thread owns the backend and drains the
 //! mailboxes first, then the queue; a write that fails with a bus error is counted, a
 //! safety frame is put back unless a newer one is already waiting. The counts reach the
-//! heartbeat through [`TxQueue::counts`] → [`StatusMonitor::set_tx_counts`](crate::status::StatusMonitor::set_tx_counts).
+//! heartbeat through [`TxQueue::counts`] → [`StatusMonitor::set_tx_counts`](crate::decide::status::StatusMonitor::set_tx_counts).
 
 pub mod candump;
 pub mod slcan;
@@ -29,7 +29,7 @@ use std::thread::JoinHandle;
 use crossbeam_queue::ArrayQueue;
 
 use crate::config::budget;
-use crate::status::{StatusMonitor, TxCounts};
+use crate::decide::status::{StatusMonitor, TxCounts};
 use crate::time::Instant;
 use crate::wire::can::messages::{BRAKE_REQUEST, STATUS};
 use crate::wire::can::{CanFrame, CanId};

@@ -23,7 +23,7 @@
 //! Storage comes from the caller ([`MorphScratch`]); nothing allocates and nothing panics.
 
 use crate::config::budget::GRID_MAX_CELLS;
-use crate::grid::GridGeometry;
+use crate::perception::grid::GridGeometry;
 
 /// How the structuring element is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -34,7 +34,7 @@
 use crate::config::budget::{
     GRID_MAX_CELLS, GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GROUND_MAX_PATCHES,
 };
-use crate::grid::{Column, GridGeometry, VoxelGrid};
+use crate::perception::grid::{Column, GridGeometry, VoxelGrid};
 
 /// Longest lattice line a filter pass handles (the larger grid side).
 const LINE_MAX: usize = if GRID_MAX_CELLS_X > GRID_MAX_CELLS_Y {
@@ -1125,7 +1125,7 @@ fn fill(p: &mut [GroundPatch], lat: Lattice, patch_m: f32, cfg: &GroundConfig) {
 mod tests {
     use super::*;
     use crate::config::Roi;
-    use crate::grid::NO_CELL;
+    use crate::perception::grid::NO_CELL;
     use crate::point::Point;
 
     /// Storage for a synthetic scene, sized by the budget (on the heap: too large for a

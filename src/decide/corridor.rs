@@ -28,8 +28,10 @@
 //! counted and make the corridor invalid), no clock, no panic; non-finite inputs are ignored.
 
 use crate::config::budget;
+use crate::decide::track::{
+    Detection, EgoMotion, Track, TrackParams, TrackState, TrackTable, UpdateStats,
+};
 use crate::time::Instant;
-use crate::track::{Detection, EgoMotion, Track, TrackParams, TrackState, TrackTable, UpdateStats};
 use crate::wire::can::messages::{
     encode, encode_obstacle_list, list_frames, track_state, BrakeRequest, ListError, ObstacleRepr,
     SteerCorridor, TxCounters, STEER_LOOKAHEAD_M, TRACK_NONE, TTC_NONE_S,

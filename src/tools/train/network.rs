@@ -9,13 +9,13 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{
+use crate::nn::Profile;
+use crate::nn::{
     blob, default_transform, QLayer, QuantNet, Transform, ACT_SCALE, HIDDEN1, HIDDEN2, INPUT_SCALE,
     LOGIT_ONE, MAX_INPUTS, MAX_OUTPUTS, PREACT_SCALE,
 };
-use crate::features::FEATURE_LEN;
-use crate::nn::data::{self, Sample};
-use crate::nn::Profile;
+use crate::perception::features::FEATURE_LEN;
+use crate::tools::train::data::{self, Sample};
 
 /// Small deterministic generator (splitmix64).
 #[derive(Debug, Clone)]
@@ -639,8 +639,8 @@ mod tests {
             assert!((back - m).abs() / m < 1e-8, "{m} → {back}");
         }
         assert_eq!(quantize_multiplier(0.0), (0, 0));
-        assert_eq!(super::super::requantize(1000, 1 << 30, 31), 500);
-        assert_eq!(super::super::requantize(-1000, 1 << 30, 31), -500);
+        assert_eq!(crate::nn::requantize(1000, 1 << 30, 31), 500);
+        assert_eq!(crate::nn::requantize(-1000, 1 << 30, 31), -500);
     }
 
     /// Two well separated blobs in 2-D: the network must learn them and the int8 network must

@@ -20,7 +20,7 @@
 //! with a local grid aligned like the vehicle-frame grid, so training and detection see one
 //! feature definition.
 
-use crate::cluster::ClusterAcc;
+use crate::perception::cluster::ClusterAcc;
 use crate::point::Point;
 use core::f32::consts::{FRAC_PI_2, PI};
 

@@ -7,9 +7,9 @@
 //! what the box model and the features need: moments up to second order (in `f64`, relative to
 //! a reference point so that the covariance does not cancel), height and reflectance
 //! statistics, and the cluster's occupied cells (height voxels, ground under them); the
-//! oriented box is fitted to the cells' convex hull in [`crate::features`].
+//! oriented box is fitted to the cells' convex hull in [`crate::perception::features`].
 
-use crate::grid::GridGeometry;
+use crate::perception::grid::GridGeometry;
 
 /// Label of a cell that belongs to no cluster.
 pub const NO_LABEL: u16 = 0;

@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::io::pty::PtyPair;
+use crate::testkit::pty::PtyPair;
 
 /// Offset of the measuring-mode byte in the configuration block (`74`/`77` data).
 pub const CONFIG_MODE_OFFSET: usize = 4;

@@ -9,7 +9,7 @@
 //! [`Detector::process`] runs them all. Everything dropped is counted in [`FrameStats`].
 //!
 //! Clusters are the connected components of the *dilated* occupancy image (the element joins
-//! the sparse returns of one object; see [`crate::morph`]); every occupied cell takes its
+//! the sparse returns of one object; see [`crate::perception::morph`]); every occupied cell takes its
 //! component's label. The closed image (dilation then erosion) is the obstacle outline that
 //! [`Detector::closed_image`] exposes for the traversable map.
 //!
@@ -18,16 +18,16 @@
 //! bridges, sign gantries — do not block a vehicle that passes under them). A cell is
 //! occupied when it holds at least [`DetectConfig::min_cell_points`] obstacle points.
 
-use crate::cluster::{label_components, ClusterAcc, LabelStats, NO_LABEL};
 use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
 use crate::config::Roi;
-use crate::features::{features, fit_box, BoxModel, FeatureVector, Hull};
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
-use crate::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
-use crate::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
-use crate::morph::{self, Element, MorphScratch};
 use crate::nn::Profile;
+use crate::perception::cluster::{label_components, ClusterAcc, LabelStats, NO_LABEL};
+use crate::perception::features::{features, fit_box, BoxModel, FeatureVector, Hull};
+use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
+use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
+use crate::perception::morph::{self, Element, MorphScratch};
 use crate::point::Point;
 
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.

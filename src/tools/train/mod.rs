@@ -12,10 +12,12 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 
-use crate::features::FeatureVector;
 use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
-use crate::nn::data;
-use crate::nn::train::{self, progress_bar, TrainConfig, FEATURE_SETS};
+use crate::perception::features::FeatureVector;
+pub mod data;
+pub mod network;
+
+use self::network::{self as train, progress_bar, TrainConfig, FEATURE_SETS};
 use crate::nn::Profile;
 
 #[derive(Parser, Debug)]
@@ -69,7 +71,7 @@ fn features_of(mask: u32) -> String {
 }
 
 /// The feature vector of a [`FeatureVector::to_array`] array.
-fn from_array(f: &[f32; crate::features::FEATURE_LEN]) -> FeatureVector {
+fn from_array(f: &[f32; crate::perception::features::FEATURE_LEN]) -> FeatureVector {
     FeatureVector {
         area: f[0],
         volume: f[1],

@@ -1,5 +1,5 @@
 //! Training data for the network (std): real objects cut from the shared LiDAR data, turned
-//! into feature vectors by the project's own [`crate::features::from_points`].
+//! into feature vectors by the project's own [`crate::perception::features::from_points`].
 //!
 //! Sources (all under `../shared/data/lidar/` relative to the crate root by default):
 //! - `lidarnet_objects/lidarnet_objects.csv`: LiDARNet objects (car, pedestrian, bush,
@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use crate::features::{from_points, FEATURE_LEN};
 use crate::nn::Profile;
+use crate::perception::features::{from_points, FEATURE_LEN};
 use crate::point::Point;
 
 /// Boxes with fewer points than this are skipped.
@@ -40,7 +40,7 @@ pub const Z_CELL_M: f32 = crate::config::budget::GRID_DEFAULT_Z_CELL_MM as f32 /
 /// One labelled object.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
-    /// The feature vector ([`crate::features::FeatureVector::to_array`]).
+    /// The feature vector ([`crate::perception::features::FeatureVector::to_array`]).
     pub features: [f32; FEATURE_LEN],
     /// The dataset's own label, lower case (`car`, `pedestrian`, `bush`, `pole`, `van`, …).
     pub label: String,
@@ -382,7 +382,7 @@ pub fn split(samples: &[Sample], seed: u64) -> (Vec<usize>, Vec<usize>) {
     for ((src, _), idx) in groups {
         by_source.entry(src).or_default().push(idx);
     }
-    let mut rng = crate::nn::train::Rng::new(seed ^ 0x5917_u64);
+    let mut rng = crate::tools::train::network::Rng::new(seed ^ 0x5917_u64);
     let (mut train, mut test) = (Vec::new(), Vec::new());
     for (_, mut gs) in by_source {
         rng.shuffle(&mut gs);

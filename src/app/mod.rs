@@ -1,3 +1,0 @@
-//! Runtime (std): threads, queues, scheduling, deadline monitor, configuration.
-
-pub mod queue;

@@ -1,0 +1,19 @@
+//! Perception (no_std): from a frame of points to effective, boxed obstacles.
+//!
+//! The stages run in this order, each on buffers sized by the memory budget:
+//!
+//! | module | stage |
+//! | --- | --- |
+//! | [`grid`] | region-of-interest crop and the vehicle-frame voxel grid |
+//! | [`ground`] | road / ground segmentation |
+//! | [`morph`] | top-view occupancy, depth-adaptive and traditional dilation/erosion |
+//! | [`cluster`] | connected components and per-cluster statistics |
+//! | [`features`] | oriented box model and the feature vector |
+//! | [`detect`] | the detection pipeline that ties the stages together |
+
+pub mod cluster;
+pub mod detect;
+pub mod features;
+pub mod grid;
+pub mod ground;
+pub mod morph;
