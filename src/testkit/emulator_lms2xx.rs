@@ -583,7 +583,7 @@ mod tests {
         for k in 0..50 {
             for i in 0..401 {
                 let r = synthetic_range_mm(k, i);
-                assert!((1000..8000).contains(&r) && r % 10 == 0);
+                assert!((1000..8000).contains(&r) && r.is_multiple_of(10));
             }
         }
     }

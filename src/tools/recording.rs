@@ -198,7 +198,7 @@ fn frame_protocol(frame: &[u8]) -> Protocol {
 
 fn unhex(s: &str) -> Result<Vec<u8>> {
     let s: Vec<u8> = s.bytes().filter(|&b| b != b':').collect();
-    if s.len() % 2 != 0 {
+    if !s.len().is_multiple_of(2) {
         bail!("odd number of hex digits");
     }
     s.chunks(2)
@@ -534,7 +534,7 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
         }
         let btype = rd32(btype_raw, le);
         let blen = rd32(&bytes[at + 4..at + 8], le) as usize;
-        if blen < 12 || blen % 4 != 0 || at + blen > bytes.len() {
+        if blen < 12 || !blen.is_multiple_of(4) || at + blen > bytes.len() {
             bail!("pcapng: bad block length {blen} at offset {at}");
         }
         let body = &bytes[at + 8..at + blen - 4];
