@@ -5,6 +5,12 @@
 use std::process::ExitCode;
 use ugv_perception::tools;
 
+/// Every heap allocation is counted once the task's start-up is over
+/// (`allocations_after_start` in the `run --config` summary).
+#[global_allocator]
+static ALLOCATOR: ugv_perception::runtime::alloc::CountingAlloc =
+    ugv_perception::runtime::alloc::CountingAlloc;
+
 type Command = fn(&[String]) -> anyhow::Result<ExitCode>;
 
 /// (name, one-line help, entry point). Keep names stable: other tools call them.

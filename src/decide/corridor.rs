@@ -155,6 +155,10 @@ impl ObstacleBox {
 pub struct PathHit {
     /// Arc length from the vehicle front to the box's near face (m, ≥ 0).
     pub distance_m: f32,
+    /// The box's near face is at or behind the front bumper: it overlaps the vehicle's own
+    /// length (a box beside or behind the vehicle, or a coasted track predicted through it).
+    /// Listed as in the path, never a brake target: braking cannot avoid it.
+    pub overlaps_vehicle: bool,
     /// Signed lateral offset of the box centre from the path (m, left positive).
     pub lateral_m: f32,
     /// Speed at which the gap closes along the path (m/s; ≤ 0 when opening).
@@ -258,6 +262,7 @@ impl Corridor {
         let v_along = b.vx * ch + b.vy * sh;
         Some(PathHit {
             distance_m: near.max(0.0),
+            overlaps_vehicle: near <= 0.0,
             lateral_m: lat,
             closing_mps: self.speed_mps - v_along,
         })
@@ -338,6 +343,7 @@ pub struct BrakeLogic {
     params: BrakeParams,
     brake: Latch,
     emergency: Latch,
+    held_decel: f32,
 }
 
 impl BrakeLogic {
@@ -347,6 +353,7 @@ impl BrakeLogic {
             params,
             brake: Latch::default(),
             emergency: Latch::default(),
+            held_decel: 0.0,
         }
     }
 
@@ -374,7 +381,7 @@ impl BrakeLogic {
             if !self.is_candidate(b) {
                 continue;
             }
-            if let Some(h) = corridor.hit(b) {
+            if let Some(h) = corridor.hit(b).filter(|h| !h.overlaps_vehicle) {
                 if nearest.is_none_or(|(n, _)| h.distance_m < n.distance_m) {
                     nearest = Some((h, b));
                 }
@@ -425,7 +432,23 @@ impl BrakeLogic {
                     a.clamp(0.5, p.max_decel_mps2)
                 };
             }
+        } else if brake {
+            // Held by the hysteresis with the target gone: the request keeps the
+            // deceleration it last asked for (the emergency value while emergency holds).
+            out.decel_mps2 = if emergency {
+                p.max_decel_mps2
+            } else {
+                self.held_decel
+            };
         }
+        // A request always carries a deceleration; one with nothing to hold is released.
+        if brake && (out.decel_mps2.is_nan() || out.decel_mps2 <= 0.0) {
+            out.request = false;
+            out.emergency = false;
+            self.brake = Latch::default();
+            self.emergency = Latch::default();
+        }
+        self.held_decel = if out.request { out.decel_mps2 } else { 0.0 };
         out
     }
 }
@@ -777,6 +800,50 @@ mod tests {
         let r = logic.step(&c, &[obstacle(10.0, 0.0)], false); // ttc 0.85
         assert!(r.emergency && r.request);
         assert_eq!(r.decel_mps2, 8.0);
+    }
+
+    #[test]
+    fn a_held_request_keeps_its_deceleration() {
+        let c = Corridor::from_motion(10.0, 0.0, CorridorParams::default());
+        let mut logic = BrakeLogic::new(BrakeParams::default());
+        let r = logic.step(&c, &[obstacle(27.0, 0.0)], false);
+        assert!(r.request && r.decel_mps2 > 1.0);
+        let asked = r.decel_mps2;
+        // The target disappears: the request is held for release_cycles - 1 cycles, each
+        // with the deceleration it held, then released; never Request=1 with Decel=0.
+        let held: [BrakeRequest; 3] = core::array::from_fn(|_| logic.step(&c, &[], false));
+        assert!(held[0].request && !held[0].obstacle_valid && held[0].decel_mps2 == asked);
+        assert!(held[1].request && held[1].decel_mps2 == asked);
+        assert!(!held[2].request && held[2].decel_mps2 == 0.0);
+        for r in held {
+            assert!(!r.request || r.decel_mps2 > 0.0, "{r:?}");
+        }
+        // Emergency held: the emergency value.
+        let mut logic = BrakeLogic::new(BrakeParams::default());
+        assert!(logic.step(&c, &[obstacle(10.0, 0.0)], false).emergency);
+        let r = logic.step(&c, &[], false);
+        assert!(r.emergency && r.decel_mps2 == 8.0);
+    }
+
+    #[test]
+    fn no_brake_for_boxes_at_or_behind_the_bumper_but_they_are_listed_in_path() {
+        let c = Corridor::from_motion(8.0, 0.0, CorridorParams::default());
+        let mut logic = BrakeLogic::new(BrakeParams::default());
+        // Near face at the bumper (x 1.5 - 0.5 = front 1.0): distance 0.
+        for x in [1.5, 0.5, -1.0] {
+            let b = obstacle(x, 0.0);
+            if x > 0.0 {
+                let h = c.hit(&b).expect("still in the path band (listed)");
+                assert!(h.overlaps_vehicle && h.distance_m == 0.0);
+            } else {
+                assert!(c.hit(&b).is_none(), "wholly behind the origin");
+            }
+            let r = logic.step(&c, &[b], false);
+            assert!(!r.request && !r.obstacle_valid, "x {x}: {r:?}");
+        }
+        // Just ahead of the bumper: brakes.
+        let r = logic.step(&c, &[obstacle(1.6, 0.0)], false);
+        assert!(r.request && r.emergency && r.obstacle_valid);
     }
 
     #[test]

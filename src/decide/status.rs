@@ -383,6 +383,24 @@ impl StatusMonitor {
         self.evaluate(now).state != SystemState::Ok
     }
 
+    /// The heartbeat frames now, due or not (the final heartbeat at shutdown).
+    pub fn heartbeat_now(&mut self, now: Instant) -> (Status, [CanFrame; 2]) {
+        let status = self.evaluate(now);
+        self.sent(now, status)
+    }
+
+    fn sent(&mut self, now: Instant, status: Status) -> (Status, [CanFrame; 2]) {
+        self.last_beat = Some(now);
+        self.last_sent = Some((status.state, status.faults));
+        self.tx_at_last_beat = self.tx;
+        self.dropped_at_last_beat = self.dropped_inputs;
+        let frames = [
+            encode(&status, &mut self.status_counter),
+            encode(&self.diag(), &mut self.diag_counter),
+        ];
+        (status, frames)
+    }
+
     /// The heartbeat frames (`UGV_Status`, `UGV_Diag`) if one is due at `now`: the period
     /// elapsed, or the state or the fault flags got worse since the last one sent.
     pub fn poll(&mut self, now: Instant) -> Option<(Status, [CanFrame; 2])> {
@@ -401,15 +419,7 @@ impl StatusMonitor {
         if !due {
             return None;
         }
-        self.last_beat = Some(now);
-        self.last_sent = Some((status.state, status.faults));
-        self.tx_at_last_beat = self.tx;
-        self.dropped_at_last_beat = self.dropped_inputs;
-        let frames = [
-            encode(&status, &mut self.status_counter),
-            encode(&self.diag(), &mut self.diag_counter),
-        ];
-        Some((status, frames))
+        Some(self.sent(now, status))
     }
 }
 

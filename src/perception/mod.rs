@@ -4,6 +4,8 @@
 //!
 //! | module | stage |
 //! | --- | --- |
+//! | [`pose`] | vehicle pose filter (speed, yaw rate, IMU, GNSS) |
+//! | [`accumulate`] | scans placed with mount and pose into a bounded history (pushbroom, multi-layer, several lasers) |
 //! | [`grid`] | region-of-interest crop and the vehicle-frame voxel grid |
 //! | [`ground`] | road / ground segmentation |
 //! | [`morph`] | top-view occupancy, depth-adaptive and traditional dilation/erosion |
@@ -11,9 +13,11 @@
 //! | [`features`] | oriented box model and the feature vector |
 //! | [`detect`] | the detection pipeline that ties the stages together |
 
+pub mod accumulate;
 pub mod cluster;
 pub mod detect;
 pub mod features;
 pub mod grid;
 pub mod ground;
 pub mod morph;
+pub mod pose;

@@ -206,6 +206,11 @@ impl<T> SlotChannel<T> {
         self.full.try_pop()
     }
 
+    /// True when a record waits (the consumer polls this to run as soon as one comes).
+    pub fn has_pending(&self) -> bool {
+        !self.full.is_empty()
+    }
+
     /// Returns a slot to the free list.
     pub fn release(&self, slot: Box<T>) {
         // The free list has room for every slot ever made, so this cannot fail; if a caller

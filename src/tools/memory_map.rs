@@ -122,8 +122,16 @@ pub fn regions() -> Vec<Region> {
             ),
             used: crate::io::record::SCAN_CHANNEL_BYTES
                 + crate::io::odometry::ODOMETRY_QUEUE_BYTES
-                + crate::io::can::TxQueue::bytes(b::QUEUES_CAN_TX_QUEUE_DEPTH),
+                + crate::io::can::TxQueue::bytes(b::QUEUES_CAN_TX_QUEUE_DEPTH)
+                + b::QUEUES_LOG_RING_DEPTH * core::mem::size_of::<crate::runtime::log::LogRecord>(),
             budget: budget("queues"),
+        },
+        Region {
+            name: "accumulate",
+            capacity: format!("{} world points", b::ACCUMULATE_MAX_POINTS),
+            used: b::ACCUMULATE_MAX_POINTS
+                * core::mem::size_of::<crate::perception::accumulate::WorldPoint>(),
+            budget: budget("accumulate"),
         },
         Region {
             name: "nn",

@@ -1,14 +1,19 @@
-//! `ugv-perception run`: the perception task's main loop on a recorded scenario.
+//! `ugv-perception run`: the perception task.
+//!
+//! `run --config FILE.toml` is the live vehicle task ([`crate::runtime::task`]): scanners,
+//! vehicle bus and CAN output as the file says, until SIGINT / SIGTERM; the last line on
+//! stdout is the `summary:` line (see README, "The vehicle task").
 //!
 //! With no argument it runs the embedded default scenario: the project's simulated frame
 //! (`hil/scenes/default.bin`: two cars, a pedestrian, a cyclist in the lane, a wall and a
 //! pole) seen from a vehicle that drives at `--speed` (default 8 m/s) straight towards it for
 //! `--cycles` (default 30) scans of `--period-ms` (default 100 ms). Each cycle moves the
 //! recorded points by the ego motion (the occlusion pattern stays the recorded one), feeds the
-//! vehicle's `VEH_Motion` frame and the scan to the status monitor, and runs the real cycle:
-//! detection → class decision → tracking → brake request, steering corridor, obstacle list →
-//! heartbeat. One summary line per cycle goes to stdout; `--candump FILE` writes every CAN frame
-//! sent, in `candump -L` format, for `cantools` / `log2asc`.
+//! vehicle's `VEH_Motion` frame to the status monitor, sends the heartbeat when due (the first
+//! one, before any cycle, says `Init`), and runs the one perception cycle
+//! ([`crate::runtime::cycle::Cycle`]): detection → class decision → tracking → brake request,
+//! steering corridor, obstacle list. One summary line per cycle goes to stdout; `--candump
+//! FILE` writes every CAN frame sent, in `candump -L` format, for `cantools` / `log2asc`.
 //!
 //! Time is a simulated clock (`--realtime` paces cycles at the period instead): the same
 //! input gives the same frames, bit for bit. On the simulated clock the heartbeat reports the
@@ -16,18 +21,16 @@
 //! `SCHED_FIFO`, `mlockall` and a pinned core, and warns (then runs anyway) without privileges.
 //! Everything is allocated before the first cycle.
 
-use crate::decide::corridor::{frames_per_cycle, VehicleOutput, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, StatusMonitor};
-use crate::decide::track::{Detection, EgoMotion};
-use crate::fusion::classify::Classifier;
+use crate::decide::track::EgoMotion;
 use crate::io::can::candump::CandumpWriter;
 use crate::io::can::CanBackend;
-use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::perception::detect::DetectorStorage;
 use crate::point::{Frame, Point};
+use crate::runtime::cycle::{Cycle, CycleInput, CycleParams};
 use crate::time::{Duration, Instant};
 use crate::wire::can::e2e::AliveCounter;
 use crate::wire::can::messages::{self, VehMotion};
-use crate::wire::can::CanFrame;
 use anyhow::{bail, Context};
 use clap::Parser;
 use std::io::Write;
@@ -36,9 +39,12 @@ use std::process::ExitCode;
 #[derive(Parser, Debug)]
 #[command(
     name = "ugv-perception run",
-    about = "Run the perception task on a recorded scenario"
+    about = "Run the perception task: live with --config FILE.toml, else the embedded scenario"
 )]
 struct Args {
+    /// Run the live vehicle task with this configuration (see config/example.toml).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
     /// A float32 x y z reflectance frame to drive towards (default: the embedded scene).
     #[arg(long)]
     scene: Option<std::path::PathBuf>,
@@ -71,28 +77,32 @@ struct Args {
     rt: bool,
 }
 
-/// Ask for real-time scheduling; returns warnings instead of failing.
-fn enter_realtime() -> Vec<String> {
-    let mut warnings = Vec::new();
-    // SAFETY: plain libc calls with valid arguments: a zeroed sched_param / cpu_set_t on the
-    // stack, flags from libc; none of them touches Rust-owned memory.
-    #[allow(unsafe_code)]
-    unsafe {
-        if libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
-            warnings.push(format!("mlockall: {}", std::io::Error::last_os_error()));
-        }
-        let mut p: libc::sched_param = std::mem::zeroed();
-        p.sched_priority = 50;
-        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) != 0 {
-            warnings.push(format!("SCHED_FIFO: {}", std::io::Error::last_os_error()));
-        }
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(1, &mut set);
-        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            warnings.push(format!("CPU pinning: {}", std::io::Error::last_os_error()));
-        }
+/// The vehicle's `VEH_Motion` for a speed and yaw rate: a value outside the signal's range
+/// is sent as 0 with its valid flag cleared (never saturated and still marked valid).
+pub fn vehicle_motion(speed_mps: f32, yaw_rate_rps: f32) -> VehMotion {
+    let fits = |v: f32, lim: f32| v.is_finite() && v.abs() <= lim;
+    let (sv, wv) = (fits(speed_mps, 327.67), fits(yaw_rate_rps, 3.2767));
+    VehMotion {
+        speed_valid: sv,
+        yaw_rate_valid: wv,
+        speed_mps: if sv { speed_mps } else { 0.0 },
+        yaw_rate_rps: if wv { yaw_rate_rps } else { 0.0 },
     }
-    warnings
+}
+
+fn run_config(path: &std::path::Path) -> anyhow::Result<ExitCode> {
+    use crate::runtime::{clock::MonotonicClock, config::RunConfig, rt, task};
+    let cfg = RunConfig::load(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    rt::install_stop_signals().context("installing the SIGINT / SIGTERM handlers")?;
+    let started = std::time::Instant::now();
+    let limit = cfg.task.duration_s;
+    let stop =
+        move || rt::stop_requested() || (limit > 0.0 && started.elapsed().as_secs_f64() >= limit);
+    let summary = task::run(&cfg, std::sync::Arc::new(MonotonicClock), &stop)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{summary}")?;
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Entry point.
@@ -104,47 +114,47 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         Ok(a) => a,
         Err(code) => return Ok(code),
     };
+    if let Some(path) = &a.config {
+        return run_config(path);
+    }
     if !(a.speed.is_finite() && a.period_ms > 0) {
         bail!("--speed must be finite and --period-ms > 0");
     }
     if a.rt {
-        for w in enter_realtime() {
+        for w in crate::runtime::rt::enter_realtime(&Default::default()) {
             eprintln!("warning: {w}; running without it");
         }
     }
     // ---- start-up: every buffer is allocated here ----
     let mut recorded = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
-    let (name, n) = match &a.scene {
+    let (name, n, scene_dropped) = match &a.scene {
         Some(p) => {
-            let (n, _, _) = super::detect::read_xyzr(p, a.reflectance_scale, &mut recorded)?;
-            (p.display().to_string(), n)
+            let (n, non_finite, overflow) =
+                super::detect::read_xyzr(p, a.reflectance_scale, &mut recorded)?;
+            (p.display().to_string(), n, non_finite + overflow)
         }
         None => {
             let mut f = Frame::new(&mut recorded);
             f.extend_from_xyzr_le(super::scene::DEFAULT_FRAME, 1.0);
-            ("embedded scene hil/scenes/default.bin".to_string(), f.len())
+            let d = f.drops();
+            (
+                "embedded scene hil/scenes/default.bin".to_string(),
+                f.len(),
+                d.non_finite + d.overflow,
+            )
         }
     };
     let recorded = &recorded[..n];
     let mut points = vec![Point::default(); n];
-    let mut storage = DetectorStorage::new();
-    let mut det = Detector::new(DetectConfig::default(), storage.buffers())
-        .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
     let profile = super::detect::parse_profile(&a.profile)?;
-    det.set_classifier(Some(
-        Classifier::new(profile).map_err(|e| anyhow::anyhow!("{e:?}"))?,
-    ));
-    let mut output: Box<VehicleOutput> = Box::new(VehicleOutput::new(
-        Default::default(),
-        Default::default(),
-        Default::default(),
-    ));
-    let mut frames = vec![
-        CanFrame::new_standard8(0, [0; 8])
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        frames_per_cycle(MAX_OBSTACLES)
-    ];
-    let mut detections = vec![Detection::default(); crate::config::budget::OBSTACLES_MAX_OBSTACLES];
+    let mut storage = DetectorStorage::new();
+    let mut cycle = Cycle::new(
+        CycleParams {
+            profile,
+            ..Default::default()
+        },
+        &mut storage,
+    )?;
     let t0 = Instant::from_micros(0);
     let mut monitor = StatusMonitor::new(MonitorParams::default(), t0);
     let mut veh_counter = AliveCounter::new();
@@ -162,12 +172,21 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut out = stdout.lock();
     writeln!(
         out,
-        "scenario: {name} ({n} points), {} cycles of {} ms at {} m/s, profile {}",
+        "scenario: {name} ({n} points, {scene_dropped} dropped on reading), {} cycles of {} ms at {} m/s, profile {}",
         a.cycles, a.period_ms, a.speed, a.profile
     )?;
+    let motion = vehicle_motion(a.speed, 0.0);
+    if !motion.speed_valid {
+        writeln!(
+            out,
+            "warning: --speed {} is outside VEH_Motion's range: sent as invalid",
+            a.speed
+        )?;
+    }
     let period = Duration::from_millis(a.period_ms as i64);
     let (mut sent, mut log_errors, mut brake_cycles, mut emergency_cycles) =
         (0u64, 0u64, 0u32, 0u32);
+    let (mut truncated, mut invalid) = (0u64, 0u64);
     let mut worst = std::time::Duration::ZERO;
     let wall0 = std::time::Instant::now();
     // ---- the loop: no allocation from here on ----
@@ -181,14 +200,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         let start = std::time::Instant::now();
         // The vehicle's CAN input of this cycle, through the real decoder and E2E check.
-        let motion = VehMotion {
-            speed_valid: true,
-            yaw_rate_valid: true,
-            speed_mps: a.speed,
-            yaw_rate_rps: 0.0,
-        };
         let veh_frame = messages::encode(&motion, &mut veh_counter);
         let ego_in = monitor.vehicle_frame(now, &veh_frame);
+        // The heartbeat says what is known before this cycle (Init before the first one),
+        // the same state the cycle's brake request is marked with.
+        let beat = monitor.poll(now);
+        let untrusted = monitor.output_untrusted(now);
         // The scan of this cycle: the recorded world moved by the ego travel.
         let travelled = a.speed * (now.micros as f32 * 1e-6);
         for (p, q) in points.iter_mut().zip(recorded) {
@@ -197,37 +214,31 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                 ..*q
             };
         }
-        monitor.sensor_seen(messages::sensor::LASER_FRONT, now);
-        let obstacles = det.process(&points);
-        let mut nd = 0;
-        for o in obstacles.iter().filter(|o| o.verdict.keep) {
-            if nd == detections.len() {
-                break;
-            }
-            let b = &o.bbox;
-            detections[nd] = Detection {
-                x: b.x,
-                y: b.y,
-                z: b.z,
-                length: b.length,
-                width: b.width,
-                height: b.height,
-                yaw: b.yaw,
-                class: o.class.can_code(Some(profile)),
-                bel: o.class.bel,
-                pl: o.class.pl,
-                points: o.features.points,
-            };
-            nd += 1;
-        }
         let ego = ego_in.map_or(EgoMotion::default(), |m| EgoMotion {
-            speed_mps: m.speed_mps,
-            yaw_rate_rps: m.yaw_rate_rps,
+            speed_mps: if m.speed_valid { m.speed_mps } else { 0.0 },
+            yaw_rate_rps: if m.yaw_rate_valid {
+                m.yaw_rate_rps
+            } else {
+                0.0
+            },
         });
-        let untrusted = monitor.output_untrusted(now);
-        let result = output
-            .cycle(now, ego, &detections[..nd], untrusted, &mut frames)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let report = cycle.run(&CycleInput {
+            now,
+            points: &points,
+            ego,
+            untrusted,
+        });
+        truncated += u64::from(report.truncated_points) + u64::from(report.detections_dropped);
+        invalid += u64::from(report.invalid_points);
+        if report.truncated_points + report.detections_dropped > 0 {
+            monitor.inputs_dropped(u64::from(
+                report.truncated_points + report.detections_dropped,
+            ));
+        }
+        // A laser that delivered no valid point is not fresh: it times out in the heartbeat.
+        if report.valid_points > 0 {
+            monitor.sensor_seen(messages::sensor::LASER_FRONT, now);
+        }
         let elapsed = start.elapsed();
         worst = worst.max(elapsed);
         let reported = if a.realtime {
@@ -236,10 +247,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             Duration::from_micros(0)
         };
         monitor.cycle_finished(now, reported);
-        let beat = monitor.poll(now);
         if let Some(log) = log.as_mut() {
             let heartbeat = beat.as_ref().map(|(_, f)| &f[..]).unwrap_or(&[]);
-            for f in frames[..result.frames]
+            for f in cycle
+                .frames()
                 .iter()
                 .chain(heartbeat.iter())
                 .chain(std::iter::once(&veh_frame))
@@ -250,7 +261,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        let b = &result.brake;
+        let b = &report.result.brake;
         brake_cycles += b.request as u32;
         emergency_cycles += b.emergency as u32;
         // Written piece by piece: no String is built inside the loop.
@@ -258,8 +269,8 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             out,
             "cycle {k:>3} t={:>6.3}s obstacles={:>2} tracks={:>2} brake={} emergency={} ",
             now.micros as f64 * 1e-6,
-            nd,
-            output.tracks.iter().filter(|t| t.is_confirmed()).count(),
+            report.detections,
+            report.confirmed_tracks,
             b.request as u8,
             b.emergency as u8,
         )?;
@@ -287,10 +298,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     writeln!(
         out,
-        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} worst_cycle_ms={:.3} track_totals={:?}",
+        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} invalid_points={invalid} truncated={truncated} worst_cycle_ms={:.3} track_totals={:?}",
         a.cycles,
         worst.as_secs_f64() * 1e3,
-        output.tracks.totals()
+        cycle.output().tracks.totals()
     )?;
     Ok(ExitCode::SUCCESS)
 }

@@ -73,6 +73,16 @@ pub trait CanBackend: Send {
     fn try_recv(&mut self) -> Result<Option<RxEvent>, TxError>;
 }
 
+impl<B: CanBackend + ?Sized> CanBackend for Box<B> {
+    fn try_send(&mut self, frame: &CanFrame, at: Instant) -> Result<(), TxError> {
+        (**self).try_send(frame, at)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<RxEvent>, TxError> {
+        (**self).try_recv()
+    }
+}
+
 /// Running totals of the transmit path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct TxQueueCounts {

@@ -199,6 +199,73 @@ impl Slcan<Box<dyn serialport::SerialPort>> {
     }
 }
 
+/// A serial port that never waits and never allocates: `read` and `write` first poll the
+/// descriptor without blocking and report `WouldBlock` when it is not ready (a plain
+/// `serialport` read that times out builds a boxed error message, i.e. allocates, which the
+/// running task must not do).
+#[derive(Debug)]
+pub struct NonBlockingTty(serialport::TTYPort);
+
+impl NonBlockingTty {
+    fn ready(&self, events: libc::c_short) -> bool {
+        use std::os::fd::AsRawFd;
+        let mut pfd = libc::pollfd {
+            fd: self.0.as_raw_fd(),
+            events,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd on the stack, count 1, timeout 0 (never waits).
+        #[allow(unsafe_code)]
+        let r = unsafe { libc::poll(&mut pfd, 1, 0) };
+        r > 0 && pfd.revents != 0
+    }
+}
+
+impl Read for NonBlockingTty {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if !self.ready(libc::POLLIN) {
+            return Err(ErrorKind::WouldBlock.into());
+        }
+        self.0.read(buf)
+    }
+}
+
+impl Write for NonBlockingTty {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if !self.ready(libc::POLLOUT) {
+            return Err(ErrorKind::WouldBlock.into());
+        }
+        self.0.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
+}
+
+impl Slcan<NonBlockingTty> {
+    /// Opens tty `path` like [`Slcan::open`], for the running task: the port never waits
+    /// and never allocates after this call.
+    ///
+    /// # Errors
+    /// As [`Slcan::open`].
+    pub fn open_tty(path: &str, tty_baud: u32, bitrate: u32) -> std::io::Result<Self> {
+        let code = bitrate_code(bitrate).ok_or_else(|| {
+            std::io::Error::new(ErrorKind::InvalidInput, "bit rate has no slcan code")
+        })?;
+        let port = serialport::TTYPort::open(
+            &serialport::new(path, tty_baud).timeout(std::time::Duration::from_millis(100)),
+        )
+        .map_err(std::io::Error::from)?;
+        let mut s = Self::new(NonBlockingTty(port));
+        for cmd in [&b"C\r"[..], &[b'S', code, b'\r'], b"O\r"] {
+            s.port.0.write_all(cmd)?;
+        }
+        s.port.0.flush()?;
+        Ok(s)
+    }
+}
+
 impl<P: Read + Write> Slcan<P> {
     /// An slcan link over an already configured stream.
     pub fn new(port: P) -> Self {

@@ -1,0 +1,522 @@
+//! The configuration of `ugv-perception run --config FILE.toml` (a contract: keys are
+//! stable; README lists every one, `config/example.toml` is a commented example).
+//!
+//! Unknown tables or keys are errors that name the key, so a typo never silently falls
+//! back to a default.
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use crate::nn::Profile;
+use crate::perception::accumulate::Mount;
+
+/// Which driver reads a laser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LaserDriver {
+    /// CoLa-A over TCP (LMS1xx / LMS5xx / TiM / MRS, usually port 2111).
+    ColaA,
+    /// CoLa-B over TCP (usually port 2112).
+    ColaB,
+    /// LMS2xx over a serial port.
+    Lms2xx,
+}
+
+/// One `[[laser]]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaserConfig {
+    /// Driver.
+    pub driver: LaserDriver,
+    /// TCP address (`cola-a`, `cola-b`).
+    pub address: Option<SocketAddr>,
+    /// Serial device (`lms2xx`).
+    pub device: Option<String>,
+    /// Serial rate to stream at (`lms2xx`; 9600, 19200, 38400 or 500000).
+    pub baud: u32,
+    /// Pose of the scanner in the vehicle frame.
+    pub mount: Mount,
+}
+
+/// The optional `[camera]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CameraConfig {
+    /// A V4L2 device.
+    Device(String),
+    /// A frame file (`io::camera` format).
+    File(String),
+}
+
+/// CAN backend kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CanBackendKind {
+    /// Linux SocketCAN interface.
+    SocketCan,
+    /// slcan adapter on a serial port.
+    Slcan,
+    /// `candump -L` log file (send only).
+    Candump,
+}
+
+/// `[can]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CanConfig {
+    /// Backend.
+    pub backend: CanBackendKind,
+    /// Interface name, serial device or log file.
+    pub channel: String,
+    /// CAN bit rate (slcan: set on the adapter).
+    pub bitrate: u32,
+    /// Serial rate of an slcan adapter's tty.
+    pub tty_baud: u32,
+}
+
+/// When a cycle runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trigger {
+    /// Every `cycle_ms`.
+    Tick,
+    /// As soon as a new scan arrives, and at the latest `cycle_ms` after the last cycle.
+    Scan,
+}
+
+/// `[task]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskConfig {
+    /// Cycle period (ms).
+    pub cycle_ms: u32,
+    /// SCHED_FIFO, mlockall, pinning, pre-faulted stack.
+    pub realtime: bool,
+    /// SCHED_FIFO priority.
+    pub priority: i32,
+    /// CPU the real-time thread is pinned to.
+    pub cpu: Option<usize>,
+    /// Class profile.
+    pub profile: Profile,
+    /// Cycle trigger.
+    pub trigger: Trigger,
+    /// How long scans stay in the accumulated cloud (ms).
+    pub history_ms: u32,
+    /// A laser with no valid point for this long is timed out (ms).
+    pub sensor_timeout_ms: u32,
+    /// Stop by itself after this many seconds (0: run until SIGINT / SIGTERM).
+    pub duration_s: f64,
+    /// Level of the deferred log (`error`, `warn`, `info`, `debug`, `off`).
+    pub log_level: log::LevelFilter,
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Lasers, in order (index = sensor number).
+    pub lasers: Vec<LaserConfig>,
+    /// Camera.
+    pub camera: Option<CameraConfig>,
+    /// CAN.
+    pub can: CanConfig,
+    /// Task.
+    pub task: TaskConfig,
+}
+
+/// A configuration error: which key, and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigError {
+    /// Dotted key path (`laser[0].driver`), or empty for the whole file.
+    pub key: String,
+    /// What is wrong.
+    pub problem: String,
+}
+
+impl core::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.key.is_empty() {
+            write!(f, "{}", self.problem)
+        } else {
+            write!(f, "`{}`: {}", self.key, self.problem)
+        }
+    }
+}
+
+impl core::error::Error for ConfigError {}
+
+fn err(key: &str, problem: impl Into<String>) -> ConfigError {
+    ConfigError {
+        key: key.to_string(),
+        problem: problem.into(),
+    }
+}
+
+type Table = toml::Table;
+
+fn check_keys(t: &Table, path: &str, allowed: &[&str]) -> Result<(), ConfigError> {
+    for k in t.keys() {
+        if !allowed.contains(&k.as_str()) {
+            return Err(err(
+                &join(path, k),
+                format!("unknown key (allowed: {})", allowed.join(", ")),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn join(path: &str, k: &str) -> String {
+    if path.is_empty() {
+        k.to_string()
+    } else {
+        format!("{path}.{k}")
+    }
+}
+
+fn get_str<'t>(t: &'t Table, path: &str, k: &str) -> Result<Option<&'t str>, ConfigError> {
+    match t.get(k) {
+        None => Ok(None),
+        Some(v) => v
+            .as_str()
+            .map(Some)
+            .ok_or_else(|| err(&join(path, k), "must be a string")),
+    }
+}
+
+fn get_f64(t: &Table, path: &str, k: &str) -> Result<Option<f64>, ConfigError> {
+    match t.get(k) {
+        None => Ok(None),
+        Some(v) => {
+            let x = v
+                .as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .ok_or_else(|| err(&join(path, k), "must be a number"))?;
+            if x.is_finite() {
+                Ok(Some(x))
+            } else {
+                Err(err(&join(path, k), "must be finite"))
+            }
+        }
+    }
+}
+
+fn get_u32(t: &Table, path: &str, k: &str) -> Result<Option<u32>, ConfigError> {
+    match t.get(k) {
+        None => Ok(None),
+        Some(v) => v
+            .as_integer()
+            .and_then(|i| u32::try_from(i).ok())
+            .map(Some)
+            .ok_or_else(|| err(&join(path, k), "must be a non-negative integer")),
+    }
+}
+
+fn get_bool(t: &Table, path: &str, k: &str) -> Result<Option<bool>, ConfigError> {
+    match t.get(k) {
+        None => Ok(None),
+        Some(v) => v
+            .as_bool()
+            .map(Some)
+            .ok_or_else(|| err(&join(path, k), "must be true or false")),
+    }
+}
+
+fn sub<'t>(t: &'t Table, path: &str, k: &str) -> Result<Option<&'t Table>, ConfigError> {
+    match t.get(k) {
+        None => Ok(None),
+        Some(v) => v
+            .as_table()
+            .map(Some)
+            .ok_or_else(|| err(&join(path, k), "must be a table")),
+    }
+}
+
+impl RunConfig {
+    /// Reads and checks `path`.
+    ///
+    /// # Errors
+    /// The file cannot be read, is not TOML, or a key is unknown, missing or out of range.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| err("", format!("cannot read {}: {e}", path.display())))?;
+        Self::parse(&text)
+    }
+
+    /// Parses a configuration text.
+    ///
+    /// # Errors
+    /// As [`RunConfig::load`].
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let root: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| err("", format!("not valid TOML: {e}")))?;
+        check_keys(&root, "", &["laser", "camera", "can", "task"])?;
+        let lasers = match root.get("laser") {
+            None => return Err(err("laser", "at least one [[laser]] is required")),
+            Some(v) => v
+                .as_array()
+                .ok_or_else(|| err("laser", "must be an array of tables: [[laser]]"))?,
+        };
+        if lasers.is_empty() {
+            return Err(err("laser", "at least one [[laser]] is required"));
+        }
+        if lasers.len() > 8 {
+            return Err(err("laser", "at most 8 lasers"));
+        }
+        let mut out_lasers = Vec::new();
+        for (i, l) in lasers.iter().enumerate() {
+            let path = format!("laser[{i}]");
+            let t = l.as_table().ok_or_else(|| err(&path, "must be a table"))?;
+            out_lasers.push(parse_laser(t, &path)?);
+        }
+        let camera = match sub(&root, "", "camera")? {
+            None => None,
+            Some(t) => {
+                check_keys(t, "camera", &["device", "file"])?;
+                match (
+                    get_str(t, "camera", "device")?,
+                    get_str(t, "camera", "file")?,
+                ) {
+                    (Some(d), None) => Some(CameraConfig::Device(d.to_string())),
+                    (None, Some(f)) => Some(CameraConfig::File(f.to_string())),
+                    _ => return Err(err("camera", "give exactly one of `device` and `file`")),
+                }
+            }
+        };
+        let can_t = sub(&root, "", "can")?.ok_or_else(|| err("can", "[can] is required"))?;
+        check_keys(can_t, "can", &["backend", "channel", "bitrate", "tty_baud"])?;
+        let backend = match get_str(can_t, "can", "backend")? {
+            Some("socketcan") => CanBackendKind::SocketCan,
+            Some("slcan") => CanBackendKind::Slcan,
+            Some("candump") => CanBackendKind::Candump,
+            Some(o) => {
+                return Err(err(
+                    "can.backend",
+                    format!("`{o}` is not one of socketcan, slcan, candump"),
+                ))
+            }
+            None => return Err(err("can.backend", "required")),
+        };
+        let channel = get_str(can_t, "can", "channel")?
+            .ok_or_else(|| err("can.channel", "required"))?
+            .to_string();
+        let bitrate = get_u32(can_t, "can", "bitrate")?.unwrap_or(500_000);
+        if crate::io::can::slcan::bitrate_code(bitrate).is_none() {
+            return Err(err(
+                "can.bitrate",
+                "must be a standard rate (10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k, 1M)",
+            ));
+        }
+        let tty_baud = get_u32(can_t, "can", "tty_baud")?.unwrap_or(115_200);
+        let task = parse_task(sub(&root, "", "task")?)?;
+        Ok(Self {
+            lasers: out_lasers,
+            camera,
+            can: CanConfig {
+                backend,
+                channel,
+                bitrate,
+                tty_baud,
+            },
+            task,
+        })
+    }
+}
+
+fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
+    check_keys(t, path, &["driver", "address", "device", "baud", "mount"])?;
+    let driver = match get_str(t, path, "driver")? {
+        Some("cola-a") => LaserDriver::ColaA,
+        Some("cola-b") => LaserDriver::ColaB,
+        Some("lms2xx") => LaserDriver::Lms2xx,
+        Some(o) => {
+            return Err(err(
+                &join(path, "driver"),
+                format!("`{o}` is not one of cola-a, cola-b, lms2xx"),
+            ))
+        }
+        None => return Err(err(&join(path, "driver"), "required")),
+    };
+    let address = match get_str(t, path, "address")? {
+        Some(a) => Some(a.parse::<SocketAddr>().map_err(|_| {
+            err(
+                &join(path, "address"),
+                format!("`{a}` is not an IP:port address"),
+            )
+        })?),
+        None => None,
+    };
+    let device = get_str(t, path, "device")?.map(str::to_string);
+    match driver {
+        LaserDriver::ColaA | LaserDriver::ColaB if address.is_none() => {
+            return Err(err(&join(path, "address"), "required for a TCP driver"))
+        }
+        LaserDriver::Lms2xx if device.is_none() => {
+            return Err(err(&join(path, "device"), "required for lms2xx"))
+        }
+        _ => {}
+    }
+    let baud = get_u32(t, path, "baud")?.unwrap_or(500_000);
+    if driver == LaserDriver::Lms2xx && ![9600, 19_200, 38_400, 500_000].contains(&baud) {
+        return Err(err(
+            &join(path, "baud"),
+            "must be 9600, 19200, 38400 or 500000",
+        ));
+    }
+    let mount = match sub(t, path, "mount")? {
+        None => Mount::default(),
+        Some(m) => {
+            let mp = join(path, "mount");
+            check_keys(m, &mp, &["x", "y", "z", "roll", "pitch", "yaw"])?;
+            let g = |k: &str| -> Result<f32, ConfigError> {
+                Ok(get_f64(m, &mp, k)?.unwrap_or(0.0) as f32)
+            };
+            Mount {
+                x_m: g("x")?,
+                y_m: g("y")?,
+                z_m: g("z")?,
+                roll_deg: g("roll")?,
+                pitch_deg: g("pitch")?,
+                yaw_deg: g("yaw")?,
+            }
+        }
+    };
+    Ok(LaserConfig {
+        driver,
+        address,
+        device,
+        baud,
+        mount,
+    })
+}
+
+fn parse_task(t: Option<&Table>) -> Result<TaskConfig, ConfigError> {
+    let empty = Table::new();
+    let t = t.unwrap_or(&empty);
+    let p = "task";
+    check_keys(
+        t,
+        p,
+        &[
+            "cycle_ms",
+            "realtime",
+            "priority",
+            "cpu",
+            "profile",
+            "trigger",
+            "history_ms",
+            "sensor_timeout_ms",
+            "duration_s",
+            "log_level",
+        ],
+    )?;
+    let cycle_ms = get_u32(t, p, "cycle_ms")?.unwrap_or(100);
+    if !(1..=1000).contains(&cycle_ms) {
+        return Err(err("task.cycle_ms", "must be 1..=1000"));
+    }
+    let priority = get_u32(t, p, "priority")?.unwrap_or(50);
+    if !(1..=99).contains(&priority) {
+        return Err(err("task.priority", "must be 1..=99"));
+    }
+    let cpu = get_u32(t, p, "cpu")?.map(|c| c as usize);
+    let profile = match get_str(t, p, "profile")?.unwrap_or("urban") {
+        "urban" => Profile::Urban,
+        "offroad" | "off-road" => Profile::OffRoad,
+        o => {
+            return Err(err(
+                "task.profile",
+                format!("`{o}` is not urban or offroad"),
+            ))
+        }
+    };
+    let trigger = match get_str(t, p, "trigger")?.unwrap_or("tick") {
+        "tick" => Trigger::Tick,
+        "scan" => Trigger::Scan,
+        o => return Err(err("task.trigger", format!("`{o}` is not tick or scan"))),
+    };
+    let history_ms = get_u32(t, p, "history_ms")?.unwrap_or(1000);
+    let sensor_timeout_ms =
+        get_u32(t, p, "sensor_timeout_ms")?.unwrap_or(150.max(cycle_ms * 3 / 2));
+    let duration_s = get_f64(t, p, "duration_s")?.unwrap_or(0.0);
+    if duration_s < 0.0 {
+        return Err(err("task.duration_s", "must be >= 0"));
+    }
+    let log_level = match get_str(t, p, "log_level")?.unwrap_or("info") {
+        "off" => log::LevelFilter::Off,
+        "error" => log::LevelFilter::Error,
+        "warn" => log::LevelFilter::Warn,
+        "info" => log::LevelFilter::Info,
+        "debug" => log::LevelFilter::Debug,
+        o => {
+            return Err(err(
+                "task.log_level",
+                format!("`{o}` is not off, error, warn, info or debug"),
+            ))
+        }
+    };
+    Ok(TaskConfig {
+        cycle_ms,
+        realtime: get_bool(t, p, "realtime")?.unwrap_or(false),
+        priority: priority as i32,
+        cpu,
+        profile,
+        trigger,
+        history_ms,
+        sensor_timeout_ms,
+        duration_s,
+        log_level,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ISSUE_EXAMPLE: &str = r#"
+[[laser]]
+driver = "cola-b"
+address = "127.0.0.1:2112"
+mount = { x = 1.2, y = 0.0, z = 1.6, roll = 0.0, pitch = 8.0, yaw = 0.0 }
+
+[camera]
+device = "/dev/video0"
+
+[can]
+backend = "slcan"
+channel = "/dev/ttyACM0"
+bitrate = 500000
+
+[task]
+cycle_ms = 100
+realtime = false
+"#;
+
+    #[test]
+    fn the_issue_example_parses() {
+        let c = RunConfig::parse(ISSUE_EXAMPLE).unwrap();
+        assert_eq!(c.lasers.len(), 1);
+        assert_eq!(c.lasers[0].driver, LaserDriver::ColaB);
+        assert_eq!(c.lasers[0].mount.pitch_deg, 8.0);
+        assert_eq!(c.can.backend, CanBackendKind::Slcan);
+        assert_eq!(c.task.cycle_ms, 100);
+        assert_eq!(
+            c.camera,
+            Some(CameraConfig::Device("/dev/video0".to_string()))
+        );
+    }
+
+    #[test]
+    fn the_shipped_example_parses() {
+        let text = include_str!("../../config/example.toml");
+        RunConfig::parse(text).unwrap();
+    }
+
+    #[test]
+    fn typos_and_bad_values_name_the_key() {
+        let e = RunConfig::parse(&ISSUE_EXAMPLE.replace("cycle_ms", "cycle_msec")).unwrap_err();
+        assert_eq!(e.key, "task.cycle_msec");
+        let e = RunConfig::parse(&ISSUE_EXAMPLE.replace("cola-b", "cola-c")).unwrap_err();
+        assert_eq!(e.key, "laser[0].driver");
+        let e = RunConfig::parse(&ISSUE_EXAMPLE.replace("pitch", "ptch")).unwrap_err();
+        assert_eq!(e.key, "laser[0].mount.ptch");
+        let e = RunConfig::parse(&ISSUE_EXAMPLE.replace("bitrate = 500000", "bitrate = 7"))
+            .unwrap_err();
+        assert_eq!(e.key, "can.bitrate");
+        assert!(e.to_string().contains("can.bitrate"));
+        let e = RunConfig::parse("[can]\nbackend=\"slcan\"\nchannel=\"x\"\n").unwrap_err();
+        assert_eq!(e.key, "laser");
+    }
+}

@@ -1,0 +1,24 @@
+//! The runtime (std): the perception cycle and the live vehicle task that runs it.
+//!
+//! | module | what |
+//! | --- | --- |
+//! | [`cycle`] | one perception cycle: points → detect → classify → track → decide → CAN frames |
+//! | [`clock`] | the injectable clock: monotonic when live, stepped by hand in a replay |
+//! | [`config`] | the TOML configuration of `ugv-perception run --config` |
+//! | [`task`] | the live task: readers, queues, the real-time thread, transmit, heartbeat |
+//! | [`rt`] | SCHED_FIFO, mlockall, pinning, pre-faulted stack, signals (the unsafe calls) |
+//! | [`alloc`] | the counting global allocator behind `allocations_after_start` |
+//! | [`log`] | the deferred log ring behind the `log` facade |
+//! | [`histogram`] | fixed-bucket cycle-time histogram (p50 / p99 / max) |
+//!
+//! Arrows: tools → runtime → io → sync; runtime → decide → fusion → nn. Allocation happens
+//! only before a loop starts.
+
+pub mod alloc;
+pub mod clock;
+pub mod config;
+pub mod cycle;
+pub mod histogram;
+pub mod log;
+pub mod rt;
+pub mod task;
