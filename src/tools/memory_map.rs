@@ -23,13 +23,12 @@ pub struct Region {
 /// Every region with a structure placed in it.
 pub fn regions() -> Vec<Region> {
     use crate::perception::detect::bytes;
-    let budget = |name: &str| b::region_budget(name).unwrap_or(0);
     let mut v = vec![
         Region {
             name: "frame",
             capacity: format!("{} points", b::FRAME_MAX_POINTS),
             used: bytes::FRAME,
-            budget: budget("frame"),
+            budget: b::FRAME_BUDGET_BYTES,
         },
         Region {
             name: "grid",
@@ -40,7 +39,7 @@ pub fn regions() -> Vec<Region> {
                 b::GRID_Z_LEVELS
             ),
             used: bytes::GRID,
-            budget: budget("grid"),
+            budget: b::GRID_BUDGET_BYTES,
         },
         Region {
             name: "ground",
@@ -50,25 +49,25 @@ pub fn regions() -> Vec<Region> {
                 b::GROUND_MAX_PATCHES
             ),
             used: bytes::GROUND,
-            budget: budget("ground"),
+            budget: b::GROUND_BUDGET_BYTES,
         },
         Region {
             name: "morph",
             capacity: format!("{} cells (images, labels, scratch)", b::GRID_MAX_CELLS),
             used: bytes::MORPH,
-            budget: budget("morph"),
+            budget: b::MORPH_BUDGET_BYTES,
         },
         Region {
             name: "clusters",
             capacity: format!("{} clusters", b::CLUSTERS_MAX_CLUSTERS),
             used: bytes::CLUSTERS,
-            budget: budget("clusters"),
+            budget: b::CLUSTERS_BUDGET_BYTES,
         },
         Region {
             name: "obstacles",
             capacity: format!("{} obstacles", b::OBSTACLES_MAX_OBSTACLES),
             used: bytes::OBSTACLES,
-            budget: budget("obstacles"),
+            budget: b::OBSTACLES_BUDGET_BYTES,
         },
         Region {
             name: "tracks",
@@ -79,7 +78,7 @@ pub fn regions() -> Vec<Region> {
             used: crate::decide::corridor::VehicleOutput::<
                 { crate::decide::corridor::MAX_OBSTACLES },
             >::BYTES,
-            budget: budget("tracks"),
+            budget: b::TRACKS_BUDGET_BYTES,
         },
         Region {
             name: "scan",
@@ -89,7 +88,7 @@ pub fn regions() -> Vec<Region> {
                 b::SCAN_MAX_ECHOES
             ),
             used: crate::wire::scan::SCAN_BYTES,
-            budget: budget("scan"),
+            budget: b::SCAN_BUDGET_BYTES,
         },
         Region {
             name: "telegram",
@@ -99,7 +98,7 @@ pub fn regions() -> Vec<Region> {
             ),
             used: crate::io::cola_tcp::RX_STORAGE_BYTES
                 .max(crate::io::lms2xx_serial::RX_STORAGE_BYTES),
-            budget: budget("telegram"),
+            budget: b::TELEGRAM_BUDGET_BYTES,
         },
         Region {
             name: "camera",
@@ -110,7 +109,7 @@ pub fn regions() -> Vec<Region> {
                 b::CAMERA_MAX_HEIGHT
             ),
             used: crate::io::camera::FRAME_POOL_BYTES,
-            budget: budget("camera"),
+            budget: b::CAMERA_BUDGET_BYTES,
         },
         Region {
             name: "queues",
@@ -123,7 +122,7 @@ pub fn regions() -> Vec<Region> {
             used: crate::io::record::SCAN_CHANNEL_BYTES
                 + crate::io::odometry::ODOMETRY_QUEUE_BYTES
                 + crate::io::can::TxQueue::bytes(b::QUEUES_CAN_TX_QUEUE_DEPTH),
-            budget: budget("queues"),
+            budget: b::QUEUES_BUDGET_BYTES,
         },
         Region {
             name: "nn",
@@ -135,7 +134,7 @@ pub fn regions() -> Vec<Region> {
                 b::NN_MAX_OUTPUTS
             ),
             used: crate::fusion::classify::Classifier::BYTES,
-            budget: budget("nn"),
+            budget: b::NN_BUDGET_BYTES,
         },
     ];
     v.sort_by_key(|r| b::REGIONS.iter().position(|(n, _)| *n == r.name));
