@@ -13,7 +13,7 @@ use ugv_perception::decide::corridor::{
 use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams, MAX_TRACKS};
 use ugv_perception::time::Instant;
 use ugv_perception::wire::can::messages::{
-    encode_obstacle_list, list_frames, ObstacleRepr, TxCounters,
+    encode_obstacle_list, list_frames, ObjectClass, ObstacleRepr, TrackState, TxCounters,
 };
 use ugv_perception::wire::can::CanFrame;
 
@@ -39,8 +39,8 @@ fn main() {
             let f = i as f32;
             ObstacleRepr {
                 track_id: i as u8,
-                class: (i % 10) as u8,
-                track_state: 1,
+                class: ObjectClass::from_raw((i % 10) as u8),
+                track_state: TrackState::Confirmed,
                 in_path: i % 3 == 0,
                 bel: 0.4 + 0.005 * f,
                 pl: 0.9,

@@ -9,7 +9,8 @@ use ugv_perception::decide::status::{MonitorParams, SensorSpec, StatusMonitor};
 use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams};
 use ugv_perception::time::{Duration, Instant};
 use ugv_perception::wire::can::messages::{
-    decode, sensor, BrakeRequest, Faults, SensorHealth, Status, SystemState, TRACK_NONE,
+    decode, sensor, BrakeRequest, Faults, ObjectClass, SensorHealth, Status, SystemState,
+    TRACK_NONE,
 };
 use ugv_perception::wire::can::CanFrame;
 
@@ -101,7 +102,7 @@ fn obstacle_approaching_in_the_path_brakes_then_emergency_at_the_right_ttc() {
     assert!(rows.iter().filter(|r| r.0 >= te).all(|r| r.2.emergency));
     // The frame describes the obstacle: TTC on the bus matches the truth.
     let (_, ttc, b) = rows.iter().find(|r| r.0 == tb).unwrap();
-    assert!(b.obstacle_valid && b.track_id != TRACK_NONE && b.class == 5);
+    assert!(b.obstacle_valid && b.track_id != TRACK_NONE && b.class == ObjectClass::Rock);
     assert!(
         (b.ttc_s - ttc).abs() < 0.15,
         "bus TTC {} vs true {ttc}",
@@ -168,7 +169,7 @@ fn heartbeat_reports_a_sensor_timeout_within_two_scan_periods() {
         .all(|(_, s)| s.state == SystemState::Ok || s.state == SystemState::Init));
     let (t_report, s) = beats
         .iter()
-        .find(|(_, s)| s.health[sensor::LASER_FRONT] == SensorHealth::Timeout)
+        .find(|(_, s)| s.health()[sensor::LASER_FRONT] == SensorHealth::Timeout)
         .expect("time-out reported");
     let delay = t_report.since(last_scan);
     println!(
@@ -180,7 +181,7 @@ fn heartbeat_reports_a_sensor_timeout_within_two_scan_periods() {
         "reported after {delay:?}"
     );
     assert_eq!(s.state, SystemState::SafeState);
-    assert!(s.faults.has(Faults::SENSOR_TIMEOUT));
+    assert!(s.faults().has(Faults::SENSOR_TIMEOUT));
     // The heartbeat keeps coming, at its period, all the way.
     for w in beats.windows(2) {
         assert!(w[1].0.since(w[0].0) <= Duration::from_millis(100));
@@ -199,7 +200,7 @@ fn stalled_perception_still_gets_heartbeats_saying_safe_state() {
             m.cycle_finished(now, Duration::from_millis(3));
         }
         if let Some((s, _)) = m.poll(now) {
-            states.push((k * 10, s.state, s.faults));
+            states.push((k * 10, s.state, s.faults()));
         }
     }
     assert!(states.len() >= 10);

@@ -33,8 +33,9 @@ use crate::decide::track::{
 };
 use crate::time::Instant;
 use crate::wire::can::messages::{
-    encode, encode_obstacle_list, list_frames, track_state, BrakeRequest, ListError, ObstacleRepr,
-    SteerCorridor, TxCounters, STEER_LOOKAHEAD_M, TRACK_NONE, TTC_NONE_S,
+    encode, encode_obstacle_list, list_frames, BrakeRequest, ListError, ObjectClass, ObstacleRepr,
+    SteerCorridor, TrackState as CanTrackState, TxCounters, STEER_LOOKAHEAD_M, TRACK_NONE,
+    TTC_NONE_S,
 };
 use crate::wire::can::CanFrame;
 
@@ -406,14 +407,14 @@ impl BrakeLogic {
             distance_m: 102.35,
             ttc_s: TTC_NONE_S,
             decel_mps2: 0.0,
-            class: 0,
+            class: ObjectClass::Undecided,
             pl: 0.0,
         };
         if let Some((h, b)) = nearest {
             out.track_id = b.id;
             out.distance_m = h.distance_m;
             out.ttc_s = h.ttc_s().map_or(TTC_NONE_S, |t| t.min(TTC_NONE_S));
-            out.class = b.class;
+            out.class = ObjectClass::from_raw(b.class);
             out.pl = b.pl.clamp(0.0, 1.0);
             if brake {
                 let room = (h.distance_m - p.stop_gap_m).max(0.1);
@@ -516,9 +517,7 @@ pub fn steering_corridor(
             }
             best.map_or((cy, cy), |(_, g)| g)
         };
-        out.blocked[i] = inside;
-        out.left_m[i] = left;
-        out.right_m[i] = right;
+        out.set_lookahead(i, inside, left, right);
     }
     (out, stats)
 }
@@ -618,11 +617,11 @@ impl<const N: usize> VehicleOutput<N> {
             let t = self.tracks.get(b.id);
             *r = ObstacleRepr {
                 track_id: b.id,
-                class: b.class,
+                class: ObjectClass::from_raw(b.class),
                 track_state: match t.map(|t| t.state) {
-                    Some(TrackState::Confirmed) => track_state::CONFIRMED,
-                    Some(TrackState::Coasted) => track_state::COASTED,
-                    _ => track_state::TENTATIVE,
+                    Some(TrackState::Confirmed) => CanTrackState::Confirmed,
+                    Some(TrackState::Coasted) => CanTrackState::Coasted,
+                    _ => CanTrackState::Tentative,
                 },
                 in_path: corridor.hit(b).is_some(),
                 bel: b.bel,
@@ -802,14 +801,14 @@ mod tests {
         let r = obstacle(10.0, -3.0);
         let (s, st) = steering_corridor(&c, &[l, r], true);
         assert_eq!(st.truncated, 0);
-        assert!(s.valid && !s.blocked[1]);
+        assert!(s.valid && !s.blocked10);
         assert!(
-            (s.left_m[1] - 2.0).abs() < 1e-4 && (s.right_m[1] + 2.5).abs() < 1e-4,
+            (s.left10_m - 2.0).abs() < 1e-4 && (s.right10_m + 2.5).abs() < 1e-4,
             "{s:?}"
         );
         // Nothing at 5 m and 20 m: the whole sensing width.
-        assert_eq!((s.left_m[0], s.right_m[0]), (STEER_LIMIT_M, -STEER_LIMIT_M));
-        assert_eq!((s.left_m[2], s.right_m[2]), (STEER_LIMIT_M, -STEER_LIMIT_M));
+        assert_eq!((s.left05_m, s.right05_m), (STEER_LIMIT_M, -STEER_LIMIT_M));
+        assert_eq!((s.left20_m, s.right20_m), (STEER_LIMIT_M, -STEER_LIMIT_M));
     }
 
     #[test]
@@ -820,9 +819,9 @@ mod tests {
         let mut right = obstacle(20.0, -3.0); // leaves a 1.5 m gap on the right: too narrow
         right.width = 2.0;
         let (s, _) = steering_corridor(&c, &[mid, right], true);
-        assert!(s.blocked[2]);
+        assert!(s.blocked20);
         assert!(
-            (s.right_m[2] - 1.5).abs() < 1e-4 && s.left_m[2] == STEER_LIMIT_M,
+            (s.right20_m - 1.5).abs() < 1e-4 && s.left20_m == STEER_LIMIT_M,
             "{s:?}"
         );
         let many = [mid; MAX_OBSTACLES + 1];

@@ -311,7 +311,9 @@ impl StatusMonitor {
                         degraded = true;
                     }
                 }
-                SensorHealth::Degraded => degraded = true,
+                // `health_of` never gives a code outside the DBC's table; were it to, the
+                // sensor counts as degraded rather than fine.
+                SensorHealth::Degraded | SensorHealth::Unknown(_) => degraded = true,
                 SensorHealth::Ok | SensorHealth::Absent => {}
             }
         }
@@ -357,15 +359,17 @@ impl StatusMonitor {
             SystemState::Ok
         };
         let ms = |d: Duration| d.micros.max(0) as f32 / 1000.0;
-        Status {
+        let mut status = Status {
             state,
-            health,
-            faults: Faults(faults),
             cycle_time_ms: ms(self.cycle_time),
             worst_cycle_ms: ms(self.worst_cycle),
             overruns: self.overruns.min(255) as u8,
             dropped_inputs: self.dropped_inputs.min(255) as u8,
-        }
+            ..Status::default()
+        };
+        status.set_health(health);
+        status.set_faults(Faults(faults));
+        status
     }
 
     /// The diagnostic counters.
@@ -393,7 +397,7 @@ impl StatusMonitor {
                 let elapsed = now.since(t);
                 let worse = self
                     .last_sent
-                    .is_some_and(|(st, f)| status.state > st || (status.faults.0 & !f.0) != 0);
+                    .is_some_and(|(st, f)| status.state > st || (status.faults().0 & !f.0) != 0);
                 elapsed >= self.params.heartbeat_period
                     || (worse && elapsed >= self.params.min_event_gap)
             }
@@ -402,7 +406,7 @@ impl StatusMonitor {
             return None;
         }
         self.last_beat = Some(now);
-        self.last_sent = Some((status.state, status.faults));
+        self.last_sent = Some((status.state, status.faults()));
         self.tx_at_last_beat = self.tx;
         self.dropped_at_last_beat = self.dropped_inputs;
         let frames = [
@@ -448,7 +452,7 @@ mod tests {
         let s = m.evaluate(ms(60));
         assert_eq!(s.state, SystemState::Ok);
         assert_eq!(
-            s.health,
+            s.health(),
             [
                 SensorHealth::Ok,
                 SensorHealth::Absent,
@@ -462,8 +466,8 @@ mod tests {
         m.vehicle_frame(ms(140), &motion(2));
         let s = m.evaluate(ms(151));
         assert_eq!(s.state, SystemState::SafeState);
-        assert_eq!(s.health[sensor::LASER_FRONT], SensorHealth::Timeout);
-        assert!(s.faults.has(Faults::SENSOR_TIMEOUT));
+        assert_eq!(s.health()[sensor::LASER_FRONT], SensorHealth::Timeout);
+        assert!(s.faults().has(Faults::SENSOR_TIMEOUT));
     }
 
     #[test]
@@ -477,11 +481,11 @@ mod tests {
             assert!(m.vehicle_frame(ms(10), &bad).is_none());
         }
         assert!(
-            !m.evaluate(ms(10)).faults.has(Faults::INPUT_E2E),
+            !m.evaluate(ms(10)).faults().has(Faults::INPUT_E2E),
             "two errors are not yet repeated"
         );
         m.vehicle_frame(ms(10), &bad);
-        assert!(m.evaluate(ms(10)).faults.has(Faults::INPUT_E2E));
+        assert!(m.evaluate(ms(10)).faults().has(Faults::INPUT_E2E));
         assert_eq!(m.evaluate(ms(10)).state, SystemState::SafeState);
         assert_eq!(m.diag().rx_e2e_errors, 3);
         // A repeated counter is an error too.
@@ -490,7 +494,7 @@ mod tests {
         for k in 0..10u8 {
             m.vehicle_frame(ms(20), &motion((2 + k) % 15));
         }
-        assert!(!m.evaluate(ms(20)).faults.has(Faults::INPUT_E2E));
+        assert!(!m.evaluate(ms(20)).faults().has(Faults::INPUT_E2E));
     }
 
     #[test]
@@ -505,14 +509,14 @@ mod tests {
         m.cycle_finished(ms(20), Duration::from_millis(130));
         let s = m.evaluate(ms(20));
         assert_eq!(s.state, SystemState::SafeState);
-        assert!(s.faults.has(Faults::CYCLE_OVERRUN));
+        assert!(s.faults().has(Faults::CYCLE_OVERRUN));
         assert_eq!((s.overruns, s.worst_cycle_ms), (2, 130.0));
         m.cycle_finished(ms(30), Duration::from_millis(10));
         m.sensor_seen(sensor::LASER_FRONT, ms(30));
         m.vehicle_frame(ms(30), &motion(1));
         assert_eq!(m.evaluate(ms(30)).state, SystemState::Ok);
         let s = m.evaluate(ms(30 + 251));
-        assert!(s.faults.has(Faults::PERCEPTION_STALL));
+        assert!(s.faults().has(Faults::PERCEPTION_STALL));
     }
 
     #[test]
@@ -528,7 +532,7 @@ mod tests {
         let (s, frames) = m.poll(ms(20)).expect("worse: sent early");
         assert_eq!(s.state, SystemState::Degraded);
         assert!(s
-            .faults
+            .faults()
             .has(Faults::TX_OVERFLOW | Faults::BUS_ERROR | Faults::INPUT_DROPPED));
         let (d, _) = decode::<Diag>(&frames[1]).unwrap();
         assert_eq!((d.tx_dropped, d.bus_errors), (4, 1));

@@ -52,7 +52,7 @@ pub struct Detection {
     pub height: f32,
     /// Box yaw about z (rad).
     pub yaw: f32,
-    /// Class code (`wire::can::messages::class`).
+    /// Class code (`wire::can::messages::ObjectClass::raw`).
     pub class: u8,
     /// Belief of the class.
     pub bel: f32,

@@ -110,23 +110,17 @@ impl ClassDecision {
         }
     }
 
-    /// The CAN class code (`wire::can::messages::class`) of the decision.
+    /// The CAN class code (the DBC's `ObjectClass` value table) of the decision.
     pub fn can_code(&self, profile: Option<Profile>) -> u8 {
-        use crate::wire::can::messages::class as k;
+        use crate::wire::can::messages::ObjectClass as k;
         let (Some(c), Some(p)) = (self.class, profile) else {
-            return k::UNKNOWN;
+            return k::Undecided.raw();
         };
-        let table: [u8; 5] = match p {
-            Profile::Urban => [
-                k::CAR,
-                k::PEDESTRIAN,
-                k::CYCLIST,
-                k::OTHER_VEHICLE,
-                k::OTHER,
-            ],
-            Profile::OffRoad => [k::ROCK, k::TRUNK, k::SHRUB, k::WATER, k::OTHER],
+        let table: [k; 5] = match p {
+            Profile::Urban => [k::Car, k::Pedestrian, k::Cyclist, k::OtherVehicle, k::Other],
+            Profile::OffRoad => [k::Rock, k::Trunk, k::Shrub, k::Water, k::Other],
         };
-        table.get(c as usize).copied().unwrap_or(k::UNKNOWN)
+        table.get(c as usize).copied().unwrap_or(k::Undecided).raw()
     }
 }
 

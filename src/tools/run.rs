@@ -275,7 +275,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         write!(
             out,
             " decel={:.2}m/s2 class={} pl={:.2} status=",
-            b.decel_mps2, b.class, b.pl
+            b.decel_mps2,
+            b.class.raw(),
+            b.pl
         )?;
         match beat.as_ref() {
             Some((st, _)) => writeln!(out, "{:?}", st.state)?,

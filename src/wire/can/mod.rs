@@ -1,10 +1,10 @@
 //! CAN frames of the vehicle interface: the frame type, end-to-end protection and the
 //! messages of `can/ugv_perception.dbc`.
 //!
-//! The DBC file is the source of truth. [`messages`] mirrors it by hand, signal for signal
-//! (start bit, length, sign, factor, offset, range), and `tests/can_cantools.rs` proves frame
-//! by frame that these encoders give the same bytes as `cantools` for the same values, and
-//! that the signal tables equal the DBC's.
+//! The DBC file is the source of truth. [`messages`] is generated from it at build time
+//! (`build/dbc.rs`), signal for signal (start bit, length, sign, factor, offset, range), and
+//! `tests/can_cantools.rs` proves frame by frame that these encoders give the same bytes as
+//! `cantools` for the same values, and that the signal tables equal the DBC's.
 //!
 //! Promises: everything here is `no_std` and allocation-free; no function panics on any
 //! input. [`CanFrame::new`] refuses over-long payloads and out-of-range identifiers; encoders

@@ -80,6 +80,33 @@ const fn limits(len: u8, signed: bool, factor: f64, offset: f64, min: f64, max: 
 }
 
 impl SignalDef {
+    /// A signal as the DBC writes it: `start|len@1± (factor,offset) [min|max]`.
+    #[allow(clippy::too_many_arguments)]
+    pub const fn new(
+        name: &'static str,
+        start: u8,
+        len: u8,
+        signed: bool,
+        factor: f64,
+        offset: f64,
+        min: f64,
+        max: f64,
+    ) -> Self {
+        let (raw_min, raw_max) = limits(len, signed, factor, offset, min, max);
+        Self {
+            name,
+            start,
+            len,
+            signed,
+            factor,
+            offset,
+            min,
+            max,
+            raw_min,
+            raw_max,
+        }
+    }
+
     /// An unsigned signal.
     pub const fn unsigned(
         name: &'static str,
