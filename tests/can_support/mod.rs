@@ -28,7 +28,7 @@ pub fn scratch(test: &str) -> PathBuf {
 /// Runs `hil/can_check.py <args>` and returns (exit ok, parsed JSON stdout).
 ///
 /// Panics with the script's stderr when Python or cantools cannot run at all: these
-/// independent clients are part of the test environment (`.ci/run` installs them).
+/// independent clients are part of the test environment (`./test.sh` installs them).
 pub fn run_check(args: &[&str]) -> (bool, serde_json::Value) {
     let script = root().join("hil/can_check.py");
     let out = Command::new("python3")
