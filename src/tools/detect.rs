@@ -89,11 +89,13 @@ pub fn parse_element(s: &str) -> anyhow::Result<Element> {
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub struct GridArgs {
     /// Region of interest X_MIN,X_MAX,Y_MIN,Y_MAX in metres (default 0,20,-10,10).
-    #[arg(long, value_parser = parse_roi)]
+    /// Negative numbers parse as typed (`--roi -20,20,-20,20`).
+    #[arg(long, value_parser = parse_roi, allow_hyphen_values = true)]
     pub roi: Option<[f32; 4]>,
     /// Height band Z_MIN,Z_MAX kept, in metres (default -3.2,3.2; the 64 height voxels grow
     /// to cover it). Widen it for a sensor mounted more than 3 m above the ground.
-    #[arg(long, value_parser = parse_pair)]
+    /// `--z-range -2.5,1.5` parses as typed.
+    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
     pub z_range: Option<[f32; 2]>,
     /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells.
     #[arg(long)]
@@ -252,5 +254,29 @@ mod tests {
         assert!(parse_roi("20,0,-10,10").is_err());
         assert!(parse_roi("0,nan,-10,10").is_err());
         assert!(parse_roi("a,b,c,d").is_err());
+    }
+
+    #[test]
+    fn negative_numbers_parse_as_typed() {
+        let a = Args::try_parse_from([
+            "detect",
+            "f.bin",
+            "--roi",
+            "-20,20,-20,20",
+            "--z-range",
+            "-2.5,1.5",
+        ])
+        .map_err(|e| e.to_string());
+        let a = a.as_ref().map(|a| (a.grid.roi, a.grid.z_range));
+        assert_eq!(a, Ok((Some([-20.0, 20.0, -20.0, 20.0]), Some([-2.5, 1.5]))));
+        // All around at the default 0.1 m cell fits the budget.
+        let cfg = GridArgs {
+            roi: Some([-20.0, 20.0, -20.0, 20.0]),
+            z_range: None,
+            cell: None,
+        }
+        .config();
+        let mut storage = DetectorStorage::new();
+        assert!(Detector::new(cfg, storage.buffers()).is_ok());
     }
 }

@@ -156,6 +156,15 @@ pub struct Score {
     pub total_max: f64,
     /// Frames.
     pub frames: usize,
+    /// Kept obstacles over all frames (detections per frame = this / frames).
+    pub kept: usize,
+    /// Kept obstacles centred inside a scored object's box grown by 0.3 m.
+    pub on_objects: usize,
+    /// Scored objects holding at least one kept obstacle centre in that grown box.
+    pub objects_hit: usize,
+    /// Σ ground-plane distance from a matched obstacle's box centre to its object's centre,
+    /// per class (car, pedestrian, cyclist).
+    pub centre_err: [f64; 3],
 }
 
 fn class_index(c: Class) -> Option<usize> {
@@ -200,6 +209,7 @@ pub fn score_frame(
         s.objects[k] += 1;
         s.detected[k] += m_kept[i].is_some() as usize;
         if let Some(j) = m_kept[i] {
+            s.centre_err[k] += f64::from(dist_xy(kept[j], l));
             // Urban profile order: car, pedestrian, cyclist, other_vehicle, other.
             let col = kept[j].class.class.map_or(5, |c| (c as usize).min(4));
             s.confusion[k][col] += 1;
@@ -223,7 +233,10 @@ pub fn score_frame(
             })
             .count();
         s.split += (inside > 1) as usize;
+        s.on_objects += inside;
+        s.objects_hit += (inside > 0) as usize;
     }
+    s.kept += kept.len();
     // Matching against every labelled object (any class, any size) for false detections.
     let any = match_objects(&f.labels, &kept);
     let mut matched = vec![false; kept.len()];
@@ -357,13 +370,22 @@ pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
     }
 }
 
+/// One morphology variant's scores: pooled, and per data set (in order of first appearance).
+#[derive(Debug, Default, Clone)]
+pub struct VariantScores {
+    /// All frames together.
+    pub pooled: Score,
+    /// Per data set (`LabelledFrame::source`).
+    pub by_source: Vec<(&'static str, Score)>,
+}
+
 /// Evaluate `frames` with both morphology variants.
 pub fn evaluate(
     frames: &[LabelledFrame],
     base: DetectConfig,
     min_points: usize,
     verbose: bool,
-) -> anyhow::Result<Vec<(&'static str, Score)>> {
+) -> anyhow::Result<Vec<(&'static str, VariantScores)>> {
     let mut storage = DetectorStorage::new();
     let mut out = Vec::new();
     for (name, element) in [
@@ -380,23 +402,75 @@ pub fn evaluate(
         let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
             .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
         det.set_classifier(Some(classifier));
-        let mut s = Score::default();
+        let mut v = VariantScores::default();
         for f in frames {
             let t = timed_process(&mut det, &f.points);
+            let s = &mut v.pooled;
             for (k, tk) in t.iter().enumerate() {
                 s.stage_sum[k] += tk;
                 s.stage_max[k] = s.stage_max[k].max(*tk);
             }
             s.total_max = s.total_max.max(t.iter().sum());
             s.frames += 1;
-            let line = score_frame(f, &cfg, det.obstacles(), min_points, &mut s);
+            let line = score_frame(f, &cfg, det.obstacles(), min_points, s);
+            if !v.by_source.iter().any(|(n, _)| *n == f.source) {
+                v.by_source.push((f.source, Score::default()));
+            }
+            if let Some((_, ds)) = v.by_source.iter_mut().find(|(n, _)| *n == f.source) {
+                ds.frames += 1;
+                score_frame(f, &cfg, det.obstacles(), min_points, ds);
+            }
             if verbose {
                 println!("{name:<12} {line}");
             }
         }
-        out.push((name, s));
+        out.push((name, v));
     }
     Ok(out)
+}
+
+fn ratio(a: f64, b: usize) -> String {
+    if b == 0 {
+        "-".into()
+    } else {
+        format!("{:.2}", a / b as f64)
+    }
+}
+
+/// One summary row: recall by class, detections per frame, per object, mean centre error
+/// per class (m), recognition.
+pub fn summary_row(variant: &str, data: &str, s: &Score) -> String {
+    let tot = s.objects.iter().sum::<usize>();
+    let det = s.detected.iter().sum::<usize>();
+    format!(
+        "| {variant} | {data} | {} | {det}/{tot} | {}/{} | {}/{} | {}/{} | {} | {} | {} | {} | {}/{} |",
+        s.frames,
+        s.detected[0],
+        s.objects[0],
+        s.detected[1],
+        s.objects[1],
+        s.detected[2],
+        s.objects[2],
+        ratio(s.kept as f64, s.frames),
+        ratio(s.on_objects as f64, s.objects_hit),
+        ratio(s.centre_err[0], s.detected[0]),
+        ratio(s.centre_err[1], s.detected[1]),
+        s.recognised,
+        det,
+    )
+}
+
+/// Print the per-data-set summary table (Markdown) of every variant.
+pub fn print_summary(variants: &[(&str, VariantScores)]) {
+    println!("| morphology | data | frames | recall | car | pedestrian | cyclist | det/frame | per object | centre err car (m) | centre err ped (m) | recognised |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for (name, v) in variants {
+        for (src, s) in &v.by_source {
+            println!("{}", summary_row(name, src, s));
+        }
+        println!("{}", summary_row(name, "all", &v.pooled));
+    }
+    println!("per object: kept obstacles centred in a scored object's box grown by 0.3 m, per object holding one");
 }
 
 /// Entry point.
@@ -431,6 +505,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     let cfg = a.grid.config();
     let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
-    print_report(&variants, a.min_points);
+    let pooled: Vec<(&str, Score)> = variants
+        .iter()
+        .map(|(n, v)| (*n, v.pooled.clone()))
+        .collect();
+    print_report(&pooled, a.min_points);
+    print_summary(&variants);
     Ok(ExitCode::SUCCESS)
 }
