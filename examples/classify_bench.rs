@@ -75,7 +75,7 @@ fn main() {
     let classifier = match Classifier::new(Profile::Urban) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("error: embedded network refused: {e:?}");
+            eprintln!("error: embedded network refused: {e}");
             std::process::exit(1);
         }
     };

@@ -69,6 +69,21 @@ pub enum Drop {
     Overflow,
 }
 
+impl core::fmt::Display for Drop {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Drop::NonFinite => {
+                f.write_str("point refused: a coordinate or the reflectance is NaN or infinite")
+            }
+            Drop::Overflow => {
+                f.write_str("point refused: the frame is full (memory.toml [frame] max_points)")
+            }
+        }
+    }
+}
+
+impl core::error::Error for Drop {}
+
 /// Counts of points refused by a [`Frame`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct FrameDrops {

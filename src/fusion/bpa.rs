@@ -72,6 +72,36 @@ pub enum BpaError {
     Mass(DstError),
 }
 
+impl core::fmt::Display for BpaError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            BpaError::BadSourceCount => write!(f, "no evidence source, or more than {MAX_SOURCES}"),
+            BpaError::BadClassCount => write!(f, "fewer than 2 or more than {MAX_CLASSES} classes"),
+            BpaError::BadCoefficient => {
+                f.write_str("a correlation coefficient is negative or not finite")
+            }
+            BpaError::BadWeight => f.write_str("a weight coefficient is outside [0, 1]"),
+            BpaError::BadUniverse => f.write_str(
+                "the fuzzy universe is empty, too long, not strictly increasing or not finite",
+            ),
+            BpaError::BadNormalisedSet => {
+                f.write_str("a normalised set is empty or names an element outside the universe")
+            }
+            BpaError::OutputTooShort => f.write_str("output slice shorter than the sources"),
+            BpaError::Mass(e) => write!(f, "building the mass function failed: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for BpaError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            BpaError::Mass(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
 /// One source's evidence for the assignment: its correlation coefficients and weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SourceEvidence {

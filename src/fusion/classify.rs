@@ -150,6 +150,26 @@ pub enum ClassifierError {
     Frame(DstError),
 }
 
+impl core::fmt::Display for ClassifierError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ClassifierError::Blob(e) => write!(f, "network refused: {e}"),
+            ClassifierError::Bpa(e) => write!(f, "evidence configuration invalid: {e}"),
+            ClassifierError::Frame(e) => write!(f, "network classes are not a valid frame: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for ClassifierError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            ClassifierError::Blob(e) => Some(e),
+            ClassifierError::Bpa(e) => Some(e),
+            ClassifierError::Frame(e) => Some(e),
+        }
+    }
+}
+
 /// Number of fused sources (network, shape, penetration, camera).
 pub const SOURCES: usize = 4;
 

@@ -74,21 +74,33 @@ pub enum DstError {
 
 impl core::fmt::Display for DstError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        let s = match self {
-            DstError::BadFrameSize => "frame must have 1 to 8 classes",
-            DstError::SetOutOfFrame => "focal set names a class outside the frame",
-            DstError::EmptySet => "focal set is empty",
-            DstError::BadMass => "mass is negative or not finite",
-            DstError::NotNormalised => "masses do not sum to 1",
-            DstError::FrameMismatch => "mass functions are over different frames",
-            DstError::TotalConflict => "total conflict (K = 1): Dempster's rule is undefined",
-            DstError::BadWeight => "reliability or weight out of range",
-            DstError::NoWeight => "weights missing or summing to zero",
-            DstError::NoSources => "no source given",
-        };
-        f.write_str(s)
+        match self {
+            DstError::BadFrameSize => write!(
+                f,
+                "frame of discernment has 0 classes or more than {MAX_CLASSES}"
+            ),
+            DstError::SetOutOfFrame => f.write_str("a focal set names a class outside the frame"),
+            DstError::EmptySet => {
+                f.write_str("a focal set is empty (mass on the empty set is not accepted as input)")
+            }
+            DstError::BadMass => f.write_str("a mass is negative, NaN or infinite"),
+            DstError::NotNormalised => write!(f, "masses do not sum to 1 within {SUM_TOLERANCE}"),
+            DstError::FrameMismatch => f.write_str("mass functions over frames of different sizes"),
+            DstError::TotalConflict => f.write_str(
+                "total conflict between the sources (K = 1): Dempster's rule is undefined",
+            ),
+            DstError::BadWeight => f.write_str(
+                "a reliability is outside [0, 1], or a weight is negative or not finite",
+            ),
+            DstError::NoWeight => {
+                f.write_str("the weights sum to zero, or fewer weights than sources")
+            }
+            DstError::NoSources => f.write_str("no source was given"),
+        }
     }
 }
+
+impl core::error::Error for DstError {}
 
 /// The set holding only class `c` (empty when `c ≥ 8`).
 #[inline]
@@ -611,6 +623,24 @@ pub enum Unknown {
     /// second best.
     Ambiguous,
 }
+
+impl core::fmt::Display for Unknown {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Unknown::Conflict => {
+                f.write_str("undecided: the sources conflict more than the decision rule allows")
+            }
+            Unknown::Ignorance => {
+                f.write_str("undecided: the ignorance Pl - Bel of the best class is too high")
+            }
+            Unknown::Ambiguous => {
+                f.write_str("undecided: the best class is not clearly ahead of the second")
+            }
+        }
+    }
+}
+
+impl core::error::Error for Unknown {}
 
 /// A class decision with its evidence interval.
 #[derive(Debug, Clone, Copy, PartialEq)]

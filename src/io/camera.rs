@@ -159,7 +159,7 @@ impl core::fmt::Display for CameraError {
     }
 }
 
-impl std::error::Error for CameraError {}
+impl core::error::Error for CameraError {}
 
 /// One frame slot: metadata plus pixel storage of [`FRAME_SLOT_BYTES`].
 #[derive(Clone)]

@@ -131,6 +131,28 @@ pub enum ColaError {
     Stopped,
 }
 
+impl core::fmt::Display for ColaError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ColaError::Connect => f.write_str("TCP connect to the scanner failed or timed out"),
+            ColaError::Io => {
+                f.write_str("the scanner connection was closed or a socket call failed")
+            }
+            ColaError::Timeout => {
+                f.write_str("no reply from the scanner within the reply time-out")
+            }
+            ColaError::Device(code) => write!(f, "the scanner answered sFA error code {code}"),
+            ColaError::Refused => {
+                f.write_str("the scanner refused (access mode or subscription not confirmed)")
+            }
+            ColaError::Malformed => f.write_str("a scanner reply could not be parsed"),
+            ColaError::Stopped => f.write_str("the driver was asked to stop"),
+        }
+    }
+}
+
+impl core::error::Error for ColaError {}
+
 /// A running CoLa driver thread.
 #[derive(Debug)]
 pub struct ColaDriver {

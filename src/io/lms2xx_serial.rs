@@ -146,6 +146,24 @@ pub enum Lms2xxError {
     Stopped,
 }
 
+impl core::fmt::Display for Lms2xxError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Lms2xxError::Open => f.write_str("the serial port could not be opened or configured"),
+            Lms2xxError::Io => f.write_str("a read or write on the serial port failed"),
+            Lms2xxError::Timeout => f.write_str("no ACK and reply from the LMS2xx within the reply time-out"),
+            Lms2xxError::Nak => f.write_str("the LMS2xx answered NAK (it received a telegram with a bad CRC)"),
+            Lms2xxError::NotAcknowledged => f.write_str("the LMS2xx answered 92 (not acknowledged): it does not know the command"),
+            Lms2xxError::Refused => f.write_str("the LMS2xx refused the request"),
+            Lms2xxError::NoDevice => f.write_str("no LMS2xx answered at any baud rate"),
+            Lms2xxError::BadConfig => f.write_str("the configuration combines options the LMS2xx does not have (0.25 deg at 180 deg, 16-bit)"),
+            Lms2xxError::Stopped => f.write_str("the driver was asked to stop"),
+        }
+    }
+}
+
+impl core::error::Error for Lms2xxError {}
+
 /// Why streaming ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum StreamEnd {

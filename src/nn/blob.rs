@@ -54,6 +54,24 @@ pub enum BlobError {
     BufferTooShort,
 }
 
+impl core::fmt::Display for BlobError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            BlobError::Truncated => f.write_str("network blob is shorter than its header or its sizes say"),
+            BlobError::TrailingBytes => f.write_str("network blob is longer than its sizes say"),
+            BlobError::BadMagic => f.write_str("not a network blob (the magic is not UGVN)"),
+            BlobError::UnknownVersion(v) => write!(f, "network blob version {v} is not one this build knows"),
+            BlobError::UnknownProfile(p) => write!(f, "network blob names unknown profile code {p}"),
+            BlobError::UnknownTransform(t) => write!(f, "network blob names unknown feature transform code {t}"),
+            BlobError::BadShape => f.write_str("network blob layer sizes are 0 or beyond memory.toml [nn] (max_inputs, hidden1, hidden2, max_outputs), or its feature mask does not select exactly its input count"),
+            BlobError::BadCrc => f.write_str("network blob CRC does not match (corrupted file)"),
+            BlobError::BufferTooShort => f.write_str("output buffer too short for the network blob"),
+        }
+    }
+}
+
+impl core::error::Error for BlobError {}
+
 /// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, init and final xor 0xFFFFFFFF).
 pub fn crc32(bytes: &[u8]) -> u32 {
     let mut crc = 0xFFFF_FFFFu32;

@@ -21,6 +21,18 @@ pub enum ClusterError {
     BufferTooSmall,
 }
 
+impl core::fmt::Display for ClusterError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ClusterError::BufferTooSmall => f.write_str(
+                "cluster image, label or stack buffer is shorter than the grid's cell count",
+            ),
+        }
+    }
+}
+
+impl core::error::Error for ClusterError {}
+
 /// What [`label_components`] found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LabelStats {

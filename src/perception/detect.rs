@@ -181,6 +181,26 @@ pub enum DetectError {
     BufferTooSmall,
 }
 
+impl core::fmt::Display for DetectError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DetectError::Grid(e) => write!(f, "{e}"),
+            DetectError::BufferTooSmall => {
+                f.write_str("a detector buffer is shorter than its memory.toml capacity")
+            }
+        }
+    }
+}
+
+impl core::error::Error for DetectError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            DetectError::Grid(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
 /// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
 pub struct DetectorBuffers<'a> {
     /// Grid columns: `GRID_MAX_CELLS`.

@@ -24,11 +24,59 @@ pub enum GridError {
     BadCellSize,
     /// The region of interest is empty or not finite.
     BadRoi,
-    /// The region of interest needs more cells along x than the budget holds.
-    TooManyCellsX,
-    /// The region of interest needs more cells along y than the budget holds.
-    TooManyCellsY,
+    /// The region of interest needs more cells along x than `memory.toml [grid]
+    /// max_cells_x` holds.
+    TooManyCellsX {
+        /// Cells the ROI needs along x at the asked cell size.
+        needed: usize,
+        /// `[grid] max_cells_x`.
+        max: usize,
+        /// The asked cell size, mm (rounded).
+        cell_mm: u32,
+    },
+    /// The region of interest needs more cells along y than `memory.toml [grid]
+    /// max_cells_y` holds.
+    TooManyCellsY {
+        /// Cells the ROI needs along y at the asked cell size.
+        needed: usize,
+        /// `[grid] max_cells_y`.
+        max: usize,
+        /// The asked cell size, mm (rounded).
+        cell_mm: u32,
+    },
 }
+
+impl core::fmt::Display for GridError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let (axis, key, needed, max, cell_mm) = match *self {
+            GridError::BadCellSize => {
+                return f.write_str("cell size and height voxel must be finite numbers > 0")
+            }
+            GridError::BadRoi => {
+                return f.write_str("region of interest is empty or not finite (min >= max)")
+            }
+            GridError::TooManyCellsX {
+                needed,
+                max,
+                cell_mm,
+            } => ("x (forward)", "max_cells_x", needed, max, cell_mm),
+            GridError::TooManyCellsY {
+                needed,
+                max,
+                cell_mm,
+            } => ("y (lateral)", "max_cells_y", needed, max, cell_mm),
+        };
+        write!(
+            f,
+            "the region of interest needs {needed} cells along {axis} at {cell_mm} mm cells, {} more \
+             than memory.toml [grid] {key} = {max}: raise {key} (and [grid] budget_bytes) in \
+             memory.toml, or use a larger cell or a smaller region of interest",
+            needed.saturating_sub(max)
+        )
+    }
+}
+
+impl core::error::Error for GridError {}
 
 /// Placement of the grid: cell size, first cell index and extent in cells.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,10 +118,18 @@ impl GridGeometry {
         let nx = (ix1 - ix0).max(1) as usize;
         let ny = (iy1 - iy0).max(1) as usize;
         if nx > GRID_MAX_CELLS_X {
-            return Err(GridError::TooManyCellsX);
+            return Err(GridError::TooManyCellsX {
+                needed: nx,
+                max: GRID_MAX_CELLS_X,
+                cell_mm: libm::roundf(cell_m * 1000.0).min(u32::MAX as f32) as u32,
+            });
         }
         if ny > GRID_MAX_CELLS_Y {
-            return Err(GridError::TooManyCellsY);
+            return Err(GridError::TooManyCellsY {
+                needed: ny,
+                max: GRID_MAX_CELLS_Y,
+                cell_mm: libm::roundf(cell_m * 1000.0).min(u32::MAX as f32) as u32,
+            });
         }
         Ok(Self {
             roi,
@@ -227,6 +283,16 @@ pub enum StorageError {
     TooSmall,
 }
 
+impl core::fmt::Display for StorageError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            StorageError::TooSmall => f.write_str("grid storage holds fewer cells than the geometry needs (memory.toml [grid] max_cells_x x max_cells_y)"),
+        }
+    }
+}
+
+impl core::error::Error for StorageError {}
+
 impl<'a> VoxelGrid<'a> {
     /// Columns of storage the budget asks for.
     pub const STORAGE_LEN: usize = crate::config::budget::GRID_MAX_CELLS;
@@ -378,10 +444,26 @@ mod tests {
             x_max: 1000.0,
             ..roi()
         };
+        let e = GridGeometry::new(huge, 0.1, 0.1).unwrap_err();
         assert_eq!(
-            GridGeometry::new(huge, 0.1, 0.1),
-            Err(GridError::TooManyCellsX)
+            e,
+            GridError::TooManyCellsX {
+                needed: 10_000,
+                max: GRID_MAX_CELLS_X,
+                cell_mm: 100,
+            }
         );
+        let mut text = heapless::String::<512>::new();
+        core::fmt::write(&mut text, format_args!("{e}")).unwrap();
+        assert!(
+            text.contains("needs 10000 cells along x (forward) at 100 mm"),
+            "{text}"
+        );
+        assert!(text.contains("[grid] max_cells_x"), "{text}");
+        let over = 10_000 - GRID_MAX_CELLS_X;
+        let mut want = heapless::String::<32>::new();
+        core::fmt::write(&mut want, format_args!("{over} more than")).unwrap();
+        assert!(text.contains(want.as_str()), "{text}");
     }
 
     #[test]

@@ -212,6 +212,21 @@ pub enum GroundError {
     PatchStorageTooSmall,
 }
 
+impl core::fmt::Display for GroundError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            GroundError::CellStorageTooSmall => {
+                f.write_str("ground cell storage is shorter than the grid's cell count")
+            }
+            GroundError::PatchStorageTooSmall => {
+                f.write_str("ground patch storage is empty (memory.toml [ground] max_patches)")
+            }
+        }
+    }
+}
+
+impl core::error::Error for GroundError {}
+
 /// Counts from one [`GroundMap::segment`] run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct GroundStats {

@@ -127,6 +127,18 @@ pub enum MorphError {
     ImageTooSmall,
 }
 
+impl core::fmt::Display for MorphError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            MorphError::ImageTooSmall => f.write_str(
+                "a morphology image or scratch buffer is shorter than the grid's cell count",
+            ),
+        }
+    }
+}
+
+impl core::error::Error for MorphError {}
+
 /// Fill `integral` with the summed-area table of `img` (`nx × ny`, row-major).
 fn build_integral(img: &[u8], nx: usize, ny: usize, integral: &mut [u32]) {
     let w = ny + 1;

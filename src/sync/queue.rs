@@ -26,7 +26,7 @@ impl core::fmt::Display for QueueError {
     }
 }
 
-impl std::error::Error for QueueError {}
+impl core::error::Error for QueueError {}
 
 /// A snapshot of a queue's counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -98,7 +98,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         ..a.grid.config()
     };
     let mut storage = DetectorStorage::new();
-    let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e}"))?;
     for _ in 0..20 {
         det.process(points);
     }

@@ -229,9 +229,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers())
-        .map_err(|e| anyhow::anyhow!("invalid configuration: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
     let profile = parse_profile(&a.profile)?;
-    let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+    let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
     det.set_classifier(Some(classifier));
     det.process(&points[..n]);
     let out = std::io::stdout();

@@ -398,9 +398,9 @@ pub fn evaluate(
             ..base
         };
         let mut det = Detector::new(cfg, storage.buffers())
-            .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
         let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-            .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
         det.set_classifier(Some(classifier));
         let mut v = VariantScores::default();
         for f in frames {

@@ -163,9 +163,9 @@ pub fn segment_frame(
     runs: usize,
 ) -> anyhow::Result<Segmented> {
     let geom = GridGeometry::new(roi.roi, roi.cell_m, 0.1)
-        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e}"))?;
     let mut grid = VoxelGrid::new(geom, &mut ws.cols)
-        .map_err(|e| anyhow::anyhow!("grid storage refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid storage refused: {e}"))?;
     ws.point_cell.clear();
     ws.point_cell.resize(points.len(), NO_CELL);
     grid.insert(points, &mut ws.point_cell);
@@ -174,7 +174,7 @@ pub fn segment_frame(
     for _ in 0..runs.max(1) {
         let t = Instant::now();
         map.segment(&grid, cfg)
-            .map_err(|e| anyhow::anyhow!("segmentation refused: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("segmentation refused: {e}"))?;
         times_us.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let ground = points

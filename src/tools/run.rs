@@ -129,10 +129,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut points = vec![Point::default(); n];
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(DetectConfig::default(), storage.buffers())
-        .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
     let profile = super::detect::parse_profile(&a.profile)?;
     det.set_classifier(Some(
-        Classifier::new(profile).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        Classifier::new(profile).map_err(|e| anyhow::anyhow!("{e}"))?,
     ));
     let mut output: Box<VehicleOutput> = Box::new(VehicleOutput::new(
         Default::default(),
@@ -140,8 +140,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         Default::default(),
     ));
     let mut frames = vec![
-        CanFrame::new_standard8(0, [0; 8])
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        CanFrame::new_standard8(0, [0; 8]).map_err(|e| anyhow::anyhow!("{e}"))?;
         frames_per_cycle(MAX_OBSTACLES)
     ];
     let mut detections = vec![Detection::default(); crate::config::budget::OBSTACLES_MAX_OBSTACLES];
@@ -227,7 +226,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         let untrusted = monitor.output_untrusted(now);
         let result = output
             .cycle(now, ego, &detections[..nd], untrusted, &mut frames)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let elapsed = start.elapsed();
         worst = worst.max(elapsed);
         let reported = if a.realtime {
@@ -280,19 +279,23 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             b.pl
         )?;
         match beat.as_ref() {
-            Some((st, _)) => writeln!(out, "{:?}", st.state)?,
+            Some((st, _)) => writeln!(out, "{}", st.state.label())?,
             None => writeln!(out, "-")?,
         }
     }
     if let Some(log) = log {
         log.into_inner().context("flushing the candump log")?;
     }
+    let totals = output.tracks.totals();
     writeln!(
         out,
-        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} worst_cycle_ms={:.3} track_totals={:?}",
+        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} worst_cycle_ms={:.3} tracks_rejected={} tracks_table_full={} tracks_truncated={} tracks_time_backwards={}",
         a.cycles,
         worst.as_secs_f64() * 1e3,
-        output.tracks.totals()
+        totals.rejected,
+        totals.table_full,
+        totals.truncated,
+        totals.time_backwards
     )?;
     Ok(ExitCode::SUCCESS)
 }

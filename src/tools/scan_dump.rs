@@ -242,7 +242,7 @@ fn decode_cola<N: FnMut(Note<'_>)>(framing: Framing, frame: &[u8], t_s: f64, ctx
             ctx.summary.errors += 1;
             (ctx.note)(Note::DecodeError {
                 t_s,
-                what: format!("{e:?}"),
+                what: format!("{e}"),
             });
         }
     }
@@ -281,7 +281,7 @@ impl Decode for Lms2xx {
                         ctx.summary.errors += 1;
                         (ctx.note)(Note::DecodeError {
                             t_s,
-                            what: format!("B0: {e:?}"),
+                            what: format!("B0: {e}"),
                         });
                     }
                 }
@@ -291,7 +291,7 @@ impl Decode for Lms2xx {
                 ctx.summary.errors += 1;
                 (ctx.note)(Note::DecodeError {
                     t_s,
-                    what: format!("{e:?}"),
+                    what: format!("{e}"),
                 });
             }
         }
@@ -556,7 +556,7 @@ pub mod bench {
         let mut ns = Vec::with_capacity(frames.len() * rounds);
         let mut points = 0;
         for f in frames {
-            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e:?}"))? {
+            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e}"))? {
                 bail!("not a scan telegram");
             }
             points = points.max(scan.len());
@@ -623,10 +623,10 @@ pub mod bench {
                         b_frames.push(c.bytes.clone());
                         let mut a = vec![0u8; cola::MAX_FRAME_LEN];
                         let n = cola::transcode_scandata_b_to_a(p, &mut a)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         let mut fa = vec![0u8; n + 2];
                         cola::emit_frame(Framing::A, &a[..n], &mut fa)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         a_frames.push(fa);
                     }
                 }

@@ -94,6 +94,27 @@ pub enum Error {
     Device(u16),
 }
 
+impl core::fmt::Display for Error {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Error::Truncated => f.write_str("CoLa frame or body ended before a field"),
+            Error::BadFrame => f.write_str("CoLa frame markers or length are wrong"),
+            Error::Checksum => f.write_str("CoLa-B XOR checksum does not match"),
+            Error::BadCommand => f.write_str("CoLa payload is not `sXX name ...`"),
+            Error::NotScanData => f.write_str("CoLa telegram is not LMDscandata"),
+            Error::BadNumber => f.write_str("CoLa-A token is not a number of the field's width"),
+            Error::TrailingBytes => f.write_str("bytes left after the last CoLa field"),
+            Error::TooManyPoints => write!(f, "CoLa channel has more than {MAX_POINTS} points (memory.toml [scan] max_scan_points)"),
+            Error::ChannelMismatch => f.write_str("CoLa channel point count differs from the first channel's"),
+            Error::BadFlag => f.write_str("CoLa trailer flag is neither 0 nor 1"),
+            Error::BufferTooSmall => f.write_str("output buffer too small for the CoLa telegram"),
+            Error::Device(code) => write!(f, "device answered sFA error code {code}"),
+        }
+    }
+}
+
+impl core::error::Error for Error {}
+
 /// The two framings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Framing {

@@ -28,6 +28,21 @@ pub enum FrameError {
     Overflow,
 }
 
+impl core::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FrameError::Garbage => f.write_str("bytes before a start-of-frame marker"),
+            FrameError::BadLength => f.write_str("frame length field out of bounds"),
+            FrameError::Checksum => f.write_str("frame checksum (CRC or XOR) does not match"),
+            FrameError::Unterminated => f.write_str("a new start marker came before the end marker"),
+            FrameError::BadByte => f.write_str("a byte that cannot occur inside this frame type"),
+            FrameError::Overflow => f.write_str("frame does not fit the framer's storage (memory.toml [telegram] max_telegram_bytes)"),
+        }
+    }
+}
+
+impl core::error::Error for FrameError {}
+
 /// One decision of a [`Format`] about the front of the buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Step {

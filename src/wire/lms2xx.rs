@@ -102,6 +102,25 @@ pub enum Error {
     NoStatus,
 }
 
+impl core::fmt::Display for Error {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Error::Truncated => f.write_str("LMS2xx telegram is shorter than its length field says"),
+            Error::BadStart => f.write_str("LMS2xx telegram does not start with STX"),
+            Error::BadLength => write!(f, "LMS2xx length field is 0 or above {MAX_LEN_FIELD}"),
+            Error::Checksum => f.write_str("LMS2xx CRC does not match"),
+            Error::BufferTooSmall => f.write_str("output buffer too small for the LMS2xx telegram"),
+            Error::NotScanReply => f.write_str("LMS2xx telegram is not a B0 scan reply"),
+            Error::BadCount => f.write_str("LMS2xx value count does not match the telegram length"),
+            Error::UnknownLayout => f.write_str("LMS2xx value count matches no known layout (100 deg at 0.25/0.5/1 deg, 180 deg at 0.5/1 deg)"),
+            Error::UnknownUnit => f.write_str("LMS2xx unit bits are neither cm nor mm"),
+            Error::NoStatus => f.write_str("LMS2xx reply carries no status byte"),
+        }
+    }
+}
+
+impl core::error::Error for Error {}
+
 /// SICK's CRC-16 of the LMS2xx: start 0; per byte shift left, XOR 0x8005 if the old top bit
 /// was set, then XOR `byte | previous_byte << 8`. No reflection, no final XOR.
 pub fn crc16(bytes: &[u8]) -> u16 {

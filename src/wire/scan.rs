@@ -571,6 +571,23 @@ pub enum LayoutError {
     TooManyEchoes,
 }
 
+impl core::fmt::Display for LayoutError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            LayoutError::TooManyPoints => write!(
+                f,
+                "scan has more than {MAX_POINTS} points (memory.toml [scan] max_scan_points)"
+            ),
+            LayoutError::TooManyEchoes => write!(
+                f,
+                "scan has more than {MAX_ECHOES} echoes (memory.toml [scan] max_echoes)"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for LayoutError {}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -133,6 +133,25 @@ pub enum CandumpError {
     Unsupported,
 }
 
+impl core::fmt::Display for CandumpError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            CandumpError::Syntax => f.write_str("line is not `(<s>.<us>) <iface> <id>#<hex>`"),
+            CandumpError::BadId => {
+                f.write_str("identifier has the wrong number of digits or is out of range")
+            }
+            CandumpError::BadData => {
+                f.write_str("odd number of hex digits, a non-hex digit or more than 8 bytes")
+            }
+            CandumpError::Unsupported => {
+                f.write_str("CAN FD (##) and remote (R) frames are not part of this interface")
+            }
+        }
+    }
+}
+
+impl core::error::Error for CandumpError {}
+
 /// One parsed log line.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LogRecord<'a> {
@@ -213,6 +232,24 @@ pub enum ReadError {
     Line(usize, CandumpError),
     /// The input failed.
     Io(ErrorKind),
+}
+
+impl core::fmt::Display for ReadError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ReadError::Line(line, e) => write!(f, "candump line {line}: {e}"),
+            ReadError::Io(kind) => write!(f, "reading the candump log failed: {kind}"),
+        }
+    }
+}
+
+impl core::error::Error for ReadError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            ReadError::Line(_, e) => Some(e),
+            _ => None,
+        }
+    }
 }
 
 impl<R: BufRead> CandumpReader<R> {

@@ -45,6 +45,18 @@ pub enum TxError {
     Io(std::io::ErrorKind),
 }
 
+impl core::fmt::Display for TxError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            TxError::WouldBlock => f.write_str("CAN device buffer full (nothing was sent)"),
+            TxError::Bus => f.write_str("CAN bus error (error frame, bus-off or network down)"),
+            TxError::Io(kind) => write!(f, "CAN I/O error: {kind}"),
+        }
+    }
+}
+
+impl core::error::Error for TxError {}
+
 /// Something a backend received.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RxEvent {

@@ -33,6 +33,23 @@ pub enum SlcanError {
     TooLong,
 }
 
+impl core::fmt::Display for SlcanError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SlcanError::BadHex => {
+                f.write_str("slcan line has a non-hex character where a hex digit is required")
+            }
+            SlcanError::BadLength => {
+                f.write_str("slcan length digit above 8 or line shorter than it says")
+            }
+            SlcanError::BadId => f.write_str("slcan identifier out of range for its kind"),
+            SlcanError::TooLong => write!(f, "slcan line longer than {MAX_LINE} bytes"),
+        }
+    }
+}
+
+impl core::error::Error for SlcanError {}
+
 /// One parsed line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SlcanLine {

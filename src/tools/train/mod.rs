@@ -86,8 +86,8 @@ fn from_array(f: &[f32; crate::perception::features::FEATURE_LEN]) -> FeatureVec
 /// Held-out accuracy of the fused decision (network + covariance-shape evidence; no
 /// penetration or camera for cut-out objects) next to the network alone.
 fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
-    let config = ClassifierConfig::for_profile(profile).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let c = Classifier::with(out.quant, config).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let config = ClassifierConfig::for_profile(profile).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let c = Classifier::with(out.quant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (mut best_ok, mut decided, mut decided_ok, mut unknown) = (0usize, 0usize, 0usize, 0usize);
     let mut reasons = [0usize; 3];
     for (f, y) in &out.test {

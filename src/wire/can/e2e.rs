@@ -91,6 +91,19 @@ pub enum E2eError {
     WrongId,
 }
 
+impl core::fmt::Display for E2eError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            E2eError::WrongCrc => f.write_str("E2E CRC does not match"),
+            E2eError::BadCounter => f.write_str("alive counter holds the reserved value 15"),
+            E2eError::WrongLength => f.write_str("frame is not 8 bytes long"),
+            E2eError::WrongId => f.write_str("frame identifier is not the message's"),
+        }
+    }
+}
+
+impl core::error::Error for E2eError {}
+
 /// Checks the CRC of a received payload and returns its alive counter.
 ///
 /// # Errors

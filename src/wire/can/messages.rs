@@ -332,6 +332,21 @@ pub enum ListError {
     TooManyObstacles,
 }
 
+impl core::fmt::Display for ListError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ListError::OutputTooSmall => {
+                f.write_str("output slice holds fewer than 1 + 3 x obstacles frames")
+            }
+            ListError::TooManyObstacles => {
+                f.write_str("more than 255 obstacles (the header count is 8 bits)")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ListError {}
+
 /// Frames needed for a list of `n` obstacles.
 pub const fn list_frames(n: usize) -> usize {
     1 + 3 * n

@@ -42,6 +42,21 @@ pub enum FrameError {
     PayloadTooLong,
 }
 
+impl core::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FrameError::IdOutOfRange => {
+                f.write_str("CAN identifier does not fit 11 bits (standard) or 29 bits (extended)")
+            }
+            FrameError::PayloadTooLong => {
+                f.write_str("more than 8 payload bytes for a classic CAN frame")
+            }
+        }
+    }
+}
+
+impl core::error::Error for FrameError {}
+
 /// A CAN identifier, standard (11 bit) or extended (29 bit); only valid values exist.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum CanId {
