@@ -80,6 +80,12 @@ fn main() -> ExitCode {
         eprint!("{}", usage());
         return ExitCode::from(2);
     };
+    if let Err(v) = tools::logger::init() {
+        eprintln!(
+            "warning: {}={v:?} names no level (off, error, warn, info, debug, trace); using warn",
+            tools::logger::ENV
+        );
+    }
     match entry(&args[2..]) {
         Ok(code) => code,
         Err(e) => {

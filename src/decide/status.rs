@@ -405,6 +405,27 @@ impl StatusMonitor {
         if !due {
             return None;
         }
+        let changed = self
+            .last_sent
+            .is_none_or(|(st, f)| st != status.state || f != status.faults());
+        if changed {
+            let h = status.health();
+            let level = if status.state == SystemState::Ok || status.state == SystemState::Init {
+                log::Level::Info
+            } else {
+                log::Level::Warn
+            };
+            log::log!(
+                level,
+                "status: {} (faults: {}; health: laser front {}, laser aux {}, camera {}, vehicle {})",
+                status.state.label(),
+                status.faults(),
+                h[sensor::LASER_FRONT].label(),
+                h[sensor::LASER_AUX].label(),
+                h[sensor::CAMERA].label(),
+                h[sensor::VEHICLE].label()
+            );
+        }
         self.last_beat = Some(now);
         self.last_sent = Some((status.state, status.faults()));
         self.tx_at_last_beat = self.tx;

@@ -460,6 +460,14 @@ impl<const N: usize> TrackTable<N> {
             .totals
             .table_full
             .saturating_add(u32::from(stats.table_full));
+        if stats.table_full > 0 || stats.rejected > 0 {
+            log::debug!(
+                "track: {} detections not tracked (table of {N} full, memory.toml [tracks] \
+                 max_tracks), {} rejected as invalid",
+                stats.table_full,
+                stats.rejected
+            );
+        }
         stats
     }
 

@@ -290,6 +290,14 @@ impl Classifier {
                 }
             }
         };
+        if dropped > 0 {
+            log::debug!(
+                "classify: {dropped} evidence sources invalid, replaced by the vacuous mass"
+            );
+        }
+        if combination == Combination::Murphy {
+            log::debug!("classify: conflict K = {conflict:.3} above the Dempster limit, Murphy averaging used");
+        }
         let decision = dst::decide(&fused, conflict, &self.config.rule);
         Classification {
             decision,

@@ -578,7 +578,11 @@ impl CameraDriver {
                                 _ => health.add_malformed(1),
                             }
                             errors += 1;
+                            log::warn!("camera: {e} ({errors} in a row, at most {max_errors})");
                             if errors > max_errors {
+                                log::error!(
+                                    "camera: giving up after {errors} errors in a row: {e}"
+                                );
                                 break Err(e);
                             }
                         }

@@ -256,6 +256,12 @@ fn run<F: Format>(
         let sock = TcpStream::connect_timeout(&cfg.addr, cfg.connect_timeout)
             .and_then(|s| s.set_read_timeout(Some(READ_SLICE)).map(|()| s))
             .and_then(|s| s.set_nodelay(true).map(|()| s));
+        let sock = sock.inspect_err(|e| {
+            log::warn!(
+                "cola {}: cannot connect ({e}); retrying in {backoff:?}",
+                cfg.addr
+            );
+        });
         let Ok(sock) = sock else {
             health.set_state(LinkState::Backoff);
             sleep_unless_stopped(backoff, stop);
@@ -264,6 +270,7 @@ fn run<F: Format>(
         };
         if connected_before {
             health.add_reconnects(1);
+            log::info!("cola {}: reconnected", cfg.addr);
         }
         connected_before = true;
         framer.discard_buffered();
@@ -279,13 +286,28 @@ fn run<F: Format>(
                     *g = Some(id);
                 }
                 health.set_state(LinkState::Streaming);
-                link.stream(cfg, channel, health, stop, &mut last_pair, &mut sequence)
+                log::info!("cola {}: streaming", cfg.addr);
+                let streamed =
+                    link.stream(cfg, channel, health, stop, &mut last_pair, &mut sequence);
+                if !stop.load(Ordering::Relaxed) {
+                    log::warn!(
+                        "cola {}: stream ended (closed, error or silent); reconnecting",
+                        cfg.addr
+                    );
+                }
+                streamed
             }
-            Err(ColaError::Timeout) => {
-                health.add_timeouts(1);
+            Err(ColaError::Stopped) => false,
+            Err(e) => {
+                if e == ColaError::Timeout {
+                    health.add_timeouts(1);
+                }
+                log::warn!(
+                    "cola {}: session set-up failed: {e}; retrying in {backoff:?}",
+                    cfg.addr
+                );
                 false
             }
-            Err(_) => false,
         };
         drop(link);
         if streamed {

@@ -244,7 +244,17 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
     while !stop.load(Ordering::Relaxed) {
         health.set_state(LinkState::Initialising);
         let builder = serialport::new(cfg.path.as_str(), 9600).timeout(READ_SLICE);
-        let port = TTYPort::open(&builder);
+        let port = match TTYPort::open(&builder) {
+            Ok(port) => Ok(port),
+            Err(e) => {
+                log::warn!(
+                    "lms2xx {}: cannot open the port ({e}); retrying in {:?}",
+                    cfg.path,
+                    cfg.retry_backoff
+                );
+                Err(e)
+            }
+        };
         let Ok(port) = port else {
             health.set_state(LinkState::Backoff);
             sleep_unless_stopped(cfg.retry_backoff, stop);
@@ -252,6 +262,7 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
         };
         if opened_before {
             health.add_reconnects(1);
+            log::info!("lms2xx {}: port reopened", cfg.path);
         }
         opened_before = true;
         let mut link = Link {
@@ -266,9 +277,21 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
             health.set_state(LinkState::Initialising);
             match link.initialise(cfg, health, stop) {
                 Ok(()) => {}
-                Err(Lms2xxError::Io) => break,
+                Err(Lms2xxError::Io) => {
+                    log::warn!(
+                        "lms2xx {}: {}; reopening the port",
+                        cfg.path,
+                        Lms2xxError::Io
+                    );
+                    break;
+                }
                 Err(Lms2xxError::Stopped) => break,
-                Err(_) => {
+                Err(e) => {
+                    log::warn!(
+                        "lms2xx {}: start-up failed: {e}; retrying in {:?}",
+                        cfg.path,
+                        cfg.retry_backoff
+                    );
                     health.add_reinits(1);
                     health.set_state(LinkState::Backoff);
                     sleep_unless_stopped(cfg.retry_backoff, stop);
@@ -276,14 +299,29 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
                 }
             }
             health.set_state(LinkState::Streaming);
+            log::info!("lms2xx {}: streaming", cfg.path);
             match link.stream(cfg, channel, health, stop) {
                 StreamEnd::Stopped => break,
-                StreamEnd::Io => break,
+                StreamEnd::Io => {
+                    log::warn!("lms2xx {}: read failed; reopening the port", cfg.path);
+                    break;
+                }
                 StreamEnd::Silent => {
+                    log::warn!(
+                        "lms2xx {}: no scan within the time-out; re-initialising",
+                        cfg.path
+                    );
                     health.add_timeouts(1);
                     health.add_reinits(1);
                 }
-                StreamEnd::Babbling => health.add_reinits(1),
+                StreamEnd::Babbling => {
+                    log::warn!(
+                        "lms2xx {}: bytes but no valid scan (wrong baud rate or mode?); \
+                         re-initialising",
+                        cfg.path
+                    );
+                    health.add_reinits(1);
+                }
             }
         }
         if !stop.load(Ordering::Relaxed) {

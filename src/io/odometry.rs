@@ -111,6 +111,7 @@ impl OdometryInput {
                     E2eError::WrongCrc => self.health.add_crc_errors(1),
                     _ => self.health.add_malformed(1),
                 }
+                log::debug!("odometry: VEH_Motion frame rejected: {e}");
                 FrameOutcome::Rejected(e)
             }
             Ok((m, counter)) => {
@@ -120,8 +121,12 @@ impl OdometryInput {
                         return FrameOutcome::Repeated;
                     }
                     E2eStatus::Initial | E2eStatus::Ok => 0,
-                    E2eStatus::OkSomeLost(n) => n,
+                    E2eStatus::OkSomeLost(n) => {
+                        log::debug!("odometry: {n} VEH_Motion frames lost (counter jumped)");
+                        n
+                    }
                     E2eStatus::WrongSequence => {
+                        log::debug!("odometry: VEH_Motion counter out of sequence; resynchronised");
                         self.health.add_resyncs(1);
                         0
                     }
@@ -142,8 +147,12 @@ impl OdometryInput {
                 };
                 if self.queue.push(sample).is_some() {
                     self.health.add_queue_drops(1);
+                    log::debug!("odometry: queue full, oldest sample dropped");
                 }
                 self.health.scan_pushed(now);
+                if self.timed_out || self.last_ok.is_none() {
+                    log::info!("odometry: VEH_Motion streaming");
+                }
                 self.health.set_state(LinkState::Streaming);
                 self.last_ok = Some(now);
                 self.timed_out = false;
@@ -159,6 +168,11 @@ impl OdometryInput {
             return false;
         };
         if !self.timed_out && now.since(last) > self.timeout {
+            log::warn!(
+                "odometry: no valid VEH_Motion for {} ms (time-out {} ms)",
+                now.since(last).micros / 1000,
+                self.timeout.micros / 1000
+            );
             self.timed_out = true;
             self.health.add_timeouts(1);
             self.health.set_state(LinkState::Initialising);

@@ -599,6 +599,17 @@ impl<'a> Detector<'a> {
             }
         }
         self.stats.obstacles = self.obstacles.len() as u32;
+        let st = &self.stats;
+        if st.truncated_points > 0 || st.clusters_dropped > 0 || st.obstacles_dropped > 0 {
+            log::debug!(
+                "detect: frame over capacity: {} points truncated (memory.toml [frame] max_points), \
+                 {} clusters dropped ([clusters] max_clusters), {} obstacles dropped \
+                 ([obstacles] max_obstacles)",
+                st.truncated_points,
+                st.clusters_dropped,
+                st.obstacles_dropped
+            );
+        }
     }
 
     /// Run every stage on one frame; returns its obstacles.

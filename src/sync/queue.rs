@@ -81,7 +81,8 @@ impl<T> DropOldestQueue<T> {
         self.pushed.fetch_add(1, Ordering::Relaxed);
         let displaced = self.queue.force_push(item);
         if displaced.is_some() {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+            let dropped = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+            log::trace!("queue: full, oldest record dropped ({dropped} so far)");
         }
         displaced
     }

@@ -8,6 +8,7 @@ pub mod detect;
 pub mod dst;
 pub mod eval;
 pub mod ground_eval;
+pub mod logger;
 pub mod memory_map;
 pub mod recording;
 pub mod run;

@@ -185,8 +185,12 @@ impl TxQueue {
                 self.superseded.fetch_add(1, Ordering::Relaxed);
                 PushOutcome::Superseded
             }
-            Some(_) => {
+            Some(old) => {
                 self.dropped_full.fetch_add(1, Ordering::Relaxed);
+                log::debug!(
+                    "can tx: queue full (memory.toml [queues] can_tx_queue_depth), frame {:#05x} dropped",
+                    old.id().raw()
+                );
                 PushOutcome::DroppedOldest
             }
         }
@@ -292,7 +296,8 @@ impl<B: CanBackend> TxWorker<B> {
                     }
                     break;
                 }
-                Err(TxError::Bus | TxError::Io(_)) => {
+                Err(e @ (TxError::Bus | TxError::Io(_))) => {
+                    log::warn!("can tx: {e}");
                     queue.bus_errors.fetch_add(1, Ordering::Relaxed);
                     if is_safety_frame(&frame) {
                         queue.requeue_safety(frame);

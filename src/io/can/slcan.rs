@@ -325,6 +325,7 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                     }
                     if overflow {
                         self.counts.malformed += 1;
+                        log::debug!("slcan: {}", SlcanError::TooLong);
                         continue;
                     }
                     match parse_line(&self.line[..len]) {
@@ -332,7 +333,10 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                         Ok(SlcanLine::Ack) => self.counts.acks += 1,
                         Ok(SlcanLine::Remote) => {}
                         Ok(SlcanLine::Other(c)) => return Ok(Some(RxEvent::Command(c))),
-                        Err(_) => self.counts.malformed += 1,
+                        Err(e) => {
+                            self.counts.malformed += 1;
+                            log::debug!("slcan: line dropped: {e}");
+                        }
                     }
                 } else if self.len < MAX_LINE {
                     self.line[self.len] = b;

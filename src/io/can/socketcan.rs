@@ -83,7 +83,10 @@ impl CanBackend for SocketCanBackend {
                     }
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
-                Err(e) => return Err(map_err(&e)),
+                Err(e) => {
+                    log::warn!("socketcan: receive failed: {e}");
+                    return Err(map_err(&e));
+                }
             }
         }
     }

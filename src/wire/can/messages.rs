@@ -177,6 +177,36 @@ impl Faults {
     }
 }
 
+impl core::fmt::Display for Faults {
+    /// The set flags by name (`sensor-timeout, tx-overflow`), `none` when clear.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        const NAMES: [&str; 8] = [
+            "sensor-timeout",
+            "input-e2e",
+            "cycle-overrun",
+            "tx-overflow",
+            "bus-error",
+            "input-dropped",
+            "perception-stall",
+            "internal",
+        ];
+        if self.0 == 0 {
+            return f.write_str("none");
+        }
+        let mut first = true;
+        for (bit, name) in NAMES.iter().enumerate() {
+            if self.0 & (1 << bit) != 0 {
+                if !first {
+                    f.write_str(", ")?;
+                }
+                f.write_str(name)?;
+                first = false;
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Status {
     /// The health of every sensor, indexed by [`sensor`].
     pub const fn health(&self) -> [SensorHealth; sensor::COUNT] {
