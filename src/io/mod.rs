@@ -14,11 +14,10 @@
 //! | [`lms2xx_serial`] | SICK LMS2xx over RS-232/RS-422 (`serialport`) |
 //! | [`cola_tcp`] | SICK LMS1xx/LMS5xx/TiM/MRS over TCP, CoLa-A or CoLa-B |
 //! | [`camera`] | [`camera::FrameSource`], frame pool, frame file format and replay, capture thread |
-//! | [`camera_v4l2`] | V4L2 capture (YUYV, mmap) behind [`camera::FrameSource`] |
+//! | [`camera_v4l2`] | V4L2 capture (YUYV, mmap) behind [`camera::FrameSource`]; its own ioctl binding, no bindgen |
 //! | [`odometry`] | vehicle speed and yaw rate from the DBC's `VEH_Motion` frame |
 
 pub mod camera;
-#[cfg(feature = "v4l2")]
 pub mod camera_v4l2;
 pub mod can;
 pub mod cola_tcp;
