@@ -104,7 +104,8 @@ fn bad_input_is_an_error_or_a_counted_drop() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("non_finite=2"), "{err}");
     assert!(err.contains("outside_roi=1"), "{err}");
-    // A frame larger than the budget: truncated and counted, not overflowed.
+    // A frame larger than the budget: refused with the budget's name, after reading at most
+    // the budget plus one record.
     let n = ugv_perception::config::budget::FRAME_MAX_POINTS + 10;
     let mut big = Vec::with_capacity(n * 16);
     for i in 0..n {
@@ -114,9 +115,12 @@ fn bad_input_is_an_error_or_a_counted_drop() {
     }
     let big = tmp("big.bin", &big);
     let out = detect(&[big.to_str().unwrap()]);
-    assert!(out.status.success());
+    assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("over_budget=10"), "{err}");
+    assert!(
+        err.contains("more than 131072 points") && err.contains("memory.toml [frame] max_points"),
+        "{err}"
+    );
     // A missing file and a bad ROI are errors.
     assert!(!detect(&["/nonexistent/frame.bin"]).status.success());
     assert!(!detect(&[empty.to_str().unwrap(), "--roi", "5,1,0,1"])

@@ -95,7 +95,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let points = &storage_points[..n];
     let cfg = DetectConfig {
         element: super::detect::parse_element(&a.element)?,
-        ..a.grid.config()
+        ..a.grid.checked_config()?
     };
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;

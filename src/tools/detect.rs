@@ -27,7 +27,8 @@ use std::process::ExitCode;
     about = "Detect obstacles in one x y z reflectance frame"
 )]
 struct Args {
-    /// float32 little-endian x y z reflectance records (KITTI velodyne layout).
+    /// float32 little-endian x y z reflectance records (KITTI velodyne layout); `-` reads
+    /// standard input. At most memory.toml [frame] max_points records.
     file: std::path::PathBuf,
     #[command(flatten)]
     grid: GridArgs,
@@ -95,12 +96,47 @@ pub struct GridArgs {
     /// to cover it). Widen it for a sensor mounted more than 3 m above the ground.
     #[arg(long, value_parser = parse_pair)]
     pub z_range: Option<[f32; 2]>,
-    /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells.
+    /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells, and a cell
+    /// may not be larger than the smallest obstacle the detector reports (0.2 m).
     #[arg(long)]
     pub cell: Option<f32>,
 }
 
+/// Largest grid cell (m) for a detector configuration: the smallest footprint its
+/// effective-obstacle templates fully accept (the person/bicycle template's lower edge,
+/// 0.2 m by default). A larger cell cannot resolve the smallest obstacle it should report:
+/// `--cell 100` made the whole ROI one cell and reported nothing.
+pub fn max_cell_m(cfg: &DetectConfig) -> f32 {
+    cfg.effective
+        .footprints
+        .iter()
+        .map(|f| f.width.b.min(f.length.b))
+        .fold(f32::INFINITY, f32::min)
+}
+
 impl GridArgs {
+    /// [`GridArgs::config`], refusing a cell larger than [`max_cell_m`].
+    ///
+    /// # Errors
+    /// A `--cell` that is not finite and positive, or larger than [`max_cell_m`].
+    pub fn checked_config(&self) -> anyhow::Result<DetectConfig> {
+        let cfg = self.config();
+        let max = max_cell_m(&cfg);
+        if let Some(c) = self.cell {
+            if !(c.is_finite() && c > 0.0) {
+                bail!("--cell {c}: the cell edge must be a positive number of metres");
+            }
+            if c > max {
+                bail!(
+                    "--cell {c}: a cell larger than {max} m (the smallest obstacle footprint the \
+                     detector reports) cannot resolve it; use --cell {max} or less (and a smaller \
+                     --roi if the grid then needs more than 256 x 256 cells)"
+                );
+            }
+        }
+        Ok(cfg)
+    }
+
     /// The detection configuration these options describe.
     pub fn config(&self) -> DetectConfig {
         let mut cfg = DetectConfig::default();
@@ -140,17 +176,54 @@ pub fn parse_pair(s: &str) -> Result<[f32; 2], String> {
     }
 }
 
-/// Read a whole `x y z reflectance` file into `storage` through a [`Frame`], so NaN points
-/// and points past the budget are counted. Returns (points stored, non-finite, overflow).
+/// Read at most `max_points` records (plus one, to tell "exactly full" from "more") from
+/// `path`, or from standard input when `path` is `-`. Never reads more than
+/// `(max_points + 1) × 16` bytes, so `/dev/zero` or an endless pipe is refused after about
+/// 2 MB instead of growing memory or hanging.
 ///
 /// # Errors
-/// When the file cannot be read or its length is not a multiple of 16 bytes.
+/// An unreadable file, or one holding more than `max_points` records (refused, with the
+/// `memory.toml` key that sets the budget).
+pub fn read_frame_bytes(path: &std::path::Path, max_points: usize) -> anyhow::Result<Vec<u8>> {
+    use std::io::Read;
+    let limit = max_points.saturating_add(1).saturating_mul(XYZR_RECORD_LEN);
+    let mut bytes = Vec::with_capacity(limit);
+    let name = if path.as_os_str() == "-" {
+        std::io::stdin()
+            .lock()
+            .take(limit as u64)
+            .read_to_end(&mut bytes)
+            .context("reading standard input")?;
+        "standard input".to_string()
+    } else {
+        std::fs::File::open(path)
+            .and_then(|f| f.take(limit as u64).read_to_end(&mut bytes))
+            .with_context(|| format!("reading {}", path.display()))?;
+        path.display().to_string()
+    };
+    if bytes.len() > max_points * XYZR_RECORD_LEN {
+        bail!(
+            "{name}: more than {max_points} points (the frame budget, memory.toml [frame] \
+             max_points): refused after reading {} bytes; crop the frame or raise the budget",
+            bytes.len()
+        );
+    }
+    Ok(bytes)
+}
+
+/// Read one `x y z reflectance` frame (a file, or `-` for standard input) into `storage`
+/// through a [`Frame`], so NaN points are counted. Returns (points stored, non-finite,
+/// overflow). Reads at most `storage.len() + 1` records ([`read_frame_bytes`]).
+///
+/// # Errors
+/// When the input cannot be read, holds more than `storage.len()` records, or its length is
+/// not a multiple of 16 bytes.
 pub fn read_xyzr(
     path: &std::path::Path,
     reflectance_scale: f32,
     storage: &mut [Point],
 ) -> anyhow::Result<(usize, u32, u32)> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = read_frame_bytes(path, storage.len())?;
     if bytes.len() % XYZR_RECORD_LEN != 0 {
         bail!(
             "{}: length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
@@ -221,7 +294,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if !a.reflectance_scale.is_finite() {
         bail!("--reflectance-scale must be finite");
     }
-    let mut cfg = a.grid.config();
+    let mut cfg = a.grid.checked_config()?;
     cfg.element = parse_element(&a.element)?;
     let mut points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
     let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;

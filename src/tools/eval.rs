@@ -429,7 +429,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
-    let cfg = a.grid.config();
+    let cfg = a.grid.checked_config()?;
     let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
     print_report(&variants, a.min_points);
     Ok(ExitCode::SUCCESS)

@@ -13,7 +13,14 @@
 //!   comments.
 //! - **CoLa binary records** (`*.cola.bin`): `framing u8, direction u8, t f64 LE, len u32 LE,
 //!   frame`.
-//! - **raw byte dump** of a serial line or socket: anything else, one device→host stream.
+//! - **raw byte dump** of a serial line or socket: anything else, one device→host stream,
+//!   in the protocol whose framer finds the most bytes in valid telegrams (LMS2xx with its
+//!   CRC, CoLa-B with its checksum, CoLa-A that parses as a message).
+//!
+//! An empty file, or one that is none of these and holds no valid telegram of any protocol,
+//! is an error, not an empty stream. A pcapng cut inside its last block keeps the blocks
+//! before the cut and counts the bytes after it in [`ReadStats::truncated_bytes`] (the
+//! caller reports them as an error).
 //!
 //! The result is a list of [`Chunk`]s (bytes of one stream in arrival order) and the framing
 //! the bytes are in, ready to be pushed through the wire framers.
@@ -23,7 +30,9 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use crate::wire::cola;
+use crate::wire::cola::{self, ColaA, ColaB};
+use crate::wire::framer::{Event, Format, Framer};
+use crate::wire::lms2xx::Lms2xx;
 
 /// Which way bytes travelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -93,6 +102,9 @@ pub struct ReadStats {
     pub gaps: u64,
     /// Packets that were not TCP/IP or were cut short (skipped).
     pub skipped_packets: u64,
+    /// Bytes after the last complete pcapng block: the file was cut inside a block (its
+    /// header or body). Nonzero means the recording is incomplete.
+    pub truncated_bytes: u64,
 }
 
 /// A recording read into memory.
@@ -130,6 +142,9 @@ pub fn read(path: &Path) -> Result<Recording> {
 /// # Errors
 /// As [`read`].
 pub fn parse(bytes: &[u8], name: &str) -> Result<Recording> {
+    if bytes.is_empty() {
+        bail!("empty file: no recording");
+    }
     if bytes.starts_with(&[0x0A, 0x0D, 0x0D, 0x0A]) {
         return pcapng(bytes);
     }
@@ -143,7 +158,7 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Recording> {
     if name.ends_with(".cola.bin") {
         return cola_bin(bytes);
     }
-    Ok(raw(bytes))
+    raw(bytes)
 }
 
 /// Guess the protocol of a raw byte stream.
@@ -157,9 +172,77 @@ pub fn guess_protocol(bytes: &[u8]) -> Protocol {
     }
 }
 
-fn raw(bytes: &[u8]) -> Recording {
-    let protocol = guess_protocol(bytes);
-    Recording {
+/// Bytes of a raw stream examined to tell its protocol.
+const DETECT_WINDOW: usize = 1 << 20;
+
+/// Bytes inside valid telegrams when `bytes` are framed as `F`; `valid` says whether a framed
+/// telegram is one (the framers already check CRC and checksum).
+fn framed_bytes<F: Format>(
+    bytes: &[u8],
+    storage: &mut [u8],
+    valid: impl Fn(&[u8]) -> bool,
+) -> usize {
+    let mut fr = Framer::<F>::new(storage);
+    let mut good = 0;
+    let mut rest = bytes;
+    loop {
+        let n = fr.push(rest);
+        rest = rest.get(n..).unwrap_or(&[]);
+        while let Some(ev) = fr.next_event() {
+            if let Event::Frame(f) = ev {
+                if valid(f) {
+                    good += f.len();
+                }
+            }
+        }
+        if rest.is_empty() {
+            return good;
+        }
+    }
+}
+
+/// The protocol of a raw byte stream: the one whose framer finds the most bytes in valid
+/// telegrams in the first [`DETECT_WINDOW`] bytes; `None` when no framer finds any.
+pub fn detect_protocol(bytes: &[u8]) -> Option<Protocol> {
+    let head = bytes.get(..DETECT_WINDOW).unwrap_or(bytes);
+    let mut storage = vec![0u8; cola::MAX_FRAME_LEN];
+    let cola_ok = |framing| {
+        move |f: &[u8]| {
+            cola::frame_payload(framing, f)
+                .and_then(cola::parse_message)
+                .is_ok()
+        }
+    };
+    let scores = [
+        (
+            framed_bytes::<Lms2xx>(head, &mut storage, |_| true),
+            Protocol::Lms2xx,
+        ),
+        (
+            framed_bytes::<ColaB>(head, &mut storage, cola_ok(cola::Framing::B)),
+            Protocol::ColaB,
+        ),
+        (
+            framed_bytes::<ColaA>(head, &mut storage, cola_ok(cola::Framing::A)),
+            Protocol::ColaA,
+        ),
+    ];
+    scores
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .max_by_key(|(n, _)| *n)
+        .map(|&(_, p)| p)
+}
+
+fn raw(bytes: &[u8]) -> Result<Recording> {
+    let Some(protocol) = detect_protocol(bytes) else {
+        bail!(
+            "unrecognised recording: not pcapng, SICK emulator JSON (.json), telegram text \
+             (.telegrams.txt) or CoLa records (.cola.bin), and its bytes hold no valid LMS2xx, \
+             CoLa-A or CoLa-B telegram"
+        );
+    };
+    Ok(Recording {
         container: Container::Raw,
         chunks: vec![Chunk {
             t_s: 0.0,
@@ -172,7 +255,7 @@ fn raw(bytes: &[u8]) -> Recording {
             records: 1,
             ..ReadStats::default()
         },
-    }
+    })
 }
 
 /// Direction of one complete CoLa frame, from its command type.
@@ -242,6 +325,9 @@ fn sick_json(bytes: &[u8]) -> Result<Recording> {
             bytes: frame,
         });
     }
+    if chunks.is_empty() {
+        bail!("SICK emulator JSON without a single packet");
+    }
     let n = chunks.len() as u64;
     Ok(Recording {
         container: Container::SickJson,
@@ -251,6 +337,27 @@ fn sick_json(bytes: &[u8]) -> Result<Recording> {
             ..ReadStats::default()
         },
     })
+}
+
+/// True when `bytes` are exactly one frame by its markers and length (the checksum is left to
+/// the decoders, which count a bad one).
+fn complete_frame(protocol: Protocol, bytes: &[u8]) -> bool {
+    match protocol {
+        Protocol::ColaA => {
+            bytes.len() >= 2
+                && bytes.first() == Some(&0x02)
+                && bytes.last() == Some(&0x03)
+                && !bytes[1..bytes.len() - 1].contains(&0x03)
+        }
+        Protocol::ColaB => match bytes.get(4..8) {
+            Some(l) if bytes.starts_with(&cola::B_MAGIC) => {
+                let plen = u32::from_be_bytes([l[0], l[1], l[2], l[3]]) as usize;
+                bytes.len() == 8 + plen + 1
+            }
+            _ => false,
+        },
+        Protocol::Lms2xx => true,
+    }
 }
 
 fn telegram_text(bytes: &[u8]) -> Result<Recording> {
@@ -274,13 +381,24 @@ fn telegram_text(bytes: &[u8]) -> Result<Recording> {
             "H>D" => Direction::HostToDevice,
             other => bail!("line {}: direction `{other}`", i + 1),
         };
+        let bytes = unhex(hex).with_context(|| format!("line {}", i + 1))?;
+        if !complete_frame(protocol, &bytes) {
+            bail!(
+                "line {}: not one complete CoLa-{framing} frame ({} bytes): the recording is cut or damaged",
+                i + 1,
+                bytes.len()
+            );
+        }
         chunks.push(Chunk {
             t_s: t.parse().with_context(|| format!("line {}: time", i + 1))?,
             stream: 0,
             direction,
             protocol,
-            bytes: unhex(hex).with_context(|| format!("line {}", i + 1))?,
+            bytes,
         });
+    }
+    if chunks.is_empty() {
+        bail!("telegram text without a single telegram line");
     }
     let n = chunks.len() as u64;
     Ok(Recording {
@@ -521,10 +639,15 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
             u16::from_be_bytes(a)
         }
     };
-    while at + 12 <= bytes.len() {
-        let btype_raw = &bytes[at..at + 4];
+    while at < bytes.len() {
+        let Some(head) = bytes.get(at..at + 12) else {
+            // Cut inside a block header.
+            stats.truncated_bytes = (bytes.len() - at) as u64;
+            break;
+        };
+        let btype_raw = &head[0..4];
         if btype_raw == [0x0A, 0x0D, 0x0D, 0x0A] {
-            let magic = &bytes[at + 8..at + 12];
+            let magic = &head[8..12];
             le = match magic {
                 [0x4D, 0x3C, 0x2B, 0x1A] => true,
                 [0x1A, 0x2B, 0x3C, 0x4D] => false,
@@ -533,11 +656,16 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
             interfaces.clear();
         }
         let btype = rd32(btype_raw, le);
-        let blen = rd32(&bytes[at + 4..at + 8], le) as usize;
-        if blen < 12 || !blen.is_multiple_of(4) || at + blen > bytes.len() {
+        let blen = rd32(&head[4..8], le) as usize;
+        if blen < 12 || !blen.is_multiple_of(4) {
             bail!("pcapng: bad block length {blen} at offset {at}");
         }
-        let body = &bytes[at + 8..at + blen - 4];
+        let Some(block) = bytes.get(at..at.saturating_add(blen)) else {
+            // Cut inside a block body.
+            stats.truncated_bytes = (bytes.len() - at) as u64;
+            break;
+        };
+        let body = block.get(8..blen - 4).unwrap_or(&[]);
         match btype {
             1 => {
                 let link_type = rd16(body.get(0..2).unwrap_or(&[0, 0]), le);
@@ -545,8 +673,8 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
                 // Options after link type (2), reserved (2), snaplen (4).
                 let mut o = 8;
                 while o + 4 <= body.len() {
-                    let code = rd16(&body[o..o + 2], le);
-                    let olen = rd16(&body[o + 2..o + 4], le) as usize;
+                    let code = rd16(body.get(o..o + 2).unwrap_or(&[]), le);
+                    let olen = rd16(body.get(o + 2..o + 4).unwrap_or(&[]), le) as usize;
                     if code == 0 {
                         break;
                     }
@@ -574,9 +702,9 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
                     )
                 } else {
                     let iface = if btype == 6 {
-                        rd32(&body[0..4], le) as usize
+                        rd32(body.get(0..4).unwrap_or(&[0xFF; 4]), le) as usize
                     } else {
-                        rd16(&body[0..2], le) as usize
+                        rd16(body.get(0..2).unwrap_or(&[0xFF; 2]), le) as usize
                     };
                     let hi = u64::from(rd32(body.get(4..8).unwrap_or(&[0; 4]), le));
                     let lo = u64::from(rd32(body.get(8..12).unwrap_or(&[0; 4]), le));
@@ -584,7 +712,7 @@ fn pcapng(bytes: &[u8]) -> Result<Recording> {
                     (
                         iface,
                         Some((hi << 32) | lo),
-                        body.get(20..20 + cap).unwrap_or(&[]),
+                        body.get(20..20usize.saturating_add(cap)).unwrap_or(&[]),
                     )
                 };
                 let Some(ifc) = interfaces.get(iface) else {
@@ -780,11 +908,108 @@ mod tests {
     fn broken_containers_are_errors() {
         let mut p = synth_pcapng(&[(1, b"a")]);
         p.truncate(p.len() - 3);
+        // Cut inside the last block: kept up to the cut, the rest counted as truncated.
+        assert_eq!(parse(&p, "x.pcapng").unwrap().stats.truncated_bytes, 85);
+        // A block length below 12 is malformed, not cut.
+        let mut p = synth_pcapng(&[]);
+        p.extend_from_slice(&[6, 0, 0, 0, 8, 0, 0, 0, 8, 0, 0, 0]);
         assert!(parse(&p, "x.pcapng").is_err());
         assert!(parse(b"[{\"x\":1}]", "a.json").is_err());
         assert!(parse(b"{}", "a.json").is_err());
         assert!(parse(b"0.1 C D>H 02\n", "a.telegrams.txt").is_err());
         assert!(parse(b"B\x00", "a.cola.bin").is_err());
+    }
+
+    /// A little-endian pcapng: section header, one Ethernet interface, then `blocks`
+    /// (type, body) appended as is.
+    fn pcapng_with(blocks: &[(u32, &[u8])]) -> Vec<u8> {
+        let mut f = synth_pcapng(&[]);
+        for (t, body) in blocks {
+            let len = (12 + body.len()) as u32;
+            f.extend_from_slice(&t.to_le_bytes());
+            f.extend_from_slice(&len.to_le_bytes());
+            f.extend_from_slice(body);
+            f.extend_from_slice(&len.to_le_bytes());
+        }
+        f
+    }
+
+    #[test]
+    fn blocks_of_length_12_are_skipped_not_a_panic() {
+        // Enhanced, simple and obsolete packet blocks with no body at all: the block length
+        // 12 that made `scan-dump` index past the body.
+        for t in [6u32, 3, 2] {
+            let r = parse(&pcapng_with(&[(t, &[])]), "x.pcapng").unwrap();
+            assert_eq!(r.stats.records, 1, "block type {t}");
+            assert!(r.chunks.is_empty());
+            assert_eq!(r.stats.truncated_bytes, 0);
+        }
+        // An interface block with no body, and short bodies of every length below a header.
+        for n in 0..20usize {
+            let body = vec![0u8; n & !3];
+            assert!(parse(&pcapng_with(&[(1, &body), (6, &body)]), "x.pcapng").is_ok());
+        }
+    }
+
+    #[test]
+    fn a_pcapng_cut_inside_a_block_counts_the_leftover() {
+        let full = synth_pcapng(&[(1, b"abcd"), (5, b"efgh")]);
+        let whole = parse(&full, "x.pcapng").unwrap();
+        assert_eq!(whole.stats.truncated_bytes, 0);
+        // Every cut that is not at the end leaves bytes of a block behind.
+        let block_ends: Vec<usize> = {
+            let mut at = 0;
+            let mut v = Vec::new();
+            while at < full.len() {
+                at += u32::from_le_bytes(full[at + 4..at + 8].try_into().unwrap()) as usize;
+                v.push(at);
+            }
+            v
+        };
+        for cut in 1..full.len() {
+            if cut < 4 {
+                continue; // not even a pcapng magic: another format
+            }
+            match parse(&full[..cut], "x.pcapng") {
+                Ok(r) if block_ends.contains(&cut) => assert_eq!(r.stats.truncated_bytes, 0),
+                Ok(r) => assert_eq!(
+                    r.stats.truncated_bytes as usize,
+                    cut - block_ends
+                        .iter()
+                        .filter(|&&e| e < cut)
+                        .max()
+                        .copied()
+                        .unwrap_or(0),
+                    "cut at {cut}"
+                ),
+                Err(e) => panic!("cut at {cut}: {e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn empty_and_unknown_files_are_errors() {
+        assert!(parse(b"", "x.bin").is_err());
+        assert!(parse(b"hello world, no telegram here\n", "notes.txt").is_err());
+        let noise: Vec<u8> = (0..4096u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        assert!(parse(&noise, "noise.bin").is_err());
+        // A raw stream of real telegrams is still a raw stream.
+        let b0 = [0x02, 0x80, 0x03, 0x00, 0xA0, 0x00, 0x10, 0x16, 0x0A];
+        let r = parse(&b0, "serial.bin").unwrap();
+        assert_eq!(
+            (r.container, r.chunks[0].protocol),
+            (Container::Raw, Protocol::Lms2xx)
+        );
+    }
+
+    #[test]
+    fn a_telegram_line_cut_short_is_an_error() {
+        let line = b"0.25 B D>H 02020202000000014141\n";
+        assert!(parse(line, "y.telegrams.txt").is_ok());
+        assert!(parse(b"0.25 B D>H 020202020000000141\n", "y.telegrams.txt").is_err());
+        assert!(parse(b"0.25 A H>D 02734e\n", "y.telegrams.txt").is_err());
     }
 
     #[test]
@@ -797,11 +1022,15 @@ mod tests {
         assert_eq!(r.chunks[1].direction, Direction::DeviceToHost);
         assert_eq!(r.chunks[0].protocol, Protocol::ColaA);
         assert_eq!(r.chunks[0].t_s, 0.5);
-        let txt = b"# c\n0.25 B D>H 0202020200000001410041\n";
+        let txt = b"# c\n0.25 B D>H 02020202000000014141\n";
         let r = parse(txt, "y.telegrams.txt").unwrap();
-        assert_eq!(r.chunks[0].bytes.len(), 11);
+        assert_eq!(r.chunks[0].bytes.len(), 10);
         assert_eq!(r.chunks[0].protocol, Protocol::ColaB);
-        let raw = parse(&[0x06, 0x02, 0x80, 0x01, 0x00], "serial.bin").unwrap();
+        // An ACK and the start of a telegram, no complete one: not a recording.
+        assert!(parse(&[0x06, 0x02, 0x80, 0x01, 0x00], "serial.bin").is_err());
+        let mut raw = vec![0x06];
+        raw.extend_from_slice(&[0x02, 0x80, 0x03, 0x00, 0xA0, 0x00, 0x10, 0x16, 0x0A]);
+        let raw = parse(&raw, "serial.bin").unwrap();
         assert_eq!(raw.container, Container::Raw);
         assert_eq!(raw.chunks[0].protocol, Protocol::Lms2xx);
     }

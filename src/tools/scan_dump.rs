@@ -14,7 +14,9 @@
 //! telegram counter is a duplicate, D); M is the number of measurement directions summed over
 //! the distinct scans (points per echo); E counts framing error runs (a bad length, checksum,
 //! malformed or oversized frame and the resynchronisation attempts inside it count once) plus
-//! telegrams that framed correctly but failed to decode. `sFA` device errors are printed
+//! telegrams that framed correctly but failed to decode, plus one per stream that ends inside
+//! a telegram (bytes left in the framer) and one for a pcapng cut inside a block: a cut
+//! recording never looks clean. `sFA` device errors are printed
 //! but are not parse errors. This last line is a contract other tools rely on.
 //!
 //! `scan-dump --bench [FILE...]` measures the parse cost per telegram instead (see
@@ -104,6 +106,8 @@ pub struct Summary {
     pub acks: u64,
     /// Bytes the framers dropped (garbage included).
     pub dropped_bytes: u64,
+    /// Bytes left in a framer when its stream ended (a telegram cut short), over all streams.
+    pub leftover_bytes: u64,
 }
 
 impl Summary {
@@ -186,12 +190,32 @@ pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>))
             mode,
             note: &mut note,
         };
-        let stats = match first.protocol {
+        let (stats, leftover) = match first.protocol {
             Protocol::ColaA => run::<ColaA>(&chunks, &mut storage, &mut ctx),
             Protocol::ColaB => run::<ColaB>(&chunks, &mut storage, &mut ctx),
             Protocol::Lms2xx => run::<Lms2xx>(&chunks, &mut storage, &mut ctx),
         };
         add_stats(&mut summary, stats);
+        if leftover > 0 {
+            summary.errors += 1;
+            summary.leftover_bytes += leftover as u64;
+            note(Note::DecodeError {
+                t_s: chunks.last().map_or(0.0, |c| c.t_s),
+                what: format!(
+                    "stream {stream} ends inside a telegram: {leftover} bytes never completed"
+                ),
+            });
+        }
+    }
+    if rec.stats.truncated_bytes > 0 {
+        summary.errors += 1;
+        note(Note::DecodeError {
+            t_s: rec.chunks.last().map_or(0.0, |c| c.t_s),
+            what: format!(
+                "recording cut inside a pcapng block: {} bytes after the last complete block",
+                rec.stats.truncated_bytes
+            ),
+        });
     }
     summary
 }
@@ -298,11 +322,12 @@ impl Decode for Lms2xx {
     }
 }
 
+/// Frames one stream; returns the framer's counters and the bytes left in it at the end.
 fn run<F: Decode>(
     chunks: &[&Chunk],
     storage: &mut [u8],
     ctx: &mut Ctx<'_, impl FnMut(Note<'_>)>,
-) -> FramerStats {
+) -> (FramerStats, usize) {
     let mut fr = Framer::<F>::new(storage);
     for c in chunks {
         let mut rest = c.bytes.as_slice();
@@ -320,7 +345,7 @@ fn run<F: Decode>(
             }
         }
     }
-    fr.stats()
+    (fr.stats(), fr.buffered())
 }
 
 fn deg(a: i32) -> f64 {
@@ -456,12 +481,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     }
     writeln!(
         out,
-        "frames={} other_messages={} device_errors={} ack_nak={} dropped_bytes={}",
+        "frames={} other_messages={} device_errors={} ack_nak={} dropped_bytes={} leftover_bytes={} truncated_bytes={}",
         summary.frames,
         summary.other_messages,
         summary.device_errors,
         summary.acks,
-        summary.dropped_bytes
+        summary.dropped_bytes,
+        summary.leftover_bytes,
+        rec.stats.truncated_bytes
     )?;
     writeln!(out, "{}", summary.line())?;
     out.flush()?;
