@@ -60,12 +60,14 @@ fn json_lines_carry_the_contract_keys() {
         }
     }
     assert!(found_car, "{text}");
-    // --roi narrows the output: nothing beyond x = 7 m.
+    // --roi narrows the output: nothing wholly beyond x = 7 m (an object the edge cuts is
+    // reported whole, judged with its points in the margin).
     let out = detect(&[scene, "--roi", "0,7,-10,10"]);
     let text = String::from_utf8(out.stdout).unwrap();
     for l in text.lines() {
         let v: serde_json::Value = serde_json::from_str(l).unwrap();
-        assert!(v["x"].as_f64().unwrap() < 7.5, "{l}");
+        let f = |k: &str| v[k].as_f64().unwrap();
+        assert!(f("x") - 0.5 * f("length").max(f("width")) < 7.0, "{l}");
     }
 }
 

@@ -295,6 +295,148 @@ impl ClusterAcc {
     }
 }
 
+/// Second pass inside one component of the dilated image: its *occupied* cells are joined
+/// again, but only across gaps of at most `gap_cells` cells (Chebyshev distance), so objects
+/// the wider dilation joined — a pedestrian beside a car, a car beside a wall — come apart,
+/// while the returns of one object, which leave no such gap between them, stay one piece.
+///
+/// `cells` are the component's occupied cells in row-major order (as
+/// [`crate::perception::detect::Detector`] groups them); every cell of `cells` must carry
+/// `label` in `labels`. The largest piece keeps `label`; every other piece of at least
+/// `min_piece_cells` cells and at most `max_piece_cells` cells long along the grid's axes
+/// (one road user, not a stretch of wall or hedge) gets the next free label (`*next_label`,
+/// then incremented, while it stays ≤ `max_label`; at most 32 per component); the other
+/// pieces keep `label` (they stay with the largest piece: never lost). `index` (cell → position in `cells`) and
+/// `forest` (union–find over positions) are scratch of at least `geom.len()` and
+/// `cells.len()` entries. Returns the number of new labels given.
+///
+/// O(cells · gap_cells²); no allocation.
+///
+/// # Errors
+/// [`ClusterError::BufferTooSmall`] when a scratch buffer is too short.
+#[allow(clippy::too_many_arguments)]
+pub fn split_component(
+    geom: &GridGeometry,
+    cells: &[u32],
+    labels: &mut [u16],
+    index: &mut [u32],
+    forest: &mut [u32],
+    label: u16,
+    next_label: &mut u16,
+    max_label: u16,
+    gap_cells: usize,
+    min_piece_cells: u32,
+    max_piece_cells: u32,
+) -> Result<u32, ClusterError> {
+    let m = cells.len();
+    let (nx, ny) = (geom.nx(), geom.ny());
+    if index.len() < nx * ny || forest.len() < m || labels.len() < nx * ny {
+        return Err(ClusterError::BufferTooSmall);
+    }
+    if m < 2 * min_piece_cells.max(1) as usize {
+        return Ok(0);
+    }
+    // Mark the component's cells: index[cell] = position. Cells of other components never
+    // match because their label differs; stale entries elsewhere are never read.
+    for (k, &c) in cells.iter().enumerate() {
+        if (c as usize) < nx * ny {
+            index[c as usize] = k as u32;
+            forest[k] = k as u32;
+        }
+    }
+    let r = gap_cells as isize + 1;
+    for (k, &c) in cells.iter().enumerate() {
+        let (row, col) = ((c as usize / ny) as isize, (c as usize % ny) as isize);
+        // Neighbours before this cell in row-major order, within the gap.
+        for dr in -r..=0 {
+            let rr = row + dr;
+            if rr < 0 {
+                continue;
+            }
+            let (c0, c1) = if dr == 0 {
+                (col - r, col - 1)
+            } else {
+                (col - r, col + r)
+            };
+            for cc in c0.max(0)..=c1.min(ny as isize - 1) {
+                let nb = rr as usize * ny + cc as usize;
+                if labels[nb] != label {
+                    continue;
+                }
+                let j = index[nb] as usize;
+                // Only occupied cells of this component are in `cells` at `j`.
+                if j < m && cells[j] as usize == nb {
+                    union(forest, j, k);
+                }
+            }
+        }
+    }
+    // Piece sizes at the roots (counted in `index` at the roots' cells: free now).
+    for k in 0..m {
+        let root = find(forest, k);
+        forest[k] = root as u32;
+    }
+    for &c in cells {
+        index[c as usize] = 0;
+    }
+    for k in 0..m {
+        index[cells[forest[k] as usize] as usize] += 1;
+    }
+    let mut largest = 0usize;
+    for k in 0..m {
+        if forest[k] as usize == k && index[cells[k] as usize] > index[cells[largest] as usize] {
+            largest = k;
+        }
+    }
+    // The other big pieces' extents (cells along rows and columns), at most PIECES of them.
+    const PIECES: usize = 32;
+    // (root position, row min, row max, column min, column max)
+    let mut pieces = [(0u32, u32::MAX, 0u32, u32::MAX, 0u32); PIECES];
+    let mut np = 0;
+    for k in 0..m {
+        if forest[k] as usize == k && k != largest && index[cells[k] as usize] >= min_piece_cells {
+            if np == PIECES {
+                break;
+            }
+            pieces[np].0 = k as u32;
+            np += 1;
+        }
+    }
+    for k in 0..m {
+        let root = forest[k];
+        if let Some(p) = pieces[..np].iter_mut().find(|p| p.0 == root) {
+            let (r, c) = (
+                (cells[k] as usize / ny) as u32,
+                (cells[k] as usize % ny) as u32,
+            );
+            p.1 = p.1.min(r);
+            p.2 = p.2.max(r);
+            p.3 = p.3.min(c);
+            p.4 = p.4.max(c);
+        }
+    }
+    // New labels for the pieces of one road user's size, in order of first appearance; a
+    // longer piece (a stretch of wall or hedge) stays with the largest.
+    let mut given = 0;
+    for p in &pieces[..np] {
+        let extent = (p.2 - p.1).max(p.4 - p.3) + 1;
+        if extent <= max_piece_cells && *next_label <= max_label {
+            // Flag the root: its new label, stored with the top bit set.
+            index[cells[p.0 as usize] as usize] = (1 << 31) | *next_label as u32;
+            *next_label += 1;
+            given += 1;
+        }
+    }
+    for k in 0..m {
+        let root_cell = cells[forest[k] as usize] as usize;
+        let v = index[root_cell];
+        if v & (1 << 31) != 0 {
+            labels[cells[k] as usize] = (v & 0xFFFF) as u16;
+        }
+    }
+    Ok(given)
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -495,5 +637,107 @@ mod tests {
         a.add_cell(0b1000, None);
         assert_eq!((a.cells, a.voxels, a.z_union), (2, 4, 0b1111));
         assert_eq!(a.ground(), Some(-1.5));
+    }
+
+    #[test]
+    fn split_separates_pieces_across_wider_gaps_only() {
+        // 10 x 10 grid: a 3 x 3 block at rows 0-2, cols 0-2 and a 2 x 3 block at rows 0-1,
+        // cols 6-8 (a gap of 3 empty columns), one component label; a lone cell at (9, 9).
+        let g = geom();
+        let mut cells = std::vec::Vec::new();
+        for r in 0..3u32 {
+            for c in (0..3u32).chain(if r < 2 { 6..9 } else { 0..0 }) {
+                cells.push(r * 10 + c);
+            }
+        }
+        cells.push(99);
+        cells.sort_unstable();
+        let fresh = |cells: &[u32]| {
+            let mut labels = [0u16; 100];
+            for &c in cells {
+                labels[c as usize] = 1;
+            }
+            labels
+        };
+        let (mut index, mut forest) = ([0xa5a5_a5a5u32; 100], [0xa5a5_a5a5u32; 100]);
+        // Gap of 3 cells bridged: one piece.
+        let mut labels = fresh(&cells);
+        let mut next = 2;
+        let n = split_component(
+            &g,
+            &cells,
+            &mut labels,
+            &mut index,
+            &mut forest,
+            1,
+            &mut next,
+            10,
+            3,
+            2,
+            10,
+        )
+        .unwrap();
+        assert_eq!((n, next), (0, 2));
+        assert!(cells.iter().all(|&c| labels[c as usize] == 1));
+        // Gap of 2: the smaller block becomes label 2, the largest keeps 1, the lone cell
+        // (below min_piece_cells) stays with label 1.
+        let mut labels = fresh(&cells);
+        let n = split_component(
+            &g,
+            &cells,
+            &mut labels,
+            &mut index,
+            &mut forest,
+            1,
+            &mut next,
+            10,
+            2,
+            2,
+            10,
+        )
+        .unwrap();
+        assert_eq!((n, next), (1, 3));
+        assert_eq!(labels[0], 1);
+        assert_eq!(labels[22], 1);
+        assert_eq!(labels[6], 2);
+        assert_eq!(labels[18], 2);
+        assert_eq!(labels[99], 1);
+        // A piece longer than max_piece_cells stays with the largest.
+        let mut labels = fresh(&cells);
+        let mut next = 2;
+        let n = split_component(
+            &g,
+            &cells,
+            &mut labels,
+            &mut index,
+            &mut forest,
+            1,
+            &mut next,
+            10,
+            2,
+            2,
+            2,
+        )
+        .unwrap();
+        assert_eq!((n, next), (0, 2));
+        // No free label left: nothing changes.
+        let mut labels = fresh(&cells);
+        let mut next = 11;
+        let n = split_component(
+            &g,
+            &cells,
+            &mut labels,
+            &mut index,
+            &mut forest,
+            1,
+            &mut next,
+            10,
+            2,
+            2,
+            10,
+        )
+        .unwrap();
+        assert_eq!(n, 0);
+        assert!(cells.iter().all(|&c| labels[c as usize] == 1));
     }
 }

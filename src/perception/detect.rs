@@ -23,7 +23,9 @@ use crate::config::Roi;
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
-use crate::perception::cluster::{label_components, ClusterAcc, LabelStats, NO_LABEL};
+use crate::perception::cluster::{
+    label_components, split_component, ClusterAcc, LabelStats, NO_LABEL,
+};
 use crate::perception::features::{features, fit_box, BoxModel, FeatureVector, Hull};
 use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -54,6 +56,22 @@ pub struct DetectConfig {
     pub min_cluster_points: u32,
     /// Front-view / top-view evidence.
     pub effective: EffectiveConfig,
+    /// The grid reaches this far (m) beyond the ROI's four sides, so an object the ROI's edge
+    /// cuts is judged with its points in the margin, not on its cut part; an obstacle is
+    /// reported when one of its occupied cells lies inside the ROI. Shrunk to what the grid
+    /// budget holds (default 2.0).
+    pub roi_margin_m: f32,
+    /// Obstacle points this high above the ground (m) or higher are overhangs when a vertical
+    /// gap of at least [`DetectConfig::overhang_gap_m`] separates them from the cell's lower
+    /// returns, or when the cell has no lower return at all: a tree crown or an awning over a
+    /// pedestrian, which would otherwise join neighbouring objects in the top view
+    /// (default 2.0; `f32::INFINITY` turns it off).
+    pub clearance_m: f32,
+    /// Empty height under an overhang (m, default 0.6: more than the spacing of two rings on
+    /// a car at 20 m for a 32-beam sensor).
+    pub overhang_gap_m: f32,
+    /// Second pass inside implausibly large components (`None`: off).
+    pub split: Option<SplitConfig>,
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
     /// for evaluation. Default false.
     pub report_rejected: bool,
@@ -72,7 +90,46 @@ impl Default for DetectConfig {
             min_cell_points: 1,
             min_cluster_points: 5,
             effective: EffectiveConfig::default(),
+            roi_margin_m: 2.0,
+            clearance_m: 2.0,
+            overhang_gap_m: 0.6,
+            split: Some(SplitConfig::default()),
             report_rejected: false,
+        }
+    }
+}
+
+/// The second pass that separates what the dilation joined
+/// ([`crate::perception::cluster::split_component`]).
+///
+/// A component is refined when its footprint (minimum-area rectangle of its cells) is wider
+/// or longer than one road user: then its occupied cells are joined again across gaps of at
+/// most `gap_m + gap_per_m · range`, narrower than the dilation's reach, and every piece of
+/// at least `min_piece_cells` cells becomes a cluster of its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SplitConfig {
+    /// Refine components whose footprint is wider than this (m, default 2.6: a car seen
+    /// from any side is narrower).
+    pub max_width_m: f32,
+    /// … or longer than this (m, default 5.5).
+    pub max_length_m: f32,
+    /// Widest gap (m) inside one object at 0 m range (default 0.2).
+    pub gap_m: f32,
+    /// Growth of that gap per metre of range (default 0.01: returns thin out with range).
+    pub gap_per_m: f32,
+    /// Cells a piece needs to become a cluster (default 5: a person 20 m away leaves a
+    /// half-ring outline of more than that).
+    pub min_piece_cells: u32,
+}
+
+impl Default for SplitConfig {
+    fn default() -> Self {
+        Self {
+            max_width_m: 2.6,
+            max_length_m: 5.5,
+            gap_m: 0.2,
+            gap_per_m: 0.01,
+            min_piece_cells: 5,
         }
     }
 }
@@ -150,9 +207,9 @@ pub struct Obstacle {
 pub struct FrameStats {
     /// Points offered.
     pub input_points: u32,
-    /// Points binned into the grid (inside the ROI).
+    /// Points binned into the grid (inside the ROI or its margin).
     pub in_roi: u32,
-    /// Points outside the ROI (cropped).
+    /// Points outside the ROI and its margin (cropped).
     pub outside_roi: u32,
     /// Points classified ground.
     pub ground_points: u32,
@@ -170,6 +227,10 @@ pub struct FrameStats {
     pub clusters_dropped: u32,
     /// Clusters below `min_cluster_points`.
     pub small_clusters: u32,
+    /// Clusters made by splitting implausibly large components.
+    pub split_clusters: u32,
+    /// Clusters lying wholly in the margin around the ROI (not reported).
+    pub outside_roi_clusters: u32,
     /// Candidates the evidence fusion rejected as not effective.
     pub rejected: u32,
     /// Effective obstacles past `max_obstacles` (counted, not reported).
@@ -269,8 +330,10 @@ impl<'a> Detector<'a> {
     /// [`DetectError::Grid`] for an invalid ROI or cell size, or one needing more cells than
     /// budgeted; [`DetectError::BufferTooSmall`] when a buffer is shorter than its capacity.
     pub fn new(cfg: DetectConfig, bufs: DetectorBuffers<'a>) -> Result<Self, DetectError> {
-        let geom =
-            GridGeometry::new(cfg.roi, cfg.cell_m, cfg.z_cell_m).map_err(DetectError::Grid)?;
+        // Validate the ROI itself first, then widen it by the margin the budget allows.
+        GridGeometry::new(cfg.roi, cfg.cell_m, cfg.z_cell_m).map_err(DetectError::Grid)?;
+        let geom = GridGeometry::new(grid_roi(&cfg), cfg.cell_m, cfg.z_cell_m)
+            .map_err(DetectError::Grid)?;
         let n = geom.len();
         let short = bufs.cell_points.len() < n
             || bufs.cell_bits.len() < n
@@ -438,6 +501,9 @@ impl<'a> Detector<'a> {
                 self.cell_bits[cell] |= 1u64 << l;
             }
         }
+        if self.cfg.clearance_m.is_finite() {
+            self.cut_overhangs(points);
+        }
         let min = self.cfg.min_cell_points.max(1);
         let mut occupied = 0;
         for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
@@ -445,6 +511,79 @@ impl<'a> Detector<'a> {
             occupied += *o as u32;
         }
         self.stats.occupied_cells = occupied;
+    }
+
+    /// Points high above the ground over a vertical gap (or with nothing under them in their
+    /// cell) become overhang points: per cell the lowest height voxel of the overhang is found
+    /// from the voxel mask (kept in `closed`, free until the morphology), then the points at
+    /// or above it are flagged and taken out of the cell's count and mask.
+    fn cut_overhangs(&mut self, points: &[Point]) {
+        let geom = *self.grid.geometry();
+        let n = geom.len();
+        const NO_CUT: u8 = u8::MAX;
+        let zc = geom.z_cell_m();
+        let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
+        let mut any = false;
+        for i in 0..n {
+            let bits = self.cell_bits[i];
+            self.closed[i] = NO_CUT;
+            if bits == 0 {
+                continue;
+            }
+            let Some(g) = self.ground.ground_height(i) else {
+                continue;
+            };
+            let high = |level: u32| geom.z_of_level(level) - g >= self.cfg.clearance_m;
+            let b0 = bits.trailing_zeros();
+            if high(b0) {
+                self.closed[i] = b0 as u8;
+                any = true;
+                continue;
+            }
+            // Walk up the stack of returns from the lowest until a gap of `gap` voxels.
+            let mut top = b0;
+            loop {
+                let above = if top >= 63 { 0 } else { bits >> (top + 1) };
+                if above == 0 {
+                    break;
+                }
+                let next = top + 1 + above.trailing_zeros();
+                if next - top > gap && high(next) {
+                    self.closed[i] = (top + 1) as u8;
+                    any = true;
+                    break;
+                }
+                top = next;
+            }
+        }
+        if !any {
+            return;
+        }
+        for (p, c) in points[..self.n_points]
+            .iter()
+            .zip(self.point_cell.iter_mut())
+        {
+            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+                continue;
+            }
+            let cell = *c as usize;
+            let cut = self.closed[cell];
+            if cut == NO_CUT {
+                continue;
+            }
+            if geom.z_level(p.z).is_none_or(|l| l >= cut as u32) {
+                *c |= NOT_OBSTACLE;
+                self.stats.obstacle_points -= 1;
+                self.stats.overhang_points += 1;
+                self.cell_points[cell] = self.cell_points[cell].saturating_sub(1);
+            }
+        }
+        for i in 0..n {
+            let cut = self.closed[i];
+            if cut != NO_CUT {
+                self.cell_bits[i] &= (1u64 << cut) - 1;
+            }
+        }
     }
 
     /// Stage 4b: closing of the occupancy image with the configured element.
@@ -481,6 +620,12 @@ impl<'a> Detector<'a> {
             cap,
         )
         .unwrap_or_default();
+        self.group_cells();
+        if let Some(split) = self.cfg.split {
+            if self.split_large(&split, cap) {
+                self.group_cells();
+            }
+        }
         self.stats.clusters = self.label_stats.clusters as u32;
         self.stats.clusters_dropped = self.label_stats.dropped;
         let k = self.label_stats.clusters as usize;
@@ -494,10 +639,14 @@ impl<'a> Detector<'a> {
                 self.clusters[l as usize - 1].add_point(p.x, p.y, p.z, p.reflectance);
             }
         }
-        // The occupied cells of every cluster, grouped by label in row-major order (a
-        // counting sort into `stack`, free again after labelling): the hull of
-        // stage 6 needs them in that order.
-        let n = geom.len();
+    }
+
+    /// The occupied cells of every cluster, grouped by label in row-major order (a counting
+    /// sort into `stack`, free again after labelling): cluster l's cells are
+    /// `stack[offsets[l] .. offsets[l + 1]]`, the order the hull of stage 6 needs.
+    fn group_cells(&mut self) {
+        let n = self.grid.geometry().len();
+        let k = self.label_stats.clusters as usize;
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
         for (l, o) in self.labels[..n].iter().zip(self.occupancy[..n].iter()) {
@@ -516,8 +665,72 @@ impl<'a> Detector<'a> {
                 self.stack[off[l] as usize] = i as u32;
             }
         }
-        // Now cluster l's cells are order[off[l] .. off[l + 1]].
         off[k + 1] = total;
+    }
+
+    /// Split the components too large for one road user along their gaps; true when any
+    /// new cluster was made (the cells must then be grouped again).
+    fn split_large(&mut self, split: &SplitConfig, cap: usize) -> bool {
+        let geom = *self.grid.geometry();
+        let cell = geom.cell_m();
+        let k = self.label_stats.clusters as usize;
+        let max_label = cap.min(CLUSTERS_MAX_CLUSTERS) as u16;
+        let mut next = k as u16 + 1;
+        let min_extent = split.max_width_m.min(split.max_length_m);
+        let mut hull = Hull::new();
+        for idx in 0..k {
+            let (start, end) = (
+                self.offsets[idx + 1] as usize,
+                self.offsets[idx + 2] as usize,
+            );
+            if end - start < 2 * split.min_piece_cells.max(1) as usize {
+                continue;
+            }
+            // Cheap test first: the axis-aligned extent.
+            let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+            for &i in &self.stack[start..end] {
+                let (r, c) = geom.cell_rc(i as usize);
+                r0 = r0.min(r);
+                r1 = r1.max(r);
+                c0 = c0.min(c);
+                c1 = c1.max(c);
+            }
+            let extent = ((r1 - r0).max(c1 - c0) + 1) as f32 * cell;
+            if extent <= min_extent {
+                continue;
+            }
+            hull.clear();
+            for &i in &self.stack[start..end] {
+                hull.push(geom.cell_center(i as usize));
+            }
+            let Some(rect) = hull.min_area_rect(cell * 0.5) else {
+                continue;
+            };
+            if rect.width <= split.max_width_m && rect.length <= split.max_length_m {
+                continue;
+            }
+            let range = libm::hypotf(rect.x, rect.y);
+            let gap = split.gap_m + split.gap_per_m * range;
+            let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
+            if let Ok(given) = split_component(
+                &geom,
+                &self.stack[start..end],
+                self.labels,
+                self.parent,
+                self.morph.integral,
+                idx as u16 + 1,
+                &mut next,
+                max_label,
+                gap_cells,
+                split.min_piece_cells,
+                libm::ceilf(split.max_length_m / cell) as u32,
+            ) {
+                self.stats.split_clusters += given;
+            }
+        }
+        let made = next as usize > k + 1;
+        self.label_stats.clusters = next - 1;
+        made
     }
 
     /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
@@ -538,10 +751,19 @@ impl<'a> Detector<'a> {
             );
             hull.clear();
             let acc = &mut self.clusters[idx];
+            let roi = self.cfg.roi;
+            let mut touches_roi = false;
             for &i in &self.stack[start..end] {
                 let i = i as usize;
                 acc.add_cell(self.cell_bits[i], self.ground.ground_height(i));
-                hull.push(geom.cell_center(i));
+                let (cx, cy) = geom.cell_center(i);
+                touches_roi |= roi.contains(cx, cy, roi.z_min);
+                hull.push((cx, cy));
+            }
+            if !touches_roi {
+                // Wholly in the margin: seen only to judge objects the ROI's edge cuts.
+                self.stats.outside_roi_clusters += 1;
+                continue;
             }
             let acc = &self.clusters[idx];
             let Some(b) = hull.min_area_rect(half).and_then(|r| fit_box(acc, &r)) else {
@@ -596,6 +818,33 @@ impl<'a> Detector<'a> {
         self.cluster(points);
         self.finish();
         &self.obstacles
+    }
+}
+
+/// The ROI widened by the configured margin on its four sides, the margin shrunk (in whole
+/// cells) until the grid fits the budget.
+fn grid_roi(cfg: &DetectConfig) -> Roi {
+    use crate::config::budget::{GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y};
+    let r = cfg.roi;
+    let c = cfg.cell_m;
+    let want = if cfg.roi_margin_m.is_finite() {
+        cfg.roi_margin_m.max(0.0)
+    } else {
+        0.0
+    };
+    // Cells the ROI needs along each axis (+2 for the alignment of the margin's edges).
+    let need = |lo: f32, hi: f32| libm::ceilf((hi - lo) / c) + 2.0;
+    let spare_x = (GRID_MAX_CELLS_X as f32 - need(r.x_min, r.x_max)).max(0.0);
+    let spare_y = (GRID_MAX_CELLS_Y as f32 - need(r.y_min, r.y_max)).max(0.0);
+    let m = want
+        .min(libm::floorf(spare_x * 0.5) * c)
+        .min(libm::floorf(spare_y * 0.5) * c);
+    Roi {
+        x_min: r.x_min - m,
+        x_max: r.x_max + m,
+        y_min: r.y_min - m,
+        y_max: r.y_max + m,
+        ..r
     }
 }
 

@@ -55,6 +55,15 @@ struct Args {
     /// Print one line per frame as well.
     #[arg(long)]
     verbose: bool,
+    /// Ablation: no margin around the ROI (objects cut by its edge are judged on their cut part).
+    #[arg(long)]
+    no_margin: bool,
+    /// Ablation: no second pass splitting implausibly large components.
+    #[arg(long)]
+    no_split: bool,
+    /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
+    #[arg(long)]
+    no_overhang: bool,
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -503,7 +512,16 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
-    let cfg = a.grid.config();
+    let mut cfg = a.grid.config();
+    if a.no_margin {
+        cfg.roi_margin_m = 0.0;
+    }
+    if a.no_split {
+        cfg.split = None;
+    }
+    if a.no_overhang {
+        cfg.clearance_m = f32::INFINITY;
+    }
     let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
     let pooled: Vec<(&str, Score)> = variants
         .iter()

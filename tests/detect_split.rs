@@ -1,0 +1,327 @@
+//! What the dilation joins, taken apart again (issue 12, ask 1), on real and synthetic data:
+//! - a real KITTI pedestrian cut-out placed 0.6 m beside a real KITTI car cut-out, on a flat
+//!   synthetic ground: without the second pass they are one component; with it, two
+//!   obstacles centred on each;
+//! - a pedestrian under an awning (synthetic): the overhang cut keeps the pedestrian's box;
+//! - no labelled car of the dev set is split into more obstacles than without the pass.
+//!
+//! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
+//! prints SKIPPED and passes when they are absent.
+
+use std::path::PathBuf;
+use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use ugv_perception::point::Point;
+use ugv_perception::tools::dataset::{self, Class, Labelled, LabelledFrame};
+
+fn data_dir() -> Option<PathBuf> {
+    let p = std::env::var_os("UGV_SHARED_DATA")
+        .map(|d| PathBuf::from(d).join("lidar"))
+        .or_else(dataset::shared_lidar_dir)?;
+    p.is_dir().then_some(p)
+}
+
+/// Points inside `l` (grown by 0.2 m sideways) more than 0.15 m above its bottom.
+fn cut_out(f: &LabelledFrame, l: &Labelled) -> Vec<Point> {
+    let grown = Labelled {
+        size: [l.size[0] + 0.4, l.size[1] + 0.4, l.size[2] + 0.2],
+        ..*l
+    };
+    let bottom = l.center[2] - l.size[2] * 0.5;
+    f.points
+        .iter()
+        .filter(|p| grown.contains(p) && p.z > bottom + 0.15)
+        .copied()
+        .collect()
+}
+
+/// A flat ground of points at height `z` every 0.12 m over x 0–20, y ±10.
+fn flat_ground(z: f32) -> Vec<Point> {
+    let mut v = Vec::new();
+    for i in 0..167 {
+        for j in 0..167 {
+            v.push(Point::new(i as f32 * 0.12, -10.0 + j as f32 * 0.12, z, 0.2));
+        }
+    }
+    v
+}
+
+fn run(cfg: DetectConfig, points: &[Point]) -> Vec<Obstacle> {
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+    det.process(points).to_vec()
+}
+
+fn near(obs: &[Obstacle], x: f32, y: f32, r: f32) -> usize {
+    obs.iter()
+        .filter(|o| (o.bbox.x - x).hypot(o.bbox.y - y) <= r)
+        .count()
+}
+
+fn kitti_frames(d: &std::path::Path) -> Vec<LabelledFrame> {
+    dataset::load_kitti(&d.join("kitti_full/training")).unwrap()
+}
+
+#[test]
+fn a_real_pedestrian_beside_a_real_car_comes_apart() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let frames = kitti_frames(&d);
+    // The car and the pedestrian with most points, 5–18 m ahead.
+    let pick = |class: Class| {
+        frames
+            .iter()
+            .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
+            .filter(|(_, l)| l.class == class && (5.0..18.0).contains(&l.center[0]))
+            .map(|(f, l)| (cut_out(f, l), *l))
+            .max_by_key(|(p, _)| p.len())
+            .unwrap()
+    };
+    let (car_pts, car) = pick(Class::Car);
+    let (ped_pts, ped) = pick(Class::Pedestrian);
+    assert!(
+        car_pts.len() > 300 && ped_pts.len() > 40,
+        "{} {}",
+        car_pts.len(),
+        ped_pts.len()
+    );
+    // Put the pedestrian 0.6 m from the car's side facing the sensor, its feet on the same
+    // ground as the car's wheels.
+    let (c, s) = (car.yaw.cos(), car.yaw.sin());
+    let lateral = [-s, c];
+    let side = if car.center[1] > 0.0 { -1.0 } else { 1.0 };
+    let offset = car.size[1] * 0.5 + 0.6 + ped.size[1].max(ped.size[0]) * 0.5;
+    let target = [
+        car.center[0] + side * lateral[0] * offset,
+        car.center[1] + side * lateral[1] * offset,
+    ];
+    let dz = (car.center[2] - car.size[2] * 0.5) - (ped.center[2] - ped.size[2] * 0.5);
+    let mut points = flat_ground(car.center[2] - car.size[2] * 0.5);
+    points.extend(car_pts.iter().copied());
+    points.extend(ped_pts.iter().map(|p| {
+        Point::new(
+            p.x - ped.center[0] + target[0],
+            p.y - ped.center[1] + target[1],
+            p.z + dz,
+            p.reflectance,
+        )
+    }));
+    let before = run(
+        DetectConfig {
+            split: None,
+            ..DetectConfig::default()
+        },
+        &points,
+    );
+    // The fixture is the failure mode: the dilation alone joins them.
+    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
+    let after = run(DetectConfig::default(), &points);
+    assert_eq!(after.len(), 2, "{after:?}");
+    assert_eq!(near(&after, target[0], target[1], 1.0), 1, "{after:?}");
+    // The other one is the car, centred within the eval gate of its centre.
+    let car_obs: Vec<Obstacle> = after
+        .iter()
+        .filter(|o| near(&[**o], target[0], target[1], 1.0) == 0)
+        .copied()
+        .collect();
+    let gate = (car.size[0] * 0.5).max(1.0);
+    assert_eq!(
+        near(&car_obs, car.center[0], car.center[1], gate),
+        1,
+        "{after:?}"
+    );
+}
+
+#[test]
+fn a_pedestrian_under_an_awning_keeps_its_own_box() {
+    let mut points = flat_ground(-1.7);
+    // Pedestrian: a 0.5 x 0.4 m column 1.75 m tall at (10, 2).
+    for k in 0..18 {
+        for a in 0..12 {
+            let t = a as f32 / 12.0 * std::f32::consts::TAU;
+            points.push(Point::new(
+                10.0 + 0.25 * t.cos(),
+                2.0 + 0.2 * t.sin(),
+                -1.7 + 0.1 * k as f32,
+                0.3,
+            ));
+        }
+    }
+    // Awning: a 6 x 4 m sheet 2.7 m above the ground, over the pedestrian and a kiosk wall.
+    for i in 0..60 {
+        for j in 0..40 {
+            points.push(Point::new(
+                8.0 + i as f32 * 0.1,
+                0.5 + j as f32 * 0.1,
+                1.0,
+                0.5,
+            ));
+        }
+    }
+    // A wall at the awning's far edge, ground to awning.
+    for i in 0..60 {
+        for k in 0..27 {
+            points.push(Point::new(
+                8.0 + i as f32 * 0.1,
+                4.5,
+                -1.7 + k as f32 * 0.1,
+                0.5,
+            ));
+        }
+    }
+    let before = run(
+        DetectConfig {
+            clearance_m: f32::INFINITY,
+            report_rejected: true,
+            ..DetectConfig::default()
+        },
+        &points,
+    );
+    let small = |o: &&Obstacle| o.bbox.length < 1.2 && o.bbox.height < 2.2;
+    assert!(!before
+        .iter()
+        .filter(small)
+        .any(|o| near(&[*o], 10.0, 2.0, 0.5) == 1));
+    let after = run(DetectConfig::default(), &points);
+    let ped: Vec<&Obstacle> = after
+        .iter()
+        .filter(small)
+        .filter(|o| near(&[**o], 10.0, 2.0, 0.5) == 1)
+        .collect();
+    assert_eq!(ped.len(), 1, "{after:?}");
+    assert!((ped[0].bbox.height - 1.7).abs() < 0.3, "{:?}", ped[0]);
+}
+
+#[test]
+fn no_labelled_car_is_split_by_the_second_pass() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let mut frames = kitti_frames(&d);
+    frames.extend(dataset::load_argoverse(&d.join("argoverse2")).unwrap());
+    let all_around = DetectConfig {
+        roi: ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+        ..DetectConfig::default()
+    };
+    let mut cars = 0;
+    for f in &frames {
+        let with = run(all_around, &f.points);
+        let without = run(
+            DetectConfig {
+                split: None,
+                ..all_around
+            },
+            &f.points,
+        );
+        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
+            if l.count_inside(&f.points) < 100
+                || l.center[0].abs() > 19.0
+                || l.center[1].abs() > 19.0
+            {
+                continue;
+            }
+            cars += 1;
+            let grown = Labelled {
+                size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
+                ..*l
+            };
+            let inside = |obs: &[Obstacle]| {
+                obs.iter()
+                    .filter(|o| grown.contains(&Point::new(o.bbox.x, o.bbox.y, l.center[2], 0.0)))
+                    .count()
+            };
+            assert!(
+                inside(&with) <= inside(&without).max(1),
+                "{}/{}: car at ({:.1}, {:.1}) in {} pieces (without the pass {})",
+                f.source,
+                f.name,
+                l.center[0],
+                l.center[1],
+                inside(&with),
+                inside(&without)
+            );
+        }
+    }
+    assert!(cars >= 20, "{cars} cars checked");
+}
+
+/// Surface points of an axis-aligned box (sides and top every 0.1 m) on the ground at `z0`.
+fn box_points(cx: f32, cy: f32, l: f32, w: f32, h: f32, z0: f32) -> Vec<Point> {
+    let mut v = Vec::new();
+    let (nl, nw, nh) = ((l / 0.1) as i32, (w / 0.1) as i32, (h / 0.1) as i32);
+    for k in 0..=nh {
+        let z = z0 + 0.3 + k as f32 * 0.1 * (h - 0.3) / h;
+        for i in 0..=nl {
+            let x = cx - l * 0.5 + i as f32 * 0.1;
+            v.push(Point::new(x, cy - w * 0.5, z, 0.4));
+            v.push(Point::new(x, cy + w * 0.5, z, 0.4));
+        }
+        for j in 0..=nw {
+            let y = cy - w * 0.5 + j as f32 * 0.1;
+            v.push(Point::new(cx - l * 0.5, y, z, 0.4));
+            v.push(Point::new(cx + l * 0.5, y, z, 0.4));
+        }
+    }
+    for i in 0..=nl {
+        for j in 0..=nw {
+            v.push(Point::new(
+                cx - l * 0.5 + i as f32 * 0.1,
+                cy - w * 0.5 + j as f32 * 0.1,
+                z0 + h,
+                0.4,
+            ));
+        }
+    }
+    v
+}
+
+#[test]
+fn a_car_straddling_the_roi_edge_beside_a_wall_is_reported() {
+    // ROI 0–20 m x ±10 m (default); a car centred 0.3 m beyond the left edge, a wall 1.2 m
+    // further out.
+    let mut points = flat_ground(-1.7);
+    points.extend(
+        flat_ground(-1.7)
+            .iter()
+            .map(|p| Point::new(p.x, p.y + 4.0, p.z, 0.2)),
+    );
+    points.extend(box_points(12.0, 10.3, 4.4, 1.8, 1.5, -1.7));
+    for i in 0..250 {
+        for k in 0..25 {
+            points.push(Point::new(i as f32 * 0.1, 12.4, -1.6 + k as f32 * 0.1, 0.6));
+        }
+    }
+    let after = run(DetectConfig::default(), &points);
+    let car: Vec<&Obstacle> = after
+        .iter()
+        .filter(|o| near(&[**o], 12.0, 10.3, 1.0) == 1)
+        .collect();
+    assert_eq!(car.len(), 1, "{after:?}");
+    assert!(
+        car[0].bbox.length > 3.5 && car[0].bbox.width > 1.4,
+        "{:?}",
+        car[0]
+    );
+    // Without the margin the ROI cuts the car to a 0.6 m sliver.
+    let before = run(
+        DetectConfig {
+            roi_margin_m: 0.0,
+            ..DetectConfig::default()
+        },
+        &points,
+    );
+    assert!(
+        before
+            .iter()
+            .all(|o| near(&[*o], 12.0, 10.3, 1.0) == 0 || o.bbox.width < 1.0),
+        "{before:?}"
+    );
+}
