@@ -54,6 +54,21 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         "train the BP network and export the int8 blob",
         tools::train::main,
     ),
+    (
+        "traversable",
+        "camera traversable mask learnt from the near LiDAR ground (paper 001)",
+        tools::traversable::main,
+    ),
+    (
+        "traversable-score",
+        "score a traversable mask at the far LiDAR points",
+        tools::traversable::score_main,
+    ),
+    (
+        "traversable-eval",
+        "score the camera path on the shared KITTI camera frames",
+        tools::traversable::eval_main,
+    ),
 ];
 
 fn usage() -> String {

@@ -10,7 +10,9 @@
 //! | [`cluster`] | connected components and per-cluster statistics |
 //! | [`features`] | oriented box model and the feature vector |
 //! | [`detect`] | the detection pipeline that ties the stages together |
+//! | [`camera`] | the camera path: registration, traversable colour model, camera evidence |
 
+pub mod camera;
 pub mod cluster;
 pub mod detect;
 pub mod features;

@@ -137,6 +137,18 @@ pub fn regions() -> Vec<Region> {
             used: crate::fusion::classify::Classifier::BYTES,
             budget: budget("nn"),
         },
+        Region {
+            name: "camera_model",
+            capacity: format!(
+                "{} components, {} training samples, {} pixels",
+                b::CAMERA_MODEL_MAX_COMPONENTS,
+                b::CAMERA_MODEL_MAX_TRAIN_SAMPLES,
+                b::CAMERA_MODEL_MAX_PIXELS
+            ),
+            used: crate::perception::camera::traversable::CameraModel::BYTES
+                + crate::perception::camera::traversable::PIXEL_BYTES,
+            budget: budget("camera_model"),
+        },
     ];
     v.sort_by_key(|r| b::REGIONS.iter().position(|(n, _)| *n == r.name));
     v

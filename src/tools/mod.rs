@@ -14,6 +14,7 @@ pub mod run;
 pub mod scan_dump;
 pub mod scene;
 pub mod train;
+pub mod traversable;
 
 /// Parse a subcommand's arguments with clap. `Err(code)` when clap has already printed the
 /// help (exit 0) or a usage error (exit 2) and the command should end with that code.

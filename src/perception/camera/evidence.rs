@@ -1,0 +1,415 @@
+//! Camera evidence about one obstacle (paper 001 §3), measured on an image patch:
+//! - [`sv_ratio`]: the saturation / value ratio of Fig. 3 — water reflecting the sky is bright
+//!   and unsaturated (low S/V), terrain around it saturated;
+//! - [`glcm_contrast`]: grey-level co-occurrence contrast — water is smooth, foliage rough;
+//! - [`chain_code_curvature`]: the curvature of the outline's Freeman chain code — a shrub's
+//!   outline is sawtooth (large turns everywhere), a trunk's edges are near-parallel lines.
+//!
+//! The features are plain numbers; `fusion::camera` turns them into mass functions.
+//! Promises: no allocation (fixed 16 × 16 co-occurrence table, chain traced on the fly), no
+//! panic on any rectangle (clipped to the image), deterministic.
+
+use super::traversable::RgbImage;
+
+/// An image rectangle (clipped to the image by every function).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Rect {
+    /// Left column.
+    pub x: usize,
+    /// Top row.
+    pub y: usize,
+    /// Width (pixels).
+    pub w: usize,
+    /// Height (pixels).
+    pub h: usize,
+}
+
+impl Rect {
+    fn clip(&self, width: usize, height: usize) -> (usize, usize, usize, usize) {
+        let x0 = self.x.min(width);
+        let y0 = self.y.min(height);
+        let x1 = self.x.saturating_add(self.w).min(width);
+        let y1 = self.y.saturating_add(self.h).min(height);
+        (x0, y0, x1, y1)
+    }
+}
+
+/// Saturation / value statistics of a patch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SvStats {
+    /// Pixels measured.
+    pub pixels: u32,
+    /// Mean HSV saturation `(max − min) / max` (0–1).
+    pub saturation: f32,
+    /// Mean HSV value `max / 255` (0–1).
+    pub value: f32,
+    /// Mean saturation over mean value (the slope of Fig. 3(b)'s separating ray).
+    pub ratio: f32,
+    /// Share of pixels whose own `S / V` is below `ray` (the water side of the ray).
+    pub below_ray: f32,
+}
+
+/// Saturation / value statistics of `rect`; `None` for an empty rectangle. `ray` is the slope
+/// of the separating ray (`S = ray · V`); pixels with `V = 0` count as not below it.
+pub fn sv_ratio(img: &RgbImage<'_>, rect: Rect, ray: f32) -> Option<SvStats> {
+    let (x0, y0, x1, y1) = rect.clip(img.width(), img.height());
+    let (mut ss, mut vs, mut below, mut n) = (0.0f64, 0.0f64, 0u32, 0u32);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let [r, g, b] = img.px(y * img.width() + x);
+            let mx = r.max(g).max(b) as f32;
+            let mn = r.min(g).min(b) as f32;
+            let s = if mx > 0.0 { (mx - mn) / mx } else { 0.0 };
+            let v = mx / 255.0;
+            ss += s as f64;
+            vs += v as f64;
+            if v > 0.0 && s < ray * v {
+                below += 1;
+            }
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let (s, v) = ((ss / n as f64) as f32, (vs / n as f64) as f32);
+    Some(SvStats {
+        pixels: n,
+        saturation: s,
+        value: v,
+        ratio: if v > 0.0 { s / v } else { f32::INFINITY },
+        below_ray: below as f32 / n as f32,
+    })
+}
+
+/// Grey levels of the co-occurrence table.
+pub const GLCM_LEVELS: usize = 16;
+
+/// Grey-level co-occurrence contrast `Σ (i − j)² p(i, j)` of `rect` over the right and down
+/// neighbours, grey `(R + G + B) / 3` quantised to [`GLCM_LEVELS`] levels (contrast in
+/// squared levels, 0 for a flat patch, up to 225). `None` below 2 × 2 pixels.
+pub fn glcm_contrast(img: &RgbImage<'_>, rect: Rect) -> Option<f32> {
+    let (x0, y0, x1, y1) = rect.clip(img.width(), img.height());
+    if x1 < x0 + 2 || y1 < y0 + 2 {
+        return None;
+    }
+    let grey = |x: usize, y: usize| {
+        let [r, g, b] = img.px(y * img.width() + x);
+        ((r as usize + g as usize + b as usize) / 3 * GLCM_LEVELS / 256).min(GLCM_LEVELS - 1)
+    };
+    let mut table = [[0u32; GLCM_LEVELS]; GLCM_LEVELS];
+    let mut pairs = 0u64;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let a = grey(x, y);
+            if x + 1 < x1 {
+                table[a][grey(x + 1, y)] += 1;
+                pairs += 1;
+            }
+            if y + 1 < y1 {
+                table[a][grey(x, y + 1)] += 1;
+                pairs += 1;
+            }
+        }
+    }
+    let mut c = 0.0f64;
+    for (i, row) in table.iter().enumerate() {
+        for (j, &k) in row.iter().enumerate() {
+            let d = i as f64 - j as f64;
+            c += d * d * k as f64;
+        }
+    }
+    Some((c / pairs as f64) as f32)
+}
+
+/// Outline statistics from the Freeman chain code.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Curvature {
+    /// Chain length (boundary steps traced).
+    pub steps: u32,
+    /// Mean absolute turn between directions `k` steps apart, in units of 45°, over the
+    /// chain (0 for a straight line, about 2 for a sawtooth).
+    pub mean_turn: f32,
+    /// Share of steps whose direction is within 45° of the outline's dominant axis or its
+    /// opposite (near-parallel edges: a trunk's two sides).
+    pub parallel_share: f32,
+}
+
+/// Most boundary steps traced (a longer outline is cut, the statistics use the part traced).
+pub const MAX_CHAIN: usize = 8192;
+
+/// Chain-code curvature of the outline of the binary `mask` (`width × height`, non-zero =
+/// object) in `rect`: Moore-neighbour tracing of the outer boundary of the first object pixel
+/// in raster order, turns measured between directions `k` steps apart (k = 2 smooths the
+/// pixel staircase of a straight edge). `None` when the rectangle holds no object pixel or
+/// the outline is shorter than 8 steps.
+pub fn chain_code_curvature(
+    mask: &[u8],
+    width: usize,
+    height: usize,
+    rect: Rect,
+) -> Option<Curvature> {
+    if mask.len() < width.saturating_mul(height) {
+        return None;
+    }
+    let (x0, y0, x1, y1) = rect.clip(width, height);
+    let on = |x: i64, y: i64| {
+        x >= x0 as i64
+            && y >= y0 as i64
+            && x < x1 as i64
+            && y < y1 as i64
+            && mask[y as usize * width + x as usize] != 0
+    };
+    let start = (y0..y1)
+        .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+        .find(|&(x, y)| on(x as i64, y as i64))?;
+    // Freeman directions 0 = east, counter-clockwise in image coordinates (y down: 2 = north).
+    const D: [(i64, i64); 8] = [
+        (1, 0),
+        (1, -1),
+        (0, -1),
+        (-1, -1),
+        (-1, 0),
+        (-1, 1),
+        (0, 1),
+        (1, 1),
+    ];
+    let (sx, sy) = (start.0 as i64, start.1 as i64);
+    let (mut cx, mut cy) = (sx, sy);
+    // Entering from the west (the pixel left of the first raster pixel is background).
+    let mut dir = 0usize;
+    let mut hist = [0u32; 8];
+    let mut window = [0u8; 2];
+    let (mut steps, mut turns, mut sum_turn) = (0u32, 0u32, 0u64);
+    let mut first_dirs = [0u8; 2];
+    for _ in 0..MAX_CHAIN {
+        // Search the 8 neighbours counter-clockwise... starting from the back-left of `dir`.
+        let mut found = None;
+        for k in 0..8 {
+            let d = (dir + 6 + k) % 8; // start 90° to the right of the last direction
+            let (nx, ny) = (cx + D[d].0, cy + D[d].1);
+            if on(nx, ny) {
+                found = Some(d);
+                break;
+            }
+        }
+        let Some(d) = found else { break }; // a single isolated pixel
+        hist[d] += 1;
+        if steps >= 2 {
+            let t = (d as i32 - window[0] as i32).rem_euclid(8);
+            let t = if t > 4 { 8 - t } else { t };
+            sum_turn += t as u64;
+            turns += 1;
+        } else {
+            first_dirs[steps as usize] = d as u8;
+        }
+        window = [window[1], d as u8];
+        steps += 1;
+        cx += D[d].0;
+        cy += D[d].1;
+        dir = d;
+        if cx == sx && cy == sy && steps > 2 {
+            break;
+        }
+    }
+    // Close the loop: turns from the last two directions to the first two.
+    for (i, &fd) in first_dirs.iter().enumerate() {
+        if steps >= 4 && i < 2 {
+            let t = (fd as i32 - window[i] as i32).rem_euclid(8);
+            let t = if t > 4 { 8 - t } else { t };
+            sum_turn += t as u64;
+            turns += 1;
+        }
+    }
+    if steps < 8 || turns == 0 {
+        return None;
+    }
+    // Dominant axis: the direction pair (d, d + 4) with most steps, ±1 neighbour directions.
+    let mut best = 0u32;
+    for d in 0..4 {
+        let axis = |k: usize| hist[k % 8] + hist[(k + 4) % 8];
+        let n = axis(d) + axis(d + 1) / 2 + axis(d + 7) / 2;
+        best = best.max(n);
+    }
+    Some(Curvature {
+        steps,
+        mean_turn: sum_turn as f32 / turns as f32,
+        parallel_share: (best as f32 / steps as f32).min(1.0),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    fn patch(w: usize, h: usize, f: impl Fn(usize, usize) -> [u8; 3]) -> Vec<u8> {
+        let mut v = vec![0u8; w * h * 3];
+        for y in 0..h {
+            for x in 0..w {
+                v[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&f(x, y));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn water_is_bright_and_unsaturated() {
+        // Sky-reflecting water: light grey-blue; terrain: saturated brown-green.
+        let water = patch(20, 20, |x, y| {
+            [170 + (x % 3) as u8, 180 + (y % 2) as u8, 200]
+        });
+        let soil = patch(20, 20, |x, _| [120, 90 + (x % 4) as u8, 40]);
+        let all = Rect {
+            x: 0,
+            y: 0,
+            w: 20,
+            h: 20,
+        };
+        let w = sv_ratio(&RgbImage::new(&water, 20, 20).unwrap(), all, 0.5).unwrap();
+        let s = sv_ratio(&RgbImage::new(&soil, 20, 20).unwrap(), all, 0.5).unwrap();
+        assert!(w.ratio < 0.3 && s.ratio > 1.0, "{w:?} {s:?}");
+        assert!(w.below_ray > 0.99 && s.below_ray < 0.01);
+        assert_eq!(w.pixels, 400);
+        // A rectangle outside the image: nothing measured.
+        let img = RgbImage::new(&water, 20, 20).unwrap();
+        assert!(sv_ratio(
+            &img,
+            Rect {
+                x: 30,
+                y: 0,
+                w: 5,
+                h: 5
+            },
+            0.5
+        )
+        .is_none());
+        // Black: V = 0 is not water.
+        let black = patch(4, 4, |_, _| [0, 0, 0]);
+        let b = sv_ratio(
+            &RgbImage::new(&black, 4, 4).unwrap(),
+            Rect {
+                x: 0,
+                y: 0,
+                w: 4,
+                h: 4,
+            },
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(b.below_ray, 0.0);
+    }
+
+    #[test]
+    fn glcm_contrast_separates_smooth_from_rough() {
+        let smooth = patch(16, 16, |_, _| [100, 100, 100]);
+        // Checkerboard of levels 0 and 15: every neighbour pair differs by 15 levels.
+        let rough = patch(
+            16,
+            16,
+            |x, y| if (x + y) % 2 == 0 { [0; 3] } else { [255; 3] },
+        );
+        let all = Rect {
+            x: 0,
+            y: 0,
+            w: 16,
+            h: 16,
+        };
+        assert_eq!(
+            glcm_contrast(&RgbImage::new(&smooth, 16, 16).unwrap(), all),
+            Some(0.0)
+        );
+        assert_eq!(
+            glcm_contrast(&RgbImage::new(&rough, 16, 16).unwrap(), all),
+            Some(225.0)
+        );
+        assert!(glcm_contrast(
+            &RgbImage::new(&rough, 16, 16).unwrap(),
+            Rect {
+                x: 15,
+                y: 0,
+                w: 5,
+                h: 5
+            }
+        )
+        .is_none());
+    }
+
+    fn draw(w: usize, h: usize, f: impl Fn(usize, usize) -> bool) -> Vec<u8> {
+        (0..w * h).map(|i| f(i % w, i / w) as u8).collect()
+    }
+
+    #[test]
+    fn trunk_outline_is_straight_and_parallel_shrub_outline_is_not() {
+        let (w, h) = (64, 64);
+        let all = Rect { x: 0, y: 0, w, h };
+        // Trunk: a vertical bar 8 px wide, 50 tall.
+        let trunk = draw(w, h, |x, y| (28..36).contains(&x) && (7..57).contains(&y));
+        // Shrub: a disc with a sawtooth rim (radius alternating every ray step).
+        let shrub = draw(w, h, |x, y| {
+            let (dx, dy) = (x as f32 - 32.0, y as f32 - 32.0);
+            let a = libm::atan2f(dy, dx);
+            let r = 18.0
+                + 6.0
+                    * if libm::floorf(a * 24.0 / core::f32::consts::PI) as i32 % 2 == 0 {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+            dx * dx + dy * dy < r * r
+        });
+        let t = chain_code_curvature(&trunk, w, h, all).unwrap();
+        let s = chain_code_curvature(&shrub, w, h, all).unwrap();
+        assert!(t.steps > 100 && s.steps > 100, "{t:?} {s:?}");
+        assert!(
+            t.mean_turn < 0.2,
+            "trunk turns only at its 4 corners: {t:?}"
+        );
+        assert!(s.mean_turn > 0.4, "{s:?}");
+        assert!(
+            t.parallel_share > 0.85 && s.parallel_share < 0.75,
+            "{t:?} {s:?}"
+        );
+        // Empty mask, short mask buffer, a single pixel: no outline.
+        assert!(chain_code_curvature(
+            &[0u8; 64],
+            8,
+            8,
+            Rect {
+                x: 0,
+                y: 0,
+                w: 8,
+                h: 8
+            }
+        )
+        .is_none());
+        assert!(chain_code_curvature(
+            &[1u8; 10],
+            8,
+            8,
+            Rect {
+                x: 0,
+                y: 0,
+                w: 8,
+                h: 8
+            }
+        )
+        .is_none());
+        let mut one = [0u8; 64];
+        one[27] = 1;
+        assert!(chain_code_curvature(
+            &one,
+            8,
+            8,
+            Rect {
+                x: 0,
+                y: 0,
+                w: 8,
+                h: 8
+            }
+        )
+        .is_none());
+    }
+}

@@ -1,0 +1,718 @@
+//! The traversable region in the camera image: train the colour mixture on the pixels the
+//! laser found traversable, classify every pixel, apply the geometric priors, and write the
+//! result into the 2-D lattice map beyond the laser's range.
+//!
+//! One frame runs in three calls, all on caller storage, none allocating:
+//! 1. [`CameraModel::train`] — seed pixels (laser ground points projected into the image,
+//!    each with its `(2r+1)²` neighbourhood) feed the bounded [`TrainSet`]; the mixture is
+//!    updated ([`Gmm::update`]); the acceptance thresholds are read off the training pixels'
+//!    own scores (quantiles [`TraversableConfig::accept_quantile`] and
+//!    [`TraversableConfig::reject_quantile`]), so no threshold depends on the colour space's
+//!    units or on the frame scored.
+//! 2. [`CameraModel::classify`] — every pixel below the ground plane's horizon is
+//!    [`TRAVERSABLE`] when its score reaches the acceptance threshold, [`NOT_TRAVERSABLE`]
+//!    below the rejection threshold, [`UNDECIDED`] between; above the horizon it gets
+//!    [`TraversableConfig::above_horizon`].
+//! 3. [`connect`] — a traversable pixel counts only when it is 4-connected through
+//!    traversable pixels to a seed (the laser's road): road-coloured walls and roofs that do
+//!    not touch the road are turned to [`TraversableConfig::disconnected`].
+//!
+//! [`to_lattice`] then projects each grid cell's centre on the ground plane into the mask.
+
+use super::colour::{ColourLut, ColourSpace};
+use super::gmm::{EmScratch, FitStats, Gmm, GmmConfig, TrainSet, MAX_TRAIN};
+use super::registration::{Camera, Plane};
+use crate::perception::grid::GridGeometry;
+
+/// Mask value of a traversable pixel.
+pub const TRAVERSABLE: u8 = 255;
+/// Mask value of a pixel that is not traversable.
+pub const NOT_TRAVERSABLE: u8 = 0;
+/// Mask value of a pixel the camera cannot decide.
+pub const UNDECIDED: u8 = 128;
+/// Bytes of the per-pixel buffers of one image at `memory.toml` `[camera_model] max_pixels`:
+/// the mask (1 byte) and the flood-fill stack (4 bytes) per pixel.
+pub const PIXEL_BYTES: usize = crate::config::budget::CAMERA_MODEL_MAX_PIXELS * (1 + 4);
+
+/// Internal mark of a traversable pixel reached by the flood fill.
+const REACHED: u8 = 254;
+
+/// Parameters of the camera's traversable classification. [`Default`] is what the
+/// `traversable` command runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraversableConfig {
+    /// Colour space of the mixture. Default [`ColourSpace::Rgb`]: of the four spaces it has
+    /// the best worst frame on the two KITTI dev frames (README, `traversable-eval`).
+    pub space: ColourSpace,
+    /// EM / adaptation parameters.
+    pub gmm: GmmConfig,
+    /// Half-width of the pixel neighbourhood taken around each seed point. Default 1 (3 × 3).
+    pub seed_radius: u32,
+    /// Share of the training pixels the acceptance threshold leaves out. Default 0.10: 90 %
+    /// of the known road would be called road.
+    pub accept_quantile: f32,
+    /// Share of the training pixels below the rejection threshold. Default 0.02.
+    pub reject_quantile: f32,
+    /// Label of pixels above the horizon of the ground plane (they look at no ground in
+    /// front: sky, or things higher than the camera). Default [`NOT_TRAVERSABLE`].
+    pub above_horizon: u8,
+    /// Rows below the horizon that still count as above it (camera pitch, ground slope).
+    /// Default 2.
+    pub horizon_margin_rows: u32,
+    /// Require connection to the laser's road ([`connect`]). Default true.
+    pub connect: bool,
+    /// Label of traversable-coloured pixels not connected to the road. Default
+    /// [`NOT_TRAVERSABLE`].
+    pub disconnected: u8,
+    /// Contrast the traversable mixture with a second mixture of what is known *not* to be
+    /// traversable (the laser's near obstacles and pixels above the horizon): a pixel is then
+    /// traversable when its log-likelihood ratio reaches [`TraversableConfig::ratio_margin`].
+    /// Default false: measured, it loses recall on the far road (README).
+    pub contrast: bool,
+    /// Log-likelihood ratio (nats) a decision needs either way; between `−margin` and
+    /// `+margin` the pixel is undecided. Default ln 3 (one hypothesis three times as likely).
+    pub ratio_margin: f32,
+    /// Stride (pixels, both directions) of the above-horizon samples of the second mixture.
+    /// Default 7.
+    pub horizon_sample_stride: u32,
+}
+
+impl Default for TraversableConfig {
+    fn default() -> Self {
+        Self {
+            space: ColourSpace::Rgb,
+            gmm: GmmConfig::default(),
+            seed_radius: 1,
+            accept_quantile: 0.10,
+            reject_quantile: 0.02,
+            above_horizon: NOT_TRAVERSABLE,
+            horizon_margin_rows: 2,
+            connect: true,
+            disconnected: NOT_TRAVERSABLE,
+            contrast: false,
+            ratio_margin: 1.098_612_3,
+            horizon_sample_stride: 7,
+        }
+    }
+}
+
+/// An 8-bit RGB image, row-major, 3 bytes per pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct RgbImage<'a> {
+    rgb: &'a [u8],
+    width: usize,
+    height: usize,
+}
+
+/// Why an image, a mask or a buffer was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraError {
+    /// The RGB buffer is shorter than `width × height × 3`.
+    ImageTooShort,
+    /// The image has more pixels than `memory.toml` `[camera_model] max_pixels`.
+    ImageTooLarge,
+    /// The mask or the flood-fill stack is shorter than the image.
+    BufferTooShort,
+    /// The camera's image size differs from the image's.
+    SizeMismatch,
+}
+
+impl core::fmt::Display for CameraError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            CameraError::ImageTooShort => "RGB buffer shorter than width x height x 3",
+            CameraError::ImageTooLarge => {
+                "image larger than memory.toml [camera_model] max_pixels: raise it"
+            }
+            CameraError::BufferTooShort => "mask or flood-fill buffer shorter than the image",
+            CameraError::SizeMismatch => "calibration image size differs from the image",
+        })
+    }
+}
+
+impl core::error::Error for CameraError {}
+
+impl<'a> RgbImage<'a> {
+    /// A view of `rgb` as `width × height` pixels.
+    ///
+    /// # Errors
+    /// [`CameraError::ImageTooShort`], [`CameraError::ImageTooLarge`].
+    pub fn new(rgb: &'a [u8], width: usize, height: usize) -> Result<Self, CameraError> {
+        let n = width
+            .checked_mul(height)
+            .ok_or(CameraError::ImageTooLarge)?;
+        if n > crate::config::budget::CAMERA_MODEL_MAX_PIXELS {
+            return Err(CameraError::ImageTooLarge);
+        }
+        if rgb.len() < n * 3 {
+            return Err(CameraError::ImageTooShort);
+        }
+        Ok(Self { rgb, width, height })
+    }
+
+    /// Width (pixels).
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height (pixels).
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Pixel count.
+    pub fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// True for an image without pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The pixel at row-major index `i` (black outside).
+    #[inline]
+    pub fn px(&self, i: usize) -> [u8; 3] {
+        match self.rgb.get(i * 3..i * 3 + 3) {
+            Some(p) => [p[0], p[1], p[2]],
+            None => [0; 3],
+        }
+    }
+}
+
+/// What [`CameraModel::train`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrainStats {
+    /// Seed pixels offered (inside the image).
+    pub seeds: u32,
+    /// The mixture update.
+    pub fit: FitStats,
+    /// Pixels offered to the not-traversable mixture.
+    pub other_seeds: u32,
+    /// The not-traversable mixture's update.
+    pub other_fit: FitStats,
+    /// Acceptance threshold (score).
+    pub accept: f32,
+    /// Rejection threshold (score).
+    pub reject: f32,
+}
+
+/// Pixel counts of one classified mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MaskCounts {
+    /// Traversable pixels.
+    pub traversable: u32,
+    /// Not traversable pixels.
+    pub not_traversable: u32,
+    /// Undecided pixels.
+    pub undecided: u32,
+    /// Pixels above the horizon.
+    pub above_horizon: u32,
+    /// Traversable-coloured pixels cut off from the road by [`connect`].
+    pub disconnected: u32,
+}
+
+/// The camera's traversable model, kept from frame to frame.
+pub struct CameraModel {
+    lut: ColourLut,
+    gmm: Gmm,
+    other: Gmm,
+    train: TrainSet,
+    other_train: TrainSet,
+    scratch: EmScratch,
+    scores: [f32; MAX_TRAIN],
+    frame: u64,
+    accept: f32,
+    reject: f32,
+}
+
+impl CameraModel {
+    /// Bytes of one model (region `camera_model`).
+    pub const BYTES: usize = core::mem::size_of::<CameraModel>();
+
+    /// An untrained model in `space` (large: keep it in a static or a box).
+    pub fn new(space: ColourSpace) -> Self {
+        Self {
+            lut: ColourLut::new(space),
+            gmm: Gmm::new(),
+            other: Gmm::new(),
+            train: TrainSet::new(),
+            other_train: TrainSet::new(),
+            scratch: EmScratch::new(),
+            scores: [0.0; MAX_TRAIN],
+            frame: 0,
+            accept: f32::INFINITY,
+            reject: f32::INFINITY,
+        }
+    }
+
+    /// The mixture.
+    pub fn gmm(&self) -> &Gmm {
+        &self.gmm
+    }
+
+    /// The not-traversable mixture.
+    pub fn other_gmm(&self) -> &Gmm {
+        &self.other
+    }
+
+    /// Pixel score (higher is more like the traversable colour).
+    #[inline]
+    pub fn score(&self, rgb: [u8; 3]) -> f32 {
+        self.gmm.score(&self.lut.feature(rgb))
+    }
+
+    /// Update the model from the seed pixels (row-major indices into `img`) the laser found
+    /// traversable, and — when [`TraversableConfig::contrast`] is on — the second mixture
+    /// from `others`, pixels known not to be traversable.
+    pub fn train(
+        &mut self,
+        img: &RgbImage<'_>,
+        seeds: impl Iterator<Item = usize>,
+        others: impl Iterator<Item = usize>,
+        cfg: &TraversableConfig,
+    ) -> TrainStats {
+        if self.lut.space() != cfg.space {
+            self.lut = ColourLut::new(cfg.space);
+            self.gmm.reset();
+            self.other.reset();
+        }
+        self.frame += 1;
+        self.train.clear(self.frame);
+        let (w, h) = (img.width as i64, img.height as i64);
+        let r = cfg.seed_radius.min(8) as i64;
+        let mut st = TrainStats::default();
+        for s in seeds {
+            if s >= img.len() {
+                continue;
+            }
+            st.seeds += 1;
+            let (y0, x0) = ((s / img.width) as i64, (s % img.width) as i64);
+            for y in (y0 - r).max(0)..=(y0 + r).min(h - 1) {
+                for x in (x0 - r).max(0)..=(x0 + r).min(w - 1) {
+                    let f = self.lut.feature(img.px((y * w + x) as usize));
+                    self.train.offer(f);
+                }
+            }
+        }
+        st.fit = self.gmm.update(&self.train, &cfg.gmm, &mut self.scratch);
+        if cfg.contrast {
+            self.other_train.clear(self.frame ^ 0x5555);
+            for s in others {
+                if s < img.len() {
+                    st.other_seeds += 1;
+                    self.other_train.offer(self.lut.feature(img.px(s)));
+                }
+            }
+            st.other_fit = self
+                .other
+                .update(&self.other_train, &cfg.gmm, &mut self.scratch);
+        }
+        let xs = self.train.samples();
+        let n = xs.len();
+        if n > 0 && !self.gmm.is_empty() {
+            for (s, x) in self.scores.iter_mut().zip(xs) {
+                *s = self.gmm.score(x);
+            }
+            let sc = &mut self.scores[..n];
+            sc.sort_unstable_by(|a, b| a.total_cmp(b));
+            let q = |p: f32| sc[((p.clamp(0.0, 1.0) * n as f32) as usize).min(n - 1)];
+            self.accept = q(cfg.accept_quantile);
+            self.reject = q(cfg.reject_quantile).min(self.accept);
+        }
+        st.accept = self.accept;
+        st.reject = self.reject;
+        st
+    }
+
+    /// Classify every pixel of `img` into `mask` (see the module text); connectivity is a
+    /// separate step ([`connect`]).
+    ///
+    /// # Errors
+    /// [`CameraError::BufferTooShort`], [`CameraError::SizeMismatch`].
+    pub fn classify(
+        &self,
+        img: &RgbImage<'_>,
+        camera: &Camera,
+        ground: &Plane,
+        cfg: &TraversableConfig,
+        mask: &mut [u8],
+    ) -> Result<MaskCounts, CameraError> {
+        if mask.len() < img.len() {
+            return Err(CameraError::BufferTooShort);
+        }
+        if camera.width() as usize != img.width || camera.height() as usize != img.height {
+            return Err(CameraError::SizeMismatch);
+        }
+        let mut c = MaskCounts::default();
+        let untrained = self.gmm.is_empty();
+        let contrast = cfg.contrast && !self.other.is_empty();
+        let margin = if cfg.ratio_margin.is_finite() {
+            cfg.ratio_margin.max(0.0)
+        } else {
+            0.0
+        };
+        // Ground side of the horizon: a u + b v + c > 0; the margin shifts it down.
+        let [ha, hb, hc] = camera.horizon(ground).unwrap_or([0.0, 0.0, -1.0]);
+        let rows = cfg.horizon_margin_rows as f32;
+        for y in 0..img.height {
+            let row = &mut mask[y * img.width..(y + 1) * img.width];
+            let yv = y as f32 - rows;
+            for (x, m) in row.iter_mut().enumerate() {
+                let looks_at_ground = ha * x as f32 + hb * yv + hc > 0.0;
+                if !looks_at_ground {
+                    *m = cfg.above_horizon;
+                    c.above_horizon += 1;
+                    continue;
+                }
+                *m = if untrained {
+                    UNDECIDED
+                } else {
+                    let f = self.lut.feature(img.px(y * img.width + x));
+                    let s = self.gmm.score(&f);
+                    if contrast {
+                        let r = s - self.other.score(&f);
+                        if s < self.reject || r <= -margin {
+                            NOT_TRAVERSABLE
+                        } else if r >= margin {
+                            TRAVERSABLE
+                        } else {
+                            UNDECIDED
+                        }
+                    } else if s >= self.accept {
+                        TRAVERSABLE
+                    } else if s < self.reject {
+                        NOT_TRAVERSABLE
+                    } else {
+                        UNDECIDED
+                    }
+                };
+            }
+        }
+        count(&mask[..img.len()], &mut c);
+        Ok(c)
+    }
+}
+
+/// Row-major indices of every `stride`-th pixel (in both directions) that lies above the
+/// horizon of `ground` — pixels that look at no ground in front of the camera, samples of
+/// what is not traversable.
+pub fn above_horizon_samples<'c>(
+    camera: &'c Camera,
+    ground: &Plane,
+    stride: u32,
+) -> impl Iterator<Item = usize> + 'c {
+    let [a, b, c] = camera.horizon(ground).unwrap_or([0.0, 0.0, -1.0]);
+    let (w, h) = (camera.width() as usize, camera.height() as usize);
+    let st = stride.max(1) as usize;
+    (0..h).step_by(st).flat_map(move |y| {
+        (0..w)
+            .step_by(st)
+            .filter(move |&x| a * x as f32 + b * y as f32 + c <= 0.0)
+            .map(move |x| y * w + x)
+    })
+}
+
+fn count(mask: &[u8], c: &mut MaskCounts) {
+    c.traversable = 0;
+    c.not_traversable = 0;
+    c.undecided = 0;
+    for &m in mask {
+        match m {
+            TRAVERSABLE => c.traversable += 1,
+            NOT_TRAVERSABLE => c.not_traversable += 1,
+            _ => c.undecided += 1,
+        }
+    }
+}
+
+/// Keep only the traversable pixels 4-connected to a seed (the laser's road); the others
+/// become `disconnected`. `stack` needs one slot per pixel (`memory.toml`
+/// `[camera_model] max_pixels`); every pixel is pushed at most once.
+///
+/// # Errors
+/// [`CameraError::BufferTooShort`] when `mask` or `stack` is shorter than `width × height`.
+pub fn connect(
+    mask: &mut [u8],
+    width: usize,
+    height: usize,
+    seeds: impl Iterator<Item = usize>,
+    stack: &mut [u32],
+    disconnected: u8,
+    counts: &mut MaskCounts,
+) -> Result<(), CameraError> {
+    let n = width * height;
+    if mask.len() < n || stack.len() < n {
+        return Err(CameraError::BufferTooShort);
+    }
+    let mask = &mut mask[..n];
+    let mut top = 0usize;
+    fn push(mask: &mut [u8], stack: &mut [u32], i: usize, top: &mut usize) {
+        if mask[i] == TRAVERSABLE && *top < stack.len() {
+            mask[i] = REACHED;
+            stack[*top] = i as u32;
+            *top += 1;
+        }
+    }
+    for s in seeds {
+        if s < n {
+            push(mask, stack, s, &mut top);
+        }
+        while top > 0 {
+            top -= 1;
+            let i = stack[top] as usize;
+            let (y, x) = (i / width, i % width);
+            if x > 0 {
+                push(mask, stack, i - 1, &mut top);
+            }
+            if x + 1 < width {
+                push(mask, stack, i + 1, &mut top);
+            }
+            if y > 0 {
+                push(mask, stack, i - width, &mut top);
+            }
+            if y + 1 < height {
+                push(mask, stack, i + width, &mut top);
+            }
+        }
+    }
+    counts.disconnected = 0;
+    for m in mask.iter_mut() {
+        if *m == REACHED {
+            *m = TRAVERSABLE;
+        } else if *m == TRAVERSABLE {
+            *m = disconnected;
+            counts.disconnected += 1;
+        }
+    }
+    count(mask, counts);
+    Ok(())
+}
+
+/// Least-squares ground plane `z = a x + b y + c` through `points`; `None` with fewer than
+/// 16 points or a degenerate (collinear) set.
+pub fn fit_ground_plane(points: impl Iterator<Item = [f32; 3]>) -> Option<Plane> {
+    let mut s = [[0.0f64; 3]; 3];
+    let mut t = [0.0f64; 3];
+    let mut n = 0u32;
+    for p in points {
+        if !p.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let v = [p[0] as f64, p[1] as f64, 1.0];
+        for a in 0..3 {
+            for b in 0..3 {
+                s[a][b] += v[a] * v[b];
+            }
+            t[a] += v[a] * p[2] as f64;
+        }
+        n += 1;
+    }
+    if n < 16 {
+        return None;
+    }
+    // Solve s · [a b c] = t by Cramer's rule.
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&s);
+    if d.is_nan() || d.abs() <= 1e-9 {
+        return None;
+    }
+    let mut sol = [0.0f64; 3];
+    for (k, out) in sol.iter_mut().enumerate() {
+        let mut m = s;
+        for r in 0..3 {
+            m[r][k] = t[r];
+        }
+        *out = det(&m) / d;
+    }
+    // z = a x + b y + c  ⇔  (−a, −b, 1) · X = c.
+    let plane = Plane {
+        n: [-sol[0] as f32, -sol[1] as f32, 1.0],
+        d: sol[2] as f32,
+    };
+    (plane.n.iter().all(|v| v.is_finite()) && plane.d.is_finite()).then_some(plane)
+}
+
+/// Write the camera's verdict into the lattice map: for each cell of `geom`, the mask value
+/// at the pixel its centre on `ground` projects to, [`UNDECIDED`] where it falls outside the
+/// image or behind the camera. Cells nearer than `min_range_m` (the laser's own reach) are
+/// left as they are. Returns the cells written.
+pub fn to_lattice(
+    mask: &[u8],
+    camera: &Camera,
+    ground: &Plane,
+    geom: &GridGeometry,
+    min_range_m: f32,
+    out: &mut [u8],
+) -> u32 {
+    let mut written = 0;
+    for (i, o) in out.iter_mut().enumerate().take(geom.len()) {
+        let (x, y) = geom.cell_center(i);
+        if libm::sqrtf(x * x + y * y) < min_range_m {
+            continue;
+        }
+        // Height of the plane under (x, y): n·X = d solved for z.
+        let z = if ground.n[2] != 0.0 {
+            (ground.d - ground.n[0] * x - ground.n[1] * y) / ground.n[2]
+        } else {
+            0.0
+        };
+        *o = camera
+            .project([x, y, z])
+            .and_then(|q| camera.pixel_index(q.u, q.v))
+            .and_then(|p| mask.get(p).copied())
+            .unwrap_or(UNDECIDED);
+        written += 1;
+    }
+    written
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    extern crate std;
+    use std::boxed::Box;
+    use std::vec;
+
+    /// A 60 × 40 synthetic scene: grey road in the lower middle, green verge either side,
+    /// a grey wall patch not touching the road above it, sky above the horizon (row 20).
+    fn scene() -> (std::vec::Vec<u8>, Camera) {
+        let (w, h) = (60usize, 40usize);
+        let mut rgb = vec![0u8; w * h * 3];
+        for y in 0..h {
+            for x in 0..w {
+                let px: [u8; 3] = if y < 20 {
+                    [150, 180, 230]
+                } else if (22..26).contains(&y) && (5..15).contains(&x) {
+                    [100, 100, 100] // wall: road colour, cut off by verge
+                } else if (20..40).contains(&x) && y >= 27 {
+                    let shade = if x < 30 { 50 } else { 100 }; // road with a shadow half
+                    [shade, shade, shade]
+                } else {
+                    [40, 120, 30]
+                };
+                rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&px);
+            }
+        }
+        // Level camera 1.5 m up, f = 40, principal point (30, 20): horizon at row 20.
+        let cam =
+            Camera::from_mount(40.0, 40.0, 30.0, 20.0, [0.0, 0.0, 1.5], [0.0; 3], 60, 40).unwrap();
+        (rgb, cam)
+    }
+
+    #[test]
+    fn road_is_learnt_shadow_included_and_priors_apply() {
+        let (rgb, cam) = scene();
+        let img = RgbImage::new(&rgb, 60, 40).unwrap();
+        let seeds = || (35..40).flat_map(|y| (22..38).map(move |x| y * 60 + x));
+        let cfg = TraversableConfig {
+            horizon_margin_rows: 0,
+            ..TraversableConfig::default()
+        };
+        let mut model = Box::new(CameraModel::new(cfg.space));
+        let st = model.train(&img, seeds(), core::iter::empty(), &cfg);
+        assert!(st.fit.samples > 50 && st.fit.components >= 1, "{st:?}");
+        let mut mask = vec![0xa5u8; 60 * 40];
+        let ground = Plane::horizontal(0.0);
+        let mut c = model
+            .classify(&img, &cam, &ground, &cfg, &mut mask)
+            .unwrap();
+        assert_eq!(c.above_horizon, 60 * 21, "rows 0..=20 look at no ground");
+        assert_eq!(mask[5 * 60 + 5], NOT_TRAVERSABLE);
+        // Road (lit and shaded) traversable, verge not.
+        assert_eq!(mask[30 * 60 + 25], TRAVERSABLE);
+        assert_eq!(mask[30 * 60 + 35], TRAVERSABLE);
+        assert_eq!(mask[30 * 60 + 2], NOT_TRAVERSABLE);
+        // The wall has the road's colour …
+        assert_eq!(mask[23 * 60 + 8], TRAVERSABLE);
+        connect(
+            &mut mask,
+            60,
+            40,
+            seeds(),
+            &mut vec![0u32; 2400],
+            NOT_TRAVERSABLE,
+            &mut c,
+        )
+        .unwrap();
+        // … but is not connected to the road.
+        assert_eq!(mask[23 * 60 + 8], NOT_TRAVERSABLE);
+        assert_eq!(mask[30 * 60 + 25], TRAVERSABLE);
+        assert_eq!(c.disconnected, 40);
+        assert!(mask.iter().all(|m| [0u8, 128, 255].contains(m)));
+        // The lattice: a cell 10 m ahead is on the road's image column range.
+        let geom = GridGeometry::new(
+            crate::config::Roi {
+                x_min: 0.0,
+                x_max: 20.0,
+                y_min: -5.0,
+                y_max: 5.0,
+                z_min: -1.0,
+                z_max: 3.0,
+            },
+            1.0,
+            0.1,
+        )
+        .unwrap();
+        let mut lat = vec![7u8; geom.len()];
+        let n = to_lattice(&mask, &cam, &ground, &geom, 3.0, &mut lat);
+        assert!(n > 0);
+        let i = geom.cell_index(4.5, 0.5).unwrap();
+        assert_eq!(lat[i], TRAVERSABLE);
+        assert_eq!(
+            lat[geom.cell_index(1.5, 0.5).unwrap()],
+            7,
+            "inside the laser's range: untouched"
+        );
+    }
+
+    #[test]
+    fn bad_buffers_are_refused() {
+        let (rgb, cam) = scene();
+        assert_eq!(
+            RgbImage::new(&rgb[..10], 60, 40).unwrap_err(),
+            CameraError::ImageTooShort
+        );
+        assert_eq!(
+            RgbImage::new(&rgb, usize::MAX, 3).unwrap_err(),
+            CameraError::ImageTooLarge
+        );
+        let img = RgbImage::new(&rgb, 60, 40).unwrap();
+        let model = Box::new(CameraModel::new(ColourSpace::Rgb));
+        let cfg = TraversableConfig::default();
+        let g = Plane::horizontal(0.0);
+        assert_eq!(
+            model.classify(&img, &cam, &g, &cfg, &mut [0u8; 10]),
+            Err(CameraError::BufferTooShort)
+        );
+        // Untrained: everything below the horizon undecided.
+        let mut mask = vec![0u8; 2400];
+        let c = model.classify(&img, &cam, &g, &cfg, &mut mask).unwrap();
+        assert_eq!(c.undecided as usize + c.above_horizon as usize, 2400);
+        let mut c2 = c;
+        assert_eq!(
+            connect(&mut mask, 60, 40, 0..1, &mut [0u32; 5], 0, &mut c2),
+            Err(CameraError::BufferTooShort)
+        );
+    }
+
+    #[test]
+    fn plane_fit_recovers_a_tilted_ground() {
+        let pts = (0..400).map(|i| {
+            let (x, y) = ((i % 20) as f32, (i / 20) as f32 - 10.0);
+            [x, y, 0.02 * x - 0.01 * y - 1.7]
+        });
+        let p = fit_ground_plane(pts).unwrap();
+        assert!(
+            (p.n[0] + 0.02).abs() < 1e-4
+                && (p.n[1] - 0.01).abs() < 1e-4
+                && (p.d + 1.7).abs() < 1e-4,
+            "{p:?}"
+        );
+        assert!(fit_ground_plane((0..10).map(|i| [i as f32, 0.0, 0.0])).is_none());
+    }
+}
