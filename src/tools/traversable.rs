@@ -709,6 +709,116 @@ struct EvalArgs {
     /// green = ground / red = not) as PNG into this folder.
     #[arg(long)]
     dump: Option<PathBuf>,
+    /// Instead of scoring, time the per-frame camera work (train + classify + connect,
+    /// default configuration) N times per frame at the KITTI size and resampled to 640 x 480.
+    #[arg(long)]
+    bench: Option<usize>,
+}
+
+/// Nearest-neighbour resample of `img` to `w × h`, and the camera scaled to match.
+fn resample(img: &Png, camera: &Camera, w: usize, h: usize) -> anyhow::Result<(Png, Camera)> {
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        for x in 0..w {
+            let (sx, sy) = (x * img.width / w, y * img.height / h);
+            let i = (sy * img.width + sx) * 3;
+            rgb.extend_from_slice(&img.rgb[i..i + 3]);
+        }
+    }
+    let (kx, ky) = (w as f64 / img.width as f64, h as f64 / img.height as f64);
+    let mut m = *camera.matrix();
+    // Pixel centres: u' = kx (u + 0.5) − 0.5.
+    let last = m[2];
+    for (k, row) in [kx, ky].into_iter().zip(m.iter_mut()) {
+        for (v, l) in row.iter_mut().zip(last) {
+            *v = k * *v + (0.5 * k - 0.5) * l;
+        }
+    }
+    let cam = Camera::from_matrix(m, w as u32, h as u32).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((
+        Png {
+            width: w,
+            height: h,
+            rgb,
+        },
+        cam,
+    ))
+}
+
+fn bench_frame(
+    name: &str,
+    points: &[Point],
+    img: &Png,
+    camera: &Camera,
+    runs: usize,
+    r: f32,
+    cfg: &TraversableConfig,
+) -> anyhow::Result<()> {
+    let cfg = *cfg;
+    let mut ws = Workspace::new(cfg.space);
+    // Seeds and plane once (the laser side is not the camera's cost).
+    run_frame(&mut ws, points, img, camera, r, &cfg)?;
+    let near: Vec<[f32; 3]> = points
+        .iter()
+        .filter(|p| p.range_xy() < r)
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    let plane = fit_ground_plane(near.iter().copied().filter(|p| p[2] < -1.4))
+        .unwrap_or(Plane::horizontal(-1.73));
+    let seeds: Vec<usize> = near
+        .iter()
+        .filter(|p| p[2] < plane.d + 0.2)
+        .filter_map(|p| {
+            camera
+                .project(*p)
+                .and_then(|q| camera.pixel_index(q.u, q.v))
+        })
+        .collect();
+    let image =
+        RgbImage::new(&img.rgb, img.width, img.height).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut t = Vec::with_capacity(runs);
+    let mut parts = [0.0f64; 3];
+    for _ in 0..runs.max(1) {
+        let t0 = Instant::now();
+        ws.model
+            .train(&image, seeds.iter().copied(), std::iter::empty(), &cfg);
+        let t1 = Instant::now();
+        let mut c = ws
+            .model
+            .classify(&image, camera, &plane, &cfg, &mut ws.mask)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let t2 = Instant::now();
+        connect(
+            &mut ws.mask,
+            img.width,
+            img.height,
+            seeds.iter().copied(),
+            &mut ws.stack,
+            0,
+            &mut c,
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let t3 = Instant::now();
+        parts[0] += (t1 - t0).as_secs_f64() * 1e3;
+        parts[1] += (t2 - t1).as_secs_f64() * 1e3;
+        parts[2] += (t3 - t2).as_secs_f64() * 1e3;
+        t.push((t3 - t0).as_secs_f64() * 1e3);
+    }
+    t.sort_by(|a, b| a.total_cmp(b));
+    let n = t.len() as f64;
+    println!(
+        "bench {name} {}x{}: runs {} seeds {} | per frame ms p50 {:.2} max {:.2} | mean train {:.2} classify {:.2} connect {:.2}",
+        img.width,
+        img.height,
+        t.len(),
+        seeds.len(),
+        t[t.len() / 2],
+        t[t.len() - 1],
+        parts[0] / n,
+        parts[1] / n,
+        parts[2] / n
+    );
+    Ok(())
 }
 
 /// Write an 8-bit RGB PNG.
@@ -803,6 +913,31 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
                     },
                 ),
                 (
+                    format!("{} contrast-near +connect", space.name()),
+                    TraversableConfig {
+                        space,
+                        contrast: true,
+                        horizon_sample_stride: 0,
+                        ..TraversableConfig::default()
+                    },
+                ),
+                (
+                    format!("{} table +connect", space.name()),
+                    TraversableConfig {
+                        space,
+                        colour_table: true,
+                        ..TraversableConfig::default()
+                    },
+                ),
+                (
+                    format!("{} texture95 +connect", space.name()),
+                    TraversableConfig {
+                        space,
+                        texture_quantile: 0.95,
+                        ..TraversableConfig::default()
+                    },
+                ),
+                (
                     format!("{} sky-undecided +connect", space.name()),
                     TraversableConfig {
                         space,
@@ -813,6 +948,24 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
             ]
         })
         .collect();
+    if let Some(runs) = a.bench {
+        for (name, velo, image, calib) in &frames {
+            let points = read_bin(velo, 1.0)?;
+            let img = read_png(image)?;
+            let camera = read_camera(calib, img.width, img.height)?;
+            let (small, cam) = resample(&img, &camera, 640, 480)?;
+            for table in [false, true] {
+                let cfg = TraversableConfig {
+                    colour_table: table,
+                    ..TraversableConfig::default()
+                };
+                let label = format!("{name}{}", if table { " table" } else { "" });
+                bench_frame(&label, &points, &img, &camera, runs, a.laser_range, &cfg)?;
+                bench_frame(&label, &points, &small, &cam, runs, a.laser_range, &cfg)?;
+            }
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     for (name, velo, image, calib) in &frames {
         let points = read_bin(velo, 1.0)?;
         let img = read_png(image)?;

@@ -72,8 +72,17 @@ pub struct TraversableConfig {
     /// Log-likelihood ratio (nats) a decision needs either way; between `−margin` and
     /// `+margin` the pixel is undecided. Default ln 3 (one hypothesis three times as likely).
     pub ratio_margin: f32,
-    /// Stride (pixels, both directions) of the above-horizon samples of the second mixture.
-    /// Default 7.
+    /// Classify through a table of the decision for every 5-bit-per-channel colour cell
+    /// (32 768 cells, built by [`CameraModel::train`] with this configuration) instead of
+    /// scoring every pixel: about ten times fewer mixture evaluations at 640 × 480. Default
+    /// false: measured, the 5-bit cells cost decided share on dark pixels (README).
+    pub colour_table: bool,
+    /// Texture gate: a pixel whose local grey gradient ([`RgbImage::texture`]) exceeds this
+    /// quantile of the seed pixels' gradients is not traversable; 1 or more turns the gate
+    /// off. Default 1 (off: measured, README).
+    pub texture_quantile: f32,
+    /// Stride (pixels, both directions) of the above-horizon samples of the second mixture;
+    /// 0 trains it on the laser's near obstacles only. Default 7.
     pub horizon_sample_stride: u32,
 }
 
@@ -92,6 +101,8 @@ impl Default for TraversableConfig {
             contrast: false,
             ratio_margin: 1.098_612_3,
             horizon_sample_stride: 7,
+            texture_quantile: 1.0,
+            colour_table: false,
         }
     }
 }
@@ -170,6 +181,24 @@ impl<'a> RgbImage<'a> {
         self.len() == 0
     }
 
+    /// Grey level `(R + G + B) / 3` at `(x, y)`, clamped to the image.
+    #[inline]
+    fn grey(&self, x: usize, y: usize) -> i32 {
+        let x = x.min(self.width.saturating_sub(1));
+        let y = y.min(self.height.saturating_sub(1));
+        let [r, g, b] = self.px(y * self.width + x);
+        (r as i32 + g as i32 + b as i32) / 3
+    }
+
+    /// Local texture at `(x, y)`: `|g(x+1) − g(x−1)| + |g(y+1) − g(y−1)|` of the grey level
+    /// (0–510), edges clamped.
+    #[inline]
+    pub fn texture(&self, x: usize, y: usize) -> u16 {
+        let gx = self.grey(x + 1, y) - self.grey(x.saturating_sub(1), y);
+        let gy = self.grey(x, y + 1) - self.grey(x, y.saturating_sub(1));
+        (gx.unsigned_abs() + gy.unsigned_abs()).min(510) as u16
+    }
+
     /// The pixel at row-major index `i` (black outside).
     #[inline]
     pub fn px(&self, i: usize) -> [u8; 3] {
@@ -224,6 +253,26 @@ pub struct CameraModel {
     frame: u64,
     accept: f32,
     reject: f32,
+    texture_hist: [u32; 511],
+    texture_max: u16,
+    table: [u8; TABLE_LEN],
+    table_valid: bool,
+}
+
+/// Cells of the colour decision table (5 bits per channel).
+const TABLE_LEN: usize = 1 << 15;
+
+#[inline]
+fn table_index(px: [u8; 3]) -> usize {
+    ((px[0] as usize >> 3) << 10) | ((px[1] as usize >> 3) << 5) | (px[2] as usize >> 3)
+}
+
+fn margin_of(cfg: &TraversableConfig) -> f32 {
+    if cfg.ratio_margin.is_finite() {
+        cfg.ratio_margin.max(0.0)
+    } else {
+        0.0
+    }
 }
 
 impl CameraModel {
@@ -243,6 +292,10 @@ impl CameraModel {
             frame: 0,
             accept: f32::INFINITY,
             reject: f32::INFINITY,
+            texture_hist: [0; 511],
+            texture_max: u16::MAX,
+            table: [UNDECIDED; TABLE_LEN],
+            table_valid: false,
         }
     }
 
@@ -260,6 +313,29 @@ impl CameraModel {
     #[inline]
     pub fn score(&self, rgb: [u8; 3]) -> f32 {
         self.gmm.score(&self.lut.feature(rgb))
+    }
+
+    /// The colour decision for one pixel (no texture gate).
+    #[inline]
+    fn decide_colour(&self, px: [u8; 3], contrast: bool, margin: f32) -> u8 {
+        let f = self.lut.feature(px);
+        let s = self.gmm.score(&f);
+        if contrast {
+            let r = s - self.other.score(&f);
+            if s < self.reject || r <= -margin {
+                NOT_TRAVERSABLE
+            } else if r >= margin {
+                TRAVERSABLE
+            } else {
+                UNDECIDED
+            }
+        } else if s >= self.accept {
+            TRAVERSABLE
+        } else if s < self.reject {
+            NOT_TRAVERSABLE
+        } else {
+            UNDECIDED
+        }
     }
 
     /// Update the model from the seed pixels (row-major indices into `img`) the laser found
@@ -282,12 +358,14 @@ impl CameraModel {
         let (w, h) = (img.width as i64, img.height as i64);
         let r = cfg.seed_radius.min(8) as i64;
         let mut st = TrainStats::default();
+        self.texture_hist = [0; 511];
         for s in seeds {
             if s >= img.len() {
                 continue;
             }
             st.seeds += 1;
             let (y0, x0) = ((s / img.width) as i64, (s % img.width) as i64);
+            self.texture_hist[img.texture(x0 as usize, y0 as usize) as usize] += 1;
             for y in (y0 - r).max(0)..=(y0 + r).min(h - 1) {
                 for x in (x0 - r).max(0)..=(x0 + r).min(w - 1) {
                     let f = self.lut.feature(img.px((y * w + x) as usize));
@@ -296,6 +374,18 @@ impl CameraModel {
             }
         }
         st.fit = self.gmm.update(&self.train, &cfg.gmm, &mut self.scratch);
+        self.texture_max = u16::MAX;
+        if cfg.texture_quantile < 1.0 && st.seeds > 0 {
+            let want = (cfg.texture_quantile.max(0.0) * st.seeds as f32) as u64;
+            let mut acc = 0u64;
+            for (t, &n) in self.texture_hist.iter().enumerate() {
+                acc += n as u64;
+                if acc > want {
+                    self.texture_max = t as u16;
+                    break;
+                }
+            }
+        }
         if cfg.contrast {
             self.other_train.clear(self.frame ^ 0x5555);
             for s in others {
@@ -322,6 +412,17 @@ impl CameraModel {
         }
         st.accept = self.accept;
         st.reject = self.reject;
+        // The decision of every 5-bit-per-channel colour cell, evaluated at the cell centre.
+        self.table_valid = false;
+        if cfg.colour_table && !self.gmm.is_empty() {
+            let contrast = cfg.contrast && !self.other.is_empty();
+            let margin = margin_of(cfg);
+            for i in 0..TABLE_LEN {
+                let c = |shift: usize| (((i >> shift) & 31) as u8) << 3 | 4;
+                self.table[i] = self.decide_colour([c(10), c(5), c(0)], contrast, margin);
+            }
+            self.table_valid = true;
+        }
         st
     }
 
@@ -347,11 +448,8 @@ impl CameraModel {
         let mut c = MaskCounts::default();
         let untrained = self.gmm.is_empty();
         let contrast = cfg.contrast && !self.other.is_empty();
-        let margin = if cfg.ratio_margin.is_finite() {
-            cfg.ratio_margin.max(0.0)
-        } else {
-            0.0
-        };
+        let margin = margin_of(cfg);
+        let use_table = cfg.colour_table && self.table_valid;
         // Ground side of the horizon: a u + b v + c > 0; the margin shifts it down.
         let [ha, hb, hc] = camera.horizon(ground).unwrap_or([0.0, 0.0, -1.0]);
         let rows = cfg.horizon_margin_rows as f32;
@@ -367,24 +465,14 @@ impl CameraModel {
                 }
                 *m = if untrained {
                     UNDECIDED
+                } else if self.texture_max < u16::MAX && img.texture(x, y) > self.texture_max {
+                    NOT_TRAVERSABLE
                 } else {
-                    let f = self.lut.feature(img.px(y * img.width + x));
-                    let s = self.gmm.score(&f);
-                    if contrast {
-                        let r = s - self.other.score(&f);
-                        if s < self.reject || r <= -margin {
-                            NOT_TRAVERSABLE
-                        } else if r >= margin {
-                            TRAVERSABLE
-                        } else {
-                            UNDECIDED
-                        }
-                    } else if s >= self.accept {
-                        TRAVERSABLE
-                    } else if s < self.reject {
-                        NOT_TRAVERSABLE
+                    let px = img.px(y * img.width + x);
+                    if use_table {
+                        self.table[table_index(px)]
                     } else {
-                        UNDECIDED
+                        self.decide_colour(px, contrast, margin)
                     }
                 };
             }
