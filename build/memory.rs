@@ -156,6 +156,24 @@ pub const SCHEMA: &[Region] = &[
             ("max_outputs", "network outputs (classes)"),
         ],
     },
+    Region {
+        name: "camera_model",
+        meaning: "camera path: traversable-colour mixture, its training set, per-pixel buffers",
+        keys: &[
+            (
+                "max_components",
+                "Gaussian components of the traversable-colour mixture",
+            ),
+            (
+                "max_train_samples",
+                "colour samples drawn per frame to train the mixture",
+            ),
+            (
+                "max_pixels",
+                "pixels of one image (mask and flood-fill stack)",
+            ),
+        ],
+    },
 ];
 
 /// The generated constant's name for `[region] key`.

@@ -146,7 +146,7 @@ pub fn regions() -> Vec<Region> {
             ),
             used: crate::perception::camera::traversable::CameraModel::BYTES
                 + crate::perception::camera::traversable::PIXEL_BYTES,
-            budget: budget("camera_model"),
+            budget: b::CAMERA_MODEL_BUDGET_BYTES,
         },
     ];
     v.sort_by_key(|r| b::REGIONS.iter().position(|(n, _)| *n == r.name));
