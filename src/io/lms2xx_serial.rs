@@ -44,10 +44,10 @@ use crate::wire::lms2xx::{
 pub const RX_STORAGE_BYTES: usize = 4 * lms2xx::MAX_FRAME_LEN;
 
 /// Offset of the measuring-mode byte in the configuration block read with `74` and written
-/// with `77` (LMS2xx telegram listing; an assumption checked only against the emulator).
-pub const CONFIG_MODE_OFFSET: usize = 4;
+/// with `77` ([`lms2xx::CONFIG_MODE_OFFSET`], checked against a real LMS200's `F4`/`F7`).
+pub const CONFIG_MODE_OFFSET: usize = lms2xx::CONFIG_MODE_OFFSET;
 /// Offset of the measuring-units byte (0 cm, 1 mm) in the configuration block.
-pub const CONFIG_UNITS_OFFSET: usize = 5;
+pub const CONFIG_UNITS_OFFSET: usize = lms2xx::CONFIG_UNITS_OFFSET;
 /// Longest configuration block the driver handles.
 pub const MAX_CONFIG_LEN: usize = 64;
 
@@ -318,7 +318,10 @@ impl Link<'_> {
         ));
         health.add_resyncs(d(s.garbage, self.seen.garbage));
         health.add_skipped_bytes(d(s.dropped_bytes, self.seen.dropped_bytes));
-        let errors = d(s.errors(), self.seen.errors());
+        // Bad frames as error runs: sliding through one corrupt telegram meets every STX-valued
+        // byte inside it (a real LMS200's out-of-sync read gave 58 drop events), which is one
+        // bad frame, not babbling.
+        let errors = d(s.error_runs, self.seen.error_runs);
         let skipped = d(s.dropped_bytes, self.seen.dropped_bytes);
         self.seen = s;
         (errors, skipped)

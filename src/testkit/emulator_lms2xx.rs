@@ -25,12 +25,14 @@ use std::time::{Duration, Instant};
 
 use crate::testkit::pty::PtyPair;
 
-/// Offset of the measuring-mode byte in the configuration block (`74`/`77` data).
-pub const CONFIG_MODE_OFFSET: usize = 4;
+/// Offset of the measuring-mode byte in the configuration block (`74`/`77` data): blanking
+/// u16, peak threshold u16, availability, then the mode, as a real LMS200 answers
+/// (`00 00 70 00 00 04 01 …`: mode 04 = 16 m with fields A/B, unit 01 = mm).
+pub const CONFIG_MODE_OFFSET: usize = 5;
 /// Offset of the measuring-units byte (0 cm, 1 mm) in the configuration block.
-pub const CONFIG_UNITS_OFFSET: usize = 5;
-/// Length of the configuration block the emulator keeps.
-pub const CONFIG_LEN: usize = 32;
+pub const CONFIG_UNITS_OFFSET: usize = 6;
+/// Length of the configuration block the emulator keeps (a real LMS200's `F4` carries 34).
+pub const CONFIG_LEN: usize = 34;
 
 /// The SICK CRC-16 (device side): shift left, XOR 0x8005 when the old top bit was set, then
 /// XOR the byte pair `prev << 8 | cur`.

@@ -6,7 +6,9 @@
 //! | [`pty`] | pseudo-terminal pairs standing in for serial ports |
 //! | [`emulator_lms2xx`] | an emulated LMS2xx on a pty master |
 //! | [`emulator_cola`] | a loopback TCP scanner replaying real recordings |
+//! | [`replay_lms2xx`] | a recorded LMS2xx session played back on a pty master |
 
 pub mod emulator_cola;
 pub mod emulator_lms2xx;
 pub mod pty;
+pub mod replay_lms2xx;

@@ -55,9 +55,10 @@ struct Args {
     #[arg(long, default_value_t = 3)]
     first: usize,
     /// LMS2xx measuring mode of raw serial dumps: 13-fields, 13-abc, 13-reflector,
-    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16.
-    #[arg(long, default_value = "13-fields")]
-    lms2xx_mode: String,
+    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16. Default: the mode the device's
+    /// configuration reply (`F4`, `F7`) in the recording states, 13-fields before one.
+    #[arg(long)]
+    lms2xx_mode: Option<String>,
     /// Benchmark the parse cost per telegram instead of printing (default: the recordings in
     /// ../shared/data/sick).
     #[arg(long)]
@@ -158,7 +159,26 @@ fn add_stats(s: &mut Summary, f: FramerStats) {
 
 /// Push every device → host chunk of `rec` through the framers and decoders, calling `note`
 /// for each scan and problem, and return the totals.
-pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>)) -> Summary {
+pub fn process(rec: &Recording, mode: ValueMode, note: impl FnMut(Note<'_>)) -> Summary {
+    process_inner(rec, mode, true, note)
+}
+
+/// [`process`] starting with `mode` for LMS2xx values, then following the measuring mode
+/// of every configuration reply (`F4`, `F7`) the device sent.
+pub fn process_following_config(
+    rec: &Recording,
+    mode: ValueMode,
+    note: impl FnMut(Note<'_>),
+) -> Summary {
+    process_inner(rec, mode, false, note)
+}
+
+fn process_inner(
+    rec: &Recording,
+    mode: ValueMode,
+    mode_fixed: bool,
+    mut note: impl FnMut(Note<'_>),
+) -> Summary {
     let mut summary = Summary::default();
     let mut seen: HashSet<(u32, i16, u16, u16)> = HashSet::new();
     let mut scan = Box::new(Scan::new());
@@ -188,6 +208,7 @@ pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>))
             seen: &mut seen,
             scan: &mut scan,
             mode,
+            mode_fixed,
             note: &mut note,
         };
         let (stats, leftover) = match first.protocol {
@@ -225,6 +246,7 @@ struct Ctx<'c, N: FnMut(Note<'_>)> {
     seen: &'c mut HashSet<(u32, i16, u16, u16)>,
     scan: &'c mut Scan,
     mode: ValueMode,
+    mode_fixed: bool,
     note: &'c mut N,
 }
 
@@ -310,7 +332,22 @@ impl Decode for Lms2xx {
                     }
                 }
             }
-            Ok(_) => ctx.summary.other_messages += 1,
+            Ok(t) => {
+                ctx.summary.other_messages += 1;
+                // The configuration block: F4 data (then status), F7 status-ok byte + block.
+                let block = match t.command {
+                    0xF4 => Some(t.data),
+                    0xF7 => t.data.get(1..),
+                    _ => None,
+                };
+                let byte = block.and_then(|b| b.get(lms2xx::CONFIG_MODE_OFFSET));
+                if let (false, Some(m)) = (
+                    ctx.mode_fixed,
+                    byte.and_then(|&b| ValueMode::from_config_byte(b)),
+                ) {
+                    ctx.mode = m;
+                }
+            }
             Err(e) => {
                 ctx.summary.errors += 1;
                 (ctx.note)(Note::DecodeError {
@@ -371,7 +408,10 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     if args.bench {
         return bench::main(&args.files, args.rounds);
     }
-    let mode = parse_value_mode(&args.lms2xx_mode)?;
+    let mode = match &args.lms2xx_mode {
+        Some(m) => Some(parse_value_mode(m)?),
+        None => None,
+    };
     let [file] = args.files.as_slice() else {
         bail!("scan-dump needs exactly one FILE (see --help)");
     };
@@ -400,7 +440,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         args.limit.unwrap_or(usize::MAX)
     };
     let mut io_err: Option<std::io::Error> = None;
-    let summary = process(&rec, mode, |n| {
+    let note = |n: Note<'_>| {
         let r = (|| -> std::io::Result<()> {
             match n {
                 Note::Scan(ev) => {
@@ -475,7 +515,11 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         if let Err(e) = r {
             io_err.get_or_insert(e);
         }
-    });
+    };
+    let summary = match mode {
+        Some(m) => process(&rec, m, note),
+        None => process_following_config(&rec, ValueMode::Range13FieldsDazzle, note),
+    };
     if let Some(e) = io_err {
         return Err(e.into());
     }

@@ -42,6 +42,14 @@ pub const MAX_LEN_FIELD: usize = MAX_FRAME_LEN - HEADER_LEN - CRC_LEN;
 pub const MIN_FRAME_LEN: usize = HEADER_LEN + 1 + CRC_LEN;
 /// Address of the host (requests).
 pub const HOST_ADDRESS: u8 = 0x00;
+/// Offset of the measuring-mode byte in the configuration block (the data of a `F4` reply
+/// before its status byte, and of a `77` request): blanking u16, peak threshold u16,
+/// availability u8, measuring mode u8, unit u8, … A real LMS200 answers
+/// `00 00 70 00 00 04 01 00 00 02 02 …` (mode 04, mm), and the `77` its driver wrote carries
+/// the same block (`shared/data/sick/lms2xx/`).
+pub const CONFIG_MODE_OFFSET: usize = 5;
+/// Offset of the measuring-unit byte (0 cm, 1 mm) in the configuration block.
+pub const CONFIG_UNITS_OFFSET: usize = 6;
 /// Nominal scan rate of the LMS2xx (75 Hz) in 1/100 Hz.
 pub const SCAN_FREQUENCY_CHZ: u32 = 7500;
 
@@ -489,6 +497,21 @@ pub enum ValueMode {
 }
 
 impl ValueMode {
+    /// The packing of a configuration block's measuring-mode byte (00–06), `None` for
+    /// others (e.g. 0F, immediate 32 m).
+    pub fn from_config_byte(b: u8) -> Option<Self> {
+        Some(match b {
+            0x00 => Self::Range13FieldsDazzle,
+            0x01 => Self::Range13Reflector,
+            0x02 => Self::Range13FieldsAbc,
+            0x03 => Self::Range14Reflector,
+            0x04 => Self::Range14Fields,
+            0x05 => Self::Range15Reflector,
+            0x06 => Self::Range15Field,
+            _ => return None,
+        })
+    }
+
     fn range_bits(self) -> u32 {
         match self {
             Self::Range13FieldsDazzle | Self::Range13FieldsAbc | Self::Range13Reflector => 13,
