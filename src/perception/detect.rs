@@ -26,7 +26,9 @@ use crate::nn::Profile;
 use crate::perception::cluster::{
     label_components, split_component, ClusterAcc, LabelStats, NO_LABEL,
 };
-use crate::perception::features::{features, fit_box, BoxModel, FeatureVector, Hull};
+use crate::perception::features::{
+    complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
+};
 use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::perception::morph::{self, Element, MorphScratch};
@@ -70,6 +72,11 @@ pub struct DetectConfig {
     /// Empty height under an overhang (m, default 0.6: more than the spacing of two rings on
     /// a car at 20 m for a 32-beam sensor).
     pub overhang_gap_m: f32,
+    /// Boxes of obstacles classified as a class of known size (urban profile: car 4.4 × 1.8 m,
+    /// cyclist 1.8 × 0.6 m) are refitted by the L-shape search over their cells and grown to
+    /// that size away from the sensor, so the reported centre is the object's, not its
+    /// visible side's ([`crate::perception::features::complete_rect`]). Default true.
+    pub box_completion: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
@@ -93,6 +100,7 @@ impl Default for DetectConfig {
             roi_margin_m: 2.0,
             clearance_m: 2.0,
             overhang_gap_m: 0.6,
+            box_completion: true,
             split: Some(SplitConfig::default()),
             report_rejected: false,
         }
@@ -795,6 +803,29 @@ impl<'a> Detector<'a> {
                 }
                 _ => ClassDecision::UNKNOWN,
             };
+            let mut b = b;
+            if self.cfg.box_completion {
+                let extent = match (self.profile(), class.class) {
+                    (Some(p), Some(c)) => expected_extent(p, c),
+                    _ => None,
+                };
+                if let Some([l, w]) = extent {
+                    let cells = self.stack[start..end]
+                        .iter()
+                        .map(|&i| geom.cell_center(i as usize));
+                    if let Some(r) = lshape_rect(&hull, cells, half, 2.0) {
+                        let r = complete_rect(&r, l, w);
+                        b = BoxModel {
+                            x: r.x,
+                            y: r.y,
+                            length: r.length,
+                            width: r.width,
+                            yaw: r.yaw,
+                            ..b
+                        };
+                    }
+                }
+            }
             let o = Obstacle {
                 bbox: b,
                 features: f,
@@ -818,6 +849,16 @@ impl<'a> Detector<'a> {
         self.cluster(points);
         self.finish();
         &self.obstacles
+    }
+}
+
+/// Expected footprint (length, width in m) of class `c` of profile `p`, where one size fits
+/// the class: cars and cyclists of the urban profile.
+pub fn expected_extent(p: Profile, c: u8) -> Option<[f32; 2]> {
+    match (p, c) {
+        (Profile::Urban, 0) => Some([4.4, 1.8]),
+        (Profile::Urban, 2) => Some([1.8, 0.6]),
+        _ => None,
     }
 }
 

@@ -407,6 +407,169 @@ pub fn from_points(
     Some((b, f, drops))
 }
 
+/// Search-based L-shape fit (the closeness criterion of Zhang et al., "Efficient L-shape
+/// fitting for vehicle detection using laser scanners", 2017) over the cluster's occupied
+/// cell centres `cells`: for headings θ in [0°, 90°) every `step_deg`, the rectangle of
+/// heading θ holding every cell is taken (its sides from the hull's extreme projections),
+/// and each cell scores 1 / max(d, 0.05 m), d its distance to the nearest of the two sides
+/// nearest it along each axis; the heading of highest score wins. A partial view (one side,
+/// or an L of two) lies along the rectangle's sides at the right heading, which the hull's
+/// minimum-area rectangle, pulled by one stray cell, can miss. Returns the rectangle at the
+/// best heading (padded by `half` like [`Hull::min_area_rect`]); `None` without cells.
+pub fn lshape_rect<I>(hull: &Hull, cells: I, half: f32, step_deg: f32) -> Option<Rect>
+where
+    I: Iterator<Item = (f32, f32)> + Clone,
+{
+    if hull.points == 0 || step_deg.is_nan() || step_deg <= 0.0 {
+        return None;
+    }
+    let mut v = [(0.0f32, 0.0f32); 2 * HULL_MAX];
+    let n = hull.vertices(&mut v).max(1);
+    let steps = libm::ceilf(90.0 / step_deg) as usize;
+    let mut best: Option<(f32, f32)> = None; // (score, angle)
+    for k in 0..steps {
+        let a = (k as f32 * step_deg).to_radians();
+        let (c, s) = (libm::cosf(a), libm::sinf(a));
+        let (u0, u1, w0, w1) = extent(&v[..n], c, s);
+        let mut score = 0.0f32;
+        for (x, y) in cells.clone() {
+            let u = x * c + y * s;
+            let w = -x * s + y * c;
+            let du = (u - u0).min(u1 - u);
+            let dw = (w - w0).min(w1 - w);
+            score += 1.0 / du.min(dw).max(0.05);
+        }
+        if best.is_none_or(|b| score > b.0) {
+            best = Some((score, a));
+        }
+    }
+    let (_, a) = best?;
+    let (c, s) = (libm::cosf(a), libm::sinf(a));
+    let (u0, u1, w0, w1) = extent(&v[..n], c, s);
+    let pad = half * (libm::fabsf(c) + libm::fabsf(s));
+    let (du, dw) = (u1 - u0 + 2.0 * pad, w1 - w0 + 2.0 * pad);
+    let (uc, wc) = ((u0 + u1) * 0.5, (w0 + w1) * 0.5);
+    let (length, width, yaw) = if du >= dw {
+        (du, dw, a)
+    } else {
+        (dw, du, a + FRAC_PI_2)
+    };
+    Some(Rect {
+        x: uc * c - wc * s,
+        y: uc * s + wc * c,
+        length,
+        width,
+        yaw: wrap_half_pi(yaw),
+    })
+}
+
+/// Extreme projections of `v` on the direction (c, s) and its normal.
+fn extent(v: &[(f32, f32)], c: f32, s: f32) -> (f32, f32, f32, f32) {
+    let (mut u0, mut u1, mut w0, mut w1) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for &(x, y) in v {
+        let u = x * c + y * s;
+        let w = -x * s + y * c;
+        u0 = u0.min(u);
+        u1 = u1.max(u);
+        w0 = w0.min(w);
+        w1 = w1.max(w);
+    }
+    (u0, u1, w0, w1)
+}
+
+/// The footprint of an object of expected size `length` × `width` (m, length ≥ width) of
+/// which `r` is the visible part, seen from the sensor at the origin.
+///
+/// A face of a box is seen only from its outer side. Along an axis, the object's extent is
+/// measured whole when a face *parallel* to that axis is seen, that is when the sensor lies
+/// outside the footprint's span across it, at more than 10° from the face's plane (seen
+/// from behind-left, the left side shows the whole length, the rear the whole width). When
+/// the sensor lies within that span (or sees the face at a grazing angle) (a car
+/// straight ahead shows its rear and roof only, never its sides), the extent along the axis
+/// comes from the roof alone and is short: it grows to the expected size (never shrinks),
+/// away from the sensor, the visible face being the near one. When the visible footprint is
+/// no longer than `width` + 0.3 m it may be the object's end: its length is then taken along
+/// the axis nearer the line of sight (the hidden extent lies along the ray). A footprint
+/// shorter than 2/3 of the expected width is returned as it is (too little to say where the
+/// rest is).
+pub fn complete_rect(r: &Rect, length: f32, width: f32) -> Rect {
+    if r.length < width * 0.67 {
+        return *r;
+    }
+    let (c, s) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
+    // Axis a along r.length, b along r.width.
+    let a = (c, s);
+    let b = (-s, c);
+    let (rx, ry) = (r.x, r.y);
+    let range = libm::sqrtf(rx * rx + ry * ry);
+    let end_on = r.length <= width + 0.3 && range > 0.0 && {
+        // Line of sight closer to b (the visible face is across the ray): the end is seen.
+        let (lx, ly) = (rx / range, ry / range);
+        libm::fabsf(lx * b.0 + ly * b.1) > libm::fabsf(lx * a.0 + ly * a.1)
+    };
+    // Expected size along a and along b.
+    let (ea, eb) = if end_on {
+        (width, length)
+    } else {
+        (length, width)
+    };
+    // The sensor's coordinates along a and b, relative to the centre.
+    let sa = -(rx * a.0 + ry * a.1);
+    let sb = -(rx * b.0 + ry * b.1);
+    let (ha, hb) = (r.length * 0.5, r.width * 0.5);
+    let (mut cx, mut cy) = (rx, ry);
+    // Grow along `axis` (sensor at `sensor` on it, visible half-extent `half`) when the
+    // faces parallel to it are hidden (`hidden`).
+    let mut grow = |axis: (f32, f32), sensor: f32, half: f32, exp: f32, hidden: bool| -> f32 {
+        let vis = 2.0 * half;
+        if !hidden || vis >= exp {
+            return vis;
+        }
+        let shift = (exp - vis) * 0.5;
+        if sensor < -half {
+            cx += axis.0 * shift;
+            cy += axis.1 * shift;
+        } else if sensor > half {
+            cx -= axis.0 * shift;
+            cy -= axis.1 * shift;
+        }
+        exp
+    };
+    // A face seen at less than 10° from its plane returns too few points to measure it.
+    const GRAZING: f32 = 0.176; // tan 10°
+    let la = grow(
+        a,
+        sa,
+        ha,
+        ea,
+        libm::fabsf(sb) - hb <= GRAZING * libm::fabsf(sa),
+    );
+    let lb = grow(
+        b,
+        sb,
+        hb,
+        eb,
+        libm::fabsf(sa) - ha <= GRAZING * libm::fabsf(sb),
+    );
+    let (length, width, yaw) = if la >= lb {
+        (la, lb, r.yaw)
+    } else {
+        (lb, la, r.yaw + FRAC_PI_2)
+    };
+    Rect {
+        x: cx,
+        y: cy,
+        length,
+        width,
+        yaw: wrap_half_pi(yaw),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -514,5 +677,88 @@ mod tests {
         assert!(
             (e[0] - 3.0).abs() < 1e-5 && (e[1] - 2.0).abs() < 1e-5 && (e[2] - 1.0).abs() < 1e-5
         );
+    }
+
+    fn rect(x: f32, y: f32, length: f32, width: f32, yaw: f32) -> Rect {
+        Rect {
+            x,
+            y,
+            length,
+            width,
+            yaw,
+        }
+    }
+
+    #[test]
+    fn lshape_follows_the_arms_not_a_stray_cell() {
+        // An L of two arms (3 m and 1.5 m, cells every 0.1 m) at 30°, and one stray cell
+        // off the corner; cells fed in row-major order as the grid gives them.
+        let yaw = 30f32.to_radians();
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let mut pts: Vec<(f32, f32)> = Vec::new();
+        for i in 0..30 {
+            let u = i as f32 * 0.1;
+            pts.push((10.0 + u * c, 2.0 + u * s));
+        }
+        for j in 1..15 {
+            let w = j as f32 * 0.1;
+            pts.push((10.0 - w * s, 2.0 + w * c));
+        }
+        pts.push((10.0 - 0.5 * s + 2.4 * c, 2.0 + 0.5 * c + 2.4 * s + 0.6));
+        let mut cells: Vec<(f32, f32)> = pts
+            .iter()
+            .map(|(x, y)| {
+                (
+                    (x / 0.1).floor() * 0.1 + 0.05,
+                    (y / 0.1).floor() * 0.1 + 0.05,
+                )
+            })
+            .collect();
+        cells.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        cells.dedup();
+        let mut hull = Hull::new();
+        for p in &cells {
+            hull.push(*p);
+        }
+        let r = lshape_rect(&hull, cells.iter().copied(), 0.05, 2.0).unwrap();
+        let err = (r.yaw - yaw).abs();
+        assert!(err < 4f32.to_radians(), "{r:?}");
+        assert!(lshape_rect(&Hull::new(), cells.iter().copied(), 0.05, 2.0).is_none());
+    }
+
+    #[test]
+    fn a_car_seen_from_behind_grows_away_from_the_sensor() {
+        // Rear face only, 17 m ahead: 1.8 m across, 0.3 m deep; the car is 4.4 m long.
+        let seen = rect(15.95, 0.0, 1.8, 0.3, FRAC_PI_2);
+        let r = complete_rect(&seen, 4.4, 1.8);
+        assert!((r.x - 17.99).abs() < 0.05 && r.y.abs() < 0.05, "{r:?}");
+        assert!((r.length - 4.4).abs() < 1e-4 && (r.width - 1.8).abs() < 1e-4);
+        assert!(r.yaw.abs() < 1e-4, "{r:?}");
+        // Rear and roof (2.5 m deep): still too short, grows to 4.4 m.
+        let r = complete_rect(&rect(10.0, 0.5, 2.5, 1.8, 0.0), 4.4, 1.8);
+        assert!(
+            (r.x - 10.95).abs() < 0.05 && (r.length - 4.4).abs() < 1e-4,
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn a_car_seen_broadside_grows_across_and_an_l_view_stays() {
+        // Side only, 8 m to the left, 4.2 m long and 0.3 m deep: the width grows away.
+        let r = complete_rect(&rect(0.5, 8.0, 4.2, 0.3, 0.0), 4.4, 1.8);
+        assert!(
+            (r.y - 8.75).abs() < 0.05 && (r.x - 0.5).abs() < 1e-4,
+            "{r:?}"
+        );
+        assert!(
+            (r.length - 4.2).abs() < 1e-4 && (r.width - 1.8).abs() < 1e-4,
+            "{r:?}"
+        );
+        // Seen from behind-left: both faces whole, nothing changes (a short car stays short).
+        let l = rect(10.0, 5.0, 3.2, 1.6, 0.0);
+        assert_eq!(complete_rect(&l, 4.4, 1.8), l);
+        // Too small to be a face of the object: unchanged.
+        let tiny = rect(10.0, 0.0, 0.8, 0.3, 0.0);
+        assert_eq!(complete_rect(&tiny, 4.4, 1.8), tiny);
     }
 }

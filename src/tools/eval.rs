@@ -61,6 +61,10 @@ struct Args {
     /// Ablation: no second pass splitting implausibly large components.
     #[arg(long)]
     no_split: bool,
+    /// Ablation: boxes as the visible part's minimum-area rectangle (no L-shape fit, no
+    /// completion to the class's size).
+    #[arg(long)]
+    no_box_completion: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -219,6 +223,34 @@ pub fn score_frame(
         s.detected[k] += m_kept[i].is_some() as usize;
         if let Some(j) = m_kept[i] {
             s.centre_err[k] += f64::from(dist_xy(kept[j], l));
+            let b = &kept[j].bbox;
+            line.push_str(&format!(
+                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1} yaw {:.2}: box ({:.2}, {:.2}) {:.1}x{:.1} yaw {:.2} class {}, error {:.2} m",
+                l.class.name(),
+                l.center[0],
+                l.center[1],
+                l.size[0],
+                l.size[1],
+                l.yaw,
+                b.x,
+                b.y,
+                b.length,
+                b.width,
+                b.yaw,
+                kept[j].class.class.map_or(-1, i32::from),
+                dist_xy(kept[j], l)
+            ));
+        } else {
+            line.push_str(&format!(
+                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1}: missed",
+                l.class.name(),
+                l.center[0],
+                l.center[1],
+                l.size[0],
+                l.size[1]
+            ));
+        }
+        if let Some(j) = m_kept[i] {
             // Urban profile order: car, pedestrian, cyclist, other_vehicle, other.
             let col = kept[j].class.class.map_or(5, |c| (c as usize).min(4));
             s.confusion[k][col] += 1;
@@ -285,8 +317,9 @@ pub fn score_frame(
         s.kitti_unmatched += unexplained;
     }
     let found = m_kept.iter().filter(|m| m.is_some()).count();
+    let details = std::mem::take(&mut line);
     line.push_str(&format!(
-        "{}/{}: scored {} found {} kept {} unexplained {}",
+        "{}/{}: scored {} found {} kept {} unexplained {}{details}",
         f.source,
         f.name,
         scored.len(),
@@ -518,6 +551,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_split {
         cfg.split = None;
+    }
+    if a.no_box_completion {
+        cfg.box_completion = false;
     }
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;
