@@ -345,28 +345,47 @@ pub fn split_component(
         }
     }
     let r = gap_cells as isize + 1;
+    // Position in `cells` of the component's occupied cell `nb`, if it is one.
+    let member = |index: &[u32], nb: usize| -> Option<usize> {
+        let j = index[nb] as usize;
+        (labels[nb] == label && j < m && cells[j] as usize == nb).then_some(j)
+    };
     for (k, &c) in cells.iter().enumerate() {
         let (row, col) = ((c as usize / ny) as isize, (c as usize % ny) as isize);
-        // Neighbours before this cell in row-major order, within the gap.
+        // Neighbours before this cell in row-major order, within the gap. In one row, the
+        // cells within the gap of each other are already joined (each joined its nearest
+        // left neighbour), and the cells of a window 2r + 1 wide form at most two such
+        // chains, one holding the window's leftmost cell and one its rightmost: joining
+        // those two is enough.
         for dr in -r..=0 {
             let rr = row + dr;
             if rr < 0 {
                 continue;
             }
-            let (c0, c1) = if dr == 0 {
-                (col - r, col - 1)
-            } else {
-                (col - r, col + r)
-            };
-            for cc in c0.max(0)..=c1.min(ny as isize - 1) {
-                let nb = rr as usize * ny + cc as usize;
-                if labels[nb] != label {
-                    continue;
+            let base = rr as usize * ny;
+            if dr == 0 {
+                for cc in ((col - r).max(0)..col).rev() {
+                    if let Some(j) = member(index, base + cc as usize) {
+                        union(forest, j, k);
+                        break;
+                    }
                 }
-                let j = index[nb] as usize;
-                // Only occupied cells of this component are in `cells` at `j`.
-                if j < m && cells[j] as usize == nb {
+                continue;
+            }
+            let (c0, c1) = ((col - r).max(0), (col + r).min(ny as isize - 1));
+            let mut left = None;
+            for cc in c0..=c1 {
+                if let Some(j) = member(index, base + cc as usize) {
                     union(forest, j, k);
+                    left = Some(cc);
+                    break;
+                }
+            }
+            let Some(l) = left else { continue };
+            for cc in (l + 1..=c1).rev() {
+                if let Some(j) = member(index, base + cc as usize) {
+                    union(forest, j, k);
+                    break;
                 }
             }
         }

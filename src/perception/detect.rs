@@ -323,8 +323,11 @@ pub struct Detector<'a> {
     clusters: &'a mut [ClusterAcc],
     label_stats: LabelStats,
     ground_stats: GroundStats,
-    /// Cluster l's cells are `stack[offsets[l] .. offsets[l + 1]]` after [`Detector::cluster`].
+    /// Counting-sort offsets of [`Detector::group_cells`].
     offsets: [u32; CLUSTERS_MAX_CLUSTERS + 2],
+    /// Cluster `idx` (label `idx + 1`) has its cells at `stack[ranges[idx].0 .. ranges[idx].1]`
+    /// after [`Detector::cluster`], in row-major order.
+    ranges: [(u32, u32); CLUSTERS_MAX_CLUSTERS],
     classifier: Option<Classifier>,
     obstacles: heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>,
     stats: FrameStats,
@@ -374,6 +377,7 @@ impl<'a> Detector<'a> {
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
+            ranges: [(0, 0); CLUSTERS_MAX_CLUSTERS],
             classifier: None,
             obstacles: heapless::Vec::new(),
             stats: FrameStats::default(),
@@ -630,9 +634,7 @@ impl<'a> Detector<'a> {
         .unwrap_or_default();
         self.group_cells();
         if let Some(split) = self.cfg.split {
-            if self.split_large(&split, cap) {
-                self.group_cells();
-            }
+            self.split_large(&split, cap);
         }
         self.stats.clusters = self.label_stats.clusters as u32;
         self.stats.clusters_dropped = self.label_stats.dropped;
@@ -674,11 +676,13 @@ impl<'a> Detector<'a> {
             }
         }
         off[k + 1] = total;
+        for idx in 0..k {
+            self.ranges[idx] = (off[idx + 1], off[idx + 2]);
+        }
     }
 
-    /// Split the components too large for one road user along their gaps; true when any
-    /// new cluster was made (the cells must then be grouped again).
-    fn split_large(&mut self, split: &SplitConfig, cap: usize) -> bool {
+    /// Split the components too large for one road user along their gaps.
+    fn split_large(&mut self, split: &SplitConfig, cap: usize) {
         let geom = *self.grid.geometry();
         let cell = geom.cell_m();
         let k = self.label_stats.clusters as usize;
@@ -687,10 +691,7 @@ impl<'a> Detector<'a> {
         let min_extent = split.max_width_m.min(split.max_length_m);
         let mut hull = Hull::new();
         for idx in 0..k {
-            let (start, end) = (
-                self.offsets[idx + 1] as usize,
-                self.offsets[idx + 2] as usize,
-            );
+            let (start, end) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
             if end - start < 2 * split.min_piece_cells.max(1) as usize {
                 continue;
             }
@@ -720,6 +721,7 @@ impl<'a> Detector<'a> {
             let range = libm::hypotf(rect.x, rect.y);
             let gap = split.gap_m + split.gap_per_m * range;
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
+            let first_new = next;
             if let Ok(given) = split_component(
                 &geom,
                 &self.stack[start..end],
@@ -734,11 +736,34 @@ impl<'a> Detector<'a> {
                 libm::ceilf(split.max_length_m / cell) as u32,
             ) {
                 self.stats.split_clusters += given;
+                if given > 0 {
+                    self.regroup(idx, start, end, first_new, next);
+                }
             }
         }
-        let made = next as usize > k + 1;
         self.label_stats.clusters = next - 1;
-        made
+    }
+
+    /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and
+    /// `first..next`, group them again by label (each group keeps the row-major order) and
+    /// set their ranges. The morphology's integral image is the scratch (free by now).
+    fn regroup(&mut self, idx: usize, start: usize, end: usize, first: u16, next: u16) {
+        let m = end - start;
+        let scratch = &mut self.morph.integral[..m];
+        scratch.copy_from_slice(&self.stack[start..end]);
+        let mut at = start;
+        for label in core::iter::once(idx as u16 + 1).chain(first..next) {
+            let from = at;
+            for &c in scratch.iter() {
+                if self.labels[c as usize] == label {
+                    self.stack[at] = c;
+                    at += 1;
+                }
+            }
+            if let Some(r) = self.ranges.get_mut(label as usize - 1) {
+                *r = (from as u32, at as u32);
+            }
+        }
     }
 
     /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
@@ -753,10 +778,7 @@ impl<'a> Detector<'a> {
                 self.stats.small_clusters += 1;
                 continue;
             }
-            let (start, end) = (
-                self.offsets[idx + 1] as usize,
-                self.offsets[idx + 2] as usize,
-            );
+            let (start, end) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
             hull.clear();
             let acc = &mut self.clusters[idx];
             let roi = self.cfg.roi;
@@ -813,7 +835,7 @@ impl<'a> Detector<'a> {
                     let cells = self.stack[start..end]
                         .iter()
                         .map(|&i| geom.cell_center(i as usize));
-                    if let Some(r) = lshape_rect(&hull, cells, half, 2.0) {
+                    if let Some(r) = lshape_rect(&hull, cells, half, 6.0) {
                         let r = complete_rect(&r, l, w);
                         b = BoxModel {
                             x: r.x,

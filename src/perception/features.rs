@@ -409,7 +409,8 @@ pub fn from_points(
 
 /// Search-based L-shape fit (the closeness criterion of Zhang et al., "Efficient L-shape
 /// fitting for vehicle detection using laser scanners", 2017) over the cluster's occupied
-/// cell centres `cells`: for headings θ in [0°, 90°) every `step_deg`, the rectangle of
+/// cell centres `cells`: for headings θ in [0°, 90°) every `step_deg`, then every quarter
+/// step within a step of the best, the rectangle of
 /// heading θ holding every cell is taken (its sides from the hull's extreme projections),
 /// and each cell scores 1 / max(d, 0.05 m), d its distance to the nearest of the two sides
 /// nearest it along each axis; the heading of highest score wins. A partial view (one side,
@@ -425,10 +426,7 @@ where
     }
     let mut v = [(0.0f32, 0.0f32); 2 * HULL_MAX];
     let n = hull.vertices(&mut v).max(1);
-    let steps = libm::ceilf(90.0 / step_deg) as usize;
-    let mut best: Option<(f32, f32)> = None; // (score, angle)
-    for k in 0..steps {
-        let a = (k as f32 * step_deg).to_radians();
+    let score_at = |a: f32| -> f32 {
         let (c, s) = (libm::cosf(a), libm::sinf(a));
         let (u0, u1, w0, w1) = extent(&v[..n], c, s);
         let mut score = 0.0f32;
@@ -439,8 +437,28 @@ where
             let dw = (w - w0).min(w1 - w);
             score += 1.0 / du.min(dw).max(0.05);
         }
-        if best.is_none_or(|b| score > b.0) {
-            best = Some((score, a));
+        score
+    };
+    // Coarse to fine: every `step_deg`, then around the best every quarter step.
+    let step = step_deg.to_radians();
+    let steps = libm::ceilf(90.0 / step_deg) as usize;
+    let mut best: Option<(f32, f32)> = None; // (score, angle)
+    for k in 0..steps {
+        let a = k as f32 * step;
+        let sc = score_at(a);
+        if best.is_none_or(|b| sc > b.0) {
+            best = Some((sc, a));
+        }
+    }
+    let coarse = best.map_or(0.0, |b| b.1);
+    for k in -3i32..=3 {
+        if k == 0 {
+            continue;
+        }
+        let a = coarse + k as f32 * step * 0.25;
+        let sc = score_at(a);
+        if best.is_none_or(|b| sc > b.0) {
+            best = Some((sc, a));
         }
     }
     let (_, a) = best?;

@@ -35,6 +35,11 @@ struct Args {
     /// Pin the benchmark thread to this CPU core.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Also time the pipeline without the issue-12 stages (no ROI margin, no overhang cut,
+    /// no split pass, no box completion), run for run interleaved with the default one, and
+    /// print both with their ratio.
+    #[arg(long)]
+    baseline: bool,
 }
 
 /// p50, p99 and max of `v` (sorted in place), in the same unit.
@@ -97,35 +102,91 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         element: super::detect::parse_element(&a.element)?,
         ..a.grid.config()
     };
+    let base_cfg = DetectConfig {
+        roi_margin_m: 0.0,
+        clearance_m: f32::INFINITY,
+        split: None,
+        box_completion: false,
+        ..cfg
+    };
+    let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
+        .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    det.set_classifier(Some(classifier));
+    let mut base_storage = a.baseline.then(DetectorStorage::new);
+    let mut base = match base_storage.as_mut() {
+        Some(st) => {
+            let mut d =
+                Detector::new(base_cfg, st.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            d.set_classifier(Some(classifier));
+            Some(d)
+        }
+        None => None,
+    };
     for _ in 0..20 {
         det.process(points);
+        if let Some(b) = base.as_mut() {
+            b.process(points);
+        }
     }
     let runs = a.runs.max(1);
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(runs); STAGES.len()];
     let mut total = Vec::with_capacity(runs);
+    let mut base_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(runs); STAGES.len()];
+    let mut base_total = Vec::with_capacity(runs);
     for _ in 0..runs {
         let t = timed_process(&mut det, points);
         for (k, v) in t.iter().enumerate() {
             per_stage[k].push(v * 1e3);
         }
         total.push(t.iter().sum::<f64>() * 1e3);
+        if let Some(b) = base.as_mut() {
+            let t = timed_process(b, points);
+            for (k, v) in t.iter().enumerate() {
+                base_stage[k].push(v * 1e3);
+            }
+            base_total.push(t.iter().sum::<f64>() * 1e3);
+        }
     }
+    let g = det.geometry();
     println!(
-        "frame: {name} ({n} points), element {}, {runs} runs, one thread",
-        a.element
+        "frame: {name} ({n} points), element {}, grid {} x {} cells of {} m, {runs} runs, one thread, classifier on",
+        a.element,
+        g.nx(),
+        g.ny(),
+        g.cell_m()
     );
-    println!(
-        "{:<10} {:>9} {:>9} {:>9}   (ms)",
-        "stage", "p50", "p99", "max"
-    );
-    for (k, st) in STAGES.iter().enumerate() {
-        let (p50, p99, max) = percentiles(&mut per_stage[k]);
-        println!("{st:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}");
+    if base.is_none() {
+        println!(
+            "{:<10} {:>9} {:>9} {:>9}   (ms)",
+            "stage", "p50", "p99", "max"
+        );
+        for (k, st) in STAGES.iter().enumerate() {
+            let (p50, p99, max) = percentiles(&mut per_stage[k]);
+            println!("{st:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}");
+        }
+        let (p50, p99, max) = percentiles(&mut total);
+        println!("{:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}", "total");
+    } else {
+        println!(
+            "{:<10} {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>7} {:>7}   (ms; baseline = without the issue-12 stages)",
+            "stage", "p50", "p99", "max", "base p50", "base p99", "base max", "p50 x", "p99 x"
+        );
+        let row = |st: &str, v: &mut [f64], w: &mut [f64]| {
+            let (p50, p99, max) = percentiles(v);
+            let (b50, b99, bmax) = percentiles(w);
+            println!(
+                "{st:<10} {p50:>9.3} {p99:>9.3} {max:>9.3} | {b50:>9.3} {b99:>9.3} {bmax:>9.3} | {:>7.2} {:>7.2}",
+                p50 / b50.max(1e-9),
+                p99 / b99.max(1e-9)
+            );
+        };
+        for (k, st) in STAGES.iter().enumerate() {
+            row(st, &mut per_stage[k], &mut base_stage[k]);
+        }
+        row("total", &mut total, &mut base_total);
     }
-    let (p50, p99, max) = percentiles(&mut total);
-    println!("{:<10} {p50:>9.3} {p99:>9.3} {max:>9.3}", "total");
     println!("obstacles: {}", det.obstacles().len());
     Ok(ExitCode::SUCCESS)
 }
