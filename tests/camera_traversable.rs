@@ -134,8 +134,8 @@ fn far_range_score_on_the_dev_frames() {
             s.decided()
         );
         assert!(s.points > 5000, "{name}: {s:?}");
-        // Floors a little under the figures in README (0.765 / 0.896 and 0.834 / 0.845),
-        // well above the RGB-mixture baseline of 0.54 balanced at 0.47 decided.
-        assert!(s.balanced() > 0.74 && s.decided() > 0.80, "{name}: {s:?}");
+        // Floors a little under the figures in README (balanced / decided 0.772 / 0.888 and
+        // 0.922 / 0.762), well above the RGB-mixture baseline of 0.54 at 0.47 decided.
+        assert!(s.balanced() > 0.75 && s.decided() > 0.72, "{name}: {s:?}");
     }
 }

@@ -34,6 +34,11 @@ pub const UNDECIDED: u8 = 128;
 /// the mask (1 byte) and the flood-fill stack (4 bytes) per pixel.
 pub const PIXEL_BYTES: usize = crate::config::budget::CAMERA_MODEL_MAX_PIXELS * (1 + 4);
 
+const _: () = assert!(
+    CameraModel::BYTES + PIXEL_BYTES <= crate::config::budget::CAMERA_MODEL_BUDGET_BYTES,
+    "camera path over its memory.toml [camera_model] budget_bytes"
+);
+
 /// Internal mark of a traversable pixel reached by the flood fill.
 const REACHED: u8 = 254;
 
