@@ -922,6 +922,14 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
                     },
                 ),
                 (
+                    format!("{} dark30 +connect", space.name()),
+                    TraversableConfig {
+                        space,
+                        dark_undecided: 30,
+                        ..TraversableConfig::default()
+                    },
+                ),
+                (
                     format!("{} table +connect", space.name()),
                     TraversableConfig {
                         space,

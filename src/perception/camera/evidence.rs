@@ -5,10 +5,12 @@
 //! - [`chain_code_curvature`]: the curvature of the outline's Freeman chain code — a shrub's
 //!   outline is sawtooth (large turns everywhere), a trunk's edges are near-parallel lines.
 //!
-//! The features are plain numbers; `fusion::camera` turns them into mass functions.
+//! [`box_rect`] finds an obstacle box's patch in the image. The features are plain numbers;
+//! `fusion::camera` turns them into mass functions.
 //! Promises: no allocation (fixed 16 × 16 co-occurrence table, chain traced on the fly), no
 //! panic on any rectangle (clipped to the image), deterministic.
 
+use super::registration::Camera;
 use super::traversable::RgbImage;
 
 /// An image rectangle (clipped to the image by every function).
@@ -238,6 +240,43 @@ pub fn chain_code_curvature(
     })
 }
 
+/// The image rectangle an obstacle box covers: the eight corners of the box (centre `c`,
+/// length along `yaw`, width, height, sensor frame) projected, their bounding rectangle
+/// clipped to the image. `None` when a corner is behind the camera or the box misses the
+/// image.
+pub fn box_rect(camera: &Camera, c: [f32; 3], size: [f32; 3], yaw: f32) -> Option<Rect> {
+    let (s, co) = (libm::sinf(yaw), libm::cosf(yaw));
+    let (mut u0, mut v0, mut u1, mut v1) = (
+        f32::INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for k in 0..8 {
+        let dx = if k & 1 == 0 { -0.5 } else { 0.5 } * size[0];
+        let dy = if k & 2 == 0 { -0.5 } else { 0.5 } * size[1];
+        let dz = if k & 4 == 0 { -0.5 } else { 0.5 } * size[2];
+        let p = [c[0] + co * dx - s * dy, c[1] + s * dx + co * dy, c[2] + dz];
+        let q = camera.project(p)?;
+        u0 = u0.min(q.u);
+        v0 = v0.min(q.v);
+        u1 = u1.max(q.u);
+        v1 = v1.max(q.v);
+    }
+    let (w, h) = (camera.width() as f32, camera.height() as f32);
+    let (x0, y0) = (libm::floorf(u0.max(0.0)), libm::floorf(v0.max(0.0)));
+    let (x1, y1) = (libm::ceilf(u1.min(w)), libm::ceilf(v1.min(h)));
+    if !(x1 > x0 && y1 > y0) || x0 >= w || y0 >= h {
+        return None;
+    }
+    Some(Rect {
+        x: x0 as usize,
+        y: y0 as usize,
+        w: (x1 - x0) as usize,
+        h: (y1 - y0) as usize,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -253,6 +292,24 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn an_obstacle_box_covers_its_pixels() {
+        // f = 100, principal point (50, 40), level camera 1.5 m up (hand-computable).
+        let cam = Camera::from_mount(100.0, 100.0, 50.0, 40.0, [0.0, 0.0, 1.5], [0.0; 3], 100, 80)
+            .unwrap();
+        // A 1 m cube 10 m ahead standing on the ground: near face at x = 9.5 spans
+        // u = 50 ± 100·0.5/9.5, v from 40 + 100·0.5/9.5 (top, z = 1) to 40 + 100·1.5/9.5.
+        let r = box_rect(&cam, [10.0, 0.0, 0.5], [1.0, 1.0, 1.0], 0.0).unwrap();
+        let e = 100.0 * 0.5 / 9.5;
+        assert_eq!(r.x, libm::floorf(50.0 - e) as usize);
+        assert_eq!(r.x + r.w, libm::ceilf(50.0 + e) as usize);
+        assert_eq!(r.y, libm::floorf(40.0 + 100.0 * 0.5 / 10.5) as usize);
+        assert_eq!(r.y + r.h, libm::ceilf(40.0 + 150.0 / 9.5) as usize);
+        // Behind the camera, or far off to the side: no rectangle.
+        assert!(box_rect(&cam, [-5.0, 0.0, 0.5], [1.0; 3], 0.0).is_none());
+        assert!(box_rect(&cam, [10.0, 40.0, 0.5], [1.0; 3], 0.0).is_none());
     }
 
     #[test]

@@ -77,6 +77,9 @@ pub struct TraversableConfig {
     /// Log-likelihood ratio (nats) a decision needs either way; between `−margin` and
     /// `+margin` the pixel is undecided. Default ln 3 (one hypothesis three times as likely).
     pub ratio_margin: f32,
+    /// Pixels whose brightest channel is below this are [`UNDECIDED`] (under-exposed: sensor
+    /// noise dominates their colour). Default 0 (off: measured, README).
+    pub dark_undecided: u8,
     /// Classify through a table of the decision for every 5-bit-per-channel colour cell
     /// (32 768 cells, built by [`CameraModel::train`] with this configuration) instead of
     /// scoring every pixel: about ten times fewer mixture evaluations at 640 × 480. Default
@@ -108,6 +111,7 @@ impl Default for TraversableConfig {
             horizon_sample_stride: 7,
             texture_quantile: 1.0,
             colour_table: false,
+            dark_undecided: 0,
         }
     }
 }
@@ -474,7 +478,9 @@ impl CameraModel {
                     NOT_TRAVERSABLE
                 } else {
                     let px = img.px(y * img.width + x);
-                    if use_table {
+                    if px[0].max(px[1]).max(px[2]) < cfg.dark_undecided {
+                        UNDECIDED
+                    } else if use_table {
                         self.table[table_index(px)]
                     } else {
                         self.decide_colour(px, contrast, margin)
