@@ -98,8 +98,9 @@ pub struct GridArgs {
     /// `--z-range -2.5,1.5` parses as typed.
     #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
     pub z_range: Option<[f32; 2]>,
-    /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells, and a cell
-    /// may not be larger than the smallest obstacle the detector reports (0.2 m).
+    /// Grid cell edge in metres (default 0.1); the ROI must fit the grid budget
+    /// (`memory.toml [grid] max_cells_x x max_cells_y`), and a cell may not be larger than the
+    /// smallest obstacle the detector reports (0.2 m).
     #[arg(long)]
     pub cell: Option<f32>,
 }
@@ -132,7 +133,9 @@ impl GridArgs {
                 bail!(
                     "--cell {c}: a cell larger than {max} m (the smallest obstacle footprint the \
                      detector reports) cannot resolve it; use --cell {max} or less (and a smaller \
-                     --roi if the grid then needs more than 256 x 256 cells)"
+                     --roi if the grid then needs more than {} x {} cells)",
+                    crate::config::budget::GRID_MAX_CELLS_X,
+                    crate::config::budget::GRID_MAX_CELLS_Y
                 );
             }
         }
