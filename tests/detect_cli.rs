@@ -60,12 +60,14 @@ fn json_lines_carry_the_contract_keys() {
         }
     }
     assert!(found_car, "{text}");
-    // --roi narrows the output: nothing beyond x = 7 m.
+    // --roi narrows the output: nothing wholly beyond x = 7 m (an object the edge cuts is
+    // reported whole, judged with its points in the margin).
     let out = detect(&[scene, "--roi", "0,7,-10,10"]);
     let text = String::from_utf8(out.stdout).unwrap();
     for l in text.lines() {
         let v: serde_json::Value = serde_json::from_str(l).unwrap();
-        assert!(v["x"].as_f64().unwrap() < 7.5, "{l}");
+        let f = |k: &str| v[k].as_f64().unwrap();
+        assert!(f("x") - 0.5 * f("length").max(f("width")) < 7.0, "{l}");
     }
 }
 
@@ -104,7 +106,8 @@ fn bad_input_is_an_error_or_a_counted_drop() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("non_finite=2"), "{err}");
     assert!(err.contains("outside_roi=1"), "{err}");
-    // A frame larger than the budget: truncated and counted, not overflowed.
+    // A frame larger than the budget: refused with the budget's name, after reading at most
+    // the budget plus one record.
     let n = ugv_perception::config::budget::FRAME_MAX_POINTS + 10;
     let mut big = Vec::with_capacity(n * 16);
     for i in 0..n {
@@ -114,9 +117,12 @@ fn bad_input_is_an_error_or_a_counted_drop() {
     }
     let big = tmp("big.bin", &big);
     let out = detect(&[big.to_str().unwrap()]);
-    assert!(out.status.success());
+    assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("over_budget=10"), "{err}");
+    assert!(
+        err.contains("more than 131072 points") && err.contains("memory.toml [frame] max_points"),
+        "{err}"
+    );
     // A missing file and a bad ROI are errors.
     assert!(!detect(&["/nonexistent/frame.bin"]).status.success());
     assert!(!detect(&[empty.to_str().unwrap(), "--roi", "5,1,0,1"])

@@ -53,7 +53,7 @@ use crate::point::{Frame, Point};
 use crate::sync::queue::DropOldestQueue;
 use crate::time::{Duration, Instant};
 use crate::wire::can::e2e::{E2eReceiver, E2eStatus};
-use crate::wire::can::messages::{self, sensor, VehGnssPos, VehImu};
+use crate::wire::can::messages::{self, sensor, GnssFix, VehGnssPos, VehImu};
 use crate::wire::can::{CanFrame, CanId};
 use crate::wire::cola::Framing;
 use crate::wire::lms2xx::Baud;
@@ -572,7 +572,7 @@ fn on_vehicle_frame(
     } else if id == CanId::Standard(messages::VEH_GNSS_POS.id) {
         match messages::decode::<VehGnssPos>(f) {
             Ok((m, c)) if e2e_ok(gnss_rx.observe(c)) => {
-                if m.fix_type > 0 {
+                if !matches!(m.fix_type, GnssFix::NoFix | GnssFix::Unknown(_)) {
                     vehicle.push(VehicleInput::Gnss {
                         at: now,
                         east_m: m.east_m,

@@ -8,12 +8,14 @@ pub mod detect;
 pub mod dst;
 pub mod eval;
 pub mod ground_eval;
+pub mod logger;
 pub mod memory_map;
 pub mod recording;
 pub mod run;
 pub mod scan_dump;
 pub mod scene;
 pub mod train;
+pub mod traversable;
 
 /// Parse a subcommand's arguments with clap. `Err(code)` when clap has already printed the
 /// help (exit 0) or a usage error (exit 2) and the command should end with that code.

@@ -286,22 +286,28 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         write!(
             out,
             " decel={:.2}m/s2 class={} pl={:.2} status=",
-            b.decel_mps2, b.class, b.pl
+            b.decel_mps2,
+            b.class.raw(),
+            b.pl
         )?;
         match beat.as_ref() {
-            Some((st, _)) => writeln!(out, "{:?}", st.state)?,
+            Some((st, _)) => writeln!(out, "{}", st.state.label())?,
             None => writeln!(out, "-")?,
         }
     }
     if let Some(log) = log {
         log.into_inner().context("flushing the candump log")?;
     }
+    let totals = cycle.output().tracks.totals();
     writeln!(
         out,
-        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} invalid_points={invalid} truncated={truncated} worst_cycle_ms={:.3} track_totals={:?}",
+        "summary: cycles={} brake_cycles={brake_cycles} emergency_cycles={emergency_cycles} can_frames_logged={sent} log_errors={log_errors} invalid_points={invalid} truncated={truncated} worst_cycle_ms={:.3} tracks_rejected={} tracks_table_full={} tracks_truncated={} tracks_time_backwards={}",
         a.cycles,
         worst.as_secs_f64() * 1e3,
-        cycle.output().tracks.totals()
+        totals.rejected,
+        totals.table_full,
+        totals.truncated,
+        totals.time_backwards
     )?;
     Ok(ExitCode::SUCCESS)
 }
