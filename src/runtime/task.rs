@@ -594,6 +594,17 @@ fn e2e_ok(s: E2eStatus) -> bool {
     )
 }
 
+fn log_end(latency: &Histogram) {
+    log::info!(
+        "perception thread: {} allocations while armed; latency scan read -> frames queued over {} cycles: p50 {} us, p99 {} us, max {} us",
+        super::alloc::thread_allocations(),
+        latency.count(),
+        latency.quantile_us(0.5),
+        latency.quantile_us(0.99),
+        latency.max_us()
+    );
+}
+
 /// The perception thread: returns the cycle-time histogram.
 fn perception_loop(
     cfg: &RunConfig,
@@ -633,6 +644,9 @@ fn perception_loop(
         .collect();
     let mut pose = PoseFilter::new(PoseParams::default());
     let mut hist = Histogram::new();
+    // Latency from the newest scan's last byte read (its receive stamp) to the cycle's
+    // frames in the transmit queue.
+    let mut latency = Histogram::new();
     let period = Duration::from_millis(i64::from(cfg.task.cycle_ms));
     let history = Duration::from_millis(i64::from(cfg.task.history_ms));
     let mut last_seq: Vec<Option<u64>> = vec![None; channels.len()];
@@ -643,10 +657,7 @@ fn perception_loop(
         // Wait for the tick (or, with trigger = scan, for a scan).
         loop {
             if shared.stop_rt.load(Ordering::SeqCst) {
-                log::info!(
-                    "perception thread: {} allocations while armed",
-                    super::alloc::thread_allocations()
-                );
+                log_end(&latency);
                 return Ok(hist);
             }
             let now = clock.now();
@@ -728,6 +739,9 @@ fn perception_loop(
         let end = clock.now();
         let took = end.since(start);
         hist.record(took.micros);
+        if let Some(t) = newest {
+            latency.record(end.since(t).micros);
+        }
         if took > period {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
         }
@@ -744,11 +758,7 @@ fn perception_loop(
             // Overran by more than a period: skip the missed ticks rather than bursting.
             next = end.add(period);
         }
-        let _ = newest;
     }
-    log::info!(
-        "perception thread: {} allocations while armed",
-        super::alloc::thread_allocations()
-    );
+    log_end(&latency);
     Ok(hist)
 }
