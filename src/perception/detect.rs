@@ -242,6 +242,26 @@ pub enum DetectError {
     BufferTooSmall,
 }
 
+impl core::fmt::Display for DetectError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DetectError::Grid(e) => write!(f, "{e}"),
+            DetectError::BufferTooSmall => {
+                f.write_str("a detector buffer is shorter than its memory.toml capacity")
+            }
+        }
+    }
+}
+
+impl core::error::Error for DetectError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            DetectError::Grid(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
 /// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
 pub struct DetectorBuffers<'a> {
     /// Grid columns: `GRID_MAX_CELLS`.
@@ -801,6 +821,17 @@ impl<'a> Detector<'a> {
             }
         }
         self.stats.obstacles = self.obstacles.len() as u32;
+        let st = &self.stats;
+        if st.truncated_points > 0 || st.clusters_dropped > 0 || st.obstacles_dropped > 0 {
+            log::debug!(
+                "detect: frame over capacity: {} points truncated (memory.toml [frame] max_points), \
+                 {} clusters dropped ([clusters] max_clusters), {} obstacles dropped \
+                 ([obstacles] max_obstacles)",
+                st.truncated_points,
+                st.clusters_dropped,
+                st.obstacles_dropped
+            );
+        }
     }
 
     /// Run every stage on one frame; returns its obstacles.

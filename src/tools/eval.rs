@@ -407,9 +407,9 @@ pub fn evaluate(
             ..base
         };
         let mut det = Detector::new(cfg, storage.buffers())
-            .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
         let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-            .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
         det.set_classifier(Some(classifier));
         let mut v = VariantScores::default();
         for f in frames {
@@ -512,7 +512,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
-    let mut cfg = a.grid.config();
+    let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
     }
