@@ -974,6 +974,28 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
+    // Frame to frame: one model carried across the frames in order (a change of scene, so
+    // the mixture should see new material), then each frame once more (should adapt only).
+    {
+        let cfg = TraversableConfig::default();
+        let mut ws = Workspace::new(cfg.space);
+        let order: Vec<usize> = (0..frames.len()).chain(0..frames.len()).collect();
+        for (step, &i) in order.iter().enumerate() {
+            let (name, velo, image, calib) = &frames[i];
+            let points = read_bin(velo, 1.0)?;
+            let img = read_png(image)?;
+            let camera = read_camera(calib, img.width, img.height)?;
+            let before = ws.model.gmm().components().len();
+            let rep = run_frame(&mut ws, &points, &img, &camera, a.laser_range, &cfg)?;
+            let st = ws.model.last_fit();
+            let (ground, _) = independent_ground(&points, 40.0);
+            let sc = score_mask(&points, &ground, &camera, &ws.mask, a.laser_range, 40.0);
+            println!(
+                "adapt step {step} frame {name}: components {before} -> {} novel_share {:.3} added {} dropped {} mean_log_lik {:.2} | balanced {:.3} decided {:.3}",
+                rep.components, st.novel_share, st.added, st.dropped, st.mean_log_lik, sc.balanced(), sc.decided()
+            );
+        }
+    }
     for (name, velo, image, calib) in &frames {
         let points = read_bin(velo, 1.0)?;
         let img = read_png(image)?;

@@ -266,6 +266,7 @@ pub struct CameraModel {
     texture_max: u16,
     table: [u8; TABLE_LEN],
     table_valid: bool,
+    last_fit: FitStats,
 }
 
 /// Cells of the colour decision table (5 bits per channel).
@@ -305,12 +306,18 @@ impl CameraModel {
             texture_max: u16::MAX,
             table: [UNDECIDED; TABLE_LEN],
             table_valid: false,
+            last_fit: FitStats::default(),
         }
     }
 
     /// The mixture.
     pub fn gmm(&self) -> &Gmm {
         &self.gmm
+    }
+
+    /// What the last [`CameraModel::train`] did to the traversable mixture.
+    pub fn last_fit(&self) -> FitStats {
+        self.last_fit
     }
 
     /// The not-traversable mixture.
@@ -383,6 +390,7 @@ impl CameraModel {
             }
         }
         st.fit = self.gmm.update(&self.train, &cfg.gmm, &mut self.scratch);
+        self.last_fit = st.fit;
         self.texture_max = u16::MAX;
         if cfg.texture_quantile < 1.0 && st.seeds > 0 {
             let want = (cfg.texture_quantile.max(0.0) * st.seeds as f32) as u64;
