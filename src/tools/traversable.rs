@@ -220,15 +220,15 @@ pub fn run_frame(
         z_max: 3.2,
     };
     let geom = GridGeometry::new(roi, cell, 0.1)
-        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e}"))?;
     let mut grid = VoxelGrid::new(geom, &mut ws.cols)
-        .map_err(|e| anyhow::anyhow!("grid storage refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid storage refused: {e}"))?;
     ws.point_cell.clear();
     ws.point_cell.resize(near.len(), NO_CELL);
     grid.insert(&near, &mut ws.point_cell);
     let mut map = GroundMap::new(&mut ws.cells, &mut ws.patches);
     map.segment(&grid, &GroundConfig::default())
-        .map_err(|e| anyhow::anyhow!("ground segmentation refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("ground segmentation refused: {e}"))?;
     let mut ground: Vec<[f32; 3]> = Vec::new();
     let mut obstacles: Vec<[f32; 3]> = Vec::new();
     for (p, &c) in near.iter().zip(&ws.point_cell) {
