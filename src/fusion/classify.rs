@@ -286,15 +286,16 @@ impl Classifier {
 mod tests {
     use super::*;
 
+    /// Features the detector measured on a real KITTI car 13.4 m away.
     fn car() -> FeatureVector {
         FeatureVector {
-            area: 7.5,
-            volume: 11.0,
-            density: 0.3,
-            reflectance_variance: 0.01,
-            eigenvalues: [1.4, 0.25, 0.15],
-            points: 900,
-            range: 10.0,
+            area: 8.48,
+            volume: 12.96,
+            density: 0.0237,
+            reflectance_variance: 0.062,
+            eigenvalues: [0.809, 0.220, 0.0304],
+            points: 632,
+            range: 13.45,
         }
     }
 

@@ -400,16 +400,18 @@ mod tests {
 
     #[test]
     fn a_car_sized_box_is_a_car_and_a_pole_is_not() {
-        // Features of a solid 4.2 × 1.8 × 1.5 m car at 10 m and a 0.3 × 0.3 × 3 m pole.
+        // Features the detector measured on a real KITTI car 13.4 m away (a 4.0 × 2.1 m box;
+        // LiDAR returns come from surfaces, so the voxel density is low), and of a
+        // 0.3 × 0.3 × 3 m pole.
         let net = blob::parse(URBAN_BLOB).unwrap();
         let car = FeatureVector {
-            area: 7.5,
-            volume: 11.0,
-            density: 0.3,
-            reflectance_variance: 0.01,
-            eigenvalues: [1.4, 0.25, 0.15],
-            points: 900,
-            range: 10.0,
+            area: 8.48,
+            volume: 12.96,
+            density: 0.0237,
+            reflectance_variance: 0.062,
+            eigenvalues: [0.809, 0.220, 0.0304],
+            points: 632,
+            range: 13.45,
         };
         let pole = FeatureVector {
             area: 0.09,

@@ -12,6 +12,10 @@
 //! - `argoverse2/*.txt`: every labelled box (ego frame) with the sweep's points inside it
 //!   (intensity 0–255 scaled to 0–1).
 //!
+//! - the detector's own clusters on those labelled KITTI and Argoverse 2 frames
+//!   ([`detector_clusters`]): partial views, fragments and merges as the network meets them
+//!   at run time, labelled by the object they lie on.
+//!
 //! Points within [`GROUND_MARGIN_M`] of a box's bottom face are left out (the detector removes
 //! the ground before clustering), and boxes with fewer than [`MIN_POINTS`] points are skipped
 //! (counted). Each sample carries a *group* (LiDARNet object, KITTI frame, Argoverse log) so
@@ -48,6 +52,10 @@ pub struct Sample {
     pub group: String,
     /// Dataset name (`lidarnet`, `kitti`, `argoverse2`).
     pub source: &'static str,
+    /// True for a cluster the detector produced on a labelled frame (a partial view, a
+    /// fragment or a merge, as the network sees objects at run time); false for a
+    /// ground-truth cut-out.
+    pub from_detector: bool,
 }
 
 /// What loading skipped.
@@ -68,6 +76,14 @@ pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
     if l == "dontcare" {
         return None;
     }
+    // A detector cluster on no labelled object: something other than a road user, but the
+    // dev frames label no trees, poles or rocks, so it says nothing about off-road classes.
+    if l == UNLABELLED {
+        return match profile {
+            Profile::Urban => Some(4),
+            Profile::OffRoad => None,
+        };
+    }
     Some(match profile {
         Profile::Urban => match l {
             "car" | "regular_vehicle" => 0,
@@ -85,6 +101,95 @@ pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
             _ => 4,
         },
     })
+}
+
+/// Label of a detector cluster that lies on no labelled object.
+pub const UNLABELLED: &str = "unlabelled_cluster";
+
+/// Half-angle of KITTI's camera view (rad): KITTI labels objects only inside it, so a
+/// detector cluster outside it cannot be called "not a road user".
+const KITTI_VIEW_HALF_ANGLE: f32 = 0.70;
+
+/// The detector's own clusters on the labelled frames of `frames` as training samples, with
+/// the label of the object they lie on: the kept obstacles of the default detector (all
+/// around, ±20 m), at least [`MIN_POINTS`] points each. An obstacle takes the class of the
+/// labelled box its centre lies in (grown by 0.3 m: fragments), else of the labelled object
+/// it matches under the evaluation's gate (partial views whose box centre lies outside the
+/// box), else [`UNLABELLED`] — except on KITTI outside the camera's view, where it is left
+/// out. `group` names each frame's split group (the same as its cut-outs').
+///
+/// # Errors
+/// A detector configuration the budget refuses.
+pub fn detector_clusters(
+    frames: &[crate::tools::dataset::LabelledFrame],
+    group: impl Fn(&crate::tools::dataset::LabelledFrame) -> String,
+    out: &mut Vec<Sample>,
+) -> Result<()> {
+    use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
+    use crate::tools::dataset::{Class, Labelled};
+    let cfg = DetectConfig {
+        roi: crate::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+        ..DetectConfig::default()
+    };
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers())
+        .map_err(|e| anyhow::anyhow!("detector configuration: {e:?}"))?;
+    let name = |c: Class| match c {
+        Class::Car => "car",
+        Class::Pedestrian => "pedestrian",
+        Class::Cyclist => "cyclist",
+        Class::OtherVehicle => "van",
+        Class::Other => "other",
+    };
+    for f in frames {
+        det.process(&f.points);
+        let kept: Vec<_> = det
+            .obstacles()
+            .iter()
+            .filter(|o| o.verdict.keep && o.features.points as usize >= MIN_POINTS)
+            .collect();
+        let matched = crate::tools::eval::match_objects(&f.labels, &kept);
+        let mut by_match = vec![None; kept.len()];
+        for (i, m) in matched.iter().enumerate() {
+            if let Some(j) = m {
+                by_match[*j] = Some(f.labels[i].class);
+            }
+        }
+        for (o, m) in kept.iter().zip(by_match) {
+            let c = Point::new(o.bbox.x, o.bbox.y, o.bbox.z, 0.0);
+            let inside = f.labels.iter().find(|l| {
+                Labelled {
+                    size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 2.0],
+                    ..**l
+                }
+                .contains(&c)
+            });
+            let label = match (inside.map(|l| l.class).or(m), f.source) {
+                (Some(class), _) => name(class),
+                (None, "kitti")
+                    if !(o.bbox.x > 0.0
+                        && libm::atan2f(o.bbox.y, o.bbox.x).abs() < KITTI_VIEW_HALF_ANGLE) =>
+                {
+                    continue
+                }
+                (None, _) => UNLABELLED,
+            };
+            out.push(Sample {
+                features: o.features.to_array(),
+                label: label.to_string(),
+                group: group(f),
+                source: f.source,
+                from_detector: true,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The default data root: `../shared/data/lidar` beside the crate.
@@ -112,6 +217,7 @@ fn push(
                 label: label.to_ascii_lowercase(),
                 group,
                 source,
+                from_detector: false,
             });
         }
         None => stats.no_features += 1,
@@ -342,6 +448,14 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
 /// # Errors
 /// A source that exists but cannot be read.
 pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
+    load_all_with(root, true)
+}
+
+/// [`load_all`], with the detector's clusters (`detector`) or the cut-outs only.
+///
+/// # Errors
+/// A source that exists but cannot be read.
+pub fn load_all_with(root: &Path, detector: bool) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let mut out = Vec::new();
     let mut stats = LoadStats::default();
     let mut missing = Vec::new();
@@ -364,6 +478,32 @@ pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
         load_argoverse2(&av, &mut out, &mut stats)?;
     } else {
         missing.push(av.display().to_string());
+    }
+    if !detector {
+        return Ok((out, stats, missing));
+    }
+    // The detector's own clusters on the same labelled frames, in the same split groups.
+    for k in ["kitti_full/training", "kitti_reduced/training"] {
+        let d = root.join(k);
+        if d.join("label_2").is_dir() {
+            let frames = crate::tools::dataset::load_kitti(&d)?;
+            detector_clusters(
+                &frames,
+                |f| format!("kitti/{}/{}", d.display(), f.name),
+                &mut out,
+            )?;
+        }
+    }
+    if av.is_dir() {
+        let frames = crate::tools::dataset::load_argoverse(&av)?;
+        detector_clusters(
+            &frames,
+            |f| {
+                let log = f.name.split('_').next().unwrap_or_default();
+                format!("argoverse2/{log}")
+            },
+            &mut out,
+        )?;
     }
     Ok((out, stats, missing))
 }

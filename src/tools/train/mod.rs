@@ -38,8 +38,9 @@ struct Args {
     /// Seed of the weights, shuffles and split.
     #[arg(long, default_value_t = 2026)]
     seed: u64,
-    /// Feature set of paper 000's Table 6: A, B, C, D, or E (D + point count + range).
-    #[arg(long, default_value = "E")]
+    /// Feature set: paper 000's Table 6 A, B, C, D, E (D + point count + range), F (E
+    /// without reflectance) or G (F without point count, the default).
+    #[arg(long, default_value = "G")]
     features: String,
     /// Write the int8 blob here.
     #[arg(long)]
@@ -50,6 +51,73 @@ struct Args {
     /// Data root (default ../shared/data/lidar beside the crate).
     #[arg(long)]
     data: Option<PathBuf>,
+    /// Train on ground-truth cut-outs only, not on the detector's clusters (still tested
+    /// on them; for comparison — the committed blobs are trained on both).
+    #[arg(long)]
+    cut_outs_only: bool,
+    /// Also report leave-one-dataset-out: train on all data sets but one, test on that one.
+    #[arg(long)]
+    lodo: bool,
+}
+
+/// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
+/// (correct, total, per-class (correct, total)).
+fn subset_accuracy(
+    quant: &crate::nn::QuantNet,
+    samples: &[data::Sample],
+    idx: &[usize],
+    profile: Profile,
+    keep: impl Fn(&data::Sample) -> bool,
+) -> (usize, usize, Vec<(usize, usize)>) {
+    let n_out = profile.classes().len();
+    let mut per = vec![(0usize, 0usize); n_out];
+    let (mut ok, mut n) = (0, 0);
+    for &i in idx {
+        let s = &samples[i];
+        let Some(c) = data::class_of(profile, &s.label) else {
+            continue;
+        };
+        if !keep(s) {
+            continue;
+        }
+        let hit = quant.infer_array(&s.features).class as usize == c;
+        n += 1;
+        ok += usize::from(hit);
+        per[c].1 += 1;
+        per[c].0 += usize::from(hit);
+    }
+    (ok, n, per)
+}
+
+fn pct_of(ok: usize, n: usize) -> String {
+    if n == 0 {
+        "-".into()
+    } else {
+        format!("{:.1} % ({ok}/{n})", 100.0 * ok as f64 / n as f64)
+    }
+}
+
+/// The accuracy row of one split: all held-out objects, cut-outs, detector clusters, and
+/// the detector clusters of cars and pedestrians.
+fn accuracy_row(
+    name: &str,
+    quant: &crate::nn::QuantNet,
+    samples: &[data::Sample],
+    te: &[usize],
+    profile: Profile,
+) -> String {
+    let (a, n, _) = subset_accuracy(quant, samples, te, profile, |_| true);
+    let (ca, cn, _) = subset_accuracy(quant, samples, te, profile, |s| !s.from_detector);
+    let (da, dn, per) = subset_accuracy(quant, samples, te, profile, |s| s.from_detector);
+    let class = |k: usize| per.get(k).map_or("-".into(), |p| pct_of(p.0, p.1));
+    format!(
+        "| {name} | {} | {} | {} | {} | {} |",
+        pct_of(a, n),
+        pct_of(ca, cn),
+        pct_of(da, dn),
+        class(0),
+        class(1)
+    )
 }
 
 fn mask_of(name: &str) -> Result<u32> {
@@ -57,7 +125,7 @@ fn mask_of(name: &str) -> Result<u32> {
         .iter()
         .find(|(n, _, _)| n.eq_ignore_ascii_case(name))
         .map(|(_, _, m)| *m)
-        .with_context(|| format!("unknown feature set `{name}` (A, B, C, D or E)"))
+        .with_context(|| format!("unknown feature set `{name}` (A to G)"))
 }
 
 fn features_of(mask: u32) -> String {
@@ -157,6 +225,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
     let root = a.data.clone().unwrap_or_else(data::default_root);
     let (samples, stats, missing) = data::load_all(&root)?;
+    // With --cut-outs-only the detector's clusters are only tested on, never trained on.
+    let trainable = |i: &usize| !(a.cut_outs_only && samples[*i].from_detector);
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
     }
@@ -173,8 +243,15 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         stats.points_outside
     );
     for src in ["lidarnet", "kitti", "argoverse2"] {
-        let n = samples.iter().filter(|s| s.source == src).count();
-        println!("  {src}: {n}");
+        let n = samples
+            .iter()
+            .filter(|s| s.source == src && !s.from_detector)
+            .count();
+        let d = samples
+            .iter()
+            .filter(|s| s.source == src && s.from_detector)
+            .count();
+        println!("  {src}: {n} cut-outs, {d} detector clusters");
     }
     let cfg = TrainConfig {
         lr: a.lr,
@@ -195,7 +272,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         cfg.seed
     );
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
-    let out = train::run(&samples, profile, &cfg, Some(&bar));
+    let (tr, te) = data::split(&samples, cfg.seed);
+    let tr: Vec<usize> = tr.into_iter().filter(trainable).collect();
+    let out = train::run_split(&samples, &tr, &te, profile, &cfg, Some(&bar));
     bar.finish_and_clear();
     println!("classes:   {}", classes.join(", "));
     println!("train:     {:?}", out.counts.0);
@@ -215,6 +294,39 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         out.logreg_confusion.render(classes)
     );
     report_fusion(&out, profile)?;
+    println!("\nint8 accuracy | split | all held out | cut-outs | detector clusters | their cars | their pedestrians |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    println!(
+        "{}",
+        accuracy_row(
+            "pooled (25 % of groups held out)",
+            &out.quant,
+            &samples,
+            &te,
+            profile
+        )
+    );
+    if a.lodo {
+        for left in ["kitti", "argoverse2", "lidarnet"] {
+            let (tr, te): (Vec<usize>, Vec<usize>) =
+                (0..samples.len()).partition(|&i| samples[i].source != left);
+            let tr: Vec<usize> = tr.into_iter().filter(trainable).collect();
+            if te.is_empty() || tr.is_empty() {
+                continue;
+            }
+            let o = train::run_split(&samples, &tr, &te, profile, &cfg, None);
+            println!(
+                "{}",
+                accuracy_row(
+                    &format!("leave {left} out"),
+                    &o.quant,
+                    &samples,
+                    &te,
+                    profile
+                )
+            );
+        }
+    }
     if let Some(p) = &a.out {
         std::fs::write(p, &out.blob).with_context(|| format!("writing {}", p.display()))?;
         println!("wrote {} ({} bytes)", p.display(), out.blob.len());

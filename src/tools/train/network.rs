@@ -48,16 +48,21 @@ impl Rng {
 }
 
 /// Feature subsets of paper 000's Table 6 (bit k ⇔ `FeatureVector::NAMES[k]`).
-pub const FEATURE_SETS: [(&str, &str, u32); 5] = [
+pub const FEATURE_SETS: [(&str, &str, u32); 7] = [
     ("A", "area + volume", 0b11),
     ("B", "A + voxel density", 0b111),
     ("C", "B + reflectance variance", 0b1111),
     ("D", "C + covariance eigenvalues", 0b111_1111),
     ("E", "D + point count + range", 0b1_1111_1111),
+    ("F", "E without reflectance variance", 0b1_1111_0111),
+    ("G", "F without point count", 0b1_0111_0111),
 ];
 
-/// The feature set the embedded networks use.
-pub const DEPLOYED_FEATURES: u32 = 0b1_1111_1111;
+/// The feature set the embedded networks use: G, no reflectance and no point count. Sensors
+/// scale reflectance differently and some report none, and the point count of one object
+/// grows with the sensor's beams (32 to 128): a network that leans on either learns the
+/// sensor, not the object. Reflectance stays optional evidence outside the network.
+pub const DEPLOYED_FEATURES: u32 = 0b1_0111_0111;
 
 /// Training parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -550,8 +555,20 @@ pub fn run(
     cfg: &TrainConfig,
     progress: Option<&ProgressBar>,
 ) -> Outcome {
-    let n_out = profile.classes().len();
     let (tr, te) = data::split(samples, cfg.seed);
+    run_split(samples, &tr, &te, profile, cfg, progress)
+}
+
+/// [`run`] on a given split: train on `samples[tr]`, measure on `samples[te]`.
+pub fn run_split(
+    samples: &[Sample],
+    tr: &[usize],
+    te: &[usize],
+    profile: Profile,
+    cfg: &TrainConfig,
+    progress: Option<&ProgressBar>,
+) -> Outcome {
+    let n_out = profile.classes().len();
     let pick = |idx: &[usize]| -> Vec<([f32; FEATURE_LEN], usize)> {
         idx.iter()
             .filter_map(|&i| {
@@ -559,7 +576,7 @@ pub fn run(
             })
             .collect()
     };
-    let (train, test) = (pick(&tr), pick(&te));
+    let (train, test) = (pick(tr), pick(te));
     let st = Standardizer::fit(
         &train.iter().map(|s| &s.0).collect::<Vec<_>>(),
         cfg.feature_mask,
