@@ -52,7 +52,7 @@ pub struct Detection {
     pub height: f32,
     /// Box yaw about z (rad).
     pub yaw: f32,
-    /// Class code (`wire::can::messages::class`).
+    /// Class code (`wire::can::messages::ObjectClass::raw`).
     pub class: u8,
     /// Belief of the class.
     pub bel: f32,
@@ -460,6 +460,14 @@ impl<const N: usize> TrackTable<N> {
             .totals
             .table_full
             .saturating_add(u32::from(stats.table_full));
+        if stats.table_full > 0 || stats.rejected > 0 {
+            log::debug!(
+                "track: {} detections not tracked (table of {N} full, memory.toml [tracks] \
+                 max_tracks), {} rejected as invalid",
+                stats.table_full,
+                stats.rejected
+            );
+        }
         stats
     }
 

@@ -44,10 +44,10 @@ use crate::wire::lms2xx::{
 pub const RX_STORAGE_BYTES: usize = 4 * lms2xx::MAX_FRAME_LEN;
 
 /// Offset of the measuring-mode byte in the configuration block read with `74` and written
-/// with `77` (LMS2xx telegram listing; an assumption checked only against the emulator).
-pub const CONFIG_MODE_OFFSET: usize = 4;
+/// with `77` ([`lms2xx::CONFIG_MODE_OFFSET`], checked against a real LMS200's `F4`/`F7`).
+pub const CONFIG_MODE_OFFSET: usize = lms2xx::CONFIG_MODE_OFFSET;
 /// Offset of the measuring-units byte (0 cm, 1 mm) in the configuration block.
-pub const CONFIG_UNITS_OFFSET: usize = 5;
+pub const CONFIG_UNITS_OFFSET: usize = lms2xx::CONFIG_UNITS_OFFSET;
 /// Longest configuration block the driver handles.
 pub const MAX_CONFIG_LEN: usize = 64;
 
@@ -146,6 +146,24 @@ pub enum Lms2xxError {
     Stopped,
 }
 
+impl core::fmt::Display for Lms2xxError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Lms2xxError::Open => f.write_str("the serial port could not be opened or configured"),
+            Lms2xxError::Io => f.write_str("a read or write on the serial port failed"),
+            Lms2xxError::Timeout => f.write_str("no ACK and reply from the LMS2xx within the reply time-out"),
+            Lms2xxError::Nak => f.write_str("the LMS2xx answered NAK (it received a telegram with a bad CRC)"),
+            Lms2xxError::NotAcknowledged => f.write_str("the LMS2xx answered 92 (not acknowledged): it does not know the command"),
+            Lms2xxError::Refused => f.write_str("the LMS2xx refused the request"),
+            Lms2xxError::NoDevice => f.write_str("no LMS2xx answered at any baud rate"),
+            Lms2xxError::BadConfig => f.write_str("the configuration combines options the LMS2xx does not have (0.25 deg at 180 deg, 16-bit)"),
+            Lms2xxError::Stopped => f.write_str("the driver was asked to stop"),
+        }
+    }
+}
+
+impl core::error::Error for Lms2xxError {}
+
 /// Why streaming ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum StreamEnd {
@@ -226,7 +244,17 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
     while !stop.load(Ordering::Relaxed) {
         health.set_state(LinkState::Initialising);
         let builder = serialport::new(cfg.path.as_str(), 9600).timeout(READ_SLICE);
-        let port = TTYPort::open(&builder);
+        let port = match TTYPort::open(&builder) {
+            Ok(port) => Ok(port),
+            Err(e) => {
+                log::warn!(
+                    "lms2xx {}: cannot open the port ({e}); retrying in {:?}",
+                    cfg.path,
+                    cfg.retry_backoff
+                );
+                Err(e)
+            }
+        };
         let Ok(port) = port else {
             health.set_state(LinkState::Backoff);
             sleep_unless_stopped(cfg.retry_backoff, stop);
@@ -234,6 +262,7 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
         };
         if opened_before {
             health.add_reconnects(1);
+            log::info!("lms2xx {}: port reopened", cfg.path);
         }
         opened_before = true;
         let mut link = Link {
@@ -248,9 +277,21 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
             health.set_state(LinkState::Initialising);
             match link.initialise(cfg, health, stop) {
                 Ok(()) => {}
-                Err(Lms2xxError::Io) => break,
+                Err(Lms2xxError::Io) => {
+                    log::warn!(
+                        "lms2xx {}: {}; reopening the port",
+                        cfg.path,
+                        Lms2xxError::Io
+                    );
+                    break;
+                }
                 Err(Lms2xxError::Stopped) => break,
-                Err(_) => {
+                Err(e) => {
+                    log::warn!(
+                        "lms2xx {}: start-up failed: {e}; retrying in {:?}",
+                        cfg.path,
+                        cfg.retry_backoff
+                    );
                     health.add_reinits(1);
                     health.set_state(LinkState::Backoff);
                     sleep_unless_stopped(cfg.retry_backoff, stop);
@@ -258,14 +299,29 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
                 }
             }
             health.set_state(LinkState::Streaming);
+            log::info!("lms2xx {}: streaming", cfg.path);
             match link.stream(cfg, channel, health, stop) {
                 StreamEnd::Stopped => break,
-                StreamEnd::Io => break,
+                StreamEnd::Io => {
+                    log::warn!("lms2xx {}: read failed; reopening the port", cfg.path);
+                    break;
+                }
                 StreamEnd::Silent => {
+                    log::warn!(
+                        "lms2xx {}: no scan within the time-out; re-initialising",
+                        cfg.path
+                    );
                     health.add_timeouts(1);
                     health.add_reinits(1);
                 }
-                StreamEnd::Babbling => health.add_reinits(1),
+                StreamEnd::Babbling => {
+                    log::warn!(
+                        "lms2xx {}: bytes but no valid scan (wrong baud rate or mode?); \
+                         re-initialising",
+                        cfg.path
+                    );
+                    health.add_reinits(1);
+                }
             }
         }
         if !stop.load(Ordering::Relaxed) {
@@ -318,7 +374,10 @@ impl Link<'_> {
         ));
         health.add_resyncs(d(s.garbage, self.seen.garbage));
         health.add_skipped_bytes(d(s.dropped_bytes, self.seen.dropped_bytes));
-        let errors = d(s.errors(), self.seen.errors());
+        // Bad frames as error runs: sliding through one corrupt telegram meets every STX-valued
+        // byte inside it (a real LMS200's out-of-sync read gave 58 drop events), which is one
+        // bad frame, not babbling.
+        let errors = d(s.error_runs, self.seen.error_runs);
         let skipped = d(s.dropped_bytes, self.seen.dropped_bytes);
         self.seen = s;
         (errors, skipped)

@@ -175,23 +175,17 @@ impl ClassDecision {
         }
     }
 
-    /// The CAN class code (`wire::can::messages::class`) of the decision.
+    /// The CAN class code (the DBC's `ObjectClass` value table) of the decision.
     pub fn can_code(&self, profile: Option<Profile>) -> u8 {
-        use crate::wire::can::messages::class as k;
+        use crate::wire::can::messages::ObjectClass as k;
         let (Some(c), Some(p)) = (self.class, profile) else {
-            return k::UNKNOWN;
+            return k::Undecided.raw();
         };
-        let table: [u8; 5] = match p {
-            Profile::Urban => [
-                k::CAR,
-                k::PEDESTRIAN,
-                k::CYCLIST,
-                k::OTHER_VEHICLE,
-                k::OTHER,
-            ],
-            Profile::OffRoad => [k::ROCK, k::TRUNK, k::SHRUB, k::WATER, k::OTHER],
+        let table: [k; 5] = match p {
+            Profile::Urban => [k::Car, k::Pedestrian, k::Cyclist, k::OtherVehicle, k::Other],
+            Profile::OffRoad => [k::Rock, k::Trunk, k::Shrub, k::Water, k::Other],
         };
-        table.get(c as usize).copied().unwrap_or(k::UNKNOWN)
+        table.get(c as usize).copied().unwrap_or(k::Undecided).raw()
     }
 }
 
@@ -254,6 +248,26 @@ pub enum DetectError {
     Grid(GridError),
     /// A buffer is shorter than the budget's capacity.
     BufferTooSmall,
+}
+
+impl core::fmt::Display for DetectError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DetectError::Grid(e) => write!(f, "{e}"),
+            DetectError::BufferTooSmall => {
+                f.write_str("a detector buffer is shorter than its memory.toml capacity")
+            }
+        }
+    }
+}
+
+impl core::error::Error for DetectError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            DetectError::Grid(e) => Some(e),
+            _ => None,
+        }
+    }
 }
 
 /// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
@@ -860,6 +874,17 @@ impl<'a> Detector<'a> {
             }
         }
         self.stats.obstacles = self.obstacles.len() as u32;
+        let st = &self.stats;
+        if st.truncated_points > 0 || st.clusters_dropped > 0 || st.obstacles_dropped > 0 {
+            log::debug!(
+                "detect: frame over capacity: {} points truncated (memory.toml [frame] max_points), \
+                 {} clusters dropped ([clusters] max_clusters), {} obstacles dropped \
+                 ([obstacles] max_obstacles)",
+                st.truncated_points,
+                st.clusters_dropped,
+                st.obstacles_dropped
+            );
+        }
     }
 
     /// Run every stage on one frame; returns its obstacles.

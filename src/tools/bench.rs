@@ -100,7 +100,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let points = &storage_points[..n];
     let cfg = DetectConfig {
         element: super::detect::parse_element(&a.element)?,
-        ..a.grid.config()
+        ..a.grid.checked_config()?
     };
     let base_cfg = DetectConfig {
         roi_margin_m: 0.0,
@@ -110,15 +110,15 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         ..cfg
     };
     let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-        .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
     let mut storage = DetectorStorage::new();
-    let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let mut det = Detector::new(cfg, storage.buffers()).map_err(|e| anyhow::anyhow!("{e}"))?;
     det.set_classifier(Some(classifier));
     let mut base_storage = a.baseline.then(DetectorStorage::new);
     let mut base = match base_storage.as_mut() {
         Some(st) => {
             let mut d =
-                Detector::new(base_cfg, st.buffers()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                Detector::new(base_cfg, st.buffers()).map_err(|e| anyhow::anyhow!("{e}"))?;
             d.set_classifier(Some(classifier));
             Some(d)
         }

@@ -14,7 +14,9 @@
 //! telegram counter is a duplicate, D); M is the number of measurement directions summed over
 //! the distinct scans (points per echo); E counts framing error runs (a bad length, checksum,
 //! malformed or oversized frame and the resynchronisation attempts inside it count once) plus
-//! telegrams that framed correctly but failed to decode. `sFA` device errors are printed
+//! telegrams that framed correctly but failed to decode, plus one per stream that ends inside
+//! a telegram (bytes left in the framer) and one for a pcapng cut inside a block: a cut
+//! recording never looks clean. `sFA` device errors are printed
 //! but are not parse errors. This last line is a contract other tools rely on.
 //!
 //! `scan-dump --bench [FILE...]` measures the parse cost per telegram instead (see
@@ -53,9 +55,10 @@ struct Args {
     #[arg(long, default_value_t = 3)]
     first: usize,
     /// LMS2xx measuring mode of raw serial dumps: 13-fields, 13-abc, 13-reflector,
-    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16.
-    #[arg(long, default_value = "13-fields")]
-    lms2xx_mode: String,
+    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16. Default: the mode the device's
+    /// configuration reply (`F4`, `F7`) in the recording states, 13-fields before one.
+    #[arg(long)]
+    lms2xx_mode: Option<String>,
     /// Benchmark the parse cost per telegram instead of printing (default: the recordings in
     /// ../shared/data/sick).
     #[arg(long)]
@@ -104,6 +107,8 @@ pub struct Summary {
     pub acks: u64,
     /// Bytes the framers dropped (garbage included).
     pub dropped_bytes: u64,
+    /// Bytes left in a framer when its stream ended (a telegram cut short), over all streams.
+    pub leftover_bytes: u64,
 }
 
 impl Summary {
@@ -154,7 +159,26 @@ fn add_stats(s: &mut Summary, f: FramerStats) {
 
 /// Push every device → host chunk of `rec` through the framers and decoders, calling `note`
 /// for each scan and problem, and return the totals.
-pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>)) -> Summary {
+pub fn process(rec: &Recording, mode: ValueMode, note: impl FnMut(Note<'_>)) -> Summary {
+    process_inner(rec, mode, true, note)
+}
+
+/// [`process`] starting with `mode` for LMS2xx values, then following the measuring mode
+/// of every configuration reply (`F4`, `F7`) the device sent.
+pub fn process_following_config(
+    rec: &Recording,
+    mode: ValueMode,
+    note: impl FnMut(Note<'_>),
+) -> Summary {
+    process_inner(rec, mode, false, note)
+}
+
+fn process_inner(
+    rec: &Recording,
+    mode: ValueMode,
+    mode_fixed: bool,
+    mut note: impl FnMut(Note<'_>),
+) -> Summary {
     let mut summary = Summary::default();
     let mut seen: HashSet<(u32, i16, u16, u16)> = HashSet::new();
     let mut scan = Box::new(Scan::new());
@@ -184,14 +208,35 @@ pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>))
             seen: &mut seen,
             scan: &mut scan,
             mode,
+            mode_fixed,
             note: &mut note,
         };
-        let stats = match first.protocol {
+        let (stats, leftover) = match first.protocol {
             Protocol::ColaA => run::<ColaA>(&chunks, &mut storage, &mut ctx),
             Protocol::ColaB => run::<ColaB>(&chunks, &mut storage, &mut ctx),
             Protocol::Lms2xx => run::<Lms2xx>(&chunks, &mut storage, &mut ctx),
         };
         add_stats(&mut summary, stats);
+        if leftover > 0 {
+            summary.errors += 1;
+            summary.leftover_bytes += leftover as u64;
+            note(Note::DecodeError {
+                t_s: chunks.last().map_or(0.0, |c| c.t_s),
+                what: format!(
+                    "stream {stream} ends inside a telegram: {leftover} bytes never completed"
+                ),
+            });
+        }
+    }
+    if rec.stats.truncated_bytes > 0 {
+        summary.errors += 1;
+        note(Note::DecodeError {
+            t_s: rec.chunks.last().map_or(0.0, |c| c.t_s),
+            what: format!(
+                "recording cut inside a pcapng block: {} bytes after the last complete block",
+                rec.stats.truncated_bytes
+            ),
+        });
     }
     summary
 }
@@ -201,6 +246,7 @@ struct Ctx<'c, N: FnMut(Note<'_>)> {
     seen: &'c mut HashSet<(u32, i16, u16, u16)>,
     scan: &'c mut Scan,
     mode: ValueMode,
+    mode_fixed: bool,
     note: &'c mut N,
 }
 
@@ -242,7 +288,7 @@ fn decode_cola<N: FnMut(Note<'_>)>(framing: Framing, frame: &[u8], t_s: f64, ctx
             ctx.summary.errors += 1;
             (ctx.note)(Note::DecodeError {
                 t_s,
-                what: format!("{e:?}"),
+                what: format!("{e}"),
             });
         }
     }
@@ -281,28 +327,44 @@ impl Decode for Lms2xx {
                         ctx.summary.errors += 1;
                         (ctx.note)(Note::DecodeError {
                             t_s,
-                            what: format!("B0: {e:?}"),
+                            what: format!("B0: {e}"),
                         });
                     }
                 }
             }
-            Ok(_) => ctx.summary.other_messages += 1,
+            Ok(t) => {
+                ctx.summary.other_messages += 1;
+                // The configuration block: F4 data (then status), F7 status-ok byte + block.
+                let block = match t.command {
+                    0xF4 => Some(t.data),
+                    0xF7 => t.data.get(1..),
+                    _ => None,
+                };
+                let byte = block.and_then(|b| b.get(lms2xx::CONFIG_MODE_OFFSET));
+                if let (false, Some(m)) = (
+                    ctx.mode_fixed,
+                    byte.and_then(|&b| ValueMode::from_config_byte(b)),
+                ) {
+                    ctx.mode = m;
+                }
+            }
             Err(e) => {
                 ctx.summary.errors += 1;
                 (ctx.note)(Note::DecodeError {
                     t_s,
-                    what: format!("{e:?}"),
+                    what: format!("{e}"),
                 });
             }
         }
     }
 }
 
+/// Frames one stream; returns the framer's counters and the bytes left in it at the end.
 fn run<F: Decode>(
     chunks: &[&Chunk],
     storage: &mut [u8],
     ctx: &mut Ctx<'_, impl FnMut(Note<'_>)>,
-) -> FramerStats {
+) -> (FramerStats, usize) {
     let mut fr = Framer::<F>::new(storage);
     for c in chunks {
         let mut rest = c.bytes.as_slice();
@@ -320,7 +382,7 @@ fn run<F: Decode>(
             }
         }
     }
-    fr.stats()
+    (fr.stats(), fr.buffered())
 }
 
 fn deg(a: i32) -> f64 {
@@ -346,7 +408,10 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     if args.bench {
         return bench::main(&args.files, args.rounds);
     }
-    let mode = parse_value_mode(&args.lms2xx_mode)?;
+    let mode = match &args.lms2xx_mode {
+        Some(m) => Some(parse_value_mode(m)?),
+        None => None,
+    };
     let [file] = args.files.as_slice() else {
         bail!("scan-dump needs exactly one FILE (see --help)");
     };
@@ -375,7 +440,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         args.limit.unwrap_or(usize::MAX)
     };
     let mut io_err: Option<std::io::Error> = None;
-    let summary = process(&rec, mode, |n| {
+    let note = |n: Note<'_>| {
         let r = (|| -> std::io::Result<()> {
             match n {
                 Note::Scan(ev) => {
@@ -450,18 +515,24 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         if let Err(e) = r {
             io_err.get_or_insert(e);
         }
-    });
+    };
+    let summary = match mode {
+        Some(m) => process(&rec, m, note),
+        None => process_following_config(&rec, ValueMode::Range13FieldsDazzle, note),
+    };
     if let Some(e) = io_err {
         return Err(e.into());
     }
     writeln!(
         out,
-        "frames={} other_messages={} device_errors={} ack_nak={} dropped_bytes={}",
+        "frames={} other_messages={} device_errors={} ack_nak={} dropped_bytes={} leftover_bytes={} truncated_bytes={}",
         summary.frames,
         summary.other_messages,
         summary.device_errors,
         summary.acks,
-        summary.dropped_bytes
+        summary.dropped_bytes,
+        summary.leftover_bytes,
+        rec.stats.truncated_bytes
     )?;
     writeln!(out, "{}", summary.line())?;
     out.flush()?;
@@ -556,7 +627,7 @@ pub mod bench {
         let mut ns = Vec::with_capacity(frames.len() * rounds);
         let mut points = 0;
         for f in frames {
-            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e:?}"))? {
+            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e}"))? {
                 bail!("not a scan telegram");
             }
             points = points.max(scan.len());
@@ -623,10 +694,10 @@ pub mod bench {
                         b_frames.push(c.bytes.clone());
                         let mut a = vec![0u8; cola::MAX_FRAME_LEN];
                         let n = cola::transcode_scandata_b_to_a(p, &mut a)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         let mut fa = vec![0u8; n + 2];
                         cola::emit_frame(Framing::A, &a[..n], &mut fa)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         a_frames.push(fa);
                     }
                 }
