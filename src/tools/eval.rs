@@ -55,6 +55,11 @@ struct Args {
     /// Print one line per frame as well.
     #[arg(long)]
     verbose: bool,
+    /// Add this to every point's and label's z (m): a KITTI frame (sensor 1.73 m up, sensor
+    /// frame) shifted by +1.73 looks like an ego-frame frame, by −0.8 like a sensor mounted
+    /// 2.5 m up.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    z_offset: f32,
     /// Ablation: no margin around the ROI (objects cut by its edge are judged on their cut part).
     #[arg(long)]
     no_margin: bool,
@@ -544,6 +549,15 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if frames.is_empty() {
         bail!("no frames found");
+    }
+    if a.z_offset != 0.0 {
+        if !a.z_offset.is_finite() {
+            bail!("--z-offset must be finite");
+        }
+        for f in &mut frames {
+            f.points.iter_mut().for_each(|p| p.z += a.z_offset);
+            f.labels.iter_mut().for_each(|l| l.center[2] += a.z_offset);
+        }
     }
     let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
