@@ -294,7 +294,10 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         out.logreg_confusion.render(classes)
     );
     report_fusion(&out, profile)?;
-    println!("\nint8 accuracy | split | all held out | cut-outs | detector clusters | their cars | their pedestrians |");
+    println!("\nint8 accuracy on held-out objects:");
+    println!(
+        "| split | all held out | cut-outs | detector clusters | their cars | their pedestrians |"
+    );
     println!("| --- | --- | --- | --- | --- | --- |");
     println!(
         "{}",
