@@ -19,13 +19,14 @@ fn detect_stderr(args: &[String]) -> String {
 
 #[test]
 fn a_refused_roi_names_the_limit_the_excess_and_the_key() {
-    // 0.5 m cells (exact in binary), 100 cells more than the budget along x.
+    // 0.125 m cells (exact in binary, under the 0.2 m the detector allows), 100 cells more
+    // than the budget along x.
     let need_x = GRID_MAX_CELLS_X + 100;
-    let roi = format!("0,{},-10,10", need_x as f64 * 0.5);
-    let err = detect_stderr(&["--roi".into(), roi, "--cell".into(), "0.5".into()]);
+    let roi = format!("0,{},-10,10", need_x as f64 * 0.125);
+    let err = detect_stderr(&["--roi".into(), roi, "--cell".into(), "0.125".into()]);
     assert!(
         err.contains(&format!(
-            "needs {need_x} cells along x (forward) at 500 mm cells"
+            "needs {need_x} cells along x (forward) at 125 mm cells"
         )),
         "{err}"
     );
@@ -38,9 +39,9 @@ fn a_refused_roi_names_the_limit_the_excess_and_the_key() {
 
     // The same along y, 8 cells over (an even count: the ROI is symmetric).
     let need_y = GRID_MAX_CELLS_Y + 8;
-    let half = need_y as f64 * 0.25;
+    let half = need_y as f64 * 0.0625;
     let roi = format!("0,10,{},{}", -half, half);
-    let err = detect_stderr(&["--roi".into(), roi, "--cell".into(), "0.5".into()]);
+    let err = detect_stderr(&["--roi".into(), roi, "--cell".into(), "0.125".into()]);
     assert!(
         err.contains(&format!("needs {need_y} cells along y (lateral)")),
         "{err}"
