@@ -765,6 +765,21 @@ pub fn emit(dbc: &Dbc, errors: &mut Vec<String>) -> String {
         for s in &m.signals {
             let _ = writeln!(out, "        {sname}::{},", screaming(short(&s.name)));
         }
+        out.push_str("    ],\n    value_tables: &[\n");
+        for s in &m.signals {
+            if let Some(entries) = dbc.values.get(&(m.id, s.name.clone())) {
+                let list: Vec<String> = entries
+                    .iter()
+                    .map(|(raw, label)| format!("({raw}, {label:?})"))
+                    .collect();
+                let _ = writeln!(
+                    out,
+                    "        ValueTable {{ signal: {:?}, entries: &[{}] }},",
+                    s.name,
+                    list.join(", ")
+                );
+            }
+        }
         out.push_str("    ],\n};\n\n");
         all.push(dname.clone());
 

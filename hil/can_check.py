@@ -56,6 +56,7 @@ def load(path):
 def mode_tables(db, rust_path):
     rust = json.load(open(rust_path))
     errors = []
+    tables = 0
     names = {m["name"] for m in rust}
     for msg in db.messages:
         if msg.name not in names:
@@ -90,7 +91,12 @@ def mode_tables(db, rust_path):
             if any(abs(a - b) > 1e-12 if isinstance(a, float) else a != b
                    for a, b in zip(got, want)):
                 errors.append(f"{s['name']}: DBC {got} != Rust {want}")
-    return {"messages": len(rust), "errors": errors}
+            dbc_choices = {str(int(k)): str(v) for k, v in (d.choices or {}).items()}
+            if dbc_choices:
+                tables += 1
+            if dbc_choices != s.get("choices", {}):
+                errors.append(f"{s['name']}: DBC value table {dbc_choices} != Rust {s.get('choices')}")
+    return {"messages": len(rust), "value_tables": tables, "errors": errors}
 
 
 def mode_encode(db, cases_path):

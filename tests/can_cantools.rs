@@ -67,8 +67,18 @@ fn rust_signal_tables_equal_the_dbc() {
                 .signals
                 .iter()
                 .map(|s| {
-                    json!({"name": s.name, "start": s.start, "len": s.len, "signed": s.signed,
-                           "factor": s.factor, "offset": s.offset, "min": s.min, "max": s.max})
+                    let mut v = json!({"name": s.name, "start": s.start, "len": s.len,
+                           "signed": s.signed, "factor": s.factor, "offset": s.offset,
+                           "min": s.min, "max": s.max});
+                    if let Some(t) = d.value_tables.iter().find(|t| t.signal == s.name) {
+                        let c: serde_json::Map<String, Value> = t
+                            .entries
+                            .iter()
+                            .map(|(raw, label)| (raw.to_string(), json!(label)))
+                            .collect();
+                        v["choices"] = Value::Object(c);
+                    }
+                    v
                 })
                 .collect();
             json!({"name": d.name, "id": d.id, "data_id": d.data_id, "cycle_ms": d.cycle_ms,
@@ -80,6 +90,8 @@ fn rust_signal_tables_equal_the_dbc() {
     let (ok, out) = run_check(&["tables", s(&can_support::dbc()), s(&path)]);
     assert!(ok, "tables differ from the DBC: {}", out["errors"]);
     assert_eq!(out["messages"], json!(11));
+    // Every value table of the DBC was compared (5 on UGV_Status, 2 on UGV_ObjA, …).
+    assert_eq!(out["value_tables"], json!(9));
 }
 
 #[test]
@@ -108,4 +120,6 @@ fn a_wrong_table_entry_is_caught() {
     assert!(!ok);
     let errs = out["errors"].to_string();
     assert!(errs.contains("Brk_TTC"), "{errs}");
+    // The entry above carries no value tables: Brk_Class's must be reported missing.
+    assert!(errs.contains("Brk_Class: DBC value table"), "{errs}");
 }

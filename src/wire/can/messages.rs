@@ -40,7 +40,7 @@ use super::{CanFrame, CanId};
 mod generated {
     //! The code `build/dbc.rs` writes from the DBC.
     #![allow(clippy::all)]
-    use super::{Message, MessageDef, SignalDef};
+    use super::{Message, MessageDef, SignalDef, ValueTable};
     include!(concat!(env!("OUT_DIR"), "/can_messages.rs"));
 }
 pub use generated::*;
@@ -60,6 +60,17 @@ pub struct MessageDef {
     pub timeout_ms: u16,
     /// Signals in DBC order; index 0 is the CRC, index 1 the alive counter.
     pub signals: &'static [SignalDef],
+    /// The value tables (`VAL_`) of its signals, in signal order.
+    pub value_tables: &'static [ValueTable],
+}
+
+/// The value table (`VAL_`) of one signal: (raw code, label) sorted by code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ValueTable {
+    /// Signal name as in the DBC.
+    pub signal: &'static str,
+    /// (raw code, label) pairs sorted by code.
+    pub entries: &'static [(u64, &'static str)],
 }
 
 /// A message of the DBC as physical values (implemented by the generated structs).
