@@ -226,15 +226,28 @@ pub fn read_xyzr(
     storage: &mut [Point],
 ) -> anyhow::Result<(usize, u32, u32)> {
     let bytes = read_frame_bytes(path, storage.len())?;
-    if bytes.len() % XYZR_RECORD_LEN != 0 {
+    parse_xyzr(&bytes, reflectance_scale, storage).with_context(|| format!("{}", path.display()))
+}
+
+/// Turn the bytes of one `x y z reflectance` frame into points in `storage` through a
+/// [`Frame`] (NaN and infinite points counted, points past `storage` counted as overflow).
+/// Returns (points stored, non-finite, overflow).
+///
+/// # Errors
+/// A length that is not a multiple of 16 bytes.
+pub fn parse_xyzr(
+    bytes: &[u8],
+    reflectance_scale: f32,
+    storage: &mut [Point],
+) -> anyhow::Result<(usize, u32, u32)> {
+    if !bytes.len().is_multiple_of(XYZR_RECORD_LEN) {
         bail!(
-            "{}: length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
-            path.display(),
+            "length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
             bytes.len()
         );
     }
     let mut frame = Frame::new(storage);
-    frame.extend_from_xyzr_le(&bytes, reflectance_scale);
+    frame.extend_from_xyzr_le(bytes, reflectance_scale);
     let d = frame.drops();
     Ok((frame.len(), d.non_finite, d.overflow))
 }

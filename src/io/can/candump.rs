@@ -15,6 +15,8 @@ use crate::wire::can::{CanFrame, CanId};
 
 /// Longest line the writer produces: `(` 20 `.` 6 `) ` iface(≤16) ` ` 8 `#` 16 `\n`.
 const MAX_LINE: usize = 80;
+/// Longest interface name (Linux `IFNAMSIZ` less its NUL).
+const MAX_IFACE_LEN: usize = 15;
 
 /// Writes one frame in `candump -L` form into `out`; returns the length (newline included).
 pub fn format_line(micros: i64, iface: &str, frame: &CanFrame, out: &mut [u8; MAX_LINE]) -> usize {
@@ -165,7 +167,12 @@ pub fn parse_line(line: &str) -> Result<LogRecord<'_>, CandumpError> {
         .and_then(|s| s.checked_add(us))
         .ok_or(CandumpError::Syntax)?;
     let (iface, rest) = rest.split_once(' ').ok_or(CandumpError::Syntax)?;
-    if iface.is_empty() {
+    // A Linux interface name: 1 to 15 printable characters (IFNAMSIZ 16 with its NUL). The
+    // fuzzer found names with NUL bytes and of any length, which no log line can carry back.
+    if iface.is_empty()
+        || iface.len() > MAX_IFACE_LEN
+        || !iface.bytes().all(|b| b.is_ascii_graphic())
+    {
         return Err(CandumpError::Syntax);
     }
     let (id, data) = rest.split_once('#').ok_or(CandumpError::Syntax)?;
@@ -282,6 +289,21 @@ mod tests {
         assert_eq!(&out[..n], b"(1.500042) vcan1 18FF0001#\n");
         let r = parse_line("(1.500042) vcan1 18FF0001#").unwrap();
         assert_eq!((r.micros, r.frame), (1_500_042, f));
+    }
+
+    #[test]
+    fn interface_names_a_log_line_can_carry_back() {
+        // Found by fuzz/fuzz_targets/candump_line.rs: a name with NUL bytes (or longer than
+        // IFNAMSIZ) parsed, and its line could not be written back.
+        assert_eq!(
+            parse_line("(0.002000) can\0\0 0A0#00"),
+            Err(CandumpError::Syntax)
+        );
+        assert_eq!(
+            parse_line("(0.002000) can0123456789abcdef 0A0#00"),
+            Err(CandumpError::Syntax)
+        );
+        assert!(parse_line("(0.002000) can012345678901 0A0#00").is_ok());
     }
 
     #[test]
