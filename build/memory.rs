@@ -156,6 +156,15 @@ pub const SCHEMA: &[Region] = &[
             ("max_outputs", "network outputs (classes)"),
         ],
     },
+    Region {
+        name: "camera_model",
+        meaning: "camera path: traversable-colour mixtures, training sets, EM scratch, mask and flood-fill stack",
+        keys: &[
+            ("max_components", "Gaussian components of a colour mixture"),
+            ("max_train_samples", "training pixels kept per frame (reservoir-subsampled)"),
+            ("max_pixels", "largest image classified (mask and flood-fill stack per pixel)"),
+        ],
+    },
 ];
 
 /// The generated constant's name for `[region] key`.

@@ -54,6 +54,21 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         "train the BP network and export the int8 blob",
         tools::train::main,
     ),
+    (
+        "traversable",
+        "camera traversable mask learnt from the near LiDAR ground (paper 001)",
+        tools::traversable::main,
+    ),
+    (
+        "traversable-score",
+        "score a traversable mask at the far LiDAR points",
+        tools::traversable::score_main,
+    ),
+    (
+        "traversable-eval",
+        "score the camera path on the shared KITTI camera frames",
+        tools::traversable::eval_main,
+    ),
 ];
 
 fn usage() -> String {
@@ -80,6 +95,12 @@ fn main() -> ExitCode {
         eprint!("{}", usage());
         return ExitCode::from(2);
     };
+    if let Err(v) = tools::logger::init() {
+        eprintln!(
+            "warning: {}={v:?} names no level (off, error, warn, info, debug, trace); using warn",
+            tools::logger::ENV
+        );
+    }
     match entry(&args[2..]) {
         Ok(code) => code,
         Err(e) => {

@@ -131,6 +131,28 @@ pub enum ColaError {
     Stopped,
 }
 
+impl core::fmt::Display for ColaError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ColaError::Connect => f.write_str("TCP connect to the scanner failed or timed out"),
+            ColaError::Io => {
+                f.write_str("the scanner connection was closed or a socket call failed")
+            }
+            ColaError::Timeout => {
+                f.write_str("no reply from the scanner within the reply time-out")
+            }
+            ColaError::Device(code) => write!(f, "the scanner answered sFA error code {code}"),
+            ColaError::Refused => {
+                f.write_str("the scanner refused (access mode or subscription not confirmed)")
+            }
+            ColaError::Malformed => f.write_str("a scanner reply could not be parsed"),
+            ColaError::Stopped => f.write_str("the driver was asked to stop"),
+        }
+    }
+}
+
+impl core::error::Error for ColaError {}
+
 /// A running CoLa driver thread.
 #[derive(Debug)]
 pub struct ColaDriver {
@@ -234,6 +256,12 @@ fn run<F: Format>(
         let sock = TcpStream::connect_timeout(&cfg.addr, cfg.connect_timeout)
             .and_then(|s| s.set_read_timeout(Some(READ_SLICE)).map(|()| s))
             .and_then(|s| s.set_nodelay(true).map(|()| s));
+        let sock = sock.inspect_err(|e| {
+            log::warn!(
+                "cola {}: cannot connect ({e}); retrying in {backoff:?}",
+                cfg.addr
+            );
+        });
         let Ok(sock) = sock else {
             health.set_state(LinkState::Backoff);
             sleep_unless_stopped(backoff, stop);
@@ -242,6 +270,7 @@ fn run<F: Format>(
         };
         if connected_before {
             health.add_reconnects(1);
+            log::info!("cola {}: reconnected", cfg.addr);
         }
         connected_before = true;
         framer.discard_buffered();
@@ -257,13 +286,28 @@ fn run<F: Format>(
                     *g = Some(id);
                 }
                 health.set_state(LinkState::Streaming);
-                link.stream(cfg, channel, health, stop, &mut last_pair, &mut sequence)
+                log::info!("cola {}: streaming", cfg.addr);
+                let streamed =
+                    link.stream(cfg, channel, health, stop, &mut last_pair, &mut sequence);
+                if !stop.load(Ordering::Relaxed) {
+                    log::warn!(
+                        "cola {}: stream ended (closed, error or silent); reconnecting",
+                        cfg.addr
+                    );
+                }
+                streamed
             }
-            Err(ColaError::Timeout) => {
-                health.add_timeouts(1);
+            Err(ColaError::Stopped) => false,
+            Err(e) => {
+                if e == ColaError::Timeout {
+                    health.add_timeouts(1);
+                }
+                log::warn!(
+                    "cola {}: session set-up failed: {e}; retrying in {backoff:?}",
+                    cfg.addr
+                );
                 false
             }
-            Err(_) => false,
         };
         drop(link);
         if streamed {

@@ -177,6 +177,36 @@ impl Faults {
     }
 }
 
+impl core::fmt::Display for Faults {
+    /// The set flags by name (`sensor-timeout, tx-overflow`), `none` when clear.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        const NAMES: [&str; 8] = [
+            "sensor-timeout",
+            "input-e2e",
+            "cycle-overrun",
+            "tx-overflow",
+            "bus-error",
+            "input-dropped",
+            "perception-stall",
+            "internal",
+        ];
+        if self.0 == 0 {
+            return f.write_str("none");
+        }
+        let mut first = true;
+        for (bit, name) in NAMES.iter().enumerate() {
+            if self.0 & (1 << bit) != 0 {
+                if !first {
+                    f.write_str(", ")?;
+                }
+                f.write_str(name)?;
+                first = false;
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Status {
     /// The health of every sensor, indexed by [`sensor`].
     pub const fn health(&self) -> [SensorHealth; sensor::COUNT] {
@@ -331,6 +361,21 @@ pub enum ListError {
     /// More than 255 obstacles (the header's count is 8 bits).
     TooManyObstacles,
 }
+
+impl core::fmt::Display for ListError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ListError::OutputTooSmall => {
+                f.write_str("output slice holds fewer than 1 + 3 x obstacles frames")
+            }
+            ListError::TooManyObstacles => {
+                f.write_str("more than 255 obstacles (the header count is 8 bits)")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ListError {}
 
 /// Frames needed for a list of `n` obstacles.
 pub const fn list_frames(n: usize) -> usize {
