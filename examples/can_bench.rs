@@ -89,6 +89,7 @@ fn main() {
             bel: 0.5,
             pl: 0.9,
             points: 30,
+            ..Default::default()
         })
         .collect();
     let ego = EgoMotion {

@@ -29,6 +29,7 @@ fn box_at(x: f32, y: f32, bel: f32, pl: f32) -> Detection {
         bel,
         pl,
         points: 80,
+        ..Default::default()
     }
 }
 

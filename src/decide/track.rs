@@ -60,6 +60,22 @@ pub struct Detection {
     pub pl: f32,
     /// Points in the obstacle.
     pub points: u32,
+    /// Whether the box is cut by the edge of the region of interest.
+    pub clip: Clip,
+}
+
+/// Where a detected box is cut by the edge of the region of interest (its visible extent
+/// ends there, not the object). A cut box's centre moves at half the relative speed while
+/// the object passes the edge, so the tracker measures the uncut face instead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Clip {
+    /// Not cut: the box centre is measured.
+    #[default]
+    None,
+    /// Its rear (smaller x) face lies on the region's near edge: the front face is measured.
+    Rear,
+    /// Its front (larger x) face lies on the region's far edge: the rear face is measured.
+    Front,
 }
 
 impl Detection {
@@ -544,9 +560,17 @@ fn predict(t: &mut Track, dt: f32, ego: EgoMotion, p: &TrackParams) {
 fn correct(t: &mut Track, d: &Detection, now: Instant, p: &TrackParams) {
     let r = Matrix2::identity() * meas_var(d.x, d.y, p);
     let s = H * t.p * H.transpose() + r;
+    // A box cut by the region's edge: the centre implied by its uncut face and the track's
+    // (uncut) length.
+    let half = 0.5 * t.size[0];
+    let mx = match d.clip {
+        Clip::None => d.x,
+        Clip::Rear => d.x + 0.5 * d.length.max(0.0) - half,
+        Clip::Front => d.x - 0.5 * d.length.max(0.0) + half,
+    };
     if let Some(s_inv) = s.try_inverse() {
         let k = t.p * H.transpose() * s_inv;
-        let nu = Vector2::new(d.x - t.x[0], d.y - t.x[1]);
+        let nu = Vector2::new(mx - t.x[0], d.y - t.x[1]);
         let x = t.x + k * nu;
         // Joseph form keeps P symmetric positive definite.
         let i_kh = Matrix4::identity() - k * H;
@@ -557,7 +581,13 @@ fn correct(t: &mut Track, d: &Detection, now: Instant, p: &TrackParams) {
         }
     }
     let a = p.size_alpha.clamp(0.0, 1.0);
-    let meas = [d.length.max(0.0), d.width.max(0.0), d.height.max(0.0)];
+    // A cut box's length is the visible part only: keep the track's length then.
+    let length = if d.clip == Clip::None {
+        d.length.max(0.0)
+    } else {
+        t.size[0].max(d.length.max(0.0))
+    };
+    let meas = [length, d.width.max(0.0), d.height.max(0.0)];
     for (s, m) in t.size.iter_mut().zip(meas) {
         *s += a * (m - *s);
     }
@@ -833,6 +863,50 @@ mod tests {
         const { assert!(TrackTable::<MAX_TRACKS>::BYTES <= budget::TRACKS_BUDGET_BYTES) };
         assert!(
             TrackTable::<MAX_TRACKS>::BYTES >= MAX_TRACKS * core::mem::size_of::<Option<Track>>()
+        );
+    }
+
+    #[test]
+    fn a_static_wall_cut_by_the_region_edge_stays_static() {
+        // A 6 m wall beside the lane, passed at 8 m/s; the region starts at x = 0, so once
+        // its rear end passes, only [0, front] is seen: the visible centre moves at 4 m/s.
+        let run = |flag: bool| {
+            let mut tt: TrackTable<8> = TrackTable::new(TrackParams::default());
+            let ego = EgoMotion {
+                speed_mps: 8.0,
+                yaw_rate_rps: 0.0,
+            };
+            for k in 0..14 {
+                let centre = 7.0 - 0.8 * k as f32;
+                let (rear, front) = ((centre - 3.0).max(0.0), centre + 3.0);
+                let d = Detection {
+                    x: 0.5 * (rear + front),
+                    y: -8.0,
+                    length: front - rear,
+                    width: 0.2,
+                    height: 1.0,
+                    pl: 0.9,
+                    clip: if flag && centre - 3.0 <= 0.0 {
+                        Clip::Rear
+                    } else {
+                        Clip::None
+                    },
+                    ..Default::default()
+                };
+                tt.update(Instant::from_millis(100 * k), ego, &[d]);
+            }
+            let vx = tt.iter().next().map(|t| t.x[2]).unwrap();
+            vx
+        };
+        let with_clip = run(true);
+        let without = run(false);
+        assert!(
+            with_clip.abs() < 0.3,
+            "static wall over ground: {with_clip} m/s"
+        );
+        assert!(
+            without > 2.0,
+            "the cut centre alone looks like motion: {without} m/s"
         );
     }
 }

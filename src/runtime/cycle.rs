@@ -19,7 +19,7 @@ use crate::config::budget;
 use crate::decide::corridor::{
     frames_per_cycle, BrakeParams, CorridorParams, CycleResult, VehicleOutput, MAX_OBSTACLES,
 };
-use crate::decide::track::{Detection, EgoMotion, TrackParams};
+use crate::decide::track::{Clip, Detection, EgoMotion, TrackParams};
 use crate::fusion::classify::Classifier;
 use crate::nn::Profile;
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
@@ -157,6 +157,8 @@ impl<'a> Cycle<'a> {
             valid += u32::from(p.is_finite());
         }
         let invalid = input.points.len() as u32 - valid;
+        let roi = self.det.config().roi;
+        let edge = self.det.config().cell_m;
         let obstacles = self.det.process(input.points);
         let mut nd = 0;
         let mut dropped = 0u32;
@@ -166,6 +168,15 @@ impl<'a> Cycle<'a> {
                 continue;
             };
             let b = &o.bbox;
+            let (sy, cy) = libm::sincosf(b.yaw);
+            let hx = 0.5 * b.length * cy.abs() + 0.5 * b.width * sy.abs();
+            let clip = if b.x - hx <= roi.x_min + edge {
+                Clip::Rear
+            } else if b.x + hx >= roi.x_max - edge {
+                Clip::Front
+            } else {
+                Clip::None
+            };
             *slot = Detection {
                 x: b.x,
                 y: b.y,
@@ -178,6 +189,7 @@ impl<'a> Cycle<'a> {
                 bel: o.class.bel,
                 pl: o.class.pl,
                 points: o.features.points,
+                clip,
             };
             nd += 1;
         }

@@ -181,6 +181,7 @@ pub fn replay_run<B: CanBackend>(backend: B, seconds: i64) -> (B, u64) {
                 bel,
                 pl,
                 points: 50,
+                ..Default::default()
             };
             let dets = [
                 det(45.0 - speed * t, 0.2, 5, 0.55, 0.9),
