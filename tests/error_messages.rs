@@ -19,8 +19,8 @@ fn detect_stderr(args: &[String]) -> String {
 
 #[test]
 fn a_refused_roi_names_the_limit_the_excess_and_the_key() {
-    // 0.125 m cells (exact in binary, below the 0.2 m largest cell), 100 cells more than the
-    // budget along x.
+    // 0.125 m cells (exact in binary, under the 0.2 m the detector allows), 100 cells more
+    // than the budget along x.
     let need_x = GRID_MAX_CELLS_X + 100;
     let roi = format!("0,{},-10,10", need_x as f64 * 0.125);
     let err = detect_stderr(&["--roi".into(), roi, "--cell".into(), "0.125".into()]);
