@@ -139,7 +139,7 @@ pub fn detector_clusters(
     };
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers())
-        .map_err(|e| anyhow::anyhow!("detector configuration: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("detector configuration: {e}"))?;
     let name = |c: Class| match c {
         Class::Car => "car",
         Class::Pedestrian => "pedestrian",
