@@ -387,6 +387,12 @@ impl StatusMonitor {
         self.evaluate(now).state != SystemState::Ok
     }
 
+    /// The heartbeat frames now, due or not (the final heartbeat at shutdown).
+    pub fn heartbeat_now(&mut self, now: Instant) -> (Status, [CanFrame; 2]) {
+        let status = self.evaluate(now);
+        self.sent(now, status)
+    }
+
     /// The heartbeat frames (`UGV_Status`, `UGV_Diag`) if one is due at `now`: the period
     /// elapsed, or the state or the fault flags got worse since the last one sent.
     pub fn poll(&mut self, now: Instant) -> Option<(Status, [CanFrame; 2])> {
@@ -405,6 +411,10 @@ impl StatusMonitor {
         if !due {
             return None;
         }
+        Some(self.sent(now, status))
+    }
+
+    fn sent(&mut self, now: Instant, status: Status) -> (Status, [CanFrame; 2]) {
         let changed = self
             .last_sent
             .is_none_or(|(st, f)| st != status.state || f != status.faults());
@@ -434,7 +444,7 @@ impl StatusMonitor {
             encode(&status, &mut self.status_counter),
             encode(&self.diag(), &mut self.diag_counter),
         ];
-        Some((status, frames))
+        (status, frames)
     }
 }
 

@@ -4,6 +4,8 @@
 //!
 //! | module | stage |
 //! | --- | --- |
+//! | [`pose`] | vehicle pose filter (speed, yaw rate, IMU, GNSS) |
+//! | [`accumulate`] | scans placed with mount and pose into a bounded history (pushbroom, multi-layer, several lasers) |
 //! | [`grid`] | region-of-interest crop and the vehicle-frame voxel grid |
 //! | [`ground`] | road / ground segmentation |
 //! | [`morph`] | top-view occupancy, depth-adaptive and traditional dilation/erosion |
@@ -12,6 +14,7 @@
 //! | [`detect`] | the detection pipeline that ties the stages together |
 //! | [`camera`] | the camera path: registration, traversable colour model, camera evidence |
 
+pub mod accumulate;
 pub mod camera;
 pub mod cluster;
 pub mod detect;
@@ -19,3 +22,4 @@ pub mod features;
 pub mod grid;
 pub mod ground;
 pub mod morph;
+pub mod pose;
