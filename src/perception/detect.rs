@@ -541,8 +541,8 @@ impl<'a> Detector<'a> {
 
     /// Points high above the ground over a vertical gap (or with nothing under them in their
     /// cell) become overhang points: per cell the lowest height voxel of the overhang is found
-    /// from the voxel mask (kept in `closed`, free until the morphology), then the points at
-    /// or above it are flagged and taken out of the cell's count and mask.
+    /// from the voxel mask (kept in `closed`, free until the morphology) and cut from the
+    /// mask, then the points at or above it are flagged and taken out of the cell's count.
     fn cut_overhangs(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
         let n = geom.len();
@@ -550,9 +550,9 @@ impl<'a> Detector<'a> {
         let zc = geom.z_cell_m();
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
+        self.closed[..n].fill(NO_CUT);
         for i in 0..n {
             let bits = self.cell_bits[i];
-            self.closed[i] = NO_CUT;
             if bits == 0 {
                 continue;
             }
@@ -563,6 +563,7 @@ impl<'a> Detector<'a> {
             let b0 = bits.trailing_zeros();
             if high(b0) {
                 self.closed[i] = b0 as u8;
+                self.cell_bits[i] = 0;
                 any = true;
                 continue;
             }
@@ -576,6 +577,7 @@ impl<'a> Detector<'a> {
                 let next = top + 1 + above.trailing_zeros();
                 if next - top > gap && high(next) {
                     self.closed[i] = (top + 1) as u8;
+                    self.cell_bits[i] &= (1u64 << (top + 1)) - 1;
                     any = true;
                     break;
                 }
@@ -602,12 +604,6 @@ impl<'a> Detector<'a> {
                 self.stats.obstacle_points -= 1;
                 self.stats.overhang_points += 1;
                 self.cell_points[cell] = self.cell_points[cell].saturating_sub(1);
-            }
-        }
-        for i in 0..n {
-            let cut = self.closed[i];
-            if cut != NO_CUT {
-                self.cell_bits[i] &= (1u64 << cut) - 1;
             }
         }
     }
