@@ -27,12 +27,12 @@
 //! 16     n    payload (YUYV: Y0 U Y1 V per pixel pair, rows top to bottom)
 //! ```
 
+use crate::sync::worker::Worker;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::config::budget;
@@ -523,8 +523,7 @@ impl FrameSource for FileFrameSource {
 /// A running capture thread: pulls frames from a source into a [`FrameChannel`].
 #[derive(Debug)]
 pub struct CameraDriver {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<Result<(), CameraError>>>,
+    worker: Worker<Result<(), CameraError>>,
 }
 
 impl CameraDriver {
@@ -540,89 +539,66 @@ impl CameraDriver {
         health: Arc<DriverHealth>,
         max_errors: u32,
     ) -> Result<Self, CameraError> {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("camera".into())
-            .spawn(move || {
-                health.set_state(LinkState::Streaming);
-                let mut errors = 0u32;
-                let r = loop {
-                    if s.load(Ordering::Relaxed) {
+        let worker = Worker::spawn("camera".into(), move |s| {
+            health.set_state(LinkState::Streaming);
+            let mut errors = 0u32;
+            let r = loop {
+                if s.load(Ordering::Relaxed) {
+                    break Ok(());
+                }
+                let Some(mut slot) = channel.acquire() else {
+                    health.add_queue_drops(1);
+                    std::thread::sleep(Duration::from_millis(1));
+                    continue;
+                };
+                match source.next_frame(&mut slot) {
+                    Ok(FrameStatus::Frame) => {
+                        errors = 0;
+                        let now = monotonic_now();
+                        slot.received_at = now;
+                        health.add_telegrams_ok(1);
+                        if channel.publish(slot) {
+                            health.add_queue_drops(1);
+                        }
+                        health.scan_pushed(now);
+                    }
+                    Ok(FrameStatus::EndOfStream) => {
+                        channel.release(slot);
                         break Ok(());
                     }
-                    let Some(mut slot) = channel.acquire() else {
-                        health.add_queue_drops(1);
-                        std::thread::sleep(Duration::from_millis(1));
-                        continue;
-                    };
-                    match source.next_frame(&mut slot) {
-                        Ok(FrameStatus::Frame) => {
-                            errors = 0;
-                            let now = monotonic_now();
-                            slot.received_at = now;
-                            health.add_telegrams_ok(1);
-                            if channel.publish(slot) {
-                                health.add_queue_drops(1);
-                            }
-                            health.scan_pushed(now);
+                    Err(e) => {
+                        channel.release(slot);
+                        match e {
+                            CameraError::Timeout => health.add_timeouts(1),
+                            _ => health.add_malformed(1),
                         }
-                        Ok(FrameStatus::EndOfStream) => {
-                            channel.release(slot);
-                            break Ok(());
-                        }
-                        Err(e) => {
-                            channel.release(slot);
-                            match e {
-                                CameraError::Timeout => health.add_timeouts(1),
-                                _ => health.add_malformed(1),
-                            }
-                            errors += 1;
-                            log::warn!("camera: {e} ({errors} in a row, at most {max_errors})");
-                            if errors > max_errors {
-                                log::error!(
-                                    "camera: giving up after {errors} errors in a row: {e}"
-                                );
-                                break Err(e);
-                            }
+                        errors += 1;
+                        log::warn!("camera: {e} ({errors} in a row, at most {max_errors})");
+                        if errors > max_errors {
+                            log::error!("camera: giving up after {errors} errors in a row: {e}");
+                            break Err(e);
                         }
                     }
-                };
-                health.set_state(LinkState::Idle);
-                r
-            })
-            .map_err(|_| CameraError::Io)?;
-        Ok(Self {
-            stop,
-            thread: Some(thread),
+                }
+            };
+            health.set_state(LinkState::Idle);
+            r
         })
+        .map_err(|_| CameraError::Io)?;
+        Ok(Self { worker })
     }
 
     /// True once the thread has ended (end of stream or too many errors).
     pub fn is_finished(&self) -> bool {
-        self.thread.as_ref().is_none_or(|t| t.is_finished())
+        self.worker.is_finished()
     }
 
     /// Stops the thread and returns how it ended.
     ///
     /// # Errors
     /// The error that ended the thread, or [`CameraError::Io`] if it panicked.
-    pub fn stop(mut self) -> Result<(), CameraError> {
-        self.stop.store(true, Ordering::Relaxed);
-        match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(CameraError::Io),
-            None => Ok(()),
-        }
-    }
-}
-
-impl Drop for CameraDriver {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+    pub fn stop(self) -> Result<(), CameraError> {
+        self.worker.stop().unwrap_or(Err(CameraError::Io))
     }
 }
 

@@ -24,12 +24,12 @@ use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant as StdInstant};
 
 use crate::config::budget;
 use crate::io::health::{monotonic_now, DriverHealth, LinkState};
 use crate::io::record::ScanChannel;
+use crate::sync::worker::{sleep_unless_stopped, Worker};
 use crate::wire::cola::{
     self, decode_frame, frame_payload, parse_message, ColaA, ColaB, Framing, Kind, Request,
     AUTHORISED_CLIENT_PASSWORD,
@@ -156,10 +156,9 @@ impl core::error::Error for ColaError {}
 /// A running CoLa driver thread.
 #[derive(Debug)]
 pub struct ColaDriver {
-    stop: Arc<AtomicBool>,
     health: Arc<DriverHealth>,
     identity: Arc<Mutex<Option<DeviceIdentity>>>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<()>,
 }
 
 impl ColaDriver {
@@ -173,25 +172,17 @@ impl ColaDriver {
         channel: Arc<ScanChannel>,
         health: Arc<DriverHealth>,
     ) -> Result<Self, ColaError> {
-        let stop = Arc::new(AtomicBool::new(false));
         let identity = Arc::new(Mutex::new(None));
-        let (s, h, id) = (
-            Arc::clone(&stop),
-            Arc::clone(&health),
-            Arc::clone(&identity),
-        );
-        let thread = std::thread::Builder::new()
-            .name(format!("cola-{}", cfg.sensor))
-            .spawn(move || match cfg.framing {
-                Framing::A => run::<ColaA>(&cfg, &channel, &h, &id, &s),
-                Framing::B => run::<ColaB>(&cfg, &channel, &h, &id, &s),
-            })
-            .map_err(|_| ColaError::Io)?;
+        let (h, id) = (Arc::clone(&health), Arc::clone(&identity));
+        let worker = Worker::spawn(format!("cola-{}", cfg.sensor), move |s| match cfg.framing {
+            Framing::A => run::<ColaA>(&cfg, &channel, &h, &id, s),
+            Framing::B => run::<ColaB>(&cfg, &channel, &h, &id, s),
+        })
+        .map_err(|_| ColaError::Io)?;
         Ok(Self {
-            stop,
             health,
             identity,
-            thread: Some(thread),
+            worker,
         })
     }
 
@@ -206,36 +197,12 @@ impl ColaDriver {
     }
 
     /// Stops the thread and waits for it.
-    pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for ColaDriver {
-    fn drop(&mut self) {
-        self.shutdown();
+    pub fn stop(self) {
+        self.worker.stop();
     }
 }
 
 const READ_SLICE: Duration = Duration::from_millis(20);
-
-fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
-    let end = StdInstant::now() + d;
-    while !stop.load(Ordering::Relaxed) {
-        let now = StdInstant::now();
-        if now >= end {
-            return;
-        }
-        std::thread::sleep((end - now).min(Duration::from_millis(10)));
-    }
-}
 
 fn run<F: Format>(
     cfg: &ColaConfig,

@@ -25,7 +25,6 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant as StdInstant};
 
 use std::os::fd::AsRawFd;
@@ -34,6 +33,7 @@ use serialport::{ClearBuffer, SerialPort, TTYPort};
 
 use crate::io::health::{monotonic_now, DriverHealth, LinkState};
 use crate::io::record::ScanChannel;
+use crate::sync::worker::{sleep_unless_stopped, Worker};
 use crate::wire::framer::{Event, Framer, FramerStats};
 use crate::wire::lms2xx::{
     self, command, decode_scan, Baud, Field, Lms2xx, Request, Resolution, TelegramRepr, ValueMode,
@@ -176,9 +176,8 @@ enum StreamEnd {
 /// A running LMS2xx driver thread.
 #[derive(Debug)]
 pub struct Lms2xxDriver {
-    stop: Arc<AtomicBool>,
     health: Arc<DriverHealth>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<()>,
 }
 
 impl Lms2xxDriver {
@@ -198,17 +197,12 @@ impl Lms2xxDriver {
         {
             return Err(Lms2xxError::BadConfig);
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        let (s, h) = (Arc::clone(&stop), Arc::clone(&health));
-        let thread = std::thread::Builder::new()
-            .name(format!("lms2xx-{}", cfg.sensor))
-            .spawn(move || run(&cfg, &channel, &h, &s))
-            .map_err(|_| Lms2xxError::Io)?;
-        Ok(Self {
-            stop,
-            health,
-            thread: Some(thread),
+        let h = Arc::clone(&health);
+        let worker = Worker::spawn(format!("lms2xx-{}", cfg.sensor), move |stop| {
+            run(&cfg, &channel, &h, stop)
         })
+        .map_err(|_| Lms2xxError::Io)?;
+        Ok(Self { health, worker })
     }
 
     /// The driver's counters.
@@ -217,21 +211,8 @@ impl Lms2xxDriver {
     }
 
     /// Asks the thread to stop and waits for it (at most one read time-out plus one request).
-    pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for Lms2xxDriver {
-    fn drop(&mut self) {
-        self.shutdown();
+    pub fn stop(self) {
+        self.worker.stop();
     }
 }
 
@@ -330,17 +311,6 @@ fn run(cfg: &Lms2xxConfig, channel: &ScanChannel, health: &DriverHealth, stop: &
         }
     }
     health.set_state(LinkState::Idle);
-}
-
-fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
-    let end = StdInstant::now() + d;
-    while !stop.load(Ordering::Relaxed) {
-        let now = StdInstant::now();
-        if now >= end {
-            return;
-        }
-        std::thread::sleep((end - now).min(Duration::from_millis(10)));
-    }
 }
 
 /// A reply telegram's command and data (status byte included), copied out of the framer.

@@ -15,9 +15,9 @@
 //!
 //! Nothing here allocates after [`OdometryInput::new`].
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use crate::sync::worker::Worker;
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 
 use crate::config::budget;
 use crate::io::can::{CanBackend, RxEvent};
@@ -191,8 +191,7 @@ impl OdometryInput {
 /// A reader thread that polls a CAN backend and feeds an [`OdometryInput`].
 #[derive(Debug)]
 pub struct OdometryDriver {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<()>,
 }
 
 impl OdometryDriver {
@@ -208,56 +207,36 @@ impl OdometryDriver {
         mut input: OdometryInput,
         idle: std::time::Duration,
     ) -> std::io::Result<Self> {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("odometry".into())
-            .spawn(move || {
-                while !s.load(Ordering::Relaxed) {
-                    let mut idle_round = true;
-                    for _ in 0..64 {
-                        match backend.try_recv() {
-                            Ok(Some(RxEvent::Frame(f))) => {
-                                idle_round = false;
-                                input.on_frame(&f, monotonic_now());
-                            }
-                            Ok(Some(RxEvent::BusError)) | Err(_) => {
-                                input.health.add_malformed(1);
-                                break;
-                            }
-                            Ok(Some(RxEvent::Command(_))) => idle_round = false,
-                            Ok(None) => break,
+        let worker = Worker::spawn("odometry".into(), move |s| {
+            while !s.load(Ordering::Relaxed) {
+                let mut idle_round = true;
+                for _ in 0..64 {
+                    match backend.try_recv() {
+                        Ok(Some(RxEvent::Frame(f))) => {
+                            idle_round = false;
+                            input.on_frame(&f, monotonic_now());
                         }
-                    }
-                    input.check_timeout(monotonic_now());
-                    if idle_round {
-                        std::thread::sleep(idle);
+                        Ok(Some(RxEvent::BusError)) | Err(_) => {
+                            input.health.add_malformed(1);
+                            break;
+                        }
+                        Ok(Some(RxEvent::Command(_))) => idle_round = false,
+                        Ok(None) => break,
                     }
                 }
-                input.health.set_state(LinkState::Idle);
-            })?;
-        Ok(Self {
-            stop,
-            thread: Some(thread),
-        })
+                input.check_timeout(monotonic_now());
+                if idle_round {
+                    std::thread::sleep(idle);
+                }
+            }
+            input.health.set_state(LinkState::Idle);
+        })?;
+        Ok(Self { worker })
     }
 
     /// Stops the thread and waits for it.
-    pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for OdometryDriver {
-    fn drop(&mut self) {
-        self.shutdown();
+    pub fn stop(self) {
+        self.worker.stop();
     }
 }
 

@@ -19,8 +19,9 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use crate::sync::worker::Worker;
 
 /// CoLa framing of a recorded frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -339,14 +340,14 @@ pub struct ColaEmuStats {
 #[derive(Debug)]
 pub struct ColaEmulator {
     addr: SocketAddr,
-    stop: Arc<AtomicBool>,
     /// Faults to inject.
     pub faults: Arc<ColaFaults>,
     /// What it did.
     pub stats: Arc<ColaEmuStats>,
     /// Payload of every request received, in order (for assertions).
     pub requests: Arc<Mutex<Vec<Vec<u8>>>>,
-    thread: Option<JoinHandle<()>>,
+    // Stopped and joined when the emulator is dropped.
+    _worker: Worker<()>,
 }
 
 impl ColaEmulator {
@@ -358,28 +359,25 @@ impl ColaEmulator {
         let listener = TcpListener::bind("127.0.0.1:0")?;
         listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
-        let stop = Arc::new(AtomicBool::new(false));
         let faults = Arc::new(ColaFaults::default());
         let stats = Arc::new(ColaEmuStats::default());
         let requests = Arc::new(Mutex::new(Vec::new()));
         let server = Server {
             rec: Arc::new(rec),
             cfg,
-            stop: Arc::clone(&stop),
             faults: Arc::clone(&faults),
             stats: Arc::clone(&stats),
             requests: Arc::clone(&requests),
         };
-        let thread = std::thread::Builder::new()
-            .name("cola-emulator".into())
-            .spawn(move || server.run(&listener))?;
+        let worker = Worker::spawn("cola-emulator".into(), move |stop| {
+            server.run(&listener, stop)
+        })?;
         Ok(Self {
             addr,
-            stop,
             faults,
             stats,
             requests,
-            thread: Some(thread),
+            _worker: worker,
         })
     }
 
@@ -389,28 +387,18 @@ impl ColaEmulator {
     }
 }
 
-impl Drop for ColaEmulator {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 struct Server {
     rec: Arc<Recording>,
     cfg: ColaEmuConfig,
-    stop: Arc<AtomicBool>,
     faults: Arc<ColaFaults>,
     stats: Arc<ColaEmuStats>,
     requests: Arc<Mutex<Vec<Vec<u8>>>>,
 }
 
 impl Server {
-    fn run(&self, listener: &TcpListener) {
+    fn run(&self, listener: &TcpListener, stop: &AtomicBool) {
         let scans = self.rec.scan_indices();
-        while !self.stop.load(Ordering::Relaxed) {
+        while !stop.load(Ordering::Relaxed) {
             match listener.accept() {
                 Ok((sock, _)) => {
                     if self.faults.refuse.load(Ordering::Relaxed) {
@@ -423,7 +411,7 @@ impl Server {
                         continue;
                     }
                     self.stats.connections.fetch_add(1, Ordering::Relaxed);
-                    let _ = self.serve(sock, &scans);
+                    let _ = self.serve(sock, &scans, stop);
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => {
                     std::thread::sleep(Duration::from_millis(2))
@@ -449,7 +437,12 @@ impl Server {
         (p / n) as f64 * period + t(p % n) - t(0)
     }
 
-    fn serve(&self, mut sock: TcpStream, scans: &[usize]) -> std::io::Result<()> {
+    fn serve(
+        &self,
+        mut sock: TcpStream,
+        scans: &[usize],
+        stop: &AtomicBool,
+    ) -> std::io::Result<()> {
         sock.set_nonblocking(false)?;
         sock.set_read_timeout(Some(Duration::from_millis(2)))?;
         sock.set_nodelay(true)?;
@@ -459,7 +452,7 @@ impl Server {
         let mut subscribed_at: Option<(Instant, f64)> = None;
         let mut stalled = false;
         loop {
-            if self.stop.load(Ordering::Relaxed) {
+            if stop.load(Ordering::Relaxed) {
                 return Ok(());
             }
             match sock.read(&mut buf) {

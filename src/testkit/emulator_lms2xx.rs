@@ -20,7 +20,8 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
+
+use crate::sync::worker::Worker;
 use std::time::{Duration, Instant};
 
 use crate::testkit::pty::PtyPair;
@@ -125,13 +126,12 @@ impl Default for Lms2xxEmuConfig {
 /// A running emulated LMS2xx.
 #[derive(Debug)]
 pub struct Lms2xxEmulator {
-    stop: Arc<AtomicBool>,
     /// Faults to inject.
     pub faults: Arc<Lms2xxFaults>,
     /// What it did.
     pub stats: Arc<Lms2xxEmuStats>,
     slave_path: std::path::PathBuf,
-    thread: Option<JoinHandle<std::io::Result<()>>>,
+    worker: Worker<std::io::Result<()>>,
 }
 
 impl Lms2xxEmulator {
@@ -142,20 +142,15 @@ impl Lms2xxEmulator {
     pub fn start(cfg: Lms2xxEmuConfig) -> std::io::Result<Self> {
         let pty = PtyPair::open()?;
         let slave_path = pty.slave_path().to_path_buf();
-        let stop = Arc::new(AtomicBool::new(false));
         let faults = Arc::new(Lms2xxFaults::default());
         let stats = Arc::new(Lms2xxEmuStats::default());
         let mut dev = Device::new(cfg, pty, Arc::clone(&faults), Arc::clone(&stats));
-        let stop2 = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("lms2xx-emulator".into())
-            .spawn(move || dev.run(&stop2))?;
+        let worker = Worker::spawn("lms2xx-emulator".into(), move |stop| dev.run(stop))?;
         Ok(Self {
-            stop,
             faults,
             stats,
             slave_path,
-            thread: Some(thread),
+            worker,
         })
     }
 
@@ -168,22 +163,10 @@ impl Lms2xxEmulator {
     ///
     /// # Errors
     /// An I/O error of the device thread.
-    pub fn stop(mut self) -> std::io::Result<()> {
-        self.stop.store(true, Ordering::Relaxed);
-        match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(std::io::Error::other("emulator thread panicked")),
-            None => Ok(()),
-        }
-    }
-}
-
-impl Drop for Lms2xxEmulator {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+    pub fn stop(self) -> std::io::Result<()> {
+        self.worker
+            .stop()
+            .unwrap_or_else(|| Err(std::io::Error::other("emulator thread panicked")))
     }
 }
 

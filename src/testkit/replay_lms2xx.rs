@@ -17,7 +17,8 @@
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
+
+use crate::sync::worker::Worker;
 use std::time::{Duration, Instant};
 
 use crate::testkit::emulator_lms2xx::device_crc;
@@ -84,11 +85,10 @@ impl Session {
 /// A running replay on its own pty.
 #[derive(Debug)]
 pub struct Lms2xxReplay {
-    stop: Arc<AtomicBool>,
     /// Counters.
     pub stats: Arc<ReplayStats>,
     slave_path: std::path::PathBuf,
-    thread: Option<JoinHandle<std::io::Result<()>>>,
+    worker: Worker<std::io::Result<()>>,
 }
 
 impl Lms2xxReplay {
@@ -100,7 +100,6 @@ impl Lms2xxReplay {
     pub fn start(session: Session, inject: Vec<(usize, Vec<u8>)>) -> std::io::Result<Self> {
         let pty = PtyPair::open()?;
         let slave_path = pty.slave_path().to_path_buf();
-        let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(ReplayStats::default());
         stats.baud.store(9600, Ordering::Relaxed);
         let mut dev = Device {
@@ -112,15 +111,11 @@ impl Lms2xxReplay {
             stats: Arc::clone(&stats),
             streaming: None,
         };
-        let stop2 = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("lms2xx-replay".into())
-            .spawn(move || dev.run(&stop2))?;
+        let worker = Worker::spawn("lms2xx-replay".into(), move |stop| dev.run(stop))?;
         Ok(Self {
-            stop,
             stats,
             slave_path,
-            thread: Some(thread),
+            worker,
         })
     }
 
@@ -133,22 +128,10 @@ impl Lms2xxReplay {
     ///
     /// # Errors
     /// An I/O error of the replay thread.
-    pub fn stop(mut self) -> std::io::Result<()> {
-        self.stop.store(true, Ordering::Relaxed);
-        match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(std::io::Error::other("replay thread panicked")),
-            None => Ok(()),
-        }
-    }
-}
-
-impl Drop for Lms2xxReplay {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+    pub fn stop(self) -> std::io::Result<()> {
+        self.worker
+            .stop()
+            .unwrap_or_else(|| Err(std::io::Error::other("replay thread panicked")))
     }
 }
 

@@ -22,9 +22,8 @@ pub mod candump;
 pub mod slcan;
 pub mod socketcan;
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 
 use crossbeam_queue::ArrayQueue;
 
@@ -325,26 +324,13 @@ impl<B: CanBackend> TxWorker<B> {
 /// Handle of the transmit thread started by [`spawn_tx_thread`].
 #[derive(Debug)]
 pub struct TxThread {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<()>>,
+    worker: crate::sync::worker::Worker<()>,
 }
 
 impl TxThread {
     /// Stops the thread and waits for it.
-    pub fn stop(mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
-    }
-}
-
-impl Drop for TxThread {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
+    pub fn stop(self) {
+        self.worker.stop();
     }
 }
 
@@ -361,51 +347,43 @@ pub fn spawn_tx_thread<B: CanBackend + 'static>(
     clock: fn() -> Instant,
     tick: std::time::Duration,
 ) -> std::io::Result<TxThread> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let stop2 = Arc::clone(&stop);
-    let handle = std::thread::Builder::new()
-        .name("can-tx".into())
-        .spawn(move || {
-            let mut worker = TxWorker::new(backend);
-            while !stop2.load(Ordering::Relaxed) {
-                let now = clock();
-                for _ in 0..64 {
-                    match worker.backend_mut().try_recv() {
-                        Ok(Some(RxEvent::Frame(f))) => {
-                            if f.id() == CanId::Standard(crate::wire::can::messages::VEH_MOTION.id)
-                            {
-                                if let Ok(mut m) = monitor.lock() {
-                                    m.vehicle_frame(now, &f);
-                                }
+    let worker = crate::sync::worker::Worker::spawn("can-tx".into(), move |stop2| {
+        let mut worker = TxWorker::new(backend);
+        while !stop2.load(Ordering::Relaxed) {
+            let now = clock();
+            for _ in 0..64 {
+                match worker.backend_mut().try_recv() {
+                    Ok(Some(RxEvent::Frame(f))) => {
+                        if f.id() == CanId::Standard(crate::wire::can::messages::VEH_MOTION.id) {
+                            if let Ok(mut m) = monitor.lock() {
+                                m.vehicle_frame(now, &f);
                             }
                         }
-                        Ok(Some(RxEvent::BusError)) => queue.note_bus_error(),
-                        Ok(Some(RxEvent::Command(_))) => {}
-                        Ok(None) => break,
-                        Err(_) => {
-                            queue.note_bus_error();
-                            break;
-                        }
+                    }
+                    Ok(Some(RxEvent::BusError)) => queue.note_bus_error(),
+                    Ok(Some(RxEvent::Command(_))) => {}
+                    Ok(None) => break,
+                    Err(_) => {
+                        queue.note_bus_error();
+                        break;
                     }
                 }
-                if let Ok(mut m) = monitor.lock() {
-                    m.set_tx_counts(queue.counts().to_tx_counts());
-                    if let Some((_, frames)) = m.poll(now) {
-                        for f in frames {
-                            queue.push(f);
-                        }
-                    }
-                }
-                worker.service(&queue, now, usize::MAX);
-                std::thread::sleep(tick);
             }
-            // Flush what is left.
-            worker.service(&queue, clock(), queue.len());
-        })?;
-    Ok(TxThread {
-        stop,
-        handle: Some(handle),
-    })
+            if let Ok(mut m) = monitor.lock() {
+                m.set_tx_counts(queue.counts().to_tx_counts());
+                if let Some((_, frames)) = m.poll(now) {
+                    for f in frames {
+                        queue.push(f);
+                    }
+                }
+            }
+            worker.service(&queue, now, usize::MAX);
+            std::thread::sleep(tick);
+        }
+        // Flush what is left.
+        worker.service(&queue, clock(), queue.len());
+    })?;
+    Ok(TxThread { worker })
 }
 
 #[cfg(test)]
