@@ -381,12 +381,19 @@ pub fn run(
 
     // ---- log thread ----
     let log_stop = Arc::new(AtomicBool::new(false));
+    // Raised once the log thread has written its first records: whatever std sets up lazily
+    // on a thread's first write to stderr happens before the allocation counter is armed.
+    let log_ready = Arc::new(AtomicBool::new(false));
     let log_thread = {
         let stop = Arc::clone(&log_stop);
+        let ready = Arc::clone(&log_ready);
         std::thread::Builder::new()
             .name("log".into())
             .spawn(move || {
                 let mut err = std::io::stderr();
+                let _ = writeln!(err.lock(), "log thread: started");
+                logger.drain(&mut err);
+                ready.store(true, Ordering::SeqCst);
                 while !stop.load(Ordering::Relaxed) {
                     logger.drain(&mut err);
                     std::thread::sleep(std::time::Duration::from_millis(20));
@@ -402,7 +409,10 @@ pub fn run(
     };
 
     // Start-up ends when the perception thread has built everything and entered its loop.
-    while !shared.rt_ready.load(Ordering::SeqCst) && !rt_thread.is_finished() {
+    while !(shared.rt_ready.load(Ordering::SeqCst) && log_ready.load(Ordering::SeqCst))
+        && !rt_thread.is_finished()
+        && !log_thread.is_finished()
+    {
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
     let allocs_at_start = super::alloc::allocations();
