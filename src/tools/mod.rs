@@ -13,6 +13,7 @@ pub mod recording;
 pub mod run;
 pub mod scan_dump;
 pub mod scene;
+pub mod sim;
 pub mod train;
 
 /// Parse a subcommand's arguments with clap. `Err(code)` when clap has already printed the
