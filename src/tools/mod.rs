@@ -12,6 +12,7 @@ pub mod memory_map;
 pub mod recording;
 pub mod run;
 pub mod scan_dump;
+pub mod scenario;
 pub mod scene;
 pub mod sim;
 pub mod train;

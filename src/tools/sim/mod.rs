@@ -19,6 +19,7 @@
 pub mod camera;
 pub mod lidar;
 pub mod scenes;
+pub mod session;
 pub mod vehicle;
 pub mod world;
 
