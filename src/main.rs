@@ -50,6 +50,16 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::dst::main,
     ),
     (
+        "replay",
+        "replay a HIL scenario folder through the real byte paths",
+        tools::replay::main,
+    ),
+    (
+        "sim",
+        "write the simulated HIL scenarios and their golden runs",
+        tools::sim::cmd::main,
+    ),
+    (
         "train",
         "train the BP network and export the int8 blob",
         tools::train::main,

@@ -97,6 +97,8 @@ pub struct Lms2xxEmuStats {
     pub units: AtomicU32,
     /// Current number of values per scan (variant).
     pub values_per_scan: AtomicU32,
+    /// Fed byte chunks written to the line ([`Lms2xxEmulator::start_fed`]).
+    pub fed_sent: AtomicU64,
 }
 
 /// Configuration of the emulated device.
@@ -157,6 +159,40 @@ impl Lms2xxEmulator {
         })
     }
 
+    /// Opens a pty and starts a device whose continuous output is fed from outside: while the
+    /// host has continuous output on, every byte chunk sent to the returned feed is written to
+    /// the line as it is (a scenario's recorded or simulated telegrams, faults included),
+    /// instead of synthetic scans. Chunks sent while output is off wait in the feed.
+    ///
+    /// # Errors
+    /// Opening the pty or spawning the thread.
+    pub fn start_fed(
+        cfg: Lms2xxEmuConfig,
+    ) -> std::io::Result<(Self, std::sync::mpsc::Sender<Vec<u8>>)> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let pty = PtyPair::open()?;
+        let slave_path = pty.slave_path().to_path_buf();
+        let stop = Arc::new(AtomicBool::new(false));
+        let faults = Arc::new(Lms2xxFaults::default());
+        let stats = Arc::new(Lms2xxEmuStats::default());
+        let mut dev = Device::new(cfg, pty, Arc::clone(&faults), Arc::clone(&stats));
+        dev.feed = Some(rx);
+        let stop2 = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("lms2xx-fed".into())
+            .spawn(move || dev.run(&stop2))?;
+        Ok((
+            Self {
+                stop,
+                faults,
+                stats,
+                slave_path,
+                thread: Some(thread),
+            },
+            tx,
+        ))
+    }
+
     /// The tty path the driver opens.
     pub fn path(&self) -> &std::path::Path {
         &self.slave_path
@@ -202,6 +238,7 @@ struct Device {
     scan_data: Vec<u8>,
     next_scan: Instant,
     garbage_seed: u32,
+    feed: Option<std::sync::mpsc::Receiver<Vec<u8>>>,
 }
 
 impl Device {
@@ -235,13 +272,16 @@ impl Device {
             scan_data: Vec::with_capacity(1024),
             next_scan: Instant::now(),
             garbage_seed: 0x1234_5678,
+            feed: None,
         }
     }
 
     fn run(&mut self, stop: &AtomicBool) -> std::io::Result<()> {
         let mut buf = [0u8; 1024];
         while !stop.load(Ordering::Relaxed) {
-            let wait = if self.streaming {
+            let wait = if self.feed.is_some() {
+                Duration::from_micros(200)
+            } else if self.streaming {
                 self.next_scan
                     .saturating_duration_since(Instant::now())
                     .min(Duration::from_millis(2))
@@ -262,6 +302,16 @@ impl Device {
                         .unheard_bytes
                         .fetch_add(n as u64, Ordering::Relaxed);
                 }
+            }
+            if self.feed.is_some() {
+                while self.streaming {
+                    let Some(Ok(chunk)) = self.feed.as_ref().map(|f| f.try_recv()) else {
+                        break;
+                    };
+                    self.send(false, &chunk)?;
+                    self.stats.fed_sent.fetch_add(1, Ordering::Relaxed);
+                }
+                continue;
             }
             if self.streaming && Instant::now() >= self.next_scan {
                 self.next_scan += self.cfg.scan_interval;

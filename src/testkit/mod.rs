@@ -6,7 +6,9 @@
 //! | [`pty`] | pseudo-terminal pairs standing in for serial ports |
 //! | [`emulator_lms2xx`] | an emulated LMS2xx on a pty master |
 //! | [`emulator_cola`] | a loopback TCP scanner replaying real recordings |
+//! | [`cola_feed`] | a loopback TCP scanner whose scan stream is fed byte for byte (HIL replay) |
 
+pub mod cola_feed;
 pub mod emulator_cola;
 pub mod emulator_lms2xx;
 pub mod pty;

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod ground_eval;
 pub mod memory_map;
 pub mod recording;
+pub mod replay;
 pub mod run;
 pub mod scan_dump;
 pub mod scenario;

@@ -417,3 +417,89 @@ mod tests {
         assert_eq!(scan.ranges_mm(0)[0], 0);
     }
 }
+
+#[cfg(test)]
+mod framer_tests {
+    use super::*;
+    use crate::wire::cola::ColaB;
+    use crate::wire::framer::{Event, Framer};
+
+    #[test]
+    fn back_to_back_telegrams_frame_without_resync() {
+        let mut s = Mrs1104::new(Mount::default(), Framing::B, -5.0, 5.0, 1);
+        let w = World {
+            ground: super::super::world::Ground {
+                slope_x: 0.0,
+                ditch: None,
+                road: Material::Asphalt,
+                verge: Material::Grass,
+                road_half_width: 3.0,
+            },
+            objects: vec![],
+        };
+        let mut bytes = s.telegram(&w, &Pose::default(), 0);
+        bytes.extend(s.telegram(&w, &Pose::default(), 20_000));
+        let mut storage = vec![0u8; 65536];
+        let mut fr = Framer::<ColaB>::new(&mut storage);
+        fr.push(&bytes);
+        let mut frames = 0;
+        while let Some(ev) = fr.next_event() {
+            if let Event::Frame(_) = ev {
+                frames += 1;
+            }
+        }
+        assert_eq!(frames, 2);
+        assert_eq!(fr.stats().garbage, 0, "{:?}", fr.stats());
+        // The same bytes in pieces split anywhere around the second frame's start.
+        let first = bytes.len() / 2;
+        for cut in first - 3..first + 12 {
+            let mut storage = vec![0u8; 65536];
+            let mut fr = Framer::<ColaB>::new(&mut storage);
+            let mut frames = 0;
+            for part in [&bytes[..cut], &bytes[cut..]] {
+                fr.push(part);
+                while let Some(ev) = fr.next_event() {
+                    if let Event::Frame(_) = ev {
+                        frames += 1;
+                    }
+                }
+            }
+            assert_eq!(
+                (frames, fr.stats().garbage),
+                (2, 0),
+                "cut {cut}: {:?}",
+                fr.stats()
+            );
+        }
+    }
+
+    #[test]
+    fn telegrams_read_through_spare_mut_frame_without_resync() {
+        let mut s = Mrs1104::new(Mount::default(), Framing::B, -5.0, 5.0, 1);
+        let w = World {
+            ground: super::super::world::Ground {
+                slope_x: 0.0,
+                ditch: None,
+                road: Material::Asphalt,
+                verge: Material::Grass,
+                road_half_width: 3.0,
+            },
+            objects: vec![],
+        };
+        let mut storage = vec![0u8; 65536];
+        let mut fr = Framer::<ColaB>::new(&mut storage);
+        let mut frames = 0;
+        for k in 0..200 {
+            let t = s.telegram(&w, &Pose::default(), 20_000 * k);
+            let spare = fr.spare_mut();
+            spare[..t.len()].copy_from_slice(&t);
+            fr.commit(t.len());
+            while let Some(ev) = fr.next_event() {
+                if let Event::Frame(_) = ev {
+                    frames += 1;
+                }
+            }
+        }
+        assert_eq!((frames, fr.stats().garbage), (200, 0), "{:?}", fr.stats());
+    }
+}

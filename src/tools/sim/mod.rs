@@ -17,11 +17,14 @@
 //! comes from one [`Rng`] per sensor, called in a fixed order.
 
 pub mod camera;
+pub mod catalog;
 pub mod lidar;
 pub mod scenes;
 pub mod session;
 pub mod vehicle;
 pub mod world;
+
+pub use vehicle::Vehicle;
 
 /// A seeded SplitMix64 generator: small, fast, and the same sequence on every machine.
 #[derive(Debug, Clone)]
@@ -159,5 +162,78 @@ mod tests {
         };
         let d = m.rotate([1.0, 0.0, 0.0]);
         assert!(d[1] > 0.99, "{d:?}");
+    }
+}
+
+/// `ugv-perception sim --out DIR [--only NAME] [--recording FILE]`: writes the committed
+/// scenarios (see [`catalog`]) into `DIR` and records each one's golden run
+/// (`replay --update-golden`).
+pub mod cmd {
+    use crate::tools::replay::{self, Options};
+    use crate::tools::sim::catalog;
+    use anyhow::Context;
+    use clap::Parser;
+    use std::path::PathBuf;
+    use std::process::ExitCode;
+
+    #[derive(Parser, Debug)]
+    #[command(
+        name = "ugv-perception sim",
+        about = "Write the simulated HIL scenarios and their golden runs"
+    )]
+    struct Args {
+        /// Folder to write the scenario folders into (e.g. hil/scenarios).
+        #[arg(long)]
+        out: PathBuf,
+        /// Only the scenario of this name.
+        #[arg(long)]
+        only: Option<String>,
+        /// The TiM781S capture for the recorded scenario.
+        #[arg(long, default_value = "hil/recordings/tim781s_1s.pcapng")]
+        recording: PathBuf,
+    }
+
+    /// Entry point.
+    ///
+    /// # Errors
+    /// Unwritable folders, a failing golden run.
+    pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
+        let a = match crate::tools::parse_args::<Args>("sim", args) {
+            Ok(a) => a,
+            Err(code) => return Ok(code),
+        };
+        let want = |n: &str| a.only.as_deref().is_none_or(|o| o == n);
+        let stdout = std::io::stdout();
+        let mut out = stdout.lock();
+        let opts = Options {
+            update_golden: true,
+            ..Options::default()
+        };
+        for m in catalog::simulated() {
+            if !want(&m.name) {
+                continue;
+            }
+            let dir = a.out.join(&m.name);
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            std::fs::write(dir.join("manifest.toml"), m.to_toml())?;
+            // Empty channel files so the folder opens; the golden run fills them.
+            for l in &m.lasers {
+                std::fs::write(
+                    dir.join(&l.file),
+                    crate::tools::scenario::channel_bytes(l.driver, &[]),
+                )?;
+            }
+            let s = replay::replay(&dir, &opts, &mut out)?;
+            use std::io::Write;
+            writeln!(out, "{}", replay::summary_line(&s))?;
+        }
+        if want(catalog::RECORDED) {
+            let dir = a.out.join(catalog::RECORDED);
+            catalog::write_recorded(&dir, &a.recording)?;
+            let s = replay::replay(&dir, &opts, &mut out)?;
+            use std::io::Write;
+            writeln!(out, "{}", replay::summary_line(&s))?;
+        }
+        Ok(ExitCode::SUCCESS)
     }
 }

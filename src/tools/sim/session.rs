@@ -262,7 +262,12 @@ impl Session {
                 }
                 let mut cut_after = false;
                 if let Some(k) = self.fault_active(FaultKind::TcpCut, &name, t) {
-                    if !self.lasers[i].cut_fired[k] {
+                    // The first telegram of the window is cut in half and the connection
+                    // closes; the device stays away for the rest of the window.
+                    if self.lasers[i].cut_fired[k] {
+                        self.faults.stalled += 1;
+                        continue;
+                    } else {
                         self.lasers[i].cut_fired[k] = true;
                         bytes.truncate(bytes.len() / 2);
                         cut_after = true;
