@@ -49,7 +49,9 @@ use crate::time::Instant;
 use crate::tools::scenario::{channel_bytes, ChannelRecord, FaultKind, LaserDriver, Scenario};
 use crate::tools::sim::session::{Event, Session};
 use crate::tools::sim::world::Class;
-use crate::wire::can::messages::{self, BrakeRequest, ObjA, ObjB, ObjHeader, MAX_SIGNALS};
+use crate::wire::can::messages::{
+    self, BrakeRequest, ObjA, ObjB, ObjHeader, ObjectClass, MAX_SIGNALS,
+};
 use crate::wire::can::CanFrame;
 
 use paths::{CanPath, LaserPath};
@@ -283,7 +285,7 @@ fn expectation_met(out: &[(i64, CanFrame)], expect: &str) -> bool {
 }
 
 struct Reported {
-    class: u8,
+    class: ObjectClass,
     x: f32,
     y: f32,
 }
@@ -430,7 +432,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             cycles += 1;
             // Decode what came off the bus.
             let mut reported: Vec<Reported> = Vec::new();
-            let mut pending_class: Option<(u8, u8)> = None;
+            let mut pending_class: Option<(u8, ObjectClass)> = None;
             let mut brake: Option<BrakeRequest> = None;
             for f in &bus {
                 output.push((next_cycle, *f));
@@ -751,19 +753,19 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
 }
 
 /// Class name of a DBC class code.
-pub fn class_name(code: u8) -> &'static str {
-    use crate::wire::can::messages::class as c;
+pub fn class_name(code: ObjectClass) -> &'static str {
     match code {
-        c::CAR => "car",
-        c::PEDESTRIAN => "pedestrian",
-        c::CYCLIST => "cyclist",
-        c::OTHER_VEHICLE => "other_vehicle",
-        c::ROCK => "rock",
-        c::TRUNK => "trunk",
-        c::SHRUB => "shrub",
-        c::WATER => "water",
-        c::OTHER => "other",
-        _ => "unknown",
+        ObjectClass::Car => "car",
+        ObjectClass::Pedestrian => "pedestrian",
+        ObjectClass::Cyclist => "cyclist",
+        ObjectClass::OtherVehicle => "other_vehicle",
+        ObjectClass::Rock => "rock",
+        ObjectClass::Trunk => "trunk",
+        ObjectClass::Shrub => "shrub",
+        ObjectClass::Water => "water",
+        ObjectClass::Other => "other",
+        ObjectClass::Undecided => "undecided",
+        ObjectClass::Unknown(_) => "unknown",
     }
 }
 

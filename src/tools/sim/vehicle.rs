@@ -189,7 +189,7 @@ impl Vehicle {
     /// `VEH_GnssPos` now (east = world x, north = world y; RTK fixed).
     pub fn gnss_frame(&mut self) -> CanFrame {
         let m = VehGnssPos {
-            fix_type: 4,
+            fix_type: messages::GnssFix::RtkFixed,
             east_m: f64::from(self.pose.x),
             north_m: f64::from(self.pose.y),
         };

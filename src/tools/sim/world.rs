@@ -8,7 +8,7 @@
 //! returns nothing to a laser (or, rarely, an invalid echo) and shows the sky to a camera.
 
 use super::Rng;
-use crate::wire::can::messages::class as can_class;
+use crate::wire::can::messages::ObjectClass;
 
 /// What a surface is made of: how bright it is to a laser and what colour to a camera.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,16 +117,16 @@ impl Class {
     }
 
     /// The class code of the DBC's `Obj_Class` / `Brk_Class` value table.
-    pub fn can_code(self) -> u8 {
+    pub fn can_code(self) -> ObjectClass {
         match self {
-            Class::Car => can_class::CAR,
-            Class::Pedestrian => can_class::PEDESTRIAN,
-            Class::Cyclist => can_class::CYCLIST,
-            Class::Pole | Class::Wall | Class::Kerb => can_class::OTHER,
-            Class::Rock => can_class::ROCK,
-            Class::Trunk => can_class::TRUNK,
-            Class::Shrub => can_class::SHRUB,
-            Class::Water => can_class::WATER,
+            Class::Car => ObjectClass::Car,
+            Class::Pedestrian => ObjectClass::Pedestrian,
+            Class::Cyclist => ObjectClass::Cyclist,
+            Class::Pole | Class::Wall | Class::Kerb => ObjectClass::Other,
+            Class::Rock => ObjectClass::Rock,
+            Class::Trunk => ObjectClass::Trunk,
+            Class::Shrub => ObjectClass::Shrub,
+            Class::Water => ObjectClass::Water,
         }
     }
 
