@@ -512,7 +512,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
-    let mut cfg = a.grid.config();
+    let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
     }

@@ -17,6 +17,7 @@ pub mod scenario;
 pub mod scene;
 pub mod sim;
 pub mod train;
+pub mod traversable;
 
 /// Parse a subcommand's arguments with clap. `Err(code)` when clap has already printed the
 /// help (exit 0) or a usage error (exit 2) and the command should end with that code.
