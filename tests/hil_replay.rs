@@ -226,3 +226,42 @@ fn cantools_decodes_the_simulated_vehicle_bus_and_the_golden_logs() {
         }
     }
 }
+
+/// `ugv-perception run` with no argument is the closed-loop replay of the embedded default
+/// scenario: per-cycle lines, a brake event with distance and TTC, then the `replay:` line
+/// and, last, the task's `summary:` line.
+#[test]
+fn run_without_arguments_replays_the_embedded_scenario() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("run")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<&str> = text.lines().collect();
+    let last = lines.last().unwrap();
+    assert!(last.starts_with("summary: cycles=70 scans=350 "), "{last}");
+    for k in [
+        "overruns=",
+        "cycle_p99_us=",
+        "allocations_after_start=",
+        "can_tx=",
+        "can_rx_e2e_errors=0",
+        "brake_cycles=",
+    ] {
+        assert!(last.contains(k), "{k} missing: {last}");
+    }
+    let replay = lines[lines.len() - 2];
+    assert!(
+        replay.starts_with("replay: scenario=urban_stop_pedestrian cycles=70 "),
+        "{replay}"
+    );
+    assert!(replay.contains(" golden=match "), "{replay}");
+    assert!(text.contains("brake event 1 at t="), "{text}");
+    assert!(text.contains(" ttc="), "{text}");
+    assert!(text.contains("pedestrian@("), "{text}");
+}

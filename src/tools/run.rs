@@ -100,6 +100,10 @@ fn enter_realtime() -> Vec<String> {
 /// # Errors
 /// Bad arguments, an unreadable scene, an unwritable log.
 pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
+    // No argument: the closed-loop replay of the embedded default scenario (hil/).
+    if args.is_empty() {
+        return super::replay::run_default(&mut std::io::stdout().lock());
+    }
     let a = match super::parse_args::<Args>("run", args) {
         Ok(a) => a,
         Err(code) => return Ok(code),

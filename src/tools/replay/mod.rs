@@ -151,8 +151,40 @@ pub struct Summary {
     pub final_speed_mps: Option<f32>,
     /// Simulated channel bytes equal to the stored ones (None: not simulated or no files).
     pub bytes_identical: Option<bool>,
+    /// Wall time of the perception cycle itself, p50 / p99 / max (µs).
+    pub cycle_us: [u64; 3],
+    /// Cycles whose wall time exceeded the cycle period.
+    pub overruns: u64,
+    /// Valid points the lasers delivered.
+    pub points: u64,
+    /// Vehicle frames received by the perception's backend.
+    pub can_rx: u64,
+    /// Of those, `VEH_Motion` frames whose E2E check fails (checked here independently).
+    pub can_rx_e2e_errors: u64,
+    /// Cycles whose brake frame requested braking.
+    pub brake_cycles: u64,
     /// The output frames (time µs, frame).
     pub output: Vec<(i64, CanFrame)>,
+}
+
+/// The vehicle task's `summary:` line (same keys and order as `run --config`).
+pub fn task_summary_line(s: &Summary) -> String {
+    format!(
+        "summary: cycles={} scans={} points={} overruns={} cycle_p50_us={} cycle_p99_us={} cycle_max_us={} allocations_after_start={} can_tx={} can_tx_dropped={} can_rx={} can_rx_e2e_errors={} brake_cycles={}",
+        s.cycles,
+        s.scans.iter().sum::<u64>(),
+        s.points,
+        s.overruns,
+        s.cycle_us[0],
+        s.cycle_us[1],
+        s.cycle_us[2],
+        s.allocations_after_start.map_or("n/a".into(), |k| k.to_string()),
+        s.frames_out,
+        s.tx_dropped,
+        s.can_rx,
+        s.can_rx_e2e_errors,
+        s.brake_cycles,
+    )
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -340,6 +372,9 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
     let mut rec_cam: Vec<(i64, u32, Vec<u8>)> = Vec::new();
     let mut output: Vec<(i64, CanFrame)> = Vec::with_capacity(1 << 16);
     let mut latencies: Vec<u64> = Vec::with_capacity(1 << 16);
+    let mut cycle_times: Vec<u64> = Vec::with_capacity(1 << 16);
+    let (mut points, mut can_rx, mut can_rx_e2e, mut brake_cycles, mut overruns) =
+        (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut bus: Vec<CanFrame> = Vec::with_capacity(1024);
     // ---- the clock ----
     let jump = m
@@ -410,7 +445,11 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             let now = Instant::from_micros(next_cycle);
             pace(next_cycle);
             alloc_guard::arm();
+            let c0 = std::time::Instant::now();
             let frames = engine.cycle(now);
+            let c_us = c0.elapsed().as_micros() as u64;
+            cycle_times.push(c_us);
+            overruns += u64::from(c_us > cycle_us as u64);
             for f in frames {
                 let _ = can.queue.push(*f);
             }
@@ -484,6 +523,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     )?;
                 }
                 brake_on = b.request;
+                brake_cycles += u64::from(b.request);
             }
             // Score against the truth.
             if let Source::Sim(s) = &source {
@@ -535,6 +575,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 if let Source::Sim(s) = &source {
                     write!(out, " v={:.2}m/s", s.vehicle.speed_mps)?;
                 }
+                write!(out, " cycle={c_us}us")?;
                 if let Some(l) = latencies.last() {
                     write!(out, " latency={l}us")?;
                 }
@@ -560,6 +601,9 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 };
                 alloc_guard::arm();
                 path.deliver(&bytes, cut_after, |rec| {
+                    points += (0..rec.scan.len())
+                        .filter(|&i| rec.scan.point(0, i).is_some())
+                        .count() as u64;
                     engine.on_scan(idx, rec, at);
                     newest_scan = Some(rec.received_at);
                 })?;
@@ -588,6 +632,11 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             }
             Event::Can { t_us, frame } => {
                 if let Some(f) = can.vehicle_send(&frame)? {
+                    can_rx += 1;
+                    if f.id().raw() == u32::from(messages::VEH_MOTION.id) {
+                        can_rx_e2e +=
+                            u64::from(messages::decode::<messages::VehMotion>(&f).is_err());
+                    }
                     alloc_guard::arm();
                     engine.on_vehicle_frame(&f, at);
                     alloc_guard::disarm();
@@ -689,6 +738,12 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         writeln!(out, "expected status not seen: {}", missing.join(", "))?;
     }
     latencies.sort_unstable();
+    cycle_times.sort_unstable();
+    let cyc = [
+        percentile(&cycle_times, 0.5),
+        percentile(&cycle_times, 0.99),
+        cycle_times.last().copied().unwrap_or(0),
+    ];
     let lat = [
         percentile(&latencies, 0.5),
         percentile(&latencies, 0.99),
@@ -748,7 +803,69 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         frames_out: output.len() as u64,
         final_speed_mps: final_speed,
         bytes_identical,
+        cycle_us: cyc,
+        overruns,
+        points,
+        can_rx,
+        can_rx_e2e_errors: can_rx_e2e,
+        brake_cycles,
         output,
+    })
+}
+
+/// The scenario `run` replays when given no argument: `hil/scenarios/urban_stop_pedestrian`,
+/// embedded in the binary.
+pub const DEFAULT_SCENARIO: &str = "urban_stop_pedestrian";
+
+const DEFAULT_FILES: &[(&str, &[u8])] = &[
+    (
+        "manifest.toml",
+        include_bytes!("../../../hil/scenarios/urban_stop_pedestrian/manifest.toml"),
+    ),
+    (
+        "laser0.chan",
+        include_bytes!("../../../hil/scenarios/urban_stop_pedestrian/laser0.chan"),
+    ),
+    (
+        "vehicle_can.log",
+        include_bytes!("../../../hil/scenarios/urban_stop_pedestrian/vehicle_can.log"),
+    ),
+    (
+        "truth.txt",
+        include_bytes!("../../../hil/scenarios/urban_stop_pedestrian/truth.txt"),
+    ),
+    (
+        "golden.log",
+        include_bytes!("../../../hil/scenarios/urban_stop_pedestrian/golden.log"),
+    ),
+];
+
+/// `run` with no argument: writes the embedded default scenario to a temporary folder and
+/// replays it through the real byte paths, one line per cycle (obstacles and classes, brake
+/// with distance and TTC, speed, cycle time), brake events, then the `replay:` line and, last,
+/// the task's `summary:` line.
+///
+/// # Errors
+/// As [`replay`]; the temporary folder cannot be written.
+pub fn run_default(out: &mut dyn Write) -> Result<ExitCode> {
+    let dir = std::env::temp_dir().join(format!("ugv-default-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, bytes) in DEFAULT_FILES {
+        std::fs::write(dir.join(name), bytes).with_context(|| format!("writing {name}"))?;
+    }
+    let opts = Options {
+        verbose: true,
+        ..Options::default()
+    };
+    let r = replay(&dir, &opts, out);
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = r?;
+    writeln!(out, "{}", summary_line(&s))?;
+    writeln!(out, "{}", task_summary_line(&s))?;
+    Ok(if s.golden == GoldenState::Mismatch {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
     })
 }
 
