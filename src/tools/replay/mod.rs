@@ -209,17 +209,8 @@ pub fn summary_line(s: &Summary) -> String {
     )
 }
 
-/// Allocation counting hooks: the binary's counting allocator when there is one.
-mod alloc_guard {
-    /// Start counting.
-    pub fn arm() {}
-    /// Stop counting.
-    pub fn disarm() {}
-    /// Counted so far (None: no counting allocator in this build).
-    pub fn count() -> Option<u64> {
-        None
-    }
-}
+/// Allocation counting hooks (see [`crate::testkit::alloc_count`]).
+use crate::testkit::alloc_count as alloc_guard;
 
 enum Source {
     Sim(Box<Session>),
@@ -457,12 +448,15 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 .faults
                 .iter()
                 .any(|f| f.kind == FaultKind::CanTxFull && f.active(sim_of(next_cycle)));
-            bus.clear();
-            if !blocked {
-                can.transmit(now, usize::MAX, &mut bus)?;
-            }
+            let sent = if blocked {
+                0
+            } else {
+                can.service(now, usize::MAX)
+            };
             engine.set_tx_counts(can.queue.counts().to_tx_counts());
             alloc_guard::disarm();
+            bus.clear();
+            can.collect(now, sent, &mut bus)?;
             if let Some(t) = newest_scan.take() {
                 if !bus.is_empty() {
                     latencies.push(monotonic_now().since(t).micros.max(0) as u64);

@@ -381,7 +381,21 @@ impl CanPath {
     /// # Errors
     /// The pty fails or a sent frame does not arrive.
     pub fn transmit(&mut self, now: Instant, max: usize, out: &mut Vec<CanFrame>) -> Result<usize> {
-        let sent = self.worker.service(&self.queue, now, max);
+        let sent = self.service(now, max);
+        self.collect(now, sent, out)?;
+        Ok(sent)
+    }
+
+    /// The perception's side: let the bus take up to `max` queued frames; returns how many.
+    pub fn service(&mut self, now: Instant, max: usize) -> usize {
+        self.worker.service(&self.queue, now, max)
+    }
+
+    /// The replay's side: read `sent` frames off the bus.
+    ///
+    /// # Errors
+    /// The pty fails or a sent frame does not arrive.
+    pub fn collect(&mut self, now: Instant, sent: usize, out: &mut Vec<CanFrame>) -> Result<usize> {
         let t0 = StdInstant::now();
         let mut got = 0;
         while got < sent {
