@@ -55,6 +55,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::replay::main,
     ),
     (
+        "render",
+        "draw the top view of replayed cycles into PNG files",
+        tools::replay::render::main,
+    ),
+    (
         "sim",
         "write the simulated HIL scenarios and their golden runs",
         tools::sim::cmd::main,

@@ -265,3 +265,33 @@ fn run_without_arguments_replays_the_embedded_scenario() {
     assert!(text.contains(" ttc="), "{text}");
     assert!(text.contains("pedestrian@("), "{text}");
 }
+
+/// `render` writes a PNG of the chosen cycle.
+#[test]
+fn render_writes_a_png_of_a_cycle() {
+    let out = std::env::temp_dir().join(format!("hil-render-{}.png", std::process::id()));
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args([
+            "render",
+            "hil/scenarios/fault_tcp_cut",
+            "--cycle",
+            "5",
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let b = std::fs::read(&out).unwrap();
+    std::fs::remove_file(&out).ok();
+    assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+    // IHDR: 480 x 560 RGB.
+    assert_eq!(u32::from_be_bytes([b[16], b[17], b[18], b[19]]), 480);
+    assert_eq!(u32::from_be_bytes([b[20], b[21], b[22], b[23]]), 560);
+    assert!(b.len() > 2000);
+}

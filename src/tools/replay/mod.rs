@@ -30,6 +30,7 @@
 pub mod golden;
 pub mod paths;
 pub mod perception;
+pub mod render;
 
 use std::collections::VecDeque;
 use std::io::Write;
@@ -90,6 +91,8 @@ pub struct Options {
     pub candump: Option<PathBuf>,
     /// One line per cycle.
     pub verbose: bool,
+    /// Draw the top view of these cycles (1-based cycle numbers) into PNG files.
+    pub render: Option<render::RenderRequest>,
 }
 
 /// Golden comparison outcome.
@@ -519,6 +522,14 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 brake_on = b.request;
                 brake_cycles += u64::from(b.request);
             }
+            if let Some(req) = &opts.render {
+                if req.wants(cycles) {
+                    let brake_now = brake.unwrap_or_default();
+                    let p = req.path_for(cycles);
+                    render::top_view(&p, &engine.snapshot(), &brake_now, cycles, next_cycle)?;
+                    writeln!(out, "rendered cycle {cycles} to {}", p.display())?;
+                }
+            }
             // Score against the truth.
             if let Source::Sim(s) = &source {
                 let pose = s.vehicle.pose;
@@ -894,6 +905,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         update_golden: a.update_golden,
         candump: a.candump,
         verbose: a.verbose,
+        render: None,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

@@ -101,6 +101,17 @@ pub struct InterimCycle {
     detections: Vec<Detection>,
     monitor: StatusMonitor,
     laser_points: Vec<u32>,
+    last_points: usize,
+    last_detections: usize,
+}
+
+/// What the last cycle saw, for pictures: the points it ran on and the obstacles it found
+/// (vehicle frame).
+pub struct Snapshot<'a> {
+    /// The accumulated points.
+    pub points: &'a [Point],
+    /// The obstacles with their class decision.
+    pub detections: &'a [Detection],
 }
 
 fn rotation(m: &Mount) -> [[f32; 3]; 3] {
@@ -173,7 +184,19 @@ impl InterimCycle {
             n_frames: 0,
             detections: vec![Detection::default(); crate::config::budget::OBSTACLES_MAX_OBSTACLES],
             monitor: StatusMonitor::new(params, Instant::from_micros(0)),
+            last_points: 0,
+            last_detections: 0,
         })
+    }
+}
+
+impl InterimCycle {
+    /// The last cycle's points and obstacles.
+    pub fn snapshot(&self) -> Snapshot<'_> {
+        Snapshot {
+            points: &self.points[..self.last_points],
+            detections: &self.detections[..self.last_detections],
+        }
     }
 }
 
@@ -301,6 +324,8 @@ impl Perception for InterimCycle {
             };
             nd += 1;
         }
+        self.last_points = n;
+        self.last_detections = nd;
         let ego = EgoMotion {
             speed_mps: self.pose.speed,
             yaw_rate_rps: self.pose.yaw_rate,
