@@ -158,20 +158,11 @@ pub const SCHEMA: &[Region] = &[
     },
     Region {
         name: "camera_model",
-        meaning: "camera path: traversable-colour mixture, its training set, per-pixel buffers",
+        meaning: "camera path: traversable-colour mixtures, training sets, EM scratch, mask and flood-fill stack",
         keys: &[
-            (
-                "max_components",
-                "Gaussian components of the traversable-colour mixture",
-            ),
-            (
-                "max_train_samples",
-                "colour samples drawn per frame to train the mixture",
-            ),
-            (
-                "max_pixels",
-                "pixels of one image (mask and flood-fill stack)",
-            ),
+            ("max_components", "Gaussian components of a colour mixture"),
+            ("max_train_samples", "training pixels kept per frame (reservoir-subsampled)"),
+            ("max_pixels", "largest image classified (mask and flood-fill stack per pixel)"),
         ],
     },
 ];

@@ -150,6 +150,26 @@ pub enum ClassifierError {
     Frame(DstError),
 }
 
+impl core::fmt::Display for ClassifierError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ClassifierError::Blob(e) => write!(f, "network refused: {e}"),
+            ClassifierError::Bpa(e) => write!(f, "evidence configuration invalid: {e}"),
+            ClassifierError::Frame(e) => write!(f, "network classes are not a valid frame: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for ClassifierError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            ClassifierError::Blob(e) => Some(e),
+            ClassifierError::Bpa(e) => Some(e),
+            ClassifierError::Frame(e) => Some(e),
+        }
+    }
+}
+
 /// Number of fused sources (network, shape, penetration, camera).
 pub const SOURCES: usize = 4;
 
@@ -270,6 +290,14 @@ impl Classifier {
                 }
             }
         };
+        if dropped > 0 {
+            log::debug!(
+                "classify: {dropped} evidence sources invalid, replaced by the vacuous mass"
+            );
+        }
+        if combination == Combination::Murphy {
+            log::debug!("classify: conflict K = {conflict:.3} above the Dempster limit, Murphy averaging used");
+        }
         let decision = dst::decide(&fused, conflict, &self.config.rule);
         Classification {
             decision,
@@ -286,15 +314,16 @@ impl Classifier {
 mod tests {
     use super::*;
 
+    /// Features the detector measured on a real KITTI car 13.4 m away.
     fn car() -> FeatureVector {
         FeatureVector {
-            area: 7.5,
-            volume: 11.0,
-            density: 0.3,
-            reflectance_variance: 0.01,
-            eigenvalues: [1.4, 0.25, 0.15],
-            points: 900,
-            range: 10.0,
+            area: 8.48,
+            volume: 12.96,
+            density: 0.0237,
+            reflectance_variance: 0.062,
+            eigenvalues: [0.809, 0.220, 0.0304],
+            points: 632,
+            range: 13.45,
         }
     }
 

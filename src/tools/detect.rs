@@ -98,8 +98,9 @@ pub struct GridArgs {
     /// `--z-range -2.5,1.5` parses as typed.
     #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
     pub z_range: Option<[f32; 2]>,
-    /// Grid cell edge in metres (default 0.1); the ROI must fit 256 x 256 cells, and a cell
-    /// may not be larger than the smallest obstacle the detector reports (0.2 m).
+    /// Grid cell edge in metres (default 0.1); the ROI must fit the grid budget
+    /// (`memory.toml [grid] max_cells_x x max_cells_y`), and a cell may not be larger than the
+    /// smallest obstacle the detector reports (0.2 m).
     #[arg(long)]
     pub cell: Option<f32>,
 }
@@ -132,7 +133,9 @@ impl GridArgs {
                 bail!(
                     "--cell {c}: a cell larger than {max} m (the smallest obstacle footprint the \
                      detector reports) cannot resolve it; use --cell {max} or less (and a smaller \
-                     --roi if the grid then needs more than 256 x 256 cells)"
+                     --roi if the grid then needs more than {} x {} cells)",
+                    crate::config::budget::GRID_MAX_CELLS_X,
+                    crate::config::budget::GRID_MAX_CELLS_Y
                 );
             }
         }
@@ -226,15 +229,28 @@ pub fn read_xyzr(
     storage: &mut [Point],
 ) -> anyhow::Result<(usize, u32, u32)> {
     let bytes = read_frame_bytes(path, storage.len())?;
-    if bytes.len() % XYZR_RECORD_LEN != 0 {
+    parse_xyzr(&bytes, reflectance_scale, storage).with_context(|| format!("{}", path.display()))
+}
+
+/// Turn the bytes of one `x y z reflectance` frame into points in `storage` through a
+/// [`Frame`] (NaN and infinite points counted, points past `storage` counted as overflow).
+/// Returns (points stored, non-finite, overflow).
+///
+/// # Errors
+/// A length that is not a multiple of 16 bytes.
+pub fn parse_xyzr(
+    bytes: &[u8],
+    reflectance_scale: f32,
+    storage: &mut [Point],
+) -> anyhow::Result<(usize, u32, u32)> {
+    if !bytes.len().is_multiple_of(XYZR_RECORD_LEN) {
         bail!(
-            "{}: length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
-            path.display(),
+            "length {} is not a multiple of {XYZR_RECORD_LEN} bytes (x y z reflectance float32)",
             bytes.len()
         );
     }
     let mut frame = Frame::new(storage);
-    frame.extend_from_xyzr_le(&bytes, reflectance_scale);
+    frame.extend_from_xyzr_le(bytes, reflectance_scale);
     let d = frame.drops();
     Ok((frame.len(), d.non_finite, d.overflow))
 }
@@ -303,9 +319,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers())
-        .map_err(|e| anyhow::anyhow!("invalid configuration: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
     let profile = parse_profile(&a.profile)?;
-    let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+    let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
     det.set_classifier(Some(classifier));
     det.process(&points[..n]);
     let out = std::io::stdout();

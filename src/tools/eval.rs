@@ -55,12 +55,21 @@ struct Args {
     /// Print one line per frame as well.
     #[arg(long)]
     verbose: bool,
+    /// Add this to every point's and label's z (m): a KITTI frame (sensor 1.73 m up, sensor
+    /// frame) shifted by +1.73 looks like an ego-frame frame, by −0.8 like a sensor mounted
+    /// 2.5 m up.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    z_offset: f32,
     /// Ablation: no margin around the ROI (objects cut by its edge are judged on their cut part).
     #[arg(long)]
     no_margin: bool,
     /// Ablation: no second pass splitting implausibly large components.
     #[arg(long)]
     no_split: bool,
+    /// Ablation: boxes as the visible part's minimum-area rectangle (no L-shape fit, no
+    /// completion to the class's size).
+    #[arg(long)]
+    no_box_completion: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -219,6 +228,34 @@ pub fn score_frame(
         s.detected[k] += m_kept[i].is_some() as usize;
         if let Some(j) = m_kept[i] {
             s.centre_err[k] += f64::from(dist_xy(kept[j], l));
+            let b = &kept[j].bbox;
+            line.push_str(&format!(
+                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1} yaw {:.2}: box ({:.2}, {:.2}) {:.1}x{:.1} yaw {:.2} class {}, error {:.2} m",
+                l.class.name(),
+                l.center[0],
+                l.center[1],
+                l.size[0],
+                l.size[1],
+                l.yaw,
+                b.x,
+                b.y,
+                b.length,
+                b.width,
+                b.yaw,
+                kept[j].class.class.map_or(-1, i32::from),
+                dist_xy(kept[j], l)
+            ));
+        } else {
+            line.push_str(&format!(
+                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1}: missed",
+                l.class.name(),
+                l.center[0],
+                l.center[1],
+                l.size[0],
+                l.size[1]
+            ));
+        }
+        if let Some(j) = m_kept[i] {
             // Urban profile order: car, pedestrian, cyclist, other_vehicle, other.
             let col = kept[j].class.class.map_or(5, |c| (c as usize).min(4));
             s.confusion[k][col] += 1;
@@ -285,8 +322,9 @@ pub fn score_frame(
         s.kitti_unmatched += unexplained;
     }
     let found = m_kept.iter().filter(|m| m.is_some()).count();
+    let details = std::mem::take(&mut line);
     line.push_str(&format!(
-        "{}/{}: scored {} found {} kept {} unexplained {}",
+        "{}/{}: scored {} found {} kept {} unexplained {}{details}",
         f.source,
         f.name,
         scored.len(),
@@ -407,9 +445,9 @@ pub fn evaluate(
             ..base
         };
         let mut det = Detector::new(cfg, storage.buffers())
-            .map_err(|e| anyhow::anyhow!("configuration: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
         let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-            .map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
         det.set_classifier(Some(classifier));
         let mut v = VariantScores::default();
         for f in frames {
@@ -512,12 +550,24 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
+    if a.z_offset != 0.0 {
+        if !a.z_offset.is_finite() {
+            bail!("--z-offset must be finite");
+        }
+        for f in &mut frames {
+            f.points.iter_mut().for_each(|p| p.z += a.z_offset);
+            f.labels.iter_mut().for_each(|l| l.center[2] += a.z_offset);
+        }
+    }
     let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
     }
     if a.no_split {
         cfg.split = None;
+    }
+    if a.no_box_completion {
+        cfg.box_completion = false;
     }
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;

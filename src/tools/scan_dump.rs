@@ -55,9 +55,10 @@ struct Args {
     #[arg(long, default_value_t = 3)]
     first: usize,
     /// LMS2xx measuring mode of raw serial dumps: 13-fields, 13-abc, 13-reflector,
-    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16.
-    #[arg(long, default_value = "13-fields")]
-    lms2xx_mode: String,
+    /// 14-fields, 14-reflector, 15-field, 15-reflector, 16. Default: the mode the device's
+    /// configuration reply (`F4`, `F7`) in the recording states, 13-fields before one.
+    #[arg(long)]
+    lms2xx_mode: Option<String>,
     /// Benchmark the parse cost per telegram instead of printing (default: the recordings in
     /// ../shared/data/sick).
     #[arg(long)]
@@ -158,7 +159,26 @@ fn add_stats(s: &mut Summary, f: FramerStats) {
 
 /// Push every device → host chunk of `rec` through the framers and decoders, calling `note`
 /// for each scan and problem, and return the totals.
-pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>)) -> Summary {
+pub fn process(rec: &Recording, mode: ValueMode, note: impl FnMut(Note<'_>)) -> Summary {
+    process_inner(rec, mode, true, note)
+}
+
+/// [`process`] starting with `mode` for LMS2xx values, then following the measuring mode
+/// of every configuration reply (`F4`, `F7`) the device sent.
+pub fn process_following_config(
+    rec: &Recording,
+    mode: ValueMode,
+    note: impl FnMut(Note<'_>),
+) -> Summary {
+    process_inner(rec, mode, false, note)
+}
+
+fn process_inner(
+    rec: &Recording,
+    mode: ValueMode,
+    mode_fixed: bool,
+    mut note: impl FnMut(Note<'_>),
+) -> Summary {
     let mut summary = Summary::default();
     let mut seen: HashSet<(u32, i16, u16, u16)> = HashSet::new();
     let mut scan = Box::new(Scan::new());
@@ -188,6 +208,7 @@ pub fn process(rec: &Recording, mode: ValueMode, mut note: impl FnMut(Note<'_>))
             seen: &mut seen,
             scan: &mut scan,
             mode,
+            mode_fixed,
             note: &mut note,
         };
         let (stats, leftover) = match first.protocol {
@@ -225,6 +246,7 @@ struct Ctx<'c, N: FnMut(Note<'_>)> {
     seen: &'c mut HashSet<(u32, i16, u16, u16)>,
     scan: &'c mut Scan,
     mode: ValueMode,
+    mode_fixed: bool,
     note: &'c mut N,
 }
 
@@ -266,7 +288,7 @@ fn decode_cola<N: FnMut(Note<'_>)>(framing: Framing, frame: &[u8], t_s: f64, ctx
             ctx.summary.errors += 1;
             (ctx.note)(Note::DecodeError {
                 t_s,
-                what: format!("{e:?}"),
+                what: format!("{e}"),
             });
         }
     }
@@ -305,17 +327,32 @@ impl Decode for Lms2xx {
                         ctx.summary.errors += 1;
                         (ctx.note)(Note::DecodeError {
                             t_s,
-                            what: format!("B0: {e:?}"),
+                            what: format!("B0: {e}"),
                         });
                     }
                 }
             }
-            Ok(_) => ctx.summary.other_messages += 1,
+            Ok(t) => {
+                ctx.summary.other_messages += 1;
+                // The configuration block: F4 data (then status), F7 status-ok byte + block.
+                let block = match t.command {
+                    0xF4 => Some(t.data),
+                    0xF7 => t.data.get(1..),
+                    _ => None,
+                };
+                let byte = block.and_then(|b| b.get(lms2xx::CONFIG_MODE_OFFSET));
+                if let (false, Some(m)) = (
+                    ctx.mode_fixed,
+                    byte.and_then(|&b| ValueMode::from_config_byte(b)),
+                ) {
+                    ctx.mode = m;
+                }
+            }
             Err(e) => {
                 ctx.summary.errors += 1;
                 (ctx.note)(Note::DecodeError {
                     t_s,
-                    what: format!("{e:?}"),
+                    what: format!("{e}"),
                 });
             }
         }
@@ -371,7 +408,10 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     if args.bench {
         return bench::main(&args.files, args.rounds);
     }
-    let mode = parse_value_mode(&args.lms2xx_mode)?;
+    let mode = match &args.lms2xx_mode {
+        Some(m) => Some(parse_value_mode(m)?),
+        None => None,
+    };
     let [file] = args.files.as_slice() else {
         bail!("scan-dump needs exactly one FILE (see --help)");
     };
@@ -400,7 +440,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         args.limit.unwrap_or(usize::MAX)
     };
     let mut io_err: Option<std::io::Error> = None;
-    let summary = process(&rec, mode, |n| {
+    let note = |n: Note<'_>| {
         let r = (|| -> std::io::Result<()> {
             match n {
                 Note::Scan(ev) => {
@@ -475,7 +515,11 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         if let Err(e) = r {
             io_err.get_or_insert(e);
         }
-    });
+    };
+    let summary = match mode {
+        Some(m) => process(&rec, m, note),
+        None => process_following_config(&rec, ValueMode::Range13FieldsDazzle, note),
+    };
     if let Some(e) = io_err {
         return Err(e.into());
     }
@@ -583,7 +627,7 @@ pub mod bench {
         let mut ns = Vec::with_capacity(frames.len() * rounds);
         let mut points = 0;
         for f in frames {
-            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e:?}"))? {
+            if !cola::decode_frame(framing, f, &mut scan).map_err(|e| anyhow::anyhow!("{e}"))? {
                 bail!("not a scan telegram");
             }
             points = points.max(scan.len());
@@ -650,10 +694,10 @@ pub mod bench {
                         b_frames.push(c.bytes.clone());
                         let mut a = vec![0u8; cola::MAX_FRAME_LEN];
                         let n = cola::transcode_scandata_b_to_a(p, &mut a)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         let mut fa = vec![0u8; n + 2];
                         cola::emit_frame(Framing::A, &a[..n], &mut fa)
-                            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                            .map_err(|e| anyhow::anyhow!("{e}"))?;
                         a_frames.push(fa);
                     }
                 }

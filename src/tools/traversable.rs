@@ -220,15 +220,15 @@ pub fn run_frame(
         z_max: 3.2,
     };
     let geom = GridGeometry::new(roi, cell, 0.1)
-        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid geometry refused: {e}"))?;
     let mut grid = VoxelGrid::new(geom, &mut ws.cols)
-        .map_err(|e| anyhow::anyhow!("grid storage refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("grid storage refused: {e}"))?;
     ws.point_cell.clear();
     ws.point_cell.resize(near.len(), NO_CELL);
     grid.insert(&near, &mut ws.point_cell);
     let mut map = GroundMap::new(&mut ws.cells, &mut ws.patches);
     map.segment(&grid, &GroundConfig::default())
-        .map_err(|e| anyhow::anyhow!("ground segmentation refused: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("ground segmentation refused: {e}"))?;
     let mut ground: Vec<[f32; 3]> = Vec::new();
     let mut obstacles: Vec<[f32; 3]> = Vec::new();
     for (p, &c) in near.iter().zip(&ws.point_cell) {
@@ -922,6 +922,14 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
                     },
                 ),
                 (
+                    format!("{} dark30 +connect", space.name()),
+                    TraversableConfig {
+                        space,
+                        dark_undecided: 30,
+                        ..TraversableConfig::default()
+                    },
+                ),
+                (
                     format!("{} table +connect", space.name()),
                     TraversableConfig {
                         space,
@@ -965,6 +973,28 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
             }
         }
         return Ok(ExitCode::SUCCESS);
+    }
+    // Frame to frame: one model carried across the frames in order (a change of scene, so
+    // the mixture should see new material), then each frame once more (should adapt only).
+    {
+        let cfg = TraversableConfig::default();
+        let mut ws = Workspace::new(cfg.space);
+        let order: Vec<usize> = (0..frames.len()).chain(0..frames.len()).collect();
+        for (step, &i) in order.iter().enumerate() {
+            let (name, velo, image, calib) = &frames[i];
+            let points = read_bin(velo, 1.0)?;
+            let img = read_png(image)?;
+            let camera = read_camera(calib, img.width, img.height)?;
+            let before = ws.model.gmm().components().len();
+            let rep = run_frame(&mut ws, &points, &img, &camera, a.laser_range, &cfg)?;
+            let st = ws.model.last_fit();
+            let (ground, _) = independent_ground(&points, 40.0);
+            let sc = score_mask(&points, &ground, &camera, &ws.mask, a.laser_range, 40.0);
+            println!(
+                "adapt step {step} frame {name}: components {before} -> {} novel_share {:.3} added {} dropped {} mean_log_lik {:.2} | balanced {:.3} decided {:.3}",
+                rep.components, st.novel_share, st.added, st.dropped, st.mean_log_lik, sc.balanced(), sc.decided()
+            );
+        }
     }
     for (name, velo, image, calib) in &frames {
         let points = read_bin(velo, 1.0)?;

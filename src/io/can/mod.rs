@@ -45,6 +45,18 @@ pub enum TxError {
     Io(std::io::ErrorKind),
 }
 
+impl core::fmt::Display for TxError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            TxError::WouldBlock => f.write_str("CAN device buffer full (nothing was sent)"),
+            TxError::Bus => f.write_str("CAN bus error (error frame, bus-off or network down)"),
+            TxError::Io(kind) => write!(f, "CAN I/O error: {kind}"),
+        }
+    }
+}
+
+impl core::error::Error for TxError {}
+
 /// Something a backend received.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RxEvent {
@@ -173,8 +185,12 @@ impl TxQueue {
                 self.superseded.fetch_add(1, Ordering::Relaxed);
                 PushOutcome::Superseded
             }
-            Some(_) => {
+            Some(old) => {
                 self.dropped_full.fetch_add(1, Ordering::Relaxed);
+                log::debug!(
+                    "can tx: queue full (memory.toml [queues] can_tx_queue_depth), frame {:#05x} dropped",
+                    old.id().raw()
+                );
                 PushOutcome::DroppedOldest
             }
         }
@@ -280,7 +296,8 @@ impl<B: CanBackend> TxWorker<B> {
                     }
                     break;
                 }
-                Err(TxError::Bus | TxError::Io(_)) => {
+                Err(e @ (TxError::Bus | TxError::Io(_))) => {
+                    log::warn!("can tx: {e}");
                     queue.bus_errors.fetch_add(1, Ordering::Relaxed);
                     if is_safety_frame(&frame) {
                         queue.requeue_safety(frame);

@@ -33,6 +33,23 @@ pub enum SlcanError {
     TooLong,
 }
 
+impl core::fmt::Display for SlcanError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SlcanError::BadHex => {
+                f.write_str("slcan line has a non-hex character where a hex digit is required")
+            }
+            SlcanError::BadLength => {
+                f.write_str("slcan length digit above 8 or line shorter than it says")
+            }
+            SlcanError::BadId => f.write_str("slcan identifier out of range for its kind"),
+            SlcanError::TooLong => write!(f, "slcan line longer than {MAX_LINE} bytes"),
+        }
+    }
+}
+
+impl core::error::Error for SlcanError {}
+
 /// One parsed line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SlcanLine {
@@ -308,6 +325,7 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                     }
                     if overflow {
                         self.counts.malformed += 1;
+                        log::debug!("slcan: {}", SlcanError::TooLong);
                         continue;
                     }
                     match parse_line(&self.line[..len]) {
@@ -315,7 +333,10 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                         Ok(SlcanLine::Ack) => self.counts.acks += 1,
                         Ok(SlcanLine::Remote) => {}
                         Ok(SlcanLine::Other(c)) => return Ok(Some(RxEvent::Command(c))),
-                        Err(_) => self.counts.malformed += 1,
+                        Err(e) => {
+                            self.counts.malformed += 1;
+                            log::debug!("slcan: line dropped: {e}");
+                        }
                     }
                 } else if self.len < MAX_LINE {
                     self.line[self.len] = b;

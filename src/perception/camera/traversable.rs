@@ -34,6 +34,11 @@ pub const UNDECIDED: u8 = 128;
 /// the mask (1 byte) and the flood-fill stack (4 bytes) per pixel.
 pub const PIXEL_BYTES: usize = crate::config::budget::CAMERA_MODEL_MAX_PIXELS * (1 + 4);
 
+const _: () = assert!(
+    CameraModel::BYTES + PIXEL_BYTES <= crate::config::budget::CAMERA_MODEL_BUDGET_BYTES,
+    "camera path over its memory.toml [camera_model] budget_bytes"
+);
+
 /// Internal mark of a traversable pixel reached by the flood fill.
 const REACHED: u8 = 254;
 
@@ -72,6 +77,9 @@ pub struct TraversableConfig {
     /// Log-likelihood ratio (nats) a decision needs either way; between `−margin` and
     /// `+margin` the pixel is undecided. Default ln 3 (one hypothesis three times as likely).
     pub ratio_margin: f32,
+    /// Pixels whose brightest channel is below this are [`UNDECIDED`] (under-exposed: sensor
+    /// noise dominates their colour). Default 0 (off: measured, README).
+    pub dark_undecided: u8,
     /// Classify through a table of the decision for every 5-bit-per-channel colour cell
     /// (32 768 cells, built by [`CameraModel::train`] with this configuration) instead of
     /// scoring every pixel: about ten times fewer mixture evaluations at 640 × 480. Default
@@ -103,6 +111,7 @@ impl Default for TraversableConfig {
             horizon_sample_stride: 7,
             texture_quantile: 1.0,
             colour_table: false,
+            dark_undecided: 0,
         }
     }
 }
@@ -257,6 +266,7 @@ pub struct CameraModel {
     texture_max: u16,
     table: [u8; TABLE_LEN],
     table_valid: bool,
+    last_fit: FitStats,
 }
 
 /// Cells of the colour decision table (5 bits per channel).
@@ -296,12 +306,18 @@ impl CameraModel {
             texture_max: u16::MAX,
             table: [UNDECIDED; TABLE_LEN],
             table_valid: false,
+            last_fit: FitStats::default(),
         }
     }
 
     /// The mixture.
     pub fn gmm(&self) -> &Gmm {
         &self.gmm
+    }
+
+    /// What the last [`CameraModel::train`] did to the traversable mixture.
+    pub fn last_fit(&self) -> FitStats {
+        self.last_fit
     }
 
     /// The not-traversable mixture.
@@ -374,6 +390,7 @@ impl CameraModel {
             }
         }
         st.fit = self.gmm.update(&self.train, &cfg.gmm, &mut self.scratch);
+        self.last_fit = st.fit;
         self.texture_max = u16::MAX;
         if cfg.texture_quantile < 1.0 && st.seeds > 0 {
             let want = (cfg.texture_quantile.max(0.0) * st.seeds as f32) as u64;
@@ -469,7 +486,9 @@ impl CameraModel {
                     NOT_TRAVERSABLE
                 } else {
                     let px = img.px(y * img.width + x);
-                    if use_table {
+                    if px[0].max(px[1]).max(px[2]) < cfg.dark_undecided {
+                        UNDECIDED
+                    } else if use_table {
                         self.table[table_index(px)]
                     } else {
                         self.decide_colour(px, contrast, margin)

@@ -40,7 +40,7 @@ use super::{CanFrame, CanId};
 mod generated {
     //! The code `build/dbc.rs` writes from the DBC.
     #![allow(clippy::all)]
-    use super::{Message, MessageDef, SignalDef};
+    use super::{Message, MessageDef, SignalDef, ValueTable};
     include!(concat!(env!("OUT_DIR"), "/can_messages.rs"));
 }
 pub use generated::*;
@@ -60,6 +60,17 @@ pub struct MessageDef {
     pub timeout_ms: u16,
     /// Signals in DBC order; index 0 is the CRC, index 1 the alive counter.
     pub signals: &'static [SignalDef],
+    /// The value tables (`VAL_`) of its signals, in signal order.
+    pub value_tables: &'static [ValueTable],
+}
+
+/// The value table (`VAL_`) of one signal: (raw code, label) sorted by code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ValueTable {
+    /// Signal name as in the DBC.
+    pub signal: &'static str,
+    /// (raw code, label) pairs sorted by code.
+    pub entries: &'static [(u64, &'static str)],
 }
 
 /// A message of the DBC as physical values (implemented by the generated structs).
@@ -174,6 +185,36 @@ impl Faults {
     /// True when every bit of `mask` is set.
     pub const fn has(self, mask: u8) -> bool {
         self.0 & mask == mask
+    }
+}
+
+impl core::fmt::Display for Faults {
+    /// The set flags by name (`sensor-timeout, tx-overflow`), `none` when clear.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        const NAMES: [&str; 8] = [
+            "sensor-timeout",
+            "input-e2e",
+            "cycle-overrun",
+            "tx-overflow",
+            "bus-error",
+            "input-dropped",
+            "perception-stall",
+            "internal",
+        ];
+        if self.0 == 0 {
+            return f.write_str("none");
+        }
+        let mut first = true;
+        for (bit, name) in NAMES.iter().enumerate() {
+            if self.0 & (1 << bit) != 0 {
+                if !first {
+                    f.write_str(", ")?;
+                }
+                f.write_str(name)?;
+                first = false;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -331,6 +372,21 @@ pub enum ListError {
     /// More than 255 obstacles (the header's count is 8 bits).
     TooManyObstacles,
 }
+
+impl core::fmt::Display for ListError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ListError::OutputTooSmall => {
+                f.write_str("output slice holds fewer than 1 + 3 x obstacles frames")
+            }
+            ListError::TooManyObstacles => {
+                f.write_str("more than 255 obstacles (the header count is 8 bits)")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ListError {}
 
 /// Frames needed for a list of `n` obstacles.
 pub const fn list_frames(n: usize) -> usize {
