@@ -144,6 +144,10 @@ pub const SCHEMA: &[Region] = &[
                 "can_tx_queue_depth",
                 "CAN frames waiting for the bus (drop oldest, counted)",
             ),
+            (
+                "log_ring_depth",
+                "records of the deferred log ring (runtime::log; full: dropped, counted)",
+            ),
         ],
     },
     Region {
@@ -164,6 +168,14 @@ pub const SCHEMA: &[Region] = &[
             ("max_train_samples", "training pixels kept per frame (reservoir-subsampled)"),
             ("max_pixels", "largest image classified (mask and flood-fill stack per pixel)"),
         ],
+    },
+    Region {
+        name: "accumulate",
+        meaning: "pushbroom / multi-layer accumulation: world-frame points over the scan history",
+        keys: &[(
+            "max_points",
+            "world points kept (oldest overwritten when full, counted)",
+        )],
     },
 ];
 

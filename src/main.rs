@@ -5,6 +5,12 @@
 use std::process::ExitCode;
 use ugv_perception::tools;
 
+/// Every heap allocation is counted once the task's start-up is over
+/// (`allocations_after_start` in the `run --config` summary).
+#[global_allocator]
+static ALLOCATOR: ugv_perception::runtime::alloc::CountingAlloc =
+    ugv_perception::runtime::alloc::CountingAlloc;
+
 type Command = fn(&[String]) -> anyhow::Result<ExitCode>;
 
 /// (name, one-line help, entry point). Keep names stable: other tools call them.
@@ -110,11 +116,15 @@ fn main() -> ExitCode {
         eprint!("{}", usage());
         return ExitCode::from(2);
     };
-    if let Err(v) = tools::logger::init() {
-        eprintln!(
+    // The live vehicle task (`run --config`) installs its own deferred-ring logger.
+    let live_task = cmd == "run" && args[2..].iter().any(|a| a.starts_with("--config"));
+    if !live_task {
+        if let Err(v) = tools::logger::init() {
+            eprintln!(
             "warning: {}={v:?} names no level (off, error, warn, info, debug, trace); using warn",
-            tools::logger::ENV
-        );
+                tools::logger::ENV
+            );
+        }
     }
     match entry(&args[2..]) {
         Ok(code) => code,

@@ -3,22 +3,23 @@
 //! (its CAN frames).
 //!
 //! [`Perception`] is the seam between the replay's front end (scenario, byte paths, clock,
-//! golden log) and the runtime's cycle. [`InterimCycle`] implements it with the library's
-//! stages (detector, classifier, `decide::corridor::VehicleOutput`, `decide::status`) and a
-//! plain scan accumulator (every valid point placed with its laser's mount and the
-//! odometry pose at its scan time, kept for `history_ms`, re-expressed in the vehicle frame
-//! at each cycle). It is interim: the vehicle task's `runtime::cycle` (issue 8) replaces it
-//! behind the same trait, so that the replay runs the task's own code.
+//! golden log) and the runtime. [`InterimCycle`] implements it with the vehicle task's one
+//! perception cycle ([`crate::runtime::cycle::Cycle`]: detection, classification, tracking,
+//! decisions, frames) and `decide::status` for the heartbeat. Its glue is still interim: a
+//! plain scan accumulator (every valid point placed with its laser's mount and the odometry
+//! pose at its scan time, kept for `history_ms`, re-expressed in the vehicle frame at each
+//! cycle) and a dead-reckoned pose, where `runtime::task`'s perception loop uses
+//! `perception::accumulate` and the pose filter.
 
 use crate::config::Roi;
-use crate::decide::corridor::{frames_per_cycle, VehicleOutput, MAX_OBSTACLES};
+use crate::decide::corridor::{frames_per_cycle, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor, TxCounts};
 use crate::decide::track::{Detection, EgoMotion};
-use crate::fusion::classify::Classifier;
 use crate::io::record::ScanRecord;
 use crate::nn::Profile;
-use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::perception::detect::{DetectConfig, DetectorStorage};
 use crate::point::Point;
+use crate::runtime::cycle::{Cycle, CycleInput, CycleParams};
 use crate::time::{Duration, Instant};
 use crate::tools::sim::Mount;
 use crate::wire::can::messages::sensor;
@@ -93,9 +94,8 @@ pub struct InterimCycle {
     len: usize,
     points: Vec<Point>,
     pose: Pose2,
-    detector: Detector<'static>,
+    cycle: Cycle<'static>,
     profile: Profile,
-    output: Box<VehicleOutput>,
     frames: Vec<CanFrame>,
     n_frames: usize,
     detections: Vec<Detection>,
@@ -144,11 +144,15 @@ impl InterimCycle {
             },
             ..DetectConfig::default()
         };
-        let mut detector = Detector::new(cfg, storage.buffers())
-            .map_err(|e| anyhow::anyhow!("detector configuration: {e:?}"))?;
-        detector.set_classifier(Some(
-            Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e:?}"))?,
-        ));
+        let cycle = Cycle::new(
+            CycleParams {
+                detect: cfg,
+                profile,
+                ..CycleParams::default()
+            },
+            storage,
+        )
+        .map_err(|e| anyhow::anyhow!("cycle: {e:?}"))?;
         let mut params = MonitorParams::default();
         let period = |l: &LaserMount| Duration::from_millis(i64::from(l.history_ms.min(100)) + 50);
         if let Some(l) = mounts.first() {
@@ -170,13 +174,8 @@ impl InterimCycle {
             len: 0,
             points: vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS],
             pose: Pose2::default(),
-            detector,
+            cycle,
             profile,
-            output: Box::new(VehicleOutput::new(
-                Default::default(),
-                Default::default(),
-                Default::default(),
-            )),
             frames: vec![
                 CanFrame::new_standard8(0, [0; 8]).map_err(|e| anyhow::anyhow!("{e:?}"))?;
                 frames_per_cycle(MAX_OBSTACLES) + 2
@@ -302,14 +301,30 @@ impl Perception for InterimCycle {
                 n += 1;
             }
         }
-        let obstacles = self.detector.process(&self.points[..n]);
+        let untrusted = self.monitor.output_untrusted(now);
+        let report = self.cycle.run(&CycleInput {
+            now,
+            points: &self.points[..n],
+            ego: EgoMotion {
+                speed_mps: self.pose.speed,
+                yaw_rate_rps: self.pose.yaw_rate,
+            },
+            untrusted,
+        });
+        // For pictures: the kept obstacles of this cycle as detections.
         let mut nd = 0;
-        for o in obstacles.iter().filter(|o| o.verdict.keep) {
-            if nd == self.detections.len() {
+        for o in self
+            .cycle
+            .detector()
+            .obstacles()
+            .iter()
+            .filter(|o| o.verdict.keep)
+        {
+            let Some(slot) = self.detections.get_mut(nd) else {
                 break;
-            }
+            };
             let b = &o.bbox;
-            self.detections[nd] = Detection {
+            *slot = Detection {
                 x: b.x,
                 y: b.y,
                 z: b.z,
@@ -326,25 +341,11 @@ impl Perception for InterimCycle {
         }
         self.last_points = n;
         self.last_detections = nd;
-        let ego = EgoMotion {
-            speed_mps: self.pose.speed,
-            yaw_rate_rps: self.pose.yaw_rate,
-        };
-        let untrusted = self.monitor.output_untrusted(now);
-        let k = frames_per_cycle(MAX_OBSTACLES);
-        let sent = match self.output.cycle(
-            now,
-            ego,
-            &self.detections[..nd],
-            untrusted,
-            &mut self.frames[..k],
-        ) {
-            Ok(r) => r.frames,
-            Err(_) => {
-                self.monitor.set_internal_fault(true);
-                0
-            }
-        };
+        let sent = self.cycle.frames().len().min(self.frames.len());
+        self.frames[..sent].copy_from_slice(&self.cycle.frames()[..sent]);
+        if report.result.frames == 0 && sent == 0 {
+            self.monitor.set_internal_fault(true);
+        }
         self.monitor.cycle_finished(now, Duration::from_micros(0));
         self.n_frames = sent;
         if let Some((_, beat)) = self.monitor.poll(now) {
