@@ -56,6 +56,21 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::dst::main,
     ),
     (
+        "replay",
+        "replay a HIL scenario folder through the real byte paths",
+        tools::replay::main,
+    ),
+    (
+        "render",
+        "draw the top view of replayed cycles into PNG files",
+        tools::replay::render::main,
+    ),
+    (
+        "sim",
+        "write the simulated HIL scenarios and their golden runs",
+        tools::sim::cmd::main,
+    ),
+    (
         "train",
         "train the BP network and export the int8 blob",
         tools::train::main,

@@ -16,13 +16,14 @@
 //! - detections beyond the track table's per-update limit are counted.
 
 use crate::config::budget;
+use crate::config::Roi;
 use crate::decide::corridor::{
     frames_per_cycle, BrakeParams, CorridorParams, CycleResult, VehicleOutput, MAX_OBSTACLES,
 };
 use crate::decide::track::{Clip, Detection, EgoMotion, TrackParams};
 use crate::fusion::classify::Classifier;
 use crate::nn::Profile;
-use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
+use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use crate::time::Instant;
 use crate::wire::can::CanFrame;
@@ -167,30 +168,7 @@ impl<'a> Cycle<'a> {
                 dropped += 1;
                 continue;
             };
-            let b = &o.bbox;
-            let (sy, cy) = libm::sincosf(b.yaw);
-            let hx = 0.5 * b.length * cy.abs() + 0.5 * b.width * sy.abs();
-            let clip = if b.x - hx <= roi.x_min + edge {
-                Clip::Rear
-            } else if b.x + hx >= roi.x_max - edge {
-                Clip::Front
-            } else {
-                Clip::None
-            };
-            *slot = Detection {
-                x: b.x,
-                y: b.y,
-                z: b.z,
-                length: b.length,
-                width: b.width,
-                height: b.height,
-                yaw: b.yaw,
-                class: o.class.can_code(Some(self.profile)),
-                bel: o.class.bel,
-                pl: o.class.pl,
-                points: o.features.points,
-                clip,
-            };
+            *slot = detection_of(o, &roi, edge, self.profile);
             nd += 1;
         }
         let truncated = self.det.stats().truncated_points;
@@ -300,6 +278,35 @@ fn empty_result() -> CycleResult {
         obstacles: 0,
         frames: 0,
         tracking: Default::default(),
+    }
+}
+
+/// The tracker's view of one kept obstacle: its box, class decision and where the edge of
+/// the region of interest (`roi`, cells of `edge` metres) cuts it.
+pub fn detection_of(o: &Obstacle, roi: &Roi, edge: f32, profile: Profile) -> Detection {
+    let b = &o.bbox;
+    let (sy, cy) = libm::sincosf(b.yaw);
+    let hx = 0.5 * b.length * cy.abs() + 0.5 * b.width * sy.abs();
+    let clip = if b.x - hx <= roi.x_min + edge {
+        Clip::Rear
+    } else if b.x + hx >= roi.x_max - edge {
+        Clip::Front
+    } else {
+        Clip::None
+    };
+    Detection {
+        x: b.x,
+        y: b.y,
+        z: b.z,
+        length: b.length,
+        width: b.width,
+        height: b.height,
+        yaw: b.yaw,
+        class: o.class.can_code(Some(profile)),
+        bel: o.class.bel,
+        pl: o.class.pl,
+        points: o.features.points,
+        clip,
     }
 }
 

@@ -409,10 +409,11 @@ pub fn run(
     };
 
     // Start-up ends when the perception thread has built everything and entered its loop.
-    while !(shared.rt_ready.load(Ordering::SeqCst) && log_ready.load(Ordering::SeqCst))
-        && !rt_thread.is_finished()
-        && !log_thread.is_finished()
-    {
+    loop {
+        let ready = shared.rt_ready.load(Ordering::SeqCst) && log_ready.load(Ordering::SeqCst);
+        if ready || rt_thread.is_finished() || log_thread.is_finished() {
+            break;
+        }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
     let allocs_at_start = super::alloc::allocations();

@@ -11,9 +11,12 @@ pub mod ground_eval;
 pub mod logger;
 pub mod memory_map;
 pub mod recording;
+pub mod replay;
 pub mod run;
 pub mod scan_dump;
+pub mod scenario;
 pub mod scene;
+pub mod sim;
 pub mod train;
 pub mod traversable;
 
