@@ -153,13 +153,93 @@ pub fn read_bin(path: &Path, scale: f32) -> anyhow::Result<Vec<Point>> {
 
 type M3 = [[f64; 3]; 3];
 
-fn parse_floats(line: &str, key: &str, n: usize) -> Option<Vec<f64>> {
-    let rest = line.strip_prefix(key)?.trim_start_matches(':');
-    let v: Vec<f64> = rest
+/// The two matrices of a KITTI `calib/*.txt` this tree uses: `R0_rect` (3×3, row-major) and
+/// `Tr_velo_to_cam` (3×4, row-major), so that `p_rect = R0 · (Rv · p_velo + tv)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KittiCalib {
+    /// `R0_rect`, row-major.
+    pub r0: [f64; 9],
+    /// `Tr_velo_to_cam`, row-major 3×4.
+    pub tr: [f64; 12],
+}
+
+fn calib_values<const N: usize>(line: &str, key: &str) -> anyhow::Result<[f64; N]> {
+    let v: Vec<f64> = line
         .split_whitespace()
-        .filter_map(|t| t.parse().ok())
-        .collect();
-    (v.len() >= n).then_some(v)
+        .map(|t| {
+            t.parse::<f64>()
+                .with_context(|| format!("{key}: bad number `{t}`"))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    v.as_slice()
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("{key} has {} values, expected {N}", v.len()))
+}
+
+impl KittiCalib {
+    /// Parse the text of a KITTI calibration file.
+    ///
+    /// # Errors
+    /// A file without `R0_rect` or `Tr_velo_to_cam`, or with a bad number or a wrong count.
+    pub fn parse(calib: &str) -> anyhow::Result<KittiCalib> {
+        let mut r0 = None;
+        let mut tr = None;
+        for line in calib.lines() {
+            if let Some(v) = line.strip_prefix("R0_rect:") {
+                r0 = Some(calib_values::<9>(v, "R0_rect")?);
+            } else if let Some(v) = line.strip_prefix("Tr_velo_to_cam:") {
+                tr = Some(calib_values::<12>(v, "Tr_velo_to_cam")?);
+            }
+        }
+        let (Some(r0), Some(tr)) = (r0, tr) else {
+            bail!("calib lacks R0_rect or Tr_velo_to_cam")
+        };
+        Ok(KittiCalib { r0, tr })
+    }
+
+    /// Rectified-camera coordinates of a LiDAR point: `R0 · (Rv · p + tv)`.
+    pub fn velo_to_rect(&self, v: [f64; 3]) -> [f64; 3] {
+        let (tr, r0) = (&self.tr, &self.r0);
+        let mut c = [0.0; 3];
+        for (r, cr) in c.iter_mut().enumerate() {
+            *cr = tr[r * 4] * v[0] + tr[r * 4 + 1] * v[1] + tr[r * 4 + 2] * v[2] + tr[r * 4 + 3];
+        }
+        let mut d = [0.0; 3];
+        for (r, dr) in d.iter_mut().enumerate() {
+            *dr = r0[r * 3] * c[0] + r0[r * 3 + 1] * c[1] + r0[r * 3 + 2] * c[2];
+        }
+        d
+    }
+
+    /// LiDAR-from-camera transform: (rotation, translation) such that
+    /// `p_velo = R · p_rect + t`.
+    pub fn rect_to_velo(&self) -> (M3, [f64; 3]) {
+        // p_rect = R0 (Rv p + tv)  ⇒  p = Rvᵀ (R0ᵀ p_rect − tv)   (R0, Rv orthonormal).
+        let rv = |i: usize, j: usize| self.tr[i * 4 + j];
+        let tv = [self.tr[3], self.tr[7], self.tr[11]];
+        let r0m = |i: usize, j: usize| self.r0[i * 3 + j];
+        let mut m = [[0.0; 3]; 3];
+        for (i, row) in m.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                // (Rvᵀ R0ᵀ)[i][j] = Σ_k Rv[k][i] R0[j][k]
+                *v = (0..3).map(|k| rv(k, i) * r0m(j, k)).sum();
+            }
+        }
+        let mut t = [0.0; 3];
+        for (i, ti) in t.iter_mut().enumerate() {
+            *ti = -(0..3).map(|k| rv(k, i) * tv[k]).sum::<f64>();
+        }
+        (m, t)
+    }
+}
+
+/// Apply a transform from [`kitti_rect_to_velo`] to a point.
+pub fn apply(m: &M3, t: &[f64; 3], q: [f64; 3]) -> [f64; 3] {
+    let mut p = [0.0f64; 3];
+    for (i, pi) in p.iter_mut().enumerate() {
+        *pi = m[i][0] * q[0] + m[i][1] * q[1] + m[i][2] * q[2] + t[i];
+    }
+    p
 }
 
 /// LiDAR-from-camera transform of a KITTI calibration: (rotation, translation) such that
@@ -168,35 +248,107 @@ fn parse_floats(line: &str, key: &str, n: usize) -> Option<Vec<f64>> {
 /// # Errors
 /// A file without `R0_rect` or `Tr_velo_to_cam`.
 pub fn kitti_rect_to_velo(calib: &str) -> anyhow::Result<(M3, [f64; 3])> {
-    let mut r0 = None;
-    let mut tr = None;
-    for line in calib.lines() {
-        if let Some(v) = parse_floats(line, "R0_rect", 9) {
-            r0 = Some(v);
+    Ok(KittiCalib::parse(calib)?.rect_to_velo())
+}
+
+/// One object of a KITTI `label_2` file, as written (rectified camera frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KittiObject<'a> {
+    /// The `type` field (`Car`, `Pedestrian`, …; never `DontCare`).
+    pub kind: &'a str,
+    /// Height, width, length (m).
+    pub hwl: [f64; 3],
+    /// Bottom-face centre in the rectified camera frame (m; y points down).
+    pub bottom: [f64; 3],
+    /// `rotation_y` (rad).
+    pub rotation_y: f64,
+}
+
+/// The objects of a KITTI `label_2` file (`DontCare` and blank lines skipped).
+///
+/// # Errors
+/// A line with fewer than 15 fields or a bad number.
+pub fn kitti_objects(label: &str) -> anyhow::Result<Vec<KittiObject<'_>>> {
+    let mut out = Vec::new();
+    for (i, line) in label.lines().enumerate() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.is_empty() || f[0] == "DontCare" {
+            continue;
         }
-        if let Some(v) = parse_floats(line, "Tr_velo_to_cam", 12) {
-            tr = Some(v);
+        if f.len() < 15 {
+            bail!("label line {}: {} fields, expected 15", i + 1, f.len());
         }
+        let n: Vec<f64> = f[8..15]
+            .iter()
+            .map(|s| s.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("label line {}: bad box `{line}`", i + 1))?;
+        out.push(KittiObject {
+            kind: f[0],
+            hwl: [n[0], n[1], n[2]],
+            bottom: [n[3], n[4], n[5]],
+            rotation_y: n[6],
+        });
     }
-    let (Some(r0), Some(tr)) = (r0, tr) else {
-        bail!("calib lacks R0_rect or Tr_velo_to_cam")
-    };
-    // p_rect = R0 (Rv p + tv)  ⇒  p = Rvᵀ (R0ᵀ p_rect − tv)   (R0, Rv orthonormal).
-    let rv = |i: usize, j: usize| tr[i * 4 + j];
-    let tv = [tr[3], tr[7], tr[11]];
-    let r0m = |i: usize, j: usize| r0[i * 3 + j];
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            // (Rvᵀ R0ᵀ)[i][j] = Σ_k Rv[k][i] R0[j][k]
-            *v = (0..3).map(|k| rv(k, i) * r0m(j, k)).sum();
+    Ok(out)
+}
+
+/// One box of an Argoverse 2 sweep's `.txt`, as written (ego frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Av2Box<'a> {
+    /// The category (`REGULAR_VEHICLE`, …).
+    pub category: &'a str,
+    /// Centre (m).
+    pub center: [f32; 3],
+    /// Length, width, height (m).
+    pub size: [f32; 3],
+    /// Yaw of the length about z (rad).
+    pub yaw: f32,
+}
+
+/// The boxes of an Argoverse 2 sweep's `.txt` (`category cx cy cz length width height yaw n`;
+/// blank and `#` lines skipped).
+///
+/// # Errors
+/// A line with fewer than 8 fields or a bad number.
+pub fn argoverse_boxes(text: &str) -> anyhow::Result<Vec<Av2Box<'_>>> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
         }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() < 8 {
+            bail!("line {}: {} fields, expected at least 8", i + 1, f.len());
+        }
+        let n: Vec<f32> = f[1..8]
+            .iter()
+            .map(|s| s.parse::<f32>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("line {}: bad box `{line}`", i + 1))?;
+        out.push(Av2Box {
+            category: f[0],
+            center: [n[0], n[1], n[2]],
+            size: [n[3], n[4], n[5]],
+            yaw: n[6],
+        });
     }
-    let mut t = [0.0; 3];
-    for (i, ti) in t.iter_mut().enumerate() {
-        *ti = -(0..3).map(|k| rv(k, i) * tv[k]).sum::<f64>();
-    }
-    Ok((m, t))
+    Ok(out)
+}
+
+/// The `*.<ext>` files of `dir`, sorted by name.
+///
+/// # Errors
+/// An unreadable folder.
+pub fn list_sorted(dir: &Path, ext: &str) -> anyhow::Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == ext))
+        .collect();
+    v.sort();
+    Ok(v)
 }
 
 /// Boxes of a KITTI `label_2` file in the LiDAR frame (DontCare skipped).
@@ -206,29 +358,14 @@ pub fn kitti_rect_to_velo(calib: &str) -> anyhow::Result<(M3, [f64; 3])> {
 pub fn kitti_labels(label: &str, calib: &str) -> anyhow::Result<Vec<Labelled>> {
     let (m, t) = kitti_rect_to_velo(calib)?;
     let mut out = Vec::new();
-    for (i, line) in label.lines().enumerate() {
-        let f: Vec<&str> = line.split_whitespace().collect();
-        if f.is_empty() {
-            continue;
-        }
-        let Some(class) = Class::from_kitti(f[0]) else {
+    for o in kitti_objects(label)? {
+        let Some(class) = Class::from_kitti(o.kind) else {
             continue;
         };
-        if f.len() < 15 {
-            bail!("label line {}: {} fields, expected 15", i + 1, f.len());
-        }
-        let n: Vec<f64> = f[8..15]
-            .iter()
-            .map(|s| s.parse().unwrap_or(f64::NAN))
-            .collect();
-        let (h, w, l) = (n[0], n[1], n[2]);
+        let [h, w, l] = o.hwl;
         // Bottom-face centre → box centre (camera y points down).
-        let pc = [n[3], n[4] - h / 2.0, n[5]];
-        let mut p = [0.0f64; 3];
-        for (i, pi) in p.iter_mut().enumerate() {
-            *pi = m[i][0] * pc[0] + m[i][1] * pc[1] + m[i][2] * pc[2] + t[i];
-        }
-        let yaw = -n[6] - std::f64::consts::FRAC_PI_2;
+        let p = apply(&m, &t, [o.bottom[0], o.bottom[1] - h / 2.0, o.bottom[2]]);
+        let yaw = -o.rotation_y - std::f64::consts::FRAC_PI_2;
         out.push(Labelled {
             class,
             center: [p[0] as f32, p[1] as f32, p[2] as f32],
@@ -242,30 +379,17 @@ pub fn kitti_labels(label: &str, calib: &str) -> anyhow::Result<Vec<Labelled>> {
 /// Boxes of an Argoverse 2 sweep's `.txt` (`category cx cy cz length width height yaw n`).
 ///
 /// # Errors
-/// A line with too few fields.
+/// A line with too few fields or a bad number.
 pub fn argoverse_labels(text: &str) -> anyhow::Result<Vec<Labelled>> {
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let f: Vec<&str> = line.split_whitespace().collect();
-        if f.len() < 8 {
-            bail!("line {}: {} fields, expected at least 8", i + 1, f.len());
-        }
-        let n: Vec<f32> = f[1..8]
-            .iter()
-            .map(|s| s.parse().unwrap_or(f32::NAN))
-            .collect();
-        out.push(Labelled {
-            class: Class::from_argoverse(f[0]),
-            center: [n[0], n[1], n[2]],
-            size: [n[3], n[4], n[5]],
-            yaw: n[6],
-        });
-    }
-    Ok(out)
+    Ok(argoverse_boxes(text)?
+        .into_iter()
+        .map(|b| Labelled {
+            class: Class::from_argoverse(b.category),
+            center: b.center,
+            size: b.size,
+            yaw: b.yaw,
+        })
+        .collect())
 }
 
 /// All frames of a KITTI-layout folder (`velodyne` or `velodyne_reduced`, `label_2`,
@@ -279,11 +403,7 @@ pub fn load_kitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
         .map(|d| dir.join(d))
         .find(|p| p.is_dir())
         .with_context(|| format!("{}: no velodyne/ or velodyne_reduced/", dir.display()))?;
-    let mut bins: Vec<PathBuf> = std::fs::read_dir(&velo)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
-        .collect();
-    bins.sort();
+    let bins = list_sorted(&velo, "bin")?;
     let mut out = Vec::new();
     for bin in bins {
         let stem = bin
@@ -311,12 +431,7 @@ pub fn load_kitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
 /// # Errors
 /// A missing folder or an unreadable file.
 pub fn load_argoverse(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
-    let mut bins: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
-        .collect();
-    bins.sort();
+    let bins = list_sorted(dir, "bin")?;
     let mut out = Vec::new();
     for bin in bins {
         let txt = bin.with_extension("txt");

@@ -15,6 +15,7 @@ use crate::config::Roi;
 use crate::perception::grid::{Column, GridGeometry, VoxelGrid, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundMethod, GroundPatch};
 use crate::point::Point;
+use crate::tools::dataset;
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -272,55 +273,28 @@ impl ObjBox {
 /// When a file cannot be read or parsed.
 pub fn read_kitti_boxes(label: &Path, calib: &Path) -> anyhow::Result<Vec<ObjBox>> {
     let calib_text = std::fs::read_to_string(calib)?;
-    let mat = |key: &str, n: usize| -> anyhow::Result<Vec<f64>> {
-        let line = calib_text
-            .lines()
-            .find(|l| l.starts_with(key))
-            .with_context(|| format!("{}: no {key}", calib.display()))?;
-        let v: Vec<f64> = line[key.len()..]
-            .split_whitespace()
-            .map(|t| t.parse())
-            .collect::<Result<_, _>>()?;
-        if v.len() != n {
-            bail!("{}: {key} has {} values", calib.display(), v.len());
-        }
-        Ok(v)
-    };
-    let r0 = mat("R0_rect:", 9)?;
-    let tr = mat("Tr_velo_to_cam:", 12)?;
-    // p_rect = R0 (R p + t)  =>  p = Rᵀ (R0ᵀ p_rect − t).
-    let to_velo = |q: [f64; 3]| -> [f64; 3] {
-        let mut a = [0.0; 3];
-        for (i, ai) in a.iter_mut().enumerate() {
-            *ai = (0..3).map(|k| r0[k * 3 + i] * q[k]).sum::<f64>() - tr[i * 4 + 3];
-        }
-        let mut p = [0.0; 3];
-        for (i, pi) in p.iter_mut().enumerate() {
-            *pi = (0..3).map(|k| tr[k * 4 + i] * a[k]).sum();
-        }
-        p
-    };
-    let mut out = Vec::new();
-    for line in std::fs::read_to_string(label)?.lines() {
-        let t: Vec<&str> = line.split_whitespace().collect();
-        if t.len() < 15 || t[0] == "DontCare" {
-            continue;
-        }
-        let f = |i: usize| -> anyhow::Result<f64> { Ok(t[i].parse::<f64>()?) };
-        let (h, w, l) = (f(8)?, f(9)?, f(10)?);
-        let c = to_velo([f(11)?, f(12)?, f(13)?]);
-        let ry = f(14)?;
-        out.push(ObjBox {
-            x: c[0] as f32,
-            y: c[1] as f32,
-            z_bottom: c[2] as f32,
-            length: l as f32,
-            width: w as f32,
-            height: h as f32,
-            yaw: (-ry - std::f64::consts::FRAC_PI_2) as f32,
-        });
-    }
-    Ok(out)
+    let (m, t) = dataset::KittiCalib::parse(&calib_text)
+        .with_context(|| calib.display().to_string())?
+        .rect_to_velo();
+    let label_text = std::fs::read_to_string(label)?;
+    let objects =
+        dataset::kitti_objects(&label_text).with_context(|| label.display().to_string())?;
+    Ok(objects
+        .into_iter()
+        .map(|o| {
+            let [h, w, l] = o.hwl;
+            let c = dataset::apply(&m, &t, o.bottom);
+            ObjBox {
+                x: c[0] as f32,
+                y: c[1] as f32,
+                z_bottom: c[2] as f32,
+                length: l as f32,
+                width: w as f32,
+                height: h as f32,
+                yaw: (-o.rotation_y - std::f64::consts::FRAC_PI_2) as f32,
+            }
+        })
+        .collect())
 }
 
 /// Argoverse 2 boxes of the `.txt` beside a sweep.
@@ -328,27 +302,20 @@ pub fn read_kitti_boxes(label: &Path, calib: &Path) -> anyhow::Result<Vec<ObjBox
 /// # Errors
 /// When the file cannot be read or parsed.
 pub fn read_av2_boxes(path: &Path) -> anyhow::Result<Vec<ObjBox>> {
-    let mut out = Vec::new();
-    for line in std::fs::read_to_string(path)?.lines() {
-        if line.starts_with('#') || line.trim().is_empty() {
-            continue;
-        }
-        let t: Vec<&str> = line.split_whitespace().collect();
-        if t.len() < 8 {
-            bail!("{}: short line {line:?}", path.display());
-        }
-        let f = |i: usize| -> anyhow::Result<f32> { Ok(t[i].parse::<f32>()?) };
-        out.push(ObjBox {
-            x: f(1)?,
-            y: f(2)?,
-            z_bottom: f(3)? - 0.5 * f(6)?,
-            length: f(4)?,
-            width: f(5)?,
-            height: f(6)?,
-            yaw: f(7)?,
-        });
-    }
-    Ok(out)
+    let text = std::fs::read_to_string(path)?;
+    let boxes = dataset::argoverse_boxes(&text).with_context(|| path.display().to_string())?;
+    Ok(boxes
+        .into_iter()
+        .map(|b| ObjBox {
+            x: b.center[0],
+            y: b.center[1],
+            z_bottom: b.center[2] - 0.5 * b.size[2],
+            length: b.size[0],
+            width: b.size[1],
+            height: b.size[2],
+            yaw: b.yaw,
+        })
+        .collect())
 }
 
 /// Box-frame sanity figures of one method.

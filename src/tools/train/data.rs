@@ -29,6 +29,7 @@ use anyhow::{bail, Context, Result};
 use crate::nn::Profile;
 use crate::perception::features::{from_points, FEATURE_LEN};
 use crate::point::Point;
+use crate::tools::dataset;
 
 /// Boxes with fewer points than this are skipped.
 pub const MIN_POINTS: usize = 20;
@@ -273,15 +274,6 @@ pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -
     Ok(())
 }
 
-fn parse_floats(s: &str) -> Result<Vec<f64>> {
-    s.split_whitespace()
-        .map(|t| {
-            t.parse::<f64>()
-                .with_context(|| format!("bad number `{t}`"))
-        })
-        .collect()
-}
-
 /// Load one KITTI `training` directory (`velodyne` or `velodyne_reduced`, `label_2`, `calib`).
 ///
 /// # Errors
@@ -292,12 +284,7 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
     } else {
         dir.join("velodyne_reduced")
     };
-    let mut frames: Vec<PathBuf> = std::fs::read_dir(dir.join("label_2"))
-        .with_context(|| format!("listing {}/label_2", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "txt"))
-        .collect();
-    frames.sort();
+    let frames = dataset::list_sorted(&dir.join("label_2"), "txt")?;
     for label_path in frames {
         let stem = label_path
             .file_stem()
@@ -306,53 +293,21 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
             .to_string();
         let calib = std::fs::read_to_string(dir.join("calib").join(format!("{stem}.txt")))
             .with_context(|| format!("reading calib of {stem}"))?;
-        let mut r0 = None;
-        let mut tr = None;
-        for line in calib.lines() {
-            if let Some(v) = line.strip_prefix("R0_rect:") {
-                r0 = Some(parse_floats(v)?);
-            } else if let Some(v) = line.strip_prefix("Tr_velo_to_cam:") {
-                tr = Some(parse_floats(v)?);
-            }
-        }
-        let (Some(r0), Some(tr)) = (r0, tr) else {
-            bail!("calib of {stem}: R0_rect or Tr_velo_to_cam missing")
-        };
-        if r0.len() != 9 || tr.len() != 12 {
-            bail!("calib of {stem}: R0_rect needs 9 values, Tr_velo_to_cam 12");
-        }
-        let pts = crate::tools::dataset::read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
+        let calib =
+            dataset::KittiCalib::parse(&calib).with_context(|| format!("calib of {stem}"))?;
+        let pts = dataset::read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
         // Camera-rectified coordinates of every point.
         let cam: Vec<[f64; 3]> = pts
             .iter()
-            .map(|p| {
-                let v = [p.x as f64, p.y as f64, p.z as f64];
-                let mut c = [0.0; 3];
-                for (r, cr) in c.iter_mut().enumerate() {
-                    *cr = tr[r * 4] * v[0]
-                        + tr[r * 4 + 1] * v[1]
-                        + tr[r * 4 + 2] * v[2]
-                        + tr[r * 4 + 3];
-                }
-                let mut d = [0.0; 3];
-                for (r, dr) in d.iter_mut().enumerate() {
-                    *dr = r0[r * 3] * c[0] + r0[r * 3 + 1] * c[1] + r0[r * 3 + 2] * c[2];
-                }
-                d
-            })
+            .map(|p| calib.velo_to_rect([p.x as f64, p.y as f64, p.z as f64]))
             .collect();
         let labels = std::fs::read_to_string(&label_path)?;
-        for line in labels.lines() {
-            let f: Vec<&str> = line.split_whitespace().collect();
-            if f.len() < 15 || f[0] == "DontCare" {
-                continue;
-            }
-            let v: Vec<f64> = f[8..15]
-                .iter()
-                .map(|t| t.parse::<f64>())
-                .collect::<Result<_, _>>()
-                .with_context(|| format!("{}: bad box `{line}`", label_path.display()))?;
-            let (h, w, l, cx, cy, cz, ry) = (v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+        let objects =
+            dataset::kitti_objects(&labels).with_context(|| label_path.display().to_string())?;
+        for o in objects {
+            let [h, w, l] = o.hwl;
+            let [cx, cy, cz] = o.bottom;
+            let ry = o.rotation_y;
             let (c, s) = (ry.cos(), ry.sin());
             let inside: Vec<Point> = cam
                 .iter()
@@ -372,7 +327,7 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
                 out,
                 stats,
                 &inside,
-                f[0],
+                o.kind,
                 format!("kitti/{}/{stem}", dir.display()),
                 "kitti",
             );
@@ -387,12 +342,7 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
 /// # Errors
 /// Unreadable or malformed files.
 pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
-    let mut sweeps: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("listing {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "txt"))
-        .collect();
-    sweeps.sort();
+    let sweeps = dataset::list_sorted(dir, "txt")?;
     for txt in sweeps {
         let stem = txt
             .file_stem()
@@ -400,21 +350,11 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
             .unwrap_or_default()
             .to_string();
         let log = stem.split('_').next().unwrap_or_default().to_string();
-        let pts = crate::tools::dataset::read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
-        for line in std::fs::read_to_string(&txt)?.lines() {
-            if line.starts_with('#') || line.trim().is_empty() {
-                continue;
-            }
-            let f: Vec<&str> = line.split_whitespace().collect();
-            if f.len() < 8 {
-                bail!("{}: short line `{line}`", txt.display());
-            }
-            let v: Vec<f32> = f[1..8]
-                .iter()
-                .map(|t| t.parse::<f32>())
-                .collect::<Result<_, _>>()
-                .with_context(|| format!("{}: bad box `{line}`", txt.display()))?;
-            let (cx, cy, cz, l, w, h, yaw) = (v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+        let pts = dataset::read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
+        let text = std::fs::read_to_string(&txt)?;
+        let boxes = dataset::argoverse_boxes(&text).with_context(|| txt.display().to_string())?;
+        for b in boxes {
+            let ([cx, cy, cz], [l, w, h], yaw) = (b.center, b.size, b.yaw);
             let (c, s) = (yaw.cos(), yaw.sin());
             let inside: Vec<Point> = pts
                 .iter()
@@ -433,7 +373,7 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
                 out,
                 stats,
                 &inside,
-                f[0],
+                b.category,
                 format!("argoverse2/{log}"),
                 "argoverse2",
             );
