@@ -132,36 +132,27 @@ pub fn pick_values(def: &MessageDef, pick: Pick, rng: &mut Rng) -> [f64; MAX_SIG
     v
 }
 
-use ugv_perception::decide::corridor::{
-    frames_per_cycle, BrakeParams, CorridorParams, VehicleOutput,
-};
 use ugv_perception::decide::status::{MonitorParams, StatusMonitor};
-use ugv_perception::decide::track::{Detection, EgoMotion, TrackParams};
+use ugv_perception::decide::track::{Detection, EgoMotion};
 use ugv_perception::io::can::{CanBackend, TxQueue, TxWorker};
+use ugv_perception::perception::detect::DetectorStorage;
+use ugv_perception::runtime::cycle::{Cycle, CycleParams};
 use ugv_perception::time::{Duration, Instant};
 use ugv_perception::wire::can::messages::{encode, sensor, VehMotion};
-use ugv_perception::wire::can::{AliveCounter, CanFrame};
-
-/// Tracks in the replayed run's output stage.
-pub const RUN_TRACKS: usize = 16;
+use ugv_perception::wire::can::AliveCounter;
 
 /// A replayed run on a simulated clock: the vehicle drives at 8 m/s towards a static
 /// obstacle in its path, past one beside the path, while a pedestrian crosses. Every 10 ms
 /// the transmit worker runs; every 20 ms a `VEH_Motion` frame arrives; every 100 ms a
-/// perception cycle runs. All frames go through the real `TxQueue` and `TxWorker` into
-/// `backend`. Returns the backend and the number of frames sent.
+/// perception cycle runs (the decision half of `runtime::cycle::Cycle` on these
+/// detections). All frames go through the real `TxQueue` and `TxWorker` into `backend`. Returns the backend and the number of frames sent.
 pub fn replay_run<B: CanBackend>(backend: B, seconds: i64) -> (B, u64) {
     let t0 = Instant::from_millis(0);
-    let mut out: VehicleOutput<RUN_TRACKS> = VehicleOutput::new(
-        TrackParams::default(),
-        BrakeParams::default(),
-        CorridorParams::default(),
-    );
+    let mut storage = DetectorStorage::new();
+    let mut cycle = Cycle::new(CycleParams::default(), &mut storage).expect("the cycle builds");
     let mut monitor = StatusMonitor::new(MonitorParams::default(), t0);
     let queue = TxQueue::from_budget();
     let mut worker = TxWorker::new(backend);
-    let mut frames =
-        vec![CanFrame::new_standard8(0, [0; 8]).unwrap(); frames_per_cycle(RUN_TRACKS)];
     let mut veh_counter = AliveCounter::new();
     let speed = 8.0f32;
     for tick in 0..=(seconds * 100) {
@@ -190,6 +181,7 @@ pub fn replay_run<B: CanBackend>(backend: B, seconds: i64) -> (B, u64) {
                 bel,
                 pl,
                 points: 50,
+                ..Default::default()
             };
             let dets = [
                 det(45.0 - speed * t, 0.2, 5, 0.55, 0.9),
@@ -203,10 +195,9 @@ pub fn replay_run<B: CanBackend>(backend: B, seconds: i64) -> (B, u64) {
                 yaw_rate_rps: 0.0,
             };
             let untrusted = monitor.output_untrusted(now);
-            let r = out
-                .cycle(now, ego, &visible, untrusted, &mut frames)
-                .expect("frames fit");
-            for f in &frames[..r.frames] {
+            let r = cycle.run_detections(now, ego, &visible, untrusted);
+            assert_eq!(r.result.frames, cycle.frames().len());
+            for f in cycle.frames() {
                 queue.push(*f);
             }
             monitor.cycle_finished(now, Duration::from_micros(3_000 + (tick % 7) * 100));
