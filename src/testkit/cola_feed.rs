@@ -16,9 +16,9 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender, TryRecvError};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
+use crate::sync::worker::Worker;
 use crate::wire::cola::{self, Framing};
 
 /// Bytes to write to the client.
@@ -49,10 +49,10 @@ pub struct FeedStats {
 #[derive(Debug)]
 pub struct ColaFeedDevice {
     addr: SocketAddr,
-    stop: Arc<AtomicBool>,
     /// What it did.
     pub stats: Arc<FeedStats>,
-    thread: Option<JoinHandle<()>>,
+    // Stopped and joined when the device is dropped.
+    _worker: Worker<()>,
 }
 
 impl ColaFeedDevice {
@@ -64,19 +64,17 @@ impl ColaFeedDevice {
         let listener = TcpListener::bind("127.0.0.1:0")?;
         listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
-        let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(FeedStats::default());
         let (tx, rx) = channel();
-        let (s, st) = (Arc::clone(&stop), Arc::clone(&stats));
-        let thread = std::thread::Builder::new()
-            .name("cola-feed".into())
-            .spawn(move || serve(&listener, framing, &rx, &s, &st))?;
+        let st = Arc::clone(&stats);
+        let worker = Worker::spawn("cola-feed".into(), move |s| {
+            serve(&listener, framing, &rx, s, &st)
+        })?;
         Ok((
             Self {
                 addr,
-                stop,
                 stats,
-                thread: Some(thread),
+                _worker: worker,
             },
             tx,
         ))
@@ -85,15 +83,6 @@ impl ColaFeedDevice {
     /// The address a driver connects to.
     pub fn addr(&self) -> SocketAddr {
         self.addr
-    }
-}
-
-impl Drop for ColaFeedDevice {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
