@@ -2,40 +2,15 @@
 //! road) never allocates once its buffers exist, shown with a counting global allocator on a
 //! synthetic 640 x 480 frame and, when the shared data is present, a real KITTI frame.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use ugv_perception::perception::camera::registration::{Camera, Plane};
 use ugv_perception::perception::camera::traversable::{
     connect, CameraModel, RgbImage, TraversableConfig,
 };
+use ugv_perception::runtime::alloc;
 
-struct Counting;
-
-static ARMED: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// The allocator the binary installs (`runtime::alloc`): counts while armed.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc::CountingAlloc = alloc::CountingAlloc;
 
 struct Scene {
     rgb: Vec<u8>,
@@ -130,12 +105,13 @@ fn train_classify_connect_never_allocate() {
     let mut mask = vec![0u8; px];
     let mut stack = vec![0u32; px];
     // The counter works.
-    ARMED.store(true, Ordering::SeqCst);
+    let before = alloc::allocations();
+    alloc::arm();
     let probe = std::hint::black_box(Box::new(7u64));
-    ARMED.store(false, Ordering::SeqCst);
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) >= 1 && *probe == 7);
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    ARMED.store(true, Ordering::SeqCst);
+    alloc::disarm();
+    assert!(alloc::allocations() > before && *probe == 7);
+    let base = alloc::allocations();
+    alloc::arm();
     let mut traversable = 0u64;
     for i in 0..40 {
         let s = &scenes[i % scenes.len()];
@@ -162,8 +138,8 @@ fn train_classify_connect_never_allocate() {
         .unwrap();
         traversable += c.traversable as u64;
     }
-    ARMED.store(false, Ordering::SeqCst);
-    let n = ALLOCATIONS.load(Ordering::SeqCst);
+    alloc::disarm();
+    let n = alloc::allocations() - base;
     assert!(
         traversable > 40 * 10_000,
         "the loop did real work: {traversable}"

@@ -4,39 +4,14 @@
 //! (the embedded scene, a KITTI frame when `../shared/data` is present, an empty frame and a
 //! frame of NaNs) run through the whole pipeline while every allocation is counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use ugv_perception::perception::morph::Element;
 use ugv_perception::point::{Frame, Point};
+use ugv_perception::runtime::alloc;
 
-struct Counting;
-
-static ARMED: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// The allocator the binary installs (`runtime::alloc`): counts while armed.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc::CountingAlloc = alloc::CountingAlloc;
 
 fn load(bytes: &[u8]) -> Vec<Point> {
     let mut storage = vec![Point::default(); ugv_perception::config::budget::FRAME_MAX_POINTS];
@@ -68,15 +43,16 @@ fn the_detection_loop_never_allocates() {
     det.process(&scene);
     let frames: [&[Point]; 4] = [&scene, &kitti, &[], &nans];
     // The counter works: an allocation while armed is seen.
-    ARMED.store(true, Ordering::SeqCst);
+    let before = alloc::allocations();
+    alloc::arm();
     let probe = std::hint::black_box(Box::new(7u64));
-    ARMED.store(false, Ordering::SeqCst);
+    alloc::disarm();
     assert!(
-        ALLOCATIONS.load(Ordering::SeqCst) >= 1 && *probe == 7,
+        alloc::allocations() > before && *probe == 7,
         "the counting allocator counts"
     );
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    ARMED.store(true, Ordering::SeqCst);
+    let base = alloc::allocations();
+    alloc::arm();
     let mut obstacles = 0usize;
     for i in 0..2000 {
         if i == 1000 {
@@ -85,8 +61,8 @@ fn the_detection_loop_never_allocates() {
         let n = det.process(frames[i % 4]).len();
         obstacles += n;
     }
-    ARMED.store(false, Ordering::SeqCst);
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
+    alloc::disarm();
+    let allocations = alloc::allocations() - base;
     assert!(
         obstacles > 1000,
         "the loop did real work ({obstacles} obstacles)"
