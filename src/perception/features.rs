@@ -252,19 +252,7 @@ impl Hull {
             }
         }
         let (_, c, s, uc, wc, du, dw) = best?;
-        let angle = libm::atan2f(s, c);
-        let (length, width, yaw) = if du >= dw {
-            (du, dw, angle)
-        } else {
-            (dw, du, angle + FRAC_PI_2)
-        };
-        Some(Rect {
-            x: uc * c - wc * s,
-            y: uc * s + wc * c,
-            length,
-            width,
-            yaw: wrap_half_pi(yaw),
-        })
+        Some(rect_in_frame(c, s, libm::atan2f(s, c), (uc, wc), (du, dw)))
     }
 }
 
@@ -466,19 +454,25 @@ where
     let (u0, u1, w0, w1) = extent(&v[..n], c, s);
     let pad = half * (libm::fabsf(c) + libm::fabsf(s));
     let (du, dw) = (u1 - u0 + 2.0 * pad, w1 - w0 + 2.0 * pad);
-    let (uc, wc) = ((u0 + u1) * 0.5, (w0 + w1) * 0.5);
+    let centre = ((u0 + u1) * 0.5, (w0 + w1) * 0.5);
+    Some(rect_in_frame(c, s, a, centre, (du, dw)))
+}
+
+/// The rectangle whose centre is `(u, w)` and extents `(du, dw)` in the frame turned by
+/// `angle` (cosine `c`, sine `s`): the longer side is the length, the yaw wrapped to ±π/2.
+fn rect_in_frame(c: f32, s: f32, angle: f32, (uc, wc): (f32, f32), (du, dw): (f32, f32)) -> Rect {
     let (length, width, yaw) = if du >= dw {
-        (du, dw, a)
+        (du, dw, angle)
     } else {
-        (dw, du, a + FRAC_PI_2)
+        (dw, du, angle + FRAC_PI_2)
     };
-    Some(Rect {
+    Rect {
         x: uc * c - wc * s,
         y: uc * s + wc * c,
         length,
         width,
         yaw: wrap_half_pi(yaw),
-    })
+    }
 }
 
 /// Extreme projections of `v` on the direction (c, s) and its normal.
