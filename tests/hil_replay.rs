@@ -248,7 +248,8 @@ fn run_without_arguments_replays_the_embedded_scenario() {
     for k in [
         "overruns=",
         "cycle_p99_us=",
-        "allocations_after_start=",
+        // The binary's counting allocator: nothing allocated after start-up.
+        " allocations_after_start=0 ",
         "can_tx=",
         "can_rx_e2e_errors=0",
         "brake_cycles=",
@@ -261,6 +262,10 @@ fn run_without_arguments_replays_the_embedded_scenario() {
         "{replay}"
     );
     assert!(replay.contains(" golden=match "), "{replay}");
+    assert!(
+        replay.contains(" allocations_after_start=0"),
+        "the replay allocated after start-up: {replay}"
+    );
     assert!(text.contains("brake event 1 at t="), "{text}");
     assert!(text.contains(" ttc="), "{text}");
     assert!(text.contains("pedestrian@("), "{text}");

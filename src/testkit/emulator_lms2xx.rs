@@ -165,8 +165,9 @@ impl Lms2xxEmulator {
     /// Opening the pty or spawning the thread.
     pub fn start_fed(
         cfg: Lms2xxEmuConfig,
-    ) -> std::io::Result<(Self, std::sync::mpsc::Sender<Vec<u8>>)> {
-        let (tx, rx) = std::sync::mpsc::channel();
+    ) -> std::io::Result<(Self, std::sync::mpsc::SyncSender<Vec<u8>>)> {
+        // Bounded, allocated here: a send on it never allocates (a full feed waits).
+        let (tx, rx) = std::sync::mpsc::sync_channel(crate::testkit::cola_feed::FEED_DEPTH);
         let pty = PtyPair::open()?;
         let slave_path = pty.slave_path().to_path_buf();
         let faults = Arc::new(Lms2xxFaults::default());

@@ -27,7 +27,7 @@ impl log::Log for Stderr {
             let _ = writeln!(
                 err,
                 "[{} {}] {}",
-                r.level().as_str().to_lowercase(),
+                level_name(r.level()),
                 r.target(),
                 r.args()
             );
@@ -36,6 +36,17 @@ impl log::Log for Stderr {
 
     fn flush(&self) {
         let _ = std::io::stderr().flush();
+    }
+}
+
+/// The level's name in lower case (no allocation: a record may come from a running task).
+fn level_name(l: log::Level) -> &'static str {
+    match l {
+        log::Level::Error => "error",
+        log::Level::Warn => "warn",
+        log::Level::Info => "info",
+        log::Level::Debug => "debug",
+        log::Level::Trace => "trace",
     }
 }
 

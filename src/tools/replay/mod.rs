@@ -213,7 +213,9 @@ pub fn summary_line(s: &Summary) -> String {
 }
 
 /// Allocation counting: the binary's counting allocator (`runtime::alloc`) or, in tests,
-/// [`crate::testkit::alloc_count`]; armed only around the perception's own code.
+/// [`crate::testkit::alloc_count`]; armed only around the perception's own code (its scan
+/// intake and driver threads, vehicle frames, the cycle and the transmit path). Both count
+/// every thread while armed, so nothing the replay itself does may sit inside a window.
 mod alloc_guard {
     use crate::runtime::alloc as rt;
     use crate::testkit::alloc_count as tk;
@@ -475,7 +477,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             let c0 = std::time::Instant::now();
             let frames = engine.cycle(now);
             let c_us = c0.elapsed().as_micros() as u64;
-            cycle_times.push(c_us);
             overruns += u64::from(c_us > cycle_us as u64);
             for f in frames {
                 let _ = can.queue.push(*f);
@@ -491,6 +492,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             };
             engine.set_tx_counts(can.queue.counts().to_tx_counts());
             alloc_guard::disarm();
+            cycle_times.push(c_us);
             bus.clear();
             can.collect(now, sent, &mut bus)?;
             if let Some(t) = newest_scan.take() {
@@ -637,7 +639,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 let Some(path) = lasers.get_mut(idx) else {
                     continue;
                 };
-                alloc_guard::arm();
+                // `deliver` arms the allocation count around the driver's part itself.
                 path.deliver(&bytes, cut_after, |rec| {
                     points += (0..rec.scan.len())
                         .filter(|&i| rec.scan.point(0, i).is_some())
@@ -645,7 +647,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     engine.on_scan(idx, rec, at);
                     newest_scan = Some(rec.received_at);
                 })?;
-                alloc_guard::disarm();
                 if simulated {
                     rec_lasers[idx].push(ChannelRecord {
                         t_us,
@@ -657,12 +658,18 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             Event::Camera { t_us, seq, pixels } => {
                 if let Some(src) = camera_src.as_mut() {
                     match src.next_frame(&mut cam_frame) {
-                        Ok(FrameStatus::Frame) => engine.on_camera(at),
+                        Ok(FrameStatus::Frame) => {
+                            alloc_guard::arm();
+                            engine.on_camera(at);
+                            alloc_guard::disarm();
+                        }
                         Ok(_) => {}
                         Err(e) => writeln!(out, "camera: {e}")?,
                     }
                 } else {
+                    alloc_guard::arm();
                     engine.on_camera(at);
+                    alloc_guard::disarm();
                 }
                 if simulated {
                     rec_cam.push((t_us, seq, pixels));

@@ -11,7 +11,7 @@
 //! (`lost_scans`), never waited for forever.
 
 use std::io::{Read, Write};
-use std::sync::mpsc::Sender;
+use std::sync::mpsc::SyncSender;
 use std::sync::Arc;
 use std::time::{Duration as StdDuration, Instant as StdInstant};
 
@@ -139,8 +139,8 @@ impl Predictor {
 }
 
 enum Device {
-    Cola(ColaFeedDevice, Sender<FeedItem>, ColaDriver),
-    Lms(Lms2xxEmulator, Sender<Vec<u8>>, Lms2xxDriver),
+    Cola(ColaFeedDevice, SyncSender<FeedItem>, ColaDriver),
+    Lms(Lms2xxEmulator, SyncSender<Vec<u8>>, Lms2xxDriver),
 }
 
 /// One laser: emulated device, real driver, its scan channel and health.
@@ -229,6 +229,11 @@ impl LaserPath {
     /// Writes one record's bytes and waits until the driver has delivered the scans they
     /// complete; `on_scan` sees each (then its slot goes back to the channel).
     ///
+    /// Allocation counting (`alloc_guard`) is armed from the hand-over of the bytes to the
+    /// device until the last scan is taken, so the driver thread's framing and decoding are
+    /// counted; the replay's own work (predicting the scans, copying the bytes) is done
+    /// before, unarmed, and the hand-over itself (a bounded channel) allocates nothing.
+    ///
     /// # Errors
     /// The device is gone.
     pub fn deliver(
@@ -241,16 +246,22 @@ impl LaserPath {
         if cut_after {
             self.predictor.reset();
         }
-        match &self.dev {
+        let owned = bytes.to_vec();
+        super::alloc_guard::arm();
+        let sent = match &self.dev {
             Device::Cola(_, feed, _) => feed
                 .send(FeedItem {
-                    bytes: bytes.to_vec(),
+                    bytes: owned,
                     cut_after,
                 })
-                .map_err(|_| anyhow!("the CoLa device stopped"))?,
+                .map_err(|_| anyhow!("the CoLa device stopped")),
             Device::Lms(_, feed, _) => feed
-                .send(bytes.to_vec())
-                .map_err(|_| anyhow!("the LMS2xx device stopped"))?,
+                .send(owned)
+                .map_err(|_| anyhow!("the LMS2xx device stopped")),
+        };
+        if let Err(e) = sent {
+            super::alloc_guard::disarm();
+            return Err(e);
         }
         let t0 = StdInstant::now();
         let mut got = 0;
@@ -268,6 +279,7 @@ impl LaserPath {
             std::hint::spin_loop();
             std::thread::yield_now();
         }
+        super::alloc_guard::disarm();
         self.scans += got as u64;
         Ok(got)
     }
@@ -360,19 +372,23 @@ impl CanPath {
             .write_master(&line[..n])
             .context("writing the slcan pty")?;
         let t0 = StdInstant::now();
-        loop {
+        // The perception's receive path is counted (`alloc_guard`), the vehicle's side not.
+        super::alloc_guard::arm();
+        let got = loop {
             match self.worker.backend_mut().try_recv() {
-                Ok(Some(RxEvent::Frame(f))) => return Ok(Some(f)),
+                Ok(Some(RxEvent::Frame(f))) => break Ok(Some(f)),
                 Ok(Some(_)) => {}
                 Ok(None) => {
                     if t0.elapsed() > WAIT {
-                        return Ok(None);
+                        break Ok(None);
                     }
                     std::thread::yield_now();
                 }
-                Err(e) => return Err(anyhow!("slcan receive: {e:?}")),
+                Err(e) => break Err(e),
             }
-        }
+        };
+        super::alloc_guard::disarm();
+        got.map_err(|e| anyhow!("slcan receive: {e:?}"))
     }
 
     /// Lets the bus take up to `max` queued frames at `now`; returns the frames as they came
@@ -401,7 +417,9 @@ impl CanPath {
         while got < sent {
             // Finish a line the port only partly took.
             if self.worker.backend().has_pending_output() {
+                super::alloc_guard::arm();
                 let _ = self.worker.service(&self.queue, now, 0);
+                super::alloc_guard::disarm();
             }
             match self.read_line()? {
                 Some(l) => match slcan::parse_line(&l) {
