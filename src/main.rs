@@ -128,9 +128,19 @@ fn main() -> ExitCode {
     }
     match entry(&args[2..]) {
         Ok(code) => code,
+        // The reader of stdout went away (`run | head`): the run ends quietly.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)
         }
     }
+}
+
+/// True when `e` comes from writing to a closed pipe (stdout's reader has gone).
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -282,6 +282,52 @@ fn a_dropped_connection_is_re_established_and_the_state_survives() {
     assert_eq!(got.last().map(|g| g.3), Some(e.pairs.len() as u64 - 1));
 }
 
+/// One corrupted telegram in the real LMS511 capture (one payload byte flipped, so its XOR
+/// checksum fails; its body holds further start bytes 0x02, each of which the framer tries and
+/// drops as garbage): one CRC error, one resynchronisation, every other scan delivered.
+#[test]
+fn a_corrupted_telegram_costs_one_resync() {
+    let Some(path) = data("20210302_lms511.pcapng.json.telegrams.txt") else {
+        return;
+    };
+    let mut rec = Recording::load_telegrams_txt(&path).unwrap();
+    let e = expect(&rec);
+    let scans = rec.scan_indices();
+    // A scan in the middle whose neighbours are other scans (not duplicates of it).
+    let k = scans.len() / 2;
+    let victim = scans[k];
+    let pair = |i: usize| {
+        let b = &rec.frames[i].bytes;
+        (
+            u16::from_be_bytes([b[36], b[37]]),
+            u16::from_be_bytes([b[34], b[35]]),
+        )
+    };
+    assert!(pair(scans[k - 1]) != pair(victim) && pair(scans[k + 1]) != pair(victim));
+    let bytes = &mut rec.frames[victim].bytes;
+    let markers_inside = bytes[8..].iter().filter(|&&b| b == 0x02).count();
+    assert!(
+        markers_inside >= 2,
+        "the telegram has start bytes inside ({markers_inside}), so the old count would differ"
+    );
+    let at = 8 + 40; // inside the payload, past the header fields
+    bytes[at] ^= 0x40;
+    let run = start(rec, Framing::B, |c| {
+        (c.access_level, c.password) = e.login;
+        c.read_device_ident = e.reads_ident;
+    });
+    let want = e.pairs.len() as u64 - 1;
+    let got = run.drain(want, Duration::from_secs(30));
+    // Give a late extra scan (there must be none) a moment to show.
+    std::thread::sleep(Duration::from_millis(100));
+    let h = run.health.snapshot();
+    assert_eq!(run.channel.counters().pushed, want, "{h:?}");
+    assert_eq!(got.len() as u64 + run.channel.counters().dropped, want);
+    assert_eq!((h.crc_errors, h.resyncs), (1, 1), "{h:?}");
+    assert_eq!((h.malformed, h.reconnects), (0, 0), "{h:?}");
+    assert!(h.skipped_bytes > 0, "{h:?}");
+}
+
 #[test]
 fn a_silent_device_times_out_and_the_driver_reconnects() {
     let Some(path) = data("20210125-tim781s-scandata.pcapng.json.telegrams.txt") else {

@@ -271,6 +271,29 @@ fn run_without_arguments_replays_the_embedded_scenario() {
     assert!(text.contains("pedestrian@("), "{text}");
 }
 
+/// `run | head`: a reader that closes stdout early ends the run quietly (exit 0, nothing on
+/// stderr at the default log level: no panic, no error, no lost-connection warning from a
+/// driver whose device went away first).
+#[test]
+fn run_into_a_closed_pipe_ends_quietly() {
+    use std::io::{BufRead, BufReader};
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("run")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    for _ in 0..3 {
+        assert!(lines.next().is_some_and(|l| l.is_ok()));
+    }
+    drop(lines);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(err.trim().is_empty(), "stderr: {err}");
+}
+
 /// `render` writes a PNG of the chosen cycle.
 #[test]
 fn render_writes_a_png_of_a_cycle() {

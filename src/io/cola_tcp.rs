@@ -334,7 +334,9 @@ impl<F: Format> Link<'_, '_, F> {
             s.bad_length + s.malformed + s.overflow,
             p.bad_length + p.malformed + p.overflow,
         ));
-        health.add_resyncs(d(s.garbage, p.garbage));
+        // One per loss of alignment (a corrupted telegram costs one), not one per start
+        // marker skipped inside it.
+        health.add_resyncs(d(s.resyncs, p.resyncs));
         health.add_skipped_bytes(d(s.dropped_bytes, p.dropped_bytes));
         *self.seen = s;
     }

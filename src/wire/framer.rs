@@ -123,6 +123,11 @@ pub struct FramerStats {
     /// Runs of consecutive error drops between two good events (frame, ACK, NAK): one bad
     /// frame and the resynchronisation attempts inside it count once.
     pub error_runs: u64,
+    /// Resynchronisations: runs of dropped bytes of any reason (leading garbage included)
+    /// between two good events. A corrupted frame whose body holds start markers is dropped
+    /// as a checksum error and then as garbage at each marker inside it; all of that is one
+    /// loss of alignment, found again at the next good frame, and counts once.
+    pub resyncs: u64,
 }
 
 impl FramerStats {
@@ -139,6 +144,7 @@ pub struct Framer<'s, F: Format> {
     end: usize,
     stats: FramerStats,
     in_error_run: bool,
+    in_drop_run: bool,
     /// Bytes at the front examined by the last `NeedMore` (0 after any consumption).
     scanned: usize,
     _format: core::marker::PhantomData<F>,
@@ -154,6 +160,7 @@ impl<'s, F: Format> Framer<'s, F> {
             end: 0,
             stats: FramerStats::default(),
             in_error_run: false,
+            in_drop_run: false,
             scanned: 0,
             _format: core::marker::PhantomData,
         }
@@ -166,13 +173,16 @@ impl<'s, F: Format> Framer<'s, F> {
         self.scanned = 0;
         self.stats = FramerStats::default();
         self.in_error_run = false;
+        self.in_drop_run = false;
     }
 
-    /// Drop every buffered byte, keep the counters.
+    /// Drop every buffered byte, keep the counters (a new stream starts aligned: its first
+    /// drop is a new resynchronisation).
     pub fn discard_buffered(&mut self) {
         self.start = 0;
         self.end = 0;
         self.scanned = 0;
+        self.in_drop_run = false;
     }
 
     /// Counters so far.
@@ -229,6 +239,10 @@ impl<'s, F: Format> Framer<'s, F> {
             self.in_error_run = true;
             self.stats.error_runs += 1;
         }
+        if !self.in_drop_run {
+            self.in_drop_run = true;
+            self.stats.resyncs += 1;
+        }
         match error {
             FrameError::Garbage => self.stats.garbage += 1,
             FrameError::BadLength => self.stats.bad_length += 1,
@@ -255,6 +269,7 @@ impl<'s, F: Format> Framer<'s, F> {
                 self.start += len;
                 self.stats.frames += 1;
                 self.in_error_run = false;
+                self.in_drop_run = false;
                 self.buf.get(s..s + len).map(Event::Frame)
             }
             Step::Frame { .. } => {
@@ -266,12 +281,14 @@ impl<'s, F: Format> Framer<'s, F> {
                 self.start += 1;
                 self.stats.acks += 1;
                 self.in_error_run = false;
+                self.in_drop_run = false;
                 Some(Event::Ack)
             }
             Step::Nak => {
                 self.start += 1;
                 self.stats.naks += 1;
                 self.in_error_run = false;
+                self.in_drop_run = false;
                 Some(Event::Nak)
             }
             Step::Skip { len, error } => {
@@ -372,6 +389,30 @@ mod tests {
             assert_eq!(fr.stats().bad_length, 1);
             assert_eq!(fr.stats().error_runs, 1);
         }
+    }
+
+    #[test]
+    fn a_bad_frame_with_markers_inside_is_one_resync() {
+        // A frame with a bad length whose bytes hold more start markers (many drop events,
+        // one resynchronisation), a good frame, garbage (a second), a good frame.
+        let mut st = [0u8; 64];
+        let mut fr = Framer::<Toy>::new(&mut st);
+        fr.push(b"<\x09x<y<z<<\x01a..<\x00");
+        let mut frames = 0;
+        let mut drops = 0;
+        while let Some(ev) = fr.next_event() {
+            match ev {
+                Event::Frame(_) => frames += 1,
+                Event::Dropped(_) => drops += 1,
+                _ => {}
+            }
+        }
+        assert_eq!(frames, 2);
+        assert!(drops >= 6, "{drops} drop events");
+        let s = fr.stats();
+        assert_eq!((s.resyncs, s.error_runs), (2, 1), "{s:?}");
+        fr.reset();
+        assert_eq!(fr.stats().resyncs, 0);
     }
 
     #[test]

@@ -138,9 +138,12 @@ impl Predictor {
     }
 }
 
+/// A device and its driver. Fields drop in order: the driver first, so a replay that ends
+/// early (an error, a closed stdout) stops it before its device goes away, and it does not
+/// log a lost connection on the way out.
 enum Device {
-    Cola(ColaFeedDevice, SyncSender<FeedItem>, ColaDriver),
-    Lms(Lms2xxEmulator, SyncSender<Vec<u8>>, Lms2xxDriver),
+    Cola(ColaDriver, SyncSender<FeedItem>, ColaFeedDevice),
+    Lms(Lms2xxDriver, SyncSender<Vec<u8>>, Lms2xxEmulator),
 }
 
 /// One laser: emulated device, real driver, its scan channel and health.
@@ -183,7 +186,7 @@ impl LaserPath {
                 }
                 let drv = ColaDriver::spawn(cfg, Arc::clone(&channel), Arc::clone(&health))
                     .map_err(|e| anyhow!("CoLa driver: {e:?}"))?;
-                Device::Cola(d, feed, drv)
+                Device::Cola(drv, feed, d)
             }
             LaserDriver::Lms2xx => {
                 let (d, feed) = Lms2xxEmulator::start_fed(Lms2xxEmuConfig::default())
@@ -197,7 +200,7 @@ impl LaserPath {
                 }
                 let drv = Lms2xxDriver::spawn(cfg, Arc::clone(&channel), Arc::clone(&health))
                     .map_err(|e| anyhow!("LMS2xx driver: {e:?}"))?;
-                Device::Lms(d, feed, drv)
+                Device::Lms(drv, feed, d)
             }
         };
         let p = Self {
@@ -221,8 +224,8 @@ impl LaserPath {
     fn streaming(&self) -> bool {
         use std::sync::atomic::Ordering::Relaxed;
         match &self.dev {
-            Device::Cola(d, _, _) => d.stats.subscriptions.load(Relaxed) > 0,
-            Device::Lms(d, _, _) => d.stats.stream_starts.load(Relaxed) > 0,
+            Device::Cola(_, _, d) => d.stats.subscriptions.load(Relaxed) > 0,
+            Device::Lms(_, _, d) => d.stats.stream_starts.load(Relaxed) > 0,
         }
     }
 
@@ -287,12 +290,12 @@ impl LaserPath {
     /// Stops the driver and the device.
     pub fn stop(self) {
         match self.dev {
-            Device::Cola(d, feed, drv) => {
+            Device::Cola(drv, feed, d) => {
                 drv.stop();
                 drop(feed);
                 drop(d);
             }
-            Device::Lms(d, feed, drv) => {
+            Device::Lms(drv, feed, d) => {
                 drv.stop();
                 drop(feed);
                 let _ = d.stop();
