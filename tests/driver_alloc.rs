@@ -3,9 +3,8 @@
 //! (their emulators' streaming paths allocate nothing either). One test in its own binary,
 //! so no other test allocates meanwhile.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -13,34 +12,15 @@ use ugv_perception::io::cola_tcp::{ColaConfig, ColaDriver};
 use ugv_perception::io::health::DriverHealth;
 use ugv_perception::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
 use ugv_perception::io::record::{scan_channel, ScanChannel};
+use ugv_perception::runtime::alloc;
 use ugv_perception::testkit::emulator_cola::{ColaEmuConfig, ColaEmulator, Recording};
 use ugv_perception::testkit::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use ugv_perception::wire::cola::Framing;
 
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
+// The allocator the binary installs (`runtime::alloc`), armed for the whole test: every
+// allocation of any thread is counted.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc::CountingAlloc = alloc::CountingAlloc;
 
 /// Pops (and releases) records until `n` more scans were pushed; returns how many popped.
 fn pump(ch: &ScanChannel, n: u64) -> u64 {
@@ -60,6 +40,11 @@ fn pump(ch: &ScanChannel, n: u64) -> u64 {
 
 #[test]
 fn streaming_allocates_nothing() {
+    alloc::arm();
+    assert!(
+        alloc::installed(),
+        "the counting allocator is not the global allocator"
+    );
     // LMS2xx over a pty at 500 kBd; scans 12 ms apart so reads also time out in between.
     let emu = Lms2xxEmulator::start(Lms2xxEmuConfig {
         scan_interval: Duration::from_millis(12),
@@ -72,7 +57,7 @@ fn streaming_allocates_nothing() {
     cfg.stall_timeout = Duration::from_millis(100);
     let drv = Lms2xxDriver::spawn(cfg, Arc::clone(&ch), Arc::clone(&health)).unwrap();
     pump(&ch, 10); // open, initialise, warm up
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = alloc::allocations();
     assert!(
         before > 0,
         "the counting allocator sees the set-up allocations"
@@ -81,7 +66,7 @@ fn streaming_allocates_nothing() {
     // A stalled stream: time-out, re-initialisation (rate search, configuration), restart.
     emu.faults.stall_after.store(1, Ordering::Relaxed);
     pump(&ch, 20);
-    let during = ALLOCS.load(Ordering::Relaxed) - before;
+    let during = alloc::allocations() - before;
     assert!(popped > 0);
     let h = health.snapshot();
     assert!(h.timeouts >= 1 && h.reinits >= 1, "{h:?}");
@@ -115,11 +100,11 @@ fn streaming_allocates_nothing() {
     )
     .unwrap();
     pump(&ch, 10);
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = alloc::allocations();
     // (A reconnection is not measured: the emulator itself allocates while it serves a new
     // connection, so the count could not be attributed to the driver.)
     pump(&ch, 150);
-    let during = ALLOCS.load(Ordering::Relaxed) - before;
+    let during = alloc::allocations() - before;
     assert_eq!(
         during, 0,
         "allocations while the CoLa driver streamed 150 scans"

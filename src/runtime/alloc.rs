@@ -1,13 +1,16 @@
 //! A counting global allocator: forwards to the system allocator and, once armed, counts
 //! every allocation and reallocation. The binary installs it (`src/main.rs`); the task arms
 //! it when start-up is over, so `allocations_after_start` in the summary is the number of
-//! heap allocations made by any thread of the running task. Tests install their own copy.
+//! heap allocations made by any thread of the running task. The replay arms it only around
+//! the perception's own code; the no-allocation tests install the same type with
+//! `#[global_allocator]` (one counting allocator for the whole tree).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 static ARMED: AtomicBool = AtomicBool::new(false);
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+static INSTALLED: AtomicBool = AtomicBool::new(false);
 
 std::thread_local! {
     // Const-initialised, no destructor: reading it never allocates.
@@ -15,6 +18,7 @@ std::thread_local! {
 }
 
 fn count() {
+    INSTALLED.store(true, Ordering::Relaxed);
     if ARMED.load(Ordering::Relaxed) {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         let _ = THREAD_ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
@@ -74,6 +78,13 @@ pub fn allocations() -> u64 {
 /// Allocations counted on the calling thread while armed (to tell which thread allocates).
 pub fn thread_allocations() -> u64 {
     THREAD_ALLOCATIONS.try_with(|c| c.get()).unwrap_or(0)
+}
+
+/// True when [`CountingAlloc`] is the global allocator of this process (probed with one
+/// allocation, made before looking, which is counted only when armed).
+pub fn installed() -> bool {
+    drop(std::hint::black_box(Box::new(0u8)));
+    INSTALLED.load(Ordering::Relaxed)
 }
 
 /// True once armed (and not disarmed).

@@ -212,40 +212,25 @@ pub fn summary_line(s: &Summary) -> String {
     )
 }
 
-/// Allocation counting: the binary's counting allocator (`runtime::alloc`) or, in tests,
-/// [`crate::testkit::alloc_count`]; armed only around the perception's own code.
+/// Allocation counting with the binary's counting allocator (`runtime::alloc`, also the
+/// one the tests install), armed only around the perception's own code.
 mod alloc_guard {
     use crate::runtime::alloc as rt;
-    use crate::testkit::alloc_count as tk;
 
     /// Start counting.
     pub fn arm() {
-        tk::arm();
         rt::arm();
     }
 
     /// Stop counting.
     pub fn disarm() {
-        tk::disarm();
         rt::disarm();
     }
 
-    /// Allocations counted so far (None: no counting allocator installed). The runtime's
-    /// counter is probed with one allocation, which `count` subtracts.
+    /// Allocations counted so far (None: the counting allocator is not installed).
     pub fn count() -> Option<u64> {
-        if let Some(n) = tk::count() {
-            return Some(n);
-        }
-        let before = rt::allocations();
-        rt::arm();
-        drop(std::hint::black_box(Box::new(0u8)));
-        rt::disarm();
-        let after = rt::allocations();
-        (after > before)
-            .then_some(before - PROBES.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+        rt::installed().then(rt::allocations)
     }
-
-    static PROBES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 }
 
 enum Source {
