@@ -1,6 +1,6 @@
 //! Field readers of a CoLa payload: binary (CoLa-B) and ASCII hex / decimal (CoLa-A).
 
-use super::*;
+use super::Error;
 
 /// Field reader shared by the two framings.
 pub(super) trait Fields<'a> {

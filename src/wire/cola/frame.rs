@@ -1,6 +1,7 @@
 //! CoLa-A and CoLa-B framing: the two [`Format`]s, a frame's payload, frame emission.
 
-use super::*;
+use super::{xor, Error, Framing, B_HEADER_LEN, B_MAGIC, ETX, MAX_FRAME_LEN, STX};
+use crate::wire::framer::{Format, FrameError, Step};
 
 /// Stream format of CoLa-A for [`crate::wire::framer::Framer`].
 #[derive(Debug, Clone, Copy)]

@@ -1,6 +1,7 @@
 //! A CoLa message: command kind, name and parameters of a payload; `sFA` error codes.
 
-use super::*;
+use super::fields::{AsciiFields, Fields};
+use super::{Error, Framing, SCANDATA};
 
 /// Command type of a message (the first three bytes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -9,7 +9,7 @@
 //! are big-endian. [`ColaA`] and [`ColaB`] are stream [`Format`]s for
 //! [`crate::wire::framer::Framer`]; [`frame_payload`] checks a frame and returns its payload;
 //! [`parse_message`] splits a payload into [`Message`]; [`decode_scandata`] fills a
-//! [`Scan`] from an `LMDscandata` body in either framing; [`Request`] builds what a driver
+//! [`Scan`](crate::wire::scan::Scan) from an `LMDscandata` body in either framing; [`Request`] builds what a driver
 //! sends; [`emit_frame`] wraps any payload.
 //!
 //! `LMDscandata` body (CoLa-B byte offset from frame start / CoLa-A token index, counting
@@ -41,10 +41,7 @@
 #![deny(unsafe_code)]
 
 use crate::config::budget;
-use crate::wire::framer::{Format, FrameError, Step};
-use crate::wire::scan::{
-    DeviceTime, Encoder, Label, Position, Scan, ScanEvent, Source, MAX_ENCODERS, MAX_POINTS,
-};
+use crate::wire::scan::MAX_POINTS;
 
 mod fields;
 mod frame;
@@ -53,7 +50,6 @@ mod request;
 mod scandata;
 mod transcode;
 
-use fields::*;
 pub use frame::*;
 pub use message::*;
 pub use request::*;
@@ -152,8 +148,10 @@ pub fn xor(bytes: &[u8]) -> u8 {
 
 #[cfg(test)]
 mod tests {
+    use super::fields::{AsciiFields, Fields};
     use super::*;
     use crate::wire::framer::{Event, Framer};
+    use crate::wire::scan::{DeviceTime, Encoder, Scan, ScanEvent, Source};
 
     fn hex(s: &str) -> [u8; 256] {
         let mut out = [0u8; 256];

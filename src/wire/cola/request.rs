@@ -1,6 +1,7 @@
 //! Requests the driver sends (login, start/stop measurement, …) and their encoding.
 
-use super::*;
+use super::frame::emit_frame;
+use super::{Error, Framing};
 
 /// A request a driver sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,6 +1,12 @@
 //! `LMDscandata` decoding into a [`Scan`]: channels, encoders, flags, body.
 
-use super::*;
+use super::fields::{AsciiFields, BinFields, Fields};
+use super::frame::frame_payload;
+use super::message::{error_code, parse_message, Kind, Message};
+use super::{Error, Framing};
+use crate::wire::scan::{
+    DeviceTime, Encoder, Label, Position, Scan, ScanEvent, Source, MAX_ENCODERS, MAX_POINTS,
+};
 
 /// Decode an `LMDscandata` message (from [`parse_message`]) into `scan`.
 ///

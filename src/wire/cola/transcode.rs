@@ -1,6 +1,8 @@
 //! CoLa-B → CoLa-A transcoding of an `LMDscandata` payload.
 
-use super::*;
+use super::fields::{BinFields, Fields};
+use super::message::parse_message;
+use super::Error;
 
 /// Rewrite a CoLa-B `LMDscandata` payload as the CoLa-A payload the same device would send
 /// (every number as upper-case hex without leading zeros, floats as 8 hex digits, strings as

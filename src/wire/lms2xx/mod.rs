@@ -17,12 +17,9 @@
 //! buffers); [`TelegramRepr`] holds a parsed telegram; [`Lms2xx`] is the stream [`Format`]
 //! for [`crate::wire::framer::Framer`] (resynchronises after garbage, tells "need more" from
 //! "malformed", returns the lone ACK/NAK bytes); [`decode_scan`] turns a `B0` reply into a
-//! [`Scan`]; [`Request`] builds what a driver sends and [`ScanReply`] what an emulated device
+//! [`Scan`](crate::wire::scan::Scan); [`Request`] builds what a driver sends and [`ScanReply`] what an emulated device
 //! answers.
 #![deny(unsafe_code)]
-
-use crate::wire::framer::{Format, FrameError, Step};
-use crate::wire::scan::{flags, Scan, Source, ANGLE_UNITS_PER_DEG};
 
 mod request;
 mod scan;
@@ -158,6 +155,7 @@ pub fn crc16(bytes: &[u8]) -> u16 {
 mod tests {
     use super::*;
     use crate::wire::framer::{Event, Framer};
+    use crate::wire::scan::{flags, Scan, Source, ANGLE_UNITS_PER_DEG};
 
     fn emit(req: Request) -> ([u8; 32], usize) {
         let mut out = [0xa5u8; 32];

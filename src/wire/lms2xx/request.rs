@@ -1,6 +1,8 @@
 //! Requests the host sends (baud, variant, mode, scan), and the scan reply they bring.
 
-use super::*;
+use super::scan::{CountWord, Unit};
+use super::telegram::{Telegram, TelegramRepr};
+use super::{command, Error, CRC_LEN, HEADER_LEN, HOST_ADDRESS, MAX_FRAME_LEN, STX};
 
 /// Baud rates of the LMS2xx serial line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,6 +1,8 @@
 //! Scan replies' value words (modes, units, count word, layout) decoded into a [`Scan`].
 
-use super::*;
+use super::telegram::{u16_le, TelegramRepr};
+use super::{command, Error, SCAN_FREQUENCY_CHZ};
+use crate::wire::scan::{flags, Scan, Source, ANGLE_UNITS_PER_DEG};
 
 /// How the measuring mode packs each 16-bit value: range bits and what the upper bits mean.
 /// The device is configured with [`command::CONFIG`]; the `B0` reply does not say.

@@ -1,6 +1,7 @@
 //! The LMS2xx telegram: header, length, CRC, status byte, the [`Format`] of the stream.
 
-use super::*;
+use super::{crc16, Error, ACK, CRC_LEN, HEADER_LEN, MAX_FRAME_LEN, MAX_LEN_FIELD, NAK, STX};
+use crate::wire::framer::{Format, FrameError, Step};
 
 pub(super) mod field {
     pub const STX: usize = 0;
