@@ -32,6 +32,8 @@
 //! - [`Mass::bel`], [`Mass::pl`], [`Mass::betp`] (pignistic), and [`decide`], which answers
 //!   *unknown* when conflict or ignorance is high.
 
+use heapless::vec::VecView;
+
 /// A subset of the frame as a bitmask: bit `c` set means class `c` is in the subset.
 pub type Set = u8;
 
@@ -147,40 +149,28 @@ impl core::fmt::Debug for Mass {
     }
 }
 
-/// Focal elements of a mass function, gathered once so a combination loops only over them.
-/// `N` is at least the number of subsets of the frame (32 for up to 5 classes, else 256).
-struct Focal<const N: usize> {
-    set: [Set; N],
-    mass: [f64; N],
-    len: usize,
-}
-
-impl<const N: usize> Focal<N> {
-    fn of(m: &[f64; MAX_SUBSETS], n: u8) -> Self {
-        let mut f = Focal {
-            set: [0; N],
-            mass: [0.0; N],
-            len: 0,
-        };
-        let top = (theta(n) as usize).min(N - 1);
-        for (s, &v) in m.iter().enumerate().take(top + 1) {
-            if v != 0.0 {
-                f.set[f.len] = s as Set;
-                f.mass[f.len] = v;
-                f.len += 1;
-            }
+/// Gathers the focal elements of `m` (its non-zero masses on subsets of Θ) into `out`, so a
+/// combination loops only over them. `out` is a view of a `heapless::Vec` whose capacity (a
+/// type parameter at the caller) holds every subset of the frame.
+fn focal_elements(m: &[f64; MAX_SUBSETS], n: u8, out: &mut VecView<(Set, f64)>) {
+    out.clear();
+    let top = theta(n) as usize;
+    debug_assert!(top < out.capacity(), "focal storage smaller than 2^n");
+    for (s, &v) in m.iter().enumerate().take(top + 1) {
+        if v != 0.0 && out.push((s as Set, v)).is_err() {
+            break; // unreachable: the capacity holds all 2^n subsets
         }
-        f
     }
 }
 
+/// `N` is at least the number of subsets of the frame (32 for up to 5 classes, else 256).
 fn conjunctive_with<const N: usize>(
     a: &[f64; MAX_SUBSETS],
     b: &[f64; MAX_SUBSETS],
     n: u8,
 ) -> [f64; MAX_SUBSETS] {
-    let fb = Focal::<N>::of(b, n);
-    let (sets, masses) = (&fb.set[..fb.len], &fb.mass[..fb.len]);
+    let mut fb = heapless::Vec::<(Set, f64), N>::new();
+    focal_elements(b, n, fb.as_mut_view());
     let mut out = [0.0; MAX_SUBSETS];
     let top = theta(n) as usize;
     for (sa, &ma) in a.iter().enumerate().take(top + 1) {
@@ -188,7 +178,7 @@ fn conjunctive_with<const N: usize>(
             continue;
         }
         let sa = sa as Set;
-        for (&sb, &mb) in sets.iter().zip(masses) {
+        for &(sb, mb) in &fb {
             out[(sa & sb) as usize] += ma * mb;
         }
     }

@@ -180,8 +180,8 @@ pub struct SlcanCounts {
 #[derive(Debug)]
 pub struct Slcan<P> {
     port: P,
-    line: [u8; MAX_LINE],
-    len: usize,
+    /// The line being received (up to `\r`).
+    line: heapless::Vec<u8, MAX_LINE>,
     overflow: bool,
     buf: [u8; 256],
     buf_pos: usize,
@@ -288,8 +288,7 @@ impl<P: Read + Write> Slcan<P> {
     pub fn new(port: P) -> Self {
         Self {
             port,
-            line: [0; MAX_LINE],
-            len: 0,
+            line: heapless::Vec::new(),
             overflow: false,
             buf: [0; 256],
             buf_pos: 0,
@@ -385,7 +384,7 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                 self.buf_pos += 1;
                 if b == b'\r' || b == 0x07 {
                     let overflow = core::mem::replace(&mut self.overflow, false);
-                    let len = core::mem::replace(&mut self.len, 0);
+                    let line = core::mem::take(&mut self.line);
                     if b == 0x07 {
                         self.counts.nacks += 1;
                         return Ok(Some(RxEvent::BusError));
@@ -395,7 +394,7 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                         log::debug!("slcan: {}", SlcanError::TooLong);
                         continue;
                     }
-                    match parse_line(&self.line[..len]) {
+                    match parse_line(&line) {
                         Ok(SlcanLine::Frame(f)) => return Ok(Some(RxEvent::Frame(f))),
                         Ok(SlcanLine::Ack) => self.counts.acks += 1,
                         Ok(SlcanLine::Remote) => {}
@@ -405,10 +404,7 @@ impl<P: Read + Write + Send> CanBackend for Slcan<P> {
                             log::debug!("slcan: line dropped: {e}");
                         }
                     }
-                } else if self.len < MAX_LINE {
-                    self.line[self.len] = b;
-                    self.len += 1;
-                } else {
+                } else if self.line.push(b).is_err() {
                     self.overflow = true;
                 }
             }
