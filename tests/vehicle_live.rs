@@ -290,8 +290,15 @@ sensor_timeout_ms = 300
     stop.store(true, Ordering::Relaxed);
     bridge.join().unwrap();
     // The LMS2xx emulator keeps streaming into its pty, which nobody reads once the task
-    // has gone, and would block its join forever: leave its thread to the process exit.
-    std::mem::forget(lms);
+    // has gone: its writes give up after a bounded wait (counted as line overflows), so it
+    // stops and joins.
+    let t_stop = Instant::now();
+    lms.stop().expect("the LMS2xx emulator stops cleanly");
+    assert!(
+        t_stop.elapsed() < Duration::from_secs(2),
+        "LMS2xx emulator stop took {:?}",
+        t_stop.elapsed()
+    );
     drop(emu);
     println!("recording: {rec_name}\nstdout:\n{stdout}\nstderr:\n{stderr}");
     assert!(status.success(), "exit status {status}\n{stderr}");

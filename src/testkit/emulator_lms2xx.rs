@@ -102,7 +102,13 @@ pub struct Lms2xxEmuStats {
     pub values_per_scan: AtomicU32,
     /// Fed byte chunks written to the line ([`Lms2xxEmulator::start_fed`]).
     pub fed_sent: AtomicU64,
+    /// Writes cut short because nobody read the line for [`LINE_WAIT`] (the rest of those
+    /// bytes was dropped, as a real device's output is lost when no host listens).
+    pub line_overflows: AtomicU64,
 }
+
+/// Longest wait of one write for room on the line before its rest is dropped.
+pub const LINE_WAIT: Duration = Duration::from_millis(100);
 
 /// Configuration of the emulated device.
 #[derive(Debug, Clone, Copy)]
@@ -322,7 +328,7 @@ impl Device {
         };
         let src: &[u8] = if bytes_from_tx { &out } else { extra };
         let r = if self.host_baud_matches() {
-            self.pty.write_master(src)
+            self.pty.write_master_within(src, LINE_WAIT).map(|_| ())
         } else {
             // A receiver at the wrong rate sees framing errors: junk bytes.
             let mut chunk = [0u8; 64];
@@ -331,7 +337,10 @@ impl Device {
                 for (d, &b) in chunk.iter_mut().zip(part) {
                     *d = b.rotate_left(3) ^ 0xA5;
                 }
-                r = self.pty.write_master(&chunk[..part.len()]);
+                r = self
+                    .pty
+                    .write_master_within(&chunk[..part.len()], LINE_WAIT)
+                    .map(|_| ());
                 if r.is_err() {
                     break;
                 }
@@ -343,7 +352,14 @@ impl Device {
             out.clear();
             self.tx = out;
         }
-        r
+        match r {
+            // Nobody reads the line: the device talks on regardless (and stays stoppable).
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                self.stats.line_overflows.fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            }
+            r => r,
+        }
     }
 
     fn frame(&mut self, cmd: u8, data: &[u8], status: Option<u8>) {

@@ -135,22 +135,75 @@ impl PtyPair {
         }
     }
 
-    /// Writes all of `bytes` to the master, waiting while the pty buffer is full.
+    /// Writes all of `bytes` to the master, waiting while the pty buffer is full, at most
+    /// [`WRITE_TIMEOUT`] in all.
     ///
     /// # Errors
-    /// The OS error of `write`.
-    pub fn write_master(&mut self, mut bytes: &[u8]) -> io::Result<()> {
+    /// The OS error of `write` or `poll`; [`io::ErrorKind::TimedOut`] when the buffer stayed
+    /// full (nobody reads the slave) and not all bytes went out in time.
+    pub fn write_master(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.write_master_within(bytes, WRITE_TIMEOUT).map(|_| ())
+    }
+
+    /// Writes `bytes` to the master, waiting for room at most `timeout` in all; returns how
+    /// many were written (all of them, or the error).
+    ///
+    /// # Errors
+    /// The OS error of `write` or `poll`; [`io::ErrorKind::TimedOut`] after `timeout` with
+    /// bytes left (the count written so far is lost to the caller: use a short `bytes`
+    /// or treat the rest as dropped).
+    pub fn write_master_within(
+        &mut self,
+        mut bytes: &[u8],
+        timeout: std::time::Duration,
+    ) -> io::Result<usize> {
+        let total = bytes.len();
+        let end = std::time::Instant::now() + timeout;
         while !bytes.is_empty() {
             match self.master.write(bytes) {
                 Ok(n) => bytes = &bytes[n..],
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
-                    std::thread::sleep(std::time::Duration::from_micros(200));
+                    let left = end.saturating_duration_since(std::time::Instant::now());
+                    if left.is_zero() {
+                        // A bare kind: no message to allocate (emulators call this).
+                        return Err(io::Error::from(io::ErrorKind::TimedOut));
+                    }
+                    poll_writable(self.master.as_raw_fd(), left.min(WRITE_POLL))?;
                 }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(e),
             }
         }
-        Ok(())
+        Ok(total)
     }
+}
+
+/// Longest wait of [`PtyPair::write_master`] for room in the pty buffer.
+pub const WRITE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Longest single wait for room (so a full buffer is re-checked, never waited on forever).
+const WRITE_POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
+/// Waits up to `timeout` until `fd` can take bytes (a time-out or an interrupted wait is
+/// not an error: the caller retries the write and judges the time).
+fn poll_writable(fd: std::os::fd::RawFd, timeout: std::time::Duration) -> io::Result<()> {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLOUT,
+        revents: 0,
+    };
+    let ms = libc::c_int::try_from(timeout.as_millis())
+        .unwrap_or(libc::c_int::MAX)
+        .max(1);
+    // SAFETY: one valid pollfd on the stack, count 1.
+    let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if rc < 0 {
+        let e = io::Error::last_os_error();
+        if e.kind() != io::ErrorKind::Interrupted {
+            return Err(e);
+        }
+    }
+    Ok(())
 }
 
 /// Waits up to `timeout` until `fd` has bytes to read (or a hang-up / error to report).
@@ -227,5 +280,21 @@ mod tests {
         let mut back = [0u8; 2];
         port.read_exact(&mut back).unwrap();
         assert_eq!(back, [0x15, 0x03]);
+    }
+
+    #[test]
+    fn a_write_nobody_reads_gives_up_after_its_bound() {
+        let mut pty = PtyPair::open().unwrap();
+        let big = vec![0x55u8; 1 << 20];
+        let t0 = std::time::Instant::now();
+        let e = pty
+            .write_master_within(&big, Duration::from_millis(100))
+            .unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::TimedOut);
+        let took = t0.elapsed();
+        assert!(
+            took >= Duration::from_millis(100) && took < Duration::from_secs(2),
+            "{took:?}"
+        );
     }
 }
