@@ -153,6 +153,81 @@ fn a_changed_golden_log_is_a_mismatch_told_in_signals() {
     assert!(log.contains("Brk_"), "{log}");
 }
 
+/// `replay --all ROOT`: one `replay:` line per scenario (the contract's keys, then the
+/// appended Table 4 keys), a table with a total row, and the `replay-total:` line last, whose
+/// figures pool the scenarios' counts.
+#[test]
+fn replay_all_scores_each_scenario_and_the_total() {
+    let root = std::env::temp_dir().join(format!("hil-all-{}", std::process::id()));
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil/scenarios");
+    for name in ["fault_tcp_cut", "recorded_tim781s_tcp"] {
+        copy_dir(&base.join(name), &root.join(name));
+    }
+    let (a, _) = run(&root.join("fault_tcp_cut"));
+    let (b, _) = run(&root.join("recorded_tim781s_tcp"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["replay", "--all"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&root).ok();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let replays: Vec<&str> = text.lines().filter(|l| l.starts_with("replay: ")).collect();
+    assert_eq!(replays.len(), 2, "{text}");
+    let contract = [
+        "scenario",
+        "cycles",
+        "detection",
+        "recognition",
+        "brake_events",
+        "min_gap_m",
+        "latency_p50_us",
+        "latency_p99_us",
+        "latency_max_us",
+        "golden",
+        "allocations_after_start",
+        "effective_detection",
+        "effective_recognition",
+        "ms_per_frame",
+    ];
+    for l in &replays {
+        let keys: Vec<&str> = l["replay: ".len()..]
+            .split(' ')
+            .map(|kv| kv.split_once('=').unwrap().0)
+            .collect();
+        assert_eq!(keys, contract, "{l}");
+    }
+    // The simulated scenario has truth, the recording has none.
+    assert!(a.score.truth > 0 && b.score.truth == 0);
+    assert!(replays[0].contains(&format!(
+        " effective_detection={:.3} ",
+        a.score.effective_detected as f64 / a.score.truth as f64
+    )));
+    assert!(
+        replays[1].contains(" effective_detection=n/a "),
+        "{}",
+        replays[1]
+    );
+    let last = text.lines().last().unwrap();
+    assert!(last.starts_with("replay-total: scenarios=2 "), "{last}");
+    assert!(
+        last.contains(&format!(" cycles={} ", a.cycles + b.cycles)),
+        "{last}"
+    );
+    let pooled =
+        (a.score.detected + b.score.detected) as f64 / (a.score.truth + b.score.truth) as f64;
+    assert!(last.contains(&format!(" detection={pooled:.3} ")), "{last}");
+    assert!(last.contains(" golden_mismatches=0 "), "{last}");
+    let rows = text.lines().filter(|l| l.starts_with("| ")).count();
+    assert_eq!(
+        rows,
+        2 + 2 + 1,
+        "header, rule, two scenarios, total:\n{text}"
+    );
+    assert!(text.contains("| **total** | "), "{text}");
+}
+
 #[test]
 fn an_unknown_scenario_version_is_refused() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil/scenarios/fault_tcp_cut");

@@ -64,8 +64,12 @@ use perception::{InterimCycle, LaserMount, Perception};
     about = "Replay a HIL scenario folder through the real byte paths"
 )]
 struct Args {
-    /// Scenario folder (with manifest.toml).
+    /// Scenario folder (with manifest.toml); with `--all`, a folder of scenario folders.
     dir: PathBuf,
+    /// Replay every scenario folder under DIR; then a table of the scores per scenario and
+    /// in total, and a `replay-total:` line.
+    #[arg(long)]
+    all: bool,
     /// Pace the replay on the wall clock (default: simulated clock, as fast as possible).
     #[arg(long)]
     realtime: bool,
@@ -127,6 +131,10 @@ pub struct Summary {
     pub detection: Option<f64>,
     /// Recognition rate over detected.
     pub recognition: Option<f64>,
+    /// The counts behind the rates (to pool scenarios).
+    pub score: Score,
+    /// Mean wall time of the perception cycle (ms per frame; None: no cycle).
+    pub ms_per_frame: Option<f64>,
     /// Rising edges of `Brk_Request`.
     pub brake_events: u64,
     /// Smallest front-bumper gap (m).
@@ -166,8 +174,68 @@ pub struct Summary {
     pub can_rx_e2e_errors: u64,
     /// Cycles whose brake frame requested braking.
     pub brake_cycles: u64,
+    /// Latency of every cycle that sent frames after a new scan (µs, sorted).
+    pub latencies_us: Vec<u64>,
+    /// Wall time of every cycle (µs, sorted).
+    pub cycle_times_us: Vec<u64>,
     /// The output frames (time µs, frame).
     pub output: Vec<(i64, CanFrame)>,
+}
+
+/// Ground-truth scoring counts of a replay, over all cycles (the paper's Table 4 columns).
+///
+/// A truth obstacle (kerbs and water excluded) between the front bumper and 25 m ahead,
+/// |y| ≤ 6 m, is *detected* when an obstacle reported on the bus (tracked) has its centre in
+/// the truth box grown by 1 m; *effectively detected* when one of the cycle's effective
+/// obstacles (the detector's candidates kept by the evidence filter, before tracking) does;
+/// *recognised* / *effectively recognised* when the nearest of those has the true class.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Score {
+    /// Truth obstacles in the region, summed over cycles.
+    pub truth: u64,
+    /// Of those, detected on the bus.
+    pub detected: u64,
+    /// Of the detected, with the true class.
+    pub recognised: u64,
+    /// Of the truth, matched by an effective obstacle of the cycle.
+    pub effective_detected: u64,
+    /// Of the effectively detected, with the true class.
+    pub effective_recognised: u64,
+}
+
+impl Score {
+    /// Adds another run's counts.
+    pub fn add(&mut self, o: &Score) {
+        self.truth += o.truth;
+        self.detected += o.detected;
+        self.recognised += o.recognised;
+        self.effective_detected += o.effective_detected;
+        self.effective_recognised += o.effective_recognised;
+    }
+
+    fn ratio(a: u64, b: u64) -> Option<f64> {
+        (b > 0).then(|| a as f64 / b as f64)
+    }
+
+    /// Effective detection rate (None: no truth).
+    pub fn effective_detection(&self) -> Option<f64> {
+        Self::ratio(self.effective_detected, self.truth)
+    }
+
+    /// Effective recognition rate over the effectively detected.
+    pub fn effective_recognition(&self) -> Option<f64> {
+        Self::ratio(self.effective_recognised, self.effective_detected)
+    }
+
+    /// Detection rate.
+    pub fn detection(&self) -> Option<f64> {
+        Self::ratio(self.detected, self.truth)
+    }
+
+    /// Recognition rate over the detected.
+    pub fn recognition(&self) -> Option<f64> {
+        Self::ratio(self.recognised, self.detected)
+    }
 }
 
 /// The vehicle task's `summary:` line (same keys and order as `run --config`).
@@ -194,10 +262,11 @@ fn fmt_opt(v: Option<f64>) -> String {
     v.map_or("n/a".into(), |x| format!("{x:.3}"))
 }
 
-/// The contract line.
+/// The contract line (keys after `allocations_after_start` are later additions: the
+/// paper's Table 4 columns, see [`Score`]).
 pub fn summary_line(s: &Summary) -> String {
     format!(
-        "replay: scenario={} cycles={} detection={} recognition={} brake_events={} min_gap_m={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden={} allocations_after_start={}",
+        "replay: scenario={} cycles={} detection={} recognition={} brake_events={} min_gap_m={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden={} allocations_after_start={} effective_detection={} effective_recognition={} ms_per_frame={}",
         s.name,
         s.cycles,
         fmt_opt(s.detection),
@@ -209,6 +278,9 @@ pub fn summary_line(s: &Summary) -> String {
         s.latency_us[2],
         s.golden.name(),
         s.allocations_after_start.map_or("n/a".into(), |k| k.to_string()),
+        fmt_opt(s.score.effective_detection()),
+        fmt_opt(s.score.effective_recognition()),
+        s.ms_per_frame.map_or("n/a".into(), |m| format!("{m:.3}")),
     )
 }
 
@@ -424,6 +496,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
     let mut brake_on = false;
     let mut brake_events = 0u64;
     let (mut truth_total, mut truth_detected, mut truth_recognised) = (0u64, 0u64, 0u64);
+    let (mut eff_detected, mut eff_recognised) = (0u64, 0u64);
     let allocs0 = alloc_guard::count();
     writeln!(
         out,
@@ -573,6 +646,24 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     if let Some(r) = near {
                         truth_detected += 1;
                         truth_recognised += u64::from(r.class == tb.class.can_code());
+                    }
+                    // The cycle's own effective obstacles (kept by the evidence filter,
+                    // before tracking), same gate.
+                    let snap = engine.snapshot();
+                    let eff = snap
+                        .detections
+                        .iter()
+                        .filter(|d| {
+                            (d.x - vx).abs() <= tb.length / 2.0 + 1.0
+                                && (d.y - vy).abs() <= tb.width / 2.0 + 1.0
+                        })
+                        .min_by(|a, b| {
+                            ((a.x - vx).hypot(a.y - vy)).total_cmp(&(b.x - vx).hypot(b.y - vy))
+                        });
+                    if let Some(d) = eff {
+                        eff_detected += 1;
+                        eff_recognised +=
+                            u64::from(ObjectClass::from_raw(d.class) == tb.class.can_code());
                     }
                 }
             }
@@ -769,6 +860,8 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
     }
     latencies.sort_unstable();
     cycle_times.sort_unstable();
+    let ms_per_frame = (!cycle_times.is_empty())
+        .then(|| cycle_times.iter().sum::<u64>() as f64 / cycle_times.len() as f64 * 1e-3);
     let cyc = [
         percentile(&cycle_times, 0.5),
         percentile(&cycle_times, 0.99),
@@ -820,6 +913,14 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         cycles,
         detection: (truth_total > 0).then(|| truth_detected as f64 / truth_total as f64),
         recognition: (truth_detected > 0).then(|| truth_recognised as f64 / truth_detected as f64),
+        score: Score {
+            truth: truth_total,
+            detected: truth_detected,
+            recognised: truth_recognised,
+            effective_detected: eff_detected,
+            effective_recognised: eff_recognised,
+        },
+        ms_per_frame,
         brake_events,
         min_gap_m: min_gap,
         latency_us: lat,
@@ -839,6 +940,8 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         can_rx,
         can_rx_e2e_errors: can_rx_e2e,
         brake_cycles,
+        latencies_us: latencies,
+        cycle_times_us: cycle_times,
         output,
     })
 }
@@ -899,6 +1002,185 @@ pub fn run_default(out: &mut dyn Write) -> Result<ExitCode> {
     })
 }
 
+/// The scenario folders (with a `manifest.toml`) directly under `root`, sorted.
+///
+/// # Errors
+/// `root` cannot be read.
+pub fn scenario_dirs(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root)
+        .with_context(|| format!("reading {}", root.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("manifest.toml").is_file())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// What `replay --all` adds up over its scenarios.
+#[derive(Debug, Clone, Default)]
+pub struct Total {
+    /// Scenarios replayed.
+    pub scenarios: usize,
+    /// Cycles over all.
+    pub cycles: u64,
+    /// Pooled truth counts.
+    pub score: Score,
+    /// Every cycle's wall time (µs, sorted).
+    pub cycle_times_us: Vec<u64>,
+    /// Every latency (µs, sorted).
+    pub latencies_us: Vec<u64>,
+    /// Scenarios whose golden log did not match.
+    pub golden_mismatches: usize,
+    /// Scenarios with an unmet expectation or differing channel bytes.
+    pub failed_checks: usize,
+    /// Allocations after start over all (None: not counted).
+    pub allocations_after_start: Option<u64>,
+}
+
+impl Total {
+    /// Adds one replay.
+    pub fn add(&mut self, s: &Summary) {
+        self.scenarios += 1;
+        self.cycles += s.cycles;
+        self.score.add(&s.score);
+        self.cycle_times_us.extend_from_slice(&s.cycle_times_us);
+        self.cycle_times_us.sort_unstable();
+        self.latencies_us.extend_from_slice(&s.latencies_us);
+        self.latencies_us.sort_unstable();
+        self.golden_mismatches += usize::from(s.golden == GoldenState::Mismatch);
+        self.failed_checks +=
+            usize::from(!s.missing_expectations.is_empty() || s.bytes_identical == Some(false));
+        self.allocations_after_start = match (self.scenarios, self.allocations_after_start) {
+            (1, _) => s.allocations_after_start,
+            (_, Some(a)) => s.allocations_after_start.map(|b| a + b),
+            (_, None) => None,
+        };
+    }
+
+    /// Mean cycle wall time (ms).
+    pub fn ms_per_frame(&self) -> Option<f64> {
+        (!self.cycle_times_us.is_empty()).then(|| {
+            self.cycle_times_us.iter().sum::<u64>() as f64 / self.cycle_times_us.len() as f64 * 1e-3
+        })
+    }
+
+    /// Latency p50 / p99 / max (µs).
+    pub fn latency_us(&self) -> [u64; 3] {
+        [
+            percentile(&self.latencies_us, 0.5),
+            percentile(&self.latencies_us, 0.99),
+            self.latencies_us.last().copied().unwrap_or(0),
+        ]
+    }
+}
+
+/// The `replay-total:` line of `replay --all`.
+pub fn total_line(t: &Total) -> String {
+    let l = t.latency_us();
+    format!(
+        "replay-total: scenarios={} cycles={} detection={} recognition={} effective_detection={} effective_recognition={} ms_per_frame={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden_mismatches={} allocations_after_start={}",
+        t.scenarios,
+        t.cycles,
+        fmt_opt(t.score.detection()),
+        fmt_opt(t.score.recognition()),
+        fmt_opt(t.score.effective_detection()),
+        fmt_opt(t.score.effective_recognition()),
+        t.ms_per_frame().map_or("n/a".into(), |m| format!("{m:.3}")),
+        l[0],
+        l[1],
+        l[2],
+        t.golden_mismatches,
+        t.allocations_after_start
+            .map_or("n/a".into(), |k| k.to_string()),
+    )
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("n/a".into(), |x| format!("{:.1} %", x * 100.0))
+}
+
+fn table_row(
+    name: &str,
+    cycles: u64,
+    sc: &Score,
+    ms: Option<f64>,
+    lat: [u64; 3],
+    golden: &str,
+) -> String {
+    format!(
+        "| {name} | {cycles} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {golden} |",
+        sc.truth,
+        pct(sc.detection()),
+        pct(sc.effective_detection()),
+        pct(sc.effective_recognition()),
+        pct(sc.recognition()),
+        ms.map_or("n/a".into(), |m| format!("{m:.2}")),
+        lat[0],
+        lat[1],
+        lat[2],
+    )
+}
+
+/// `replay --all ROOT`: every scenario folder under `root`, each with its `replay:` line,
+/// then a Markdown table of the scores per scenario and pooled, and the `replay-total:` line
+/// last. Exit 1 when a golden log does not match or a check fails.
+///
+/// # Errors
+/// As [`replay`]; `root` holds no scenario.
+pub fn replay_all(root: &Path, opts: &Options, out: &mut dyn Write) -> Result<ExitCode> {
+    let dirs = scenario_dirs(root)?;
+    if dirs.is_empty() {
+        return Err(anyhow!(
+            "{}: no scenario folder (with manifest.toml)",
+            root.display()
+        ));
+    }
+    let mut total = Total::default();
+    let mut rows = Vec::new();
+    for d in &dirs {
+        let s = replay(d, opts, out)?;
+        writeln!(out, "{}", summary_line(&s))?;
+        rows.push(table_row(
+            &s.name,
+            s.cycles,
+            &s.score,
+            s.ms_per_frame,
+            s.latency_us,
+            s.golden.name(),
+        ));
+        total.add(&s);
+    }
+    writeln!(out)?;
+    writeln!(out, "| scenario | cycles | truth obstacles (Σ cycles) | detection | effective detection | effective recognition | recognition (bus) | ms per frame | latency p50 / p99 / max (µs) | golden |")?;
+    writeln!(
+        out,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    )?;
+    for r in &rows {
+        writeln!(out, "{r}")?;
+    }
+    let mismatches = format!("{} mismatch(es)", total.golden_mismatches);
+    writeln!(
+        out,
+        "{}",
+        table_row(
+            "**total**",
+            total.cycles,
+            &total.score,
+            total.ms_per_frame(),
+            total.latency_us(),
+            &mismatches,
+        )
+    )?;
+    writeln!(out)?;
+    writeln!(out, "{}", total_line(&total))?;
+    Ok(if total.golden_mismatches > 0 || total.failed_checks > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
 /// Class name of a DBC class code.
 pub fn class_name(code: ObjectClass) -> &'static str {
     match code {
@@ -934,6 +1216,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
+    if a.all {
+        return replay_all(&a.dir, &opts, &mut out);
+    }
     let s = replay(&a.dir, &opts, &mut out)?;
     writeln!(out, "{}", summary_line(&s))?;
     let bad = s.golden == GoldenState::Mismatch
