@@ -56,6 +56,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::dst::main,
     ),
     (
+        "emulate",
+        "a SICK scanner on TCP and the vehicle's slcan bus on a pty, for run --config",
+        tools::emulate::main,
+    ),
+    (
         "replay",
         "replay a HIL scenario folder through the real byte paths",
         tools::replay::main,

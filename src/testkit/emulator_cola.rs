@@ -356,7 +356,15 @@ impl ColaEmulator {
     /// # Errors
     /// Binding or spawning fails.
     pub fn start(rec: Recording, cfg: ColaEmuConfig) -> std::io::Result<Self> {
-        let listener = TcpListener::bind("127.0.0.1:0")?;
+        Self::start_on(SocketAddr::from(([127, 0, 0, 1], 0)), rec, cfg)
+    }
+
+    /// As [`ColaEmulator::start`], listening on `addr` (port 0: an ephemeral one).
+    ///
+    /// # Errors
+    /// Binding (e.g. the port is taken) or spawning fails.
+    pub fn start_on(addr: SocketAddr, rec: Recording, cfg: ColaEmuConfig) -> std::io::Result<Self> {
+        let listener = TcpListener::bind(addr)?;
         listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
         let faults = Arc::new(ColaFaults::default());

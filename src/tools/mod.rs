@@ -6,6 +6,7 @@ pub mod bench;
 pub mod dataset;
 pub mod detect;
 pub mod dst;
+pub mod emulate;
 pub mod eval;
 pub mod ground_eval;
 pub mod logger;
