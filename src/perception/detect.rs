@@ -474,11 +474,14 @@ impl<'a> Detector<'a> {
             ..FrameStats::default()
         };
         self.obstacles.clear();
-        self.grid.clear();
         let n = points.len().min(self.point_cell.len());
         self.n_points = n;
         self.stats.truncated_points = (points.len() - n) as u32;
-        let s = self.grid.insert(&points[..n], &mut self.point_cell[..n]);
+        // The ground lattice is measured straight from the points (no column table).
+        let geom = *self.grid.geometry();
+        let s = self
+            .ground
+            .bin_points(&geom, &self.cfg.ground, &points[..n], self.point_cell);
         self.stats.in_roi = s.in_grid;
         self.stats.outside_roi = s.outside_roi;
     }
@@ -489,7 +492,7 @@ impl<'a> Detector<'a> {
         // is all unknown and every point counts as an obstacle point (the safe side).
         self.ground_stats = self
             .ground
-            .segment(&self.grid, &self.cfg.ground)
+            .segment_binned(self.grid.geometry(), &self.cfg.ground)
             .unwrap_or_default();
     }
 

@@ -234,10 +234,52 @@ impl GridGeometry {
         Some(l as u32)
     }
 
+    /// The per-point binning of this geometry.
+    pub fn binner(&self) -> Binner {
+        Binner {
+            roi: self.roi,
+            inv: self.inv_cell,
+            ox: self.ix0 as f32 * self.cell_m,
+            oy: self.iy0 as f32 * self.cell_m,
+            nx1: (self.nx - 1) as u32,
+            ny1: (self.ny - 1) as u32,
+        }
+    }
+
     /// Bottom height (m) of height voxel `level`.
     #[inline]
     pub fn z_of_level(&self, level: u32) -> f32 {
         self.roi.z_min + level as f32 * self.z_cell_m
+    }
+}
+
+/// The per-point binning of a [`GridGeometry`]: the region-of-interest test and the cell
+/// row / column, with every constant computed once ([`GridGeometry::binner`]). Every
+/// binning in the crate goes through it, so a point falls in the same cell everywhere.
+#[derive(Debug, Clone, Copy)]
+pub struct Binner {
+    roi: Roi,
+    inv: f32,
+    ox: f32,
+    oy: f32,
+    nx1: u32,
+    ny1: u32,
+}
+
+impl Binner {
+    /// Row (x) and column (y) of the cell holding `p`, `None` outside the region of interest
+    /// (also for a NaN coordinate).
+    #[inline(always)]
+    pub fn cell(&self, p: &Point) -> Option<(u32, u32)> {
+        if !self.roi.contains(p.x, p.y, p.z) {
+            return None;
+        }
+        // Inside the ROI every offset from the grid's first cell is ≥ 0, so truncation is
+        // floor (no float floor); `min` guards the rounding at the far edge. The casts
+        // saturate, so no value can overflow.
+        let ix = (((p.x - self.ox) * self.inv) as u32).min(self.nx1);
+        let iy = (((p.y - self.oy) * self.inv) as u32).min(self.ny1);
+        Some((ix, iy))
     }
 }
 
@@ -334,48 +376,32 @@ impl<'a> VoxelGrid<'a> {
     /// `point_cell.len()` are not binned and count as outside.
     pub fn insert(&mut self, points: &[Point], point_cell: &mut [u32]) -> InsertStats {
         let g = self.geom;
-        let roi = g.roi;
         let n = points.len().min(point_cell.len());
         let mut stats = InsertStats {
             in_grid: 0,
             outside_roi: (points.len() - n) as u32,
         };
-        // Inside the ROI every offset from the grid's first cell is ≥ 0, so truncation is
-        // floor (no float floor in the loop); `min` guards the rounding at the far edge.
-        let inv = g.inv_cell;
-        let ox = g.ix0 as f32 * g.cell_m;
-        let oy = g.iy0 as f32 * g.cell_m;
-        let (nx1, ny1) = (g.nx - 1, g.ny - 1);
+        let bin = g.binner();
         let ny = g.ny as u32;
-        let (nx1, ny1) = (nx1 as u32, ny1 as u32);
-        // Pass 1, branch-free: the cell of every point, NO_CELL outside the ROI (vectorises).
+        // One pass: the cell of every point (NO_CELL outside the ROI) and the statistics of
+        // its column. Nearly every point of a frame lies inside, so the branch predicts well.
+        let cols = &mut self.cols[..g.len()];
         for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
-            // `contains` is false for NaN; the casts saturate, so no value can overflow.
-            let ix = (((p.x - ox) * inv) as u32).min(nx1);
-            let iy = (((p.y - oy) * inv) as u32).min(ny1);
+            let Some((ix, iy)) = bin.cell(p) else {
+                *slot = NO_CELL;
+                continue;
+            };
             let c = ix * ny + iy;
-            *slot = if roi.contains(p.x, p.y, p.z) {
-                c
-            } else {
-                NO_CELL
-            };
-        }
-        // Pass 2: the column statistics of the points inside.
-        for (p, &c) in points[..n].iter().zip(point_cell[..n].iter()) {
-            if c == NO_CELL {
-                continue;
-            }
-            let Some(col) = self.cols.get_mut(c as usize) else {
+            // `c < nx · ny`: ix ≤ nx − 1 and iy ≤ ny − 1.
+            let Some(col) = cols.get_mut(c as usize) else {
+                *slot = NO_CELL;
                 continue;
             };
+            *slot = c;
             col.count += 1;
             // `contains` passed, so p.z is finite: plain compares, no NaN handling needed.
-            if p.z < col.z_min {
-                col.z_min = p.z;
-            }
-            if p.z > col.z_max {
-                col.z_max = p.z;
-            }
+            col.z_min = if p.z < col.z_min { p.z } else { col.z_min };
+            col.z_max = if p.z > col.z_max { p.z } else { col.z_max };
             stats.in_grid += 1;
         }
         stats.outside_roi += n as u32 - stats.in_grid;

@@ -20,6 +20,15 @@
 //! area). Cells beyond the image border count as *occupied* for the erosion, so an object cut
 //! by the border is not eroded away.
 //!
+//! The closing runs on bitsets (one bit per cell, rows of 32-bit words): the element is a
+//! square, so dilation and erosion are separable, and a step of one cell is a word shift. For
+//! each element radius present in the image (the radius depends on the cell only, so per row
+//! it is a few runs of columns, computed once per geometry), the cells of that radius are
+//! dilated (scatter) or tested (gather) with row-wise word operations; the union over the
+//! radii is exactly the scatter dilation and the gather erosion above. When a row holds more
+//! radius runs than [`MAX_RUNS`] (an element that changes size too often along a row) the
+//! summed-area path runs instead; both give the same images (tested).
+//!
 //! Storage comes from the caller ([`MorphScratch`]); nothing allocates and nothing panics.
 
 use crate::config::budget::GRID_MAX_CELLS;
@@ -93,13 +102,39 @@ impl Element {
 pub struct MorphScratch<'a> {
     /// Summed-area table: at least `(nx + 1) · (ny + 1)` entries.
     pub integral: &'a mut [u32],
-    /// Element half-width per cell: at least `nx · ny` entries.
+    /// Element half-width per cell, or per row its runs of columns sharing one half-width
+    /// (bitset path): at least `nx · ny` entries.
     pub radius: &'a mut [u16],
     /// The dilated image: at least `nx · ny` entries.
     pub dilated: &'a mut [u8],
-    /// Geometry and element `radius` was computed for (it is reused while they stay).
-    radius_for: Option<(GridGeometry, Element)>,
+    /// Geometry and element `radius` was computed for (it is reused while they stay), and
+    /// how it is laid out.
+    radius_for: Option<(GridGeometry, Element, Layout)>,
+    /// Bit `k` set: some cell has half-width `k` (bitset path).
+    radii: u128,
 }
+
+/// Layout of [`MorphScratch::radius`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// Per row `r`, at `r · RUN_SLOT`: the run count, then `(end column, half-width)` pairs.
+    Runs,
+    /// One half-width per cell.
+    PerCell,
+}
+
+/// Most runs of equal element half-width per grid row the bitset path handles.
+pub const MAX_RUNS: usize = 32;
+/// Entries of one row's run list in [`MorphScratch::radius`].
+const RUN_SLOT: usize = 1 + 2 * MAX_RUNS;
+/// Words of one bitset row.
+const ROW_WORDS: usize = crate::config::budget::GRID_MAX_CELLS_Y.div_ceil(32);
+// The run lists of every row fit the radius buffer.
+const _: () = assert!(crate::config::budget::GRID_MAX_CELLS_X * RUN_SLOT <= GRID_MAX_CELLS);
+// The four bitset planes (one with margins) fit the integral buffer.
+const _: () = assert!(
+    crate::config::budget::GRID_MAX_CELLS_X * (4 * ROW_WORDS + 2 * MARGIN_WORDS) <= INTEGRAL_LEN
+);
 
 impl<'a> MorphScratch<'a> {
     /// Scratch on the three buffers.
@@ -109,6 +144,7 @@ impl<'a> MorphScratch<'a> {
             radius,
             dilated,
             radius_for: None,
+            radii: 0,
         }
     }
 }
@@ -162,8 +198,9 @@ fn box_sum(integral: &[u32], w: usize, r0: usize, r1: usize, c0: usize, c1: usiz
 }
 
 /// Closing (dilation then erosion) of `occupancy` into `out` with `element`, both images
-/// `geom.nx() × geom.ny()` row-major (0 = free, 1 = occupied). The dilation stays in
-/// `scratch.dilated` for the caller (the clustering labels its components).
+/// `geom.nx() × geom.ny()` row-major (0 = free, any other value = occupied; `out` holds 0 or
+/// 1). The dilation stays in `scratch.dilated` for the caller (the clustering labels its
+/// components).
 ///
 /// # Errors
 /// [`MorphError::ImageTooSmall`] when an image holds fewer than `geom.len()` cells.
@@ -174,33 +211,450 @@ pub fn close(
     out: &mut [u8],
     scratch: &mut MorphScratch<'_>,
 ) -> Result<(), MorphError> {
+    close_via(geom, element, occupancy, out, scratch, false)
+}
+
+/// [`close`], on the summed-area path when `summed` (for comparing the two paths).
+fn close_via(
+    geom: &GridGeometry,
+    element: &Element,
+    occupancy: &[u8],
+    out: &mut [u8],
+    scratch: &mut MorphScratch<'_>,
+    summed: bool,
+) -> Result<(), MorphError> {
     let (nx, ny) = (geom.nx(), geom.ny());
     let n = nx * ny;
-    let w = ny + 1;
     if occupancy.len() < n
         || out.len() < n
         || scratch.radius.len() < n
         || scratch.dilated.len() < n
-        || scratch.integral.len() < (nx + 1) * w
+        || scratch.integral.len() < (nx + 1) * (ny + 1)
     {
         return Err(MorphError::ImageTooSmall);
     }
-    let key = Some((*geom, *element));
+    // The bitset path needs four planes of `nx` rows of `ny / 32` words (one with margins)
+    // in `integral`.
+    let bits_fit = ny <= ROW_WORDS * 32
+        && nx * (4 * ny.div_ceil(32) + 2 * MARGIN_WORDS) <= scratch.integral.len();
+    let runs_wanted = !summed && bits_fit;
+    let cached = match scratch.radius_for {
+        Some((g, e, l)) => g == *geom && e == *element && (l == Layout::PerCell || runs_wanted),
+        None => false,
+    };
+    if !cached {
+        let layout = if runs_wanted {
+            radius_runs(geom, element, scratch)
+        } else {
+            Layout::PerCell
+        };
+        if layout == Layout::PerCell {
+            radius_per_cell(geom, element, &mut scratch.radius[..n]);
+        }
+        scratch.radius_for = Some((*geom, *element, layout));
+    }
+    match scratch.radius_for {
+        Some((_, _, Layout::Runs)) => close_bits(nx, ny, occupancy, out, scratch),
+        _ => close_summed(nx, ny, occupancy, out, scratch),
+    }
+    Ok(())
+}
+
+/// Element half-width of every cell into `radius` (row-major).
+fn radius_per_cell(geom: &GridGeometry, element: &Element, radius: &mut [u16]) {
+    let cell = geom.cell_m();
+    for (i, r) in radius.iter_mut().enumerate() {
+        let (x, y) = geom.cell_center(i);
+        *r = element.radius_cells(libm::sqrtf(x * x + y * y), cell);
+    }
+}
+
+/// Per row the runs of columns sharing one element half-width, into `scratch.radius`, and
+/// the set of half-widths present; [`Layout::PerCell`] when a row has more than
+/// [`MAX_RUNS`] runs.
+fn radius_runs(geom: &GridGeometry, element: &Element, scratch: &mut MorphScratch<'_>) -> Layout {
+    let (nx, ny) = (geom.nx(), geom.ny());
+    let cell = geom.cell_m();
+    let mut radii = 0u128;
+    for r in 0..nx {
+        let slot = &mut scratch.radius[r * RUN_SLOT..(r + 1) * RUN_SLOT];
+        let mut runs = 0usize;
+        let mut last = u16::MAX;
+        for c in 0..ny {
+            let (x, y) = geom.rc_center(r as f32, c as f32);
+            let k = element.radius_cells(libm::sqrtf(x * x + y * y), cell);
+            if k != last || runs == 0 {
+                if runs == MAX_RUNS {
+                    return Layout::PerCell;
+                }
+                runs += 1;
+                last = k;
+                slot[2 * runs] = k;
+                radii |= 1u128 << k.min(127);
+            }
+            slot[2 * runs - 1] = (c + 1) as u16;
+        }
+        slot[0] = runs as u16;
+    }
+    scratch.radii = radii;
+    Layout::Runs
+}
+
+/// Bits of the columns of `runs` (one row's run list) whose half-width is `k`, into `row`;
+/// false when there are none.
+#[inline]
+fn mask_row(runs: &[u16], k: u16, row: &mut [u32]) -> bool {
+    row.fill(0);
+    let mut any = false;
+    let mut c0 = 0usize;
+    let count = runs[0] as usize;
+    for j in 0..count {
+        let c1 = runs[1 + 2 * j] as usize;
+        if runs[2 + 2 * j] == k {
+            set_range(row, c0, c1);
+            any = true;
+        }
+        c0 = c1;
+    }
+    any
+}
+
+/// Set bits `c0..c1` of `row`.
+#[inline]
+fn set_range(row: &mut [u32], c0: usize, c1: usize) {
+    let mut c = c0;
+    while c < c1 {
+        let (w, b) = (c / 32, c % 32);
+        let n = (32 - b).min(c1 - c);
+        let m = if n == 32 {
+            u32::MAX
+        } else {
+            ((1u32 << n) - 1) << b
+        };
+        if let Some(v) = row.get_mut(w) {
+            *v |= m;
+        }
+        c += n;
+    }
+}
+
+/// The shifts whose one-step dilations (or erosions) compose to the square of half-width
+/// `k`: after shifts summing to `r` the window is `[−r, r]`, and a further shift `s ≤ 2r + 1`
+/// keeps it whole, so `k ≤ 4` takes two steps (1, then `k − 1`) instead of `k`.
+fn shifts(k: usize) -> impl Iterator<Item = u32> {
+    let mut r = 0usize;
+    core::iter::from_fn(move || {
+        if r >= k {
+            return None;
+        }
+        let s = (2 * r + 1).min(k - r).min(31);
+        r += s;
+        Some(s as u32)
+    })
+}
+
+/// One horizontal dilation step by `{−s, 0, s}` (`1 ≤ s ≤ 31`, zero outside) of a bitset row.
+#[inline]
+fn dilate_step(v: &mut [u32], s: u32) {
+    let mut prev = 0u32;
+    let len = v.len();
+    for i in 0..len {
+        let cur = v[i];
+        let next = if i + 1 < len { v[i + 1] } else { 0 };
+        v[i] = cur | (cur << s) | (prev >> (32 - s)) | (cur >> s) | (next << (32 - s));
+        prev = cur;
+    }
+}
+
+/// One horizontal erosion step by `{−s, 0, s}` (`1 ≤ s ≤ 31`, ones outside) of a bitset row.
+#[inline]
+fn erode_step(v: &mut [u32], s: u32) {
+    let mut prev = u32::MAX;
+    let len = v.len();
+    for i in 0..len {
+        let cur = v[i];
+        let next = if i + 1 < len { v[i + 1] } else { u32::MAX };
+        v[i] = cur & ((cur << s) | (prev >> (32 - s))) & ((cur >> s) | (next << (32 - s)));
+        prev = cur;
+    }
+}
+
+/// Rows and columns (half-open) of the cells with half-width `k`, `None` when there are none.
+fn radius_box(runs: &[u16], nx: usize, k: u16) -> Option<(usize, usize, usize, usize)> {
+    let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+    for r in 0..nx {
+        let rr = &runs[r * RUN_SLOT..(r + 1) * RUN_SLOT];
+        let mut start = 0usize;
+        for j in 0..rr[0] as usize {
+            let end = rr[1 + 2 * j] as usize;
+            if rr[2 + 2 * j] == k {
+                r0 = r0.min(r);
+                r1 = r + 1;
+                c0 = c0.min(start);
+                c1 = c1.max(end);
+            }
+            start = end;
+        }
+    }
+    (r0 < r1).then_some((r0, r1, c0, c1))
+}
+
+/// Eight 0/1 bytes (little-endian order) of the low eight bits of the index.
+const SPREAD: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut i = 0;
+        while i < 8 {
+            if b & (1 << i) != 0 {
+                t[b] |= 1u64 << (8 * i);
+            }
+            i += 1;
+        }
+        b += 1;
+    }
+    t
+};
+
+/// Bitset of a byte image (`nx × ny`, nonzero = set) into `bits` (`nx` rows of `w` words).
+fn pack(img: &[u8], nx: usize, ny: usize, w: usize, bits: &mut [u32]) {
+    bits[..nx * w].fill(0);
+    for (row, brow) in img[..nx * ny]
+        .chunks_exact(ny)
+        .zip(bits.chunks_exact_mut(w))
+    {
+        let mut chunks = row.chunks_exact(8);
+        let mut c = 0usize;
+        for ch in &mut chunks {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(ch);
+            let x = u64::from_le_bytes(b);
+            if x != 0 {
+                // High bit of every nonzero byte, moved to bit 0 of the byte, then the eight
+                // 0/1 bytes gathered into the top byte by one multiply (no carries).
+                const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+                let t = (((x & LOW7) + LOW7) | x) >> 7 & 0x0101_0101_0101_0101;
+                let m = (t.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32;
+                brow[c / 32] |= m << (c % 32);
+            }
+            c += 8;
+        }
+        for &v in chunks.remainder() {
+            if v != 0 {
+                brow[c / 32] |= 1 << (c % 32);
+            }
+            c += 1;
+        }
+    }
+}
+
+/// Byte image (0 / 1) of a bitset, the inverse of [`pack`].
+fn unpack(bits: &[u32], nx: usize, ny: usize, w: usize, img: &mut [u8]) {
+    for (row, brow) in img[..nx * ny]
+        .chunks_exact_mut(ny)
+        .zip(bits.chunks_exact(w))
+    {
+        let mut chunks = row.chunks_exact_mut(8);
+        let mut c = 0usize;
+        for ch in &mut chunks {
+            let b = (brow[c / 32] >> (c % 32)) & 0xff;
+            ch.copy_from_slice(&SPREAD[b as usize].to_le_bytes());
+            c += 8;
+        }
+        for v in chunks.into_remainder() {
+            *v = ((brow[c / 32] >> (c % 32)) & 1) as u8;
+            c += 1;
+        }
+    }
+}
+
+/// Margin words either side of a row of the working plane: at least `2 · 64` columns (the
+/// largest half-width is 64), so that every column an iterated step can reach exists.
+const MARGIN_WORDS: usize = 5;
+
+/// Load columns `c_lo .. c_hi` (rounded out to whole words; negative or past the row mean
+/// outside the image) of `src` (one image row of `w` words, bits past column `ny` ignored)
+/// into the working row `ext` (`w + 2 · MARGIN_WORDS` words, image word `i` at
+/// `MARGIN_WORDS + i`), outside the image `fill`, and apply the one-step operations of
+/// half-width `k` there. Returns the working word range. Each step reads one word either
+/// side, so values within `k` columns of the range's ends are not exact: callers ask for
+/// `k` columns more than they read.
+#[allow(clippy::too_many_arguments)]
+fn row_op(
+    src: &[u32],
+    ny: usize,
+    c_lo: isize,
+    c_hi: isize,
+    fill: u32,
+    k: usize,
+    ext: &mut [u32],
+    erode: bool,
+) -> (usize, usize) {
+    let w = src.len();
+    let mw = MARGIN_WORDS as isize;
+    let e0 = (c_lo.div_euclid(32) + mw).max(0) as usize;
+    let e1 = ((c_hi + 31).div_euclid(32) + mw).clamp(e0 as isize, ext.len() as isize) as usize;
+    let pad = if ny.is_multiple_of(32) {
+        0
+    } else {
+        !((1u32 << (ny % 32)) - 1)
+    };
+    for (e, v) in ext[e0..e1].iter_mut().enumerate() {
+        let i = (e + e0) as isize - mw;
+        *v = if i < 0 || i >= w as isize {
+            fill
+        } else if i as usize == w - 1 {
+            (src[w - 1] & !pad) | (fill & pad)
+        } else {
+            src[i as usize]
+        };
+    }
+    for s in shifts(k) {
+        if erode {
+            erode_step(&mut ext[e0..e1], s);
+        } else {
+            dilate_step(&mut ext[e0..e1], s);
+        }
+    }
+    (e0, e1)
+}
+
+/// The closing on bitsets, `scratch.radius` holding the run lists.
+fn close_bits(
+    nx: usize,
+    ny: usize,
+    occupancy: &[u8],
+    out: &mut [u8],
+    scratch: &mut MorphScratch<'_>,
+) {
+    let w = ny.div_ceil(32);
+    let ws = w + 2 * MARGIN_WORDS;
+    let mw = MARGIN_WORDS;
+    let plane = nx * w;
+    let (x, rest) = scratch.integral.split_at_mut(plane);
+    let (d, rest) = rest.split_at_mut(plane);
+    let (o, rest) = rest.split_at_mut(plane);
+    let a = &mut rest[..nx * ws];
+    let runs = &scratch.radius[..nx * RUN_SLOT];
+    pack(occupancy, nx, ny, w, x);
+    d.fill(0);
+    o.fill(0);
+    let mut m = [0u32; ROW_WORDS];
+    let m = &mut m[..w];
+    let mut share = [0u32; ROW_WORDS];
+    let share = &mut share[..w];
+    let radii = scratch.radii;
+    // Dilation: each radius's occupied cells, spread by its square. Only the box of the cells
+    // of that radius (grown by the radius) is touched: outside it the radius's share is empty.
+    for k in 0..=127u16 {
+        if radii & (1u128 << k) == 0 {
+            continue;
+        }
+        let Some((b0, b1, c0, c1)) = radius_box(runs, nx, k) else {
+            continue;
+        };
+        let ku = k as usize;
+        // Image words the spread reaches (columns c0 − k .. c1 + k).
+        let (wa, wb) = (c0.saturating_sub(ku) / 32, ((c1 + ku).min(ny) - 1) / 32 + 1);
+        let (lo, hi) = (c0 as isize - 2 * ku as isize, (c1 + 2 * ku) as isize);
+        let (mut r0, mut r1) = (usize::MAX, 0usize);
+        for r in b0..b1 {
+            let aa = &mut a[r * ws..(r + 1) * ws];
+            let mut any = 0u32;
+            if mask_row(&runs[r * RUN_SLOT..(r + 1) * RUN_SLOT], k, m) {
+                for ((sv, xv), mv) in share.iter_mut().zip(&x[r * w..(r + 1) * w]).zip(m.iter()) {
+                    *sv = xv & mv;
+                    any |= *sv;
+                }
+            }
+            if any != 0 {
+                r0 = r0.min(r);
+                r1 = r;
+                row_op(share, ny, lo, hi, 0, ku, aa, false);
+            } else {
+                aa[mw + wa..mw + wb].fill(0);
+            }
+        }
+        if r0 > r1 {
+            continue;
+        }
+        for r in r0.saturating_sub(ku)..=(r1 + ku).min(nx - 1) {
+            let (s0, s1) = (r.saturating_sub(ku).max(r0), (r + ku).min(r1));
+            let dd = &mut d[r * w + wa..r * w + wb];
+            for s in s0..=s1 {
+                let src = &a[s * ws + mw + wa..s * ws + mw + wb];
+                for (dv, av) in dd.iter_mut().zip(src) {
+                    *dv |= av;
+                }
+            }
+        }
+    }
+    if !ny.is_multiple_of(32) {
+        let keep = (1u32 << (ny % 32)) - 1;
+        for dd in d.chunks_exact_mut(w) {
+            dd[w - 1] &= keep;
+        }
+    }
+    // Erosion: a cell of radius k stays when its square (outside the image counts as set)
+    // is all set in the dilation.
+    for k in 0..=127u16 {
+        if radii & (1u128 << k) == 0 {
+            continue;
+        }
+        let Some((r0, r1, c0, c1)) = radius_box(runs, nx, k) else {
+            continue;
+        };
+        let ku = k as usize;
+        // Output words: the box's columns.
+        let (oa, ob) = (c0 / 32, (c1 - 1) / 32 + 1);
+        let (lo, hi) = (c0 as isize - ku as isize, (c1 + ku) as isize);
+        let (h0, h1) = (r0.saturating_sub(ku), (r1 - 1 + ku).min(nx - 1));
+        for r in h0..=h1 {
+            let aa = &mut a[r * ws..(r + 1) * ws];
+            row_op(&d[r * w..(r + 1) * w], ny, lo, hi, u32::MAX, ku, aa, true);
+        }
+        for r in r0..r1 {
+            if !mask_row(&runs[r * RUN_SLOT..(r + 1) * RUN_SLOT], k, m) {
+                continue;
+            }
+            let (s0, s1) = (r.saturating_sub(ku), (r + ku).min(nx - 1));
+            let mut acc = [u32::MAX; ROW_WORDS];
+            let acc = &mut acc[oa..ob];
+            for s in s0..=s1 {
+                let src = &a[s * ws + mw + oa..s * ws + mw + ob];
+                for (cv, av) in acc.iter_mut().zip(src) {
+                    *cv &= av;
+                }
+            }
+            let oo = &mut o[r * w + oa..r * w + ob];
+            let dd = &d[r * w + oa..r * w + ob];
+            for ((ov, cv), (mv, dv)) in oo.iter_mut().zip(acc.iter()).zip(m[oa..ob].iter().zip(dd))
+            {
+                *ov |= cv & mv & dv;
+            }
+        }
+    }
+    unpack(d, nx, ny, w, scratch.dilated);
+    unpack(o, nx, ny, w, out);
+}
+
+/// The closing through a difference array and a summed-area table, `scratch.radius` holding
+/// the half-width of every cell.
+fn close_summed(
+    nx: usize,
+    ny: usize,
+    occupancy: &[u8],
+    out: &mut [u8],
+    scratch: &mut MorphScratch<'_>,
+) {
+    let n = nx * ny;
+    let w = ny + 1;
     let MorphScratch {
         integral,
         radius,
         dilated,
-        radius_for,
+        ..
     } = scratch;
-    // Element radius per cell: computed when the geometry or the element changes.
-    if *radius_for != key {
-        let cell = geom.cell_m();
-        for (i, r) in radius[..n].iter_mut().enumerate() {
-            let (x, y) = geom.cell_center(i);
-            *r = element.radius_cells(libm::sqrtf(x * x + y * y), cell);
-        }
-        *radius_for = key;
-    }
     // Dilation by scatter: every occupied cell paints its own element's square, through a
     // 2-D difference array (wrapping u32 arithmetic; the final counts are exact).
     integral[..(nx + 1) * w].fill(0);
@@ -253,7 +707,6 @@ pub fn close(
             out[i] = (box_sum(integral, w, r0, r1, c0, c1) == area) as u8;
         }
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -372,6 +825,146 @@ mod tests {
         );
         assert_eq!(trad[mid(20.05)], 0);
         assert_eq!(trad[mid(2.05)], 0);
+    }
+
+    /// Deterministic pseudo-random image of roughly `percent` % occupied cells.
+    fn random_image(n: usize, percent: u32, seed: u64) -> Vec<u8> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                // Nonzero values other than 1 count as occupied too.
+                if ((s >> 33) % 100) < percent as u64 {
+                    1 + ((s >> 20) % 3) as u8
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn bitset_path_equals_the_summed_area_path() {
+        let rois = [
+            (0.0f32, 20.0, -10.0, 10.0),
+            (-22.0, 22.0, -22.0, 22.0),
+            (-1.05, 2.3, -0.35, 3.07),
+            (5.0, 5.3, -4.0, 4.0),
+            (0.0, 30.0, 0.0, 0.1),
+            (0.0, 0.2, -3.3, 3.3),
+        ];
+        let elements = [
+            Element::ADAPTIVE,
+            Element::TRADITIONAL,
+            Element::Fixed { edge_m: 0.05 },
+            Element::Fixed { edge_m: 1.9 },
+            Element::Fixed { edge_m: 6.6 },
+            Element::DepthAdaptive {
+                near_m: 0.2,
+                slope: 0.15,
+                min_m: 0.1,
+                max_m: 12.9,
+            },
+            Element::DepthAdaptive {
+                near_m: 1.5,
+                slope: -0.05,
+                min_m: 0.1,
+                max_m: 2.0,
+            },
+        ];
+        let mut bufs = Bufs::new();
+        let mut bufs_ref = Bufs::new();
+        let mut seed = 1u64;
+        for (x_min, x_max, y_min, y_max) in rois {
+            let roi = Roi {
+                x_min,
+                x_max,
+                y_min,
+                y_max,
+                ..Roi::default()
+            };
+            let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+            let n = g.len();
+            for e in elements {
+                for percent in [0u32, 2, 15, 60, 100] {
+                    seed += 1;
+                    let occ = random_image(n, percent, seed);
+                    let mut out = std::vec![0xa5u8; n];
+                    let mut want = std::vec![0x5au8; n];
+                    let mut st = bufs.scratch();
+                    close(&g, &e, &occ, &mut out, &mut st).unwrap();
+                    let mut st_ref = bufs_ref.scratch();
+                    close_via(&g, &e, &occ, &mut want, &mut st_ref, true).unwrap();
+                    let first = |a: &[u8], b: &[u8]| a.iter().zip(b).position(|(x, y)| x != y);
+                    assert_eq!(
+                        first(&st.dilated[..n], &st_ref.dilated[..n]),
+                        None,
+                        "dilated, {roi:?} {e:?} {percent} %, {} x {}",
+                        g.nx(),
+                        g.ny()
+                    );
+                    assert_eq!(
+                        first(&out, &want),
+                        None,
+                        "closed, {roi:?} {e:?} {percent} %, {} x {}",
+                        g.nx(),
+                        g.ny()
+                    );
+                    assert!(occ.iter().zip(&out).all(|(a, b)| *a == 0 || *b == 1));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn many_radius_runs_fall_back_to_the_summed_area_path() {
+        let roi = Roi {
+            x_min: 0.0,
+            x_max: 4.0,
+            y_min: -4.0,
+            y_max: 4.0,
+            ..Roi::default()
+        };
+        let g = GridGeometry::new(roi, 0.02, 0.1).unwrap();
+        // The half-width changes every few cells along a row: 129 runs in the first row.
+        let e = Element::DepthAdaptive {
+            near_m: 0.0,
+            slope: 1.0,
+            min_m: 0.0,
+            max_m: 10.0,
+        };
+        let n = g.len();
+        let occ = random_image(n, 3, 7);
+        let mut bufs = Bufs::new();
+        let mut st = bufs.scratch();
+        let mut out = std::vec![0xa5u8; n];
+        close(&g, &e, &occ, &mut out, &mut st).unwrap();
+        assert_eq!(st.radius_for.map(|k| k.2), Some(Layout::PerCell));
+        let mut bufs_ref = Bufs::new();
+        let mut st_ref = bufs_ref.scratch();
+        let mut want = std::vec![0x5au8; n];
+        close_via(&g, &e, &occ, &mut want, &mut st_ref, true).unwrap();
+        assert_eq!(out, want);
+        // The default element on the same geometry runs on bitsets.
+        close(&g, &Element::ADAPTIVE, &occ, &mut out, &mut st).unwrap();
+        assert_eq!(st.radius_for.map(|k| k.2), Some(Layout::Runs));
+    }
+
+    #[test]
+    fn pack_and_unpack_are_inverse() {
+        for ny in [1usize, 7, 8, 9, 31, 32, 33, 64, 65, 440] {
+            let nx = 3;
+            let img = random_image(nx * ny, 40, ny as u64);
+            let w = ny.div_ceil(32);
+            let mut bits = std::vec![0xffff_ffffu32; nx * w];
+            pack(&img, nx, ny, w, &mut bits);
+            let mut back = std::vec![9u8; nx * ny];
+            unpack(&bits, nx, ny, w, &mut back);
+            let want: Vec<u8> = img.iter().map(|v| (*v != 0) as u8).collect();
+            assert_eq!(back, want, "ny {ny}");
+        }
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! `ugv-perception bench [FILE.bin] [--runs N] [--element adaptive|traditional] [--cpu K]`:
+//! `ugv-perception bench [FILE.bin] [--runs N] [--warmup N] [--element adaptive|traditional] [--cpu K]`:
 //! per-stage and whole-detection latency, p50 / p99 / max over N runs on one thread.
 //!
 //! Default frame: KITTI `kitti_full/training/velodyne/000000.bin` (120k points) from
@@ -7,11 +7,12 @@
 //! vehicle loop does. `--cpu K` pins the thread to core K. This is a benchmark, not a test:
 //! the figures depend on the machine and its load.
 
-use super::eval::{timed_process, STAGES};
+use super::eval::STAGES;
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use crate::point::Point;
 use clap::Parser;
 use std::process::ExitCode;
+use std::time::Instant;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -21,9 +22,13 @@ use std::process::ExitCode;
 struct Args {
     /// Frame to process (float32 x y z reflectance).
     file: Option<std::path::PathBuf>,
-    /// Timed runs (after 20 warm-up runs).
+    /// Timed runs (after the warm-up runs).
     #[arg(long, default_value_t = 300)]
     runs: usize,
+    /// Untimed warm-up runs before the timed ones (1 is enough under
+    /// `valgrind --tool=callgrind`, where instructions, not time, are counted).
+    #[arg(long, default_value_t = 20)]
+    warmup: usize,
     /// Structuring element: adaptive or traditional.
     #[arg(long, default_value = "adaptive")]
     element: String,
@@ -40,6 +45,57 @@ struct Args {
     /// print both with their ratio.
     #[arg(long)]
     baseline: bool,
+}
+
+// One function per stage, never inlined, so that `valgrind --tool=callgrind` (inclusive
+// cost of `bench::stage_*`) counts each stage's instructions on its own.
+#[inline(never)]
+fn stage_grid(det: &mut Detector<'_>, points: &[Point]) {
+    det.bin(points);
+}
+#[inline(never)]
+fn stage_ground(det: &mut Detector<'_>) {
+    det.segment_ground();
+}
+#[inline(never)]
+fn stage_occupancy(det: &mut Detector<'_>, points: &[Point]) {
+    det.occupancy(points);
+}
+#[inline(never)]
+fn stage_morph(det: &mut Detector<'_>) {
+    det.morphology();
+}
+#[inline(never)]
+fn stage_cluster(det: &mut Detector<'_>, points: &[Point]) {
+    det.cluster(points);
+}
+#[inline(never)]
+fn stage_finish(det: &mut Detector<'_>) {
+    det.finish();
+}
+
+/// Run every stage on `points` (the order of `Detector::process`), timing each (seconds).
+fn timed_process(det: &mut Detector<'_>, points: &[Point]) -> [f64; 6] {
+    let mut t = [0.0; 6];
+    let s = Instant::now();
+    stage_grid(det, points);
+    t[0] = s.elapsed().as_secs_f64();
+    let s = Instant::now();
+    stage_ground(det);
+    t[1] = s.elapsed().as_secs_f64();
+    let s = Instant::now();
+    stage_occupancy(det, points);
+    t[2] = s.elapsed().as_secs_f64();
+    let s = Instant::now();
+    stage_morph(det);
+    t[3] = s.elapsed().as_secs_f64();
+    let s = Instant::now();
+    stage_cluster(det, points);
+    t[4] = s.elapsed().as_secs_f64();
+    let s = Instant::now();
+    stage_finish(det);
+    t[5] = s.elapsed().as_secs_f64();
+    t
 }
 
 /// p50, p99 and max of `v` (sorted in place), in the same unit.
@@ -124,10 +180,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
-    for _ in 0..20 {
-        det.process(points);
+    for _ in 0..a.warmup {
+        timed_process(&mut det, points);
         if let Some(b) = base.as_mut() {
-            b.process(points);
+            timed_process(b, points);
         }
     }
     let runs = a.runs.max(1);

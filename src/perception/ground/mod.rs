@@ -34,7 +34,8 @@
 use crate::config::budget::{
     GRID_MAX_CELLS, GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GROUND_MAX_PATCHES,
 };
-use crate::perception::grid::{Column, VoxelGrid};
+use crate::perception::grid::{Column, GridGeometry, InsertStats, VoxelGrid, NO_CELL};
+use crate::point::Point;
 
 mod envelope;
 mod fill;
@@ -220,6 +221,9 @@ pub enum GroundError {
     CellStorageTooSmall,
     /// The patch storage is empty.
     PatchStorageTooSmall,
+    /// [`GroundMap::segment_binned`] was called without a [`GroundMap::bin_points`] of the
+    /// same grid geometry before it.
+    NotBinned,
 }
 
 impl core::fmt::Display for GroundError {
@@ -231,6 +235,9 @@ impl core::fmt::Display for GroundError {
             GroundError::PatchStorageTooSmall => {
                 f.write_str("ground patch storage is empty (memory.toml [ground] max_patches)")
             }
+            GroundError::NotBinned => f.write_str(
+                "ground segmentation of binned points needs bin_points on the same grid first",
+            ),
         }
     }
 }
@@ -258,6 +265,8 @@ pub struct GroundMap<'a> {
     pny: usize,
     tol: f32,
     any_ground: bool,
+    /// Geometry the patch lattice was last measured for by [`GroundMap::bin_points`].
+    binned: Option<GridGeometry>,
 }
 
 impl<'a> GroundMap<'a> {
@@ -281,6 +290,7 @@ impl<'a> GroundMap<'a> {
             pny: 0,
             tol: 0.0,
             any_ground: false,
+            binned: None,
         }
     }
 
@@ -294,6 +304,104 @@ impl<'a> GroundMap<'a> {
         cfg: &GroundConfig,
     ) -> Result<GroundStats, GroundError> {
         let geom = *grid.geometry();
+        self.binned = None;
+        self.prepare(&geom, cfg)?;
+        let (ny, pk, pny) = (geom.ny(), self.pk, self.pny);
+        let patches = &mut self.patches[..self.pnx * pny];
+        // Patch measurements from the column statistics.
+        for (r, row) in grid.columns().chunks_exact(ny).enumerate() {
+            let prow = &mut patches[(r / pk) * pny..(r / pk + 1) * pny];
+            for (cols, p) in row.chunks(pk).zip(prow.iter_mut()) {
+                // Branch-free: an empty column holds (0, +∞, −∞), neutral for all three.
+                let (mut n, mut low, mut top) = (p.n, p.low, p.top);
+                for col in cols {
+                    n += col.count;
+                    low = fmin(low, col.z_min);
+                    top = fmax(top, col.z_max);
+                }
+                (p.n, p.low, p.top) = (n, low, top);
+            }
+        }
+        self.segment_measured(&geom, cfg)
+    }
+
+    /// Crop `points` to the region of interest of `geom` and bin them, as
+    /// [`VoxelGrid::insert`] does (`point_cell[i]` receives the cell of `points[i]` or
+    /// [`NO_CELL`]; points past `point_cell.len()` count as outside), measuring the patch
+    /// lattice of `cfg` directly from the points: no column table is filled or scanned. Then
+    /// [`GroundMap::segment_binned`] segments. The lattice (a few thousand patches) stays in
+    /// cache where a column table of the whole grid would not.
+    ///
+    /// When the storage cannot hold the grid the points are still binned, and
+    /// [`GroundMap::segment_binned`] reports the error.
+    pub fn bin_points(
+        &mut self,
+        geom: &GridGeometry,
+        cfg: &GroundConfig,
+        points: &[Point],
+        point_cell: &mut [u32],
+    ) -> InsertStats {
+        let n = points.len().min(point_cell.len());
+        let mut stats = InsertStats {
+            in_grid: 0,
+            outside_roi: (points.len() - n) as u32,
+        };
+        let bin = geom.binner();
+        let ny = geom.ny() as u32;
+        let prepared = self.prepare(geom, cfg);
+        self.binned = prepared.is_ok().then_some(*geom);
+        let (pk, pny) = (self.pk as u64, self.pny);
+        // Row or column → patch row or column without a division: q = (i · m) >> 32 with
+        // m = ⌊2³² / pk⌋ + 1 is exact for i < 2¹⁶ (grid sides are far smaller).
+        let m = (1u64 << 32) / pk.max(1) + 1;
+        let np = if prepared.is_ok() { self.pnx * pny } else { 0 };
+        let patches = &mut self.patches[..np];
+        for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
+            let Some((ix, iy)) = bin.cell(p) else {
+                *slot = NO_CELL;
+                continue;
+            };
+            *slot = ix * ny + iy;
+            stats.in_grid += 1;
+            let pr = ((ix as u64 * m) >> 32) as usize;
+            let pc = ((iy as u64 * m) >> 32) as usize;
+            if let Some(q) = patches.get_mut(pr * pny + pc) {
+                q.n += 1;
+                // The point is inside the ROI, so p.z is finite: plain compares.
+                q.low = fmin(q.low, p.z);
+                q.top = fmax(q.top, p.z);
+            }
+        }
+        stats.outside_roi += n as u32 - stats.in_grid;
+        stats
+    }
+
+    /// Segment the ground from the patch lattice [`GroundMap::bin_points`] measured for
+    /// `geom` (with the same `cfg`). Replaces any earlier result.
+    ///
+    /// # Errors
+    /// [`GroundError::NotBinned`] when the last [`GroundMap::bin_points`] was for another
+    /// geometry (or there was none), or the storage error it met; the map is then all
+    /// unknown.
+    pub fn segment_binned(
+        &mut self,
+        geom: &GridGeometry,
+        cfg: &GroundConfig,
+    ) -> Result<GroundStats, GroundError> {
+        if self.binned != Some(*geom) {
+            self.ncells = 0;
+            self.any_ground = false;
+            // The storage error, if that is why nothing was measured.
+            self.prepare(geom, cfg)?;
+            self.ncells = 0;
+            return Err(GroundError::NotBinned);
+        }
+        self.binned = None;
+        self.segment_measured(geom, cfg)
+    }
+
+    /// Reset the map for `geom`: the patch size, the lattice, every patch empty.
+    fn prepare(&mut self, geom: &GridGeometry, cfg: &GroundConfig) -> Result<(), GroundError> {
         self.ncells = 0;
         self.any_ground = false;
         self.tol = finite_or(cfg.point_tol_m, 0.2).max(0.0);
@@ -303,7 +411,6 @@ impl<'a> GroundMap<'a> {
         if self.patches.is_empty() {
             return Err(GroundError::PatchStorageTooSmall);
         }
-        self.ncells = geom.len();
         // Patch size in cells: requested, enlarged until the lattice fits the storage.
         let want = libm::roundf(finite_or(cfg.patch_m, 0.5) / geom.cell_m());
         let mut pk = if (1.0..4096.0).contains(&want) {
@@ -318,28 +425,26 @@ impl<'a> GroundMap<'a> {
         self.pk = pk;
         self.pnx = nx.div_ceil(pk);
         self.pny = ny.div_ceil(pk);
+        self.patches[..self.pnx * self.pny].fill(GroundPatch::EMPTY);
+        Ok(())
+    }
+
+    /// The segmentation proper, on the measured lattice.
+    fn segment_measured(
+        &mut self,
+        geom: &GridGeometry,
+        cfg: &GroundConfig,
+    ) -> Result<GroundStats, GroundError> {
+        let geom = *geom;
+        let ny = geom.ny();
+        self.ncells = geom.len();
+        let pk = self.pk;
         let np = self.pnx * self.pny;
         let patches = &mut self.patches[..np];
-        patches.fill(GroundPatch::EMPTY);
         let mut stats = GroundStats {
             patch_cells: pk as u32,
             ..GroundStats::default()
         };
-
-        // Patch measurements from the column statistics.
-        for (r, row) in grid.columns().chunks_exact(ny).enumerate() {
-            let prow = &mut patches[(r / pk) * self.pny..(r / pk + 1) * self.pny];
-            for (cols, p) in row.chunks(pk).zip(prow.iter_mut()) {
-                // Branch-free: an empty column holds (0, +∞, −∞), neutral for all three.
-                let (mut n, mut low, mut top) = (p.n, p.low, p.top);
-                for col in cols {
-                    n += col.count;
-                    low = fmin(low, col.z_min);
-                    top = fmax(top, col.z_max);
-                }
-                (p.n, p.low, p.top) = (n, low, top);
-            }
-        }
         stats.occupied_patches = patches.iter().filter(|p| p.n > 0).count() as u32;
 
         let lat = Lattice {
@@ -800,6 +905,73 @@ mod tests {
         }
     }
 
+    /// Heights (bits) and stats of `pts` segmented through the column table and through
+    /// `bin_points`, which must agree, also in the per-point cells.
+    fn both_paths(pts: &[Point], cfg: &GroundConfig, roi: Roi, cell: f32) {
+        let geom = GridGeometry::new(roi, cell, 0.1).unwrap();
+        let mut s = scene();
+        let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut pc = vec![7u32; pts.len()];
+        let ins = grid.insert(pts, &mut pc);
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        let st = map.segment(&grid, cfg);
+        let want: Vec<Option<u32>> = (0..geom.len())
+            .map(|i| map.ground_height(i).map(f32::to_bits))
+            .collect();
+        let mut s2 = scene();
+        // Dirty storage: the binned path must not depend on old contents.
+        s2.patches.fill(GroundPatch {
+            low: -9.0,
+            n: 5,
+            ..GroundPatch::EMPTY
+        });
+        let mut map2 = GroundMap::new(&mut s2.cells, &mut s2.patches);
+        let mut pc2 = vec![9u32; pts.len()];
+        let ins2 = map2.bin_points(&geom, cfg, pts, &mut pc2);
+        let st2 = map2.segment_binned(&geom, cfg);
+        let got: Vec<Option<u32>> = (0..geom.len())
+            .map(|i| map2.ground_height(i).map(f32::to_bits))
+            .collect();
+        assert_eq!(ins, ins2);
+        assert_eq!(pc, pc2);
+        assert_eq!(st, st2);
+        assert_eq!(want, got);
+        // A second segmentation needs a new binning.
+        assert_eq!(map2.segment_binned(&geom, cfg), Err(GroundError::NotBinned));
+        assert_eq!(map2.ground_height(0), None);
+    }
+
+    #[test]
+    fn binning_the_points_equals_the_column_table() {
+        let g = |x: f32, y: f32| -1.7 + 0.03 * x - 0.02 * y;
+        let (mut pts, _) = make_points(g, &[CAR, (2.0, 3.0, 5.0, 6.5, 1.8)], 0.1);
+        // Points outside the ROI, NaN and on the far edges.
+        pts.push(Point::new(f32::NAN, 0.0, 0.0, 0.0));
+        pts.push(Point::new(30.0, 0.0, -1.0, 0.0));
+        pts.push(Point::new(19.999_998, 9.999_998, -1.0, 0.0));
+        pts.push(Point::new(0.0, -10.0, -3.2, 0.0));
+        for m in ALL {
+            for patch_m in [0.8f32, 0.5, 0.3, 2.0] {
+                let cfg = GroundConfig {
+                    method: m,
+                    patch_m,
+                    ..GroundConfig::default()
+                };
+                both_paths(&pts, &cfg, Roi::default(), 0.1);
+            }
+        }
+        let wide = Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Roi::default()
+        };
+        both_paths(&pts, &GroundConfig::default(), wide, 0.1);
+        both_paths(&pts, &GroundConfig::default(), wide, 0.2);
+        both_paths(&[], &GroundConfig::default(), wide, 0.1);
+    }
+
     #[test]
     fn too_small_storage_is_refused() {
         let mut s = scene();
@@ -936,6 +1108,7 @@ mod tests {
             let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
             let cfg = GroundConfig { method: ALL[method], ..GroundConfig::default() };
             let st = map.segment(&grid, &cfg).unwrap();
+            both_paths(&pts, &cfg, Roi::default(), 0.1);
             proptest::prop_assert!(st.ground_patches <= st.occupied_patches);
             for i in 0..geom.len() {
                 if let Some(h) = map.ground_height(i) {
