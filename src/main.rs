@@ -90,6 +90,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         "score the camera path on the shared KITTI camera frames",
         tools::traversable::eval_main,
     ),
+    (
+        "camera-eval",
+        "camera evidence per object class and water detection on simulated frames",
+        tools::camera_eval::main,
+    ),
 ];
 
 fn usage() -> String {

@@ -3,6 +3,7 @@
 //! program and subcommand names.
 
 pub mod bench;
+pub mod camera_eval;
 pub mod dataset;
 pub mod detect;
 pub mod dst;

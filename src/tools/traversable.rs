@@ -21,8 +21,8 @@ use crate::config::Roi;
 use crate::perception::camera::colour::ColourSpace;
 use crate::perception::camera::registration::{reprojection_error, Camera, Plane};
 use crate::perception::camera::traversable::{
-    above_horizon_samples, connect, fit_ground_plane, CameraModel, MaskCounts, RgbImage,
-    TraversableConfig, NOT_TRAVERSABLE, TRAVERSABLE, UNDECIDED,
+    above_horizon_samples, connect, fit_ground_plane, open_traversable, seed_keep_probability,
+    CameraModel, MaskCounts, RgbImage, TraversableConfig, NOT_TRAVERSABLE, TRAVERSABLE, UNDECIDED,
 };
 use crate::perception::grid::{Column, GridGeometry, VoxelGrid, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch};
@@ -245,14 +245,19 @@ pub fn run_frame(
     rep.ms[0] = ms(t0);
 
     let t1 = Instant::now();
-    let seeds: Vec<usize> = ground
+    let (seeds, keep): (Vec<usize>, Vec<f32>) = ground
         .iter()
         .filter_map(|p| {
-            camera
+            let i = camera
                 .project(*p)
-                .and_then(|q| camera.pixel_index(q.u, q.v))
+                .and_then(|q| camera.pixel_index(q.u, q.v))?;
+            let range = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            Some((
+                i,
+                seed_keep_probability(range, laser_range, cfg.seed_range_power),
+            ))
         })
-        .collect();
+        .unzip();
     rep.seeds = seeds.len();
     let mut others: Vec<usize> = obstacles
         .iter()
@@ -276,9 +281,12 @@ pub fn run_frame(
     let image =
         RgbImage::new(&img.rgb, img.width, img.height).map_err(|e| anyhow::anyhow!("{e}"))?;
     let t2 = Instant::now();
-    let st = ws
-        .model
-        .train(&image, seeds.iter().copied(), others.iter().copied(), cfg);
+    let st = ws.model.train_weighted(
+        &image,
+        seeds.iter().copied().zip(keep.iter().copied()),
+        others.iter().copied(),
+        cfg,
+    );
     rep.samples = st.fit.samples;
     rep.components = st.fit.components;
     rep.ms[2] = ms(t2);
@@ -290,6 +298,14 @@ pub fn run_frame(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     rep.ms[3] = ms(t3);
     let t4 = Instant::now();
+    counts.opened = open_traversable(
+        &mut ws.mask,
+        img.width,
+        img.height,
+        cfg.open_radius,
+        &mut ws.stack,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     if cfg.connect {
         connect(
             &mut ws.mask,
@@ -713,6 +729,13 @@ struct EvalArgs {
     /// default configuration) N times per frame at the KITTI size and resampled to 640 x 480.
     #[arg(long)]
     bench: Option<usize>,
+    /// With --dump: an overlay for every variant, not just the default.
+    #[arg(long)]
+    dump_all: bool,
+    /// Runs per variant and frame with different seeds of the training-set sampler (the
+    /// summary gives their mean and range).
+    #[arg(long, default_value_t = 5)]
+    seeds: usize,
 }
 
 /// Nearest-neighbour resample of `img` to `w × h`, and the camera scaled to match.
@@ -765,29 +788,44 @@ fn bench_frame(
         .collect();
     let plane = fit_ground_plane(near.iter().copied().filter(|p| p[2] < -1.4))
         .unwrap_or(Plane::horizontal(-1.73));
-    let seeds: Vec<usize> = near
+    let (seeds, keep): (Vec<usize>, Vec<f32>) = near
         .iter()
         .filter(|p| p[2] < plane.d + 0.2)
         .filter_map(|p| {
-            camera
+            let i = camera
                 .project(*p)
-                .and_then(|q| camera.pixel_index(q.u, q.v))
+                .and_then(|q| camera.pixel_index(q.u, q.v))?;
+            let range = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            Some((i, seed_keep_probability(range, r, cfg.seed_range_power)))
         })
-        .collect();
+        .unzip();
     let image =
         RgbImage::new(&img.rgb, img.width, img.height).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut t = Vec::with_capacity(runs);
     let mut parts = [0.0f64; 3];
+    let cpu0 = thread_cpu_ns();
     for _ in 0..runs.max(1) {
         let t0 = Instant::now();
-        ws.model
-            .train(&image, seeds.iter().copied(), std::iter::empty(), &cfg);
+        ws.model.train_weighted(
+            &image,
+            seeds.iter().copied().zip(keep.iter().copied()),
+            std::iter::empty(),
+            &cfg,
+        );
         let t1 = Instant::now();
         let mut c = ws
             .model
             .classify(&image, camera, &plane, &cfg, &mut ws.mask)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let t2 = Instant::now();
+        open_traversable(
+            &mut ws.mask,
+            img.width,
+            img.height,
+            cfg.open_radius,
+            &mut ws.stack,
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
         connect(
             &mut ws.mask,
             img.width,
@@ -804,21 +842,33 @@ fn bench_frame(
         parts[2] += (t3 - t2).as_secs_f64() * 1e3;
         t.push((t3 - t0).as_secs_f64() * 1e3);
     }
+    let cpu = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => format!("{:.2}", (b - a) as f64 / 1e6 / t.len() as f64),
+        _ => "n/a".to_string(),
+    };
     t.sort_by(|a, b| a.total_cmp(b));
     let n = t.len() as f64;
     println!(
-        "bench {name} {}x{}: runs {} seeds {} | per frame ms p50 {:.2} max {:.2} | mean train {:.2} classify {:.2} connect {:.2}",
+        "bench {name} {}x{}: runs {} seeds {} | per frame ms p50 {:.2} min {:.2} max {:.2} cpu {cpu} | mean train {:.2} classify {:.2} open+connect {:.2}",
         img.width,
         img.height,
         t.len(),
         seeds.len(),
         t[t.len() / 2],
+        t[0],
         t[t.len() - 1],
         parts[0] / n,
         parts[1] / n,
         parts[2] / n
     );
     Ok(())
+}
+
+/// CPU time of the calling thread (ns, from `/proc/thread-self/schedstat`: time on the CPU,
+/// not waiting for it), so a benchmark on a loaded machine shows the work, not the queue.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
 }
 
 /// Write an 8-bit RGB PNG.
@@ -870,6 +920,61 @@ fn overlay(
     out
 }
 
+/// The configurations `traversable-eval --bench` times: the default and the variants that
+/// change the cost.
+fn bench_variants() -> Vec<(&'static str, TraversableConfig)> {
+    let nd = TraversableConfig::default();
+    let d = previous_default();
+    let mut gmm = d.gmm;
+    gmm.em_samples = 1024;
+    vec![
+        ("default", nd),
+        (
+            "default-no-table",
+            TraversableConfig {
+                colour_table: false,
+                ..nd
+            },
+        ),
+        ("base", d),
+        (
+            "table",
+            TraversableConfig {
+                colour_table: true,
+                ..d
+            },
+        ),
+        ("em1024", TraversableConfig { gmm, ..d }),
+        (
+            "table+em1024",
+            TraversableConfig {
+                colour_table: true,
+                gmm,
+                ..d
+            },
+        ),
+        (
+            "open2",
+            TraversableConfig {
+                open_radius: 2,
+                ..d
+            },
+        ),
+    ]
+}
+
+/// The default before the scaled score (README: the "base" rows): density score, every
+/// seed, K = 3, EM on every training sample, no colour cache.
+pub fn previous_default() -> TraversableConfig {
+    TraversableConfig {
+        scaled_score: false,
+        seed_range_power: 0.0,
+        colour_table: false,
+        gmm: crate::perception::camera::gmm::GmmConfig::default(),
+        ..TraversableConfig::default()
+    }
+}
+
 /// Entry point of `traversable-eval`.
 ///
 /// # Errors
@@ -885,89 +990,231 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
         println!("SKIPPED: no KITTI camera frames under {}", data.display());
         return Ok(ExitCode::SUCCESS);
     }
-    let variants: Vec<(String, TraversableConfig)> = ColourSpace::ALL
+    let nd = TraversableConfig::default();
+    // The rows below vary the previous default ("base": density score, every seed, K = 3,
+    // EM on every training sample, no colour cache) one option at a time.
+    let d = previous_default();
+    let mut variants: Vec<(String, TraversableConfig)> = ColourSpace::ALL
         .iter()
-        .flat_map(|&space| {
-            [
-                (
-                    format!("{} +horizon +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} +horizon", space.name()),
-                    TraversableConfig {
-                        space,
-                        connect: false,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} contrast +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        contrast: true,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} contrast-near +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        contrast: true,
-                        horizon_sample_stride: 0,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} dark30 +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        dark_undecided: 30,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} table +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        colour_table: true,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} texture95 +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        texture_quantile: 0.95,
-                        ..TraversableConfig::default()
-                    },
-                ),
-                (
-                    format!("{} sky-undecided +connect", space.name()),
-                    TraversableConfig {
-                        space,
-                        above_horizon: UNDECIDED,
-                        ..TraversableConfig::default()
-                    },
-                ),
-            ]
+        .map(|&space| {
+            (
+                format!("{} default", space.name()),
+                TraversableConfig { space, ..nd },
+            )
         })
         .collect();
+    variants.push(("rgb base".to_string(), d));
+    let g = |f: fn(&mut crate::perception::camera::gmm::GmmConfig)| {
+        let mut c = d.gmm;
+        f(&mut c);
+        c
+    };
+    let rgb: Vec<(&str, TraversableConfig)> = vec![
+        (
+            "no-connect",
+            TraversableConfig {
+                connect: false,
+                ..d
+            },
+        ),
+        (
+            "sky-undecided",
+            TraversableConfig {
+                above_horizon: UNDECIDED,
+                ..d
+            },
+        ),
+        (
+            "contrast",
+            TraversableConfig {
+                contrast: true,
+                ..d
+            },
+        ),
+        (
+            "texture95",
+            TraversableConfig {
+                texture_quantile: 0.95,
+                ..d
+            },
+        ),
+        (
+            "dark30",
+            TraversableConfig {
+                dark_undecided: 30,
+                ..d
+            },
+        ),
+        (
+            "table",
+            TraversableConfig {
+                colour_table: true,
+                ..d
+            },
+        ),
+        (
+            "em1024",
+            TraversableConfig {
+                gmm: g(|c| c.em_samples = 1024),
+                ..d
+            },
+        ),
+        (
+            "veto-ln10",
+            TraversableConfig {
+                veto_margin: 10f32.ln(),
+                ..d
+            },
+        ),
+        (
+            "open1",
+            TraversableConfig {
+                open_radius: 1,
+                ..d
+            },
+        ),
+        (
+            "range-p1",
+            TraversableConfig {
+                seed_range_power: 1.0,
+                ..d
+            },
+        ),
+        (
+            "range-p2",
+            TraversableConfig {
+                seed_range_power: 2.0,
+                ..d
+            },
+        ),
+        (
+            "covfloor1e-4",
+            TraversableConfig {
+                gmm: g(|c| c.regularise = 1e-4),
+                ..d
+            },
+        ),
+        (
+            "k4",
+            TraversableConfig {
+                gmm: g(|c| c.k_init = 4),
+                ..d
+            },
+        ),
+        (
+            "accept05",
+            TraversableConfig {
+                accept_quantile: 0.05,
+                ..d
+            },
+        ),
+        (
+            "scaled",
+            TraversableConfig {
+                scaled_score: true,
+                ..d
+            },
+        ),
+        (
+            "scaled+k4",
+            TraversableConfig {
+                scaled_score: true,
+                gmm: g(|c| c.k_init = 4),
+                ..d
+            },
+        ),
+        (
+            "scaled+range-p1",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                ..d
+            },
+        ),
+        (
+            "scaled+accept05",
+            TraversableConfig {
+                scaled_score: true,
+                accept_quantile: 0.05,
+                ..d
+            },
+        ),
+        (
+            "scaled+k4+range-p1",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                gmm: g(|c| c.k_init = 4),
+                ..d
+            },
+        ),
+        (
+            "scaled+range-p2",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 2.0,
+                ..d
+            },
+        ),
+        (
+            "scaled+range-p1+table+em1024",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                colour_table: true,
+                gmm: g(|c| c.em_samples = 1024),
+                ..d
+            },
+        ),
+        (
+            "scaled+k4+range-p1+table+em1024",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                colour_table: true,
+                gmm: g(|c| {
+                    c.em_samples = 1024;
+                    c.k_init = 4
+                }),
+                ..d
+            },
+        ),
+        (
+            "scaled+range-p1+table",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                colour_table: true,
+                ..d
+            },
+        ),
+        (
+            "scaled+range-p1+em1024",
+            TraversableConfig {
+                scaled_score: true,
+                seed_range_power: 1.0,
+                gmm: g(|c| c.em_samples = 1024),
+                ..d
+            },
+        ),
+        (
+            "fast: table+em1024",
+            TraversableConfig {
+                colour_table: true,
+                gmm: g(|c| c.em_samples = 1024),
+                ..d
+            },
+        ),
+    ];
+    variants.extend(rgb.into_iter().map(|(n, c)| (format!("rgb {n}"), c)));
     if let Some(runs) = a.bench {
         for (name, velo, image, calib) in &frames {
             let points = read_bin(velo, 1.0)?;
             let img = read_png(image)?;
             let camera = read_camera(calib, img.width, img.height)?;
             let (small, cam) = resample(&img, &camera, 640, 480)?;
-            for table in [false, true] {
-                let cfg = TraversableConfig {
-                    colour_table: table,
-                    ..TraversableConfig::default()
-                };
-                let label = format!("{name}{}", if table { " table" } else { "" });
+            for (label, cfg) in bench_variants() {
+                let label = format!("{name} {label}");
                 bench_frame(&label, &points, &img, &camera, runs, a.laser_range, &cfg)?;
                 bench_frame(&label, &points, &small, &cam, runs, a.laser_range, &cfg)?;
             }
@@ -996,11 +1243,17 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
             );
         }
     }
+    // scores[frame][variant]
+    let mut scores: Vec<Vec<Score>> = Vec::new();
+    // seeds_runs[frame][variant] = (balanced, decided) per sampler seed
+    let mut seeds_runs: Vec<Vec<Vec<(f64, f64)>>> = Vec::new();
     for (name, velo, image, calib) in &frames {
         let points = read_bin(velo, 1.0)?;
         let img = read_png(image)?;
         let camera = read_camera(calib, img.width, img.height)?;
         let (ground, plane) = independent_ground(&points, 40.0);
+        scores.push(Vec::new());
+        seeds_runs.push(Vec::new());
         let g_plane = plane.map(|p| Plane {
             n: [p[0] as f32, p[1] as f32, p[2] as f32],
             d: p[3] as f32,
@@ -1020,14 +1273,97 @@ pub fn eval_main(args: &[String]) -> anyhow::Result<ExitCode> {
             let s = score_mask(&points, &ground, &camera, &ws.mask, a.laser_range, 40.0);
             print_score(&format!("  {name} {vname:<32}"), &s);
             let _ = rep;
-            if let (Some(dir), true) = (&a.dump, vname == &variants[0].0) {
-                let o = overlay(&img, &ws.mask, &points, &ground, &camera, a.laser_range);
-                write_rgb_png(
-                    &dir.join(format!("{name}_overlay.png")),
-                    img.width,
-                    img.height,
-                    &o,
-                )?;
+            // The same variant with other subsamples of the training pixels.
+            let mut runs = vec![(s.balanced(), s.decided())];
+            for seed in 1..a.seeds.max(1) as u64 {
+                let c = TraversableConfig {
+                    sample_seed: seed,
+                    ..*cfg
+                };
+                let mut w2 = Workspace::new(c.space);
+                run_frame(&mut w2, &points, &img, &camera, a.laser_range, &c)?;
+                let s2 = score_mask(&points, &ground, &camera, &w2.mask, a.laser_range, 40.0);
+                runs.push((s2.balanced(), s2.decided()));
+            }
+            if let Some(v) = seeds_runs.last_mut() {
+                v.push(runs);
+            }
+            if let Some(dir) = &a.dump {
+                if a.dump_all || vname == &variants[0].0 {
+                    let o = overlay(&img, &ws.mask, &points, &ground, &camera, a.laser_range);
+                    let file: String = vname
+                        .chars()
+                        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                        .collect();
+                    write_rgb_png(
+                        &dir.join(format!("{name}_{file}_overlay.png")),
+                        img.width,
+                        img.height,
+                        &o,
+                    )?;
+                }
+            }
+            if let Some(v) = scores.last_mut() {
+                v.push(s);
+            }
+        }
+    }
+    // Summary per variant: each frame, the worse frame; then leave-one-frame-out: the variant
+    // chosen on the other frames (best worse-frame balanced accuracy among those deciding at
+    // least 0.70 there), scored on the frame left out.
+    println!(
+        "summary over {} sampler seeds (per frame: mean balanced [min-max] / mean decided; worse frame's mean balanced):",
+        a.seeds.max(1)
+    );
+    let mean = |v: &[(f64, f64)], k: usize| {
+        v.iter()
+            .map(|r| if k == 0 { r.0 } else { r.1 })
+            .sum::<f64>()
+            / v.len().max(1) as f64
+    };
+    for (j, (vname, _)) in variants.iter().enumerate() {
+        let per: Vec<String> = seeds_runs
+            .iter()
+            .map(|f| {
+                let v = &f[j];
+                let lo = v.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
+                let hi = v.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
+                format!("{:.3} [{lo:.3}-{hi:.3}] / {:.3}", mean(v, 0), mean(v, 1))
+            })
+            .collect();
+        let worse = seeds_runs
+            .iter()
+            .map(|f| mean(&f[j], 0))
+            .fold(f64::INFINITY, f64::min);
+        println!("  {vname:<36} {} | worse {worse:.3}", per.join(" | "));
+    }
+    if frames.len() > 1 {
+        for (k, (name, ..)) in frames.iter().enumerate() {
+            let pick = (0..variants.len())
+                .filter(|&j| {
+                    seeds_runs
+                        .iter()
+                        .enumerate()
+                        .all(|(i, f)| i == k || mean(&f[j], 1) >= 0.70)
+                })
+                .max_by(|&a, &b| {
+                    let w = |j: usize| {
+                        seeds_runs
+                            .iter()
+                            .enumerate()
+                            .filter(|(i, _)| *i != k)
+                            .map(|(_, f)| mean(&f[j], 0))
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    w(a).total_cmp(&w(b)).then(b.cmp(&a))
+                });
+            if let Some(j) = pick {
+                println!(
+                    "leave-one-frame-out: held out {name}: chosen on the others `{}` -> {name} mean balanced {:.3} decided {:.3}",
+                    variants[j].0,
+                    mean(&seeds_runs[k][j], 0),
+                    mean(&seeds_runs[k][j], 1)
+                );
             }
         }
     }

@@ -240,6 +240,82 @@ pub fn chain_code_curvature(
     })
 }
 
+/// Object pixels of `rect` by a two-means colour split: one mean seeded from the
+/// rectangle's central half (the object), one from its one-pixel border (the background a
+/// box's bounding rectangle always takes in), two assignment rounds; a pixel nearer the
+/// object mean is the object. Writes 1 (object) or 0 into `mask` (`width × height` of `img`,
+/// row-major) inside the clipped rectangle only; returns the object pixels (0 when `mask` is
+/// too short or the rectangle is empty). Needs no training and no threshold.
+pub fn object_mask(img: &RgbImage<'_>, rect: Rect, mask: &mut [u8]) -> u32 {
+    let (w, h) = (img.width(), img.height());
+    if mask.len() < w * h {
+        return 0;
+    }
+    let (x0, y0, x1, y1) = rect.clip(w, h);
+    if x1 <= x0 || y1 <= y0 {
+        return 0;
+    }
+    let px = |x: usize, y: usize| img.px(y * w + x).map(f32::from);
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (mut obj, mut bg) = ([0.0f32; 4], [0.0f32; 4]);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let border = x == x0 || y == y0 || x + 1 == x1 || y + 1 == y1;
+            let (dx, dy) = (x - x0, y - y0);
+            let central = dx * 4 >= cw && dx * 4 < cw * 3 && dy * 4 >= ch && dy * 4 < ch * 3;
+            let acc = if border {
+                &mut bg
+            } else if central {
+                &mut obj
+            } else {
+                continue;
+            };
+            let p = px(x, y);
+            for k in 0..3 {
+                acc[k] += p[k];
+            }
+            acc[3] += 1.0;
+        }
+    }
+    let mean = |a: &[f32; 4]| {
+        let n = a[3].max(1.0);
+        [a[0] / n, a[1] / n, a[2] / n]
+    };
+    let (mut mo, mut mb) = (mean(&obj), mean(&bg));
+    let d2 = |p: [f32; 3], m: [f32; 3]| {
+        (p[0] - m[0]) * (p[0] - m[0])
+            + (p[1] - m[1]) * (p[1] - m[1])
+            + (p[2] - m[2]) * (p[2] - m[2])
+    };
+    let mut count = 0;
+    for round in 0..2 {
+        let (mut so, mut sb) = ([0.0f32; 4], [0.0f32; 4]);
+        count = 0;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let p = px(x, y);
+                let is_obj = d2(p, mo) < d2(p, mb);
+                if round == 1 {
+                    mask[y * w + x] = u8::from(is_obj);
+                    count += u32::from(is_obj);
+                }
+                let acc = if is_obj { &mut so } else { &mut sb };
+                for k in 0..3 {
+                    acc[k] += p[k];
+                }
+                acc[3] += 1.0;
+            }
+        }
+        if so[3] > 0.0 {
+            mo = mean(&so);
+        }
+        if sb[3] > 0.0 {
+            mb = mean(&sb);
+        }
+    }
+    count
+}
+
 /// The image rectangle an obstacle box covers: the eight corners of the box (centre `c`,
 /// length along `yaw`, width, height, sensor frame) projected, their bounding rectangle
 /// clipped to the image. `None` when a corner is behind the camera or the box misses the

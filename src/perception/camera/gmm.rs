@@ -34,8 +34,15 @@ pub struct GmmConfig {
     pub k_init: usize,
     /// Largest component count (clamped to [`MAX_COMPONENTS`]). Default [`MAX_COMPONENTS`].
     pub max_components: usize,
-    /// EM iterations per fit. Default 10.
+    /// EM iterations per fit of a fresh model (and after a component was added). Default 10.
     pub iterations: usize,
+    /// EM iterations when warm-started from the previous frame's model (a light change:
+    /// the components are already near their place). Default 10.
+    pub warm_iterations: usize,
+    /// Samples EM runs on: every `⌈n / em_samples⌉`-th training sample (a stride over the
+    /// reservoir, so spread over the whole seed set). The thresholds still use every sample.
+    /// Default [`MAX_TRAIN`] (all).
+    pub em_samples: usize,
     /// Added to each covariance diagonal (feature units squared). Default 1e-5.
     pub regularise: f32,
     /// Components lighter than this are dropped. Default 0.02.
@@ -56,6 +63,8 @@ impl Default for GmmConfig {
             k_init: 3,
             max_components: MAX_COMPONENTS,
             iterations: 10,
+            warm_iterations: 10,
+            em_samples: MAX_TRAIN,
             regularise: 1e-5,
             min_weight: 0.02,
             novelty_d2: 11.34,
@@ -239,7 +248,9 @@ impl TrainSet {
             self.x[self.n] = x;
             self.n += 1;
         } else {
-            let j = self.next() % self.offered;
+            // Uniform in 0..offered by a multiply-shift (no division: this runs for every
+            // offered pixel); the bias is below 2^-32 · offered.
+            let j = ((self.next() >> 32) * self.offered) >> 32;
             if (j as usize) < MAX_TRAIN {
                 self.x[j as usize] = x;
             }
@@ -358,6 +369,22 @@ impl Gmm {
         best
     }
 
+    /// The score without the components' volume term: `max_k (ln w_k − ½ d²_k(x))`. The
+    /// density score favours tight components (a narrow shadow component's tail out-scores
+    /// a broad component's core by `½ ln(|Σ_broad| / |Σ_tight|)`); this one measures every
+    /// component in its own standard deviations.
+    #[inline]
+    pub fn score_scaled(&self, x: &[f32; 3]) -> f32 {
+        let mut best = f32::NEG_INFINITY;
+        for c in &self.comps[..self.k] {
+            let s = c.log_c + 0.5 * c.log_det - 0.5 * c.d2(x);
+            if s > best {
+                best = s;
+            }
+        }
+        best
+    }
+
     /// Smallest squared Mahalanobis distance of `x` to a component (∞ for an empty model).
     #[inline]
     pub fn min_d2(&self, x: &[f32; 3]) -> f32 {
@@ -380,9 +407,10 @@ impl Gmm {
             st.components = self.k as u32;
             return st;
         }
+        let stride = xs.len().div_ceil(cfg.em_samples.max(16)).max(1);
         if self.k == 0 {
             self.init(xs, cfg.k_init.clamp(1, kmax), cfg.regularise);
-            self.em(xs, cfg, scratch);
+            self.em(xs, stride, cfg.iterations, cfg, scratch);
         } else {
             // Material change, judged against the model as it came from the last frame
             // (EM first would stretch the old components over the new material).
@@ -393,11 +421,11 @@ impl Gmm {
             st.novel_share = novel as f32 / xs.len() as f32;
             if st.novel_share > cfg.novelty_share && self.add_from_novel(xs, cfg, kmax) {
                 st.added = 1;
-                self.em(xs, cfg, scratch);
+                self.em(xs, stride, cfg.iterations, cfg, scratch);
             } else {
                 // Light change: warm-started EM blended into the previous model.
                 let old = *self;
-                self.em(xs, cfg, scratch);
+                self.em(xs, stride, cfg.warm_iterations, cfg, scratch);
                 self.blend(&old, cfg.learning_rate, cfg.regularise);
             }
         }
@@ -471,16 +499,26 @@ impl Gmm {
         }
     }
 
-    /// EM iterations on `xs` from the current components.
-    fn em(&mut self, xs: &[[f32; 3]], cfg: &GmmConfig, scratch: &mut EmScratch) {
+    /// `iterations` EM iterations on every `stride`-th sample of `xs` from the current
+    /// components.
+    fn em(
+        &mut self,
+        xs: &[[f32; 3]],
+        stride: usize,
+        iterations: usize,
+        cfg: &GmmConfig,
+        scratch: &mut EmScratch,
+    ) {
         let k = self.k;
         if k == 0 {
             return;
         }
-        for _ in 0..cfg.iterations.max(1) {
+        let stride = stride.max(1);
+        let used = xs.len().div_ceil(stride);
+        for _ in 0..iterations.max(1) {
             // E step.
             let mut nk = [0.0f64; MAX_COMPONENTS];
-            for (x, r) in xs.iter().zip(scratch.resp.iter_mut()) {
+            for (x, r) in xs.iter().step_by(stride).zip(scratch.resp.iter_mut()) {
                 let mut best = f32::NEG_INFINITY;
                 for (rj, c) in r.iter_mut().zip(&self.comps[..k]) {
                     *rj = c.log_c - 0.5 * c.d2(x);
@@ -503,7 +541,7 @@ impl Gmm {
             }
             // M step.
             let mut mean = [[0.0f64; 3]; MAX_COMPONENTS];
-            for (x, r) in xs.iter().zip(scratch.resp.iter()) {
+            for (x, r) in xs.iter().step_by(stride).zip(scratch.resp.iter()) {
                 for j in 0..k {
                     for d in 0..3 {
                         mean[j][d] += r[j] as f64 * x[d] as f64;
@@ -517,7 +555,7 @@ impl Gmm {
                 }
             }
             let means32 = mean.map(|m| m.map(|v| v as f32));
-            for (x, r) in xs.iter().zip(scratch.resp.iter()) {
+            for (x, r) in xs.iter().step_by(stride).zip(scratch.resp.iter()) {
                 for j in 0..k {
                     outer_add(&mut cov[j], x, &means32[j], r[j] as f64);
                 }
@@ -529,7 +567,7 @@ impl Gmm {
                     c.log_c = f32::NEG_INFINITY;
                     continue;
                 }
-                c.weight = (nk[j] / xs.len() as f64) as f32;
+                c.weight = (nk[j] / used as f64) as f32;
                 c.mean = means32[j];
                 c.cov = cov[j].map(|r| r.map(|v| (v / nk[j]) as f32));
                 c.finish(cfg.regularise);

@@ -41,6 +41,8 @@ const _: () = assert!(
 
 /// Internal mark of a traversable pixel reached by the flood fill.
 const REACHED: u8 = 254;
+/// Internal decision of a pixel vetoed by the not-traversable mixture (counted, then 0).
+const VETOED: u8 = 2;
 
 /// Parameters of the camera's traversable classification. [`Default`] is what the
 /// `traversable` command runs.
@@ -49,7 +51,8 @@ pub struct TraversableConfig {
     /// Colour space of the mixture. Default [`ColourSpace::Rgb`]: of the four spaces it has
     /// the best worst frame on the two KITTI dev frames (README, `traversable-eval`).
     pub space: ColourSpace,
-    /// EM / adaptation parameters.
+    /// EM / adaptation parameters. Default [`GmmConfig::default`] with 4 starting
+    /// components and EM on 1024 of the training samples (README, `traversable-eval`).
     pub gmm: GmmConfig,
     /// Half-width of the pixel neighbourhood taken around each seed point. Default 1 (3 × 3).
     pub seed_radius: u32,
@@ -80,11 +83,35 @@ pub struct TraversableConfig {
     /// Pixels whose brightest channel is below this are [`UNDECIDED`] (under-exposed: sensor
     /// noise dominates their colour). Default 0 (off: measured, README).
     pub dark_undecided: u8,
-    /// Classify through a table of the decision for every 5-bit-per-channel colour cell
-    /// (32 768 cells, built by [`CameraModel::train`] with this configuration) instead of
-    /// scoring every pixel: about ten times fewer mixture evaluations at 640 × 480. Default
-    /// false: measured, the 5-bit cells cost decided share on dark pixels (README).
+    /// Classify through a decision cache over colour cells instead of scoring every pixel:
+    /// 64 levels per channel, finer where sensor noise is smaller (2 levels wide below 64,
+    /// 4 below 128, 8 above; 262 144 cells), each cell's decision computed at its centre the
+    /// first time a pixel of the frame falls in it. An image holds a few tens of thousands
+    /// of distinct cells, so the mixture is evaluated several times less often. Default true.
     pub colour_table: bool,
+    /// Veto by the not-traversable mixture (trained on the laser's near obstacles and, with
+    /// [`TraversableConfig::horizon_sample_stride`], above-horizon pixels): a pixel the
+    /// traversable mixture accepts becomes [`NOT_TRAVERSABLE`] when the obstacle mixture is
+    /// more likely by this log-likelihood ratio (nats). It only ever removes traversable
+    /// pixels, where the obstacle colours are confidently more likely. Infinite = off.
+    pub veto_margin: f32,
+    /// Radius (pixels) of a morphological opening of the traversable pixels before
+    /// [`connect`]: traversable pixels not covered by a `(2r+1)²` square of traversable
+    /// pixels become [`NOT_TRAVERSABLE`] (thin, speckled road-coloured structures: foliage,
+    /// spokes, window frames; it also cuts thin bridges to the road). 0 = off.
+    pub open_radius: u32,
+    /// Weight the laser seeds by their distance: a seed at horizontal range `d` is kept with
+    /// probability `min(1, (d / laser_range)^p)` (the far seeds look most like the region
+    /// beyond the laser; near rings are denser in the image). 0 = every seed. Default 1.
+    pub seed_range_power: f32,
+    /// Score pixels by [`Gmm::score_scaled`] (each component in its own standard deviations)
+    /// instead of the mixture density [`Gmm::score`]. Default true: with the density, dark
+    /// bushes in the tail of a narrow shadow component out-score the broad lit pavement's
+    /// core (README).
+    pub scaled_score: bool,
+    /// Seed of the training set's reservoir sampler (mixed with the frame count). Default 0;
+    /// `traversable-eval` varies it to show how much the figures depend on the subsample.
+    pub sample_seed: u64,
     /// Texture gate: a pixel whose local grey gradient ([`RgbImage::texture`]) exceeds this
     /// quantile of the seed pixels' gradients is not traversable; 1 or more turns the gate
     /// off. Default 1 (off: measured, README).
@@ -98,7 +125,11 @@ impl Default for TraversableConfig {
     fn default() -> Self {
         Self {
             space: ColourSpace::Rgb,
-            gmm: GmmConfig::default(),
+            gmm: GmmConfig {
+                k_init: 4,
+                em_samples: 1024,
+                ..GmmConfig::default()
+            },
             seed_radius: 1,
             accept_quantile: 0.10,
             reject_quantile: 0.02,
@@ -110,8 +141,13 @@ impl Default for TraversableConfig {
             ratio_margin: 1.098_612_3,
             horizon_sample_stride: 7,
             texture_quantile: 1.0,
-            colour_table: false,
+            colour_table: true,
             dark_undecided: 0,
+            veto_margin: f32::INFINITY,
+            open_radius: 0,
+            seed_range_power: 1.0,
+            scaled_score: true,
+            sample_seed: 0,
         }
     }
 }
@@ -248,6 +284,12 @@ pub struct MaskCounts {
     pub above_horizon: u32,
     /// Traversable-coloured pixels cut off from the road by [`connect`].
     pub disconnected: u32,
+    /// Traversable-coloured pixels vetoed by the not-traversable mixture.
+    pub vetoed: u32,
+    /// Traversable pixels removed by the opening ([`open_traversable`]).
+    pub opened: u32,
+    /// Colour cells whose decision was computed (with [`TraversableConfig::colour_table`]).
+    pub cells: u32,
 }
 
 /// The camera's traversable model, kept from frame to frame.
@@ -265,16 +307,80 @@ pub struct CameraModel {
     texture_hist: [u32; 511],
     texture_max: u16,
     table: [u8; TABLE_LEN],
-    table_valid: bool,
     last_fit: FitStats,
+    veto: f32,
+    scaled: bool,
 }
 
-/// Cells of the colour decision table (5 bits per channel).
-const TABLE_LEN: usize = 1 << 15;
+/// Cells of the colour decision cache (64 codes per channel).
+const TABLE_LEN: usize = 1 << 18;
+/// Cache entry of a cell not computed yet this frame (no mask value).
+const CELL_EMPTY: u8 = 1;
+
+/// Cell code (0–63) of a channel value: 2 levels wide below 64, 4 below 128, 8 above.
+const fn cell_code(v: u8) -> u8 {
+    if v < 64 {
+        v / 2
+    } else if v < 128 {
+        32 + (v - 64) / 4
+    } else {
+        48 + (v - 128) / 8
+    }
+}
+
+/// The centre value of a cell code.
+const fn cell_centre(c: u8) -> u8 {
+    if c < 32 {
+        c * 2
+    } else if c < 48 {
+        64 + (c - 32) * 4 + 2
+    } else {
+        128 + (c - 48) * 8 + 4
+    }
+}
+
+const CODES: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = cell_code(i as u8);
+        i += 1;
+    }
+    t
+};
 
 #[inline]
 fn table_index(px: [u8; 3]) -> usize {
-    ((px[0] as usize >> 3) << 10) | ((px[1] as usize >> 3) << 5) | (px[2] as usize >> 3)
+    ((CODES[px[0] as usize] as usize) << 12)
+        | ((CODES[px[1] as usize] as usize) << 6)
+        | CODES[px[2] as usize] as usize
+}
+
+/// Keep decision of a seed pixel for [`TraversableConfig::seed_range_power`]: a fixed hash of
+/// the pixel index against `p` (deterministic).
+#[inline]
+fn keep_seed(index: usize, p: f32) -> bool {
+    if p >= 1.0 {
+        return true;
+    }
+    let mut h = (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    h ^= h >> 29;
+    h = h.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h ^= h >> 32;
+    ((h & 0xffff_ffff) as f32) < p.max(0.0) * 4_294_967_296.0
+}
+
+/// Keep probability of a seed at horizontal range `range_m` ([`TraversableConfig::seed_range_power`]).
+pub fn seed_keep_probability(range_m: f32, laser_range_m: f32, power: f32) -> f32 {
+    if power.is_nan()
+        || power <= 0.0
+        || laser_range_m.is_nan()
+        || laser_range_m <= 0.0
+        || !range_m.is_finite()
+    {
+        return 1.0;
+    }
+    libm::powf((range_m / laser_range_m).clamp(0.0, 1.0), power).min(1.0)
 }
 
 fn margin_of(cfg: &TraversableConfig) -> f32 {
@@ -304,9 +410,10 @@ impl CameraModel {
             reject: f32::INFINITY,
             texture_hist: [0; 511],
             texture_max: u16::MAX,
-            table: [UNDECIDED; TABLE_LEN],
-            table_valid: false,
+            table: [CELL_EMPTY; TABLE_LEN],
             last_fit: FitStats::default(),
+            veto: f32::INFINITY,
+            scaled: false,
         }
     }
 
@@ -328,15 +435,26 @@ impl CameraModel {
     /// Pixel score (higher is more like the traversable colour).
     #[inline]
     pub fn score(&self, rgb: [u8; 3]) -> f32 {
-        self.gmm.score(&self.lut.feature(rgb))
+        self.score_of(&self.lut.feature(rgb))
+    }
+
+    #[inline]
+    fn score_of(&self, f: &[f32; 3]) -> f32 {
+        if self.scaled {
+            self.gmm.score_scaled(f)
+        } else {
+            self.gmm.score(f)
+        }
     }
 
     /// The colour decision for one pixel (no texture gate).
     #[inline]
     fn decide_colour(&self, px: [u8; 3], contrast: bool, margin: f32) -> u8 {
         let f = self.lut.feature(px);
-        let s = self.gmm.score(&f);
-        if contrast {
+        let s = self.score_of(&f);
+        if self.veto.is_finite() && s >= self.accept && s - self.other.score(&f) < -self.veto {
+            VETOED
+        } else if contrast {
             let r = s - self.other.score(&f);
             if s < self.reject || r <= -margin {
                 NOT_TRAVERSABLE
@@ -355,12 +473,26 @@ impl CameraModel {
     }
 
     /// Update the model from the seed pixels (row-major indices into `img`) the laser found
-    /// traversable, and — when [`TraversableConfig::contrast`] is on — the second mixture
-    /// from `others`, pixels known not to be traversable.
+    /// traversable, and — when [`TraversableConfig::contrast`] or
+    /// [`TraversableConfig::veto_margin`] is on — the second mixture from `others`, pixels
+    /// known not to be traversable.
     pub fn train(
         &mut self,
         img: &RgbImage<'_>,
         seeds: impl Iterator<Item = usize>,
+        others: impl Iterator<Item = usize>,
+        cfg: &TraversableConfig,
+    ) -> TrainStats {
+        self.train_weighted(img, seeds.map(|s| (s, 1.0)), others, cfg)
+    }
+
+    /// [`CameraModel::train`] with a keep probability per seed (`(index, p)`, e.g.
+    /// [`seed_keep_probability`]); a seed is dropped by a fixed hash of its index, so the
+    /// same input always keeps the same seeds.
+    pub fn train_weighted(
+        &mut self,
+        img: &RgbImage<'_>,
+        seeds: impl Iterator<Item = (usize, f32)>,
         others: impl Iterator<Item = usize>,
         cfg: &TraversableConfig,
     ) -> TrainStats {
@@ -370,18 +502,25 @@ impl CameraModel {
             self.other.reset();
         }
         self.frame += 1;
-        self.train.clear(self.frame);
+        self.scaled = cfg.scaled_score;
+        self.train
+            .clear(self.frame ^ cfg.sample_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let (w, h) = (img.width as i64, img.height as i64);
         let r = cfg.seed_radius.min(8) as i64;
         let mut st = TrainStats::default();
-        self.texture_hist = [0; 511];
-        for s in seeds {
-            if s >= img.len() {
+        let gate = cfg.texture_quantile < 1.0;
+        if gate {
+            self.texture_hist = [0; 511];
+        }
+        for (s, p) in seeds {
+            if s >= img.len() || !keep_seed(s, p) {
                 continue;
             }
             st.seeds += 1;
             let (y0, x0) = ((s / img.width) as i64, (s % img.width) as i64);
-            self.texture_hist[img.texture(x0 as usize, y0 as usize) as usize] += 1;
+            if gate {
+                self.texture_hist[img.texture(x0 as usize, y0 as usize) as usize] += 1;
+            }
             for y in (y0 - r).max(0)..=(y0 + r).min(h - 1) {
                 for x in (x0 - r).max(0)..=(x0 + r).min(w - 1) {
                     let f = self.lut.feature(img.px((y * w + x) as usize));
@@ -403,7 +542,8 @@ impl CameraModel {
                 }
             }
         }
-        if cfg.contrast {
+        let veto_on = cfg.veto_margin.is_finite();
+        if cfg.contrast || veto_on {
             self.other_train.clear(self.frame ^ 0x5555);
             for s in others {
                 if s < img.len() {
@@ -418,27 +558,32 @@ impl CameraModel {
         let xs = self.train.samples();
         let n = xs.len();
         if n > 0 && !self.gmm.is_empty() {
+            let (gmm, scaled) = (&self.gmm, self.scaled);
             for (s, x) in self.scores.iter_mut().zip(xs) {
-                *s = self.gmm.score(x);
+                *s = if scaled {
+                    gmm.score_scaled(x)
+                } else {
+                    gmm.score(x)
+                };
             }
             let sc = &mut self.scores[..n];
-            sc.sort_unstable_by(|a, b| a.total_cmp(b));
-            let q = |p: f32| sc[((p.clamp(0.0, 1.0) * n as f32) as usize).min(n - 1)];
+            let mut q = |p: f32| {
+                let k = ((p.clamp(0.0, 1.0) * n as f32) as usize).min(n - 1);
+                *sc.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+            };
             self.accept = q(cfg.accept_quantile);
             self.reject = q(cfg.reject_quantile).min(self.accept);
         }
         st.accept = self.accept;
         st.reject = self.reject;
-        // The decision of every 5-bit-per-channel colour cell, evaluated at the cell centre.
-        self.table_valid = false;
-        if cfg.colour_table && !self.gmm.is_empty() {
-            let contrast = cfg.contrast && !self.other.is_empty();
-            let margin = margin_of(cfg);
-            for i in 0..TABLE_LEN {
-                let c = |shift: usize| (((i >> shift) & 31) as u8) << 3 | 4;
-                self.table[i] = self.decide_colour([c(10), c(5), c(0)], contrast, margin);
-            }
-            self.table_valid = true;
+        self.veto = if veto_on && !self.other.is_empty() {
+            cfg.veto_margin.max(0.0)
+        } else {
+            f32::INFINITY
+        };
+        // The cache of cell decisions is for this model only.
+        if cfg.colour_table {
+            self.table.fill(CELL_EMPTY);
         }
         st
     }
@@ -449,7 +594,7 @@ impl CameraModel {
     /// # Errors
     /// [`CameraError::BufferTooShort`], [`CameraError::SizeMismatch`].
     pub fn classify(
-        &self,
+        &mut self,
         img: &RgbImage<'_>,
         camera: &Camera,
         ground: &Plane,
@@ -466,13 +611,49 @@ impl CameraModel {
         let untrained = self.gmm.is_empty();
         let contrast = cfg.contrast && !self.other.is_empty();
         let margin = margin_of(cfg);
-        let use_table = cfg.colour_table && self.table_valid;
+        let use_table = cfg.colour_table;
         // Ground side of the horizon: a u + b v + c > 0; the margin shifts it down.
         let [ha, hb, hc] = camera.horizon(ground).unwrap_or([0.0, 0.0, -1.0]);
         let rows = cfg.horizon_margin_rows as f32;
+        let fast = use_table
+            && !untrained
+            && self.texture_max == u16::MAX
+            && cfg.dark_undecided == 0
+            && img.rgb.len() >= img.len() * 3;
         for y in 0..img.height {
             let row = &mut mask[y * img.width..(y + 1) * img.width];
             let yv = y as f32 - rows;
+            if fast {
+                // The default path: horizon test and cached cell decision only.
+                let rgb_row = &img.rgb[y * img.width * 3..(y + 1) * img.width * 3];
+                let base = hb * yv + hc;
+                for (x, (m, p)) in row.iter_mut().zip(rgb_row.chunks_exact(3)).enumerate() {
+                    if ha * x as f32 + base <= 0.0 {
+                        *m = cfg.above_horizon;
+                        c.above_horizon += 1;
+                        continue;
+                    }
+                    let px = [p[0], p[1], p[2]];
+                    let i = table_index(px);
+                    let mut d = self.table[i];
+                    if d == CELL_EMPTY {
+                        let centre = [
+                            cell_centre(CODES[px[0] as usize]),
+                            cell_centre(CODES[px[1] as usize]),
+                            cell_centre(CODES[px[2] as usize]),
+                        ];
+                        d = self.decide_colour(centre, contrast, margin);
+                        self.table[i] = d;
+                        c.cells += 1;
+                    }
+                    if d == VETOED {
+                        d = NOT_TRAVERSABLE;
+                        c.vetoed += 1;
+                    }
+                    *m = d;
+                }
+                continue;
+            }
             for (x, m) in row.iter_mut().enumerate() {
                 let looks_at_ground = ha * x as f32 + hb * yv + hc > 0.0;
                 if !looks_at_ground {
@@ -489,11 +670,27 @@ impl CameraModel {
                     if px[0].max(px[1]).max(px[2]) < cfg.dark_undecided {
                         UNDECIDED
                     } else if use_table {
-                        self.table[table_index(px)]
+                        let i = table_index(px);
+                        let mut d = self.table[i];
+                        if d == CELL_EMPTY {
+                            let centre = [
+                                cell_centre(CODES[px[0] as usize]),
+                                cell_centre(CODES[px[1] as usize]),
+                                cell_centre(CODES[px[2] as usize]),
+                            ];
+                            d = self.decide_colour(centre, contrast, margin);
+                            self.table[i] = d;
+                            c.cells += 1;
+                        }
+                        d
                     } else {
                         self.decide_colour(px, contrast, margin)
                     }
                 };
+                if *m == VETOED {
+                    *m = NOT_TRAVERSABLE;
+                    c.vetoed += 1;
+                }
             }
         }
         count(&mask[..img.len()], &mut c);
@@ -583,17 +780,114 @@ pub fn connect(
             }
         }
     }
-    counts.disconnected = 0;
+    let (mut reached, mut cut, mut not, mut other) = (0u32, 0u32, 0u32, 0u32);
     for m in mask.iter_mut() {
-        if *m == REACHED {
-            *m = TRAVERSABLE;
-        } else if *m == TRAVERSABLE {
-            *m = disconnected;
-            counts.disconnected += 1;
+        match *m {
+            REACHED => {
+                *m = TRAVERSABLE;
+                reached += 1;
+            }
+            TRAVERSABLE => {
+                *m = disconnected;
+                cut += 1;
+            }
+            NOT_TRAVERSABLE => not += 1,
+            _ => other += 1,
         }
     }
-    count(mask, counts);
+    counts.disconnected = cut;
+    counts.traversable = reached;
+    counts.not_traversable = not;
+    counts.undecided = other;
+    match disconnected {
+        TRAVERSABLE => counts.traversable += cut,
+        NOT_TRAVERSABLE => counts.not_traversable += cut,
+        _ => counts.undecided += cut,
+    }
     Ok(())
+}
+
+/// Morphological opening of the traversable pixels with a `(2r+1)²` square (erosion, then
+/// dilation; the image border counts as traversable so the road is not eaten where it
+/// leaves the picture): traversable pixels outside the opening become [`NOT_TRAVERSABLE`].
+/// `scratch` needs one slot per pixel (the flood-fill stack can serve). Returns the pixels
+/// removed; `r = 0` removes nothing.
+///
+/// # Errors
+/// [`CameraError::BufferTooShort`] when `mask` or `scratch` is shorter than `width × height`.
+pub fn open_traversable(
+    mask: &mut [u8],
+    width: usize,
+    height: usize,
+    r: u32,
+    scratch: &mut [u32],
+) -> Result<u32, CameraError> {
+    let n = width * height;
+    if mask.len() < n || scratch.len() < n {
+        return Err(CameraError::BufferTooShort);
+    }
+    if r == 0 || n == 0 {
+        return Ok(0);
+    }
+    let r = r as usize;
+    let (mask, s) = (&mut mask[..n], &mut scratch[..n]);
+    // Bits: 1 traversable; 2 eroded along rows; 4 eroded; 8 dilated along rows; 16 opened.
+    for (v, m) in s.iter_mut().zip(mask.iter()) {
+        *v = u32::from(*m == TRAVERSABLE);
+    }
+    for y in 0..height {
+        line_pass(s, y * width, 1, width, r, 1, 2, true);
+    }
+    for x in 0..width {
+        line_pass(s, x, width, height, r, 2, 4, true);
+    }
+    for y in 0..height {
+        line_pass(s, y * width, 1, width, r, 4, 8, false);
+    }
+    for x in 0..width {
+        line_pass(s, x, width, height, r, 8, 16, false);
+    }
+    let mut removed = 0u32;
+    for (m, v) in mask.iter_mut().zip(s.iter()) {
+        if *m == TRAVERSABLE && *v & 16 == 0 {
+            *m = NOT_TRAVERSABLE;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
+/// One line of [`open_traversable`]: over the `len` slots `start + i·step`, set bit `dst`
+/// where every (`all`, erosion) or any (dilation) slot within `r` along the line has bit
+/// `src`. Beyond the line's ends counts as set for erosion (the window is clipped).
+#[allow(clippy::too_many_arguments)]
+fn line_pass(
+    s: &mut [u32],
+    start: usize,
+    step: usize,
+    len: usize,
+    r: usize,
+    src: u32,
+    dst: u32,
+    all: bool,
+) {
+    let at = |i: usize| start + i * step;
+    let mut cnt = 0usize;
+    for j in 0..r.min(len) {
+        cnt += usize::from(s[at(j)] & src != 0);
+    }
+    for i in 0..len {
+        if i + r < len {
+            cnt += usize::from(s[at(i + r)] & src != 0);
+        }
+        if i > r {
+            cnt -= usize::from(s[at(i - r - 1)] & src != 0);
+        }
+        let window = (i + r).min(len - 1) - i.saturating_sub(r) + 1;
+        if (all && cnt == window) || (!all && cnt > 0) {
+            s[at(i)] |= dst;
+        }
+    }
 }
 
 /// Least-squares ground plane `z = a x + b y + c` through `points`; `None` with fewer than
@@ -716,8 +1010,11 @@ mod tests {
         let (rgb, cam) = scene();
         let img = RgbImage::new(&rgb, 60, 40).unwrap();
         let seeds = || (35..40).flat_map(|y| (22..38).map(move |x| y * 60 + x));
+        // Exact scoring: the scene's colours are noise-free, so its components are as narrow as
+        // the regulariser, narrower than a colour-cache cell (the cache is tested below).
         let cfg = TraversableConfig {
             horizon_margin_rows: 0,
+            colour_table: false,
             ..TraversableConfig::default()
         };
         let mut model = Box::new(CameraModel::new(cfg.space));
@@ -778,6 +1075,39 @@ mod tests {
     }
 
     #[test]
+    fn colour_cache_agrees_with_exact_scoring_on_a_noisy_image() {
+        // The 60 × 40 scene with sensor noise (±6 levels), classified exactly and through the
+        // cache of cell decisions: the decisions agree on nearly every pixel.
+        let (mut rgb, cam) = scene();
+        let mut n = 7u32;
+        for v in rgb.iter_mut() {
+            n = n.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            *v = (*v as i32 + ((n >> 16) % 13) as i32 - 6).clamp(0, 255) as u8;
+        }
+        let img = RgbImage::new(&rgb, 60, 40).unwrap();
+        let seeds = || (35..40).flat_map(|y| (22..38).map(move |x| y * 60 + x));
+        let ground = Plane::horizontal(0.0);
+        let mut masks = [vec![0u8; 2400], vec![0u8; 2400]];
+        let mut cells = 0;
+        for (table, mask) in [false, true].into_iter().zip(masks.iter_mut()) {
+            let cfg = TraversableConfig {
+                colour_table: table,
+                ..TraversableConfig::default()
+            };
+            let mut model = Box::new(CameraModel::new(cfg.space));
+            model.train(&img, seeds(), core::iter::empty(), &cfg);
+            let c = model.classify(&img, &cam, &ground, &cfg, mask).unwrap();
+            if table {
+                cells = c.cells;
+            }
+        }
+        let same = masks[0].iter().zip(&masks[1]).filter(|(a, b)| a == b).count();
+        assert!(same >= 2400 * 97 / 100, "{same} of 2400 agree");
+        assert!(cells > 0 && (cells as usize) < 1300, "cells computed {cells}");
+        assert_eq!(masks[1][30 * 60 + 35], TRAVERSABLE);
+    }
+
+    #[test]
     fn bad_buffers_are_refused() {
         let (rgb, cam) = scene();
         assert_eq!(
@@ -789,7 +1119,7 @@ mod tests {
             CameraError::ImageTooLarge
         );
         let img = RgbImage::new(&rgb, 60, 40).unwrap();
-        let model = Box::new(CameraModel::new(ColourSpace::Rgb));
+        let mut model = Box::new(CameraModel::new(ColourSpace::Rgb));
         let cfg = TraversableConfig::default();
         let g = Plane::horizontal(0.0);
         assert_eq!(
