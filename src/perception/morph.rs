@@ -234,9 +234,10 @@ fn close_via(
         return Err(MorphError::ImageTooSmall);
     }
     // The bitset path needs four planes of `nx` rows of `ny / 32` words (one with margins)
-    // in `integral`.
+    // in `integral`, and a run list per row in `radius`.
     let bits_fit = ny <= ROW_WORDS * 32
-        && nx * (4 * ny.div_ceil(32) + 2 * MARGIN_WORDS) <= scratch.integral.len();
+        && nx * (4 * ny.div_ceil(32) + 2 * MARGIN_WORDS) <= scratch.integral.len()
+        && nx * RUN_SLOT <= scratch.radius.len();
     let runs_wanted = !summed && bits_fit;
     let cached = match scratch.radius_for {
         Some((g, e, l)) => g == *geom && e == *element && (l == Layout::PerCell || runs_wanted),
@@ -950,6 +951,34 @@ mod tests {
         // The default element on the same geometry runs on bitsets.
         close(&g, &Element::ADAPTIVE, &occ, &mut out, &mut st).unwrap();
         assert_eq!(st.radius_for.map(|k| k.2), Some(Layout::Runs));
+    }
+
+    #[test]
+    fn buffers_of_exactly_the_cell_count_are_enough() {
+        // A narrow grid: nx · ny cells hold fewer entries than the per-row run lists.
+        let roi = Roi {
+            x_min: 0.0,
+            x_max: 20.0,
+            y_min: 0.0,
+            y_max: 0.3,
+            ..Roi::default()
+        };
+        let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+        let n = g.len();
+        let occ = random_image(n, 30, 3);
+        let (mut i, mut r, mut d) = (
+            std::vec![0u32; INTEGRAL_LEN],
+            std::vec![0u16; n],
+            std::vec![0u8; n],
+        );
+        let mut st = MorphScratch::new(&mut i, &mut r, &mut d);
+        let mut out = std::vec![0xa5u8; n];
+        close(&g, &Element::ADAPTIVE, &occ, &mut out, &mut st).unwrap();
+        assert_eq!(st.radius_for.map(|k| k.2), Some(Layout::PerCell));
+        let mut bufs = Bufs::new();
+        let mut want = std::vec![0x5au8; n];
+        close(&g, &Element::ADAPTIVE, &occ, &mut want, &mut bufs.scratch()).unwrap();
+        assert_eq!(out, want);
     }
 
     #[test]
