@@ -34,15 +34,41 @@ pub struct LaserConfig {
     pub baud: u32,
     /// Pose of the scanner in the vehicle frame.
     pub mount: Mount,
+    /// How long its points stay in the cloud (ms; default `task.history_ms`).
+    pub history_ms: Option<u32>,
 }
 
-/// The optional `[camera]`.
+/// Where camera frames come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum CameraConfig {
-    /// A V4L2 device.
+pub enum CameraSource {
+    /// A V4L2 device (YUYV).
     Device(String),
     /// A frame file (`io::camera` format).
     File(String),
+}
+
+/// The optional `[camera]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraConfig {
+    /// Device or file.
+    pub source: CameraSource,
+    /// Image width asked of a device (a file's header gives its own).
+    pub width: u16,
+    /// Image height asked of a device.
+    pub height: u16,
+    /// Frame rate asked of a device (0: the camera's own).
+    pub fps: u32,
+    /// Focal lengths and principal point `[fx, fy, cx, cy]` in pixels; `None`: a pinhole of
+    /// `hfov_deg` centred on the image.
+    pub intrinsics: Option<[f64; 4]>,
+    /// Horizontal field of view (degrees) when no intrinsics are given.
+    pub hfov_deg: f64,
+    /// Pose of the camera in the vehicle frame (looking along the mount's +x).
+    pub mount: Mount,
+    /// A frame older than this is not used (ms).
+    pub max_age_ms: u32,
+    /// Replay a frame file from its start again at its end.
+    pub looping: bool,
 }
 
 /// CAN backend kind.
@@ -264,17 +290,7 @@ impl RunConfig {
         }
         let camera = match sub(&root, "", "camera")? {
             None => None,
-            Some(t) => {
-                check_keys(t, "camera", &["device", "file"])?;
-                match (
-                    get_str(t, "camera", "device")?,
-                    get_str(t, "camera", "file")?,
-                ) {
-                    (Some(d), None) => Some(CameraConfig::Device(d.to_string())),
-                    (None, Some(f)) => Some(CameraConfig::File(f.to_string())),
-                    _ => return Err(err("camera", "give exactly one of `device` and `file`")),
-                }
-            }
+            Some(t) => Some(parse_camera(t)?),
         };
         let can_t = sub(&root, "", "can")?.ok_or_else(|| err("can", "[can] is required"))?;
         check_keys(can_t, "can", &["backend", "channel", "bitrate", "tty_baud"])?;
@@ -316,8 +332,115 @@ impl RunConfig {
     }
 }
 
+fn parse_mount(t: &Table, path: &str) -> Result<Mount, ConfigError> {
+    Ok(match sub(t, path, "mount")? {
+        None => Mount::default(),
+        Some(m) => {
+            let mp = join(path, "mount");
+            check_keys(m, &mp, &["x", "y", "z", "roll", "pitch", "yaw"])?;
+            let g = |k: &str| -> Result<f32, ConfigError> {
+                Ok(get_f64(m, &mp, k)?.unwrap_or(0.0) as f32)
+            };
+            Mount {
+                x_m: g("x")?,
+                y_m: g("y")?,
+                z_m: g("z")?,
+                roll_deg: g("roll")?,
+                pitch_deg: g("pitch")?,
+                yaw_deg: g("yaw")?,
+            }
+        }
+    })
+}
+
+fn parse_camera(t: &Table) -> Result<CameraConfig, ConfigError> {
+    let p = "camera";
+    check_keys(
+        t,
+        p,
+        &[
+            "device",
+            "file",
+            "width",
+            "height",
+            "fps",
+            "fx",
+            "fy",
+            "cx",
+            "cy",
+            "hfov_deg",
+            "mount",
+            "max_age_ms",
+            "loop",
+        ],
+    )?;
+    let source = match (get_str(t, p, "device")?, get_str(t, p, "file")?) {
+        (Some(d), None) => CameraSource::Device(d.to_string()),
+        (None, Some(f)) => CameraSource::File(f.to_string()),
+        _ => return Err(err("camera", "give exactly one of `device` and `file`")),
+    };
+    let dim = |k: &str, default: u32, max: usize| -> Result<u16, ConfigError> {
+        let v = get_u32(t, p, k)?.unwrap_or(default);
+        if v == 0 || v as usize > max {
+            return Err(err(
+                &join(p, k),
+                format!("must be 1..={max} (memory.toml [camera] max_{k})"),
+            ));
+        }
+        Ok(v as u16)
+    };
+    let width = dim("width", 640, crate::config::budget::CAMERA_MAX_WIDTH)?;
+    let height = dim("height", 480, crate::config::budget::CAMERA_MAX_HEIGHT)?;
+    let k = ["fx", "fy", "cx", "cy"].map(|k| get_f64(t, p, k));
+    let mut vals = [0.0f64; 4];
+    let mut given = 0;
+    for (v, r) in vals.iter_mut().zip(k) {
+        if let Some(x) = r? {
+            *v = x;
+            given += 1;
+        }
+    }
+    let intrinsics = match given {
+        0 => None,
+        4 if vals[0] > 0.0 && vals[1] > 0.0 => Some(vals),
+        4 => return Err(err("camera.fx", "focal lengths must be > 0")),
+        _ => return Err(err("camera.fx", "give all of fx, fy, cx, cy or none")),
+    };
+    let hfov_deg = get_f64(t, p, "hfov_deg")?.unwrap_or(70.0);
+    if !(1.0..=170.0).contains(&hfov_deg) {
+        return Err(err("camera.hfov_deg", "must be 1..=170"));
+    }
+    Ok(CameraConfig {
+        source,
+        width,
+        height,
+        fps: get_u32(t, p, "fps")?.unwrap_or(30),
+        intrinsics,
+        hfov_deg,
+        mount: parse_mount(t, p)?,
+        max_age_ms: get_u32(t, p, "max_age_ms")?.unwrap_or(500),
+        looping: get_bool(t, p, "loop")?.unwrap_or(false),
+    })
+}
+
+impl CameraConfig {
+    /// The pinhole intrinsics `[fx, fy, cx, cy]` for a `width × height` image: the configured
+    /// ones, or `hfov_deg` centred on the image (pixel centres at `i + 0.5`).
+    pub fn intrinsics_for(&self, width: u16, height: u16) -> [f64; 4] {
+        self.intrinsics.unwrap_or_else(|| {
+            let (w, h) = (f64::from(width), f64::from(height));
+            let f = (w / 2.0) / (self.hfov_deg.to_radians() / 2.0).tan();
+            [f, f, w / 2.0 - 0.5, h / 2.0 - 0.5]
+        })
+    }
+}
+
 fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
-    check_keys(t, path, &["driver", "address", "device", "baud", "mount"])?;
+    check_keys(
+        t,
+        path,
+        &["driver", "address", "device", "baud", "mount", "history_ms"],
+    )?;
     let driver = match get_str(t, path, "driver")? {
         Some("cola-a") => LaserDriver::ColaA,
         Some("cola-b") => LaserDriver::ColaB,
@@ -356,30 +479,14 @@ fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
             "must be 9600, 19200, 38400 or 500000",
         ));
     }
-    let mount = match sub(t, path, "mount")? {
-        None => Mount::default(),
-        Some(m) => {
-            let mp = join(path, "mount");
-            check_keys(m, &mp, &["x", "y", "z", "roll", "pitch", "yaw"])?;
-            let g = |k: &str| -> Result<f32, ConfigError> {
-                Ok(get_f64(m, &mp, k)?.unwrap_or(0.0) as f32)
-            };
-            Mount {
-                x_m: g("x")?,
-                y_m: g("y")?,
-                z_m: g("z")?,
-                roll_deg: g("roll")?,
-                pitch_deg: g("pitch")?,
-                yaw_deg: g("yaw")?,
-            }
-        }
-    };
+    let mount = parse_mount(t, path)?;
     Ok(LaserConfig {
         driver,
         address,
         device,
         baud,
         mount,
+        history_ms: get_u32(t, path, "history_ms")?,
     })
 }
 
@@ -492,10 +599,38 @@ realtime = false
         assert_eq!(c.lasers[0].mount.pitch_deg, 8.0);
         assert_eq!(c.can.backend, CanBackendKind::Slcan);
         assert_eq!(c.task.cycle_ms, 100);
-        assert_eq!(
-            c.camera,
-            Some(CameraConfig::Device("/dev/video0".to_string()))
+        let cam = c.camera.unwrap();
+        assert_eq!(cam.source, CameraSource::Device("/dev/video0".to_string()));
+        assert_eq!((cam.width, cam.height, cam.max_age_ms), (640, 480, 500));
+    }
+
+    #[test]
+    fn camera_keys_are_checked() {
+        let with = |extra: &str| {
+            RunConfig::parse(&ISSUE_EXAMPLE.replace(
+                "device = \"/dev/video0\"",
+                &format!("file = \"f.ugvf\"\n{extra}"),
+            ))
+        };
+        let c = with(
+            "fx = 500\nfy = 500\ncx = 320\ncy = 240\nmount = { x = 1.0, z = 1.5, pitch = 5.0 }",
+        )
+        .unwrap()
+        .camera
+        .unwrap();
+        assert_eq!(c.source, CameraSource::File("f.ugvf".into()));
+        assert_eq!(c.intrinsics, Some([500.0, 500.0, 320.0, 240.0]));
+        assert_eq!((c.mount.z_m, c.mount.pitch_deg), (1.5, 5.0));
+        // No intrinsics: a centred pinhole of hfov_deg (90°: f = w / 2).
+        let c = with("hfov_deg = 90").unwrap().camera.unwrap();
+        let k = c.intrinsics_for(96, 72);
+        assert!(
+            (k[0] - 48.0).abs() < 1e-9 && (k[2] - 47.5).abs() < 1e-9,
+            "{k:?}"
         );
+        assert_eq!(with("fx = 500").unwrap_err().key, "camera.fx");
+        assert_eq!(with("width = 4000").unwrap_err().key, "camera.width");
+        assert_eq!(with("lens = 3").unwrap_err().key, "camera.lens");
     }
 
     #[test]

@@ -21,12 +21,14 @@ use crate::decide::corridor::{
     frames_per_cycle, BrakeParams, CorridorParams, CycleResult, VehicleOutput, MAX_OBSTACLES,
 };
 use crate::decide::track::{Clip, Detection, EgoMotion, TrackParams};
-use crate::fusion::classify::Classifier;
+use crate::fusion::classify::{Classifier, Evidence};
 use crate::nn::Profile;
-use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use crate::perception::detect::{ClassDecision, DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use crate::time::Instant;
 use crate::wire::can::CanFrame;
+
+use super::camera::CameraStage;
 
 /// Parameters of a cycle.
 #[derive(Debug, Clone, Copy)]
@@ -114,11 +116,13 @@ pub struct CycleReport {
 /// The perception cycle with all its state (tracks, brake hysteresis, counters).
 pub struct Cycle<'a> {
     det: Detector<'a>,
+    classifier: Classifier,
     profile: Profile,
     output: Box<VehicleOutput>,
     detections: Box<[Detection]>,
     frames: Box<[CanFrame]>,
     last_frames: usize,
+    last_detections: usize,
 }
 
 impl<'a> Cycle<'a> {
@@ -132,12 +136,12 @@ impl<'a> Cycle<'a> {
     pub fn new(params: CycleParams, storage: &'a mut DetectorStorage) -> Result<Self, CycleError> {
         let mut det =
             Detector::new(params.detect, storage.buffers()).map_err(|_| CycleError::Detector)?;
-        det.set_classifier(Some(
-            Classifier::new(params.profile).map_err(|_| CycleError::Classifier)?,
-        ));
+        let classifier = Classifier::new(params.profile).map_err(|_| CycleError::Classifier)?;
+        det.set_classifier(Some(classifier));
         let blank = CanFrame::new_standard8(0, [0; 8]).map_err(|_| CycleError::Detector)?;
         Ok(Self {
             det,
+            classifier,
             profile: params.profile,
             output: Box::new(VehicleOutput::new(
                 params.track,
@@ -148,11 +152,24 @@ impl<'a> Cycle<'a> {
                 .into_boxed_slice(),
             frames: vec![blank; Self::MAX_FRAMES].into_boxed_slice(),
             last_frames: 0,
+            last_detections: 0,
         })
     }
 
     /// Runs one cycle. The frames it wrote are [`Cycle::frames`] until the next call.
     pub fn run(&mut self, input: &CycleInput<'_>) -> CycleReport {
+        self.run_with_camera(input, None)
+    }
+
+    /// Runs one cycle with the camera's evidence: each kept obstacle that `camera` gives a
+    /// mass function is classified again with it as the classifier's camera source (the
+    /// detector's own decision has the camera vacuous). `None`, or an obstacle the camera
+    /// cannot see, keeps the laser-only decision.
+    pub fn run_with_camera(
+        &mut self,
+        input: &CycleInput<'_>,
+        mut camera: Option<&mut CameraStage>,
+    ) -> CycleReport {
         let mut valid = 0u32;
         for p in input.points {
             valid += u32::from(p.is_finite());
@@ -168,7 +185,31 @@ impl<'a> Cycle<'a> {
                 dropped += 1;
                 continue;
             };
-            *slot = detection_of(o, &roi, edge, self.profile);
+            let mass = camera.as_deref_mut().and_then(|c| c.mass(o));
+            *slot = match mass {
+                Some(m) => {
+                    let r = self.classifier.classify(
+                        &o.features,
+                        &Evidence {
+                            penetration: None,
+                            camera: Some(m),
+                        },
+                    );
+                    let d = r.decision;
+                    let fused = Obstacle {
+                        class: ClassDecision {
+                            class: d.verdict.ok(),
+                            best: d.best,
+                            bel: d.bel as f32,
+                            pl: d.pl as f32,
+                            conflict: r.conflict as f32,
+                        },
+                        ..*o
+                    };
+                    detection_of(&fused, &roi, edge, self.profile)
+                }
+                None => detection_of(o, &roi, edge, self.profile),
+            };
             nd += 1;
         }
         let truncated = self.det.stats().truncated_points;
@@ -226,6 +267,7 @@ impl<'a> Cycle<'a> {
         untrusted: bool,
         mut report: CycleReport,
     ) -> CycleReport {
+        self.last_detections = nd;
         // The frame buffer holds frames_per_cycle(MAX_OBSTACLES) by construction, so the
         // only error of `cycle` cannot happen; should it, nothing is sent this cycle.
         match self.output.cycle(
@@ -253,6 +295,11 @@ impl<'a> Cycle<'a> {
     /// The frames of the last cycle: brake request, steering corridor, obstacle list.
     pub fn frames(&self) -> &[CanFrame] {
         &self.frames[..self.last_frames]
+    }
+
+    /// The detections the last cycle handed to the tracker (with the camera's evidence).
+    pub fn detections(&self) -> &[Detection] {
+        &self.detections[..self.last_detections]
     }
 
     /// The output stage (tracks, brake logic).

@@ -3,6 +3,8 @@
 //! | module | what |
 //! | --- | --- |
 //! | [`cycle`] | one perception cycle: points → detect → classify → track → decide → CAN frames |
+//! | [`pipeline`] | the per-cycle body of the live task and the replay: accumulation, pose, camera, cycle |
+//! | [`camera`] | the camera's part of the cycle: newest frame, per-obstacle evidence and mass |
 //! | [`clock`] | the injectable clock: monotonic when live, stepped by hand in a replay |
 //! | [`config`] | the TOML configuration of `ugv-perception run --config` |
 //! | [`task`] | the live task: readers, queues, the real-time thread, transmit, heartbeat |
@@ -15,10 +17,12 @@
 //! only before a loop starts.
 
 pub mod alloc;
+pub mod camera;
 pub mod clock;
 pub mod config;
 pub mod cycle;
 pub mod histogram;
 pub mod log;
+pub mod pipeline;
 pub mod rt;
 pub mod task;

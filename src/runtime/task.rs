@@ -13,14 +13,18 @@
 //!  log thread: drains the deferred log ring
 //! ```
 //!
-//! - **Perception thread**: runs [`super::cycle::Cycle`] on a fixed `cycle_ms` tick (or as
-//!   soon as a scan arrives with `trigger = "scan"`), never waits on I/O. Each cycle drains
-//!   the scan channels into the accumulator (each scan placed with its laser's mount and the
-//!   pose filter's pose at its receive time), renders the history into the vehicle frame at
-//!   the cycle's time, runs the cycle and hands its frames to the [`TxQueue`]. When no scan
-//!   came the cloud ages (points older than `history_ms` expire) and the laser's health is
-//!   not refreshed: a silent or blind laser (no valid point) becomes a sensor time-out in the
-//!   heartbeat after `sensor_timeout_ms`.
+//! - **Perception thread**: runs [`super::pipeline::Pipeline`] (the per-cycle body the replay
+//!   runs too) on a fixed `cycle_ms` tick (or as soon as a scan arrives with
+//!   `trigger = "scan"`), never waits on I/O. Each cycle feeds the vehicle inputs to the pose
+//!   filter, drains the scan channels into the accumulators (each scan placed with its
+//!   laser's mount and the pose at its receive time), takes the newest camera frame if one
+//!   came, runs the pipeline's step at the cycle's time and hands its frames to the
+//!   [`TxQueue`]. When no scan came the cloud ages (points older than the laser's history
+//!   expire) and the laser's health is not refreshed: a silent or blind laser (no valid
+//!   point) becomes a sensor time-out in the heartbeat after `sensor_timeout_ms`.
+//! - **camera thread** (with `[camera]`): `io::camera::CameraDriver` on a V4L2 device or a
+//!   frame file, into a drop-oldest slot channel; a camera that does not start is a warning
+//!   and the optional camera times out in the heartbeat.
 //! - **can-io thread**: owns the backend; every millisecond it receives (`VEH_Motion`
 //!   through the monitor's E2E check, `VEH_Imu` and `VEH_GnssPos` through their own),
 //!   applies the perception thread's [`MonitorEvent`]s to the [`StatusMonitor`], sends the
@@ -37,7 +41,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor};
-use crate::decide::track::EgoMotion;
+use crate::io::camera::{
+    frame_channel, CameraDriver, CameraError, FileFrameSource, FrameChannel, FrameSource, Pacing,
+};
+use crate::io::camera_v4l2::{V4l2Config, V4l2Source};
 use crate::io::can::candump::CandumpWriter;
 use crate::io::can::slcan::Slcan;
 use crate::io::can::socketcan::SocketCanBackend;
@@ -46,52 +53,25 @@ use crate::io::cola_tcp::{ColaConfig, ColaDriver};
 use crate::io::health::DriverHealth;
 use crate::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
 use crate::io::record::{scan_channel, ScanChannel};
-use crate::perception::accumulate::{Accumulator, MountTransform, WorldPoint};
-use crate::perception::detect::DetectorStorage;
-use crate::perception::pose::{PoseFilter, PoseParams};
-use crate::point::{Frame, Point};
+use crate::perception::camera::registration::Camera;
+use crate::perception::pose::PoseParams;
 use crate::sync::queue::DropOldestQueue;
 use crate::time::{Duration, Instant};
-use crate::wire::can::e2e::{E2eReceiver, E2eStatus};
-use crate::wire::can::messages::{self, sensor, GnssFix, VehGnssPos, VehImu};
-use crate::wire::can::{CanFrame, CanId};
+use crate::wire::can::messages::sensor;
 use crate::wire::cola::Framing;
 use crate::wire::lms2xx::Baud;
 
+use super::camera::CameraParams;
 use super::clock::Clock;
-use super::config::{CanBackendKind, LaserDriver, RunConfig, Trigger};
-use super::cycle::{Cycle, CycleInput, CycleParams};
+use super::config::{CameraConfig, CameraSource, CanBackendKind, LaserDriver, RunConfig, Trigger};
+use super::cycle::CycleParams;
 use super::histogram::Histogram;
+use super::pipeline::{
+    LaserSpec, Pipeline, PipelineError, PipelineParams, PipelineStorage, VehicleRx,
+};
 
 /// A vehicle input handed from the can-io thread to the perception thread.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum VehicleInput {
-    /// `VEH_Motion` (a signal the vehicle marks invalid is `None`).
-    Motion {
-        /// Receive time.
-        at: Instant,
-        /// Speed (m/s).
-        speed_mps: Option<f32>,
-        /// Yaw rate (rad/s).
-        yaw_rate_rps: Option<f32>,
-    },
-    /// `VEH_Imu` yaw rate.
-    Imu {
-        /// Receive time.
-        at: Instant,
-        /// Yaw rate (rad/s).
-        yaw_rate_rps: f32,
-    },
-    /// `VEH_GnssPos` with a fix.
-    Gnss {
-        /// Receive time.
-        at: Instant,
-        /// East (m).
-        east_m: f64,
-        /// North (m).
-        north_m: f64,
-    },
-}
+pub use super::pipeline::VehicleInput;
 
 /// What the perception thread tells the status monitor (applied by the can-io thread).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -166,8 +146,12 @@ pub enum TaskError {
     Laser(usize, &'static str),
     /// A thread could not be spawned.
     Spawn(std::io::Error),
-    /// The perception cycle could not be built.
-    Cycle(super::cycle::CycleError),
+    /// The perception pipeline could not be built.
+    Cycle(PipelineError),
+    /// The camera could not be started.
+    Camera(CameraError),
+    /// The camera's intrinsics and mount give no valid projection.
+    Calibration,
     /// A thread panicked (a bug: reported, never hidden).
     Panicked(&'static str),
 }
@@ -179,6 +163,10 @@ impl core::fmt::Display for TaskError {
             TaskError::Laser(i, why) => write!(f, "starting laser[{i}]: {why}"),
             TaskError::Spawn(e) => write!(f, "spawning a thread: {e}"),
             TaskError::Cycle(e) => write!(f, "building the perception cycle: {e}"),
+            TaskError::Camera(e) => write!(f, "starting the camera: {e}"),
+            TaskError::Calibration => f.write_str(
+                "the camera's intrinsics and mount give no valid projection (check [camera] fx, fy, hfov_deg, mount)",
+            ),
             TaskError::Panicked(t) => write!(f, "the {t} thread panicked"),
         }
     }
@@ -300,6 +288,11 @@ pub fn monitor_params(cfg: &RunConfig) -> MonitorParams {
     if cfg.lasers.len() > 1 {
         p.sensors[sensor::LASER_AUX] = SensorSpec::required(timeout);
     }
+    if let Some(c) = &cfg.camera {
+        // Optional: a lost camera degrades the status, it does not stop the vehicle.
+        p.sensors[sensor::CAMERA] =
+            SensorSpec::optional(Duration::from_millis(i64::from(c.max_age_ms)));
+    }
     p.cycle_deadline = Duration::from_millis(i64::from(cfg.task.cycle_ms));
     p.stall_timeout = Duration::from_millis(i64::from(cfg.task.cycle_ms) * 5 / 2);
     p
@@ -336,12 +329,16 @@ pub fn run(
     let events: Arc<DropOldestQueue<MonitorEvent>> =
         Arc::new(DropOldestQueue::new(256).map_err(|_| TaskError::Laser(0, "event queue"))?);
     let (lasers, channels, _healths) = start_lasers(cfg)?;
-    if let Some(cam) = &cfg.camera {
-        log::warn!(
-            "camera {:?} configured but not used: camera evidence is not wired into the live cycle yet",
-            cam
-        );
-    }
+    // A camera that does not start is a warning, not a failure: the cycle runs without its
+    // evidence (vacuous) and the heartbeat reports the optional camera timed out.
+    let (camera_driver, camera_feed) = match cfg.camera.as_ref().map(start_camera) {
+        Some(Ok((d, f))) => (Some(d), Some(f)),
+        Some(Err(e)) => {
+            log::warn!("{e}; running without the camera");
+            (None, None)
+        }
+        None => (None, None),
+    };
 
     // ---- can-io thread ----
     let can_thread = {
@@ -374,7 +371,16 @@ pub fn run(
             .name("perception".into())
             .stack_size(8 << 20)
             .spawn(move || {
-                perception_loop(&cfg, &channels, &shared, &tx, &vehicle, &events, &*clock)
+                perception_loop(
+                    &cfg,
+                    &channels,
+                    camera_feed.as_ref(),
+                    &shared,
+                    &tx,
+                    &vehicle,
+                    &events,
+                    &*clock,
+                )
             })
             .map_err(TaskError::Spawn)?
     };
@@ -432,6 +438,11 @@ pub fn run(
     for l in lasers {
         l.stop();
     }
+    if let Some(d) = camera_driver {
+        if let Err(e) = d.stop() {
+            log::warn!("camera reader ended with: {e}");
+        }
+    }
     log_stop.store(true, Ordering::SeqCst);
     let _ = log_thread.join();
     let hist = match rt {
@@ -471,8 +482,7 @@ fn can_loop(
     clock: &dyn Clock,
 ) {
     let mut monitor = StatusMonitor::new(params, clock.now());
-    let mut imu_rx = E2eReceiver::new(2);
-    let mut gnss_rx = E2eReceiver::new(2);
+    let mut rx = VehicleRx::new();
     let mut worker = TxWorker::new(backend);
     let tick = std::time::Duration::from_millis(1);
     let mut stopping = false;
@@ -482,15 +492,13 @@ fn can_loop(
             match worker.backend_mut().try_recv() {
                 Ok(Some(RxEvent::Frame(f))) => {
                     shared.can_rx.fetch_add(1, Ordering::Relaxed);
-                    on_vehicle_frame(
-                        &f,
-                        now,
-                        &mut monitor,
-                        &mut imu_rx,
-                        &mut gnss_rx,
-                        shared,
-                        vehicle,
-                    );
+                    let (input, e2e_error) = rx.decode(&f, now, &mut monitor);
+                    if let Some(v) = input {
+                        vehicle.push(v);
+                    }
+                    if e2e_error {
+                        shared.can_rx_e2e_errors.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
                 Ok(Some(RxEvent::BusError)) => tx.note_bus_error(),
                 Ok(Some(RxEvent::Command(_))) => {}
@@ -544,67 +552,6 @@ fn can_loop(
     }
 }
 
-fn on_vehicle_frame(
-    f: &CanFrame,
-    now: Instant,
-    monitor: &mut StatusMonitor,
-    imu_rx: &mut E2eReceiver,
-    gnss_rx: &mut E2eReceiver,
-    shared: &Shared,
-    vehicle: &DropOldestQueue<VehicleInput>,
-) {
-    let id = f.id();
-    if id == CanId::Standard(messages::VEH_MOTION.id) {
-        let before = monitor.diag().rx_e2e_errors;
-        if let Some(m) = monitor.vehicle_frame(now, f) {
-            vehicle.push(VehicleInput::Motion {
-                at: now,
-                speed_mps: m.speed_valid.then_some(m.speed_mps),
-                yaw_rate_rps: m.yaw_rate_valid.then_some(m.yaw_rate_rps),
-            });
-        }
-        if monitor.diag().rx_e2e_errors > before {
-            shared.can_rx_e2e_errors.fetch_add(1, Ordering::Relaxed);
-        }
-    } else if id == CanId::Standard(messages::VEH_IMU.id) {
-        match messages::decode::<VehImu>(f) {
-            Ok((m, c)) if e2e_ok(imu_rx.observe(c)) => {
-                if m.valid {
-                    vehicle.push(VehicleInput::Imu {
-                        at: now,
-                        yaw_rate_rps: m.yaw_rate_rps,
-                    });
-                }
-            }
-            _ => {
-                shared.can_rx_e2e_errors.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-    } else if id == CanId::Standard(messages::VEH_GNSS_POS.id) {
-        match messages::decode::<VehGnssPos>(f) {
-            Ok((m, c)) if e2e_ok(gnss_rx.observe(c)) => {
-                if !matches!(m.fix_type, GnssFix::NoFix | GnssFix::Unknown(_)) {
-                    vehicle.push(VehicleInput::Gnss {
-                        at: now,
-                        east_m: m.east_m,
-                        north_m: m.north_m,
-                    });
-                }
-            }
-            _ => {
-                shared.can_rx_e2e_errors.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-    }
-}
-
-fn e2e_ok(s: E2eStatus) -> bool {
-    matches!(
-        s,
-        E2eStatus::Ok | E2eStatus::Initial | E2eStatus::OkSomeLost(_)
-    )
-}
-
 fn log_end(latency: &Histogram) {
     log::info!(
         "perception thread: {} allocations while armed; latency scan read -> frames queued over {} cycles: p50 {} us, p99 {} us, max {} us",
@@ -616,16 +563,47 @@ fn log_end(latency: &Histogram) {
     );
 }
 
+/// The perception thread's camera: the reader's channel and the calibration.
+struct CameraFeed {
+    channel: Arc<FrameChannel>,
+    camera: Camera,
+    params: CameraParams,
+}
+
+/// The pipeline parameters of `cfg` (lasers with their mount and history, the profile).
+pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
+    PipelineParams {
+        cycle: CycleParams {
+            profile: cfg.task.profile,
+            ..Default::default()
+        },
+        lasers: cfg
+            .lasers
+            .iter()
+            .map(|l| LaserSpec {
+                mount: l.mount,
+                history: Duration::from_millis(i64::from(
+                    l.history_ms.unwrap_or(cfg.task.history_ms),
+                )),
+            })
+            .collect(),
+        pose: PoseParams::default(),
+        camera: None,
+    }
+}
+
 /// The perception thread: returns the cycle-time histogram.
+#[allow(clippy::too_many_arguments)]
 fn perception_loop(
     cfg: &RunConfig,
     channels: &[Arc<ScanChannel>],
+    camera: Option<&CameraFeed>,
     shared: &Shared,
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
     clock: &dyn Clock,
-) -> Result<Histogram, super::cycle::CycleError> {
+) -> Result<Histogram, PipelineError> {
     if cfg.task.realtime {
         let req = super::rt::RtRequest {
             priority: cfg.task.priority,
@@ -637,29 +615,15 @@ fn perception_loop(
         }
     }
     // ---- start-up: everything the loop uses is allocated here ----
-    let mut storage = DetectorStorage::new();
-    let params = CycleParams {
-        profile: cfg.task.profile,
-        ..Default::default()
-    };
-    let mut cycle = Cycle::new(params, &mut storage)?;
-    let mut ring = vec![WorldPoint::default(); crate::config::budget::ACCUMULATE_MAX_POINTS]
-        .into_boxed_slice();
-    let mut acc = Accumulator::new(&mut ring);
-    let mut cloud =
-        vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS].into_boxed_slice();
-    let mounts: Vec<MountTransform> = cfg
-        .lasers
-        .iter()
-        .map(|l| MountTransform::new(&l.mount))
-        .collect();
-    let mut pose = PoseFilter::new(PoseParams::default());
+    let mut storage = PipelineStorage::new();
+    let mut params = pipeline_params(cfg);
+    params.camera = camera.map(|c| (c.camera, c.params));
+    let mut pipeline = Pipeline::new(params, &mut storage)?;
     let mut hist = Histogram::new();
     // Latency from the newest scan's last byte read (its receive stamp) to the cycle's
     // frames in the transmit queue.
     let mut latency = Histogram::new();
     let period = Duration::from_millis(i64::from(cfg.task.cycle_ms));
-    let history = Duration::from_millis(i64::from(cfg.task.history_ms));
     let mut last_seq: Vec<Option<u64>> = vec![None; channels.len()];
     let mut next = clock.now().add(period);
     shared.rt_ready.store(true, Ordering::SeqCst);
@@ -690,19 +654,7 @@ fn perception_loop(
         }
         let start = clock.now();
         while let Some(v) = vehicle.try_pop() {
-            match v {
-                VehicleInput::Motion {
-                    at,
-                    speed_mps,
-                    yaw_rate_rps,
-                } => pose.motion(at, speed_mps, yaw_rate_rps),
-                VehicleInput::Imu { at, yaw_rate_rps } => pose.imu_yaw_rate(at, yaw_rate_rps),
-                VehicleInput::Gnss {
-                    at,
-                    east_m,
-                    north_m,
-                } => pose.gnss(at, east_m, north_m),
-            }
+            pipeline.on_vehicle(v);
         }
         let mut newest = None::<Instant>;
         let mut dropped = 0u64;
@@ -713,8 +665,7 @@ fn perception_loop(
                 }
                 last_seq[i] = Some(rec.sequence);
                 let t = rec.received_at;
-                let mount = mounts.get(usize::from(rec.sensor)).unwrap_or(&mounts[i]);
-                let s = acc.add_scan(&rec.scan, mount, pose.pose_at(t), t);
+                let s = pipeline.on_scan(i, &rec, t);
                 shared.scans.fetch_add(1, Ordering::Relaxed);
                 shared
                     .points
@@ -726,25 +677,25 @@ fn perception_loop(
                 ch.release(rec);
             }
         }
-        let now = clock.now();
-        pose.predict_to(now);
-        let mut frame = Frame::new(&mut cloud);
-        let r = acc.render(pose.pose(), now, history, &mut frame);
-        if r.overflow > 0 {
-            dropped += u64::from(r.overflow);
+        if let Some(c) = camera {
+            // Only the newest frame matters: older ones go straight back to the pool.
+            let mut latest = None;
+            while let Some(f) = c.channel.try_recv() {
+                if let Some(old) = latest.replace(f) {
+                    c.channel.release(old);
+                }
+            }
+            if let Some(f) = latest {
+                if pipeline.on_camera(&f, f.received_at) {
+                    events.push(MonitorEvent::SensorSeen(sensor::CAMERA, f.received_at));
+                }
+                c.channel.release(f);
+            }
         }
-        let (v, w) = pose.rates();
-        let report = cycle.run(&CycleInput {
-            now,
-            points: frame.points(),
-            ego: EgoMotion {
-                speed_mps: v,
-                yaw_rate_rps: w,
-            },
-            untrusted: shared.untrusted.load(Ordering::Relaxed),
-        });
-        dropped += u64::from(report.truncated_points) + u64::from(report.detections_dropped);
-        for f in cycle.frames() {
+        let now = clock.now();
+        let report = pipeline.step(now, shared.untrusted.load(Ordering::Relaxed));
+        dropped += report.dropped();
+        for f in pipeline.frames() {
             tx.push(*f);
         }
         let end = clock.now();
@@ -761,9 +712,10 @@ fn perception_loop(
         }
         events.push(MonitorEvent::CycleFinished(end, took));
         shared.cycles.fetch_add(1, Ordering::Relaxed);
-        shared
-            .brake_cycles
-            .fetch_add(u64::from(report.result.brake.request), Ordering::Relaxed);
+        shared.brake_cycles.fetch_add(
+            u64::from(report.cycle.result.brake.request),
+            Ordering::Relaxed,
+        );
         next = next.add(period);
         if next < end {
             // Overran by more than a period: skip the missed ticks rather than bursting.
@@ -772,4 +724,67 @@ fn perception_loop(
     }
     log_end(&latency);
     Ok(hist)
+}
+
+/// Starts the camera reader of `cfg`: a V4L2 device or a frame file (paced in real time),
+/// its frames into a drop-oldest slot channel, and the calibration from the intrinsics and
+/// mount.
+///
+/// # Errors
+/// The source does not open, the calibration is degenerate, the thread cannot start.
+fn start_camera(cfg: &CameraConfig) -> Result<(CameraDriver, CameraFeed), TaskError> {
+    let channel = Arc::new(frame_channel().map_err(|_| TaskError::Camera(CameraError::TooLarge))?);
+    let health = Arc::new(DriverHealth::new());
+    let (driver, geometry) = match &cfg.source {
+        CameraSource::File(f) => {
+            let src = FileFrameSource::open(std::path::Path::new(f), Pacing::RealTime, cfg.looping)
+                .map_err(TaskError::Camera)?;
+            let g = src.geometry();
+            (
+                CameraDriver::spawn(src, Arc::clone(&channel), health, 10)
+                    .map_err(TaskError::Camera)?,
+                g,
+            )
+        }
+        CameraSource::Device(d) => {
+            let v = V4l2Config {
+                width: cfg.width,
+                height: cfg.height,
+                fps: cfg.fps,
+                ..V4l2Config::default()
+            };
+            let src = V4l2Source::open(std::path::Path::new(d), &v).map_err(TaskError::Camera)?;
+            let g = src.geometry();
+            (
+                CameraDriver::spawn(src, Arc::clone(&channel), health, 10)
+                    .map_err(TaskError::Camera)?,
+                g,
+            )
+        }
+    };
+    let [fx, fy, cx, cy] = cfg.intrinsics_for(geometry.width, geometry.height);
+    let m = &cfg.mount;
+    let camera = Camera::from_mount(
+        fx,
+        fy,
+        cx,
+        cy,
+        [m.x_m, m.y_m, m.z_m].map(f64::from),
+        [m.roll_deg, m.pitch_deg, m.yaw_deg].map(f64::from),
+        u32::from(geometry.width),
+        u32::from(geometry.height),
+    )
+    .map_err(|_| TaskError::Calibration)?;
+    let params = CameraParams {
+        max_age: Duration::from_millis(i64::from(cfg.max_age_ms)),
+        ..CameraParams::default()
+    };
+    Ok((
+        driver,
+        CameraFeed {
+            channel,
+            camera,
+            params,
+        },
+    ))
 }

@@ -47,7 +47,7 @@ use crate::io::camera::{
 use crate::io::can::candump::CandumpWriter;
 use crate::io::health::monotonic_now;
 use crate::time::Instant;
-use crate::tools::scenario::{channel_bytes, ChannelRecord, FaultKind, LaserDriver, Scenario};
+use crate::tools::scenario::{channel_bytes, ChannelRecord, FaultKind, Scenario};
 use crate::tools::sim::session::{Event, Session};
 use crate::tools::sim::world::Class;
 use crate::wire::can::messages::{
@@ -56,7 +56,7 @@ use crate::wire::can::messages::{
 use crate::wire::can::CanFrame;
 
 use paths::{CanPath, LaserPath};
-use perception::{InterimCycle, LaserMount, Perception};
+use perception::{Perception, TaskPerception};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -78,6 +78,9 @@ struct Args {
     /// Print one line per cycle (obstacles, brake, timing).
     #[arg(long, short)]
     verbose: bool,
+    /// Classify without the camera's evidence (to compare with laser + camera).
+    #[arg(long)]
+    laser_only: bool,
 }
 
 /// How to replay.
@@ -93,6 +96,8 @@ pub struct Options {
     pub verbose: bool,
     /// Draw the top view of these cycles (1-based cycle numbers) into PNG files.
     pub render: Option<render::RenderRequest>,
+    /// Classify without the camera's evidence (the camera still feeds the heartbeat).
+    pub laser_only: bool,
 }
 
 /// Golden comparison outcome.
@@ -365,19 +370,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         _ => None,
     };
     let mut cam_frame = Box::new(CamFrame::new());
-    let mounts = m
-        .lasers
-        .iter()
-        .map(|l| LaserMount {
-            mount: l.mount,
-            history_ms: if l.driver == LaserDriver::Lms2xx {
-                1500
-            } else {
-                80
-            },
-        })
-        .collect();
-    let mut engine = InterimCycle::new(mounts, profile, m.camera.is_some())?;
+    let mut engine = TaskPerception::from_manifest(&m, profile, !opts.laser_only)?;
     // ---- recording of this run (golden and channel files) ----
     let mut rec_lasers: Vec<Vec<ChannelRecord>> = vec![Vec::new(); m.lasers.len()];
     let mut rec_can: Vec<(i64, CanFrame)> = Vec::new();
@@ -642,12 +635,27 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             Event::Camera { t_us, seq, pixels } => {
                 if let Some(src) = camera_src.as_mut() {
                     match src.next_frame(&mut cam_frame) {
-                        Ok(FrameStatus::Frame) => engine.on_camera(at),
+                        Ok(FrameStatus::Frame) => {
+                            alloc_guard::arm();
+                            engine.on_camera(&cam_frame, at);
+                            alloc_guard::disarm();
+                        }
                         Ok(_) => {}
                         Err(e) => writeln!(out, "camera: {e}")?,
                     }
-                } else {
-                    engine.on_camera(at);
+                } else if let (Some(c), Ok(dst)) = (&m.camera, cam_frame.pixels_mut(pixels.len())) {
+                    // A live-rendered frame: into the preallocated slot, then the same path.
+                    dst.copy_from_slice(&pixels);
+                    cam_frame.geometry = FrameGeometry {
+                        width: c.width,
+                        height: c.height,
+                        format: PixelFormat::Yuyv,
+                    };
+                    cam_frame.sequence = u64::from(seq);
+                    cam_frame.captured_at = at;
+                    alloc_guard::arm();
+                    engine.on_camera(&cam_frame, at);
+                    alloc_guard::disarm();
                 }
                 if simulated {
                     rec_cam.push((t_us, seq, pixels));
@@ -924,6 +932,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         candump: a.candump,
         verbose: a.verbose,
         render: None,
+        laser_only: a.laser_only,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

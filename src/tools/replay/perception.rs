@@ -3,25 +3,36 @@
 //! (its CAN frames).
 //!
 //! [`Perception`] is the seam between the replay's front end (scenario, byte paths, clock,
-//! golden log) and the runtime. [`InterimCycle`] implements it with the vehicle task's one
-//! perception cycle ([`crate::runtime::cycle::Cycle`]: detection, classification, tracking,
-//! decisions, frames) and `decide::status` for the heartbeat. Its glue is still interim: a
-//! plain scan accumulator (every valid point placed with its laser's mount and the odometry
-//! pose at its scan time, kept for `history_ms`, re-expressed in the vehicle frame at each
-//! cycle) and a dead-reckoned pose, where `runtime::task`'s perception loop uses
-//! `perception::accumulate` and the pose filter.
+//! golden log) and the runtime. [`TaskPerception`] implements it with the vehicle task's own
+//! per-cycle body, [`crate::runtime::pipeline::Pipeline`] — the same accumulation (each scan
+//! placed with its laser's mount and the pose filter's pose at its time), pose filter,
+//! camera stage and cycle as `runtime::task`'s perception thread, and the same vehicle-frame
+//! decoding ([`VehicleRx`]). Only the thread topology differs: the live task runs the status
+//! monitor on its CAN thread, the replay runs it here beside the pipeline, in one thread on
+//! the replay's clock.
+
+use anyhow::anyhow;
 
 use crate::config::Roi;
 use crate::decide::corridor::{frames_per_cycle, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor, TxCounts};
-use crate::decide::track::{Detection, EgoMotion};
+use crate::decide::track::Detection;
+use crate::io::camera::Frame as CameraFrame;
 use crate::io::record::ScanRecord;
 use crate::nn::Profile;
-use crate::perception::detect::{DetectConfig, DetectorStorage};
+use crate::perception::accumulate::Mount;
+use crate::perception::camera::registration::Camera;
+use crate::perception::detect::DetectConfig;
+use crate::perception::pose::PoseParams;
 use crate::point::Point;
-use crate::runtime::cycle::{detection_of, Cycle, CycleInput, CycleParams};
+use crate::runtime::camera::{CameraParams, CameraStats};
+use crate::runtime::cycle::CycleParams;
+use crate::runtime::pipeline::{
+    LaserSpec, Pipeline, PipelineParams, PipelineStorage, StepReport, VehicleRx,
+};
 use crate::time::{Duration, Instant};
-use crate::tools::sim::Mount;
+use crate::tools::scenario::{LaserDriver, Manifest};
+use crate::tools::sim;
 use crate::wire::can::messages::sensor;
 use crate::wire::can::CanFrame;
 
@@ -33,76 +44,12 @@ pub trait Perception {
     /// A frame received from the vehicle bus at `at`.
     fn on_vehicle_frame(&mut self, frame: &CanFrame, at: Instant);
     /// A camera frame captured at `at`.
-    fn on_camera(&mut self, at: Instant);
+    fn on_camera(&mut self, frame: &CameraFrame, at: Instant);
     /// What the transmit path has dropped so far (for the heartbeat).
     fn set_tx_counts(&mut self, counts: TxCounts);
     /// Runs one cycle at `now`; returns the frames to send (obstacle list, brake, corridor,
     /// and any heartbeat due).
     fn cycle(&mut self, now: Instant) -> &[CanFrame];
-}
-
-/// Largest number of points kept in the accumulator.
-pub const HISTORY_POINTS: usize = 60_000;
-
-#[derive(Clone, Copy, Default)]
-struct WorldPoint {
-    x: f32,
-    y: f32,
-    z: f32,
-    r: f32,
-    /// Expiry time (µs).
-    t_us: i64,
-}
-
-#[derive(Clone, Copy, Default)]
-struct Pose2 {
-    x: f32,
-    y: f32,
-    yaw: f32,
-    t_us: i64,
-    speed: f32,
-    yaw_rate: f32,
-}
-
-impl Pose2 {
-    fn advance(&mut self, t_us: i64) {
-        let dt = (t_us - self.t_us).max(0) as f32 * 1e-6;
-        let yaw_mid = self.yaw + 0.5 * self.yaw_rate * dt;
-        self.x += self.speed * dt * yaw_mid.cos();
-        self.y += self.speed * dt * yaw_mid.sin();
-        self.yaw += self.yaw_rate * dt;
-        self.t_us = self.t_us.max(t_us);
-    }
-}
-
-/// Laser mount and history of one laser.
-#[derive(Debug, Clone, Copy)]
-pub struct LaserMount {
-    /// Mount in the vehicle frame.
-    pub mount: Mount,
-    /// How long its points are kept (ms): a multi-layer scanner one revolution, a pushbroom
-    /// the sweep it builds up.
-    pub history_ms: u32,
-}
-
-/// The interim cycle (see the module documentation).
-pub struct InterimCycle {
-    mounts: Vec<LaserMount>,
-    rot: Vec<[[f32; 3]; 3]>,
-    history: Vec<WorldPoint>,
-    head: usize,
-    len: usize,
-    points: Vec<Point>,
-    pose: Pose2,
-    cycle: Cycle<'static>,
-    profile: Profile,
-    frames: Vec<CanFrame>,
-    n_frames: usize,
-    detections: Vec<Detection>,
-    monitor: StatusMonitor,
-    laser_points: Vec<u32>,
-    last_points: usize,
-    last_detections: usize,
 }
 
 /// What the last cycle saw, for pictures: the points it ran on and the obstacles it found
@@ -114,26 +61,89 @@ pub struct Snapshot<'a> {
     pub detections: &'a [Detection],
 }
 
-fn rotation(m: &Mount) -> [[f32; 3]; 3] {
-    let col = |d: [f32; 3]| m.rotate(d);
-    let (a, b, c) = (
-        col([1.0, 0.0, 0.0]),
-        col([0.0, 1.0, 0.0]),
-        col([0.0, 0.0, 1.0]),
-    );
-    [[a[0], b[0], c[0]], [a[1], b[1], c[1]], [a[2], b[2], c[2]]]
+/// How long a laser's points stay in the cloud: a pushbroom (LMS2xx) the sweep it builds
+/// up, a scanner that gives 3-D at once (CoLa devices) about one revolution.
+pub fn history_of(driver: LaserDriver) -> Duration {
+    Duration::from_millis(if driver == LaserDriver::Lms2xx {
+        1500
+    } else {
+        80
+    })
 }
 
-impl InterimCycle {
-    /// A cycle for these lasers and class profile, with a camera or not.
+fn mount_of(m: &sim::Mount) -> Mount {
+    Mount {
+        x_m: m.x,
+        y_m: m.y,
+        z_m: m.z,
+        roll_deg: m.roll,
+        pitch_deg: m.pitch,
+        yaw_deg: m.yaw,
+    }
+}
+
+/// The calibration of the scenario's camera: the simulator's pinhole (focal length from the
+/// horizontal field of view, pixel centres at `i + 0.5`) at its mount.
+///
+/// # Errors
+/// A degenerate field of view or size.
+pub fn scenario_camera(c: &crate::tools::scenario::CameraSpec) -> anyhow::Result<Camera> {
+    let (w, h) = (f64::from(c.width), f64::from(c.height));
+    let f = (w / 2.0) / (f64::from(c.hfov_deg).to_radians() / 2.0).tan();
+    let m = &c.mount;
+    Camera::from_mount(
+        f,
+        f,
+        w / 2.0 - 0.5,
+        h / 2.0 - 0.5,
+        [m.x, m.y, m.z].map(f64::from),
+        [m.roll, m.pitch, m.yaw].map(f64::from),
+        u32::from(c.width),
+        u32::from(c.height),
+    )
+    .map_err(|e| anyhow!("camera calibration: {e}"))
+}
+
+/// The vehicle task's pipeline with the status monitor beside it (see the module
+/// documentation).
+pub struct TaskPerception {
+    pipeline: Pipeline<'static>,
+    rx: VehicleRx,
+    monitor: StatusMonitor,
+    frames: Vec<CanFrame>,
+    n_frames: usize,
+    last: Option<StepReport>,
+}
+
+impl TaskPerception {
+    /// The task for scenario manifest `m`: its lasers (mounts, histories), profile and, when
+    /// `camera_evidence` is set and the scenario has a camera, the camera stage. The region
+    /// of interest is the replay's (vehicle frame x 0–25 m, |y| ≤ 6 m).
     ///
     /// # Errors
-    /// A detector configuration the budget cannot hold, a classifier that does not load.
-    pub fn new(mounts: Vec<LaserMount>, profile: Profile, camera: bool) -> anyhow::Result<Self> {
-        // The detector keeps references into its storage for its whole life: leak it once at
-        // start-up (one storage per replay process run).
-        let storage: &'static mut DetectorStorage = Box::leak(Box::new(DetectorStorage::new()));
-        let cfg = DetectConfig {
+    /// A detector configuration the budget cannot hold, a classifier that does not load, a
+    /// camera the budget cannot hold.
+    pub fn from_manifest(
+        m: &Manifest,
+        profile: Profile,
+        camera_evidence: bool,
+    ) -> anyhow::Result<Self> {
+        let lasers: Vec<LaserSpec> = m
+            .lasers
+            .iter()
+            .map(|l| LaserSpec {
+                mount: mount_of(&l.mount),
+                history: history_of(l.driver),
+            })
+            .collect();
+        let camera = match (&m.camera, camera_evidence) {
+            (Some(c), true) => Some((scenario_camera(c)?, CameraParams::default())),
+            _ => None,
+        };
+        // The pipeline keeps references into its storage for its whole life: leak it once at
+        // start-up (one storage per replay).
+        let storage: &'static mut PipelineStorage = Box::leak(Box::new(PipelineStorage::new()));
+        let detect = DetectConfig {
             roi: Roi {
                 x_min: 0.0,
                 x_max: 25.0,
@@ -144,104 +154,60 @@ impl InterimCycle {
             },
             ..DetectConfig::default()
         };
-        let cycle = Cycle::new(
-            CycleParams {
-                detect: cfg,
+        let params = PipelineParams {
+            cycle: CycleParams {
+                detect,
                 profile,
                 ..CycleParams::default()
             },
-            storage,
-        )
-        .map_err(|e| anyhow::anyhow!("cycle: {e:?}"))?;
-        let mut params = MonitorParams::default();
-        let period = |l: &LaserMount| Duration::from_millis(i64::from(l.history_ms.min(100)) + 50);
-        if let Some(l) = mounts.first() {
-            params.sensors[sensor::LASER_FRONT] = SensorSpec::required(period(l));
+            lasers: lasers.clone(),
+            pose: PoseParams::default(),
+            camera,
+        };
+        let pipeline = Pipeline::new(params, storage).map_err(|e| anyhow!("pipeline: {e}"))?;
+        let mut mp = MonitorParams::default();
+        let timeout = |l: &LaserSpec| Duration::from_micros(l.history.micros.min(100_000) + 50_000);
+        if let Some(l) = lasers.first() {
+            mp.sensors[sensor::LASER_FRONT] = SensorSpec::required(timeout(l));
         }
-        if let Some(l) = mounts.get(1) {
-            params.sensors[sensor::LASER_AUX] = SensorSpec::required(period(l));
+        if let Some(l) = lasers.get(1) {
+            mp.sensors[sensor::LASER_AUX] = SensorSpec::required(timeout(l));
         }
-        if camera {
-            params.sensors[sensor::CAMERA] = SensorSpec::optional(Duration::from_millis(600));
+        if m.camera.is_some() {
+            mp.sensors[sensor::CAMERA] = SensorSpec::optional(Duration::from_millis(600));
         }
-        let rot = mounts.iter().map(|l| rotation(&l.mount)).collect();
         Ok(Self {
-            laser_points: vec![0; mounts.len()],
-            mounts,
-            rot,
-            history: vec![WorldPoint::default(); HISTORY_POINTS],
-            head: 0,
-            len: 0,
-            points: vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS],
-            pose: Pose2::default(),
-            cycle,
-            profile,
+            pipeline,
+            rx: VehicleRx::new(),
+            monitor: StatusMonitor::new(mp, Instant::from_micros(0)),
             frames: vec![
-                CanFrame::new_standard8(0, [0; 8]).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                CanFrame::new_standard8(0, [0; 8]).map_err(|e| anyhow!("{e:?}"))?;
                 frames_per_cycle(MAX_OBSTACLES) + 2
             ],
             n_frames: 0,
-            detections: vec![Detection::default(); crate::config::budget::OBSTACLES_MAX_OBSTACLES],
-            monitor: StatusMonitor::new(params, Instant::from_micros(0)),
-            last_points: 0,
-            last_detections: 0,
+            last: None,
         })
     }
-}
 
-impl InterimCycle {
     /// The last cycle's points and obstacles.
     pub fn snapshot(&self) -> Snapshot<'_> {
         Snapshot {
-            points: &self.points[..self.last_points],
-            detections: &self.detections[..self.last_detections],
+            points: self.pipeline.points(),
+            detections: self.pipeline.detections(),
         }
+    }
+
+    /// The camera stage's figures of the last cycle (zero without a camera).
+    pub fn camera_stats(&self) -> CameraStats {
+        self.last.map(|r| r.camera).unwrap_or_default()
     }
 }
 
-impl Perception for InterimCycle {
+impl Perception for TaskPerception {
     fn on_scan(&mut self, laser: usize, rec: &ScanRecord, at: Instant) {
-        let (Some(m), Some(r)) = (self.mounts.get(laser), self.rot.get(laser)) else {
-            return;
-        };
-        let mut pose = self.pose;
-        pose.advance(at.micros);
-        let (s, c) = pose.yaw.sin_cos();
-        let mut valid = 0u32;
-        for i in 0..rec.scan.len() {
-            let Some(p) = rec.scan.point(0, i) else {
-                continue;
-            };
-            let v = [
-                r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + m.mount.x,
-                r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + m.mount.y,
-                r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + m.mount.z,
-            ];
-            if !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite()) {
-                continue;
-            }
-            valid += 1;
-            let w = WorldPoint {
-                x: pose.x + c * v[0] - s * v[1],
-                y: pose.y + s * v[0] + c * v[1],
-                z: v[2],
-                r: p.reflectance,
-                // Expiry time.
-                t_us: at.micros + i64::from(m.history_ms) * 1000,
-            };
-            let at_ = (self.head + self.len) % self.history.len();
-            self.history[at_] = w;
-            if self.len < self.history.len() {
-                self.len += 1;
-            } else {
-                self.head = (self.head + 1) % self.history.len();
-            }
-        }
-        if let Some(n) = self.laser_points.get_mut(laser) {
-            *n = n.saturating_add(valid);
-        }
+        let s = self.pipeline.on_scan(laser, rec, at);
         // A laser that delivers no valid point is not seen: it becomes a time-out fault.
-        if valid > 0 {
+        if s.added > 0 {
             let slot = if laser == 0 {
                 sensor::LASER_FRONT
             } else {
@@ -252,27 +218,15 @@ impl Perception for InterimCycle {
     }
 
     fn on_vehicle_frame(&mut self, frame: &CanFrame, at: Instant) {
-        // Only VEH_Motion feeds the pose and the vehicle input's E2E check.
-        if frame.id().raw() != u32::from(crate::wire::can::messages::VEH_MOTION.id) {
-            return;
-        }
-        if let Some(m) = self.monitor.vehicle_frame(at, frame) {
-            self.pose.advance(at.micros);
-            self.pose.speed = if m.speed_valid {
-                m.speed_mps
-            } else {
-                self.pose.speed
-            };
-            self.pose.yaw_rate = if m.yaw_rate_valid {
-                m.yaw_rate_rps
-            } else {
-                0.0
-            };
+        if let (Some(v), _) = self.rx.decode(frame, at, &mut self.monitor) {
+            self.pipeline.on_vehicle(v);
         }
     }
 
-    fn on_camera(&mut self, at: Instant) {
+    fn on_camera(&mut self, frame: &CameraFrame, at: Instant) {
+        // Seen by the monitor whether or not the cycle uses the camera's evidence.
         self.monitor.sensor_seen(sensor::CAMERA, at);
+        self.pipeline.on_camera(frame, at);
     }
 
     fn set_tx_counts(&mut self, counts: TxCounts) {
@@ -280,60 +234,17 @@ impl Perception for InterimCycle {
     }
 
     fn cycle(&mut self, now: Instant) -> &[CanFrame] {
-        self.pose.advance(now.micros);
-        // Expire from the head; points of a laser with a shorter history further in are
-        // skipped below.
-        let now_us = now.micros;
-        while self.len > 0 && self.history[self.head].t_us < now_us {
-            self.head = (self.head + 1) % self.history.len();
-            self.len -= 1;
-        }
-        let (s, c) = self.pose.yaw.sin_cos();
-        let mut n = 0;
-        for k in 0..self.len {
-            let w = self.history[(self.head + k) % self.history.len()];
-            if w.t_us < now_us {
-                continue;
-            }
-            let (dx, dy) = (w.x - self.pose.x, w.y - self.pose.y);
-            if let Some(p) = self.points.get_mut(n) {
-                *p = Point::new(c * dx + s * dy, -s * dx + c * dy, w.z, w.r);
-                n += 1;
-            }
-        }
         let untrusted = self.monitor.output_untrusted(now);
-        let report = self.cycle.run(&CycleInput {
-            now,
-            points: &self.points[..n],
-            ego: EgoMotion {
-                speed_mps: self.pose.speed,
-                yaw_rate_rps: self.pose.yaw_rate,
-            },
-            untrusted,
-        });
-        // For pictures: the kept obstacles of this cycle as detections.
-        let roi = self.cycle.detector().config().roi;
-        let edge = self.cycle.detector().config().cell_m;
-        let mut nd = 0;
-        for o in self
-            .cycle
-            .detector()
-            .obstacles()
-            .iter()
-            .filter(|o| o.verdict.keep)
-        {
-            let Some(slot) = self.detections.get_mut(nd) else {
-                break;
-            };
-            *slot = detection_of(o, &roi, edge, self.profile);
-            nd += 1;
-        }
-        self.last_points = n;
-        self.last_detections = nd;
-        let sent = self.cycle.frames().len().min(self.frames.len());
-        self.frames[..sent].copy_from_slice(&self.cycle.frames()[..sent]);
-        if report.result.frames == 0 && sent == 0 {
+        let report = self.pipeline.step(now, untrusted);
+        self.last = Some(report);
+        let out = self.pipeline.frames();
+        let sent = out.len().min(self.frames.len());
+        self.frames[..sent].copy_from_slice(&out[..sent]);
+        if report.cycle.result.frames == 0 && sent == 0 {
             self.monitor.set_internal_fault(true);
+        }
+        if report.dropped() > 0 {
+            self.monitor.inputs_dropped(report.dropped());
         }
         self.monitor.cycle_finished(now, Duration::from_micros(0));
         self.n_frames = sent;

@@ -1,0 +1,438 @@
+//! The per-cycle body of the vehicle task, one copy for the live task ([`super::task`]) and
+//! the hardware-in-the-loop replay (`tools::replay::perception`): scans, vehicle inputs and
+//! camera frames go in with their timestamps, [`Pipeline::step`] runs one cycle at a time and
+//! yields its CAN frames.
+//!
+//! ```text
+//!  on_scan(laser, scan, t) ──▶ accumulator of that laser (mount + pose filter's pose at t)
+//!  on_vehicle(input)       ──▶ pose filter (speed / yaw rate, IMU yaw rate, GNSS)
+//!  on_camera(frame)        ──▶ newest frame slot (runtime::camera)
+//!  step(now)               ──▶ pose predicted to now → every accumulator rendered into the
+//!                              vehicle frame at now (each with its laser's history) →
+//!                              runtime::cycle (detect → classify, with the camera's evidence
+//!                              → track → decide) → frames
+//! ```
+//!
+//! Each laser has its own accumulator (an equal share of `memory.toml [accumulate]
+//! max_points`) and its own history: a pushbroom keeps the sweep it builds up, a multi-layer
+//! scanner about one revolution. The status monitor is not here: the live task runs it on
+//! its CAN thread, the replay beside the pipeline; both feed it from what the methods return.
+//!
+//! Promises: no clock read (every time comes in), no I/O, no wait, and no allocation after
+//! [`Pipeline::new`]; everything is sized there from `memory.toml`.
+
+use crate::config::budget;
+use crate::decide::status::StatusMonitor;
+use crate::decide::track::{Detection, EgoMotion};
+use crate::io::camera::Frame as CameraFrame;
+use crate::io::record::ScanRecord;
+use crate::perception::accumulate::{Accumulator, AddStats, Mount, MountTransform, WorldPoint};
+use crate::perception::camera::registration::Camera;
+use crate::perception::detect::DetectorStorage;
+use crate::perception::pose::{PoseFilter, PoseParams};
+use crate::point::{Frame, Point};
+use crate::time::{Duration, Instant};
+use crate::wire::can::e2e::{E2eReceiver, E2eStatus};
+use crate::wire::can::messages::{self, GnssFix, VehGnssPos, VehImu};
+use crate::wire::can::{CanFrame, CanId};
+
+use super::camera::{CameraParams, CameraStage, CameraStats};
+use super::cycle::{Cycle, CycleError, CycleInput, CycleParams, CycleReport};
+
+/// Most lasers one pipeline takes (the configuration allows 8).
+pub const MAX_LASERS: usize = 8;
+
+/// A vehicle input for the pose filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum VehicleInput {
+    /// `VEH_Motion` (a signal the vehicle marks invalid is `None`).
+    Motion {
+        /// Receive time.
+        at: Instant,
+        /// Speed (m/s).
+        speed_mps: Option<f32>,
+        /// Yaw rate (rad/s).
+        yaw_rate_rps: Option<f32>,
+    },
+    /// `VEH_Imu` yaw rate.
+    Imu {
+        /// Receive time.
+        at: Instant,
+        /// Yaw rate (rad/s).
+        yaw_rate_rps: f32,
+    },
+    /// `VEH_GnssPos` with a fix.
+    Gnss {
+        /// Receive time.
+        at: Instant,
+        /// East (m).
+        east_m: f64,
+        /// North (m).
+        north_m: f64,
+    },
+}
+
+/// Decodes the vehicle's frames into [`VehicleInput`]s: `VEH_Motion` through the status
+/// monitor's E2E and plausibility check, `VEH_Imu` and `VEH_GnssPos` through their own E2E
+/// receivers. One copy for the live task's CAN thread and the replay.
+#[derive(Debug, Clone)]
+pub struct VehicleRx {
+    imu: E2eReceiver,
+    gnss: E2eReceiver,
+}
+
+impl Default for VehicleRx {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn e2e_ok(s: E2eStatus) -> bool {
+    matches!(
+        s,
+        E2eStatus::Ok | E2eStatus::Initial | E2eStatus::OkSomeLost(_)
+    )
+}
+
+impl VehicleRx {
+    /// Receivers that tolerate up to two lost frames.
+    pub fn new() -> Self {
+        Self {
+            imu: E2eReceiver::new(2),
+            gnss: E2eReceiver::new(2),
+        }
+    }
+
+    /// Decodes `f` received at `now`. Returns the input for the pose filter (if any) and
+    /// whether the frame failed its E2E check (counted by the caller). Frames of other
+    /// identifiers give `(None, false)`.
+    pub fn decode(
+        &mut self,
+        f: &CanFrame,
+        now: Instant,
+        monitor: &mut StatusMonitor,
+    ) -> (Option<VehicleInput>, bool) {
+        let id = f.id();
+        if id == CanId::Standard(messages::VEH_MOTION.id) {
+            let before = monitor.diag().rx_e2e_errors;
+            let input = monitor.vehicle_frame(now, f).map(|m| VehicleInput::Motion {
+                at: now,
+                speed_mps: m.speed_valid.then_some(m.speed_mps),
+                yaw_rate_rps: m.yaw_rate_valid.then_some(m.yaw_rate_rps),
+            });
+            (input, monitor.diag().rx_e2e_errors > before)
+        } else if id == CanId::Standard(messages::VEH_IMU.id) {
+            match messages::decode::<VehImu>(f) {
+                Ok((m, c)) if e2e_ok(self.imu.observe(c)) => (
+                    m.valid.then_some(VehicleInput::Imu {
+                        at: now,
+                        yaw_rate_rps: m.yaw_rate_rps,
+                    }),
+                    false,
+                ),
+                _ => (None, true),
+            }
+        } else if id == CanId::Standard(messages::VEH_GNSS_POS.id) {
+            match messages::decode::<VehGnssPos>(f) {
+                Ok((m, c)) if e2e_ok(self.gnss.observe(c)) => (
+                    (!matches!(m.fix_type, GnssFix::NoFix | GnssFix::Unknown(_))).then_some(
+                        VehicleInput::Gnss {
+                            at: now,
+                            east_m: m.east_m,
+                            north_m: m.north_m,
+                        },
+                    ),
+                    false,
+                ),
+                _ => (None, true),
+            }
+        } else {
+            (None, false)
+        }
+    }
+}
+
+/// One laser of the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaserSpec {
+    /// Pose of the scanner in the vehicle frame.
+    pub mount: Mount,
+    /// How long its points stay in the cloud.
+    pub history: Duration,
+}
+
+/// Everything a pipeline is built from.
+#[derive(Debug, Clone)]
+pub struct PipelineParams {
+    /// The cycle (detection, classifier profile, tracking, decisions).
+    pub cycle: CycleParams,
+    /// The lasers, in sensor order (at most [`MAX_LASERS`]).
+    pub lasers: Vec<LaserSpec>,
+    /// The pose filter.
+    pub pose: PoseParams,
+    /// The camera, if one is fitted.
+    pub camera: Option<(Camera, CameraParams)>,
+}
+
+/// Why a pipeline could not be built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PipelineError {
+    /// The cycle could not be built.
+    Cycle(CycleError),
+    /// No laser, or more than [`MAX_LASERS`].
+    Lasers,
+    /// The camera's image is larger than `memory.toml [camera]` / `[camera_model]` allow.
+    CameraTooLarge,
+}
+
+impl core::fmt::Display for PipelineError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PipelineError::Cycle(e) => write!(f, "{e}"),
+            PipelineError::Lasers => write!(f, "a pipeline takes 1 to {MAX_LASERS} lasers"),
+            PipelineError::CameraTooLarge => f.write_str(
+                "camera image larger than memory.toml [camera] max_width x max_height or [camera_model] max_pixels",
+            ),
+        }
+    }
+}
+
+impl core::error::Error for PipelineError {}
+
+/// The large buffers a pipeline borrows (the detector's grids and the accumulator rings),
+/// allocated once by [`PipelineStorage::new`].
+pub struct PipelineStorage {
+    detector: DetectorStorage,
+    ring: Box<[WorldPoint]>,
+}
+
+impl PipelineStorage {
+    /// Allocates the detector storage and `memory.toml [accumulate] max_points` world points.
+    pub fn new() -> Self {
+        Self {
+            detector: DetectorStorage::new(),
+            ring: vec![WorldPoint::default(); budget::ACCUMULATE_MAX_POINTS].into_boxed_slice(),
+        }
+    }
+}
+
+impl Default for PipelineStorage {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// What one [`Pipeline::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// The cycle's report.
+    pub cycle: CycleReport,
+    /// Points in the rendered cloud.
+    pub points: u32,
+    /// Points the cloud buffer could not hold (`memory.toml [frame] max_points`), dropped.
+    pub overflow: u32,
+    /// The camera's part of the cycle.
+    pub camera: CameraStats,
+}
+
+impl StepReport {
+    /// Points or records this cycle lost (for the monitor's input-drop count).
+    pub fn dropped(&self) -> u64 {
+        u64::from(self.overflow)
+            + u64::from(self.cycle.truncated_points)
+            + u64::from(self.cycle.detections_dropped)
+    }
+}
+
+struct LaserState<'a> {
+    acc: Accumulator<'a>,
+    mount: MountTransform,
+    history: Duration,
+}
+
+/// The per-cycle body of the vehicle task (see the module documentation).
+pub struct Pipeline<'a> {
+    lasers: Vec<LaserState<'a>>,
+    pose: PoseFilter,
+    cycle: Cycle<'a>,
+    cloud: Box<[Point]>,
+    n_points: usize,
+    camera: Option<Box<CameraStage>>,
+    overwritten: u64,
+}
+
+impl<'a> Pipeline<'a> {
+    /// A pipeline on `storage`; everything else is allocated here.
+    ///
+    /// # Errors
+    /// [`PipelineError`] when the cycle cannot be built, the laser count is out of range or
+    /// the camera image exceeds the budget.
+    pub fn new(
+        params: PipelineParams,
+        storage: &'a mut PipelineStorage,
+    ) -> Result<Self, PipelineError> {
+        let n = params.lasers.len();
+        if n == 0 || n > MAX_LASERS {
+            return Err(PipelineError::Lasers);
+        }
+        let PipelineStorage { detector, ring } = storage;
+        let cycle = Cycle::new(params.cycle, detector).map_err(PipelineError::Cycle)?;
+        let share = ring.len() / n;
+        let lasers = ring
+            .chunks_mut(share.max(1))
+            .take(n)
+            .zip(&params.lasers)
+            .map(|(r, l)| LaserState {
+                acc: Accumulator::new(r),
+                mount: MountTransform::new(&l.mount),
+                history: l.history,
+            })
+            .collect();
+        let camera = match params.camera {
+            Some((cam, p)) => Some(Box::new(
+                CameraStage::new(cam, p, params.cycle.profile)
+                    .ok_or(PipelineError::CameraTooLarge)?,
+            )),
+            None => None,
+        };
+        Ok(Self {
+            lasers,
+            pose: PoseFilter::new(params.pose),
+            cycle,
+            cloud: vec![Point::default(); budget::FRAME_MAX_POINTS].into_boxed_slice(),
+            n_points: 0,
+            camera,
+            overwritten: 0,
+        })
+    }
+
+    /// Places the scan of laser `laser` taken at `at` (its receive time on the task's
+    /// clock) with the laser's mount and the pose filter's pose at `at`. A scan of an
+    /// unknown laser adds nothing. The caller refreshes the laser's health only when
+    /// `added > 0` (a blind laser becomes a time-out).
+    pub fn on_scan(&mut self, laser: usize, rec: &ScanRecord, at: Instant) -> AddStats {
+        let pose = self.pose.pose_at(at);
+        let Some(l) = self.lasers.get_mut(laser) else {
+            return AddStats::default();
+        };
+        let s = l.acc.add_scan(&rec.scan, &l.mount, pose, at);
+        self.overwritten += u64::from(s.overwritten);
+        s
+    }
+
+    /// Adds points already in the vehicle frame at `at` to laser `laser`'s history (a
+    /// replayed cloud, a test), placed with the pose filter's pose at `at`.
+    pub fn on_vehicle_points(&mut self, laser: usize, points: &[Point], at: Instant) -> AddStats {
+        let pose = self.pose.pose_at(at);
+        let Some(l) = self.lasers.get_mut(laser) else {
+            return AddStats::default();
+        };
+        let s = l.acc.add_vehicle_points(points, pose, at);
+        self.overwritten += u64::from(s.overwritten);
+        s
+    }
+
+    /// A vehicle input for the pose filter.
+    pub fn on_vehicle(&mut self, v: VehicleInput) {
+        match v {
+            VehicleInput::Motion {
+                at,
+                speed_mps,
+                yaw_rate_rps,
+            } => self.pose.motion(at, speed_mps, yaw_rate_rps),
+            VehicleInput::Imu { at, yaw_rate_rps } => self.pose.imu_yaw_rate(at, yaw_rate_rps),
+            VehicleInput::Gnss {
+                at,
+                east_m,
+                north_m,
+            } => self.pose.gnss(at, east_m, north_m),
+        }
+    }
+
+    /// A camera frame captured at `at` (task clock): it becomes the newest frame the next
+    /// cycles project their obstacles into. Without a camera configured, or for a frame of
+    /// another size than the calibration's, nothing happens (returns false; counted).
+    pub fn on_camera(&mut self, frame: &CameraFrame, at: Instant) -> bool {
+        match self.camera.as_mut() {
+            Some(c) => c.take_frame(frame, at),
+            None => false,
+        }
+    }
+
+    /// Runs one cycle at `now`; `untrusted` marks the output degraded (status not Ok). The
+    /// frames are [`Pipeline::frames`] until the next call.
+    pub fn step(&mut self, now: Instant, untrusted: bool) -> StepReport {
+        self.pose.predict_to(now);
+        let pose = self.pose.pose();
+        let mut n = 0usize;
+        let mut overflow = 0u32;
+        for l in &self.lasers {
+            let mut frame = Frame::new(&mut self.cloud[n..]);
+            let r = l.acc.render(pose, now, l.history, &mut frame);
+            n += r.points as usize;
+            overflow += r.overflow;
+        }
+        self.n_points = n;
+        let (v, w) = self.pose.rates();
+        let input = CycleInput {
+            now,
+            points: &self.cloud[..n],
+            ego: EgoMotion {
+                speed_mps: v,
+                yaw_rate_rps: w,
+            },
+            untrusted,
+        };
+        let mut camera = CameraStats::default();
+        let report = match self.camera.as_deref_mut() {
+            Some(c) => {
+                c.begin(now, &self.pose);
+                let r = self.cycle.run_with_camera(&input, Some(c));
+                camera = c.stats();
+                r
+            }
+            None => self.cycle.run(&input),
+        };
+        StepReport {
+            cycle: report,
+            points: n as u32,
+            overflow,
+            camera,
+        }
+    }
+
+    /// The frames of the last cycle: brake request, steering corridor, obstacle list.
+    pub fn frames(&self) -> &[CanFrame] {
+        self.cycle.frames()
+    }
+
+    /// The cloud the last cycle ran on (vehicle frame at its time).
+    pub fn points(&self) -> &[Point] {
+        &self.cloud[..self.n_points]
+    }
+
+    /// The detections the last cycle handed to the tracker.
+    pub fn detections(&self) -> &[Detection] {
+        self.cycle.detections()
+    }
+
+    /// The cycle (tracks, detector statistics).
+    pub fn cycle(&self) -> &Cycle<'a> {
+        &self.cycle
+    }
+
+    /// The pose filter.
+    pub fn pose(&self) -> &PoseFilter {
+        &self.pose
+    }
+
+    /// Oldest accumulated points overwritten because a laser's ring was full, so far.
+    pub fn overwritten(&self) -> u64 {
+        self.overwritten
+    }
+
+    /// True when a camera is configured.
+    pub fn has_camera(&self) -> bool {
+        self.camera.is_some()
+    }
+}
