@@ -4,6 +4,7 @@
 //!   of `../shared/data/sick` when present, else the shipped `hil/recordings/tim781s_1s.pcapng`,
 //!   looped, behind a synthesized log-in);
 //! - the LMS2xx emulator answers on a pseudo-terminal (a tilted pushbroom laser);
+//! - the camera is the off-road scenario's frame file, looped, read by the task's camera thread;
 //! - the CAN bus is slcan over a pty pair (a null-modem bridge in this test) with python-can
 //!   and cantools as the independent vehicle side (`hil/vehicle_side.py`): it sends
 //!   `VEH_Motion` with its own E2E CRC and counter and checks every frame it receives;
@@ -217,6 +218,12 @@ device = "{}"
 baud = 500000
 mount = {{ x = 1.5, y = 0.0, z = 1.8, roll = 0.0, pitch = 12.0, yaw = 0.0 }}
 
+[camera]
+file = "{}"
+loop = true
+hfov_deg = 70
+mount = {{ x = 3.0, y = 0.0, z = 1.7, roll = 0.0, pitch = 8.0, yaw = 0.0 }}
+
 [can]
 backend = "slcan"
 channel = "{our_path}"
@@ -228,7 +235,10 @@ realtime = true
 sensor_timeout_ms = 300
 "#,
             emu.addr(),
-            lms.path().display()
+            lms.path().display(),
+            root()
+                .join("hil/scenarios/offroad_rocks_trunk_shrub_water/camera.ugvf")
+                .display()
         ),
     )
     .unwrap();
@@ -313,6 +323,18 @@ sensor_timeout_ms = 300
     );
     assert_eq!(field(summary, "can_rx_e2e_errors"), 0, "{summary}");
     assert_eq!(field(summary, "allocations_after_start"), 0, "{summary}");
+    // The camera (a looping frame file at 4 fps) feeds the cycle.
+    assert!(!stderr.contains("running without the camera"), "{stderr}");
+    let taken: u64 = stderr
+        .split("camera frames taken ")
+        .nth(1)
+        .and_then(|t| t.split(',').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(0);
+    assert!(
+        taken >= 8,
+        "camera frames taken over ~4 s at 4 fps: {taken}\n{stderr}"
+    );
     for k in [
         "overruns",
         "cycle_p50_us",

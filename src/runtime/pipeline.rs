@@ -431,6 +431,11 @@ impl<'a> Pipeline<'a> {
         self.overwritten
     }
 
+    /// The camera stage's figures (`None` without a camera).
+    pub fn camera_stats(&self) -> Option<CameraStats> {
+        self.camera.as_ref().map(|c| c.stats())
+    }
+
     /// True when a camera is configured.
     pub fn has_camera(&self) -> bool {
         self.camera.is_some()

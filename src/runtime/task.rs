@@ -552,7 +552,14 @@ fn can_loop(
     }
 }
 
-fn log_end(latency: &Histogram) {
+fn log_end(latency: &Histogram, pipeline: &Pipeline<'_>) {
+    if let Some(c) = pipeline.camera_stats() {
+        log::info!(
+            "perception thread: camera frames taken {}, refused {} (size or format)",
+            c.frames,
+            c.refused
+        );
+    }
     log::info!(
         "perception thread: {} allocations while armed; latency scan read -> frames queued over {} cycles: p50 {} us, p99 {} us, max {} us",
         super::alloc::thread_allocations(),
@@ -632,7 +639,7 @@ fn perception_loop(
         // Wait for the tick (or, with trigger = scan, for a scan).
         loop {
             if shared.stop_rt.load(Ordering::SeqCst) {
-                log_end(&latency);
+                log_end(&latency, &pipeline);
                 return Ok(hist);
             }
             let now = clock.now();
@@ -722,7 +729,7 @@ fn perception_loop(
             next = end.add(period);
         }
     }
-    log_end(&latency);
+    log_end(&latency, &pipeline);
     Ok(hist)
 }
 
