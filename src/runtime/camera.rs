@@ -23,7 +23,7 @@
 //!
 //! No allocation after [`CameraStage::new`], no panic on any frame or box.
 
-use crate::fusion::camera::{camera_mass, CameraBpaConfig, CameraFeatures};
+use crate::fusion::camera::{camera_mass, water_obstacle, CameraBpaConfig, CameraFeatures};
 use crate::fusion::dst::Mass;
 use crate::io::camera::{Frame as CameraFrame, PixelFormat, FRAME_SLOT_BYTES};
 use crate::nn::Profile;
@@ -71,6 +71,8 @@ pub struct CameraStats {
     pub measured: u32,
     /// Obstacles of the last cycle left vacuous (stale frame, outside the image, no feature).
     pub vacuous: u32,
+    /// Water obstacles the last cycle reported (laser no-returns + camera water belief).
+    pub water: u32,
 }
 
 /// The camera stage (see the module documentation).
@@ -320,5 +322,269 @@ impl CameraStage {
             [b.length, b.width, b.height.max(0.05)],
             b.yaw + self.pose_now.yaw - self.pose_frame.yaw,
         )
+    }
+}
+
+/// Cells per side of the [`WaterMap`] (1 m cells: 48 m × 48 m at most).
+pub const WATER_GRID: usize = 48;
+/// Edge of a water-map cell (m).
+pub const WATER_CELL_M: f32 = 1.0;
+/// A cell needs at least this many no-return beams to be a water candidate.
+pub const WATER_MIN_VOIDS: u16 = 6;
+/// Share of no-return beams among a region's ground beams for `water_obstacle`.
+pub const WATER_MIN_INVALID: f32 = 0.5;
+/// Camera belief in water for `water_obstacle`.
+pub const WATER_MIN_BELIEF: f64 = 0.5;
+
+/// A connected region of water-candidate cells (vehicle frame at the cycle's time).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WaterRegion {
+    /// Rear edge (m).
+    pub x_min: f32,
+    /// Front edge (m).
+    pub x_max: f32,
+    /// Right edge (m).
+    pub y_min: f32,
+    /// Left edge (m).
+    pub y_max: f32,
+    /// No-return beams over all ground beams in the region.
+    pub invalid_share: f32,
+    /// No-return beams in the region.
+    pub voids: u32,
+}
+
+/// Where the laser's beams found no return on the ground (paper 001: water absorbs the beam
+/// or mirrors it away): per 1 m cell over the region of interest, the beams that came back
+/// from the ground (accumulated points near z = 0) and those that did not (invalid returns of
+/// downward beams, placed where they would have met the ground plane). No allocation: fixed
+/// arrays of [`WATER_GRID`]².
+pub struct WaterMap {
+    valid: [u16; WATER_GRID * WATER_GRID],
+    void: [u16; WATER_GRID * WATER_GRID],
+    label: [u16; WATER_GRID * WATER_GRID],
+    stack: [u16; WATER_GRID * WATER_GRID],
+    x0: f32,
+    y0: f32,
+    nx: usize,
+    ny: usize,
+}
+
+impl Default for WaterMap {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl WaterMap {
+    /// An empty map.
+    pub fn new() -> Self {
+        Self {
+            valid: [0; WATER_GRID * WATER_GRID],
+            void: [0; WATER_GRID * WATER_GRID],
+            label: [0; WATER_GRID * WATER_GRID],
+            stack: [0; WATER_GRID * WATER_GRID],
+            x0: 0.0,
+            y0: 0.0,
+            nx: 0,
+            ny: 0,
+        }
+    }
+
+    /// Clears the map over `[x_min, x_max) × [y_min, y_max)` (clipped to the grid's size).
+    pub fn reset(&mut self, x_min: f32, x_max: f32, y_min: f32, y_max: f32) {
+        let cells = |a: f32, b: f32| {
+            let n = ((b - a) / WATER_CELL_M).ceil();
+            if n.is_finite() && n > 0.0 {
+                (n as usize).min(WATER_GRID)
+            } else {
+                0
+            }
+        };
+        self.x0 = x_min;
+        self.y0 = y_min;
+        self.nx = cells(x_min, x_max);
+        self.ny = cells(y_min, y_max);
+        self.valid.fill(0);
+        self.void.fill(0);
+        self.label.fill(0);
+    }
+
+    fn cell(&self, x: f32, y: f32) -> Option<usize> {
+        let cx = (x - self.x0) / WATER_CELL_M;
+        let cy = (y - self.y0) / WATER_CELL_M;
+        if !(cx >= 0.0 && cy >= 0.0) {
+            return None;
+        }
+        let (cx, cy) = (cx as usize, cy as usize);
+        (cx < self.nx && cy < self.ny).then_some(cy * WATER_GRID + cx)
+    }
+
+    /// A ground return at `(x, y)`.
+    pub fn add_valid(&mut self, x: f32, y: f32) {
+        if let Some(i) = self.cell(x, y) {
+            self.valid[i] = self.valid[i].saturating_add(1);
+        }
+    }
+
+    /// A beam without return that would have met the ground at `(x, y)`.
+    pub fn add_void(&mut self, x: f32, y: f32) {
+        if let Some(i) = self.cell(x, y) {
+            self.void[i] = self.void[i].saturating_add(1);
+        }
+    }
+
+    fn candidate(&self, i: usize) -> bool {
+        let (v, n) = (u32::from(self.void[i]), u32::from(self.valid[i]));
+        self.void[i] >= WATER_MIN_VOIDS && v as f32 >= WATER_MIN_INVALID * (v + n) as f32
+    }
+
+    /// Calls `f` with every 4-connected region of candidate cells (at least
+    /// [`WATER_MIN_VOIDS`] no-return beams and a no-return share of at least
+    /// [`WATER_MIN_INVALID`]).
+    pub fn regions(&mut self, mut f: impl FnMut(WaterRegion)) {
+        let mut next = 0u16;
+        for start in 0..WATER_GRID * WATER_GRID {
+            let (sx, sy) = (start % WATER_GRID, start / WATER_GRID);
+            if sx >= self.nx || sy >= self.ny || self.label[start] != 0 || !self.candidate(start) {
+                continue;
+            }
+            next = next.saturating_add(1);
+            self.label[start] = next;
+            self.stack[0] = start as u16;
+            let mut top = 1usize;
+            let (mut x0, mut x1, mut y0, mut y1) = (sx, sx, sy, sy);
+            let (mut voids, mut valid) = (0u32, 0u32);
+            while top > 0 {
+                top -= 1;
+                let i = usize::from(self.stack[top]);
+                let (x, y) = (i % WATER_GRID, i / WATER_GRID);
+                (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+                voids += u32::from(self.void[i]);
+                valid += u32::from(self.valid[i]);
+                let nb = [
+                    (x > 0).then(|| i - 1),
+                    (x + 1 < self.nx).then_some(i + 1),
+                    (y > 0).then(|| i - WATER_GRID),
+                    (y + 1 < self.ny).then_some(i + WATER_GRID),
+                ];
+                for j in nb.into_iter().flatten() {
+                    if self.label[j] == 0 && self.candidate(j) && top < self.stack.len() {
+                        self.label[j] = next;
+                        self.stack[top] = j as u16;
+                        top += 1;
+                    }
+                }
+            }
+            f(WaterRegion {
+                x_min: self.x0 + x0 as f32 * WATER_CELL_M,
+                x_max: self.x0 + (x1 + 1) as f32 * WATER_CELL_M,
+                y_min: self.y0 + y0 as f32 * WATER_CELL_M,
+                y_max: self.y0 + (y1 + 1) as f32 * WATER_CELL_M,
+                invalid_share: voids as f32 / (voids + valid).max(1) as f32,
+                voids,
+            });
+        }
+    }
+}
+
+impl CameraStage {
+    /// Paper 001's water rule on `region`: its rectangle on the ground projected into the
+    /// newest frame, the camera's mass there, and [`water_obstacle`] with the region's
+    /// no-return share. Returns the camera's Bel / Pl of water when it reports water.
+    pub fn water(&mut self, region: &WaterRegion) -> Option<(f32, f32)> {
+        if !self.applies || !self.fresh {
+            return None;
+        }
+        let cx = 0.5 * (region.x_min + region.x_max);
+        let cy = 0.5 * (region.y_min + region.y_max);
+        let (wx, wy) = self.pose_now.to_world(cx, cy);
+        let (fx, fy) = self.pose_frame.to_vehicle(wx, wy);
+        let size = [
+            region.x_max - region.x_min,
+            region.y_max - region.y_min,
+            0.05,
+        ];
+        let rect = box_rect(
+            &self.camera,
+            [fx, fy, 0.0],
+            size,
+            self.pose_now.yaw - self.pose_frame.yaw,
+        )?;
+        let (x0, y0) = (rect.x.min(self.width), rect.y.min(self.height));
+        let (x1, y1) = (
+            rect.x.saturating_add(rect.w).min(self.width),
+            rect.y.saturating_add(rect.h).min(self.height),
+        );
+        if x1 <= x0 + 1 || y1 <= y0 + 1 {
+            return None;
+        }
+        self.convert(x0, y0, x1, y1);
+        let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
+        let f = CameraFeatures {
+            sv_ratio: sv_ratio(&img, rect, self.params.sv_ray).map(|s| s.ratio),
+            glcm_contrast: glcm_contrast(&img, rect),
+            mean_turn: None,
+            parallel_share: None,
+        };
+        let m = camera_mass(&f, &self.params.bpa).ok()?;
+        let w = crate::fusion::dst::singleton(crate::fusion::camera::WATER);
+        water_obstacle(
+            region.invalid_share,
+            &m,
+            WATER_MIN_INVALID,
+            WATER_MIN_BELIEF,
+        )
+        .then(|| (m.bel(w) as f32, m.pl(w) as f32))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn water_map_finds_connected_no_return_regions_only() {
+        let mut m = Box::new(WaterMap::new());
+        m.reset(0.0, 25.0, -6.0, 6.0);
+        // A 2 x 3 m patch of no-return beams at x 10-12, y -1..2, with a few ground returns.
+        for ix in 0..20 {
+            for iy in 0..30 {
+                m.add_void(10.05 + ix as f32 * 0.1, -0.95 + iy as f32 * 0.1);
+            }
+        }
+        for k in 0..30 {
+            m.add_valid(10.5, -0.5 + k as f32 * 0.01);
+        }
+        // Ground seen well elsewhere, with a stray no-return or two.
+        for ix in 0..25 {
+            for iy in 0..12 {
+                for _ in 0..10 {
+                    m.add_valid(ix as f32 + 0.5, iy as f32 - 5.5);
+                }
+            }
+        }
+        m.add_void(20.5, 3.5);
+        m.add_void(20.5, 3.5);
+        // Outside the map: ignored, never a panic.
+        m.add_void(-3.0, 0.0);
+        m.add_void(f32::NAN, 0.0);
+        let mut found = [None; 4];
+        let mut n = 0;
+        m.regions(|r| {
+            if n < found.len() {
+                found[n] = Some(r);
+            }
+            n += 1;
+        });
+        assert_eq!(n, 1, "{found:?}");
+        let r = found[0].unwrap();
+        assert_eq!(
+            (r.x_min, r.x_max, r.y_min, r.y_max),
+            (10.0, 12.0, -1.0, 2.0),
+            "{r:?}"
+        );
+        // 600 voids against 30 + 6 * 10 ground returns.
+        assert_eq!(r.voids, 600);
+        assert!((r.invalid_share - 600.0 / 690.0).abs() < 1e-4, "{r:?}");
     }
 }

@@ -158,17 +158,19 @@ impl<'a> Cycle<'a> {
 
     /// Runs one cycle. The frames it wrote are [`Cycle::frames`] until the next call.
     pub fn run(&mut self, input: &CycleInput<'_>) -> CycleReport {
-        self.run_with_camera(input, None)
+        self.run_with_camera(input, None, &[])
     }
 
     /// Runs one cycle with the camera's evidence: each kept obstacle that `camera` gives a
     /// mass function is classified again with it as the classifier's camera source (the
     /// detector's own decision has the camera vacuous). `None`, or an obstacle the camera
-    /// cannot see, keeps the laser-only decision.
+    /// cannot see, keeps the laser-only decision. `extra` detections (the camera's water
+    /// obstacles) follow the detector's; those beyond the list's capacity are counted.
     pub fn run_with_camera(
         &mut self,
         input: &CycleInput<'_>,
         mut camera: Option<&mut CameraStage>,
+        extra: &[Detection],
     ) -> CycleReport {
         let mut valid = 0u32;
         for p in input.points {
@@ -210,6 +212,14 @@ impl<'a> Cycle<'a> {
                 }
                 None => detection_of(o, &roi, edge, self.profile),
             };
+            nd += 1;
+        }
+        for d in extra {
+            let Some(slot) = self.detections.get_mut(nd) else {
+                dropped += 1;
+                continue;
+            };
+            *slot = *d;
             nd += 1;
         }
         let truncated = self.det.stats().truncated_points;

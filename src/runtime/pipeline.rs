@@ -36,8 +36,11 @@ use crate::wire::can::e2e::{E2eReceiver, E2eStatus};
 use crate::wire::can::messages::{self, GnssFix, VehGnssPos, VehImu};
 use crate::wire::can::{CanFrame, CanId};
 
-use super::camera::{CameraParams, CameraStage, CameraStats};
+use super::camera::{CameraParams, CameraStage, CameraStats, WaterMap};
 use super::cycle::{Cycle, CycleError, CycleInput, CycleParams, CycleReport};
+use crate::decide::track::Clip;
+use crate::wire::can::messages::ObjectClass;
+use crate::wire::scan::{flags, ANGLE_UNITS_PER_DEG};
 
 /// Most lasers one pipeline takes (the configuration allows 8).
 pub const MAX_LASERS: usize = 8;
@@ -258,7 +261,76 @@ pub struct Pipeline<'a> {
     cloud: Box<[Point]>,
     n_points: usize,
     camera: Option<Box<CameraStage>>,
+    water: Option<Box<WaterState<'a>>>,
     overwritten: u64,
+}
+
+/// The no-return beams (with a camera): where each laser's invalid downward beams would
+/// have met the ground, kept like the points, and the map the water rule reads.
+struct WaterState<'a> {
+    voids: Accumulator<'a>,
+    scratch: Box<[Point]>,
+    cloud: Box<[Point]>,
+    map: WaterMap,
+    history: Duration,
+    detections: [Detection; MAX_WATER],
+}
+
+/// Most water obstacles reported per cycle.
+pub const MAX_WATER: usize = 8;
+
+/// Ground returns for the water map: points within this height of z = 0 (m).
+const GROUND_BAND_M: f32 = 0.3;
+
+/// The ground points (vehicle frame) where `scan`'s invalid downward beams would have met
+/// z = 0, into `out`; returns how many. Only beams whose ground point lies within the
+/// farthest valid return of the same scan count (the scanner showed it measures that far),
+/// so a range-limited mode (an LMS2xx in 8 m mode) or a beam that would meet the ground
+/// beyond the device's reach is no evidence of water.
+fn void_points(scan: &crate::wire::scan::Scan, mount: &MountTransform, out: &mut [Point]) -> usize {
+    let ranges = scan.ranges_mm(0);
+    let angles = scan.angles();
+    let fl = scan.flags();
+    let e = f32::from(scan.header.layer_angle_cdeg) * 0.01 * core::f32::consts::PI / 180.0;
+    let (se, ce) = libm::sincosf(e);
+    let o = mount.apply([0.0; 3]);
+    let scale = if scan.header.range_scale.is_finite() && scan.header.range_scale > 0.0 {
+        scan.header.range_scale
+    } else {
+        1.0
+    };
+    let reach = ranges
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| fl.get(i).is_none_or(|f| f & flags::INVALID == 0))
+        .map(|(_, &r)| r)
+        .max()
+        .unwrap_or(0) as f32
+        * 0.001
+        * scale;
+    let mut n = 0;
+    for (i, &r_mm) in ranges.iter().enumerate() {
+        let bad = fl.get(i).is_some_and(|f| f & flags::INVALID != 0);
+        if r_mm != 0 && !bad {
+            continue;
+        }
+        let a = angles.get(i).copied().unwrap_or(0) as f32 / ANGLE_UNITS_PER_DEG as f32;
+        let phi = (a - 90.0) * core::f32::consts::PI / 180.0;
+        let (sp, cp) = libm::sincosf(phi);
+        let p = mount.apply([ce * cp, ce * sp, se]);
+        let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+        if !(d[2] < -0.02 && o[2] > 0.0) {
+            continue;
+        }
+        let t = -o[2] / d[2];
+        if !(t.is_finite() && t <= reach) {
+            continue;
+        }
+        let Some(slot) = out.get_mut(n) else { break };
+        *slot = Point::new(o[0] + t * d[0], o[1] + t * d[1], 0.0, 0.0);
+        n += 1;
+    }
+    n
 }
 
 impl<'a> Pipeline<'a> {
@@ -277,6 +349,29 @@ impl<'a> Pipeline<'a> {
         }
         let PipelineStorage { detector, ring } = storage;
         let cycle = Cycle::new(params.cycle, detector).map_err(PipelineError::Cycle)?;
+        // With a camera, an eighth of the accumulation budget keeps the no-return beams.
+        let (ring, water) = if params.camera.is_some() {
+            let nv = ring.len() / 8;
+            let (voids, rest) = ring.split_at_mut(nv);
+            let history = params
+                .lasers
+                .iter()
+                .map(|l| l.history)
+                .max()
+                .unwrap_or(Duration::from_millis(1000));
+            let blank = Detection::default();
+            let w = WaterState {
+                voids: Accumulator::new(voids),
+                scratch: vec![Point::default(); budget::SCAN_MAX_SCAN_POINTS].into_boxed_slice(),
+                cloud: vec![Point::default(); nv].into_boxed_slice(),
+                map: WaterMap::new(),
+                history,
+                detections: [blank; MAX_WATER],
+            };
+            (rest, Some(Box::new(w)))
+        } else {
+            (&mut ring[..], None)
+        };
         let share = ring.len() / n;
         let lasers = ring
             .chunks_mut(share.max(1))
@@ -302,6 +397,7 @@ impl<'a> Pipeline<'a> {
             cloud: vec![Point::default(); budget::FRAME_MAX_POINTS].into_boxed_slice(),
             n_points: 0,
             camera,
+            water,
             overwritten: 0,
         })
     }
@@ -317,6 +413,10 @@ impl<'a> Pipeline<'a> {
         };
         let s = l.acc.add_scan(&rec.scan, &l.mount, pose, at);
         self.overwritten += u64::from(s.overwritten);
+        if let Some(w) = self.water.as_deref_mut() {
+            let k = void_points(&rec.scan, &l.mount, &mut w.scratch);
+            w.voids.add_vehicle_points(&w.scratch[..k], pose, at);
+        }
         s
     }
 
@@ -387,8 +487,53 @@ impl<'a> Pipeline<'a> {
         let report = match self.camera.as_deref_mut() {
             Some(c) => {
                 c.begin(now, &self.pose);
-                let r = self.cycle.run_with_camera(&input, Some(c));
+                let mut nw = 0;
+                if let Some(w) = self.water.as_deref_mut() {
+                    let roi = self.cycle.detector().config().roi;
+                    w.map.reset(roi.x_min, roi.x_max, roi.y_min, roi.y_max);
+                    for p in input.points {
+                        if p.z.abs() < GROUND_BAND_M {
+                            w.map.add_valid(p.x, p.y);
+                        }
+                    }
+                    let mut f = Frame::new(&mut w.cloud);
+                    w.voids.render(pose, now, w.history, &mut f);
+                    for p in f.points() {
+                        w.map.add_void(p.x, p.y);
+                    }
+                    let dets = &mut w.detections;
+                    w.map.regions(|r| {
+                        if nw >= dets.len() {
+                            return;
+                        }
+                        if let Some((bel, pl)) = c.water(&r) {
+                            dets[nw] = Detection {
+                                x: 0.5 * (r.x_min + r.x_max),
+                                y: 0.5 * (r.y_min + r.y_max),
+                                z: 0.0,
+                                length: r.x_max - r.x_min,
+                                width: r.y_max - r.y_min,
+                                height: 0.05,
+                                yaw: 0.0,
+                                class: ObjectClass::Water.raw(),
+                                bel,
+                                pl,
+                                points: r.voids,
+                                clip: Clip::None,
+                            };
+                            nw += 1;
+                        }
+                    });
+                    camera.water = nw as u32;
+                }
+                let extra = match self.water.as_deref() {
+                    Some(w) => &w.detections[..nw],
+                    None => &[],
+                };
+                let r = self.cycle.run_with_camera(&input, Some(c), extra);
+                let water = camera.water;
                 camera = c.stats();
+                camera.water = water;
                 r
             }
             None => self.cycle.run(&input),
