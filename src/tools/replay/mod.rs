@@ -218,7 +218,9 @@ pub fn summary_line(s: &Summary) -> String {
 }
 
 /// Allocation counting with the binary's counting allocator (`runtime::alloc`, also the
-/// one the tests install), armed only around the perception's own code.
+/// one the tests install), armed only around the perception's own code (its scan intake and
+/// driver threads, vehicle frames, the cycle and the transmit path). It counts every thread
+/// while armed, so nothing the replay itself does may sit inside a window.
 mod alloc_guard {
     use crate::runtime::alloc as rt;
 
@@ -453,7 +455,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             let c0 = std::time::Instant::now();
             let frames = engine.cycle(now);
             let c_us = c0.elapsed().as_micros() as u64;
-            cycle_times.push(c_us);
             overruns += u64::from(c_us > cycle_us as u64);
             for f in frames {
                 let _ = can.queue.push(*f);
@@ -469,6 +470,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             };
             engine.set_tx_counts(can.queue.counts().to_tx_counts());
             alloc_guard::disarm();
+            cycle_times.push(c_us);
             bus.clear();
             can.collect(now, sent, &mut bus)?;
             if let Some(t) = newest_scan.take() {
@@ -615,7 +617,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 let Some(path) = lasers.get_mut(idx) else {
                     continue;
                 };
-                alloc_guard::arm();
+                // `deliver` arms the allocation count around the driver's part itself.
                 path.deliver(&bytes, cut_after, |rec| {
                     points += (0..rec.scan.len())
                         .filter(|&i| rec.scan.point(0, i).is_some())
@@ -623,7 +625,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     engine.on_scan(idx, rec, at);
                     newest_scan = Some(rec.received_at);
                 })?;
-                alloc_guard::disarm();
                 if simulated {
                     rec_lasers[idx].push(ChannelRecord {
                         t_us,
