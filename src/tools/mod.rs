@@ -7,6 +7,7 @@ pub mod camera_eval;
 pub mod dataset;
 pub mod detect;
 pub mod dst;
+pub mod emulate;
 pub mod eval;
 pub mod ground_eval;
 pub mod logger;
