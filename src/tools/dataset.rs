@@ -452,6 +452,138 @@ pub fn load_argoverse(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
     Ok(out)
 }
 
+/// The evaluation class of a SemanticKITTI semantic id (lower 16 bits of a `.label` entry),
+/// for the ids that carry instances; `None` for stuff classes (ground, buildings, vegetation).
+///
+/// Cars (10, moving 252) are `Car`; persons (30, moving 254) `Pedestrian`; bicycles,
+/// motorcycles and their riders (11, 15, 31, 32, moving 253, 255) `Cyclist`, as KITTI and
+/// Argoverse label rider and bicycle as one; trucks, buses, other vehicles (13, 16, 18, 20,
+/// moving 256–259) `OtherVehicle`.
+pub fn class_from_semantickitti(semantic: u32) -> Option<Class> {
+    Some(match semantic {
+        10 | 252 => Class::Car,
+        30 | 254 => Class::Pedestrian,
+        11 | 15 | 31 | 32 | 253 | 255 => Class::Cyclist,
+        13 | 16 | 18 | 20 | 256..=259 => Class::OtherVehicle,
+        _ => return None,
+    })
+}
+
+/// Boxes of a SemanticKITTI scan's instances: one per (semantic id, instance id) pair of
+/// [`class_from_semantickitti`], the minimum-area rectangle (1° steps) of its points in the
+/// ground plane and their height range. These are boxes of the *visible* points (the data set
+/// has no boxes): a car seen from one side has its box centre on that side, so this set is
+/// lenient on the centres of partial views.
+///
+/// # Errors
+/// `labels` and `points` of different lengths.
+pub fn semantickitti_labels(points: &[Point], labels: &[u32]) -> anyhow::Result<Vec<Labelled>> {
+    if points.len() != labels.len() {
+        bail!(
+            "semantickitti: {} points but {} labels",
+            points.len(),
+            labels.len()
+        );
+    }
+    let mut groups: std::collections::BTreeMap<u32, (Class, Vec<Point>)> =
+        std::collections::BTreeMap::new();
+    for (p, &l) in points.iter().zip(labels) {
+        let (semantic, instance) = (l & 0xFFFF, l >> 16);
+        if instance == 0 || !p.is_finite() {
+            continue;
+        }
+        if let Some(class) = class_from_semantickitti(semantic) {
+            groups.entry(l).or_insert((class, Vec::new())).1.push(*p);
+        }
+    }
+    let mut out = Vec::new();
+    for (class, pts) in groups.into_values() {
+        let (mut z0, mut z1) = (f32::INFINITY, f32::NEG_INFINITY);
+        for p in &pts {
+            z0 = z0.min(p.z);
+            z1 = z1.max(p.z);
+        }
+        // (area, yaw, u centre, w centre, du, dw)
+        let mut best = (f32::INFINITY, 0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for deg in 0..90 {
+            let a = (deg as f32).to_radians();
+            let (c, s) = (a.cos(), a.sin());
+            let (mut u0, mut u1, mut w0, mut w1) = (
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+            );
+            for p in &pts {
+                let (u, w) = (p.x * c + p.y * s, -p.x * s + p.y * c);
+                u0 = u0.min(u);
+                u1 = u1.max(u);
+                w0 = w0.min(w);
+                w1 = w1.max(w);
+            }
+            // Pad by 5 cm so the box holds its own points and a one-line view has an area.
+            let (du, dw) = (u1 - u0 + 0.1, w1 - w0 + 0.1);
+            if du * dw < best.0 {
+                best = (du * dw, a, 0.5 * (u0 + u1), 0.5 * (w0 + w1), du, dw);
+            }
+        }
+        let (_, a, uc, wc, du, dw) = best;
+        let (c, s) = (a.cos(), a.sin());
+        let (length, width, yaw) = if du >= dw {
+            (du, dw, a)
+        } else {
+            (dw, du, a + core::f32::consts::FRAC_PI_2)
+        };
+        out.push(Labelled {
+            class,
+            center: [uc * c - wc * s, uc * s + wc * c, 0.5 * (z0 + z1)],
+            size: [length, width, z1 - z0 + 0.1],
+            yaw,
+        });
+    }
+    Ok(out)
+}
+
+/// All scans of a SemanticKITTI folder (`velodyne/*.bin` with `labels/*.label` beside), with
+/// the boxes of [`semantickitti_labels`].
+///
+/// # Errors
+/// A missing folder, an unreadable file, or a label file not of one entry per point.
+pub fn load_semantickitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
+    let bins = list_sorted(&dir.join("velodyne"), "bin")?;
+    let mut out = Vec::new();
+    for bin in bins {
+        let stem = bin
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
+        let lp = dir.join("labels").join(format!("{stem}.label"));
+        let bytes = std::fs::read(&lp).with_context(|| format!("reading {}", lp.display()))?;
+        if bytes.len() % 4 != 0 {
+            bail!(
+                "{}: length {} is not a multiple of 4",
+                lp.display(),
+                bytes.len()
+            );
+        }
+        let labels: Vec<u32> = bytes
+            .chunks_exact(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let points = read_records(&bin, 1.0)?;
+        let boxes =
+            semantickitti_labels(&points, &labels).with_context(|| format!("{}", bin.display()))?;
+        out.push(LabelledFrame {
+            name: stem,
+            source: "semantickitti",
+            points: points.into_iter().filter(Point::is_finite).collect(),
+            labels: boxes,
+        });
+    }
+    Ok(out)
+}
+
 /// The shared data folder beside the crate (`../shared/data/lidar`), if present.
 pub fn shared_lidar_dir() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/lidar");
@@ -517,5 +649,76 @@ mod tests {
             }
         }
         assert!(checked > 5);
+    }
+
+    #[test]
+    fn semantickitti_boxes_hold_their_instances() {
+        // A synthetic car instance: a 4 x 2 m rectangle outline turned by 30 degrees around
+        // (10, 5), two heights; one stuff point and one unlabelled person point beside it.
+        let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
+        let mut pts = Vec::new();
+        let mut labels = Vec::new();
+        for k in 0..=40 {
+            for (u, w) in [
+                (-2.0 + 0.1 * k as f32, -1.0),
+                (-2.0 + 0.1 * k as f32, 1.0),
+                (-2.0, -1.0 + 0.05 * k as f32),
+                (2.0, -1.0 + 0.05 * k as f32),
+            ] {
+                for z in [-1.2f32, 0.2] {
+                    pts.push(Point::new(
+                        10.0 + u * c - w * s,
+                        5.0 + u * s + w * c,
+                        z,
+                        0.0,
+                    ));
+                    labels.push(10 | 7 << 16);
+                }
+            }
+        }
+        pts.push(Point::new(0.0, 0.0, 0.0, 0.0));
+        labels.push(40 | 3 << 16); // road: stuff, no box
+        pts.push(Point::new(1.0, 0.0, 0.0, 0.0));
+        labels.push(30); // a person without an instance id: no box
+        let boxes = semantickitti_labels(&pts, &labels).unwrap();
+        assert_eq!(boxes.len(), 1, "{boxes:?}");
+        let b = boxes[0];
+        assert_eq!(b.class, Class::Car);
+        assert!(
+            (b.center[0] - 10.0).abs() < 0.02 && (b.center[1] - 5.0).abs() < 0.02,
+            "{b:?}"
+        );
+        assert!(
+            (b.size[0] - 4.1).abs() < 0.02 && (b.size[1] - 2.1).abs() < 0.02,
+            "{b:?}"
+        );
+        assert!((b.yaw - 30f32.to_radians()).abs() < 0.02, "{b:?}");
+        assert!((b.center[2] + 0.5).abs() < 1e-5 && (b.size[2] - 1.5).abs() < 1e-5);
+        assert_eq!(b.count_inside(&pts), pts.len() - 2);
+        assert!(semantickitti_labels(&pts[1..], &labels).is_err());
+    }
+
+    #[test]
+    fn semantickitti_scan_has_its_road_users() {
+        let Some(dir) = shared_lidar_dir() else {
+            eprintln!("SKIPPED: ../shared/data/lidar not found");
+            return;
+        };
+        let frames = load_semantickitti(&dir.join("semantickitti")).unwrap();
+        assert_eq!(frames.len(), 1);
+        let f = &frames[0];
+        // Within ±20 m and with at least 20 points: three cars and two persons.
+        let near: Vec<&Labelled> = f
+            .labels
+            .iter()
+            .filter(|l| l.center[0].abs() < 20.0 && l.center[1].abs() < 20.0)
+            .filter(|l| l.count_inside(&f.points) >= 20)
+            .collect();
+        let count = |c| near.iter().filter(|l| l.class == c).count();
+        assert_eq!(
+            (count(Class::Car), count(Class::Pedestrian)),
+            (3, 2),
+            "{near:?}"
+        );
     }
 }

@@ -47,6 +47,10 @@ struct Args {
     /// An Argoverse 2 folder (*.bin + *.txt); repeatable.
     #[arg(long)]
     argoverse: Vec<PathBuf>,
+    /// A SemanticKITTI folder (velodyne/*.bin + labels/*.label; boxes from the instances'
+    /// visible points); repeatable.
+    #[arg(long)]
+    semantickitti: Vec<PathBuf>,
     #[command(flatten)]
     grid: super::detect::GridArgs,
     /// Points a labelled object needs inside its box to be scored.
@@ -60,6 +64,27 @@ struct Args {
     /// 2.5 m up.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     z_offset: f32,
+    /// Keep one laser ring in this many on the KITTI and SemanticKITTI frames (HDL-64E,
+    /// points stored ring by ring, top ring first): 2 looks like a 32-beam sensor, 4 like a
+    /// 16-beam one. Argoverse 2 frames (two sensors, rings not recoverable from the order)
+    /// are left as they are. Objects are scored on the points that remain.
+    #[arg(long, default_value_t = 1)]
+    keep_rings: usize,
+    /// Second pass: refine components wider than this (m; default `SplitConfig`'s).
+    #[arg(long)]
+    split_max_width: Option<f32>,
+    /// Second pass: refine components longer than this (m; default `SplitConfig`'s).
+    #[arg(long)]
+    split_max_length: Option<f32>,
+    /// Second pass: widest gap inside one object at 0 m (m; default `SplitConfig`'s).
+    #[arg(long)]
+    split_gap: Option<f32>,
+    /// Second pass: growth of that gap per metre of range (default `SplitConfig`'s).
+    #[arg(long)]
+    split_gap_per_m: Option<f32>,
+    /// Second pass: cells a piece needs (default `SplitConfig`'s).
+    #[arg(long)]
+    split_min_cells: Option<u32>,
     /// Ablation: no margin around the ROI (objects cut by its edge are judged on their cut part).
     #[arg(long)]
     no_margin: bool,
@@ -183,6 +208,96 @@ pub struct Score {
     /// Σ ground-plane distance from a matched obstacle's box centre to its object's centre,
     /// per class (car, pedestrian, cyclist).
     pub centre_err: [f64; 3],
+    /// Missed scored objects by the stage that lost them ([`MISS_STAGES`]).
+    pub missed_at: [usize; MISS_STAGES.len()],
+}
+
+/// The stages that can lose an object, in pipeline order (`eval --verbose` names the stage of
+/// each miss; the report counts them per data set):
+/// - `ground`: none of its points is an obstacle point (ground, too high, or an overhang);
+/// - `unlabelled`: its obstacle points lie in no labelled cluster (over `max_clusters`);
+/// - `small`: its main cluster has fewer than `min_cluster_points` points, or lies wholly in
+///   the margin, or has no box;
+/// - `effective`: the front/top-view evidence rejected its main cluster;
+/// - `merged`: its main cluster is kept, but less than half of that cluster's points are the
+///   object's (joined with something else), or the cluster matched another object;
+/// - `fragment`: its main cluster holds less than half of its obstacle points;
+/// - `box`: its main cluster is kept and mostly its own, but the box centre lies outside the
+///   gate (a partial view boxed on its visible part).
+pub const MISS_STAGES: [&str; 7] = [
+    "ground",
+    "unlabelled",
+    "small",
+    "effective",
+    "merged",
+    "fragment",
+    "box",
+];
+
+/// The stage that lost labelled object `l` ([`MISS_STAGES`] index), from the detector's state
+/// after the frame; `taken` lists the clusters of kept obstacles matched to other objects.
+/// Also a note for `--verbose`: the main cluster's box and how many of the object's obstacle
+/// points it holds.
+fn miss_stage(
+    f: &LabelledFrame,
+    det: &Detector<'_>,
+    l: &Labelled,
+    taken: &[u16],
+) -> (usize, String) {
+    let (stage, o, n_main, n_obj) = miss_stage_of(f, det, l, taken);
+    let note = match o {
+        Some(o) => format!(
+            "{n_main} of its {n_obj} obstacle points in a cluster of {} points, box ({:.2}, {:.2}) {:.1}x{:.1}",
+            o.features.points, o.bbox.x, o.bbox.y, o.bbox.length, o.bbox.width
+        ),
+        None => format!("{n_main} of its {n_obj} obstacle points in its main cluster"),
+    };
+    (stage, note)
+}
+
+fn miss_stage_of<'d>(
+    f: &LabelledFrame,
+    det: &'d Detector<'_>,
+    l: &Labelled,
+    taken: &[u16],
+) -> (usize, Option<&'d Obstacle>, usize, usize) {
+    // Labels of the object's obstacle points: (label, count), few distinct.
+    let mut counts: Vec<(u16, usize)> = Vec::new();
+    let mut obstacle_points = 0;
+    for (i, p) in f.points.iter().enumerate() {
+        if !l.contains(p) || !det.is_obstacle_point(i) {
+            continue;
+        }
+        obstacle_points += 1;
+        let lab = det.point_label(i);
+        match counts.iter_mut().find(|(k, _)| *k == lab) {
+            Some(c) => c.1 += 1,
+            None => counts.push((lab, 1)),
+        }
+    }
+    if obstacle_points == 0 {
+        return (0, None, 0, 0);
+    }
+    let Some(&(main, n_main)) = counts
+        .iter()
+        .filter(|(k, _)| *k != crate::perception::cluster::NO_LABEL)
+        .max_by_key(|(_, n)| *n)
+    else {
+        return (1, None, 0, obstacle_points);
+    };
+    let Some(o) = det.obstacles().iter().find(|o| o.cluster == main) else {
+        return (2, None, n_main, obstacle_points);
+    };
+    let stage = if !o.verdict.keep {
+        3
+    } else if 2 * n_main < o.features.points.max(1) as usize || taken.contains(&main) {
+        4
+    } else if 2 * n_main < obstacle_points {
+        5
+    } else {
+        6
+    };
+    (stage, Some(o), n_main, obstacle_points)
 }
 
 fn class_index(c: Class) -> Option<usize> {
@@ -197,12 +312,12 @@ fn class_index(c: Class) -> Option<usize> {
 /// Score one frame's detections into `s`. Returns a one-line summary.
 pub fn score_frame(
     f: &LabelledFrame,
-    cfg: &DetectConfig,
-    obstacles: &[Obstacle],
+    det: &Detector<'_>,
     min_points: usize,
     s: &mut Score,
 ) -> String {
-    let roi = cfg.roi;
+    let obstacles = det.obstacles();
+    let roi = det.config().roi;
     let in_roi = |l: &Labelled| {
         l.center[0] >= roi.x_min
             && l.center[0] < roi.x_max
@@ -219,6 +334,7 @@ pub fn score_frame(
     let all: Vec<&Obstacle> = obstacles.iter().collect();
     let m_kept = match_objects(&scored, &kept);
     let m_all = match_objects(&scored, &all);
+    let taken: Vec<u16> = m_kept.iter().flatten().map(|&j| kept[j].cluster).collect();
     let mut line = String::new();
     for (i, l) in scored.iter().enumerate() {
         let Some(k) = class_index(l.class) else {
@@ -246,13 +362,17 @@ pub fn score_frame(
                 dist_xy(kept[j], l)
             ));
         } else {
+            let (stage, note) = miss_stage(f, det, l, &taken);
+            s.missed_at[stage] += 1;
             line.push_str(&format!(
-                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1}: missed",
+                "\n    {} at ({:.2}, {:.2}) {:.1}x{:.1}: missed ({}, {} points; {note})",
                 l.class.name(),
                 l.center[0],
                 l.center[1],
                 l.size[0],
-                l.size[1]
+                l.size[1],
+                MISS_STAGES[stage],
+                l.count_inside(&f.points)
             ));
         }
         if let Some(j) = m_kept[i] {
@@ -459,13 +579,13 @@ pub fn evaluate(
             }
             s.total_max = s.total_max.max(t.iter().sum());
             s.frames += 1;
-            let line = score_frame(f, &cfg, det.obstacles(), min_points, s);
+            let line = score_frame(f, &det, min_points, s);
             if !v.by_source.iter().any(|(n, _)| *n == f.source) {
                 v.by_source.push((f.source, Score::default()));
             }
             if let Some((_, ds)) = v.by_source.iter_mut().find(|(n, _)| *n == f.source) {
                 ds.frames += 1;
-                score_frame(f, &cfg, det.obstacles(), min_points, ds);
+                score_frame(f, &det, min_points, ds);
             }
             if verbose {
                 println!("{name:<12} {line}");
@@ -518,6 +638,40 @@ pub fn print_summary(variants: &[(&str, VariantScores)]) {
         println!("{}", summary_row(name, "all", &v.pooled));
     }
     println!("per object: kept obstacles centred in a scored object's box grown by 0.3 m, per object holding one");
+    println!("missed objects by the stage that lost them (eval --verbose names each):");
+    for (name, v) in variants {
+        for (src, s) in v
+            .by_source
+            .iter()
+            .map(|(n, s)| (*n, s))
+            .chain(core::iter::once(("all", &v.pooled)))
+        {
+            let mut line = format!("  {name:<12} {src:<14}");
+            for (k, st) in MISS_STAGES.iter().enumerate() {
+                line.push_str(&format!(" {st} {}", s.missed_at[k]));
+            }
+            println!("{line}");
+        }
+    }
+}
+
+/// Every `k`-th laser ring of a scan stored ring by ring with the azimuth rising along each
+/// ring (KITTI, SemanticKITTI): a new ring starts where the azimuth falls by more than 1 rad
+/// (the wrap at ±180°, or the edge of a camera-cropped view).
+pub fn keep_rings(points: &[crate::point::Point], k: usize) -> Vec<crate::point::Point> {
+    let mut out = Vec::with_capacity(points.len() / k.max(1) + 1);
+    let (mut ring, mut prev) = (0usize, None::<f32>);
+    for p in points {
+        let a = p.y.atan2(p.x);
+        if prev.is_some_and(|q| q - a > 1.0) {
+            ring += 1;
+        }
+        prev = Some(a);
+        if ring % k.max(1) == 0 {
+            out.push(*p);
+        }
+    }
+    out
 }
 
 /// Entry point.
@@ -529,8 +683,8 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         Ok(a) => a,
         Err(code) => return Ok(code),
     };
-    let (mut kitti, mut argo) = (a.kitti, a.argoverse);
-    if kitti.is_empty() && argo.is_empty() {
+    let (mut kitti, mut argo, mut sk) = (a.kitti, a.argoverse, a.semantickitti);
+    if kitti.is_empty() && argo.is_empty() && sk.is_empty() {
         let Some(d) = dataset::shared_lidar_dir() else {
             bail!("no --kitti / --argoverse given and ../shared/data/lidar not found");
         };
@@ -539,6 +693,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             d.join("kitti_reduced/training"),
         ];
         argo = vec![d.join("argoverse2")];
+        sk = vec![d.join("semantickitti")];
     }
     let mut frames = Vec::new();
     for k in &kitti {
@@ -547,8 +702,21 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     for g in &argo {
         frames.extend(dataset::load_argoverse(g)?);
     }
+    for d in &sk {
+        frames.extend(dataset::load_semantickitti(d)?);
+    }
     if frames.is_empty() {
         bail!("no frames found");
+    }
+    if a.keep_rings == 0 {
+        bail!("--keep-rings must be at least 1");
+    }
+    if a.keep_rings > 1 {
+        for f in &mut frames {
+            if f.source != "argoverse2" {
+                f.points = keep_rings(&f.points, a.keep_rings);
+            }
+        }
     }
     if a.z_offset != 0.0 {
         if !a.z_offset.is_finite() {
@@ -562,6 +730,24 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
+    }
+    if let Some(sp) = cfg.split.as_mut() {
+        let set = |v: Option<f32>, name: &str, to: &mut f32| -> anyhow::Result<()> {
+            if let Some(v) = v {
+                if !(v.is_finite() && v >= 0.0) {
+                    bail!("--{name} must be a finite number >= 0");
+                }
+                *to = v;
+            }
+            Ok(())
+        };
+        set(a.split_max_width, "split-max-width", &mut sp.max_width_m)?;
+        set(a.split_max_length, "split-max-length", &mut sp.max_length_m)?;
+        set(a.split_gap, "split-gap", &mut sp.gap_m)?;
+        set(a.split_gap_per_m, "split-gap-per-m", &mut sp.gap_per_m)?;
+        if let Some(c) = a.split_min_cells {
+            sp.min_piece_cells = c;
+        }
     }
     if a.no_split {
         cfg.split = None;
@@ -580,4 +766,34 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     print_report(&pooled, a.min_points);
     print_summary(&variants);
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::point::Point;
+
+    #[test]
+    fn keep_rings_keeps_every_kth_ring() {
+        // Three rings of a full turn each (azimuth rising, wrapping at ±180°), then a
+        // camera-cropped ring of ±45° only.
+        let mut pts = Vec::new();
+        for ring in 0..3 {
+            for k in 0..36 {
+                let a = (-175.0 + 10.0 * k as f32).to_radians();
+                pts.push(Point::new(a.cos(), a.sin(), ring as f32, 0.0));
+            }
+        }
+        for k in 0..10 {
+            let a = (-45.0 + 10.0 * k as f32).to_radians();
+            pts.push(Point::new(a.cos(), a.sin(), 3.0, 0.0));
+        }
+        assert_eq!(keep_rings(&pts, 1).len(), pts.len());
+        let half = keep_rings(&pts, 2);
+        assert_eq!(half.len(), 36 * 2);
+        assert!(half.iter().all(|p| p.z == 0.0 || p.z == 2.0));
+        let quarter = keep_rings(&pts, 4);
+        assert_eq!(quarter.len(), 36);
+        assert!(quarter.iter().all(|p| p.z == 0.0));
+    }
 }
