@@ -3,13 +3,17 @@
 //!   synthetic ground: without the second pass they are one component; with it, two
 //!   obstacles centred on each;
 //! - a pedestrian under an awning (synthetic): the overhang cut keeps the pedestrian's box;
+//! - the same pedestrian 0.25 m from the car, closer than the coarse pass's gap: one obstacle
+//!   without the person pass, two with it;
 //! - no labelled car of the dev set is split into more obstacles than without the pass.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
 
 use std::path::PathBuf;
-use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use ugv_perception::perception::detect::{
+    DetectConfig, Detector, DetectorStorage, Obstacle, SplitConfig,
+};
 use ugv_perception::point::Point;
 use ugv_perception::tools::dataset::{self, Class, Labelled, LabelledFrame};
 
@@ -61,14 +65,13 @@ fn kitti_frames(d: &std::path::Path) -> Vec<LabelledFrame> {
     dataset::load_kitti(&d.join("kitti_full/training")).unwrap()
 }
 
-#[test]
-fn a_real_pedestrian_beside_a_real_car_comes_apart() {
-    let Some(d) = data_dir() else {
-        println!("SKIPPED: ../shared/data/lidar not found");
-        return;
-    };
+/// A real KITTI pedestrian cut-out placed `gap` m from the side facing the sensor of a real
+/// KITTI car cut-out (the car and the pedestrian with most points, 5–18 m ahead), its feet on
+/// the same ground as the car's wheels, on a flat synthetic ground. Returns the points, the
+/// pedestrian's new centre and the car's label; `None` without the data.
+fn pedestrian_beside_car(gap: f32) -> Option<(Vec<Point>, [f32; 2], Labelled)> {
+    let d = data_dir()?;
     let frames = kitti_frames(&d);
-    // The car and the pedestrian with most points, 5–18 m ahead.
     let pick = |class: Class| {
         frames
             .iter()
@@ -86,12 +89,10 @@ fn a_real_pedestrian_beside_a_real_car_comes_apart() {
         car_pts.len(),
         ped_pts.len()
     );
-    // Put the pedestrian 0.6 m from the car's side facing the sensor, its feet on the same
-    // ground as the car's wheels.
     let (c, s) = (car.yaw.cos(), car.yaw.sin());
     let lateral = [-s, c];
     let side = if car.center[1] > 0.0 { -1.0 } else { 1.0 };
-    let offset = car.size[1] * 0.5 + 0.6 + ped.size[1].max(ped.size[0]) * 0.5;
+    let offset = car.size[1] * 0.5 + gap + ped.size[1].max(ped.size[0]) * 0.5;
     let target = [
         car.center[0] + side * lateral[0] * offset,
         car.center[1] + side * lateral[1] * offset,
@@ -107,19 +108,13 @@ fn a_real_pedestrian_beside_a_real_car_comes_apart() {
             p.reflectance,
         )
     }));
-    let before = run(
-        DetectConfig {
-            split: None,
-            ..DetectConfig::default()
-        },
-        &points,
-    );
-    // The fixture is the failure mode: the dilation alone joins them.
-    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
-    let after = run(DetectConfig::default(), &points);
+    Some((points, target, car))
+}
+
+/// Two obstacles: one within 1 m of the pedestrian, the other within the eval gate of the car.
+fn assert_apart(after: &[Obstacle], target: [f32; 2], car: &Labelled) {
     assert_eq!(after.len(), 2, "{after:?}");
-    assert_eq!(near(&after, target[0], target[1], 1.0), 1, "{after:?}");
-    // The other one is the car, centred within the eval gate of its centre.
+    assert_eq!(near(after, target[0], target[1], 1.0), 1, "{after:?}");
     let car_obs: Vec<Obstacle> = after
         .iter()
         .filter(|o| near(&[**o], target[0], target[1], 1.0) == 0)
@@ -131,6 +126,44 @@ fn a_real_pedestrian_beside_a_real_car_comes_apart() {
         1,
         "{after:?}"
     );
+}
+
+#[test]
+fn a_real_pedestrian_beside_a_real_car_comes_apart() {
+    let Some((points, target, car)) = pedestrian_beside_car(0.6) else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let before = run(
+        DetectConfig {
+            split: None,
+            ..DetectConfig::default()
+        },
+        &points,
+    );
+    // The fixture is the failure mode: the dilation alone joins them.
+    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
+    assert_apart(&run(DetectConfig::default(), &points), target, &car);
+}
+
+#[test]
+fn the_person_pass_separates_a_pedestrian_a_quarter_metre_from_a_car() {
+    let Some((points, target, car)) = pedestrian_beside_car(0.25) else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    // Closer than the coarse pass's gap (0.2 m + 0.01 m per m of range): without the person
+    // pass they stay one obstacle.
+    let coarse_only = DetectConfig {
+        split: Some(SplitConfig {
+            person: None,
+            ..SplitConfig::default()
+        }),
+        ..DetectConfig::default()
+    };
+    let before = run(coarse_only, &points);
+    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
+    assert_apart(&run(DetectConfig::default(), &points), target, &car);
 }
 
 #[test]

@@ -307,6 +307,30 @@ impl ClusterAcc {
     }
 }
 
+/// One piece found by [`split_component`], as its acceptance test sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Piece {
+    /// Occupied cells in the piece.
+    pub cells: u32,
+    /// Grid rows spanned (first, last).
+    pub rows: (u32, u32),
+    /// Grid columns spanned (first, last).
+    pub cols: (u32, u32),
+    /// Union of the piece's height-voxel masks (0 when no masks were given).
+    pub z_union: u64,
+    /// Obstacle points in the piece's cells (0 when no counts were given).
+    pub points: u32,
+    /// One of its cells (the union–find root), e.g. to look up the ground under it.
+    pub root_cell: u32,
+}
+
+impl Piece {
+    /// The longer of its row and column spans, in cells.
+    pub fn extent(&self) -> u32 {
+        (self.rows.1 - self.rows.0).max(self.cols.1 - self.cols.0) + 1
+    }
+}
+
 /// Second pass inside one component of the dilated image: its *occupied* cells are joined
 /// again, but only across gaps of at most `gap_cells` cells (Chebyshev distance), so objects
 /// the wider dilation joined — a pedestrian beside a car, a car beside a wall — come apart,
@@ -315,14 +339,17 @@ impl ClusterAcc {
 /// `cells` are the component's occupied cells in row-major order (as
 /// [`crate::perception::detect::Detector`] groups them); every cell of `cells` must carry
 /// `label` in `labels`. The largest piece keeps `label`; every other piece of at least
-/// `min_piece_cells` cells and at most `max_piece_cells` cells long along the grid's axes
-/// (one road user, not a stretch of wall or hedge) gets the next free label (`*next_label`,
-/// then incremented, while it stays ≤ `max_label`; at most 32 per component); the other
-/// pieces keep `label` (they stay with the largest piece: never lost). `index` (cell → position in `cells`) and
-/// `forest` (union–find over positions) are scratch of at least `geom.len()` and
-/// `cells.len()` entries. Returns the number of new labels given.
+/// `min_piece_cells` cells that `accept` takes (one road user, not a stretch of wall or
+/// hedge) gets the next free label (`*next_label`, then incremented, while it stays
+/// ≤ `max_label`; at most 32 per component); the other pieces keep `label` (they stay with
+/// the largest piece: never lost). With `largest_too`, the largest piece is offered to
+/// `accept` as well and, when taken, also gets a new label (then `label` keeps only what no
+/// test took). `z_bits` (per-cell height-voxel masks, or empty) fills [`Piece::z_union`],
+/// `counts` (per-cell obstacle points, or empty) [`Piece::points`].
+/// `index` (cell → position in `cells`) and `forest` (union–find over positions) are scratch
+/// of at least `geom.len()` and `cells.len()` entries. Returns the number of new labels given.
 ///
-/// O(cells · gap_cells²); no allocation.
+/// O(cells · gap_cells); no allocation.
 ///
 /// # Errors
 /// [`ClusterError::BufferTooSmall`] when a scratch buffer is too short.
@@ -338,7 +365,10 @@ pub fn split_component(
     max_label: u16,
     gap_cells: usize,
     min_piece_cells: u32,
-    max_piece_cells: u32,
+    z_bits: &[u64],
+    counts: &[u16],
+    largest_too: bool,
+    accept: impl Fn(&Piece) -> bool,
 ) -> Result<u32, ClusterError> {
     let m = cells.len();
     let (nx, ny) = (geom.nx(), geom.ny());
@@ -413,47 +443,66 @@ pub fn split_component(
     for k in 0..m {
         index[cells[forest[k] as usize] as usize] += 1;
     }
+    if (0..m).filter(|&k| forest[k] as usize == k).count() < 2 {
+        // One piece: nothing to separate.
+        return Ok(0);
+    }
     let mut largest = 0usize;
     for k in 0..m {
         if forest[k] as usize == k && index[cells[k] as usize] > index[cells[largest] as usize] {
             largest = k;
         }
     }
-    // The other big pieces' extents (cells along rows and columns), at most PIECES of them.
+    // The big pieces' extents and height masks, at most PIECES of them (the largest first
+    // when it is offered too).
     const PIECES: usize = 32;
-    // (root position, row min, row max, column min, column max)
-    let mut pieces = [(0u32, u32::MAX, 0u32, u32::MAX, 0u32); PIECES];
+    let empty = Piece {
+        cells: 0,
+        rows: (u32::MAX, 0),
+        cols: (u32::MAX, 0),
+        z_union: 0,
+        points: 0,
+        root_cell: 0,
+    };
+    let mut pieces = [empty; PIECES];
+    let mut roots = [0u32; PIECES];
     let mut np = 0;
+    if largest_too {
+        roots[0] = largest as u32;
+        np = 1;
+    }
     for k in 0..m {
         if forest[k] as usize == k && k != largest && index[cells[k] as usize] >= min_piece_cells {
             if np == PIECES {
                 break;
             }
-            pieces[np].0 = k as u32;
+            roots[np] = k as u32;
             np += 1;
         }
     }
+    for (p, &root) in pieces[..np].iter_mut().zip(&roots[..np]) {
+        p.cells = index[cells[root as usize] as usize];
+        p.root_cell = cells[root as usize];
+    }
     for k in 0..m {
         let root = forest[k];
-        if let Some(p) = pieces[..np].iter_mut().find(|p| p.0 == root) {
-            let (r, c) = (
-                (cells[k] as usize / ny) as u32,
-                (cells[k] as usize % ny) as u32,
-            );
-            p.1 = p.1.min(r);
-            p.2 = p.2.max(r);
-            p.3 = p.3.min(c);
-            p.4 = p.4.max(c);
+        if let Some(i) = roots[..np].iter().position(|&r| r == root) {
+            let p = &mut pieces[i];
+            let cell = cells[k] as usize;
+            let (r, c) = ((cell / ny) as u32, (cell % ny) as u32);
+            p.rows = (p.rows.0.min(r), p.rows.1.max(r));
+            p.cols = (p.cols.0.min(c), p.cols.1.max(c));
+            p.z_union |= z_bits.get(cell).copied().unwrap_or(0);
+            p.points += u32::from(counts.get(cell).copied().unwrap_or(0));
         }
     }
-    // New labels for the pieces of one road user's size, in order of first appearance; a
-    // longer piece (a stretch of wall or hedge) stays with the largest.
+    // New labels for the pieces the test takes, in order of first appearance; the others
+    // stay with the largest.
     let mut given = 0;
-    for p in &pieces[..np] {
-        let extent = (p.2 - p.1).max(p.4 - p.3) + 1;
-        if extent <= max_piece_cells && *next_label <= max_label {
+    for (p, &root) in pieces[..np].iter().zip(&roots[..np]) {
+        if *next_label <= max_label && accept(p) {
             // Flag the root: its new label, stored with the top bit set.
-            index[cells[p.0 as usize] as usize] = (1 << 31) | *next_label as u32;
+            index[cells[root as usize] as usize] = (1 << 31) | *next_label as u32;
             *next_label += 1;
             given += 1;
         }
@@ -705,7 +754,10 @@ mod tests {
             10,
             3,
             2,
-            10,
+            &[],
+            &[],
+            false,
+            |p| p.extent() <= 10,
         )
         .unwrap();
         assert_eq!((n, next), (0, 2));
@@ -724,7 +776,10 @@ mod tests {
             10,
             2,
             2,
-            10,
+            &[],
+            &[],
+            false,
+            |p| p.extent() <= 10,
         )
         .unwrap();
         assert_eq!((n, next), (1, 3));
@@ -747,7 +802,10 @@ mod tests {
             10,
             2,
             2,
-            2,
+            &[],
+            &[],
+            false,
+            |p| p.extent() <= 2,
         )
         .unwrap();
         assert_eq!((n, next), (0, 2));
@@ -765,10 +823,86 @@ mod tests {
             10,
             2,
             2,
-            10,
+            &[],
+            &[],
+            false,
+            |p| p.extent() <= 10,
         )
         .unwrap();
         assert_eq!(n, 0);
         assert!(cells.iter().all(|&c| labels[c as usize] == 1));
+    }
+
+    #[test]
+    fn split_offers_the_largest_piece_and_sums_points_and_heights() {
+        // As above: a 3 x 3 block (cols 0-2), a 2 x 3 block (cols 6-8), a lone cell at 99.
+        let g = geom();
+        let mut cells = std::vec::Vec::new();
+        for r in 0..3u32 {
+            for c in (0..3u32).chain(if r < 2 { 6..9 } else { 0..0 }) {
+                cells.push(r * 10 + c);
+            }
+        }
+        cells.push(99);
+        cells.sort_unstable();
+        // Heights: the small block has voxel 5 set, the big one voxel 1; two points a cell.
+        let mut z = [0u64; 100];
+        let mut counts = [0u16; 100];
+        for &c in &cells {
+            z[c as usize] = if c % 10 >= 6 { 1 << 5 } else { 1 << 1 };
+            counts[c as usize] = 2;
+        }
+        let run = |largest_too: bool, accept: &dyn Fn(&Piece) -> bool| {
+            let mut labels = [0u16; 100];
+            for &c in &cells {
+                labels[c as usize] = 1;
+            }
+            let (mut index, mut forest) = ([0xa5a5_a5a5u32; 100], [0xa5a5_a5a5u32; 100]);
+            let mut next = 2;
+            let n = split_component(
+                &g,
+                &cells,
+                &mut labels,
+                &mut index,
+                &mut forest,
+                1,
+                &mut next,
+                10,
+                2,
+                2,
+                &z,
+                &counts,
+                largest_too,
+                accept,
+            )
+            .unwrap();
+            (n, next, labels)
+        };
+        // Only pieces with voxel 5 (the small block): the largest is offered but refused.
+        let seen = core::cell::RefCell::new(std::vec::Vec::new());
+        let (n, next, labels) = run(true, &|p| {
+            seen.borrow_mut().push(*p);
+            p.z_union == 1 << 5
+        });
+        assert_eq!((n, next), (1, 3));
+        assert_eq!((labels[0], labels[6], labels[99]), (1, 2, 1));
+        let seen = seen.into_inner();
+        assert_eq!(seen.len(), 2, "{seen:?}");
+        assert_eq!(
+            (seen[0].cells, seen[0].points, seen[0].z_union),
+            (9, 18, 1 << 1)
+        );
+        assert_eq!((seen[1].cells, seen[1].points), (6, 12));
+        assert_eq!(
+            (seen[1].rows, seen[1].cols, seen[1].extent()),
+            ((0, 1), (6, 8), 3)
+        );
+        // Everything taken: both blocks get new labels, the lone cell keeps the old one.
+        let (n, next, labels) = run(true, &|_| true);
+        assert_eq!((n, next), (2, 4));
+        assert_eq!((labels[0], labels[6], labels[99]), (2, 3, 1));
+        // Without `largest_too` the largest is never offered.
+        let (n, _, labels) = run(false, &|p| p.cells == 9);
+        assert_eq!((n, labels[0]), (0, 1));
     }
 }

@@ -24,7 +24,7 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, split_component, ClusterAcc, LabelStats, NO_LABEL,
+    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
@@ -128,6 +128,73 @@ pub struct SplitConfig {
     /// Cells a piece needs to become a cluster (default 5: a person 20 m away leaves a
     /// half-ring outline of more than that).
     pub min_piece_cells: u32,
+    /// Person pass (`None`: off): inside every component longer than
+    /// [`PersonSplit::min_length_m`], pieces of a person's shape separated from the rest by
+    /// more than the expected spacing of returns at their range become clusters of their own.
+    pub person: Option<PersonSplit>,
+}
+
+/// The person pass of [`SplitConfig`]: a pedestrian standing beside a car, a wall or another
+/// pedestrian, closer than the coarse pass's gap.
+///
+/// The gap is taken from the beam geometry, not from data: along a scan line, returns of
+/// one surface at range `r` lie `s = r · angular_step` apart, so two returns of one surface
+/// leave at most `⌊s / cell⌋` empty cells between them, and the many scan lines over a
+/// person's upright body fall on one arc of the top view. The pass joins cells across at
+/// most `⌊max(gap_m, s) / cell⌋` empty cells (0 up to 28 m at 0.2° and 0.1 m cells: only
+/// touching cells), which two surfaces 0.2 m apart exceed. A piece so separated is
+/// accepted only when it looks like a person (footprint at most `max_extent_m`, returns from
+/// at most `max_bottom_m` to at least `min_top_m` above the ground), so a car falling apart
+/// at that gap keeps its pieces together. A person's smallest piece is what one scan line
+/// leaves on a 0.4 m-wide body: `0.4 / max(cell, s)` cells, at least 2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PersonSplit {
+    /// Components longer than this (m) are searched (default 1.2: room for a person and
+    /// something beside them) …
+    pub min_length_m: f32,
+    /// … unless their footprint (minimum-area rectangle of the cells) is that of one car:
+    /// length within this range (m, default 2.5–5.0) and width at most
+    /// [`PersonSplit::car_max_width_m`]. A person beside a car widens or lengthens the
+    /// footprint beyond it; a car alone, whose sparse returns the touching-cells join would
+    /// cut into pieces, is left whole.
+    pub car_length_m: (f32, f32),
+    /// Widest footprint of one car (m, default 2.0).
+    pub car_max_width_m: f32,
+    /// Horizontal angle between returns of a scan line (degrees, default 0.2: spinning
+    /// sensors of 32 to 128 beams at 10 Hz turn 0.1–0.2° per return; some 0.35°).
+    pub angular_step_deg: f32,
+    /// Narrowest gap (m) at short range (default 0: touching cells only).
+    pub gap_m: f32,
+    /// Largest footprint side of a person piece (m, default 1.2).
+    pub max_extent_m: f32,
+    /// A person piece's highest return is at least this high above the ground (m, 1.2).
+    pub min_top_m: f32,
+    /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
+    pub max_bottom_m: f32,
+    /// Obstacle points a person piece needs (default 10; a person at 20 m leaves about 25 on
+    /// a 32-beam sensor).
+    pub min_points: u32,
+    /// A person piece's centre lies at least this far (m) outside the footprint of what is
+    /// left of its component (default 0.25: a person's half-width; a person stands beside
+    /// a car or a wall, not in its outline, where a car's own corners and roof come apart).
+    pub min_clearance_m: f32,
+}
+
+impl Default for PersonSplit {
+    fn default() -> Self {
+        Self {
+            min_length_m: 1.2,
+            car_length_m: (2.5, 5.0),
+            car_max_width_m: 2.0,
+            angular_step_deg: 0.2,
+            gap_m: 0.0,
+            max_extent_m: 1.2,
+            min_top_m: 1.2,
+            max_bottom_m: 1.0,
+            min_points: 10,
+            min_clearance_m: 0.25,
+        }
+    }
 }
 
 impl Default for SplitConfig {
@@ -138,6 +205,7 @@ impl Default for SplitConfig {
             gap_m: 0.2,
             gap_per_m: 0.01,
             min_piece_cells: 5,
+            person: Some(PersonSplit::default()),
         }
     }
 }
@@ -743,7 +811,10 @@ impl<'a> Detector<'a> {
                 max_label,
                 gap_cells,
                 split.min_piece_cells,
-                libm::ceilf(split.max_length_m / cell) as u32,
+                &[],
+                &[],
+                false,
+                |p: &Piece| p.extent() <= libm::ceilf(split.max_length_m / cell) as u32,
             ) {
                 self.stats.split_clusters += given;
                 if given > 0 {
@@ -752,6 +823,157 @@ impl<'a> Detector<'a> {
             }
         }
         self.label_stats.clusters = next - 1;
+        if let Some(person) = split.person {
+            self.split_persons(&person, cap);
+        }
+    }
+
+    /// The person pass ([`PersonSplit`]) over every cluster, after the coarse split.
+    fn split_persons(&mut self, person: &PersonSplit, cap: usize) {
+        let geom = *self.grid.geometry();
+        let cell = geom.cell_m();
+        let k = self.label_stats.clusters as usize;
+        let max_label = cap.min(CLUSTERS_MAX_CLUSTERS) as u16;
+        let mut next = k as u16 + 1;
+        let step = person.angular_step_deg.to_radians();
+        let max_extent = libm::ceilf(person.max_extent_m / cell) as u32;
+        let min_length_cells = person.min_length_m / cell;
+        let mut hull = Hull::new();
+        for idx in 0..k {
+            let (start, end) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
+            if end - start < 4 {
+                continue;
+            }
+            let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+            for &i in &self.stack[start..end] {
+                let (r, c) = geom.cell_rc(i as usize);
+                r0 = r0.min(r);
+                r1 = r1.max(r);
+                c0 = c0.min(c);
+                c1 = c1.max(c);
+            }
+            // The axis-aligned extent bounds the footprint's length from above and from
+            // below (by 1/√2): enough for a trigger.
+            if (((r1 - r0).max(c1 - c0) + 1) as f32) <= min_length_cells {
+                continue;
+            }
+            hull.clear();
+            for &i in &self.stack[start..end] {
+                hull.push(geom.cell_center(i as usize));
+            }
+            let Some(rect) = hull.min_area_rect(cell * 0.5) else {
+                continue;
+            };
+            let (l0, l1) = person.car_length_m;
+            let one_car =
+                rect.width <= person.car_max_width_m && rect.length >= l0 && rect.length <= l1;
+            if rect.length <= person.min_length_m || one_car {
+                continue;
+            }
+            let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
+            let spacing = libm::hypotf(x, y) * step;
+            let gap = person.gap_m.max(spacing);
+            let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
+            let min_cells = libm::floorf(0.4 / spacing.max(cell)).max(2.0) as u32;
+            let ground = &self.ground;
+            let (min_top, max_bottom) = (person.min_top_m, person.max_bottom_m);
+            let min_points = person.min_points;
+            let person_like = |p: &Piece| -> bool {
+                if p.extent() > max_extent || p.z_union == 0 || p.points < min_points {
+                    return false;
+                }
+                let Some(g) = ground.ground_height(p.root_cell as usize) else {
+                    return false;
+                };
+                let lo = geom.z_of_level(p.z_union.trailing_zeros()) - g;
+                let hi = geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g;
+                lo <= max_bottom && hi >= min_top
+            };
+            let first_new = next;
+            if let Ok(given) = split_component(
+                &geom,
+                &self.stack[start..end],
+                self.labels,
+                self.parent,
+                self.morph.integral,
+                idx as u16 + 1,
+                &mut next,
+                max_label,
+                gap_cells,
+                min_cells,
+                self.cell_bits,
+                self.cell_points,
+                true,
+                person_like,
+            ) {
+                if given > 0 {
+                    let clear = person.min_clearance_m;
+                    let kept =
+                        self.keep_outside(idx, start, end, (first_new, next), clear, &mut hull);
+                    next = first_new + kept;
+                    self.stats.split_clusters += u32::from(kept);
+                    if kept > 0 {
+                        self.regroup(idx, start, end, first_new, next);
+                    }
+                }
+            }
+        }
+        self.label_stats.clusters = next - 1;
+    }
+
+    /// Of the person pieces `first..next` cut from cluster `idx` (cells `stack[start..end]`),
+    /// keep those whose centre lies at least `clear` m outside the footprint of what is left
+    /// (its minimum-area rectangle): a person stands beside a car or a wall, not inside its
+    /// outline, where the roof, bonnet and corner returns of a car come apart.
+    /// The others go back to `idx`; the kept ones are renumbered from `first`. Returns how
+    /// many were kept.
+    fn keep_outside(
+        &mut self,
+        idx: usize,
+        start: usize,
+        end: usize,
+        (first, next): (u16, u16),
+        clear: f32,
+        hull: &mut Hull,
+    ) -> u16 {
+        let geom = *self.grid.geometry();
+        let label = idx as u16 + 1;
+        let n = usize::from(next - first).min(32);
+        let mut sums = [(0.0f32, 0.0f32, 0u32); 32];
+        hull.clear();
+        for &i in &self.stack[start..end] {
+            let (x, y) = geom.cell_center(i as usize);
+            let l = self.labels[i as usize];
+            if l == label {
+                hull.push((x, y));
+            } else if l >= first && usize::from(l - first) < n {
+                let s = &mut sums[usize::from(l - first)];
+                *s = (s.0 + x, s.1 + y, s.2 + 1);
+            }
+        }
+        let rest = hull.min_area_rect(geom.cell_m() * 0.5);
+        let mut map = [label; 32];
+        let mut kept = 0u16;
+        for (j, &(sx, sy, c)) in sums[..n].iter().enumerate() {
+            let inside = rest.is_some_and(|r| {
+                let (px, py) = (sx / c.max(1) as f32 - r.x, sy / c.max(1) as f32 - r.y);
+                let (cs, sn) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
+                let u = px * cs + py * sn;
+                let w = -px * sn + py * cs;
+                libm::fabsf(u) < r.length * 0.5 + clear && libm::fabsf(w) < r.width * 0.5 + clear
+            });
+            if !inside {
+                map[j] = first + kept;
+                kept += 1;
+            }
+        }
+        for &i in &self.stack[start..end] {
+            let l = &mut self.labels[i as usize];
+            if *l >= first && usize::from(*l - first) < n {
+                *l = map[usize::from(*l - first)];
+            }
+        }
+        kept
     }
 
     /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and

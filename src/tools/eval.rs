@@ -85,6 +85,9 @@ struct Args {
     /// Second pass: cells a piece needs (default `SplitConfig`'s).
     #[arg(long)]
     split_min_cells: Option<u32>,
+    /// Ablation: no person pass inside the components (`SplitConfig::person`).
+    #[arg(long)]
+    no_person_split: bool,
     /// Ablation: no margin around the ROI (objects cut by its edge are judged on their cut part).
     #[arg(long)]
     no_margin: bool,
@@ -399,6 +402,14 @@ pub fn score_frame(
             })
             .count();
         s.split += (inside > 1) as usize;
+        if inside > 1 {
+            line.push_str(&format!(
+                "\n    {} at ({:.2}, {:.2}): {inside} obstacles centred on it",
+                l.class.name(),
+                l.center[0],
+                l.center[1]
+            ));
+        }
         s.on_objects += inside;
         s.objects_hit += (inside > 0) as usize;
     }
@@ -747,6 +758,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         set(a.split_gap_per_m, "split-gap-per-m", &mut sp.gap_per_m)?;
         if let Some(c) = a.split_min_cells {
             sp.min_piece_cells = c;
+        }
+    }
+    if a.no_person_split {
+        if let Some(sp) = cfg.split.as_mut() {
+            sp.person = None;
         }
     }
     if a.no_split {
