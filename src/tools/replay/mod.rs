@@ -212,40 +212,27 @@ pub fn summary_line(s: &Summary) -> String {
     )
 }
 
-/// Allocation counting: the binary's counting allocator (`runtime::alloc`) or, in tests,
-/// [`crate::testkit::alloc_count`]; armed only around the perception's own code.
+/// Allocation counting with the binary's counting allocator (`runtime::alloc`, also the
+/// one the tests install), armed only around the perception's own code (its scan intake and
+/// driver threads, vehicle frames, the cycle and the transmit path). It counts every thread
+/// while armed, so nothing the replay itself does may sit inside a window.
 mod alloc_guard {
     use crate::runtime::alloc as rt;
-    use crate::testkit::alloc_count as tk;
 
     /// Start counting.
     pub fn arm() {
-        tk::arm();
         rt::arm();
     }
 
     /// Stop counting.
     pub fn disarm() {
-        tk::disarm();
         rt::disarm();
     }
 
-    /// Allocations counted so far (None: no counting allocator installed). The runtime's
-    /// counter is probed with one allocation, which `count` subtracts.
+    /// Allocations counted so far (None: the counting allocator is not installed).
     pub fn count() -> Option<u64> {
-        if let Some(n) = tk::count() {
-            return Some(n);
-        }
-        let before = rt::allocations();
-        rt::arm();
-        drop(std::hint::black_box(Box::new(0u8)));
-        rt::disarm();
-        let after = rt::allocations();
-        (after > before)
-            .then_some(before - PROBES.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+        rt::installed().then(rt::allocations)
     }
-
-    static PROBES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 }
 
 enum Source {
@@ -475,7 +462,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             let c0 = std::time::Instant::now();
             let frames = engine.cycle(now);
             let c_us = c0.elapsed().as_micros() as u64;
-            cycle_times.push(c_us);
             overruns += u64::from(c_us > cycle_us as u64);
             for f in frames {
                 let _ = can.queue.push(*f);
@@ -491,6 +477,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             };
             engine.set_tx_counts(can.queue.counts().to_tx_counts());
             alloc_guard::disarm();
+            cycle_times.push(c_us);
             bus.clear();
             can.collect(now, sent, &mut bus)?;
             if let Some(t) = newest_scan.take() {
@@ -637,7 +624,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                 let Some(path) = lasers.get_mut(idx) else {
                     continue;
                 };
-                alloc_guard::arm();
+                // `deliver` arms the allocation count around the driver's part itself.
                 path.deliver(&bytes, cut_after, |rec| {
                     points += (0..rec.scan.len())
                         .filter(|&i| rec.scan.point(0, i).is_some())
@@ -645,7 +632,6 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     engine.on_scan(idx, rec, at);
                     newest_scan = Some(rec.received_at);
                 })?;
-                alloc_guard::disarm();
                 if simulated {
                     rec_lasers[idx].push(ChannelRecord {
                         t_us,
@@ -657,12 +643,18 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             Event::Camera { t_us, seq, pixels } => {
                 if let Some(src) = camera_src.as_mut() {
                     match src.next_frame(&mut cam_frame) {
-                        Ok(FrameStatus::Frame) => engine.on_camera(at),
+                        Ok(FrameStatus::Frame) => {
+                            alloc_guard::arm();
+                            engine.on_camera(at);
+                            alloc_guard::disarm();
+                        }
                         Ok(_) => {}
                         Err(e) => writeln!(out, "camera: {e}")?,
                     }
                 } else {
+                    alloc_guard::arm();
                     engine.on_camera(at);
+                    alloc_guard::disarm();
                 }
                 if simulated {
                     rec_cam.push((t_us, seq, pixels));
