@@ -1,6 +1,7 @@
 //! `ugv-perception eval`: detection scored on labelled real frames.
 //!
-//! For each frame of each data set (KITTI layout, Argoverse 2 layout), the detector runs twice
+//! For each frame of each data set (KITTI layout, Argoverse 2 layout, SemanticKITTI with boxes
+//! from its instances' visible points), the detector runs twice
 //! — depth-adaptive and traditional morphology — and its obstacles are matched to the labelled
 //! boxes:
 //! - **Scored objects**: cars, pedestrians and cyclists whose centre lies inside the region of
@@ -23,6 +24,8 @@
 //!   profile) equals the label, with the confusion matrix and the *unknown* answers (counted
 //!   as not recognised). The network was trained on objects cut from these same frames and
 //!   LiDARNet, so on these frames this is an optimistic figure; `train` reports the held-out one.
+//! - **Where misses are lost**: each missed object is put down to the stage that lost it
+//!   ([`MISS_STAGES`]), counted per data set.
 //! - **Time**: ms per frame per stage, mean and max (one thread, this machine; see `bench`
 //!   for percentiles).
 
