@@ -56,6 +56,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::dst::main,
     ),
     (
+        "emulate",
+        "a SICK scanner on TCP and the vehicle's slcan bus on a pty, for run --config",
+        tools::emulate::main,
+    ),
+    (
         "replay",
         "replay a HIL scenario folder through the real byte paths",
         tools::replay::main,
@@ -89,6 +94,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         "traversable-eval",
         "score the camera path on the shared KITTI camera frames",
         tools::traversable::eval_main,
+    ),
+    (
+        "camera-eval",
+        "camera evidence per object class and water detection on simulated frames",
+        tools::camera_eval::main,
     ),
 ];
 

@@ -3,9 +3,11 @@
 //! program and subcommand names.
 
 pub mod bench;
+pub mod camera_eval;
 pub mod dataset;
 pub mod detect;
 pub mod dst;
+pub mod emulate;
 pub mod eval;
 pub mod ground_eval;
 pub mod logger;
