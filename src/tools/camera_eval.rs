@@ -25,7 +25,7 @@ use crate::fusion::camera::{
 use crate::fusion::dst::singleton;
 use crate::io::camera::{FileFrameSource, Frame, FrameSource, FrameStatus, Pacing};
 use crate::perception::camera::evidence::{
-    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, Rect,
+    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, sv_ratio_masked, Rect,
 };
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
@@ -63,6 +63,10 @@ struct Args {
     /// Slope of the S = ray · V line of `sv_ratio`'s below-ray share.
     #[arg(long, default_value_t = 0.45)]
     sv_ray: f32,
+    /// S/V over the object mask's pixels (`evidence::sv_ratio_masked`) instead of the whole
+    /// bounding rectangle (as `runtime::camera` measures it).
+    #[arg(long)]
+    masked_sv: bool,
 }
 
 /// Label of a measured patch: the five off-road classes, or dry ground.
@@ -138,11 +142,22 @@ fn jitter_world(s: &mut Session, seed: u64) {
 }
 
 /// The features of one rectangle (as the vehicle measures them).
-fn features(img: &RgbImage<'_>, rect: Rect, mask: &mut [u8], ray: f32) -> CameraFeatures {
-    object_mask(img, rect, mask);
+fn features(
+    img: &RgbImage<'_>,
+    rect: Rect,
+    mask: &mut [u8],
+    ray: f32,
+    masked_sv: bool,
+) -> CameraFeatures {
+    let on = object_mask(img, rect, mask);
     let curve = chain_code_curvature(mask, img.width(), img.height(), rect);
+    let sv = if masked_sv && on >= 4 {
+        sv_ratio_masked(img, rect, mask, ray)
+    } else {
+        sv_ratio(img, rect, ray)
+    };
     CameraFeatures {
-        sv_ratio: sv_ratio(img, rect, ray).map(|s| s.ratio),
+        sv_ratio: sv.map(|s| s.ratio),
         glcm_contrast: glcm_contrast(img, rect),
         mean_turn: curve.map(|c| c.mean_turn),
         parallel_share: curve.map(|c| c.parallel_share),
@@ -170,6 +185,7 @@ pub fn measure_scene(
     jitter: Option<u64>,
     max_range: f32,
     ray: f32,
+    masked_sv: bool,
 ) -> anyhow::Result<SceneViews> {
     let Some(spec) = m.camera.clone() else {
         bail!("scenario {} has no camera", m.name);
@@ -254,7 +270,7 @@ pub fn measure_scene(
                 label: label_of(b.class),
                 range_m: r,
                 pixels: (rect.w * rect.h) as u32,
-                features: features(&img, rect, &mut mask, ray),
+                features: features(&img, rect, &mut mask, ray, masked_sv),
             });
         }
         // Dry ground: 2 m squares on the track ahead, 1 m clear of every object's footprint.
@@ -280,7 +296,7 @@ pub fn measure_scene(
                     label: GROUND,
                     range_m: cam_range(gx, gy),
                     pixels: (rect.w * rect.h) as u32,
-                    features: features(&img, rect, &mut mask, ray),
+                    features: features(&img, rect, &mut mask, ray, masked_sv),
                 });
             }
         }
@@ -510,7 +526,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("reading {}", a.dir.join("manifest.toml").display()))?;
     let committed = Manifest::parse(&text)?;
     // Breakpoints are fitted on the committed scene only.
-    let base = measure_scene(&committed, Some(&a.dir), None, a.max_range, a.sv_ray)?;
+    let base = measure_scene(
+        &committed,
+        Some(&a.dir),
+        None,
+        a.max_range,
+        a.sv_ray,
+        a.masked_sv,
+    )?;
     let fitted = fit(&base.views);
     let modified = a.seed.is_some() || a.jitter.is_some();
     let scene = if modified {
@@ -518,7 +541,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         if let Some(s) = a.seed {
             m.seed = s;
         }
-        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray)?
+        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray, a.masked_sv)?
     } else {
         base
     };

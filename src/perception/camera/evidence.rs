@@ -84,6 +84,47 @@ pub fn sv_ratio(img: &RgbImage<'_>, rect: Rect, ray: f32) -> Option<SvStats> {
     })
 }
 
+/// [`sv_ratio`] over the pixels of `rect` whose `mask` entry (`width × height` of `img`) is
+/// non-zero — the object's own pixels, not the background its bounding rectangle takes in;
+/// `None` when none is set or `mask` is too short.
+pub fn sv_ratio_masked(img: &RgbImage<'_>, rect: Rect, mask: &[u8], ray: f32) -> Option<SvStats> {
+    let (w, h) = (img.width(), img.height());
+    if mask.len() < w * h {
+        return None;
+    }
+    let (x0, y0, x1, y1) = rect.clip(w, h);
+    let (mut ss, mut vs, mut below, mut n) = (0.0f64, 0.0f64, 0u32, 0u32);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if mask[y * w + x] == 0 {
+                continue;
+            }
+            let [r, g, b] = img.px(y * w + x);
+            let mx = r.max(g).max(b) as f32;
+            let mn = r.min(g).min(b) as f32;
+            let s = if mx > 0.0 { (mx - mn) / mx } else { 0.0 };
+            let v = mx / 255.0;
+            ss += s as f64;
+            vs += v as f64;
+            if v > 0.0 && s < ray * v {
+                below += 1;
+            }
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let (s, v) = ((ss / n as f64) as f32, (vs / n as f64) as f32);
+    Some(SvStats {
+        pixels: n,
+        saturation: s,
+        value: v,
+        ratio: if v > 0.0 { s / v } else { f32::INFINITY },
+        below_ray: below as f32 / n as f32,
+    })
+}
+
 /// Grey levels of the co-occurrence table.
 pub const GLCM_LEVELS: usize = 16;
 

@@ -1101,9 +1101,16 @@ mod tests {
                 cells = c.cells;
             }
         }
-        let same = masks[0].iter().zip(&masks[1]).filter(|(a, b)| a == b).count();
+        let same = masks[0]
+            .iter()
+            .zip(&masks[1])
+            .filter(|(a, b)| a == b)
+            .count();
         assert!(same >= 2400 * 97 / 100, "{same} of 2400 agree");
-        assert!(cells > 0 && (cells as usize) < 1300, "cells computed {cells}");
+        assert!(
+            cells > 0 && (cells as usize) < 1300,
+            "cells computed {cells}"
+        );
         assert_eq!(masks[1][30 * 60 + 35], TRAVERSABLE);
     }
 
