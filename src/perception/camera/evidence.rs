@@ -412,6 +412,47 @@ mod tests {
     }
 
     #[test]
+    fn object_mask_finds_a_disc_and_masked_sv_ignores_the_background() {
+        // A 20 × 20 rectangle: a bright unsaturated disc (r = 6) on saturated soil.
+        let rgb = patch(20, 20, |x, y| {
+            let (dx, dy) = (x as i32 - 10, y as i32 - 10);
+            if dx * dx + dy * dy <= 36 {
+                [200, 205, 215]
+            } else {
+                [120, 90, 40]
+            }
+        });
+        let img = RgbImage::new(&rgb, 20, 20).unwrap();
+        let all = Rect {
+            x: 0,
+            y: 0,
+            w: 20,
+            h: 20,
+        };
+        let mut mask = vec![0xa5u8; 400];
+        let n = object_mask(&img, all, &mut mask);
+        let disc = (0..400)
+            .filter(|i| {
+                let (dx, dy) = ((i % 20) as i32 - 10, (i / 20) as i32 - 10);
+                dx * dx + dy * dy <= 36
+            })
+            .count();
+        assert_eq!(n as usize, disc);
+        assert_eq!(mask[10 * 20 + 10], 1);
+        assert_eq!(mask[0], 0);
+        assert!(mask.iter().all(|&m| m <= 1), "every pixel written");
+        // Over the mask only: the disc's own S/V; over the rectangle: mixed with the soil.
+        let m = sv_ratio_masked(&img, all, &mask, 0.5).unwrap();
+        let r = sv_ratio(&img, all, 0.5).unwrap();
+        assert_eq!(m.pixels as usize, disc);
+        assert!(m.ratio < 0.15 && r.ratio > 0.4, "{m:?} {r:?}");
+        // A short mask, an empty rectangle: nothing measured, nothing written.
+        assert_eq!(object_mask(&img, all, &mut [0u8; 10]), 0);
+        assert!(sv_ratio_masked(&img, all, &[0u8; 10], 0.5).is_none());
+        assert!(sv_ratio_masked(&img, all, &[0u8; 400], 0.5).is_none());
+    }
+
+    #[test]
     fn an_obstacle_box_covers_its_pixels() {
         // f = 100, principal point (50, 40), level camera 1.5 m up (hand-computable).
         let cam = Camera::from_mount(100.0, 100.0, 50.0, 40.0, [0.0, 0.0, 1.5], [0.0; 3], 100, 80)

@@ -1115,6 +1115,52 @@ mod tests {
     }
 
     #[test]
+    fn opening_removes_thin_traversable_structures_only() {
+        // 30 × 20: a traversable 10 × 10 block, a 1-pixel line and a lone pixel.
+        let (w, h) = (30usize, 20usize);
+        let mut mask = vec![NOT_TRAVERSABLE; w * h];
+        for y in 5..15 {
+            for x in 2..12 {
+                mask[y * w + x] = TRAVERSABLE;
+            }
+            mask[y * w + 20] = TRAVERSABLE;
+        }
+        mask[2 * w + 26] = TRAVERSABLE;
+        mask[18 * w + 26] = UNDECIDED;
+        let mut scratch = vec![0u32; w * h];
+        let removed = open_traversable(&mut mask, w, h, 1, &mut scratch).unwrap();
+        assert_eq!(removed, 10 + 1);
+        assert!((5..15).all(|y| (2..12).all(|x| mask[y * w + x] == TRAVERSABLE)));
+        assert_eq!(mask[10 * w + 20], NOT_TRAVERSABLE);
+        assert_eq!(mask[2 * w + 26], NOT_TRAVERSABLE);
+        assert_eq!(
+            mask[18 * w + 26],
+            UNDECIDED,
+            "only traversable pixels change"
+        );
+        // r = 0 changes nothing; short buffers are refused.
+        assert_eq!(open_traversable(&mut mask, w, h, 0, &mut scratch), Ok(0));
+        assert_eq!(
+            open_traversable(&mut mask, w, h, 1, &mut [0u32; 5]),
+            Err(CameraError::BufferTooShort)
+        );
+    }
+
+    #[test]
+    fn seeds_are_kept_in_proportion_to_their_distance() {
+        assert_eq!(seed_keep_probability(7.0, 14.0, 0.0), 1.0);
+        assert!((seed_keep_probability(7.0, 14.0, 1.0) - 0.5).abs() < 1e-6);
+        assert!((seed_keep_probability(7.0, 14.0, 2.0) - 0.25).abs() < 1e-6);
+        assert_eq!(seed_keep_probability(20.0, 14.0, 1.0), 1.0);
+        assert_eq!(seed_keep_probability(f32::NAN, 14.0, 1.0), 1.0);
+        // The hash keeps about that share, and the same ones every time.
+        let kept = (0..10_000).filter(|&i| keep_seed(i, 0.3)).count();
+        assert!((2700..3300).contains(&kept), "{kept}");
+        assert!((0..1000).all(|i| keep_seed(i, 0.3) == keep_seed(i, 0.3)));
+        assert!((0..1000).all(|i| keep_seed(i, 1.0)) && (0..1000).all(|i| !keep_seed(i, 0.0)));
+    }
+
+    #[test]
     fn bad_buffers_are_refused() {
         let (rgb, cam) = scene();
         assert_eq!(
