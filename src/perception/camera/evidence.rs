@@ -431,7 +431,7 @@ mod tests {
         };
         let mut mask = vec![0xa5u8; 400];
         let n = object_mask(&img, all, &mut mask);
-        let disc = (0..400)
+        let disc = (0..400usize)
             .filter(|i| {
                 let (dx, dy) = ((i % 20) as i32 - 10, (i / 20) as i32 - 10);
                 dx * dx + dy * dy <= 36
