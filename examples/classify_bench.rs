@@ -68,6 +68,13 @@ fn features(i: usize) -> FeatureVector {
         eigenvalues: [0.3 + k, 0.1 + 0.3 * k, 0.05 + 0.1 * k],
         points: 50 + (i % 900) as u32,
         range: 3.0 + 15.0 * k,
+        length: 0.3 + 4.0 * k,
+        width: 0.3 + 1.5 * k,
+        height: 0.7 + 1.0 * k,
+        fill: 0.2 + 0.5 * k,
+        linearity: 0.8 - 0.5 * k,
+        planarity: 0.1 + 0.4 * k,
+        verticality: 0.6 - 0.5 * k,
     }
 }
 

@@ -17,27 +17,76 @@ fn committed_blobs_match_the_training_output() {
         println!("SKIPPED: {} not found", root.display());
         return;
     }
-    let (samples, _, missing) = data::load_all(&root).expect("data loads");
-    assert!(missing.is_empty(), "data incomplete: {missing:?}");
     for (profile, committed, name) in [
         (Profile::Urban, URBAN_BLOB, "weights_urban.bin"),
         (Profile::OffRoad, OFFROAD_BLOB, "weights_offroad.bin"),
     ] {
-        let out = train::run(&samples, profile, &train::TrainConfig::default(), None);
+        let (samples, _, missing) = data::load_for(&root, profile).expect("data loads");
+        assert!(missing.is_empty(), "data incomplete: {missing:?}");
+        let dep = train::deploy(
+            &samples,
+            profile,
+            &train::TrainConfig::default(),
+            &|_| true,
+            None,
+        );
+        let out = &dep.pooled;
         assert!(
-            out.blob == committed,
+            dep.blob == committed,
             "src/nn/{name} is stale: regenerate with `ugv-perception train --profile {} --out src/nn/{name}`",
             if profile == Profile::Urban { "urban" } else { "offroad" }
         );
         let net = blob::parse(committed).unwrap();
-        assert_eq!(net, out.quant);
-        // The int8 accuracy stored as reliability is the one measured on the held-out split.
-        assert!((net.reliability as f64 - out.int8_confusion.accuracy()).abs() < 1e-6);
+        assert_eq!(net, dep.quant);
+        // The reliability stored is the mean leave-one-dataset-out int8 accuracy on the
+        // objects of classes each run trained on (urban) or the pooled held-out accuracy
+        // (off-road), and the soft-max was softened (never sharpened) by the fitted
+        // temperature.
+        assert!(
+            dep.lodo.len() >= 3,
+            "{name}: {} left-out data sets",
+            dep.lodo.len()
+        );
+        let acc: Vec<f64> = dep
+            .lodo
+            .iter()
+            .filter_map(|(_, o)| {
+                let seen: Vec<_> = o.test.iter().filter(|t| o.counts.0[t.1] > 0).collect();
+                let ok = seen
+                    .iter()
+                    .filter(|t| o.quant.infer_array(&t.0).class as usize == t.1)
+                    .count();
+                (!seen.is_empty()).then(|| ok as f64 / seen.len() as f64)
+            })
+            .collect();
+        let mean = acc.iter().sum::<f64>() / acc.len() as f64;
+        let want = if train::calibrates_across_sensors(profile) {
+            mean
+        } else {
+            out.int8_confusion.accuracy()
+        };
+        assert!(
+            (net.reliability as f64 - want).abs() < 1e-6,
+            "{name}: {} vs {acc:?}",
+            net.reliability
+        );
+        assert!(
+            dep.temperature >= 1.0,
+            "{name}: temperature {}",
+            dep.temperature
+        );
         // The int8 network stays close to the float one on the held-out objects.
         let gap = (out.float_confusion.accuracy() - out.int8_confusion.accuracy()).abs();
         assert!(gap <= 0.02, "{name}: float/int8 gap {gap}");
+        // Off-road's held-out split includes the simulator's clusters (partial views of
+        // rocks and shrubs from four scan lines: about 71 % right), urban's the real ones.
+        let floor = if profile == Profile::Urban {
+            0.85
+        } else {
+            0.80
+        };
         assert!(
-            out.int8_confusion.accuracy() > 0.85,
+            out.int8_confusion.accuracy() > floor,
             "{name}: accuracy {}",
             out.int8_confusion.accuracy()
         );

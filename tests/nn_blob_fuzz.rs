@@ -29,7 +29,7 @@ proptest! {
     fn mutated_real_blob_is_refused_or_safe(
         edits in prop::collection::vec((0usize..4000, any::<u8>()), 1..12),
         cut in 0usize..64,
-        features in prop::array::uniform9(any::<f32>()),
+        features in prop::array::uniform16(any::<f32>()),
     ) {
         let mut b = URBAN_BLOB.to_vec();
         for (at, v) in edits {

@@ -324,6 +324,13 @@ mod tests {
             eigenvalues: [0.809, 0.220, 0.0304],
             points: 632,
             range: 13.45,
+            length: 4.0,
+            width: 2.12,
+            height: 1.53,
+            fill: 0.3,
+            linearity: 0.728,
+            planarity: 0.234,
+            verticality: 0.1,
         }
     }
 

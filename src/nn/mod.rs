@@ -142,10 +142,11 @@ impl Transform {
 }
 
 /// The transform the training program uses for each feature of [`FeatureVector::NAMES`]:
-/// log for area, volume, the eigenvalues and the point count; identity otherwise.
+/// log for area, volume, the eigenvalues, the point count and the box's sides; identity
+/// otherwise.
 pub const fn default_transform(feature: usize) -> Transform {
     match feature {
-        0 | 1 | 4 | 5 | 6 | 7 => Transform::Log1p,
+        0 | 1 | 4 | 5 | 6 | 7 | 9 | 10 | 11 => Transform::Log1p,
         _ => Transform::Identity,
     }
 }
@@ -412,6 +413,13 @@ mod tests {
             eigenvalues: [0.809, 0.220, 0.0304],
             points: 632,
             range: 13.45,
+            length: 4.0,
+            width: 2.12,
+            height: 1.53,
+            fill: 0.3,
+            linearity: 0.728,
+            planarity: 0.234,
+            verticality: 0.1,
         };
         let pole = FeatureVector {
             area: 0.09,
@@ -421,6 +429,13 @@ mod tests {
             eigenvalues: [0.7, 0.005, 0.004],
             points: 200,
             range: 8.0,
+            length: 0.3,
+            width: 0.3,
+            height: 3.0,
+            fill: 1.0,
+            linearity: 0.99,
+            planarity: 0.001,
+            verticality: 0.99,
         };
         assert_eq!(net.infer(&car).class, 0, "{:?}", net.infer(&car));
         assert_ne!(net.infer(&pole).class, 0);

@@ -44,9 +44,17 @@ pub struct BoxModel {
 }
 
 /// Number of values in [`FeatureVector::to_array`].
-pub const FEATURE_LEN: usize = 9;
+pub const FEATURE_LEN: usize = 16;
 
 /// The feature vector of one obstacle.
+///
+/// The first nine values are paper 000's (Eq. 12–16, point count, range). The last seven
+/// describe the shape only, in ways that do not depend on how many beams the sensor has, how
+/// densely it samples the object at its range, or how it scales reflectance: the box's three
+/// sides, the share of its footprint cells that hold returns (top view: a 32-beam sensor
+/// fills the cells of a car's side as a 128-beam one does, while the 3-D voxel density
+/// falls with the beam spacing), and ratios of the covariance's eigenvalues and of its
+/// vertical variance, which a uniform thinning of the points leaves unchanged.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FeatureVector {
     /// Footprint area, length × width (m²).
@@ -63,6 +71,21 @@ pub struct FeatureVector {
     pub points: u32,
     /// Horizontal range of the box centre from the vehicle-frame origin (m).
     pub range: f32,
+    /// Longer horizontal side of the box (m).
+    pub length: f32,
+    /// Shorter horizontal side of the box (m).
+    pub width: f32,
+    /// Vertical size of the box (m).
+    pub height: f32,
+    /// Occupied top-view cells / cells of the box footprint, 0–1.
+    pub fill: f32,
+    /// Linearity of the points, (λ1 − λ2) / λ1, 0–1 (0 without eigenvalues).
+    pub linearity: f32,
+    /// Planarity of the points, (λ2 − λ3) / λ1, 0–1 (0 without eigenvalues).
+    pub planarity: f32,
+    /// Share of the point variance that is vertical, var(z) / trace, 0–1 (a pole or a
+    /// person: high; a car, a wall seen along it: low).
+    pub verticality: f32,
 }
 
 impl FeatureVector {
@@ -77,6 +100,13 @@ impl FeatureVector {
         "eigen3",
         "points",
         "range",
+        "length",
+        "width",
+        "height",
+        "fill",
+        "linearity",
+        "planarity",
+        "verticality",
     ];
 
     /// The features as one array (order of [`FeatureVector::NAMES`]).
@@ -91,7 +121,35 @@ impl FeatureVector {
             self.eigenvalues[2],
             self.points as f32,
             self.range,
+            self.length,
+            self.width,
+            self.height,
+            self.fill,
+            self.linearity,
+            self.planarity,
+            self.verticality,
         ]
+    }
+
+    /// The feature vector of a [`FeatureVector::to_array`] array (the point count is
+    /// rounded down and clamped to 0).
+    pub fn from_array(f: &[f32; FEATURE_LEN]) -> Self {
+        FeatureVector {
+            area: f[0],
+            volume: f[1],
+            density: f[2],
+            reflectance_variance: f[3],
+            eigenvalues: [f[4], f[5], f[6]],
+            points: f[7].max(0.0) as u32,
+            range: f[8],
+            length: f[9],
+            width: f[10],
+            height: f[11],
+            fill: f[12],
+            linearity: f[13],
+            planarity: f[14],
+            verticality: f[15],
+        }
     }
 }
 
@@ -300,16 +358,29 @@ pub fn covariance_eigenvalues(c: &[f64; 6]) -> [f32; 3] {
 }
 
 /// The feature vector of a cluster and its box; `cell_m` and `z_cell_m` are the grid's cell
-/// and height-voxel sizes (for the voxel density).
+/// and height-voxel sizes (for the voxel density and the footprint fill).
 pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> FeatureVector {
     let area = b.length * b.width;
     let box_cells = (area / (cell_m * cell_m)).max(1.0);
     let box_levels = libm::ceilf(b.height / z_cell_m).max(1.0);
     let density = (acc.voxels as f32 / (box_cells * box_levels)).clamp(0.0, 1.0);
-    let eigenvalues = acc
-        .covariance()
-        .map(|c| covariance_eigenvalues(&c))
-        .unwrap_or([0.0; 3]);
+    let cov = acc.covariance();
+    let eigenvalues = cov.map(|c| covariance_eigenvalues(&c)).unwrap_or([0.0; 3]);
+    let [l1, l2, l3] = eigenvalues;
+    let (linearity, planarity) = if l1 > 0.0 && l1.is_finite() {
+        (
+            ((l1 - l2) / l1).clamp(0.0, 1.0),
+            ((l2 - l3) / l1).clamp(0.0, 1.0),
+        )
+    } else {
+        (0.0, 0.0)
+    };
+    let verticality = match cov {
+        Some(c) if c[0] + c[3] + c[5] > 0.0 => {
+            ((c[5] / (c[0] + c[3] + c[5])) as f32).clamp(0.0, 1.0)
+        }
+        _ => 0.0,
+    };
     FeatureVector {
         area,
         volume: area * b.height,
@@ -318,6 +389,13 @@ pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> F
         eigenvalues,
         points: acc.n,
         range: libm::sqrtf(b.x * b.x + b.y * b.y),
+        length: b.length,
+        width: b.width,
+        height: b.height,
+        fill: (acc.cells as f32 / box_cells).clamp(0.0, 1.0),
+        linearity,
+        planarity,
+        verticality,
     }
 }
 
@@ -638,6 +716,42 @@ mod tests {
         assert!((f.eigenvalues[0] - 4.0 / 3.0).abs() < 0.1);
         assert!((f.range - libm::sqrtf(104.0)).abs() < 0.1);
         assert_eq!(f.points as usize, pts.len());
+        // The shape features: the box's sides, a full footprint, a box-like spread.
+        assert_eq!((f.length, f.width, f.height), (b.length, b.width, b.height));
+        assert!(f.fill > 0.9 && f.fill <= 1.0, "fill {}", f.fill);
+        // Variances 4/3, 0.27, 0.19 (uniform): linearity 0.80, planarity 0.06, vertical 0.11.
+        assert!((f.linearity - 0.80).abs() < 0.05, "{f:?}");
+        assert!((f.planarity - 0.06).abs() < 0.05, "{f:?}");
+        assert!((f.verticality - 0.11).abs() < 0.03, "{f:?}");
+        assert_eq!(FeatureVector::from_array(&f.to_array()), f);
+    }
+
+    #[test]
+    fn shape_features_do_not_follow_the_point_density() {
+        // A pole (0.2 m square, 3 m) is linear and vertical; thinning its points to every
+        // other height level (a sensor with half the beams) leaves the shape features
+        // nearly unchanged while the point count halves.
+        let pole = solid_box(8.0, 0.0, 0.2, 0.2, 3.0, 0.0);
+        let thin: Vec<Point> = pole
+            .iter()
+            .filter(|p| ((p.z / 0.05).round() as i32) % 2 == 0)
+            .copied()
+            .collect();
+        let (_, f, _) = from_points(&pole, 0.1, 0.1, Some(0.0)).unwrap();
+        let (_, g, _) = from_points(&thin, 0.1, 0.1, Some(0.0)).unwrap();
+        assert!(f.linearity > 0.95 && f.verticality > 0.95, "{f:?}");
+        assert!(g.points * 10 < f.points * 6, "{} vs {}", g.points, f.points);
+        for (a, b) in [
+            (f.length, g.length),
+            (f.width, g.width),
+            (f.height, g.height),
+            (f.fill, g.fill),
+            (f.linearity, g.linearity),
+            (f.planarity, g.planarity),
+            (f.verticality, g.verticality),
+        ] {
+            assert!((a - b).abs() < 0.02, "{f:?} vs {g:?}");
+        }
     }
 
     #[test]

@@ -57,6 +57,41 @@ pub struct Sample {
     /// fragment or a merge, as the network sees objects at run time); false for a
     /// ground-truth cut-out.
     pub from_detector: bool,
+    /// True for an object of a thinned copy of its frame ([`thin_rings`]: a sensor with half
+    /// the beams): trained on, never scored.
+    pub augmented: bool,
+}
+
+/// Width of the elevation bands of [`thin_rings`] (degrees): about one beam of a 64-beam
+/// sensor (HDL-64E: 0.33–0.5°), two to three of the central beams of a VLP-32C.
+pub const THIN_BAND_DEG: f32 = 0.4;
+
+/// Where the sensor sits in each data set's frame (m above the frame's origin), for the
+/// elevation of [`thin_rings`]: KITTI and LiDARNet are in the sensor frame (0); Argoverse 2
+/// is in the ego frame with its lidars on the roof (about 1.9 m; an estimate — the bands
+/// only need to follow the beams' elevation order).
+pub fn sensor_z(source: &str) -> f32 {
+    match source {
+        "argoverse2" => 1.9,
+        _ => 0.0,
+    }
+}
+
+/// The points of every other band of elevation ([`THIN_BAND_DEG`] wide, seen from a sensor
+/// at height `sensor_z` above the origin): the frame as a sensor with about half the beams
+/// would see it (the same horizontal resolution, twice the spacing between rings), so the
+/// network meets the sparser views of an unseen sensor.
+pub fn thin_rings(points: &[Point], sensor_z: f32) -> Vec<Point> {
+    points
+        .iter()
+        .filter(|p| {
+            let r = (p.x * p.x + p.y * p.y).sqrt();
+            let el = (p.z - sensor_z).atan2(r).to_degrees();
+            let band = (el / THIN_BAND_DEG).floor();
+            band.is_finite() && (band as i64).rem_euclid(2) == 0
+        })
+        .copied()
+        .collect()
 }
 
 /// What loading skipped.
@@ -124,6 +159,7 @@ const KITTI_VIEW_HALF_ANGLE: f32 = 0.70;
 pub fn detector_clusters(
     frames: &[crate::tools::dataset::LabelledFrame],
     group: impl Fn(&crate::tools::dataset::LabelledFrame) -> String,
+    augmented: bool,
     out: &mut Vec<Sample>,
 ) -> Result<()> {
     use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
@@ -187,6 +223,7 @@ pub fn detector_clusters(
                 group: group(f),
                 source: f.source,
                 from_detector: true,
+                augmented,
             });
         }
     }
@@ -205,6 +242,7 @@ fn push(
     label: &str,
     group: String,
     source: &'static str,
+    augmented: bool,
 ) {
     if pts.len() < MIN_POINTS {
         stats.too_few_points += 1;
@@ -219,6 +257,7 @@ fn push(
                 group,
                 source,
                 from_detector: false,
+                augmented,
             });
         }
         None => stats.no_features += 1,
@@ -229,7 +268,12 @@ fn push(
 ///
 /// # Errors
 /// Unreadable file or a malformed line (with its line number).
-pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+pub fn load_lidarnet(
+    csv: &Path,
+    out: &mut Vec<Sample>,
+    stats: &mut LoadStats,
+    thin: bool,
+) -> Result<()> {
     let text =
         std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
     let mut objects: BTreeMap<u32, (String, Vec<Point>)> = BTreeMap::new();
@@ -262,6 +306,11 @@ pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -
         e.1.push(Point::new(x * u, z * u, y * u, 0.0));
     }
     for (id, (label, pts)) in objects {
+        let pts = if thin {
+            thin_rings(&pts, sensor_z("lidarnet"))
+        } else {
+            pts
+        };
         push(
             out,
             stats,
@@ -269,6 +318,7 @@ pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -
             &label,
             format!("lidarnet/{id}"),
             "lidarnet",
+            thin,
         );
     }
     Ok(())
@@ -278,7 +328,12 @@ pub fn load_lidarnet(csv: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -
 ///
 /// # Errors
 /// Unreadable or malformed files.
-pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+pub fn load_kitti(
+    dir: &Path,
+    out: &mut Vec<Sample>,
+    stats: &mut LoadStats,
+    thin: bool,
+) -> Result<()> {
     let velo_dir = if dir.join("velodyne").is_dir() {
         dir.join("velodyne")
     } else {
@@ -296,6 +351,11 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
         let calib =
             dataset::KittiCalib::parse(&calib).with_context(|| format!("calib of {stem}"))?;
         let pts = dataset::read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
+        let pts = if thin {
+            thin_rings(&pts, sensor_z("kitti"))
+        } else {
+            pts
+        };
         // Camera-rectified coordinates of every point.
         let cam: Vec<[f64; 3]> = pts
             .iter()
@@ -330,6 +390,7 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
                 o.kind,
                 format!("kitti/{}/{stem}", dir.display()),
                 "kitti",
+                thin,
             );
         }
     }
@@ -341,7 +402,12 @@ pub fn load_kitti(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> R
 ///
 /// # Errors
 /// Unreadable or malformed files.
-pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats) -> Result<()> {
+pub fn load_argoverse2(
+    dir: &Path,
+    out: &mut Vec<Sample>,
+    stats: &mut LoadStats,
+    thin: bool,
+) -> Result<()> {
     let sweeps = dataset::list_sorted(dir, "txt")?;
     for txt in sweeps {
         let stem = txt
@@ -351,6 +417,11 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
             .to_string();
         let log = stem.split('_').next().unwrap_or_default().to_string();
         let pts = dataset::read_bin(&txt.with_extension("bin"), 1.0 / 255.0)?;
+        let pts = if thin {
+            thin_rings(&pts, sensor_z("argoverse2"))
+        } else {
+            pts
+        };
         let text = std::fs::read_to_string(&txt)?;
         let boxes = dataset::argoverse_boxes(&text).with_context(|| txt.display().to_string())?;
         for b in boxes {
@@ -376,6 +447,7 @@ pub fn load_argoverse2(dir: &Path, out: &mut Vec<Sample>, stats: &mut LoadStats)
                 b.category,
                 format!("argoverse2/{log}"),
                 "argoverse2",
+                thin,
             );
         }
     }
@@ -391,6 +463,20 @@ pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     load_all_with(root, true)
 }
 
+/// The training objects of `profile`: [`load_all`], and for the off-road profile also the
+/// simulator's clusters of rock, trunk, shrub and water ([`super::sim_data`]; the urban
+/// network is trained on real data only).
+///
+/// # Errors
+/// As [`load_all`]; a detector configuration the budget refuses.
+pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
+    let (mut out, stats, missing) = load_all(root)?;
+    if profile == Profile::OffRoad {
+        super::sim_data::offroad_clusters(&mut out)?;
+    }
+    Ok((out, stats, missing))
+}
+
 /// [`load_all`], with the detector's clusters (`detector`) or the cut-outs only.
 ///
 /// # Errors
@@ -399,51 +485,64 @@ pub fn load_all_with(root: &Path, detector: bool) -> Result<(Vec<Sample>, LoadSt
     let mut out = Vec::new();
     let mut stats = LoadStats::default();
     let mut missing = Vec::new();
+    // The thinned copies' skips are not counted (the same boxes, fewer points).
+    let mut thin_stats = LoadStats::default();
     let csv = root.join("lidarnet_objects/lidarnet_objects.csv");
     if csv.is_file() {
-        load_lidarnet(&csv, &mut out, &mut stats)?;
+        load_lidarnet(&csv, &mut out, &mut stats, false)?;
+        load_lidarnet(&csv, &mut out, &mut thin_stats, true)?;
     } else {
         missing.push(csv.display().to_string());
     }
     for k in ["kitti_full/training", "kitti_reduced/training"] {
         let d = root.join(k);
         if d.join("label_2").is_dir() {
-            load_kitti(&d, &mut out, &mut stats)?;
+            load_kitti(&d, &mut out, &mut stats, false)?;
+            load_kitti(&d, &mut out, &mut thin_stats, true)?;
         } else {
             missing.push(d.display().to_string());
         }
     }
     let av = root.join("argoverse2");
     if av.is_dir() {
-        load_argoverse2(&av, &mut out, &mut stats)?;
+        load_argoverse2(&av, &mut out, &mut stats, false)?;
+        load_argoverse2(&av, &mut out, &mut thin_stats, true)?;
     } else {
         missing.push(av.display().to_string());
     }
     if !detector {
         return Ok((out, stats, missing));
     }
-    // The detector's own clusters on the same labelled frames, in the same split groups.
+    // The detector's own clusters on the same labelled frames, in the same split groups, on
+    // the frames as recorded and thinned to about half the beams.
+    let thinned = |frames: &[crate::tools::dataset::LabelledFrame]| {
+        frames
+            .iter()
+            .map(|f| crate::tools::dataset::LabelledFrame {
+                points: thin_rings(&f.points, sensor_z(f.source)),
+                ..f.clone()
+            })
+            .collect::<Vec<_>>()
+    };
     for k in ["kitti_full/training", "kitti_reduced/training"] {
         let d = root.join(k);
         if d.join("label_2").is_dir() {
             let frames = crate::tools::dataset::load_kitti(&d)?;
-            detector_clusters(
-                &frames,
-                |f| format!("kitti/{}/{}", d.display(), f.name),
-                &mut out,
-            )?;
+            let group = |f: &crate::tools::dataset::LabelledFrame| {
+                format!("kitti/{}/{}", d.display(), f.name)
+            };
+            detector_clusters(&frames, group, false, &mut out)?;
+            detector_clusters(&thinned(&frames), group, true, &mut out)?;
         }
     }
     if av.is_dir() {
         let frames = crate::tools::dataset::load_argoverse(&av)?;
-        detector_clusters(
-            &frames,
-            |f| {
-                let log = f.name.split('_').next().unwrap_or_default();
-                format!("argoverse2/{log}")
-            },
-            &mut out,
-        )?;
+        let group = |f: &crate::tools::dataset::LabelledFrame| {
+            let log = f.name.split('_').next().unwrap_or_default();
+            format!("argoverse2/{log}")
+        };
+        detector_clusters(&frames, group, false, &mut out)?;
+        detector_clusters(&thinned(&frames), group, true, &mut out)?;
     }
     Ok((out, stats, missing))
 }
@@ -478,4 +577,31 @@ pub fn split(samples: &[Sample], seed: u64) -> (Vec<usize>, Vec<usize>) {
     train.sort_unstable();
     test.sort_unstable();
     (train, test)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinning_keeps_every_other_elevation_band() {
+        // Rings at 0.2°, 0.6°, 1.0°, ... seen from the origin at 10 m: bands 0, 1, 2, ...
+        let pts: Vec<Point> = (0..10)
+            .map(|k| {
+                let el = (0.2 + 0.4 * k as f32).to_radians();
+                Point::new(10.0, 0.0, 10.0 * el.tan(), 0.0)
+            })
+            .collect();
+        let kept = thin_rings(&pts, 0.0);
+        assert_eq!(kept.len(), 5);
+        assert!(kept.iter().zip(pts.iter().step_by(2)).all(|(a, b)| a == b));
+        // Below the horizon too, and from a raised sensor the same points shift band.
+        let below: Vec<Point> = pts
+            .iter()
+            .map(|p| Point::new(p.x, p.y, -p.z, 0.0))
+            .collect();
+        assert_eq!(thin_rings(&below, 0.0).len(), 5);
+        let raised = thin_rings(&pts, sensor_z("argoverse2"));
+        assert!(!raised.is_empty() && raised.len() < pts.len());
+    }
 }

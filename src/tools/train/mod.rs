@@ -16,6 +16,7 @@ use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
 use crate::perception::features::FeatureVector;
 pub mod data;
 pub mod network;
+pub mod sim_data;
 
 use self::network::{self as train, progress_bar, TrainConfig, FEATURE_SETS};
 use crate::nn::Profile;
@@ -39,8 +40,9 @@ struct Args {
     #[arg(long, default_value_t = 2026)]
     seed: u64,
     /// Feature set: paper 000's Table 6 A, B, C, D, E (D + point count + range), F (E
-    /// without reflectance) or G (F without point count, the default).
-    #[arg(long, default_value = "G")]
+    /// without reflectance), G (F without point count), H (shape only, the default), I (H
+    /// without range), J (H + area, volume, density), or a comma-separated list of names.
+    #[arg(long, default_value = "H")]
     features: String,
     /// Write the int8 blob here.
     #[arg(long)]
@@ -58,6 +60,16 @@ struct Args {
     /// Also report leave-one-dataset-out: train on all data sets but one, test on that one.
     #[arg(long)]
     lodo: bool,
+    /// Visit every training object once per epoch instead of drawing data sets and classes
+    /// alike (for comparison).
+    #[arg(long)]
+    no_balance: bool,
+    /// Do not train on the frames thinned to half the beams (for comparison).
+    #[arg(long)]
+    no_thin: bool,
+    /// Keep the soft-max as trained (temperature 1; for comparison).
+    #[arg(long)]
+    no_calibrate: bool,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -77,7 +89,7 @@ fn subset_accuracy(
         let Some(c) = data::class_of(profile, &s.label) else {
             continue;
         };
-        if !keep(s) {
+        if s.augmented || !keep(s) {
             continue;
         }
         let hit = quant.infer_array(&s.features).class as usize == c;
@@ -120,12 +132,28 @@ fn accuracy_row(
     )
 }
 
+/// The mask of a named feature set (A–J) or of a comma-separated list of feature names.
 fn mask_of(name: &str) -> Result<u32> {
-    FEATURE_SETS
+    if let Some((_, _, m)) = FEATURE_SETS
         .iter()
         .find(|(n, _, _)| n.eq_ignore_ascii_case(name))
-        .map(|(_, _, m)| *m)
-        .with_context(|| format!("unknown feature set `{name}` (A to G)"))
+    {
+        return Ok(*m);
+    }
+    let mut mask = 0u32;
+    for f in name.split(',').map(str::trim) {
+        let k = FeatureVector::NAMES
+            .iter()
+            .position(|n| n.eq_ignore_ascii_case(f))
+            .with_context(|| {
+                format!(
+                    "unknown feature set or feature `{f}` (sets A to J, or names: {})",
+                    FeatureVector::NAMES.join(", ")
+                )
+            })?;
+        mask |= 1 << k;
+    }
+    Ok(mask)
 }
 
 fn features_of(mask: u32) -> String {
@@ -140,22 +168,18 @@ fn features_of(mask: u32) -> String {
 
 /// The feature vector of a [`FeatureVector::to_array`] array.
 fn from_array(f: &[f32; crate::perception::features::FEATURE_LEN]) -> FeatureVector {
-    FeatureVector {
-        area: f[0],
-        volume: f[1],
-        density: f[2],
-        reflectance_variance: f[3],
-        eigenvalues: [f[4], f[5], f[6]],
-        points: f[7].max(0.0) as u32,
-        range: f[8],
-    }
+    FeatureVector::from_array(f)
 }
 
 /// Held-out accuracy of the fused decision (network + covariance-shape evidence; no
 /// penetration or camera for cut-out objects) next to the network alone.
-fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
+fn report_fusion(
+    quant: &crate::nn::QuantNet,
+    out: &train::Outcome,
+    profile: Profile,
+) -> Result<()> {
     let config = ClassifierConfig::for_profile(profile).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let c = Classifier::with(out.quant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let c = Classifier::with(*quant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (mut best_ok, mut decided, mut decided_ok, mut unknown) = (0usize, 0usize, 0usize, 0usize);
     let mut reasons = [0usize; 3];
     for (f, y) in &out.test {
@@ -174,8 +198,8 @@ fn report_fusion(out: &train::Outcome, profile: Profile) -> Result<()> {
     }
     let n = out.test.len().max(1) as f64;
     println!(
-        "fused decision (int8 net discounted by {:.3} + shape evidence): best class {:.2} %; {} unknown ({:.1} %), {:.2} % correct among the {} decided",
-        out.quant.reliability,
+        "fused decision (deployed int8 net discounted by {:.3} + shape evidence): best class {:.2} %; {} unknown ({:.1} %), {:.2} % correct among the {} decided",
+        quant.reliability,
         100.0 * best_ok as f64 / n,
         unknown,
         100.0 * unknown as f64 / n,
@@ -224,9 +248,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     let profile = Profile::from_name(&a.profile)
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
     let root = a.data.clone().unwrap_or_else(data::default_root);
-    let (samples, stats, missing) = data::load_all(&root)?;
+    let (samples, stats, missing) = data::load_for(&root, profile)?;
     // With --cut-outs-only the detector's clusters are only tested on, never trained on.
-    let trainable = |i: &usize| !(a.cut_outs_only && samples[*i].from_detector);
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
     }
@@ -242,22 +265,28 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         stats.no_features,
         stats.points_outside
     );
-    for src in ["lidarnet", "kitti", "argoverse2"] {
+    for src in ["lidarnet", "kitti", "argoverse2", "sim"] {
         let n = samples
             .iter()
-            .filter(|s| s.source == src && !s.from_detector)
+            .filter(|s| s.source == src && !s.from_detector && !s.augmented)
             .count();
         let d = samples
             .iter()
-            .filter(|s| s.source == src && s.from_detector)
+            .filter(|s| s.source == src && s.from_detector && !s.augmented)
             .count();
-        println!("  {src}: {n} cut-outs, {d} detector clusters");
+        let t = samples
+            .iter()
+            .filter(|s| s.source == src && s.augmented)
+            .count();
+        println!("  {src}: {n} cut-outs, {d} detector clusters; {t} more from the frames thinned to half the beams (trained on, never scored)");
     }
     let cfg = TrainConfig {
         lr: a.lr,
         epochs: a.epochs,
         seed: a.seed,
         feature_mask: mask_of(&a.features)?,
+        balance: !a.no_balance,
+        calibrate: !a.no_calibrate,
         ..Default::default()
     };
     println!(
@@ -272,10 +301,17 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         cfg.seed
     );
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
-    let (tr, te) = data::split(&samples, cfg.seed);
-    let tr: Vec<usize> = tr.into_iter().filter(trainable).collect();
-    let out = train::run_split(&samples, &tr, &te, profile, &cfg, Some(&bar));
+    let dep = train::deploy(
+        &samples,
+        profile,
+        &cfg,
+        &|s: &data::Sample| !(a.cut_outs_only && s.from_detector || a.no_thin && s.augmented),
+        Some(&bar),
+    );
     bar.finish_and_clear();
+    let out = &dep.pooled;
+    let (tr, te) = data::split(&samples, cfg.seed);
+    let _ = tr;
     println!("classes:   {}", classes.join(", "));
     println!("train:     {:?}", out.counts.0);
     println!("held out:  {:?}", out.counts.1);
@@ -293,31 +329,54 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         "logistic regression confusion:\n{}",
         out.logreg_confusion.render(classes)
     );
-    report_fusion(&out, profile)?;
+    // Calibration on the left-out data sets (the unseen-sensor condition).
+    let (logits, y) = train::calibration_set(&dep.lodo);
+    let (pl, py) = train::pooled_calibration_set(out);
+    let t = dep.temperature;
+    println!(
+        "calibration: temperature {t:.3}, reliability {:.3}, both from {}",
+        dep.reliability,
+        if train::calibrates_across_sensors(profile) {
+            "the leave-one-dataset-out runs (left-out objects of classes the run trained on; reliability = mean int8 accuracy over the runs)"
+        } else {
+            "the pooled held-out split (this profile's classes come from different data sets)"
+        }
+    );
+    println!(
+        "  leave-one-out objects ({}): NLL {:.3} -> {:.3}, ECE {:.3} -> {:.3}; pooled held out ({}): NLL {:.3} -> {:.3}, ECE {:.3} -> {:.3}",
+        y.len(),
+        train::nll(&logits, &y, 1.0),
+        train::nll(&logits, &y, t),
+        train::ece(&logits, &y, 1.0),
+        train::ece(&logits, &y, t),
+        py.len(),
+        train::nll(&pl, &py, 1.0),
+        train::nll(&pl, &py, t),
+        train::ece(&pl, &py, 1.0),
+        train::ece(&pl, &py, t),
+    );
+    report_fusion(&dep.quant, out, profile)?;
     println!("\nint8 accuracy on held-out objects:");
     println!(
-        "| split | all held out | cut-outs | detector clusters | their cars | their pedestrians |"
+        "| split | all held out | cut-outs | detector clusters | their {} | their {} |",
+        classes[0], classes[1]
     );
     println!("| --- | --- | --- | --- | --- | --- |");
     println!(
         "{}",
         accuracy_row(
             "pooled (25 % of groups held out)",
-            &out.quant,
+            &dep.quant,
             &samples,
             &te,
             profile
         )
     );
     if a.lodo {
-        for left in ["kitti", "argoverse2", "lidarnet"] {
-            let (tr, te): (Vec<usize>, Vec<usize>) =
-                (0..samples.len()).partition(|&i| samples[i].source != left);
-            let tr: Vec<usize> = tr.into_iter().filter(trainable).collect();
-            if te.is_empty() || tr.is_empty() {
-                continue;
-            }
-            let o = train::run_split(&samples, &tr, &te, profile, &cfg, None);
+        for (left, o) in &dep.lodo {
+            let te: Vec<usize> = (0..samples.len())
+                .filter(|&i| samples[i].source == *left)
+                .collect();
             println!(
                 "{}",
                 accuracy_row(
@@ -329,10 +388,20 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
                 )
             );
         }
+        let mean = dep
+            .lodo
+            .iter()
+            .map(|(_, o)| o.int8_confusion.accuracy())
+            .sum::<f64>()
+            / dep.lodo.len().max(1) as f64;
+        println!(
+            "mean leave-one-dataset-out int8 accuracy: {:.1} %",
+            100.0 * mean
+        );
     }
     if let Some(p) = &a.out {
-        std::fs::write(p, &out.blob).with_context(|| format!("writing {}", p.display()))?;
-        println!("wrote {} ({} bytes)", p.display(), out.blob.len());
+        std::fs::write(p, &dep.blob).with_context(|| format!("writing {}", p.display()))?;
+        println!("wrote {} ({} bytes)", p.display(), dep.blob.len());
     }
     if a.table6 {
         println!("\nTable 6 (held out): set | features | float BP | int8 BP | logistic regression");

@@ -48,7 +48,7 @@ impl Rng {
 }
 
 /// Feature subsets of paper 000's Table 6 (bit k ⇔ `FeatureVector::NAMES[k]`).
-pub const FEATURE_SETS: [(&str, &str, u32); 7] = [
+pub const FEATURE_SETS: [(&str, &str, u32); 10] = [
     ("A", "area + volume", 0b11),
     ("B", "A + voxel density", 0b111),
     ("C", "B + reflectance variance", 0b1111),
@@ -56,13 +56,23 @@ pub const FEATURE_SETS: [(&str, &str, u32); 7] = [
     ("E", "D + point count + range", 0b1_1111_1111),
     ("F", "E without reflectance variance", 0b1_1111_0111),
     ("G", "F without point count", 0b1_0111_0111),
+    (
+        "H",
+        "shape only: eigenvalues, range, length, width, height, fill, linearity, planarity, verticality",
+        0b1111_1110_0111_0000,
+    ),
+    ("I", "H without range", 0b1111_1100_0111_0000),
+    ("J", "H + area + volume + density", 0b1111_1110_0111_0111),
 ];
 
-/// The feature set the embedded networks use: G, no reflectance and no point count. Sensors
-/// scale reflectance differently and some report none, and the point count of one object
-/// grows with the sensor's beams (32 to 128): a network that leans on either learns the
-/// sensor, not the object. Reflectance stays optional evidence outside the network.
-pub const DEPLOYED_FEATURES: u32 = 0b1_0111_0111;
+/// The feature set the embedded networks use: H, the shape alone — the covariance's
+/// eigenvalues, the box's sides, the footprint fill, linearity, planarity, verticality — and
+/// the range. No reflectance (sensors scale it differently and some report none; it stays
+/// optional evidence outside the network), no point count and no voxel density (both grow
+/// with the sensor's beams, 32 to 128, and fall with the range): a network that leans on
+/// them learns the sensor, not the object. Leave-one-dataset-out, H beats G (the same
+/// without the sides, fill and ratios, with area, volume and density) on every data set.
+pub const DEPLOYED_FEATURES: u32 = 0b1111_1110_0111_0000;
 
 /// Training parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,6 +89,14 @@ pub struct TrainConfig {
     pub hidden2: usize,
     /// Input features (bit mask over `FeatureVector::NAMES`).
     pub feature_mask: u32,
+    /// Draw each epoch's samples so that every data set and, within it, every class weighs
+    /// alike (with replacement, as many draws as samples) instead of visiting each sample
+    /// once: the big data set (LiDARNet, 724 cut-outs of one sensor) and the big class
+    /// (*other*) no longer decide what the network learns.
+    pub balance: bool,
+    /// Soften the soft-max by the temperature that makes it honest on held-out objects
+    /// (folded into the output layer before quantization).
+    pub calibrate: bool,
 }
 
 impl Default for TrainConfig {
@@ -90,6 +108,8 @@ impl Default for TrainConfig {
             hidden1: HIDDEN1,
             hidden2: HIDDEN2,
             feature_mask: DEPLOYED_FEATURES,
+            balance: true,
+            calibrate: true,
         }
     }
 }
@@ -286,20 +306,45 @@ pub fn softmax(z: &[f32]) -> Vec<f32> {
     e.iter().map(|v| v / s).collect()
 }
 
-/// Train a network on standardised inputs; `progress` ticks once per epoch.
+/// Train a network on standardised inputs; `progress` ticks once per epoch. With `weights`
+/// (one per sample, not all zero) each epoch draws `x.len()` samples with replacement, each
+/// with probability proportional to its weight; without, each epoch visits every sample once
+/// in a shuffled order.
 pub fn train_mlp(
     x: &[Vec<f32>],
     y: &[usize],
     n_out: usize,
     cfg: &TrainConfig,
+    weights: Option<&[f32]>,
     progress: Option<&ProgressBar>,
 ) -> Mlp {
     let mut rng = Rng::new(cfg.seed);
     let n_in = x.first().map_or(0, Vec::len);
     let mut net = Mlp::new([n_in, cfg.hidden1, cfg.hidden2, n_out], &mut rng);
     let mut order: Vec<usize> = (0..x.len()).collect();
+    // Cumulative weights for the draws.
+    let cumulative: Option<Vec<f64>> = weights.and_then(|w| {
+        let mut acc = 0.0f64;
+        let c: Vec<f64> = w
+            .iter()
+            .map(|&v| {
+                acc += f64::from(v.max(0.0));
+                acc
+            })
+            .collect();
+        (c.len() == x.len() && acc > 0.0).then_some(c)
+    });
     for _ in 0..cfg.epochs {
-        rng.shuffle(&mut order);
+        match &cumulative {
+            Some(c) => {
+                let total = c.last().copied().unwrap_or(1.0);
+                for o in order.iter_mut() {
+                    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * total;
+                    *o = c.partition_point(|&v| v <= u).min(x.len() - 1);
+                }
+            }
+            None => rng.shuffle(&mut order),
+        }
         for &i in &order {
             net.step(&x[i], y[i], cfg.lr);
         }
@@ -537,6 +582,8 @@ pub struct Outcome {
     pub counts: (Vec<usize>, Vec<usize>),
     /// The held-out objects (features, class).
     pub test: Vec<([f32; FEATURE_LEN], usize)>,
+    /// The float network's logits of the held-out objects (same order as `test`).
+    pub test_logits: Vec<Vec<f32>>,
 }
 
 /// Samples labelled for `profile`: (features, class).
@@ -545,6 +592,112 @@ pub fn labelled(samples: &[Sample], profile: Profile) -> Vec<([f32; FEATURE_LEN]
         .iter()
         .filter_map(|s| data::class_of(profile, &s.label).map(|c| (s.features, c)))
         .collect()
+}
+
+/// Exponent of the class balance within a data set: a class of `n` samples weighs `n^0.5`
+/// in total (between as found, 1, and equal shares, 0: a class of 2 objects is not drawn as
+/// often as one of 200).
+pub const CLASS_BALANCE_EXPONENT: f64 = 0.5;
+
+/// Draw weights of training samples `(source, class)`: every data set weighs the same in
+/// total, and within one, class `c` with `n_c` samples weighs `n_c^CLASS_BALANCE_EXPONENT`.
+pub fn balance_weights(items: &[(&str, usize)]) -> Vec<f32> {
+    use std::collections::BTreeMap;
+    let mut cell: BTreeMap<(&str, usize), usize> = BTreeMap::new();
+    for &(s, c) in items {
+        *cell.entry((s, c)).or_default() += 1;
+    }
+    let mut per_source: BTreeMap<&str, f64> = BTreeMap::new();
+    for (&(s, _), &n) in &cell {
+        *per_source.entry(s).or_default() += (n as f64).powf(CLASS_BALANCE_EXPONENT);
+    }
+    let sources = per_source.len().max(1) as f64;
+    let n = items.len() as f64;
+    items
+        .iter()
+        .map(|&(s, c)| {
+            let nc = cell.get(&(s, c)).copied().unwrap_or(1) as f64;
+            let z = per_source.get(s).copied().unwrap_or(1.0);
+            // Share of the cell / its samples, scaled so the mean weight is 1.
+            (n * nc.powf(CLASS_BALANCE_EXPONENT) / (z * sources) / nc) as f32
+        })
+        .collect()
+}
+
+/// Mean negative log-likelihood of the true classes under `softmax(z / t)`.
+pub fn nll(logits: &[Vec<f32>], y: &[usize], t: f32) -> f64 {
+    let n = logits.len().max(1) as f64;
+    logits
+        .iter()
+        .zip(y)
+        .map(|(z, &c)| {
+            let zt: Vec<f32> = z.iter().map(|v| v / t).collect();
+            -f64::from(softmax(&zt).get(c).copied().unwrap_or(0.0).max(1e-12)).ln()
+        })
+        .sum::<f64>()
+        / n
+}
+
+/// Expected calibration error of `softmax(z / t)` over 10 equal-width confidence bins: the
+/// mean |accuracy − confidence| weighted by the bins' shares.
+pub fn ece(logits: &[Vec<f32>], y: &[usize], t: f32) -> f64 {
+    let mut bins = [(0usize, 0usize, 0.0f64); 10];
+    for (z, &c) in logits.iter().zip(y) {
+        let zt: Vec<f32> = z.iter().map(|v| v / t).collect();
+        let p = softmax(&zt);
+        let k = argmax(&p);
+        let conf = f64::from(p[k]);
+        let b = ((conf * 10.0) as usize).min(9);
+        bins[b].0 += 1;
+        bins[b].1 += usize::from(k == c);
+        bins[b].2 += conf;
+    }
+    let n = logits.len().max(1) as f64;
+    bins.iter()
+        .filter(|b| b.0 > 0)
+        .map(|&(_, ok, conf)| (ok as f64 - conf).abs() / n)
+        .sum()
+}
+
+/// The temperature in [0.25, 20] that minimises [`nll`] (golden-section search on ln t);
+/// 1 without objects.
+pub fn fit_temperature(logits: &[Vec<f32>], y: &[usize]) -> f32 {
+    if logits.is_empty() {
+        return 1.0;
+    }
+    let f = |u: f64| nll(logits, y, u.exp() as f32);
+    let (mut a, mut b) = (0.25f64.ln(), 20f64.ln());
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..60 {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + g * (b - a);
+            fd = f(d);
+        }
+    }
+    (((a + b) / 2.0).exp()) as f32
+}
+
+impl Mlp {
+    /// The same network with its logits divided by `t` (output layer scaled).
+    pub fn with_temperature(&self, t: f32) -> Mlp {
+        let mut m = self.clone();
+        if t > 0.0 && t.is_finite() {
+            m.w[2].iter_mut().for_each(|w| *w /= t);
+            m.b[2].iter_mut().for_each(|b| *b /= t);
+        }
+        m
+    }
 }
 
 /// Train, quantize and evaluate on the group split of `samples` (held-out objects never
@@ -559,7 +712,9 @@ pub fn run(
     run_split(samples, &tr, &te, profile, cfg, progress)
 }
 
-/// [`run`] on a given split: train on `samples[tr]`, measure on `samples[te]`.
+/// [`run`] on a given split: train on `samples[tr]`, measure on `samples[te]` (augmented
+/// samples in `te` are left out: only real objects are scored). The network is not
+/// calibrated here ([`deploy`] does it).
 pub fn run_split(
     samples: &[Sample],
     tr: &[usize],
@@ -569,21 +724,26 @@ pub fn run_split(
     progress: Option<&ProgressBar>,
 ) -> Outcome {
     let n_out = profile.classes().len();
-    let pick = |idx: &[usize]| -> Vec<([f32; FEATURE_LEN], usize)> {
+    let pick = |idx: &[usize], real_only: bool| -> Vec<([f32; FEATURE_LEN], usize, &'static str)> {
         idx.iter()
+            .filter(|&&i| !(real_only && samples[i].augmented))
             .filter_map(|&i| {
-                data::class_of(profile, &samples[i].label).map(|c| (samples[i].features, c))
+                data::class_of(profile, &samples[i].label)
+                    .map(|c| (samples[i].features, c, samples[i].source))
             })
             .collect()
     };
-    let (train, test) = (pick(tr), pick(te));
+    let (train, test) = (pick(tr, false), pick(te, true));
     let st = Standardizer::fit(
         &train.iter().map(|s| &s.0).collect::<Vec<_>>(),
         cfg.feature_mask,
     );
     let xtr: Vec<Vec<f32>> = train.iter().map(|s| st.apply(&s.0)).collect();
     let ytr: Vec<usize> = train.iter().map(|s| s.1).collect();
-    let mlp = train_mlp(&xtr, &ytr, n_out, cfg, progress);
+    let weights = cfg
+        .balance
+        .then(|| balance_weights(&train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>()));
+    let mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
     let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
     let float_pred: Vec<usize> = xte.iter().map(|x| mlp.predict(x)).collect();
     let float_confusion =
@@ -596,9 +756,7 @@ pub fn run_split(
         .collect();
     let int8_confusion = Confusion::new(n_out, test.iter().zip(&int8_pred).map(|(s, &p)| (s.1, p)));
     let quant = quantize(&mlp, &st, profile, int8_confusion.accuracy() as f32);
-    let mut buf = vec![0u8; blob::MAX_BLOB_BYTES];
-    let len = blob::emit(&quant, &mut buf).unwrap_or(0);
-    buf.truncate(len);
+    let blob = emit_blob(&quant);
     let lr = LogReg::fit(&xtr, &ytr, n_out, cfg.lr, cfg.epochs);
     let logreg_confusion = Confusion::new(
         n_out,
@@ -608,6 +766,7 @@ pub fn run_split(
     let mut cte = vec![0; n_out];
     train.iter().for_each(|s| ctr[s.1] += 1);
     test.iter().for_each(|s| cte[s.1] += 1);
+    let test_logits = xte.iter().map(|x| mlp.forward(x).2).collect();
     Outcome {
         int8_disagreements: float_pred
             .iter()
@@ -617,12 +776,161 @@ pub fn run_split(
         mlp,
         standardizer: st,
         quant,
-        blob: buf,
+        blob,
         float_confusion,
         int8_confusion,
         logreg_confusion,
         counts: (ctr, cte),
-        test,
+        test: test.iter().map(|s| (s.0, s.1)).collect(),
+        test_logits,
+    }
+}
+
+fn emit_blob(q: &QuantNet) -> Vec<u8> {
+    let mut buf = vec![0u8; blob::MAX_BLOB_BYTES];
+    let len = blob::emit(q, &mut buf).unwrap_or(0);
+    buf.truncate(len);
+    buf
+}
+
+/// The deployed network of a profile and how it was measured: the network trained on the
+/// pooled split, its soft-max calibrated and its reliability set from leave-one-dataset-out
+/// runs (the estimate for a sensor never seen).
+#[derive(Debug, Clone)]
+pub struct Deployment {
+    /// The pooled split's run (trained on 75 % of the groups of every data set).
+    pub pooled: Outcome,
+    /// One run per data set: trained on all the others, measured on it.
+    pub lodo: Vec<(&'static str, Outcome)>,
+    /// Temperature that makes the soft-max honest (minimum NLL over the left-out objects of
+    /// [`calibration_set`], or the pooled held-out objects, per
+    /// [`calibrates_across_sensors`]); 1 when calibration is off.
+    pub temperature: f32,
+    /// Mean over the data sets of the leave-one-out int8 accuracy on the objects of classes
+    /// the run was trained on ([`calibration_set`]; the discount of the network's mass);
+    /// the pooled held-out accuracy when there is a single data set or the profile is not
+    /// calibrated across sensors ([`calibrates_across_sensors`]).
+    pub reliability: f32,
+    /// The deployed int8 network (pooled network, calibrated, with that reliability).
+    pub quant: QuantNet,
+    /// Its blob.
+    pub blob: Vec<u8>,
+}
+
+/// Whether the profile's network is calibrated on the leave-one-dataset-out runs (urban:
+/// three real sensors that share the classes, so leaving one out is a sensor never seen)
+/// or on the pooled held-out split (off-road: rock and water come only from the simulator,
+/// trunk and shrub from LiDARNet and the simulator, so leaving a data set out removes
+/// classes or swaps real for simulated objects — it measures the simulator-to-real gap, not
+/// how confident the network should be on a new sensor).
+pub fn calibrates_across_sensors(profile: Profile) -> bool {
+    profile == Profile::Urban
+}
+
+/// The pooled split's held-out objects: float logits and classes.
+pub fn pooled_calibration_set(pooled: &Outcome) -> (Vec<Vec<f32>>, Vec<usize>) {
+    pooled
+        .test_logits
+        .iter()
+        .cloned()
+        .zip(pooled.test.iter().map(|t| t.1))
+        .unzip()
+}
+
+/// The left-out objects of leave-one-dataset-out runs whose class the run was trained on
+/// (an object of a class the other data sets never show — a rock when the simulator is left
+/// out — says nothing about how confident the network should be): their float logits and
+/// classes.
+pub fn calibration_set(lodo: &[(&'static str, Outcome)]) -> (Vec<Vec<f32>>, Vec<usize>) {
+    lodo.iter()
+        .flat_map(|(_, o)| {
+            o.test_logits
+                .iter()
+                .zip(&o.test)
+                .filter(|(_, t)| o.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+                .map(|(z, t)| (z.clone(), t.1))
+        })
+        .unzip()
+}
+
+/// Train the deployed network of `profile` on `samples` (those `trainable` accepts are
+/// trained on): the pooled split, one leave-one-dataset-out run per data set holding
+/// objects of the profile, the temperature fitted to the left-out objects' soft-max, the
+/// reliability from their accuracy (both over [`calibration_set`], or over the pooled
+/// held-out objects for a profile not calibrated across sensors).
+pub fn deploy(
+    samples: &[Sample],
+    profile: Profile,
+    cfg: &TrainConfig,
+    trainable: &dyn Fn(&Sample) -> bool,
+    progress: Option<&ProgressBar>,
+) -> Deployment {
+    let (tr, te) = data::split(samples, cfg.seed);
+    let tr: Vec<usize> = tr.into_iter().filter(|&i| trainable(&samples[i])).collect();
+    let pooled = run_split(samples, &tr, &te, profile, cfg, progress);
+    let mut sources: Vec<&'static str> = samples
+        .iter()
+        .filter(|s| data::class_of(profile, &s.label).is_some())
+        .map(|s| s.source)
+        .collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let mut lodo = Vec::new();
+    if sources.len() > 1 {
+        for &left in &sources {
+            let (tr, te): (Vec<usize>, Vec<usize>) =
+                (0..samples.len()).partition(|&i| samples[i].source != left);
+            let tr: Vec<usize> = tr.into_iter().filter(|&i| trainable(&samples[i])).collect();
+            let o = run_split(samples, &tr, &te, profile, cfg, None);
+            if !o.test.is_empty() {
+                lodo.push((left, o));
+            }
+        }
+    }
+    let across = calibrates_across_sensors(profile) && !lodo.is_empty();
+    let (logits, y) = if across {
+        calibration_set(&lodo)
+    } else {
+        pooled_calibration_set(&pooled)
+    };
+    let temperature = if cfg.calibrate {
+        fit_temperature(&logits, &y)
+    } else {
+        1.0
+    };
+    let reliability = if !across {
+        pooled.int8_confusion.accuracy() as f32
+    } else {
+        let acc: Vec<f64> = lodo
+            .iter()
+            .filter_map(|(_, o)| {
+                let (ok, n) = o
+                    .test
+                    .iter()
+                    .filter(|t| o.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+                    .fold((0usize, 0usize), |(ok, n), t| {
+                        let hit = o.quant.infer_array(&t.0).class as usize == t.1;
+                        (ok + usize::from(hit), n + 1)
+                    });
+                (n > 0).then(|| ok as f64 / n as f64)
+            })
+            .collect();
+        (acc.iter().sum::<f64>() / acc.len().max(1) as f64) as f32
+    };
+    let quant = quantize(
+        &pooled.mlp.with_temperature(temperature),
+        &pooled.standardizer,
+        profile,
+        reliability,
+    );
+    let blob = emit_blob(&quant);
+    Deployment {
+        pooled,
+        lodo,
+        temperature,
+        reliability,
+        quant,
+        blob,
     }
 }
 
@@ -688,7 +996,7 @@ mod tests {
             hidden2: 6,
             ..Default::default()
         };
-        let net = train_mlp(&x, &y, 2, &cfg, None);
+        let net = train_mlp(&x, &y, 2, &cfg, None, None);
         let acc = x
             .iter()
             .zip(&y)
@@ -703,7 +1011,18 @@ mod tests {
             .count();
         assert!(agree >= 196, "int8 agrees on {agree}/200");
         // Same seed, same weights.
-        assert_eq!(train_mlp(&x, &y, 2, &cfg, None), net);
+        assert_eq!(train_mlp(&x, &y, 2, &cfg, None, None), net);
+        // Weighted draws: deterministic, and a class drawn 20 times as often is still learned
+        // together with the other.
+        let w: Vec<f32> = y.iter().map(|&c| if c == 0 { 20.0 } else { 1.0 }).collect();
+        let wnet = train_mlp(&x, &y, 2, &cfg, Some(&w), None);
+        assert_eq!(train_mlp(&x, &y, 2, &cfg, Some(&w), None), wnet);
+        let wacc = x
+            .iter()
+            .zip(&y)
+            .filter(|(xi, &yi)| wnet.predict(xi) == yi)
+            .count();
+        assert!(wacc >= 190, "weighted float accuracy {wacc}/200");
         let lr = LogReg::fit(&x, &y, 2, 0.5, 200);
         assert!(
             x.iter()
@@ -712,6 +1031,66 @@ mod tests {
                 .count()
                 >= 196
         );
+    }
+
+    #[test]
+    fn balance_weights_share_alike_between_data_sets() {
+        // Data set a: 90 of class 0, 10 of class 1; data set b: 4 of class 0.
+        let mut items = vec![("a", 0usize); 90];
+        items.extend(vec![("a", 1); 10]);
+        items.extend(vec![("b", 0); 4]);
+        let w = balance_weights(&items);
+        let total = |f: &dyn Fn(&(&str, usize)) -> bool| -> f64 {
+            items
+                .iter()
+                .zip(&w)
+                .filter(|(i, _)| f(i))
+                .map(|(_, &v)| f64::from(v))
+                .sum()
+        };
+        let all = total(&|_| true);
+        assert!(
+            (all - items.len() as f64).abs() < 1e-3,
+            "mean weight 1: {all}"
+        );
+        assert!((total(&|i| i.0 == "a") - total(&|i| i.0 == "b")).abs() < 1e-3);
+        // Within a: class totals 90^0.5 : 10^0.5 = 3 : 1.
+        let ratio = total(&|i| *i == ("a", 0)) / total(&|i| *i == ("a", 1));
+        assert!((ratio - 3.0).abs() < 1e-3, "{ratio}");
+    }
+
+    #[test]
+    fn temperature_undoes_overconfidence() {
+        // Labels drawn from softmax(z); the network reports 3 z: the fitted temperature is
+        // about 3 and lowers the NLL and the calibration error.
+        let mut rng = Rng::new(3);
+        let (mut logits, mut y) = (Vec::new(), Vec::new());
+        for _ in 0..4000 {
+            let z: Vec<f32> = (0..3).map(|_| rng.unit() * 3.0 - 1.5).collect();
+            let p = softmax(&z);
+            let u = rng.unit();
+            let c = if u < p[0] {
+                0
+            } else if u < p[0] + p[1] {
+                1
+            } else {
+                2
+            };
+            logits.push(z.iter().map(|v| v * 3.0).collect::<Vec<f32>>());
+            y.push(c);
+        }
+        let t = fit_temperature(&logits, &y);
+        assert!((t - 3.0).abs() < 0.3, "temperature {t}");
+        assert!(nll(&logits, &y, t) < nll(&logits, &y, 1.0));
+        assert!(ece(&logits, &y, t) < 0.5 * ece(&logits, &y, 1.0));
+        // Folding it into the output layer divides the logits.
+        let mut rng = Rng::new(5);
+        let net = Mlp::new([2, 4, 3, 3], &mut rng);
+        let x = [0.3f32, -0.7];
+        let (z, zt) = (net.forward(&x).2, net.with_temperature(2.0).forward(&x).2);
+        for (a, b) in z.iter().zip(&zt) {
+            assert!((a / 2.0 - b).abs() < 1e-6);
+        }
     }
 
     #[test]
