@@ -56,6 +56,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         tools::dst::main,
     ),
     (
+        "emulate",
+        "a SICK scanner on TCP and the vehicle's slcan bus on a pty, for run --config",
+        tools::emulate::main,
+    ),
+    (
         "replay",
         "replay a HIL scenario folder through the real byte paths",
         tools::replay::main,
@@ -89,6 +94,11 @@ const COMMANDS: &[(&str, &str, Command)] = &[
         "traversable-eval",
         "score the camera path on the shared KITTI camera frames",
         tools::traversable::eval_main,
+    ),
+    (
+        "camera-eval",
+        "camera evidence per object class and water detection on simulated frames",
+        tools::camera_eval::main,
     ),
 ];
 
@@ -128,9 +138,19 @@ fn main() -> ExitCode {
     }
     match entry(&args[2..]) {
         Ok(code) => code,
+        // The reader of stdout went away (`run | head`): the run ends quietly.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)
         }
     }
+}
+
+/// True when `e` comes from writing to a closed pipe (stdout's reader has gone).
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -153,6 +153,81 @@ fn a_changed_golden_log_is_a_mismatch_told_in_signals() {
     assert!(log.contains("Brk_"), "{log}");
 }
 
+/// `replay --all ROOT`: one `replay:` line per scenario (the contract's keys, then the
+/// appended Table 4 keys), a table with a total row, and the `replay-total:` line last, whose
+/// figures pool the scenarios' counts.
+#[test]
+fn replay_all_scores_each_scenario_and_the_total() {
+    let root = std::env::temp_dir().join(format!("hil-all-{}", std::process::id()));
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil/scenarios");
+    for name in ["fault_tcp_cut", "recorded_tim781s_tcp"] {
+        copy_dir(&base.join(name), &root.join(name));
+    }
+    let (a, _) = run(&root.join("fault_tcp_cut"));
+    let (b, _) = run(&root.join("recorded_tim781s_tcp"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["replay", "--all"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&root).ok();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let replays: Vec<&str> = text.lines().filter(|l| l.starts_with("replay: ")).collect();
+    assert_eq!(replays.len(), 2, "{text}");
+    let contract = [
+        "scenario",
+        "cycles",
+        "detection",
+        "recognition",
+        "brake_events",
+        "min_gap_m",
+        "latency_p50_us",
+        "latency_p99_us",
+        "latency_max_us",
+        "golden",
+        "allocations_after_start",
+        "effective_detection",
+        "effective_recognition",
+        "ms_per_frame",
+    ];
+    for l in &replays {
+        let keys: Vec<&str> = l["replay: ".len()..]
+            .split(' ')
+            .map(|kv| kv.split_once('=').unwrap().0)
+            .collect();
+        assert_eq!(keys, contract, "{l}");
+    }
+    // The simulated scenario has truth, the recording has none.
+    assert!(a.score.truth > 0 && b.score.truth == 0);
+    assert!(replays[0].contains(&format!(
+        " effective_detection={:.3} ",
+        a.score.effective_detected as f64 / a.score.truth as f64
+    )));
+    assert!(
+        replays[1].contains(" effective_detection=n/a "),
+        "{}",
+        replays[1]
+    );
+    let last = text.lines().last().unwrap();
+    assert!(last.starts_with("replay-total: scenarios=2 "), "{last}");
+    assert!(
+        last.contains(&format!(" cycles={} ", a.cycles + b.cycles)),
+        "{last}"
+    );
+    let pooled =
+        (a.score.detected + b.score.detected) as f64 / (a.score.truth + b.score.truth) as f64;
+    assert!(last.contains(&format!(" detection={pooled:.3} ")), "{last}");
+    assert!(last.contains(" golden_mismatches=0 "), "{last}");
+    let rows = text.lines().filter(|l| l.starts_with("| ")).count();
+    assert_eq!(
+        rows,
+        2 + 2 + 1,
+        "header, rule, two scenarios, total:\n{text}"
+    );
+    assert!(text.contains("| **total** | "), "{text}");
+}
+
 #[test]
 fn an_unknown_scenario_version_is_refused() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil/scenarios/fault_tcp_cut");
@@ -248,7 +323,8 @@ fn run_without_arguments_replays_the_embedded_scenario() {
     for k in [
         "overruns=",
         "cycle_p99_us=",
-        "allocations_after_start=",
+        // The binary's counting allocator: nothing allocated after start-up.
+        " allocations_after_start=0 ",
         "can_tx=",
         "can_rx_e2e_errors=0",
         "brake_cycles=",
@@ -261,9 +337,36 @@ fn run_without_arguments_replays_the_embedded_scenario() {
         "{replay}"
     );
     assert!(replay.contains(" golden=match "), "{replay}");
+    assert!(
+        replay.contains(" allocations_after_start=0"),
+        "the replay allocated after start-up: {replay}"
+    );
     assert!(text.contains("brake event 1 at t="), "{text}");
     assert!(text.contains(" ttc="), "{text}");
     assert!(text.contains("pedestrian@("), "{text}");
+}
+
+/// `run | head`: a reader that closes stdout early ends the run quietly (exit 0, nothing on
+/// stderr at the default log level: no panic, no error, no lost-connection warning from a
+/// driver whose device went away first).
+#[test]
+fn run_into_a_closed_pipe_ends_quietly() {
+    use std::io::{BufRead, BufReader};
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("run")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    for _ in 0..3 {
+        assert!(lines.next().is_some_and(|l| l.is_ok()));
+    }
+    drop(lines);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(err.trim().is_empty(), "stderr: {err}");
 }
 
 /// `render` writes a PNG of the chosen cycle.
