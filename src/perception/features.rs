@@ -23,6 +23,7 @@
 use crate::perception::cluster::ClusterAcc;
 use crate::point::Point;
 use core::f32::consts::{FRAC_PI_2, PI};
+use heapless::vec::VecView;
 
 /// An oriented 3-D box in the vehicle frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -184,18 +185,32 @@ pub struct Rect {
 
 /// Convex hull of points fed in ascending (x, then y) order (Andrew's monotone chain).
 pub struct Hull {
-    lower: [(f32, f32); HULL_MAX],
-    upper: [(f32, f32); HULL_MAX],
-    nl: usize,
-    nu: usize,
+    lower: heapless::Vec<(f32, f32), HULL_MAX>,
+    upper: heapless::Vec<(f32, f32), HULL_MAX>,
     points: u32,
     /// Points that could not be kept because a chain was full (the hull is then approximate).
     pub overflow: u32,
 }
 
+/// Hull vertices in order (both chains: at most `2 × HULL_MAX`).
+type Vertices = heapless::Vec<(f32, f32), { 2 * HULL_MAX }>;
+
 #[inline]
 fn cross(o: (f32, f32), a: (f32, f32), b: (f32, f32)) -> f32 {
     (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+}
+
+/// Drops the chain's last points while they and `p` do not turn the chain's way
+/// (counter-clockwise for the lower chain, clockwise for the upper one).
+#[inline]
+fn trim_chain(chain: &mut VecView<(f32, f32)>, p: (f32, f32), upper: bool) {
+    while let [.., a, b] = **chain {
+        let c = cross(a, b, p);
+        if !(if upper { c >= 0.0 } else { c <= 0.0 }) {
+            break;
+        }
+        chain.pop();
+    }
 }
 
 impl Default for Hull {
@@ -208,10 +223,8 @@ impl Hull {
     /// An empty hull.
     pub const fn new() -> Self {
         Self {
-            lower: [(0.0, 0.0); HULL_MAX],
-            upper: [(0.0, 0.0); HULL_MAX],
-            nl: 0,
-            nu: 0,
+            lower: heapless::Vec::new(),
+            upper: heapless::Vec::new(),
             points: 0,
             overflow: 0,
         }
@@ -219,8 +232,8 @@ impl Hull {
 
     /// Forget every point (the buffers stay).
     pub fn clear(&mut self) {
-        self.nl = 0;
-        self.nu = 0;
+        self.lower.clear();
+        self.upper.clear();
         self.points = 0;
         self.overflow = 0;
     }
@@ -229,38 +242,33 @@ impl Hull {
     #[inline]
     pub fn push(&mut self, p: (f32, f32)) {
         self.points += 1;
-        while self.nl >= 2 && cross(self.lower[self.nl - 2], self.lower[self.nl - 1], p) <= 0.0 {
-            self.nl -= 1;
-        }
-        while self.nu >= 2 && cross(self.upper[self.nu - 2], self.upper[self.nu - 1], p) >= 0.0 {
-            self.nu -= 1;
-        }
-        if self.nl < HULL_MAX && self.nu < HULL_MAX {
-            self.lower[self.nl] = p;
-            self.nl += 1;
-            self.upper[self.nu] = p;
-            self.nu += 1;
-        } else {
+        trim_chain(self.lower.as_mut_view(), p, false);
+        trim_chain(self.upper.as_mut_view(), p, true);
+        if self.lower.is_full() || self.upper.is_full() {
             self.overflow += 1;
+        } else {
+            // Neither push can fail: both chains have room.
+            let _ = self.lower.push(p);
+            let _ = self.upper.push(p);
         }
     }
 
-    /// Hull vertices, counter-clockwise (lower chain, then upper chain backwards), into `out`;
-    /// returns how many.
-    fn vertices(&self, out: &mut [(f32, f32); 2 * HULL_MAX]) -> usize {
-        let mut n = 0;
-        for &p in &self.lower[..self.nl] {
-            out[n] = p;
-            n += 1;
+    /// Hull vertices, counter-clockwise (lower chain, then upper chain backwards); the
+    /// origin alone for an empty hull, so a caller always has one vertex to measure.
+    fn vertices(&self) -> Vertices {
+        let mut out = Vertices::new();
+        let _ = out.extend_from_slice(&self.lower);
+        if out.is_empty() {
+            let _ = out.push((0.0, 0.0));
+            return out;
         }
         // Skip the upper chain's ends: they are the lower chain's ends.
-        if self.nu > 2 {
-            for &p in self.upper[1..self.nu - 1].iter().rev() {
-                out[n] = p;
-                n += 1;
+        if self.upper.len() > 2 {
+            for &p in self.upper[1..self.upper.len() - 1].iter().rev() {
+                let _ = out.push(p); // room: 2 × HULL_MAX
             }
         }
-        n
+        out
     }
 
     /// The minimum-area rectangle holding the squares of half-width `half` centred on the
@@ -269,8 +277,8 @@ impl Hull {
         if self.points == 0 {
             return None;
         }
-        let mut v = [(0.0f32, 0.0f32); 2 * HULL_MAX];
-        let n = self.vertices(&mut v);
+        let v = self.vertices();
+        let n = v.len();
         let mut best: Option<(f32, f32, f32, f32, f32, f32, f32)> = None;
         // Directions to try: every hull edge; a single point or a segment also tries the axis.
         let tries = if n >= 2 { n } else { 1 };
@@ -490,8 +498,8 @@ where
     if hull.points == 0 || step_deg.is_nan() || step_deg <= 0.0 {
         return None;
     }
-    let mut v = [(0.0f32, 0.0f32); 2 * HULL_MAX];
-    let n = hull.vertices(&mut v).max(1);
+    let v = hull.vertices();
+    let n = v.len();
     let score_at = |a: f32| -> f32 {
         let (c, s) = (libm::cosf(a), libm::sinf(a));
         let (u0, u1, w0, w1) = extent(&v[..n], c, s);
