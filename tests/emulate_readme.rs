@@ -190,6 +190,9 @@ fn the_readme_runs_the_task_against_the_emulator() {
         "{last}\n{summary}"
     );
     assert!(field(last, "status_frames") >= cycles, "{last}");
+    // 4 s is more than three laps of the 1.07 s recording: no wrap (nor anything else)
+    // made the laser time out, in any heartbeat the vehicle saw.
+    assert_eq!(field(last, "sensor_timeout_frames"), 0, "{last}");
     assert!(
         field(last, "veh_motion_sent") >= field(summary, "can_rx"),
         "{last}\n{summary}"

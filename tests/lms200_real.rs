@@ -243,3 +243,69 @@ fn the_serial_driver_delivers_every_recorded_scan_over_a_pty_at_38400() {
     }
     assert_eq!(total, 892);
 }
+
+/// One flipped byte in one recorded scan of a real session (its CRC fails; the bytes after
+/// it hold further STX bytes the framer tries and drops): one CRC error and one
+/// resynchronisation, as the CoLa driver counts a loss of alignment, and every other scan
+/// delivered.
+#[test]
+fn a_corrupted_scan_costs_one_resync() {
+    let Some(dir) = data() else {
+        println!("SKIPPED: shared/data/sick/lms2xx not found");
+        return;
+    };
+    let bytes = std::fs::read(session_file(&dir, "2017_Aug_05_19-07-34", false)).unwrap();
+    let mut session = Session::from_telegrams(&bytes);
+    let n = session.scans.len();
+    assert_eq!(n, 12);
+    // The scan in the middle half with the most STX-valued bytes in its body.
+    let k = (n / 4..3 * n / 4)
+        .max_by_key(|&k| session.scans[k][1..].iter().filter(|&&b| b == 0x02).count())
+        .unwrap();
+    let victim = &mut session.scans[k];
+    let at = 7; // the first range byte
+    let markers_after = victim[at + 1..].iter().filter(|&&b| b == 0x02).count();
+    assert!(
+        markers_after >= 2,
+        "STX bytes after the flip ({markers_after}), so a count per byte would differ"
+    );
+    victim[at] ^= 0x40;
+    let dev = Lms2xxReplay::start(session, Vec::new()).unwrap();
+    let mut c = Lms2xxConfig::new(dev.path().to_string_lossy());
+    c.baud = Baud::B38400;
+    c.field = Field::Deg180;
+    c.resolution = Resolution::Half;
+    c.value_mode = ValueMode::Range14Fields;
+    c.units = Units::Mm;
+    c.stall_timeout = Duration::from_secs(2);
+    let channel = Arc::new(scan_channel().unwrap());
+    let health = Arc::new(DriverHealth::new());
+    let driver = Lms2xxDriver::spawn(c, Arc::clone(&channel), Arc::clone(&health)).unwrap();
+    let mut got = 0;
+    let end = Instant::now() + Duration::from_secs(40);
+    while got < n - 1 && Instant::now() < end {
+        match channel.try_recv() {
+            Some(r) => {
+                got += 1;
+                channel.release(r);
+            }
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    // A late extra scan (there must be none) has a moment to show.
+    std::thread::sleep(Duration::from_millis(300));
+    while let Some(r) = channel.try_recv() {
+        got += 1;
+        channel.release(r);
+    }
+    driver.stop();
+    dev.stop().unwrap();
+    let h = health.snapshot();
+    assert_eq!(got, n - 1, "scan {k} corrupted; {h:?}");
+    // The bad telegram fails its CRC; STX bytes inside it with impossible lengths are
+    // malformed candidates; all of it is one loss of alignment.
+    assert_eq!(h.crc_errors, 1, "{h:?}");
+    assert_eq!(h.resyncs, 1, "{h:?}");
+    assert_eq!((h.reinits, h.timeouts), (0, 0), "{h:?}");
+    assert!(h.skipped_bytes > 0, "{h:?}");
+}

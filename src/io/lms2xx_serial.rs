@@ -342,7 +342,8 @@ impl Link<'_> {
             s.bad_length + s.malformed + s.overflow,
             self.seen.bad_length + self.seen.malformed + self.seen.overflow,
         ));
-        health.add_resyncs(d(s.garbage, self.seen.garbage));
+        // One per loss of alignment (as the CoLa driver), not one per STX skipped inside it.
+        health.add_resyncs(d(s.resyncs, self.seen.resyncs));
         health.add_skipped_bytes(d(s.dropped_bytes, self.seen.dropped_bytes));
         // Bad frames as error runs: sliding through one corrupt telegram meets every STX-valued
         // byte inside it (a real LMS200's out-of-sync read gave 58 drop events), which is one

@@ -290,7 +290,8 @@ pub struct ColaEmuConfig {
     /// as the client reads).
     pub time_scale: f64,
     /// Times the recorded scans are sent (1 = once; more loops the scan list, the timeline
-    /// continuing with the recording's mean scan period).
+    /// continuing with the recording's mean scan period and, in CoLa-B, the counters and
+    /// device times continuing too: see [`continue_lap`]).
     pub repeat: u32,
 }
 
@@ -529,7 +530,13 @@ impl Server {
                 if start.elapsed() < due {
                     break;
                 }
-                sock.write_all(&f.bytes)?;
+                let lap = cur / scans.len();
+                if lap == 0 {
+                    sock.write_all(&f.bytes)?;
+                } else {
+                    let period_s = self.timeline(scans, scans.len());
+                    sock.write_all(&continue_lap(f, lap, scans.len(), period_s))?;
+                }
                 if f.synthesized {
                     self.stats.synthesized_sent.fetch_add(1, Ordering::Relaxed);
                 }
@@ -545,6 +552,33 @@ impl Server {
             }
         }
     }
+}
+
+/// Scan `f` as sent in loop `lap` (> 0) of a scan list of `n` scans `period_s` long: as a
+/// real device keeps counting, a CoLa-B telegram's telegram and scan counters are raised by
+/// `lap × n` and its two device times (µs since start-up, of transmission) by
+/// `lap × period_s`, wrapping as the device's would, and its checksum recomputed. Other
+/// frames (CoLa-A, too short) are sent as recorded.
+pub fn continue_lap(f: &RecordedFrame, lap: usize, n: usize, period_s: f64) -> Vec<u8> {
+    let mut b = f.bytes.clone();
+    // STX×4, length u32, "sSN LMDscandata " (16), version, device number, serial (4),
+    // status (2), telegram counter u16 @34, scan counter u16 @36, times u32 @38 and @42.
+    if f.framing != RecFraming::B || b.len() < 47 || !b[8..].starts_with(b"sSN LMDscandata ") {
+        return b;
+    }
+    let dn = (lap.wrapping_mul(n) & 0xFFFF) as u16;
+    for at in [34, 36] {
+        let v = u16::from_be_bytes([b[at], b[at + 1]]).wrapping_add(dn);
+        b[at..at + 2].copy_from_slice(&v.to_be_bytes());
+    }
+    let dt = ((lap as f64 * period_s * 1e6).round() as u64 & 0xFFFF_FFFF) as u32;
+    for at in [38, 42] {
+        let v = u32::from_be_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]).wrapping_add(dt);
+        b[at..at + 4].copy_from_slice(&v.to_be_bytes());
+    }
+    let last = b.len() - 1;
+    b[last] = b[8..last].iter().fold(0u8, |a, x| a ^ x);
+    b
 }
 
 /// Decrements a non-zero counter; true when it reaches zero now.

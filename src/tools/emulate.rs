@@ -17,7 +17,8 @@
 //!
 //! It prints `emulate: ready` when both are up, one status line per second, and on SIGINT /
 //! SIGTERM (or after `--duration-s`) the last line
-//! `emulate: summary: seconds=T connections=C scans_sent=S veh_motion_sent=V frames_from_task=F status_frames=H brake_requests=B`,
+//! `emulate: summary: seconds=T connections=C scans_sent=S veh_motion_sent=V frames_from_task=F status_frames=H brake_requests=B sensor_timeout_frames=K`
+//! (K: `UGV_Status` frames with the sensor time-out fault),
 //! removes the link and exits 0. A test double: it allocates freely.
 
 use std::collections::BTreeMap;
@@ -166,6 +167,7 @@ struct Bus {
     frames_from_task: u64,
     by_name: BTreeMap<&'static str, u64>,
     status_frames: u64,
+    sensor_timeout_frames: u64,
     brake_requests: u64,
     last_state: Option<messages::SystemState>,
 }
@@ -181,6 +183,7 @@ impl Bus {
                 }
                 if let Ok((st, _)) = messages::decode::<messages::Status>(&f) {
                     self.status_frames += 1;
+                    self.sensor_timeout_frames += u64::from(st.flt_sensor_timeout);
                     self.last_state = Some(st.state);
                 }
                 if let Ok((b, _)) = messages::decode::<messages::BrakeRequest>(&f) {
@@ -329,7 +332,7 @@ fn serve(a: &Args, emu: &ColaEmulator, pty: &mut PtyPair, out: &mut dyn Write) -
     while bus.read(pty, Duration::from_millis(20))? > 0 {}
     writeln!(
         out,
-        "emulate: summary: seconds={:.1} connections={} scans_sent={} veh_motion_sent={} frames_from_task={} status_frames={} brake_requests={}",
+        "emulate: summary: seconds={:.1} connections={} scans_sent={} veh_motion_sent={} frames_from_task={} status_frames={} brake_requests={} sensor_timeout_frames={}",
         t0.elapsed().as_secs_f64(),
         emu.stats.connections.load(Ordering::Relaxed),
         emu.stats.scans_sent.load(Ordering::Relaxed),
@@ -337,7 +340,55 @@ fn serve(a: &Args, emu: &ColaEmulator, pty: &mut PtyPair, out: &mut dyn Write) -
         bus.frames_from_task,
         bus.status_frames,
         bus.brake_requests,
+        bus.sensor_timeout_frames,
     )?;
     out.flush()?;
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testkit::emulator_cola::continue_lap;
+
+    fn fields(b: &[u8]) -> (u16, u16, u32) {
+        (
+            u16::from_be_bytes([b[34], b[35]]),
+            u16::from_be_bytes([b[36], b[37]]),
+            u32::from_be_bytes([b[38], b[39], b[40], b[41]]),
+        )
+    }
+
+    /// Looping the shipped TiM781S capture: the first scan of the second lap follows the
+    /// last recorded one (counters +1, device time one scan period later), checksum valid.
+    #[test]
+    fn a_looped_recording_keeps_counting() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil/recordings/tim781s_1s.pcapng");
+        let rec = scanner_recording(&path).unwrap();
+        let s = rec.scan_indices();
+        let n = s.len();
+        assert!(n >= 10, "{n} scans");
+        let t = |k: usize| rec.frames[s[k]].t_s;
+        let period_s = (t(n - 1) - t(0)) * n as f64 / (n - 1) as f64;
+        let last = fields(&rec.frames[s[n - 1]].bytes);
+        let first = &rec.frames[s[0]];
+        let again = continue_lap(first, 1, n, period_s);
+        let next = fields(&again);
+        assert_eq!(
+            (next.0, next.1),
+            (last.0.wrapping_add(1), last.1.wrapping_add(1))
+        );
+        let step_us = next.2.wrapping_sub(last.2);
+        assert!((60_000..75_000).contains(&step_us), "{step_us} us");
+        let l = again.len() - 1;
+        assert_eq!(again[l], again[8..l].iter().fold(0u8, |a, x| a ^ x));
+        // Only the counters, the two times and the checksum change.
+        let changed: Vec<usize> = (0..l).filter(|&i| again[i] != first.bytes[i]).collect();
+        assert!(
+            changed.iter().all(|&i| (34..46).contains(&i)),
+            "{changed:?}"
+        );
+        // Lap 0 is the recording itself.
+        assert_eq!(continue_lap(first, 0, n, period_s), first.bytes);
+    }
 }

@@ -126,7 +126,9 @@ pub struct FramerStats {
     /// Resynchronisations: runs of dropped bytes of any reason (leading garbage included)
     /// between two good events. A corrupted frame whose body holds start markers is dropped
     /// as a checksum error and then as garbage at each marker inside it; all of that is one
-    /// loss of alignment, found again at the next good frame, and counts once.
+    /// loss of alignment, found again at the next good frame, and counts once. A one-byte
+    /// ACK / NAK does not end it: sliding through a corrupt LMS2xx telegram meets 0x06 and
+    /// 0x15 bytes that read as ACK / NAK (they are counted as such) but realign nothing.
     pub resyncs: u64,
 }
 
@@ -281,14 +283,12 @@ impl<'s, F: Format> Framer<'s, F> {
                 self.start += 1;
                 self.stats.acks += 1;
                 self.in_error_run = false;
-                self.in_drop_run = false;
                 Some(Event::Ack)
             }
             Step::Nak => {
                 self.start += 1;
                 self.stats.naks += 1;
                 self.in_error_run = false;
-                self.in_drop_run = false;
                 Some(Event::Nak)
             }
             Step::Skip { len, error } => {
