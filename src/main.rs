@@ -112,6 +112,7 @@ fn usage() -> String {
 }
 
 fn main() -> ExitCode {
+    quiet_on_closed_stdout();
     let args: Vec<String> = std::env::args().collect();
     let Some(cmd) = args.get(1) else {
         eprint!("{}", usage());
@@ -153,4 +154,25 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
+}
+
+/// Every command ends quietly (exit 0) when the reader of its stdout goes away
+/// (`ugv-perception detect F | head -1`): a write through `writeln!` returns the
+/// `BrokenPipe` error `main` turns into success; a `print!` / `println!` panics with std's
+/// "failed printing to stdout" message, which this hook turns into the same exit 0 (any other
+/// panic goes to the default hook). One rule for every command, no per-tool handling.
+fn quiet_on_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
 }
