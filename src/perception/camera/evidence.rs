@@ -84,6 +84,47 @@ pub fn sv_ratio(img: &RgbImage<'_>, rect: Rect, ray: f32) -> Option<SvStats> {
     })
 }
 
+/// [`sv_ratio`] over the pixels of `rect` whose `mask` entry (`width × height` of `img`) is
+/// non-zero — the object's own pixels, not the background its bounding rectangle takes in;
+/// `None` when none is set or `mask` is too short.
+pub fn sv_ratio_masked(img: &RgbImage<'_>, rect: Rect, mask: &[u8], ray: f32) -> Option<SvStats> {
+    let (w, h) = (img.width(), img.height());
+    if mask.len() < w * h {
+        return None;
+    }
+    let (x0, y0, x1, y1) = rect.clip(w, h);
+    let (mut ss, mut vs, mut below, mut n) = (0.0f64, 0.0f64, 0u32, 0u32);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if mask[y * w + x] == 0 {
+                continue;
+            }
+            let [r, g, b] = img.px(y * w + x);
+            let mx = r.max(g).max(b) as f32;
+            let mn = r.min(g).min(b) as f32;
+            let s = if mx > 0.0 { (mx - mn) / mx } else { 0.0 };
+            let v = mx / 255.0;
+            ss += s as f64;
+            vs += v as f64;
+            if v > 0.0 && s < ray * v {
+                below += 1;
+            }
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let (s, v) = ((ss / n as f64) as f32, (vs / n as f64) as f32);
+    Some(SvStats {
+        pixels: n,
+        saturation: s,
+        value: v,
+        ratio: if v > 0.0 { s / v } else { f32::INFINITY },
+        below_ray: below as f32 / n as f32,
+    })
+}
+
 /// Grey levels of the co-occurrence table.
 pub const GLCM_LEVELS: usize = 16;
 
@@ -368,6 +409,47 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn object_mask_finds_a_disc_and_masked_sv_ignores_the_background() {
+        // A 20 × 20 rectangle: a bright unsaturated disc (r = 6) on saturated soil.
+        let rgb = patch(20, 20, |x, y| {
+            let (dx, dy) = (x as i32 - 10, y as i32 - 10);
+            if dx * dx + dy * dy <= 36 {
+                [200, 205, 215]
+            } else {
+                [120, 90, 40]
+            }
+        });
+        let img = RgbImage::new(&rgb, 20, 20).unwrap();
+        let all = Rect {
+            x: 0,
+            y: 0,
+            w: 20,
+            h: 20,
+        };
+        let mut mask = vec![0xa5u8; 400];
+        let n = object_mask(&img, all, &mut mask);
+        let disc = (0..400usize)
+            .filter(|i| {
+                let (dx, dy) = ((i % 20) as i32 - 10, (i / 20) as i32 - 10);
+                dx * dx + dy * dy <= 36
+            })
+            .count();
+        assert_eq!(n as usize, disc);
+        assert_eq!(mask[10 * 20 + 10], 1);
+        assert_eq!(mask[0], 0);
+        assert!(mask.iter().all(|&m| m <= 1), "every pixel written");
+        // Over the mask only: the disc's own S/V; over the rectangle: mixed with the soil.
+        let m = sv_ratio_masked(&img, all, &mask, 0.5).unwrap();
+        let r = sv_ratio(&img, all, 0.5).unwrap();
+        assert_eq!(m.pixels as usize, disc);
+        assert!(m.ratio < 0.15 && r.ratio > 0.4, "{m:?} {r:?}");
+        // A short mask, an empty rectangle: nothing measured, nothing written.
+        assert_eq!(object_mask(&img, all, &mut [0u8; 10]), 0);
+        assert!(sv_ratio_masked(&img, all, &[0u8; 10], 0.5).is_none());
+        assert!(sv_ratio_masked(&img, all, &[0u8; 400], 0.5).is_none());
     }
 
     #[test]
