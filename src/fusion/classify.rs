@@ -376,8 +376,11 @@ mod tests {
             base.conflict
         );
         assert!(r.decision.bel < base.decision.bel || r.decision.best != 0);
-        // A camera certain of a class the network rules out: K ≈ 1 − Pl(cyclist) of the rest
-        // ≈ 0.95, so Murphy's rule is used and the decision reports the conflict as unknown.
+        // A camera certain of a class the network all but rules out: K ≈ 1 − Pl(cyclist) of
+        // the rest (≈ 0.8 with the temperature-calibrated network, ≈ 0.95 before it), above
+        // the Dempster limit, so Murphy's rule is used and the decision reports the conflict
+        // as unknown when it stays high, or keeps the class the other three sources agree on
+        // (Murphy's credibility weights discount the lone dissenter) — never the camera's.
         let sure = Mass::categorical(5, dst::singleton(2)).unwrap();
         let r = c.classify(
             &car(),
@@ -386,9 +389,21 @@ mod tests {
                 camera: Some(sure),
             },
         );
-        assert!(r.conflict > 0.8, "conflict {}", r.conflict);
+        let limit = ClassifierConfig::for_profile(Profile::Urban)
+            .unwrap()
+            .high_conflict;
+        assert!(
+            r.conflict > limit,
+            "conflict {} vs limit {limit}",
+            r.conflict
+        );
         assert_eq!(r.combination, Combination::Murphy);
-        assert_eq!(r.decision.verdict, Err(dst::Unknown::Conflict));
+        assert!(
+            matches!(r.decision.verdict, Ok(0) | Err(dst::Unknown::Conflict)),
+            "verdict {:?}",
+            r.decision.verdict
+        );
+        assert_ne!(r.decision.best, 2, "the lone categorical camera took over");
     }
 
     #[test]
