@@ -10,16 +10,14 @@
 //!   taken (ego motion between the two).
 //! - [`CameraStage::mass`] (per obstacle): the box's image rectangle
 //!   ([`box_rect`]), its pixels converted from YUYV to RGB in place, an object mask inside
-//!   the rectangle, then [`sv_ratio`], [`glcm_contrast`], [`chain_code_curvature`] →
+//!   the rectangle ([`object_mask`]), then [`sv_ratio`], [`glcm_contrast`], [`chain_code_curvature`] →
 //!   [`camera_mass`]. A missing or stale frame, a box outside the image, or the urban profile
 //!   (whose frame the camera's masses are not over) give `None`: the vacuous mass, so the
 //!   decision degrades instead of failing.
 //!
-//! The object mask is a two-means split of the rectangle's pixels: one mean seeded from the
-//! rectangle's central half (the object), one from its one-pixel border (the background the
-//! box's bounding rectangle always takes in), two assignment rounds; pixels nearer the object
-//! mean are the object. It needs no training and no scene-specific threshold; it is a first
-//! method, not validated on real frames (none with off-road obstacles exist here).
+//! The object mask is [`object_mask`]'s two-means split of the rectangle's pixels (central half
+//! against the one-pixel border). It needs no training and no scene-specific threshold; it is a
+//! first method, not validated on real frames (none with off-road obstacles exist here).
 //!
 //! No allocation after [`CameraStage::new`], no panic on any frame or box.
 
@@ -28,7 +26,7 @@ use crate::fusion::dst::Mass;
 use crate::io::camera::{Frame as CameraFrame, PixelFormat, FRAME_SLOT_BYTES};
 use crate::nn::Profile;
 use crate::perception::camera::evidence::{
-    box_rect, chain_code_curvature, glcm_contrast, sv_ratio, Rect,
+    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, Rect,
 };
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
@@ -190,17 +188,13 @@ impl CameraStage {
             [b.length, b.width, b.height.max(0.05)],
             yaw,
         )?;
-        let (x0, y0) = (rect.x.min(self.width), rect.y.min(self.height));
-        let (x1, y1) = (
-            rect.x.saturating_add(rect.w).min(self.width),
-            rect.y.saturating_add(rect.h).min(self.height),
-        );
+        let (x0, y0, x1, y1) = rect.clip(self.width, self.height);
         if x1 <= x0 + 1 || y1 <= y0 + 1 {
             return None;
         }
         self.convert(x0, y0, x1, y1);
-        self.object_mask(x0, y0, x1, y1);
         let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
+        object_mask(&img, rect, &mut self.mask);
         let sv = sv_ratio(&img, rect, self.params.sv_ray).map(|s| s.ratio);
         let contrast = glcm_contrast(&img, rect);
         let curve = chain_code_curvature(&self.mask, self.width, self.height, rect);
@@ -241,72 +235,6 @@ impl CameraStage {
                     d[1] = (yy - 0.344_136 * u - 0.714_136 * v).clamp(0.0, 255.0) as u8;
                     d[2] = (yy + 1.772 * u).clamp(0.0, 255.0) as u8;
                 }
-            }
-        }
-    }
-
-    /// The two-means object mask of `[x0, x1) × [y0, y1)` (see the module documentation).
-    fn object_mask(&mut self, x0: usize, y0: usize, x1: usize, y1: usize) {
-        let w = self.width;
-        let px = |rgb: &[u8], x: usize, y: usize| -> [f32; 3] {
-            let o = (y * w + x) * 3;
-            match rgb.get(o..o + 3) {
-                Some(p) => [f32::from(p[0]), f32::from(p[1]), f32::from(p[2])],
-                None => [0.0; 3],
-            }
-        };
-        let (cw, ch) = (x1 - x0, y1 - y0);
-        let mut obj = [0.0f32; 4];
-        let mut bg = [0.0f32; 4];
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let p = px(&self.rgb, x, y);
-                let border = x == x0 || y == y0 || x + 1 == x1 || y + 1 == y1;
-                let (dx, dy) = (x - x0, y - y0);
-                let central = dx * 4 >= cw && dx * 4 < cw * 3 && dy * 4 >= ch && dy * 4 < ch * 3;
-                let acc = if border {
-                    &mut bg
-                } else if central {
-                    &mut obj
-                } else {
-                    continue;
-                };
-                for k in 0..3 {
-                    acc[k] += p[k];
-                }
-                acc[3] += 1.0;
-            }
-        }
-        let mean = |a: &[f32; 4]| {
-            let n = a[3].max(1.0);
-            [a[0] / n, a[1] / n, a[2] / n]
-        };
-        let (mut mo, mut mb) = (mean(&obj), mean(&bg));
-        let d2 = |p: [f32; 3], m: [f32; 3]| {
-            (p[0] - m[0]).powi(2) + (p[1] - m[1]).powi(2) + (p[2] - m[2]).powi(2)
-        };
-        for round in 0..2 {
-            let mut so = [0.0f32; 4];
-            let mut sb = [0.0f32; 4];
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let p = px(&self.rgb, x, y);
-                    let is_obj = d2(p, mo) < d2(p, mb);
-                    if round == 1 {
-                        self.mask[y * w + x] = u8::from(is_obj);
-                    }
-                    let s = if is_obj { &mut so } else { &mut sb };
-                    for k in 0..3 {
-                        s[k] += p[k];
-                    }
-                    s[3] += 1.0;
-                }
-            }
-            if so[3] > 0.0 {
-                mo = mean(&so);
-            }
-            if sb[3] > 0.0 {
-                mb = mean(&sb);
             }
         }
     }
@@ -510,11 +438,7 @@ impl CameraStage {
             size,
             self.pose_now.yaw - self.pose_frame.yaw,
         )?;
-        let (x0, y0) = (rect.x.min(self.width), rect.y.min(self.height));
-        let (x1, y1) = (
-            rect.x.saturating_add(rect.w).min(self.width),
-            rect.y.saturating_add(rect.h).min(self.height),
-        );
+        let (x0, y0, x1, y1) = rect.clip(self.width, self.height);
         if x1 <= x0 + 1 || y1 <= y0 + 1 {
             return None;
         }

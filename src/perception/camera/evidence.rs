@@ -27,7 +27,8 @@ pub struct Rect {
 }
 
 impl Rect {
-    fn clip(&self, width: usize, height: usize) -> (usize, usize, usize, usize) {
+    /// The rectangle clipped to a `width × height` image: `(x0, y0, x1, y1)`, half-open.
+    pub fn clip(&self, width: usize, height: usize) -> (usize, usize, usize, usize) {
         let x0 = self.x.min(width);
         let y0 = self.y.min(height);
         let x1 = self.x.saturating_add(self.w).min(width);
@@ -54,52 +55,36 @@ pub struct SvStats {
 /// Saturation / value statistics of `rect`; `None` for an empty rectangle. `ray` is the slope
 /// of the separating ray (`S = ray · V`); pixels with `V = 0` count as not below it.
 pub fn sv_ratio(img: &RgbImage<'_>, rect: Rect, ray: f32) -> Option<SvStats> {
-    let (x0, y0, x1, y1) = rect.clip(img.width(), img.height());
-    let (mut ss, mut vs, mut below, mut n) = (0.0f64, 0.0f64, 0u32, 0u32);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let [r, g, b] = img.px(y * img.width() + x);
-            let mx = r.max(g).max(b) as f32;
-            let mn = r.min(g).min(b) as f32;
-            let s = if mx > 0.0 { (mx - mn) / mx } else { 0.0 };
-            let v = mx / 255.0;
-            ss += s as f64;
-            vs += v as f64;
-            if v > 0.0 && s < ray * v {
-                below += 1;
-            }
-            n += 1;
-        }
-    }
-    if n == 0 {
-        return None;
-    }
-    let (s, v) = ((ss / n as f64) as f32, (vs / n as f64) as f32);
-    Some(SvStats {
-        pixels: n,
-        saturation: s,
-        value: v,
-        ratio: if v > 0.0 { s / v } else { f32::INFINITY },
-        below_ray: below as f32 / n as f32,
-    })
+    sv_stats(img, rect, ray, |_| true)
 }
 
 /// [`sv_ratio`] over the pixels of `rect` whose `mask` entry (`width × height` of `img`) is
 /// non-zero — the object's own pixels, not the background its bounding rectangle takes in;
 /// `None` when none is set or `mask` is too short.
 pub fn sv_ratio_masked(img: &RgbImage<'_>, rect: Rect, mask: &[u8], ray: f32) -> Option<SvStats> {
-    let (w, h) = (img.width(), img.height());
-    if mask.len() < w * h {
+    if mask.len() < img.width() * img.height() {
         return None;
     }
-    let (x0, y0, x1, y1) = rect.clip(w, h);
+    sv_stats(img, rect, ray, |i| mask[i] != 0)
+}
+
+/// The statistics of [`sv_ratio`] over the pixels of `rect` (by index) that `keep` accepts.
+fn sv_stats(
+    img: &RgbImage<'_>,
+    rect: Rect,
+    ray: f32,
+    keep: impl Fn(usize) -> bool,
+) -> Option<SvStats> {
+    let w = img.width();
+    let (x0, y0, x1, y1) = rect.clip(w, img.height());
     let (mut ss, mut vs, mut below, mut n) = (0.0f64, 0.0f64, 0u32, 0u32);
     for y in y0..y1 {
         for x in x0..x1 {
-            if mask[y * w + x] == 0 {
+            let i = y * w + x;
+            if !keep(i) {
                 continue;
             }
-            let [r, g, b] = img.px(y * w + x);
+            let [r, g, b] = img.px(i);
             let mx = r.max(g).max(b) as f32;
             let mn = r.min(g).min(b) as f32;
             let s = if mx > 0.0 { (mx - mn) / mx } else { 0.0 };
