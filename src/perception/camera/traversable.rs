@@ -447,6 +447,31 @@ impl CameraModel {
         }
     }
 
+    /// The colour decision of `px`'s colour cell, from the cache or decided at the cell's
+    /// centre and cached (counted in `c.cells`).
+    #[inline]
+    fn cached_colour(
+        &mut self,
+        px: [u8; 3],
+        contrast: bool,
+        margin: f32,
+        c: &mut MaskCounts,
+    ) -> u8 {
+        let i = table_index(px);
+        let mut d = self.table[i];
+        if d == CELL_EMPTY {
+            let centre = [
+                cell_centre(CODES[px[0] as usize]),
+                cell_centre(CODES[px[1] as usize]),
+                cell_centre(CODES[px[2] as usize]),
+            ];
+            d = self.decide_colour(centre, contrast, margin);
+            self.table[i] = d;
+            c.cells += 1;
+        }
+        d
+    }
+
     /// The colour decision for one pixel (no texture gate).
     #[inline]
     fn decide_colour(&self, px: [u8; 3], contrast: bool, margin: f32) -> u8 {
@@ -633,19 +658,7 @@ impl CameraModel {
                         c.above_horizon += 1;
                         continue;
                     }
-                    let px = [p[0], p[1], p[2]];
-                    let i = table_index(px);
-                    let mut d = self.table[i];
-                    if d == CELL_EMPTY {
-                        let centre = [
-                            cell_centre(CODES[px[0] as usize]),
-                            cell_centre(CODES[px[1] as usize]),
-                            cell_centre(CODES[px[2] as usize]),
-                        ];
-                        d = self.decide_colour(centre, contrast, margin);
-                        self.table[i] = d;
-                        c.cells += 1;
-                    }
+                    let mut d = self.cached_colour([p[0], p[1], p[2]], contrast, margin, &mut c);
                     if d == VETOED {
                         d = NOT_TRAVERSABLE;
                         c.vetoed += 1;
@@ -670,19 +683,7 @@ impl CameraModel {
                     if px[0].max(px[1]).max(px[2]) < cfg.dark_undecided {
                         UNDECIDED
                     } else if use_table {
-                        let i = table_index(px);
-                        let mut d = self.table[i];
-                        if d == CELL_EMPTY {
-                            let centre = [
-                                cell_centre(CODES[px[0] as usize]),
-                                cell_centre(CODES[px[1] as usize]),
-                                cell_centre(CODES[px[2] as usize]),
-                            ];
-                            d = self.decide_colour(centre, contrast, margin);
-                            self.table[i] = d;
-                            c.cells += 1;
-                        }
-                        d
+                        self.cached_colour(px, contrast, margin, &mut c)
                     } else {
                         self.decide_colour(px, contrast, margin)
                     }
