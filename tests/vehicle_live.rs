@@ -35,14 +35,6 @@ fn shared_data() -> PathBuf {
         .unwrap_or_else(|| root().join("../shared/data"))
 }
 
-fn cola_b(payload: &[u8]) -> Vec<u8> {
-    let mut f = vec![2, 2, 2, 2];
-    f.extend_from_slice(&(payload.len() as u32).to_be_bytes());
-    f.extend_from_slice(payload);
-    f.push(payload.iter().fold(0u8, |a, b| a ^ b));
-    f
-}
-
 /// The shipped TiM781S capture as an emulator recording: its 16 real scan telegrams, after
 /// a synthesized CoLa-B log-in / start / subscribe exchange (the capture has none).
 fn shipped_recording() -> Recording {
@@ -53,28 +45,7 @@ fn shipped_recording() -> Recording {
     for c in rec.from_device() {
         bytes.extend_from_slice(&c.bytes);
     }
-    let mut frames = Vec::new();
-    let syn = |from_device: bool, payload: &[u8]| RecordedFrame {
-        t_s: 0.0,
-        framing: RecFraming::B,
-        from_device,
-        bytes: cola_b(payload),
-        synthesized: true,
-    };
-    let answers: [(&[u8], Vec<u8>); 5] = [
-        (b"sMN SetAccessMode", b"sAN SetAccessMode \x01".to_vec()),
-        (
-            b"sRN FirmwareVersion",
-            [&b"sRA FirmwareVersion \x00\x05"[..], b"V1.00"].concat(),
-        ),
-        (b"sMN LMCstartmeas", b"sAN LMCstartmeas \x00".to_vec()),
-        (b"sMN Run", b"sAN Run \x01".to_vec()),
-        (b"sEN LMDscandata", b"sEA LMDscandata \x01".to_vec()),
-    ];
-    for (req, ans) in &answers {
-        frames.push(syn(false, req));
-        frames.push(syn(true, ans));
-    }
+    let mut frames = Recording::synthesized_b_startup(b"V1.00").expect("start-up frames");
     let mut i = 0;
     let mut k = 0;
     while i + 9 <= bytes.len() {

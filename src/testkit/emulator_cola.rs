@@ -103,6 +103,46 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// A CoLa-B session start-up made up for a capture that holds the scan stream alone:
+    /// `SetAccessMode`, `FirmwareVersion` (answered with `firmware`), `LMCstartmeas`, `Run`
+    /// and the `LMDscandata` subscription, each request followed by the device's answer, all
+    /// at t = 0 and flagged `synthesized`.
+    ///
+    /// # Errors
+    /// `firmware` too long for a CoLa-B frame.
+    pub fn synthesized_b_startup(
+        firmware: &[u8],
+    ) -> Result<Vec<RecordedFrame>, crate::wire::cola::Error> {
+        let len = u16::try_from(firmware.len()).map_err(|_| crate::wire::cola::Error::BadFrame)?;
+        let version = [&b"sRA FirmwareVersion "[..], &len.to_be_bytes(), firmware].concat();
+        let exchange: [(&[u8], &[u8]); 5] = [
+            (b"sMN SetAccessMode", b"sAN SetAccessMode \x01"),
+            (b"sRN FirmwareVersion", &version),
+            (b"sMN LMCstartmeas", b"sAN LMCstartmeas \x00"),
+            (b"sMN Run", b"sAN Run \x01"),
+            (b"sEN LMDscandata", b"sEA LMDscandata \x01"),
+        ];
+        let frame = |from_device: bool, payload: &[u8]| {
+            let mut bytes = vec![0u8; payload.len() + 9];
+            let n =
+                crate::wire::cola::emit_frame(crate::wire::cola::Framing::B, payload, &mut bytes)?;
+            bytes.truncate(n);
+            Ok(RecordedFrame {
+                t_s: 0.0,
+                framing: RecFraming::B,
+                from_device,
+                bytes,
+                synthesized: true,
+            })
+        };
+        let mut frames = Vec::with_capacity(2 * exchange.len());
+        for (request, answer) in exchange {
+            frames.push(frame(false, request)?);
+            frames.push(frame(true, answer)?);
+        }
+        Ok(frames)
+    }
+
     /// Reads a `*.telegrams.txt` file.
     ///
     /// # Errors

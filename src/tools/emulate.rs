@@ -64,14 +64,6 @@ struct Args {
     duration_s: f64,
 }
 
-fn cola_b(payload: &[u8]) -> Vec<u8> {
-    let mut f = vec![2, 2, 2, 2];
-    f.extend_from_slice(&(payload.len() as u32).to_be_bytes());
-    f.extend_from_slice(payload);
-    f.push(payload.iter().fold(0u8, |a, b| a ^ b));
-    f
-}
-
 /// The scanner's recording: a `*.telegrams.txt` as recorded (both directions); otherwise the
 /// device's CoLa-B scan telegrams of any container, at their recorded times, behind a
 /// synthesized log-in / start / subscribe exchange.
@@ -85,28 +77,8 @@ pub fn scanner_recording(path: &Path) -> Result<Recording> {
             .with_context(|| format!("reading {}", path.display()));
     }
     let rec = super::recording::read(path)?;
-    let syn = |from_device: bool, payload: &[u8]| RecordedFrame {
-        t_s: 0.0,
-        framing: RecFraming::B,
-        from_device,
-        bytes: cola_b(payload),
-        synthesized: true,
-    };
-    let answers: [(&[u8], Vec<u8>); 5] = [
-        (b"sMN SetAccessMode", b"sAN SetAccessMode \x01".to_vec()),
-        (
-            b"sRN FirmwareVersion",
-            [&b"sRA FirmwareVersion \x00\x08"[..], b"EMULATED"].concat(),
-        ),
-        (b"sMN LMCstartmeas", b"sAN LMCstartmeas \x00".to_vec()),
-        (b"sMN Run", b"sAN Run \x01".to_vec()),
-        (b"sEN LMDscandata", b"sEA LMDscandata \x01".to_vec()),
-    ];
-    let mut frames = Vec::new();
-    for (req, ans) in &answers {
-        frames.push(syn(false, req));
-        frames.push(syn(true, ans));
-    }
+    let mut frames = Recording::synthesized_b_startup(b"EMULATED")
+        .map_err(|e| anyhow!("synthesizing the CoLa-B start-up: {e}"))?;
     // The device's byte stream (TCP segments cut telegrams anywhere), with the time of the
     // segment each byte came in.
     let mut b = Vec::new();
