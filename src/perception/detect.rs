@@ -777,23 +777,11 @@ impl<'a> Detector<'a> {
                 continue;
             }
             // Cheap test first: the axis-aligned extent.
-            let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
-            for &i in &self.stack[start..end] {
-                let (r, c) = geom.cell_rc(i as usize);
-                r0 = r0.min(r);
-                r1 = r1.max(r);
-                c0 = c0.min(c);
-                c1 = c1.max(c);
-            }
-            let extent = ((r1 - r0).max(c1 - c0) + 1) as f32 * cell;
+            let extent = axis_extent_cells(&geom, &self.stack[start..end]) as f32 * cell;
             if extent <= min_extent {
                 continue;
             }
-            hull.clear();
-            for &i in &self.stack[start..end] {
-                hull.push(geom.cell_center(i as usize));
-            }
-            let Some(rect) = hull.min_area_rect(cell * 0.5) else {
+            let Some(rect) = cells_rect(&geom, &self.stack[start..end], &mut hull) else {
                 continue;
             };
             if rect.width <= split.max_width_m && rect.length <= split.max_length_m {
@@ -847,24 +835,12 @@ impl<'a> Detector<'a> {
             if end - start < 4 {
                 continue;
             }
-            let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
-            for &i in &self.stack[start..end] {
-                let (r, c) = geom.cell_rc(i as usize);
-                r0 = r0.min(r);
-                r1 = r1.max(r);
-                c0 = c0.min(c);
-                c1 = c1.max(c);
-            }
             // The axis-aligned extent bounds the footprint's length from above and from
             // below (by 1/√2): enough for a trigger.
-            if (((r1 - r0).max(c1 - c0) + 1) as f32) <= min_length_cells {
+            if (axis_extent_cells(&geom, &self.stack[start..end]) as f32) <= min_length_cells {
                 continue;
             }
-            hull.clear();
-            for &i in &self.stack[start..end] {
-                hull.push(geom.cell_center(i as usize));
-            }
-            let Some(rect) = hull.min_area_rect(cell * 0.5) else {
+            let Some(rect) = cells_rect(&geom, &self.stack[start..end], &mut hull) else {
                 continue;
             };
             let (l0, l1) = person.car_length_m;
@@ -1237,4 +1213,30 @@ impl Default for DetectorStorage {
     fn default() -> Self {
         Self::new()
     }
+}
+/// The longer side, in cells, of the axis-aligned bounding box of `cells` (grid indices;
+/// at least one).
+fn axis_extent_cells(geom: &GridGeometry, cells: &[u32]) -> usize {
+    let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+    for &i in cells {
+        let (r, c) = geom.cell_rc(i as usize);
+        r0 = r0.min(r);
+        r1 = r1.max(r);
+        c0 = c0.min(c);
+        c1 = c1.max(c);
+    }
+    (r1 - r0).max(c1 - c0) + 1
+}
+
+/// The minimum-area rectangle of the cells' squares (`hull` is the reused scratch hull).
+fn cells_rect(
+    geom: &GridGeometry,
+    cells: &[u32],
+    hull: &mut Hull,
+) -> Option<crate::perception::features::Rect> {
+    hull.clear();
+    for &i in cells {
+        hull.push(geom.cell_center(i as usize));
+    }
+    hull.min_area_rect(geom.cell_m() * 0.5)
 }
