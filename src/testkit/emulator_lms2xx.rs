@@ -35,22 +35,9 @@ pub const CONFIG_UNITS_OFFSET: usize = 6;
 /// Length of the configuration block the emulator keeps (a real LMS200's `F4` carries 34).
 pub const CONFIG_LEN: usize = 34;
 
-/// The SICK CRC-16 (device side): shift left, XOR 0x8005 when the old top bit was set, then
-/// XOR the byte pair `prev << 8 | cur`.
-pub fn device_crc(bytes: &[u8]) -> u16 {
-    let mut crc: u16 = 0;
-    let mut prev: u8 = 0;
-    for &b in bytes {
-        crc = if crc & 0x8000 != 0 {
-            (crc << 1) ^ 0x8005
-        } else {
-            crc << 1
-        };
-        crc ^= u16::from(b) | (u16::from(prev) << 8);
-        prev = b;
-    }
-    crc
-}
+/// The SICK CRC-16 the device appends: the driver's own [`crate::wire::lms2xx::crc16`] (one
+/// implementation; its test vectors are the real LMS200 telegrams in `wire::lms2xx`).
+pub use crate::wire::lms2xx::crc16 as device_crc;
 
 /// The range (mm) of value `i` in synthetic scan `k`: a sawtooth wall, 1000 … 7999 mm, that
 /// fits every 13-bit mode in mm and in cm alike (multiples of 10 mm).
