@@ -203,7 +203,6 @@ bitrate = 500000
 [task]
 cycle_ms = 100
 realtime = true
-sensor_timeout_ms = 300
 "#,
             emu.addr(),
             lms.path().display(),

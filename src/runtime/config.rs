@@ -36,6 +36,27 @@ pub struct LaserConfig {
     pub mount: Mount,
     /// How long its points stay in the cloud (ms; default `task.history_ms`).
     pub history_ms: Option<u32>,
+    /// The longest time between two of its scans (ms): given, or the driver's
+    /// ([`LaserConfig::default_scan_period_ms`]).
+    pub scan_period_ms: u32,
+}
+
+impl LaserConfig {
+    /// The longest scan period a device on `driver` at `baud` has (ms), rounded up: CoLa
+    /// (TCP) 67 ms, the slowest scanner the CoLa drivers serve (TiM 15 Hz; LMS1xx / LMS5xx
+    /// run at 25 Hz or more, MRS1104 sends 50 layer telegrams a second); LMS2xx its 75 Hz
+    /// scan or, when slower, the time the longest scan telegram
+    /// ([`crate::wire::lms2xx::MAX_FRAME_LEN`] bytes, 10 bits a byte) takes on the line.
+    pub fn default_scan_period_ms(driver: LaserDriver, baud: u32) -> u32 {
+        match driver {
+            LaserDriver::ColaA | LaserDriver::ColaB => 67,
+            LaserDriver::Lms2xx => {
+                let bits = crate::wire::lms2xx::MAX_FRAME_LEN as u64 * 10 * 1000;
+                let line_ms = bits.div_ceil(u64::from(baud.max(1)));
+                (line_ms as u32).max(14)
+            }
+        }
+    }
 }
 
 /// Where camera frames come from.
@@ -121,7 +142,8 @@ pub struct TaskConfig {
     pub trigger: Trigger,
     /// How long scans stay in the accumulated cloud (ms).
     pub history_ms: u32,
-    /// A laser with no valid point for this long is timed out (ms).
+    /// A laser whose newest scan with valid points was received this long ago is timed out
+    /// (ms; default [`default_sensor_timeout_ms`]).
     pub sensor_timeout_ms: u32,
     /// Stop by itself after this many seconds (0: run until SIGINT / SIGTERM).
     pub duration_s: f64,
@@ -171,6 +193,48 @@ fn err(key: &str, problem: impl Into<String>) -> ConfigError {
 }
 
 type Table = toml::Table;
+
+/// The keys of a `[[laser]]` (README's key table lists each).
+pub const LASER_KEYS: &[&str] = &[
+    "driver",
+    "address",
+    "device",
+    "baud",
+    "mount",
+    "history_ms",
+    "scan_period_ms",
+];
+/// The keys of `[camera]`.
+pub const CAMERA_KEYS: &[&str] = &[
+    "device",
+    "file",
+    "width",
+    "height",
+    "fps",
+    "fx",
+    "fy",
+    "cx",
+    "cy",
+    "hfov_deg",
+    "mount",
+    "max_age_ms",
+    "loop",
+];
+/// The keys of `[can]`.
+pub const CAN_KEYS: &[&str] = &["backend", "channel", "bitrate", "tty_baud"];
+/// The keys of `[task]`.
+pub const TASK_KEYS: &[&str] = &[
+    "cycle_ms",
+    "realtime",
+    "priority",
+    "cpu",
+    "profile",
+    "trigger",
+    "history_ms",
+    "sensor_timeout_ms",
+    "duration_s",
+    "log_level",
+];
 
 fn check_keys(t: &Table, path: &str, allowed: &[&str]) -> Result<(), ConfigError> {
     for k in t.keys() {
@@ -288,12 +352,17 @@ impl RunConfig {
             let t = l.as_table().ok_or_else(|| err(&path, "must be a table"))?;
             out_lasers.push(parse_laser(t, &path)?);
         }
+        let slowest_scan_ms = out_lasers
+            .iter()
+            .map(|l| l.scan_period_ms)
+            .max()
+            .unwrap_or(0);
         let camera = match sub(&root, "", "camera")? {
             None => None,
             Some(t) => Some(parse_camera(t)?),
         };
         let can_t = sub(&root, "", "can")?.ok_or_else(|| err("can", "[can] is required"))?;
-        check_keys(can_t, "can", &["backend", "channel", "bitrate", "tty_baud"])?;
+        check_keys(can_t, "can", CAN_KEYS)?;
         let backend = match get_str(can_t, "can", "backend")? {
             Some("socketcan") => CanBackendKind::SocketCan,
             Some("slcan") => CanBackendKind::Slcan,
@@ -317,7 +386,7 @@ impl RunConfig {
             ));
         }
         let tty_baud = get_u32(can_t, "can", "tty_baud")?.unwrap_or(115_200);
-        let task = parse_task(sub(&root, "", "task")?)?;
+        let task = parse_task(sub(&root, "", "task")?, slowest_scan_ms)?;
         Ok(Self {
             lasers: out_lasers,
             camera,
@@ -355,25 +424,7 @@ fn parse_mount(t: &Table, path: &str) -> Result<Mount, ConfigError> {
 
 fn parse_camera(t: &Table) -> Result<CameraConfig, ConfigError> {
     let p = "camera";
-    check_keys(
-        t,
-        p,
-        &[
-            "device",
-            "file",
-            "width",
-            "height",
-            "fps",
-            "fx",
-            "fy",
-            "cx",
-            "cy",
-            "hfov_deg",
-            "mount",
-            "max_age_ms",
-            "loop",
-        ],
-    )?;
+    check_keys(t, p, CAMERA_KEYS)?;
     let source = match (get_str(t, p, "device")?, get_str(t, p, "file")?) {
         (Some(d), None) => CameraSource::Device(d.to_string()),
         (None, Some(f)) => CameraSource::File(f.to_string()),
@@ -436,11 +487,7 @@ impl CameraConfig {
 }
 
 fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
-    check_keys(
-        t,
-        path,
-        &["driver", "address", "device", "baud", "mount", "history_ms"],
-    )?;
+    check_keys(t, path, LASER_KEYS)?;
     let driver = match get_str(t, path, "driver")? {
         Some("cola-a") => LaserDriver::ColaA,
         Some("cola-b") => LaserDriver::ColaB,
@@ -480,6 +527,11 @@ fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
         ));
     }
     let mount = parse_mount(t, path)?;
+    let scan_period_ms = get_u32(t, path, "scan_period_ms")?
+        .unwrap_or_else(|| LaserConfig::default_scan_period_ms(driver, baud));
+    if !(1..=10_000).contains(&scan_period_ms) {
+        return Err(err(&join(path, "scan_period_ms"), "must be 1..=10000"));
+    }
     Ok(LaserConfig {
         driver,
         address,
@@ -487,29 +539,22 @@ fn parse_laser(t: &Table, path: &str) -> Result<LaserConfig, ConfigError> {
         baud,
         mount,
         history_ms: get_u32(t, path, "history_ms")?,
+        scan_period_ms,
     })
 }
 
-fn parse_task(t: Option<&Table>) -> Result<TaskConfig, ConfigError> {
+/// The default `sensor_timeout_ms`: one cycle (the cycle judges whether a scan holds valid
+/// points) plus two periods of the slowest laser (one scan lost, or late by up to a period,
+/// is not yet a time-out).
+pub fn default_sensor_timeout_ms(cycle_ms: u32, slowest_scan_ms: u32) -> u32 {
+    cycle_ms.saturating_add(slowest_scan_ms.saturating_mul(2))
+}
+
+fn parse_task(t: Option<&Table>, slowest_scan_ms: u32) -> Result<TaskConfig, ConfigError> {
     let empty = Table::new();
     let t = t.unwrap_or(&empty);
     let p = "task";
-    check_keys(
-        t,
-        p,
-        &[
-            "cycle_ms",
-            "realtime",
-            "priority",
-            "cpu",
-            "profile",
-            "trigger",
-            "history_ms",
-            "sensor_timeout_ms",
-            "duration_s",
-            "log_level",
-        ],
-    )?;
+    check_keys(t, p, TASK_KEYS)?;
     let cycle_ms = get_u32(t, p, "cycle_ms")?.unwrap_or(100);
     if !(1..=1000).contains(&cycle_ms) {
         return Err(err("task.cycle_ms", "must be 1..=1000"));
@@ -535,8 +580,8 @@ fn parse_task(t: Option<&Table>) -> Result<TaskConfig, ConfigError> {
         o => return Err(err("task.trigger", format!("`{o}` is not tick or scan"))),
     };
     let history_ms = get_u32(t, p, "history_ms")?.unwrap_or(1000);
-    let sensor_timeout_ms =
-        get_u32(t, p, "sensor_timeout_ms")?.unwrap_or(150.max(cycle_ms * 3 / 2));
+    let sensor_timeout_ms = get_u32(t, p, "sensor_timeout_ms")?
+        .unwrap_or_else(|| default_sensor_timeout_ms(cycle_ms, slowest_scan_ms));
     let duration_s = get_f64(t, p, "duration_s")?.unwrap_or(0.0);
     if duration_s < 0.0 {
         return Err(err("task.duration_s", "must be >= 0"));
@@ -631,6 +676,63 @@ realtime = false
         assert_eq!(with("fx = 500").unwrap_err().key, "camera.fx");
         assert_eq!(with("width = 4000").unwrap_err().key, "camera.width");
         assert_eq!(with("lens = 3").unwrap_err().key, "camera.lens");
+    }
+
+    #[test]
+    fn the_sensor_timeout_follows_the_cycle_and_the_scan_period() {
+        // CoLa: the TiM's 15 Hz (67 ms); 100 ms cycle: 100 + 2 × 67.
+        let c = RunConfig::parse(ISSUE_EXAMPLE).unwrap();
+        assert_eq!(c.lasers[0].scan_period_ms, 67);
+        assert_eq!(c.task.sensor_timeout_ms, 234);
+        // LMS2xx at 500 kBd: 812 bytes take 16.24 ms on the line (slower than 75 Hz).
+        let lms = |baud: u32| LaserConfig::default_scan_period_ms(LaserDriver::Lms2xx, baud);
+        assert_eq!((lms(500_000), lms(38_400), lms(9600)), (17, 212, 846));
+        // The slowest laser counts; a given period or time-out wins.
+        let two = ISSUE_EXAMPLE.replace(
+            "[camera]",
+            "[[laser]]\ndriver = \"lms2xx\"\ndevice = \"/dev/ttyUSB0\"\nbaud = 38400\n\n[camera]",
+        );
+        assert_eq!(
+            RunConfig::parse(&two).unwrap().task.sensor_timeout_ms,
+            100 + 2 * 212
+        );
+        let given = ISSUE_EXAMPLE.replace(
+            "mount = { x = 1.2",
+            "scan_period_ms = 20\nmount = { x = 1.2",
+        );
+        assert_eq!(
+            RunConfig::parse(&given).unwrap().task.sensor_timeout_ms,
+            140
+        );
+        let given = ISSUE_EXAMPLE.replace("realtime = false", "sensor_timeout_ms = 300");
+        assert_eq!(
+            RunConfig::parse(&given).unwrap().task.sensor_timeout_ms,
+            300
+        );
+    }
+
+    #[test]
+    fn every_key_is_in_the_readme_table() {
+        let readme = include_str!("../../README.md");
+        let sections = [
+            ("[[laser]]", LASER_KEYS),
+            ("[camera]", CAMERA_KEYS),
+            ("[can]", CAN_KEYS),
+            ("[task]", TASK_KEYS),
+        ];
+        let rows: Vec<&str> = readme.lines().filter(|l| l.starts_with("| `[")).collect();
+        for (section, keys) in sections {
+            for k in keys {
+                let listed = rows.iter().any(|r| {
+                    let cell = r.split('|').nth(1).unwrap_or("");
+                    cell.trim().starts_with(&format!("`{section} "))
+                        && cell
+                            .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                            .any(|w| w == *k)
+                });
+                assert!(listed, "README's key table lacks `{section} {k}`");
+            }
+        }
     }
 
     #[test]

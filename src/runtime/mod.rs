@@ -8,6 +8,7 @@
 //! | [`clock`] | the injectable clock: monotonic when live, stepped by hand in a replay |
 //! | [`config`] | the TOML configuration of `ugv-perception run --config` |
 //! | [`task`] | the live task: readers, queues, the real-time thread, transmit, heartbeat |
+//! | [`watch`] | a laser's data age for the heartbeat: its reader's newest receive stamp, the cycle's verdict on content |
 //! | [`rt`] | SCHED_FIFO, mlockall, pinning, pre-faulted stack, signals (the unsafe calls) |
 //! | [`alloc`] | the counting global allocator behind `allocations_after_start` |
 //! | [`log`] | the deferred log ring behind the `log` facade |
@@ -26,3 +27,4 @@ pub mod log;
 pub mod pipeline;
 pub mod rt;
 pub mod task;
+pub mod watch;

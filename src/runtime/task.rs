@@ -20,8 +20,10 @@
 //!   laser's mount and the pose at its receive time), takes the newest camera frame if one
 //!   came, runs the pipeline's step at the cycle's time and hands its frames to the
 //!   [`TxQueue`]. When no scan came the cloud ages (points older than the laser's history
-//!   expire) and the laser's health is not refreshed: a silent or blind laser (no valid
-//!   point) becomes a sensor time-out in the heartbeat after `sensor_timeout_ms`.
+//!   expire). The heartbeat judges a laser by its reader's receive stamp of its newest scan
+//!   and the cycle's verdict on its content ([`super::watch`]): a silent laser becomes a
+//!   sensor time-out `sensor_timeout_ms` after its last scan, a blind one (no valid point)
+//!   that long after its last valid scan.
 //! - **camera thread** (with `[camera]`): `io::camera::CameraDriver` on a V4L2 device or a
 //!   frame file, into a drop-oldest slot channel; a camera that does not start is a warning
 //!   and the optional camera times out in the heartbeat.
@@ -69,6 +71,7 @@ use super::histogram::Histogram;
 use super::pipeline::{
     LaserSpec, Pipeline, PipelineError, PipelineParams, PipelineStorage, VehicleRx,
 };
+use super::watch::{oldest_seen, LaserWatch};
 
 /// A vehicle input handed from the can-io thread to the perception thread.
 pub use super::pipeline::VehicleInput;
@@ -76,8 +79,18 @@ pub use super::pipeline::VehicleInput;
 /// What the perception thread tells the status monitor (applied by the can-io thread).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MonitorEvent {
-    /// Valid points from monitored sensor `idx` (`messages::sensor`) at this time.
+    /// Valid data from monitored sensor `idx` (`messages::sensor`) at this time (the camera).
     SensorSeen(usize, Instant),
+    /// The cycle placed a scan of laser `laser` received at this time; `valid`: it held at
+    /// least one valid point (see [`super::watch`]).
+    LaserPlaced {
+        /// Laser index in the configuration.
+        laser: usize,
+        /// The scan's receive stamp (the reader thread's).
+        at: Instant,
+        /// It added a point to the cloud.
+        valid: bool,
+    },
     /// A cycle finished at this time after this much processing.
     CycleFinished(Instant, Duration),
     /// Input records or points were dropped.
@@ -328,7 +341,7 @@ pub fn run(
     );
     let events: Arc<DropOldestQueue<MonitorEvent>> =
         Arc::new(DropOldestQueue::new(256).map_err(|_| TaskError::Laser(0, "event queue"))?);
-    let (lasers, channels, _healths) = start_lasers(cfg)?;
+    let (lasers, channels, healths) = start_lasers(cfg)?;
     // A camera that does not start is a warning, not a failure: the cycle runs without its
     // evidence (vacuous) and the heartbeat reports the optional camera timed out.
     let (camera_driver, camera_feed) = match cfg.camera.as_ref().map(start_camera) {
@@ -350,9 +363,14 @@ pub fn run(
             Arc::clone(&clock),
         );
         let params = monitor_params(cfg);
+        let healths = healths.clone();
         std::thread::Builder::new()
             .name("can-io".into())
-            .spawn(move || can_loop(backend, params, &shared, &tx, &vehicle, &events, &*clock))
+            .spawn(move || {
+                can_loop(
+                    backend, params, &healths, &shared, &tx, &vehicle, &events, &*clock,
+                )
+            })
             .map_err(TaskError::Spawn)?
     };
 
@@ -475,6 +493,7 @@ pub fn run(
 fn can_loop(
     backend: Box<dyn CanBackend>,
     params: MonitorParams,
+    lasers: &[Arc<DriverHealth>],
     shared: &Shared,
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
@@ -484,6 +503,7 @@ fn can_loop(
     let mut monitor = StatusMonitor::new(params, clock.now());
     let mut rx = VehicleRx::new();
     let mut worker = TxWorker::new(backend);
+    let mut watch = vec![LaserWatch::new(); lasers.len()];
     let tick = std::time::Duration::from_millis(1);
     let mut stopping = false;
     loop {
@@ -512,9 +532,22 @@ fn can_loop(
         while let Some(e) = events.try_pop() {
             match e {
                 MonitorEvent::SensorSeen(i, t) => monitor.sensor_seen(i, t),
+                MonitorEvent::LaserPlaced { laser, at, valid } => {
+                    if let Some(w) = watch.get_mut(laser) {
+                        w.placed(at, valid);
+                    }
+                }
                 MonitorEvent::CycleFinished(t, d) => monitor.cycle_finished(t, d),
                 MonitorEvent::InputsDropped(n) => monitor.inputs_dropped(n),
             }
+        }
+        // Each laser by the reader's stamp of its newest scan (see `runtime::watch`).
+        let seen = |i: usize| watch[i].seen(lasers[i].snapshot().last_scan);
+        if let Some(t) = (!lasers.is_empty()).then(|| seen(0)).flatten() {
+            monitor.sensor_seen(sensor::LASER_FRONT, t);
+        }
+        if let Some(t) = oldest_seen((1..lasers.len()).map(seen)) {
+            monitor.sensor_seen(sensor::LASER_AUX, t);
         }
         monitor.set_tx_counts(tx.counts().to_tx_counts());
         let beat = if stopping {
@@ -677,9 +710,11 @@ fn perception_loop(
                 shared
                     .points
                     .fetch_add(u64::from(s.added), Ordering::Relaxed);
-                if s.added > 0 {
-                    events.push(MonitorEvent::SensorSeen(sensor_slot(i), t));
-                }
+                events.push(MonitorEvent::LaserPlaced {
+                    laser: i,
+                    at: t,
+                    valid: s.added > 0,
+                });
                 newest = Some(newest.map_or(t, |n: Instant| n.max(t)));
                 ch.release(rec);
             }
