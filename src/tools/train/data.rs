@@ -94,6 +94,129 @@ pub fn thin_rings(points: &[Point], sensor_z: f32) -> Vec<Point> {
         .collect()
 }
 
+/// Vertical resolutions (degrees between beams) of the sensors the resampled views mimic:
+/// a 128- or 64-beam sensor's dense centre (0.33°, 0.4°), a 40-beam one's outer beams and a
+/// VLP-32C's (1.0°), an HDL-32E (1.33°) and a 16-beam VLP-16 (2.0°).
+pub const VIEW_ELEVATION_STEPS_DEG: [f32; 5] = [0.33, 0.4, 1.0, 1.33, 2.0];
+/// Farthest a resampled view moves an object (m from the sensor, horizontally).
+pub const VIEW_MAX_RANGE_M: f32 = 40.0;
+/// Resampled views of every ground-truth cut-out of KITTI and Argoverse 2 (LiDARNet, ten
+/// times as many objects: one).
+pub const VIEWS_PER_CUT_OUT: usize = 3;
+
+/// How one resampled view is drawn ([`resample_view`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// The object's horizontal distance is multiplied by this (≥ 1: farther).
+    pub range_factor: f32,
+    /// Height of the simulated sensor above the data set's sensor (m; mounts of 1.5–2.5 m
+    /// against KITTI's 1.73 m).
+    pub mount_dz: f32,
+    /// Degrees between the simulated sensor's beams.
+    pub elevation_step_deg: f32,
+    /// Degrees between its firings along a beam.
+    pub azimuth_step_deg: f32,
+    /// Phases of the beam and firing grids, in steps (0–1).
+    pub phase: [f32; 2],
+    /// Share of the object's azimuth span hidden from one side (0: none): an occluder in
+    /// front of part of it.
+    pub occluded: f32,
+    /// Which side the occluder hides (true: the lower azimuths).
+    pub occlude_low: bool,
+}
+
+impl View {
+    /// A random view: range × 1–2 (at most [`VIEW_MAX_RANGE_M`]), mount −0.25…+0.75 m, one of
+    /// [`VIEW_ELEVATION_STEPS_DEG`], 0.1–0.4° between firings, and in one view of three 20–50 %
+    /// of the object hidden from one side.
+    pub fn random(rng: &mut crate::tools::train::network::Rng) -> View {
+        let k = VIEW_ELEVATION_STEPS_DEG.len() as u64;
+        let range_factor = 1.0 + rng.unit();
+        let mount_dz = -0.25 + rng.unit();
+        let elevation_step_deg = VIEW_ELEVATION_STEPS_DEG[(rng.next_u64() % k) as usize];
+        let azimuth_step_deg = 0.1 + 0.3 * rng.unit();
+        let phase = [rng.unit(), rng.unit()];
+        let occluded = if rng.unit() < 1.0 / 3.0 {
+            0.2 + 0.3 * rng.unit()
+        } else {
+            0.0
+        };
+        View {
+            range_factor,
+            mount_dz,
+            elevation_step_deg,
+            azimuth_step_deg,
+            phase,
+            occluded,
+            occlude_low: rng.unit() < 0.5,
+        }
+    }
+}
+
+/// The points of one object as another sensor would see it: moved away from the sensor
+/// along its bearing (×`range_factor`, the distance capped at [`VIEW_MAX_RANGE_M`]), seen
+/// from a sensor `mount_dz` higher, on that sensor's grid of beams and firings (one return
+/// per cell of elevation × azimuth, the nearest to the sensor), part of it hidden by an
+/// occluder when the view says so. The object keeps its shape; what changes is which of its
+/// surface points a coarser or farther view samples, as a 16- to 128-beam sensor at 1.5–2.5 m
+/// would. Needs the object denser than the simulated grid (true for KITTI's 64 beams and
+/// Argoverse 2's two 32-beam sensors when the view is farther or coarser).
+pub fn resample_view(points: &[Point], sensor_z: f32, view: &View) -> Vec<Point> {
+    let n = points.len().max(1) as f32;
+    let (cx, cy) = points
+        .iter()
+        .fold((0.0f32, 0.0f32), |(a, b), p| (a + p.x / n, b + p.y / n));
+    let r = (cx * cx + cy * cy).sqrt();
+    if !(r > 0.5 && r.is_finite()) {
+        return Vec::new();
+    }
+    let k = view
+        .range_factor
+        .clamp(1.0, (VIEW_MAX_RANGE_M / r).max(1.0));
+    let (dx, dy) = ((k - 1.0) * cx, (k - 1.0) * cy);
+    let sz = sensor_z + view.mount_dz;
+    let moved: Vec<Point> = points
+        .iter()
+        .filter(|p| p.is_finite())
+        .map(|p| Point::new(p.x + dx, p.y + dy, p.z, p.reflectance))
+        .collect();
+    let az = |p: &Point| p.y.atan2(p.x).to_degrees();
+    // The occluder: the share `occluded` of the azimuth span, from one side.
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for p in &moved {
+        let a = az(p);
+        lo = lo.min(a);
+        hi = hi.max(a);
+    }
+    let cut = lo + (hi - lo) * view.occluded.clamp(0.0, 0.9);
+    let cut_hi = hi - (hi - lo) * view.occluded.clamp(0.0, 0.9);
+    let mut cells: BTreeMap<(i64, i64), (f32, Point)> = BTreeMap::new();
+    for p in &moved {
+        let a = az(p);
+        if view.occluded > 0.0
+            && (if view.occlude_low {
+                a < cut
+            } else {
+                a > cut_hi
+            })
+        {
+            continue;
+        }
+        let d = (p.x * p.x + p.y * p.y).sqrt();
+        let el = (p.z - sz).atan2(d).to_degrees();
+        let i = (el / view.elevation_step_deg.max(0.01) + view.phase[0]).floor();
+        let j = (a / view.azimuth_step_deg.max(0.01) + view.phase[1]).floor();
+        if !(i.is_finite() && j.is_finite()) {
+            continue;
+        }
+        let e = cells.entry((i as i64, j as i64)).or_insert((d, *p));
+        if d < e.0 {
+            *e = (d, *p);
+        }
+    }
+    cells.into_values().map(|(_, p)| p).collect()
+}
+
 /// What loading skipped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LoadStats {
@@ -124,7 +247,10 @@ pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
         Profile::Urban => match l {
             "car" | "regular_vehicle" => 0,
             "pedestrian" | "person_sitting" | "official_signaler" => 1,
-            "cyclist" | "bicyclist" | "motorcyclist" => 2,
+            // As `tools::dataset` labels the detector's clusters (and `eval` scores them):
+            // a bicycle or motorcycle, ridden or parked, is a cyclist.
+            "cyclist" | "bicyclist" | "motorcyclist" | "bicycle" | "motorcycle"
+            | "wheeled_rider" => 2,
             "van" | "truck" | "tram" | "large_vehicle" | "bus" | "box_truck" | "school_bus"
             | "articulated_bus" | "vehicular_trailer" | "truck_cab" => 3,
             _ => 4,
@@ -264,6 +390,45 @@ fn push(
     }
 }
 
+/// [`VIEWS_PER_CUT_OUT`] (or `views`) resampled views of one cut-out ([`resample_view`]),
+/// augmented (trained on, never scored); the draws follow `seed`. Views left with fewer
+/// than [`MIN_POINTS`] points are not kept (not counted: the object is counted once).
+#[allow(clippy::too_many_arguments)]
+fn push_views(
+    out: &mut Vec<Sample>,
+    pts: &[Point],
+    label: &str,
+    group: &str,
+    source: &'static str,
+    views: usize,
+    seed: u64,
+) {
+    let mut rng = crate::tools::train::network::Rng::new(seed);
+    let mut ignored = LoadStats::default();
+    for _ in 0..views {
+        let v = View::random(&mut rng);
+        let p = resample_view(pts, sensor_z(source), &v);
+        push(
+            out,
+            &mut ignored,
+            &p,
+            label,
+            group.to_string(),
+            source,
+            true,
+        );
+    }
+}
+
+/// A seed per object for [`push_views`] (FNV-1a of the group and the object's index).
+fn view_seed(group: &str, k: usize) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in group.bytes().chain(k.to_le_bytes()) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
 /// Load the LiDARNet objects CSV.
 ///
 /// # Errors
@@ -273,6 +438,7 @@ pub fn load_lidarnet(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
+    views: usize,
 ) -> Result<()> {
     let text =
         std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
@@ -311,15 +477,19 @@ pub fn load_lidarnet(
         } else {
             pts
         };
-        push(
-            out,
-            stats,
-            &pts,
-            &label,
-            format!("lidarnet/{id}"),
-            "lidarnet",
-            thin,
-        );
+        let group = format!("lidarnet/{id}");
+        push(out, stats, &pts, &label, group.clone(), "lidarnet", thin);
+        if !thin && pts.len() >= MIN_POINTS {
+            push_views(
+                out,
+                &pts,
+                &label,
+                &group,
+                "lidarnet",
+                views.min(1),
+                view_seed(&group, 0),
+            );
+        }
     }
     Ok(())
 }
@@ -333,6 +503,7 @@ pub fn load_kitti(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
+    views: usize,
 ) -> Result<()> {
     let velo_dir = if dir.join("velodyne").is_dir() {
         dir.join("velodyne")
@@ -364,7 +535,7 @@ pub fn load_kitti(
         let labels = std::fs::read_to_string(&label_path)?;
         let objects =
             dataset::kitti_objects(&labels).with_context(|| label_path.display().to_string())?;
-        for o in objects {
+        for (k, o) in objects.into_iter().enumerate() {
             let [h, w, l] = o.hwl;
             let [cx, cy, cz] = o.bottom;
             let ry = o.rotation_y;
@@ -383,15 +554,12 @@ pub fn load_kitti(
                 })
                 .map(|(_, p)| *p)
                 .collect();
-            push(
-                out,
-                stats,
-                &inside,
-                o.kind,
-                format!("kitti/{}/{stem}", dir.display()),
-                "kitti",
-                thin,
-            );
+            let group = format!("kitti/{}/{stem}", dir.display());
+            push(out, stats, &inside, o.kind, group.clone(), "kitti", thin);
+            if !thin && inside.len() >= MIN_POINTS {
+                let seed = view_seed(&group, k);
+                push_views(out, &inside, o.kind, &group, "kitti", views, seed);
+            }
         }
     }
     Ok(())
@@ -407,6 +575,7 @@ pub fn load_argoverse2(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
+    views: usize,
 ) -> Result<()> {
     let sweeps = dataset::list_sorted(dir, "txt")?;
     for txt in sweeps {
@@ -424,7 +593,7 @@ pub fn load_argoverse2(
         };
         let text = std::fs::read_to_string(&txt)?;
         let boxes = dataset::argoverse_boxes(&text).with_context(|| txt.display().to_string())?;
-        for b in boxes {
+        for (k, b) in boxes.into_iter().enumerate() {
             let ([cx, cy, cz], [l, w, h], yaw) = (b.center, b.size, b.yaw);
             let (c, s) = (yaw.cos(), yaw.sin());
             let inside: Vec<Point> = pts
@@ -440,15 +609,20 @@ pub fn load_argoverse2(
                 })
                 .copied()
                 .collect();
+            let group = format!("argoverse2/{log}");
             push(
                 out,
                 stats,
                 &inside,
                 b.category,
-                format!("argoverse2/{log}"),
+                group.clone(),
                 "argoverse2",
                 thin,
             );
+            if !thin && inside.len() >= MIN_POINTS {
+                let seed = view_seed(&format!("{group}/{stem}"), k);
+                push_views(out, &inside, b.category, &group, "argoverse2", views, seed);
+            }
         }
     }
     Ok(())
@@ -460,7 +634,7 @@ pub fn load_argoverse2(
 /// # Errors
 /// A source that exists but cannot be read.
 pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
-    load_all_with(root, true)
+    load_all_with(root, true, VIEWS_PER_CUT_OUT)
 }
 
 /// The training objects of `profile`: [`load_all`], and for the off-road profile also the
@@ -470,18 +644,35 @@ pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
 /// # Errors
 /// As [`load_all`]; a detector configuration the budget refuses.
 pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
-    let (mut out, stats, missing) = load_all(root)?;
+    load_for_with(root, profile, VIEWS_PER_CUT_OUT)
+}
+
+/// [`load_for`] with `views` resampled views per cut-out ([`push_views`]; 0: none).
+///
+/// # Errors
+/// As [`load_for`].
+pub fn load_for_with(
+    root: &Path,
+    profile: Profile,
+    views: usize,
+) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
+    let (mut out, stats, missing) = load_all_with(root, true, views)?;
     if profile == Profile::OffRoad {
         super::sim_data::offroad_clusters(&mut out)?;
     }
     Ok((out, stats, missing))
 }
 
-/// [`load_all`], with the detector's clusters (`detector`) or the cut-outs only.
+/// [`load_all`], with the detector's clusters (`detector`) or the cut-outs only, and `views`
+/// resampled views of each cut-out.
 ///
 /// # Errors
 /// A source that exists but cannot be read.
-pub fn load_all_with(root: &Path, detector: bool) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
+pub fn load_all_with(
+    root: &Path,
+    detector: bool,
+    views: usize,
+) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let mut out = Vec::new();
     let mut stats = LoadStats::default();
     let mut missing = Vec::new();
@@ -489,24 +680,24 @@ pub fn load_all_with(root: &Path, detector: bool) -> Result<(Vec<Sample>, LoadSt
     let mut thin_stats = LoadStats::default();
     let csv = root.join("lidarnet_objects/lidarnet_objects.csv");
     if csv.is_file() {
-        load_lidarnet(&csv, &mut out, &mut stats, false)?;
-        load_lidarnet(&csv, &mut out, &mut thin_stats, true)?;
+        load_lidarnet(&csv, &mut out, &mut stats, false, views)?;
+        load_lidarnet(&csv, &mut out, &mut thin_stats, true, 0)?;
     } else {
         missing.push(csv.display().to_string());
     }
     for k in ["kitti_full/training", "kitti_reduced/training"] {
         let d = root.join(k);
         if d.join("label_2").is_dir() {
-            load_kitti(&d, &mut out, &mut stats, false)?;
-            load_kitti(&d, &mut out, &mut thin_stats, true)?;
+            load_kitti(&d, &mut out, &mut stats, false, views)?;
+            load_kitti(&d, &mut out, &mut thin_stats, true, 0)?;
         } else {
             missing.push(d.display().to_string());
         }
     }
     let av = root.join("argoverse2");
     if av.is_dir() {
-        load_argoverse2(&av, &mut out, &mut stats, false)?;
-        load_argoverse2(&av, &mut out, &mut thin_stats, true)?;
+        load_argoverse2(&av, &mut out, &mut stats, false, views)?;
+        load_argoverse2(&av, &mut out, &mut thin_stats, true, 0)?;
     } else {
         missing.push(av.display().to_string());
     }
@@ -582,6 +773,73 @@ pub fn split(samples: &[Sample], seed: u64) -> (Vec<usize>, Vec<usize>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resampled_view_moves_the_object_and_samples_it_on_the_coarser_grid() {
+        // A dense 2 m × 1.5 m wall facing the sensor at 10 m: a point every 0.01 m.
+        let mut pts = Vec::new();
+        for i in 0..200 {
+            for k in 0..150 {
+                pts.push(Point::new(
+                    10.0,
+                    -1.0 + 0.01 * i as f32,
+                    -1.5 + 0.01 * k as f32,
+                    0.0,
+                ));
+            }
+        }
+        let view = View {
+            range_factor: 2.0,
+            mount_dz: 0.0,
+            elevation_step_deg: 1.0,
+            azimuth_step_deg: 0.5,
+            phase: [0.0, 0.0],
+            occluded: 0.0,
+            occlude_low: true,
+        };
+        let v = resample_view(&pts, 0.0, &view);
+        // At 20 m the wall spans 2 / 20 rad = 5.7° of azimuth and 4.3° of elevation: about
+        // 11.5 × 4.3 cells of 0.5° × 1°, each one return.
+        assert!((40..=72).contains(&v.len()), "{} points", v.len());
+        assert!(v.iter().all(|p| (p.x - 20.0).abs() < 0.05), "moved to 20 m");
+        let (w0, w1) = v
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        assert!(
+            w1 - w0 > 1.6 && w1 - w0 <= 2.0,
+            "keeps its width: {w0}..{w1}"
+        );
+        // Not farther than the cap.
+        let far = resample_view(
+            &pts,
+            0.0,
+            &View {
+                range_factor: 10.0,
+                ..view
+            },
+        );
+        assert!(far.iter().all(|p| p.x <= VIEW_MAX_RANGE_M + 1e-3));
+        // An occluder hiding 40 % of the span from the low azimuths (right side, y < 0).
+        let hidden = resample_view(
+            &pts,
+            0.0,
+            &View {
+                occluded: 0.4,
+                ..view
+            },
+        );
+        assert!(hidden.len() < v.len() * 7 / 10 && hidden.len() > v.len() / 2);
+        assert!(hidden.iter().all(|p| p.y > -1.0 + 0.4 * 2.0 - 0.05));
+        // Random views: deterministic for a seed, the range factor within 1–2.
+        let mut a = crate::tools::train::network::Rng::new(9);
+        let mut b = crate::tools::train::network::Rng::new(9);
+        for _ in 0..20 {
+            let (va, vb) = (View::random(&mut a), View::random(&mut b));
+            assert_eq!(va, vb);
+            assert!((1.0..2.0).contains(&va.range_factor));
+            assert!(VIEW_ELEVATION_STEPS_DEG.contains(&va.elevation_step_deg));
+        }
+    }
 
     #[test]
     fn thinning_keeps_every_other_elevation_band() {

@@ -70,6 +70,10 @@ struct Args {
     /// Keep the soft-max as trained (temperature 1; for comparison).
     #[arg(long)]
     no_calibrate: bool,
+    /// Resampled views per ground-truth cut-out (other sensors' beams, farther, mounted
+    /// higher or lower, partly occluded; `data::resample_view`); 0 for none (comparison).
+    #[arg(long, default_value_t = data::VIEWS_PER_CUT_OUT)]
+    views: usize,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -129,6 +133,27 @@ fn accuracy_row(
         pct_of(da, dn),
         class(0),
         class(1)
+    )
+}
+
+/// An urban confusion folded to car / pedestrian / rest (rows truth, columns prediction),
+/// with the recall of cars and pedestrians.
+fn fold3(c: &train::Confusion) -> String {
+    let g = |k: usize| k.min(2);
+    let mut m = [[0usize; 3]; 3];
+    for (t, row) in c.m.iter().enumerate() {
+        for (p, &v) in row.iter().enumerate() {
+            m[g(t)][g(p)] += v;
+        }
+    }
+    let recall = |k: usize| pct_of(m[k][k], m[k].iter().sum());
+    format!(
+        "  folded (truth car/pedestrian/rest -> predicted car/pedestrian/rest): car {:?}, pedestrian {:?}, rest {:?}; car recall {}, pedestrian recall {}",
+        m[0],
+        m[1],
+        m[2],
+        recall(0),
+        recall(1)
     )
 }
 
@@ -248,7 +273,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     let profile = Profile::from_name(&a.profile)
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
     let root = a.data.clone().unwrap_or_else(data::default_root);
-    let (samples, stats, missing) = data::load_for(&root, profile)?;
+    let (samples, stats, missing) = data::load_for_with(&root, profile, a.views)?;
     // With --cut-outs-only the detector's clusters are only tested on, never trained on.
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
@@ -278,7 +303,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             .iter()
             .filter(|s| s.source == src && s.augmented)
             .count();
-        println!("  {src}: {n} cut-outs, {d} detector clusters; {t} more from the frames thinned to half the beams (trained on, never scored)");
+        println!("  {src}: {n} cut-outs, {d} detector clusters; {t} augmented (frames thinned to half the beams, resampled views of cut-outs; trained on, never scored)");
     }
     let cfg = TrainConfig {
         lr: a.lr,
@@ -387,6 +412,17 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
                     profile
                 )
             );
+        }
+        // Per left-out data set: the int8 confusion, and the same folded into car /
+        // pedestrian / the rest (what the run-time scoring of matched road users asks).
+        for (left, o) in &dep.lodo {
+            println!(
+                "\nleave {left} out, int8 confusion:\n{}",
+                o.int8_confusion.render(classes)
+            );
+            if profile == Profile::Urban {
+                println!("{}", fold3(&o.int8_confusion));
+            }
         }
         let mean = dep
             .lodo
