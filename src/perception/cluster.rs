@@ -148,6 +148,44 @@ pub fn label_components(
     Ok(stats)
 }
 
+/// Lowest set bit of `line` (a bitmap row, 32 bits a word) in `lo..=hi`.
+#[inline]
+fn first_set(line: &[u32], lo: usize, hi: usize) -> Option<usize> {
+    let (w0, w1) = (lo / 32, hi / 32);
+    for (w, &word) in line.iter().enumerate().take(w1 + 1).skip(w0) {
+        let mut v = word;
+        if w == w0 {
+            v &= u32::MAX << (lo % 32);
+        }
+        if w == w1 {
+            v &= u32::MAX >> (31 - hi % 32);
+        }
+        if v != 0 {
+            return Some(w * 32 + v.trailing_zeros() as usize);
+        }
+    }
+    None
+}
+
+/// Highest set bit of `line` in `lo..=hi`.
+#[inline]
+fn last_set(line: &[u32], lo: usize, hi: usize) -> Option<usize> {
+    let (w0, w1) = (lo / 32, hi / 32);
+    for w in (w0..=w1).rev() {
+        let mut v = line[w];
+        if w == w0 {
+            v &= u32::MAX << (lo % 32);
+        }
+        if w == w1 {
+            v &= u32::MAX >> (31 - hi % 32);
+        }
+        if v != 0 {
+            return Some(w * 32 + 31 - v.leading_zeros() as usize);
+        }
+    }
+    None
+}
+
 /// Root of run `k` with path halving.
 #[inline]
 fn find(parent: &mut [u32], mut k: usize) -> usize {
@@ -347,7 +385,10 @@ impl Piece {
 /// test took). `z_bits` (per-cell height-voxel masks, or empty) fills [`Piece::z_union`],
 /// `counts` (per-cell obstacle points, or empty) [`Piece::points`].
 /// `index` (cell → position in `cells`) and `forest` (union–find over positions) are scratch
-/// of at least `geom.len()` and `cells.len()` entries. Returns the number of new labels given.
+/// of at least `geom.len()` and `cells.len()` entries; where `forest` has room past the
+/// union–find for a bitmap of the component's bounding box (32 cells a word), the windows
+/// are scanned word by word there, else cell by cell (the same joins either way). Returns
+/// the number of new labels given.
 ///
 /// O(cells · gap_cells); no allocation.
 ///
@@ -387,47 +428,103 @@ pub fn split_component(
         }
     }
     let r = gap_cells as isize + 1;
-    // Position in `cells` of the component's occupied cell `nb`, if it is one.
-    let member = |index: &[u32], nb: usize| -> Option<usize> {
-        let j = index[nb] as usize;
-        (labels[nb] == label && j < m && cells[j] as usize == nb).then_some(j)
-    };
-    for (k, &c) in cells.iter().enumerate() {
-        let (row, col) = ((c as usize / ny) as isize, (c as usize % ny) as isize);
-        // Neighbours before this cell in row-major order, within the gap. In one row, the
-        // cells within the gap of each other are already joined (each joined its nearest
-        // left neighbour), and the cells of a window 2r + 1 wide form at most two such
-        // chains, one holding the window's leftmost cell and one its rightmost: joining
-        // those two is enough.
-        for dr in -r..=0 {
-            let rr = row + dr;
-            if rr < 0 {
-                continue;
+    // The component's cells as a bitmap over its bounding box, in the tail of `forest`
+    // (past the `m` union–find entries), when it fits: the nearest member in a window of a
+    // row is then a word scan. Otherwise each window cell is looked up (same joins).
+    let (mut r_lo, mut r_hi, mut c_lo, mut c_hi) = (usize::MAX, 0, usize::MAX, 0);
+    for &c in cells {
+        let (row, col) = (c as usize / ny, c as usize % ny);
+        (r_lo, r_hi) = (r_lo.min(row), r_hi.max(row));
+        (c_lo, c_hi) = (c_lo.min(col), c_hi.max(col));
+    }
+    let wpr = (c_hi - c_lo) / 32 + 1;
+    let need = (r_hi - r_lo + 1) * wpr;
+    if forest.len() - m >= need && r_hi < nx {
+        let bits = &mut forest[m..m + need];
+        bits.fill(0);
+        for &c in cells {
+            let (row, col) = (c as usize / ny - r_lo, c as usize % ny - c_lo);
+            bits[row * wpr + col / 32] |= 1 << (col % 32);
+        }
+        let (forest, bits) = forest.split_at_mut(m);
+        let bits = &bits[..need];
+        let (c_lo, c_hi) = (c_lo as isize, c_hi as isize);
+        for (k, &c) in cells.iter().enumerate() {
+            let (row, col) = ((c as usize / ny) as isize, (c as usize % ny) as isize);
+            // Window columns, clipped to the bounding box (no member lies outside it).
+            let (w0, w1) = ((col - r).max(c_lo), (col + r).min(c_hi));
+            for dr in -r..=0 {
+                let rr = row + dr;
+                if rr < r_lo as isize {
+                    continue;
+                }
+                let line = &bits[(rr as usize - r_lo) * wpr..][..wpr];
+                let base = rr as usize * ny;
+                let at = |lc: usize| index[base + lc + c_lo as usize] as usize;
+                if dr == 0 {
+                    if w0 < col {
+                        let hi = (col - 1 - c_lo) as usize;
+                        if let Some(lc) = last_set(line, (w0 - c_lo) as usize, hi) {
+                            union(forest, at(lc), k);
+                        }
+                    }
+                    continue;
+                }
+                let (lo, hi) = ((w0 - c_lo) as usize, (w1 - c_lo) as usize);
+                let Some(l) = first_set(line, lo, hi) else {
+                    continue;
+                };
+                union(forest, at(l), k);
+                if l < hi {
+                    if let Some(lc) = last_set(line, l + 1, hi) {
+                        union(forest, at(lc), k);
+                    }
+                }
             }
-            let base = rr as usize * ny;
-            if dr == 0 {
-                for cc in ((col - r).max(0)..col).rev() {
+        }
+    } else {
+        // Position in `cells` of the component's occupied cell `nb`, if it is one.
+        let member = |index: &[u32], nb: usize| -> Option<usize> {
+            let j = index[nb] as usize;
+            (labels[nb] == label && j < m && cells[j] as usize == nb).then_some(j)
+        };
+        for (k, &c) in cells.iter().enumerate() {
+            let (row, col) = ((c as usize / ny) as isize, (c as usize % ny) as isize);
+            // Neighbours before this cell in row-major order, within the gap. In one row,
+            // the cells within the gap of each other are already joined (each joined its
+            // nearest left neighbour), and the cells of a window 2r + 1 wide form at most
+            // two such chains, one holding the window's leftmost cell and one its
+            // rightmost: joining those two is enough.
+            for dr in -r..=0 {
+                let rr = row + dr;
+                if rr < 0 {
+                    continue;
+                }
+                let base = rr as usize * ny;
+                if dr == 0 {
+                    for cc in ((col - r).max(0)..col).rev() {
+                        if let Some(j) = member(index, base + cc as usize) {
+                            union(forest, j, k);
+                            break;
+                        }
+                    }
+                    continue;
+                }
+                let (c0, c1) = ((col - r).max(0), (col + r).min(ny as isize - 1));
+                let mut left = None;
+                for cc in c0..=c1 {
+                    if let Some(j) = member(index, base + cc as usize) {
+                        union(forest, j, k);
+                        left = Some(cc);
+                        break;
+                    }
+                }
+                let Some(l) = left else { continue };
+                for cc in (l + 1..=c1).rev() {
                     if let Some(j) = member(index, base + cc as usize) {
                         union(forest, j, k);
                         break;
                     }
-                }
-                continue;
-            }
-            let (c0, c1) = ((col - r).max(0), (col + r).min(ny as isize - 1));
-            let mut left = None;
-            for cc in c0..=c1 {
-                if let Some(j) = member(index, base + cc as usize) {
-                    union(forest, j, k);
-                    left = Some(cc);
-                    break;
-                }
-            }
-            let Some(l) = left else { continue };
-            for cc in (l + 1..=c1).rev() {
-                if let Some(j) = member(index, base + cc as usize) {
-                    union(forest, j, k);
-                    break;
                 }
             }
         }
@@ -831,6 +928,84 @@ mod tests {
         .unwrap();
         assert_eq!(n, 0);
         assert!(cells.iter().all(|&c| labels[c as usize] == 1));
+    }
+
+    #[test]
+    fn split_bitmap_and_cell_scan_give_the_same_pieces() {
+        // Random sparse components on a grid 77 cells wide (rows of three bitmap words),
+        // split with and without room for the bitmap in `forest`: same labels, same count.
+        let roi = Roi {
+            x_min: -2.0,
+            x_max: 3.1,
+            y_min: -4.0,
+            y_max: 3.7,
+            ..Roi::default()
+        };
+        let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+        let n = g.len();
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut compared = 0;
+        for round in 0..60 {
+            let density = 2 + round % 5 * 6;
+            // Cells inside a random box (sometimes the whole grid).
+            let (r0, c0) = (rnd() as usize % (g.nx() / 2), rnd() as usize % (g.ny() / 2));
+            let (r1, c1) = if round % 7 == 0 {
+                (g.nx(), g.ny())
+            } else {
+                (
+                    r0 + 1 + rnd() as usize % (g.nx() - r0),
+                    c0 + 1 + rnd() as usize % (g.ny() - c0),
+                )
+            };
+            let cells: std::vec::Vec<u32> = (0..n as u32)
+                .filter(|&c| {
+                    let (r, col) = (c as usize / g.ny(), c as usize % g.ny());
+                    (r0..r1).contains(&r) && (c0..c1).contains(&col)
+                })
+                .filter(|_| rnd() % 100 < density as u64)
+                .collect();
+            if cells.len() < 4 {
+                continue;
+            }
+            let gap = rnd() as usize % 5;
+            let run = |forest_len: usize| {
+                let mut labels = std::vec![0u16; n];
+                for &c in &cells {
+                    labels[c as usize] = 7;
+                }
+                let mut index = std::vec![0xa5a5_a5a5u32; n];
+                let mut forest = std::vec![0x5a5a_5a5au32; forest_len];
+                let mut next = 8;
+                let given = split_component(
+                    &g,
+                    &cells,
+                    &mut labels,
+                    &mut index,
+                    &mut forest,
+                    7,
+                    &mut next,
+                    200,
+                    gap,
+                    2,
+                    &[],
+                    &[],
+                    round % 2 == 0,
+                    |p| p.extent() <= 30,
+                )
+                .unwrap();
+                (given, next, labels)
+            };
+            let word_scan = run(n + 64);
+            assert_eq!(word_scan, run(cells.len()), "round {round} gap {gap}");
+            compared += usize::from(word_scan.0 > 0);
+        }
+        assert!(compared > 10, "only {compared} rounds split anything");
     }
 
     #[test]
