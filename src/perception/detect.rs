@@ -29,7 +29,7 @@ use crate::perception::cluster::{
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
 };
-use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
+use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::perception::morph::{self, Element, MorphScratch};
 use crate::point::Point;
@@ -340,8 +340,6 @@ impl core::error::Error for DetectError {
 
 /// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
 pub struct DetectorBuffers<'a> {
-    /// Grid columns: `GRID_MAX_CELLS`.
-    pub columns: &'a mut [Column],
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
     /// Ground map cells: `GRID_MAX_CELLS`.
@@ -376,8 +374,9 @@ pub mod bytes {
 
     /// Region `frame`: the points and the per-point cell index.
     pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
-    /// Region `grid`: the columns.
-    pub const GRID: usize = GRID_MAX_CELLS * size_of::<Column>();
+    /// Region `grid`: the geometry only (the points are binned straight into the ground
+    /// lattice and the per-point cell index; there is no column table).
+    pub const GRID: usize = size_of::<GridGeometry>();
     /// Region `ground`.
     pub const GROUND: usize = GroundMap::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
@@ -391,7 +390,7 @@ pub mod bytes {
 /// The detection pipeline on borrowed buffers.
 pub struct Detector<'a> {
     cfg: DetectConfig,
-    grid: VoxelGrid<'a>,
+    grid: GridGeometry,
     point_cell: &'a mut [u32],
     ground: GroundMap<'a>,
     cell_points: &'a mut [u16],
@@ -441,7 +440,7 @@ impl<'a> Detector<'a> {
         if short {
             return Err(DetectError::BufferTooSmall);
         }
-        let grid = VoxelGrid::new(geom, bufs.columns).map_err(|_| DetectError::BufferTooSmall)?;
+        let grid = geom;
         Ok(Self {
             cfg,
             grid,
@@ -1146,7 +1145,6 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 /// Heap storage for one [`Detector`], allocated once at start-up (std only).
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
-    columns: std::vec::Vec<Column>,
     point_cell: std::vec::Vec<u32>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
@@ -1170,7 +1168,6 @@ impl DetectorStorage {
         use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
         let cells = GRID_MAX_CELLS;
         Self {
-            columns: std::vec![Column::EMPTY; cells],
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
@@ -1191,7 +1188,6 @@ impl DetectorStorage {
     /// The buffers for [`Detector::new`].
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
-            columns: &mut self.columns,
             point_cell: &mut self.point_cell,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,

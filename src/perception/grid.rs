@@ -144,6 +144,13 @@ impl GridGeometry {
         })
     }
 
+    /// The geometry itself: code holding a bare geometry reads it as it would a
+    /// [`VoxelGrid`]'s ([`VoxelGrid::geometry`]).
+    #[inline]
+    pub fn geometry(&self) -> &GridGeometry {
+        self
+    }
+
     /// The region of interest this grid covers.
     pub fn roi(&self) -> &Roi {
         &self.roi
