@@ -77,12 +77,8 @@ pub fn label_components(
         let start = nruns;
         let mut j = prev_start;
         let mut c = 0usize;
-        while c < ny {
-            if row[c] == 0 {
-                c += 1;
-                continue;
-            }
-            let c0 = c;
+        while let Some(c0) = next_set_byte(row, c) {
+            c = c0;
             while c < ny && row[c] != 0 {
                 c += 1;
             }
@@ -132,11 +128,7 @@ pub fn label_components(
     for r in 0..nx {
         let row = &image[r * ny..(r + 1) * ny];
         let mut c = 0usize;
-        while c < ny {
-            if row[c] == 0 {
-                c += 1;
-                continue;
-            }
+        while next_set_byte(row, c).is_some() {
             let span = runs[k];
             let (c0, c1) = ((span & 0xFFFF) as usize, (span >> 16) as usize);
             let l = (parent[k] & !FLAG) as u16;
@@ -146,6 +138,35 @@ pub fn label_components(
         }
     }
     Ok(stats)
+}
+
+/// Index of the first non-zero byte of `image` at or after `from`, `None` when there is none.
+/// Eight bytes are tested at a time, so the empty stretches of a sparse image cost little.
+#[inline]
+pub fn next_set_byte(image: &[u8], from: usize) -> Option<usize> {
+    let mut i = from;
+    while let Some(chunk) = image.get(i..i + 8) {
+        let mut w = [0u8; 8];
+        w.copy_from_slice(chunk);
+        let w = u64::from_le_bytes(w);
+        if w != 0 {
+            return Some(i + (w.trailing_zeros() / 8) as usize);
+        }
+        i += 8;
+    }
+    image
+        .get(i..)
+        .and_then(|tail| tail.iter().position(|&b| b != 0))
+        .map(|j| i + j)
+}
+
+/// Index of the first non-zero word of `words` at or after `from`, `None` when there is none.
+#[inline]
+pub fn next_nonzero(words: &[u64], from: usize) -> Option<usize> {
+    words
+        .get(from..)
+        .and_then(|tail| tail.iter().position(|&w| w != 0))
+        .map(|j| from + j)
 }
 
 /// Lowest set bit of `line` (a bitmap row, 32 bits a word) in `lo..=hi`.
@@ -1006,6 +1027,33 @@ mod tests {
             compared += usize::from(word_scan.0 > 0);
         }
         assert!(compared > 10, "only {compared} rounds split anything");
+    }
+
+    #[test]
+    fn word_scans_find_the_same_cells_as_a_byte_scan() {
+        let mut seed = 0x1234_5678_9abc_def1u64;
+        for len in [0usize, 1, 7, 8, 9, 63, 64, 200] {
+            for density in [0u64, 3, 40, 100] {
+                let img: std::vec::Vec<u8> = (0..len)
+                    .map(|_| {
+                        seed ^= seed << 13;
+                        seed ^= seed >> 7;
+                        seed ^= seed << 17;
+                        if seed % 100 < density {
+                            (seed >> 8) as u8 | 1
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
+                let words: std::vec::Vec<u64> = img.iter().map(|&b| u64::from(b) << 40).collect();
+                for from in 0..=len + 1 {
+                    let want = (from..len).find(|&i| img[i] != 0);
+                    assert_eq!(next_set_byte(&img, from), want, "len {len} from {from}");
+                    assert_eq!(next_nonzero(&words, from), want, "len {len} from {from}");
+                }
+            }
+        }
     }
 
     #[test]

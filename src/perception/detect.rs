@@ -24,7 +24,8 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
+    label_components, next_nonzero, next_set_byte, split_component, ClusterAcc, LabelStats, Piece,
+    NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
@@ -569,6 +570,7 @@ impl<'a> Detector<'a> {
         let n = geom.len();
         self.cell_points[..n].fill(0);
         self.cell_bits[..n].fill(0);
+        let tol = self.ground.point_tol_m();
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -577,16 +579,14 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let cell = *c as usize;
-            if self.ground.is_ground(cell, p.z) {
+            // One ground look-up serves both tests (`is_ground`, `height_above_ground`).
+            let g = self.ground.ground_height(cell);
+            if g.is_some_and(|g| p.z <= g + tol) {
                 self.stats.ground_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            if self
-                .ground
-                .height_above_ground(cell, p.z)
-                .is_some_and(|h| h > self.cfg.max_height_m)
-            {
+            if g.is_some_and(|g| p.z - g > self.cfg.max_height_m) {
                 self.stats.overhang_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
@@ -621,11 +621,10 @@ impl<'a> Detector<'a> {
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
         self.closed[..n].fill(NO_CUT);
-        for i in 0..n {
+        let mut from = 0;
+        while let Some(i) = next_nonzero(&self.cell_bits[..n], from) {
+            from = i + 1;
             let bits = self.cell_bits[i];
-            if bits == 0 {
-                continue;
-            }
             let Some(g) = self.ground.ground_height(i) else {
                 continue;
             };
@@ -739,22 +738,38 @@ impl<'a> Detector<'a> {
         let k = self.label_stats.clusters as usize;
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
-        for (l, o) in self.labels[..n].iter().zip(self.occupancy[..n].iter()) {
-            if *l != NO_LABEL && *o != 0 {
-                off[*l as usize] += 1;
+        let occ = &self.occupancy[..n];
+        let mut from = 0;
+        while let Some(i) = next_set_byte(occ, from) {
+            from = i + 1;
+            let l = self.labels[i];
+            if l != NO_LABEL {
+                off[l as usize] += 1;
             }
         }
         for l in 1..=k {
             off[l] += off[l - 1];
         }
         let total = off[k];
-        for i in (0..n).rev() {
+        // Ends to starts, then a forward pass: the same row-major order in each group.
+        for l in (1..=k).rev() {
+            off[l] = off[l - 1];
+        }
+        off[0] = 0;
+        let mut from = 0;
+        while let Some(i) = next_set_byte(occ, from) {
+            from = i + 1;
             let l = self.labels[i] as usize;
-            if l != 0 && self.occupancy[i] != 0 {
-                off[l] -= 1;
+            if l != 0 {
                 self.stack[off[l] as usize] = i as u32;
+                off[l] += 1;
             }
         }
+        // Back to the starts the ranges below read (off[l] = start of label l).
+        for l in (1..=k).rev() {
+            off[l] = off[l - 1];
+        }
+        off[0] = 0;
         off[k + 1] = total;
         for idx in 0..k {
             self.ranges[idx] = (off[idx + 1], off[idx + 2]);
