@@ -601,11 +601,11 @@ impl<'a> Detector<'a> {
             self.cut_overhangs(points);
         }
         let min = self.cfg.min_cell_points.max(1);
-        let mut occupied = 0;
+        // Two branch-free passes (both vectorise): the image, then its count.
         for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
             *o = (*k >= min) as u8;
-            occupied += *o as u32;
         }
+        let occupied = self.occupancy[..n].iter().map(|&o| u32::from(o)).sum();
         self.stats.occupied_cells = occupied;
     }
 
