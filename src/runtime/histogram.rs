@@ -72,6 +72,41 @@ impl Histogram {
     }
 }
 
+/// p50 / p99 / max of one histogram, as reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Quantiles {
+    /// Samples.
+    pub n: u64,
+    /// Median (µs).
+    pub p50_us: u64,
+    /// 99th percentile (µs).
+    pub p99_us: u64,
+    /// Largest (µs).
+    pub max_us: u64,
+}
+
+impl Histogram {
+    /// The reported figures.
+    pub fn quantiles(&self) -> Quantiles {
+        Quantiles {
+            n: self.n,
+            p50_us: self.quantile_us(0.5),
+            p99_us: self.quantile_us(0.99),
+            max_us: self.max_us,
+        }
+    }
+}
+
+impl core::fmt::Display for Quantiles {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "p50 {} us, p99 {} us, max {} us (n {})",
+            self.p50_us, self.p99_us, self.max_us, self.n
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -103,6 +103,22 @@ pub fn prefault_stack(bytes: usize) {
     }
 }
 
+/// Minor and major page faults of the calling thread so far (`getrusage(RUSAGE_THREAD)`;
+/// `(0, 0)` when the call fails).
+pub fn thread_page_faults() -> (u64, u64) {
+    // SAFETY: a zeroed rusage is a valid value; the pointer is to a live local.
+    #[allow(unsafe_code)]
+    let (r, u) = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        let r = libc::getrusage(libc::RUSAGE_THREAD, &mut u);
+        (r, u)
+    };
+    if r != 0 {
+        return (0, 0);
+    }
+    (u.ru_minflt.max(0) as u64, u.ru_majflt.max(0) as u64)
+}
+
 extern "C" fn on_stop_signal(_: libc::c_int) {
     // Async-signal-safe: one atomic store.
     STOP.store(true, Ordering::SeqCst);

@@ -67,7 +67,7 @@ use super::camera::CameraParams;
 use super::clock::Clock;
 use super::config::{CameraConfig, CameraSource, CanBackendKind, LaserDriver, RunConfig, Trigger};
 use super::cycle::CycleParams;
-use super::histogram::Histogram;
+use super::histogram::{Histogram, Quantiles};
 use super::pipeline::{
     LaserSpec, Pipeline, PipelineError, PipelineParams, PipelineStorage, VehicleRx,
 };
@@ -126,8 +126,35 @@ pub struct TaskSummary {
     pub can_rx_e2e_errors: u64,
     /// Cycles with the brake requested.
     pub brake_cycles: u64,
+    /// Where the latency goes (not on the `summary:` line; the benchmark prints it).
+    pub latency: LatencyReport,
 }
 
+/// Where the time from a scan's last byte read to its cycle's CAN frames goes, per cycle
+/// that placed a scan, measured from its newest scan's receive stamp (the reader thread's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LatencyReport {
+    /// Receive stamp → the cycle that places it starts (the hand-off's wake-up).
+    pub wake: Quantiles,
+    /// Cycle start → vehicle inputs and scans drained and placed (pose, accumulation).
+    pub place: Quantiles,
+    /// Scans placed → the cycle's step done (detection … decisions, frames encoded).
+    pub step: Quantiles,
+    /// Cycle time (start → frames queued), every cycle.
+    pub cycle: Quantiles,
+    /// Receive stamp → the cycle's frames in the transmit queue.
+    pub queued: Quantiles,
+    /// Receive stamp → the cycle's frames written to the CAN backend (the can-io thread saw
+    /// its queue empty after writing; cycles whose frames it found mixed with the next
+    /// cycle's are not sampled).
+    pub written: Quantiles,
+    /// Minor page faults of the perception thread in its loop.
+    pub minor_faults: u64,
+    /// Major page faults of the perception thread in its loop.
+    pub major_faults: u64,
+    /// Cycles of the perception thread that took at least one page fault.
+    pub cycles_with_faults: u64,
+}
 impl core::fmt::Display for TaskSummary {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
@@ -201,6 +228,9 @@ struct Shared {
     brake_cycles: AtomicU64,
     can_rx: AtomicU64,
     can_rx_e2e_errors: AtomicU64,
+    /// The last cycle that placed a scan: its newest scan's receive stamp (µs) << 16 | its
+    /// cycle number & 0xffff, stored after its frames were queued; `u64::MAX`: none yet.
+    last_cycle: AtomicU64,
 }
 
 fn open_backend(cfg: &RunConfig) -> Result<Box<dyn CanBackend>, TaskError> {
@@ -333,7 +363,10 @@ pub fn run(
 ) -> Result<TaskSummary, TaskError> {
     let logger = super::log::install(cfg.task.log_level);
     let backend = open_backend(cfg)?;
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared {
+        last_cycle: AtomicU64::new(u64::MAX),
+        ..Shared::default()
+    });
     let tx = Arc::new(TxQueue::from_budget());
     let vehicle: Arc<DropOldestQueue<VehicleInput>> = Arc::new(
         DropOldestQueue::new(crate::config::budget::QUEUES_CAN_RX_QUEUE_DEPTH.max(1))
@@ -364,11 +397,20 @@ pub fn run(
         );
         let params = monitor_params(cfg);
         let healths = healths.clone();
+        let rt_priority = cfg.task.realtime.then_some(cfg.task.priority);
         std::thread::Builder::new()
             .name("can-io".into())
             .spawn(move || {
                 can_loop(
-                    backend, params, &healths, &shared, &tx, &vehicle, &events, &*clock,
+                    backend,
+                    params,
+                    rt_priority,
+                    &healths,
+                    &shared,
+                    &tx,
+                    &vehicle,
+                    &events,
+                    &*clock,
                 )
             })
             .map_err(TaskError::Spawn)?
@@ -385,6 +427,7 @@ pub fn run(
         );
         let cfg = cfg.clone();
         let channels = channels.clone();
+        let can_io = can_thread.thread().clone();
         std::thread::Builder::new()
             .name("perception".into())
             .stack_size(8 << 20)
@@ -398,6 +441,7 @@ pub fn run(
                     &vehicle,
                     &events,
                     &*clock,
+                    &can_io,
                 )
             })
             .map_err(TaskError::Spawn)?
@@ -463,13 +507,14 @@ pub fn run(
     }
     log_stop.store(true, Ordering::SeqCst);
     let _ = log_thread.join();
-    let hist = match rt {
+    let (hist, mut latency) = match rt {
         Ok(Ok(h)) => h,
         Ok(Err(e)) => return Err(TaskError::Cycle(e)),
         Err(_) => return Err(TaskError::Panicked("perception")),
     };
-    if can.is_err() {
-        return Err(TaskError::Panicked("can-io"));
+    match can {
+        Ok(written) => latency.written = written,
+        Err(_) => return Err(TaskError::Panicked("can-io")),
     }
     let counts = tx.counts();
     Ok(TaskSummary {
@@ -486,6 +531,7 @@ pub fn run(
         can_rx: shared.can_rx.load(Ordering::SeqCst),
         can_rx_e2e_errors: shared.can_rx_e2e_errors.load(Ordering::SeqCst),
         brake_cycles: shared.brake_cycles.load(Ordering::SeqCst),
+        latency,
     })
 }
 
@@ -493,13 +539,29 @@ pub fn run(
 fn can_loop(
     backend: Box<dyn CanBackend>,
     params: MonitorParams,
+    rt_priority: Option<i32>,
     lasers: &[Arc<DriverHealth>],
     shared: &Shared,
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
     clock: &dyn Clock,
-) {
+) -> Quantiles {
+    if let Some(p) = rt_priority {
+        // Below the perception thread, above everything else: the heartbeat and the frames
+        // must not wait for the reader threads or other processes.
+        let req = super::rt::RtRequest {
+            priority: (p - 1).max(1),
+            cpu: None,
+            prefault_stack_bytes: 64 * 1024,
+            lock_memory: false,
+        };
+        for w in super::rt::enter_realtime(&req) {
+            log::warn!("real time (can-io): {w}; running without it");
+        }
+    }
+    let mut written = Histogram::new();
+    let mut written_seq = u64::MAX;
     let mut monitor = StatusMonitor::new(params, clock.now());
     let mut rx = VehicleRx::new();
     let mut worker = TxWorker::new(backend);
@@ -564,6 +626,13 @@ fn can_loop(
             .untrusted
             .store(monitor.output_untrusted(now), Ordering::Relaxed);
         worker.service(tx, now, usize::MAX);
+        let last = shared.last_cycle.load(Ordering::Acquire);
+        if last != u64::MAX && last & 0xffff != written_seq && tx.is_empty() {
+            // Every frame of that cycle was queued before `last` was stored, and the queue
+            // is empty now: they are written.
+            written_seq = last & 0xffff;
+            written.record(clock.now().micros - (last >> 16) as i64);
+        }
         if stopping {
             // Flush what is left (bounded: a device that never drains cannot hold us).
             let end = std::time::Instant::now() + std::time::Duration::from_millis(200);
@@ -571,7 +640,7 @@ fn can_loop(
                 worker.service(tx, clock.now(), usize::MAX);
                 std::thread::sleep(std::time::Duration::from_micros(200));
             }
-            break;
+            return written.quantiles();
         }
         if shared.stop_can.load(Ordering::SeqCst) {
             log::info!(
@@ -581,11 +650,12 @@ fn can_loop(
             stopping = true;
             continue;
         }
-        std::thread::sleep(tick);
+        // Woken early by the perception thread when it queued a cycle's frames.
+        std::thread::park_timeout(tick);
     }
 }
 
-fn log_end(latency: &Histogram, pipeline: &Pipeline<'_>) {
+fn log_end(latency: &LatencyReport, pipeline: &Pipeline<'_>) {
     if let Some(c) = pipeline.camera_stats() {
         log::info!(
             "perception thread: camera frames taken {}, refused {} (size or format)",
@@ -594,12 +664,18 @@ fn log_end(latency: &Histogram, pipeline: &Pipeline<'_>) {
         );
     }
     log::info!(
-        "perception thread: {} allocations while armed; latency scan read -> frames queued over {} cycles: p50 {} us, p99 {} us, max {} us",
+        "perception thread: {} allocations while armed; latency scan read -> frames queued: {}",
         super::alloc::thread_allocations(),
-        latency.count(),
-        latency.quantile_us(0.5),
-        latency.quantile_us(0.99),
-        latency.max_us()
+        latency.queued
+    );
+    log::info!(
+        "perception thread: wake {}; place {}; step {}; page faults {} minor, {} major in {} cycles",
+        latency.wake,
+        latency.place,
+        latency.step,
+        latency.minor_faults,
+        latency.major_faults,
+        latency.cycles_with_faults
     );
 }
 
@@ -643,7 +719,8 @@ fn perception_loop(
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
     clock: &dyn Clock,
-) -> Result<Histogram, PipelineError> {
+    can_io: &std::thread::Thread,
+) -> Result<(Histogram, LatencyReport), PipelineError> {
     if cfg.task.realtime {
         let req = super::rt::RtRequest {
             priority: cfg.task.priority,
@@ -661,8 +738,31 @@ fn perception_loop(
     let mut pipeline = Pipeline::new(params, &mut storage)?;
     let mut hist = Histogram::new();
     // Latency from the newest scan's last byte read (its receive stamp) to the cycle's
-    // frames in the transmit queue.
+    // frames in the transmit queue, and its stages.
     let mut latency = Histogram::new();
+    let (mut wake, mut place, mut step) = (Histogram::new(), Histogram::new(), Histogram::new());
+    let (minor0, major0) = super::rt::thread_page_faults();
+    let mut faults_before = minor0 + major0;
+    let mut cycles_with_faults = 0u64;
+    let report = |hist: &Histogram,
+                  latency: &Histogram,
+                  wake: &Histogram,
+                  place: &Histogram,
+                  step: &Histogram,
+                  cycles_with_faults: u64| {
+        let (minor, major) = super::rt::thread_page_faults();
+        LatencyReport {
+            wake: wake.quantiles(),
+            place: place.quantiles(),
+            step: step.quantiles(),
+            cycle: hist.quantiles(),
+            queued: latency.quantiles(),
+            written: Quantiles::default(),
+            minor_faults: minor.saturating_sub(minor0),
+            major_faults: major.saturating_sub(major0),
+            cycles_with_faults,
+        }
+    };
     let period = Duration::from_millis(i64::from(cfg.task.cycle_ms));
     let mut last_seq: Vec<Option<u64>> = vec![None; channels.len()];
     let mut next = clock.now().add(period);
@@ -672,8 +772,9 @@ fn perception_loop(
         // Wait for the tick (or, with trigger = scan, for a scan).
         loop {
             if shared.stop_rt.load(Ordering::SeqCst) {
-                log_end(&latency, &pipeline);
-                return Ok(hist);
+                let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+                log_end(&r, &pipeline);
+                return Ok((hist, r));
             }
             let now = clock.now();
             if now >= next {
@@ -736,15 +837,33 @@ fn perception_loop(
         }
         let now = clock.now();
         let report = pipeline.step(now, shared.untrusted.load(Ordering::Relaxed));
+        let stepped = clock.now();
         dropped += report.dropped();
         for f in pipeline.frames() {
             tx.push(*f);
         }
         let end = clock.now();
+        let cycle_no = shared.cycles.load(Ordering::Relaxed);
+        if let Some(t) = newest {
+            shared.last_cycle.store(
+                ((t.micros.max(0) as u64) << 16) | (cycle_no & 0xffff),
+                Ordering::Release,
+            );
+        }
+        // Lock-free wake-up (a futex word): the frames go out now, not at the next tick.
+        can_io.unpark();
         let took = end.since(start);
         hist.record(took.micros);
         if let Some(t) = newest {
             latency.record(end.since(t).micros);
+            wake.record(start.since(t).micros);
+            place.record(now.since(start).micros);
+            step.record(stepped.since(now).micros);
+        }
+        let (minor, major) = super::rt::thread_page_faults();
+        if minor + major > faults_before {
+            cycles_with_faults += 1;
+            faults_before = minor + major;
         }
         if took > period {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
@@ -764,8 +883,9 @@ fn perception_loop(
             next = end.add(period);
         }
     }
-    log_end(&latency, &pipeline);
-    Ok(hist)
+    let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+    log_end(&r, &pipeline);
+    Ok((hist, r))
 }
 
 /// Starts the camera reader of `cfg`: a V4L2 device or a frame file (paced in real time),
