@@ -598,14 +598,18 @@ pub fn split_component(
             np += 1;
         }
     }
-    for (p, &root) in pieces[..np].iter_mut().zip(&roots[..np]) {
+    // A kept root's size is read, then its index entry marks the piece (bit 30; sizes stay
+    // below it), so each cell finds its piece in one look-up.
+    const PIECE: u32 = 1 << 30;
+    for (i, (p, &root)) in pieces[..np].iter_mut().zip(&roots[..np]).enumerate() {
         p.cells = index[cells[root as usize] as usize];
         p.root_cell = cells[root as usize];
+        index[cells[root as usize] as usize] = PIECE | i as u32;
     }
     for k in 0..m {
-        let root = forest[k];
-        if let Some(i) = roots[..np].iter().position(|&r| r == root) {
-            let p = &mut pieces[i];
+        let v = index[cells[forest[k] as usize] as usize];
+        if v & PIECE != 0 {
+            let p = &mut pieces[(v & 0xFF) as usize];
             let cell = cells[k] as usize;
             let (r, c) = ((cell / ny) as u32, (cell % ny) as u32);
             p.rows = (p.rows.0.min(r), p.rows.1.max(r));
@@ -613,6 +617,9 @@ pub fn split_component(
             p.z_union |= z_bits.get(cell).copied().unwrap_or(0);
             p.points += u32::from(counts.get(cell).copied().unwrap_or(0));
         }
+    }
+    for &root in &roots[..np] {
+        index[cells[root as usize] as usize] = 0;
     }
     // New labels for the pieces the test takes, in order of first appearance; the others
     // stay with the largest.
