@@ -27,7 +27,9 @@
 //! - **camera thread** (with `[camera]`): `io::camera::CameraDriver` on a V4L2 device or a
 //!   frame file, into a drop-oldest slot channel; a camera that does not start is a warning
 //!   and the optional camera times out in the heartbeat.
-//! - **can-io thread**: owns the backend; every millisecond it receives (`VEH_Motion`
+//! - **can-io thread**: owns the backend (SCHED_FIFO one below the perception thread with
+//!   `realtime`); every millisecond, and at once when the perception thread unparks it after
+//!   queuing a cycle's frames, it receives (`VEH_Motion`
 //!   through the monitor's E2E check, `VEH_Imu` and `VEH_GnssPos` through their own),
 //!   applies the perception thread's [`MonitorEvent`]s to the [`StatusMonitor`], sends the
 //!   heartbeat when due (its own timer: it keeps coming when the cycle stalls), publishes
