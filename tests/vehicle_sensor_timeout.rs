@@ -5,7 +5,8 @@
 //!
 //! - While the scanner streams, no `UGV_Status` frame may report the front laser timed out
 //!   (the old judgement — seen when a cycle got around to the scan, 150 ms — flapped: the age
-//!   it saw reached cycle_ms + one scan period + the cycle's time).
+//!   it saw reached cycle_ms + one scan period + the cycle's time: this test, its 234 ms
+//!   check left out, gave 8 time-outs in 38 streaming heartbeats on that code).
 //! - After the last scan the front laser's time-out must be reported within the README's
 //!   bound: in the first heartbeat after `sensor_timeout_ms` has passed since the last scan's
 //!   receive stamp — at once (1 ms poll, 10 ms event gap) when it makes the state or the
