@@ -13,7 +13,8 @@
 //!   fault flags worse, else in the next periodic one (100 ms). Here no vehicle sends
 //!   `VEH_Motion`, so the state is already SafeState with the sensor time-out flag (the
 //!   vehicle's) and the periodic bound applies: `sensor_timeout_ms` + 100 ms + 1 ms, plus the
-//!   shared machine's scheduling delay (50 ms allowed), and not before `sensor_timeout_ms`.
+//!   shared machine's scheduling delay (50 ms allowed), and not before `sensor_timeout_ms`
+//!   (less the 10 ms poll that sees the emulator stop, and its scheduling: 50 ms allowed).
 
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -134,9 +135,10 @@ log_level = "warn"
     eprintln!(
         "time-out reported {after:.1} ms after the last scan was seen sent (time-out {timeout_ms} ms)"
     );
-    // The last scan was received at most ~10 ms (the stop poll) before `stop_ms`.
+    // The last scan was received up to one 10 ms stop poll (more when the loaded machine
+    // delays this thread) before `stop_ms`: 50 ms allowed.
     assert!(
-        after >= (timeout_ms - 15) as f64,
+        after >= (timeout_ms - 50) as f64,
         "too early: {after:.1} ms"
     );
     assert!(
