@@ -24,12 +24,13 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
+    label_components, next_nonzero, next_set_byte, split_component, ClusterAcc, LabelStats, Piece,
+    NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
 };
-use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
+use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::perception::morph::{self, Element, MorphScratch};
 use crate::point::Point;
@@ -340,8 +341,6 @@ impl core::error::Error for DetectError {
 
 /// The buffers a [`Detector`] runs on; lengths as [`DetectorBuffers::LEN`] documents.
 pub struct DetectorBuffers<'a> {
-    /// Grid columns: `GRID_MAX_CELLS`.
-    pub columns: &'a mut [Column],
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
     /// Ground map cells: `GRID_MAX_CELLS`.
@@ -376,8 +375,9 @@ pub mod bytes {
 
     /// Region `frame`: the points and the per-point cell index.
     pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
-    /// Region `grid`: the columns.
-    pub const GRID: usize = GRID_MAX_CELLS * size_of::<Column>();
+    /// Region `grid`: the geometry only (the points are binned straight into the ground
+    /// lattice and the per-point cell index; there is no column table).
+    pub const GRID: usize = size_of::<GridGeometry>();
     /// Region `ground`.
     pub const GROUND: usize = GroundMap::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
@@ -391,7 +391,7 @@ pub mod bytes {
 /// The detection pipeline on borrowed buffers.
 pub struct Detector<'a> {
     cfg: DetectConfig,
-    grid: VoxelGrid<'a>,
+    grid: GridGeometry,
     point_cell: &'a mut [u32],
     ground: GroundMap<'a>,
     cell_points: &'a mut [u16],
@@ -441,7 +441,7 @@ impl<'a> Detector<'a> {
         if short {
             return Err(DetectError::BufferTooSmall);
         }
-        let grid = VoxelGrid::new(geom, bufs.columns).map_err(|_| DetectError::BufferTooSmall)?;
+        let grid = geom;
         Ok(Self {
             cfg,
             grid,
@@ -570,6 +570,7 @@ impl<'a> Detector<'a> {
         let n = geom.len();
         self.cell_points[..n].fill(0);
         self.cell_bits[..n].fill(0);
+        let tol = self.ground.point_tol_m();
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -578,16 +579,14 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let cell = *c as usize;
-            if self.ground.is_ground(cell, p.z) {
+            // One ground look-up serves both tests (`is_ground`, `height_above_ground`).
+            let g = self.ground.ground_height(cell);
+            if g.is_some_and(|g| p.z <= g + tol) {
                 self.stats.ground_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            if self
-                .ground
-                .height_above_ground(cell, p.z)
-                .is_some_and(|h| h > self.cfg.max_height_m)
-            {
+            if g.is_some_and(|g| p.z - g > self.cfg.max_height_m) {
                 self.stats.overhang_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
@@ -602,11 +601,11 @@ impl<'a> Detector<'a> {
             self.cut_overhangs(points);
         }
         let min = self.cfg.min_cell_points.max(1);
-        let mut occupied = 0;
+        // Two branch-free passes (both vectorise): the image, then its count.
         for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
             *o = (*k >= min) as u8;
-            occupied += *o as u32;
         }
+        let occupied = self.occupancy[..n].iter().map(|&o| u32::from(o)).sum();
         self.stats.occupied_cells = occupied;
     }
 
@@ -622,11 +621,10 @@ impl<'a> Detector<'a> {
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
         self.closed[..n].fill(NO_CUT);
-        for i in 0..n {
+        let mut from = 0;
+        while let Some(i) = next_nonzero(&self.cell_bits[..n], from) {
+            from = i + 1;
             let bits = self.cell_bits[i];
-            if bits == 0 {
-                continue;
-            }
             let Some(g) = self.ground.ground_height(i) else {
                 continue;
             };
@@ -740,22 +738,38 @@ impl<'a> Detector<'a> {
         let k = self.label_stats.clusters as usize;
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
-        for (l, o) in self.labels[..n].iter().zip(self.occupancy[..n].iter()) {
-            if *l != NO_LABEL && *o != 0 {
-                off[*l as usize] += 1;
+        let occ = &self.occupancy[..n];
+        let mut from = 0;
+        while let Some(i) = next_set_byte(occ, from) {
+            from = i + 1;
+            let l = self.labels[i];
+            if l != NO_LABEL {
+                off[l as usize] += 1;
             }
         }
         for l in 1..=k {
             off[l] += off[l - 1];
         }
         let total = off[k];
-        for i in (0..n).rev() {
+        // Ends to starts, then a forward pass: the same row-major order in each group.
+        for l in (1..=k).rev() {
+            off[l] = off[l - 1];
+        }
+        off[0] = 0;
+        let mut from = 0;
+        while let Some(i) = next_set_byte(occ, from) {
+            from = i + 1;
             let l = self.labels[i] as usize;
-            if l != 0 && self.occupancy[i] != 0 {
-                off[l] -= 1;
+            if l != 0 {
                 self.stack[off[l] as usize] = i as u32;
+                off[l] += 1;
             }
         }
+        // Back to the starts the ranges below read (off[l] = start of label l).
+        for l in (1..=k).rev() {
+            off[l] = off[l - 1];
+        }
+        off[0] = 0;
         off[k + 1] = total;
         for idx in 0..k {
             self.ranges[idx] = (off[idx + 1], off[idx + 2]);
@@ -1146,7 +1160,6 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 /// Heap storage for one [`Detector`], allocated once at start-up (std only).
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
-    columns: std::vec::Vec<Column>,
     point_cell: std::vec::Vec<u32>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
@@ -1170,7 +1183,6 @@ impl DetectorStorage {
         use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
         let cells = GRID_MAX_CELLS;
         Self {
-            columns: std::vec![Column::EMPTY; cells],
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
@@ -1191,7 +1203,6 @@ impl DetectorStorage {
     /// The buffers for [`Detector::new`].
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
-            columns: &mut self.columns,
             point_cell: &mut self.point_cell,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,
