@@ -4,13 +4,17 @@
 //!
 //! Each feature supports a *set* of classes with a mass that ramps linearly between two
 //! breakpoints; the rest goes to Θ, so a feature never claims more than it knows:
-//! - S/V ratio (Fig. 3(b)): below the ray (low ratio) → {water}; high → {rock, trunk, shrub, other}.
-//! - Grey-level contrast: smooth → {water, rock}; rough → {shrub}.
-//! - Chain-code curvature: sawtooth outline → {shrub}; straight, near-parallel edges → {trunk}.
+//! - S/V ratio and value (Fig. 3(b)): low saturation for its value **and** a high value (a
+//!   mirror of the sky is brighter than diffuse terrain; a grey rock is unsaturated too, but
+//!   dark) → {water}; otherwise → {rock, trunk, shrub, other}.
+//! - Grey-level contrast of the object's own pixels: smooth → {water, rock}; rough → {shrub}.
+//! - Chain-code curvature (turn beyond the closed-outline minimum): ragged outline → {shrub};
+//!   straight, near-parallel edges → {trunk}.
 //!
-//! The breakpoints are a first reading of the paper's figures, **not fitted to data**: the
-//! simulator's water and shrub frames (HIL issue) are needed to set them (README says so).
-//! A missing feature is the vacuous mass function. No allocation, no panic.
+//! Each feature's mass is discounted by its sample size `n` (pixels, pixel pairs, outline
+//! steps): reliability `n / (n + n½)`, so a patch a few pixels across — where texture is
+//! noise and every outline is pixel corners — says little, and a large patch says up to
+//! `max_mass`. A missing feature is the vacuous mass function. No allocation, no panic.
 
 use super::dst::{dempster, singleton, theta, DstError, Mass, Set};
 
@@ -34,10 +38,19 @@ pub struct CameraFeatures {
     pub sv_ratio: Option<f32>,
     /// Grey-level co-occurrence contrast (squared levels of 16).
     pub glcm_contrast: Option<f32>,
-    /// Mean chain-code turn (45° units) of the outline.
-    pub mean_turn: Option<f32>,
+    /// Mean chain-code turn (45° units) of the outline beyond the closed-outline minimum
+    /// (`evidence::Curvature::excess_turn`).
+    pub excess_turn: Option<f32>,
     /// Share of outline steps along the dominant axis.
     pub parallel_share: Option<f32>,
+    /// Mean HSV value (0–1) of the pixels the S/V ratio was measured on.
+    pub value: Option<f32>,
+    /// Pixels the S/V ratio and value were measured on.
+    pub sv_pixels: u32,
+    /// Neighbour pairs the contrast was measured on.
+    pub texture_pairs: u32,
+    /// Steps of the outline the curvature was measured on.
+    pub outline_steps: u32,
 }
 
 /// Breakpoints of the ramps.
@@ -45,6 +58,12 @@ pub struct CameraFeatures {
 pub struct CameraBpaConfig {
     /// S/V at or below which the water support is full, and at or above which it is zero.
     pub sv_water: [f32; 2],
+    /// Value at or below which the water support is zero / at or above which it is full
+    /// (multiplies the S/V ramp; without a value the S/V ramp alone).
+    pub water_value: [f32; 2],
+    /// Sample size at which a feature keeps half of `max_mass`: S/V pixels, contrast pairs,
+    /// outline steps.
+    pub half_reliability: [f32; 3],
     /// Largest mass any one feature gives (the rest stays on Θ). Default 0.8.
     pub max_mass: f32,
     /// Contrast at or below which "smooth" is full / at or above which it is zero.
@@ -61,6 +80,8 @@ impl Default for CameraBpaConfig {
     fn default() -> Self {
         Self {
             sv_water: [0.3, 0.6],
+            water_value: [0.5, 0.7],
+            half_reliability: [16.0, 32.0, 32.0],
             max_mass: 0.8,
             smooth: [0.5, 2.0],
             rough: [2.0, 6.0],
@@ -95,6 +116,16 @@ fn simple(support: &[(Set, f32)], max_mass: f32) -> Result<Mass, DstError> {
     Mass::from_focal(N, &focal[..k + 1])
 }
 
+/// Reliability `n / (n + half)` of a feature measured on `n` samples (1 when `half` is not
+/// positive).
+fn reliability(n: u32, half: f32) -> f32 {
+    if half.is_nan() || half <= 0.0 {
+        return 1.0;
+    }
+    let n = n as f32;
+    n / (n + half)
+}
+
 /// The S/V-ratio mass function (vacuous without the feature).
 ///
 /// # Errors
@@ -103,11 +134,15 @@ pub fn sv_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, DstErr
     let Some(r) = f.sv_ratio.filter(|v| v.is_finite()) else {
         return Mass::vacuous(N);
     };
-    let water = ramp(r, cfg.sv_water[1], cfg.sv_water[0]);
+    let bright = f
+        .value
+        .filter(|v| v.is_finite())
+        .map_or(1.0, |v| ramp(v, cfg.water_value[0], cfg.water_value[1]));
+    let water = ramp(r, cfg.sv_water[1], cfg.sv_water[0]) * bright;
     let not_water = theta(N) & !singleton(WATER);
     simple(
         &[(singleton(WATER), water), (not_water, 1.0 - water)],
-        cfg.max_mass,
+        cfg.max_mass * reliability(f.sv_pixels, cfg.half_reliability[0]),
     )
 }
 
@@ -126,7 +161,7 @@ pub fn contrast_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, 
             (singleton(WATER) | singleton(ROCK), smooth),
             (singleton(SHRUB), rough),
         ],
-        cfg.max_mass,
+        cfg.max_mass * reliability(f.texture_pairs, cfg.half_reliability[1]),
     )
 }
 
@@ -136,14 +171,14 @@ pub fn contrast_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, 
 /// As [`sv_mass`].
 pub fn outline_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, DstError> {
     let finite = |v: Option<f32>| v.filter(|x| x.is_finite());
-    let (Some(t), Some(p)) = (finite(f.mean_turn), finite(f.parallel_share)) else {
+    let (Some(t), Some(p)) = (finite(f.excess_turn), finite(f.parallel_share)) else {
         return Mass::vacuous(N);
     };
     let irregular = ramp(t, cfg.irregular[0], cfg.irregular[1]);
     let parallel = ramp(p, cfg.parallel[0], cfg.parallel[1]) * (1.0 - irregular);
     simple(
         &[(singleton(SHRUB), irregular), (singleton(TRUNK), parallel)],
-        cfg.max_mass,
+        cfg.max_mass * reliability(f.outline_steps, cfg.half_reliability[2]),
     )
 }
 
@@ -180,13 +215,26 @@ pub fn water_obstacle(
 mod tests {
     use super::*;
 
+    /// No feature, but the sample sizes of a patch of about 20 x 20 pixels.
+    const MEASURED: CameraFeatures = CameraFeatures {
+        sv_ratio: None,
+        glcm_contrast: None,
+        excess_turn: None,
+        parallel_share: None,
+        value: None,
+        sv_pixels: 400,
+        texture_pairs: 760,
+        outline_steps: 200,
+    };
+
     #[test]
     fn water_features_give_water_belief_and_a_water_obstacle() {
         let cfg = CameraBpaConfig::default();
         let water = CameraFeatures {
             sv_ratio: Some(0.2),
+            value: Some(0.85),
             glcm_contrast: Some(0.3),
-            ..CameraFeatures::default()
+            ..MEASURED
         };
         let m = camera_mass(&water, &cfg).unwrap();
         assert!(m.bel(singleton(WATER)) > 0.7, "{m:?}");
@@ -198,10 +246,26 @@ mod tests {
         // Saturated terrain: no water.
         let soil = CameraFeatures {
             sv_ratio: Some(1.2),
-            ..CameraFeatures::default()
+            ..MEASURED
         };
         let m = camera_mass(&soil, &cfg).unwrap();
         assert!(m.pl(singleton(WATER)) < 0.25, "{m:?}");
+        assert!(!water_obstacle(0.9, &m, 0.5, 0.5));
+        // A grey rock is as unsaturated as the sky's mirror, but dark: no water.
+        let rock = CameraFeatures {
+            value: Some(0.4),
+            ..water
+        };
+        let m = camera_mass(&rock, &cfg).unwrap();
+        assert!(m.bel(singleton(WATER)) < 0.05, "{m:?}");
+        // The same water measured on 4 pixels: a weak belief, not a water obstacle.
+        let tiny = CameraFeatures {
+            sv_pixels: 4,
+            texture_pairs: 4,
+            ..water
+        };
+        let m = camera_mass(&tiny, &cfg).unwrap();
+        assert!(m.bel(singleton(WATER)) < 0.3, "{m:?}");
         assert!(!water_obstacle(0.9, &m, 0.5, 0.5));
     }
 
@@ -209,15 +273,15 @@ mod tests {
     fn outline_separates_shrub_from_trunk_and_missing_is_vacuous() {
         let cfg = CameraBpaConfig::default();
         let shrub = CameraFeatures {
-            mean_turn: Some(0.8),
+            excess_turn: Some(0.8),
             parallel_share: Some(0.5),
             glcm_contrast: Some(8.0),
-            ..CameraFeatures::default()
+            ..MEASURED
         };
         let trunk = CameraFeatures {
-            mean_turn: Some(0.14),
+            excess_turn: Some(0.14),
             parallel_share: Some(0.9),
-            ..CameraFeatures::default()
+            ..MEASURED
         };
         let ms = camera_mass(&shrub, &cfg).unwrap();
         let mt = camera_mass(&trunk, &cfg).unwrap();
@@ -231,8 +295,10 @@ mod tests {
         let bad = CameraFeatures {
             sv_ratio: Some(f32::NAN),
             glcm_contrast: Some(f32::INFINITY),
-            mean_turn: Some(f32::NAN),
+            excess_turn: Some(f32::NAN),
             parallel_share: Some(0.9),
+            value: Some(f32::NAN),
+            ..MEASURED
         };
         assert_eq!(camera_mass(&bad, &cfg).unwrap(), Mass::vacuous(N).unwrap());
     }

@@ -10,8 +10,8 @@
 //!   taken (ego motion between the two).
 //! - [`CameraStage::mass`] (per obstacle): the box's image rectangle
 //!   ([`box_rect`]), its pixels converted from YUYV to RGB in place, an object mask inside
-//!   the rectangle ([`object_mask`]), then [`sv_ratio`], [`glcm_contrast`], [`chain_code_curvature`] →
-//!   [`camera_mass`]. A missing or stale frame, a box outside the image, or the urban profile
+//!   the rectangle ([`object_mask`]), then over the mask [`sv_ratio_masked`], [`glcm_stats`]
+//!   and [`chain_code_curvature`] ([`object_features`]) → [`camera_mass`]. A missing or stale frame, a box outside the image, or the urban profile
 //!   (whose frame the camera's masses are not over) give `None`: the vacuous mass, so the
 //!   decision degrades instead of failing.
 //!
@@ -26,7 +26,7 @@ use crate::fusion::dst::Mass;
 use crate::io::camera::{Frame as CameraFrame, PixelFormat, FRAME_SLOT_BYTES};
 use crate::nn::Profile;
 use crate::perception::camera::evidence::{
-    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, Rect,
+    box_rect, chain_code_curvature, glcm_stats, object_mask, sv_ratio, sv_ratio_masked, Rect,
 };
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
@@ -194,17 +194,12 @@ impl CameraStage {
         }
         self.convert(x0, y0, x1, y1);
         let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
-        object_mask(&img, rect, &mut self.mask);
-        let sv = sv_ratio(&img, rect, self.params.sv_ray).map(|s| s.ratio);
-        let contrast = glcm_contrast(&img, rect);
-        let curve = chain_code_curvature(&self.mask, self.width, self.height, rect);
-        let f = CameraFeatures {
-            sv_ratio: sv,
-            glcm_contrast: contrast,
-            mean_turn: curve.map(|c| c.mean_turn),
-            parallel_share: curve.map(|c| c.parallel_share),
-        };
-        Some(f)
+        Some(object_features(
+            &img,
+            rect,
+            &mut self.mask,
+            self.params.sv_ray,
+        ))
     }
 
     fn measure(&mut self, o: &Obstacle) -> Option<Mass> {
@@ -250,6 +245,53 @@ impl CameraStage {
             [b.length, b.width, b.height.max(0.05)],
             b.yaw + self.pose_now.yaw - self.pose_frame.yaw,
         )
+    }
+}
+
+/// The features of an obstacle whose box covers `rect` of `img`, as the stage measures them:
+/// the object mask ([`object_mask`], written into `mask`, `width × height` of `img`), then
+/// over the mask's pixels the S/V ratio and value ([`sv_ratio_masked`]) and the grey-level
+/// contrast ([`glcm_stats`]), and the mask's outline ([`chain_code_curvature`]), each with
+/// its sample size. Fewer than 4 object pixels: S/V and contrast over the whole rectangle.
+pub fn object_features(
+    img: &RgbImage<'_>,
+    rect: Rect,
+    mask: &mut [u8],
+    ray: f32,
+) -> CameraFeatures {
+    let on = object_mask(img, rect, mask);
+    let curve = chain_code_curvature(mask, img.width(), img.height(), rect);
+    let own = on >= 4;
+    let sv = if own {
+        sv_ratio_masked(img, rect, mask, ray)
+    } else {
+        sv_ratio(img, rect, ray)
+    };
+    let tex = glcm_stats(img, rect, own.then_some(&*mask));
+    CameraFeatures {
+        sv_ratio: sv.map(|s| s.ratio),
+        value: sv.map(|s| s.value),
+        sv_pixels: sv.map_or(0, |s| s.pixels),
+        glcm_contrast: tex.map(|t| t.contrast),
+        texture_pairs: tex.map_or(0, |t| t.pairs),
+        excess_turn: curve.map(|c| c.excess_turn),
+        parallel_share: curve.map(|c| c.parallel_share),
+        outline_steps: curve.map_or(0, |c| c.steps),
+    }
+}
+
+/// The features of a patch of ground covering `rect` (the water rule's region): S/V ratio,
+/// value and contrast over the whole rectangle; no outline.
+pub fn region_features(img: &RgbImage<'_>, rect: Rect, ray: f32) -> CameraFeatures {
+    let sv = sv_ratio(img, rect, ray);
+    let tex = glcm_stats(img, rect, None);
+    CameraFeatures {
+        sv_ratio: sv.map(|s| s.ratio),
+        value: sv.map(|s| s.value),
+        sv_pixels: sv.map_or(0, |s| s.pixels),
+        glcm_contrast: tex.map(|t| t.contrast),
+        texture_pairs: tex.map_or(0, |t| t.pairs),
+        ..CameraFeatures::default()
     }
 }
 
@@ -444,12 +486,7 @@ impl CameraStage {
         }
         self.convert(x0, y0, x1, y1);
         let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
-        let f = CameraFeatures {
-            sv_ratio: sv_ratio(&img, rect, self.params.sv_ray).map(|s| s.ratio),
-            glcm_contrast: glcm_contrast(&img, rect),
-            mean_turn: None,
-            parallel_share: None,
-        };
+        let f = region_features(&img, rect, self.params.sv_ray);
         let m = camera_mass(&f, &self.params.bpa).ok()?;
         let w = crate::fusion::dst::singleton(crate::fusion::camera::WATER);
         water_obstacle(

@@ -24,11 +24,10 @@ use crate::fusion::camera::{
 };
 use crate::fusion::dst::singleton;
 use crate::io::camera::{FileFrameSource, Frame, FrameSource, FrameStatus, Pacing};
-use crate::perception::camera::evidence::{
-    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, sv_ratio_masked, Rect,
-};
+use crate::perception::camera::evidence::{box_rect, Rect};
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
+use crate::runtime::camera::{object_features, region_features};
 use crate::tools::scenario::Manifest;
 use crate::tools::sim::camera::yuyv_rgb;
 use crate::tools::sim::session::{Event, Session};
@@ -63,10 +62,6 @@ struct Args {
     /// Slope of the S = ray · V line of `sv_ratio`'s below-ray share.
     #[arg(long, default_value_t = 0.45)]
     sv_ray: f32,
-    /// S/V over the object mask's pixels (`evidence::sv_ratio_masked`) instead of the whole
-    /// bounding rectangle (as `runtime::camera` measures it).
-    #[arg(long)]
-    masked_sv: bool,
 }
 
 /// Label of a measured patch: the five off-road classes, or dry ground.
@@ -141,26 +136,20 @@ fn jitter_world(s: &mut Session, seed: u64) {
     }
 }
 
-/// The features of one rectangle (as the vehicle measures them).
+/// The features of one rectangle, as the vehicle measures them: an obstacle's
+/// (`runtime::camera::object_features`), or a patch of ground's — water and dry ground,
+/// what the water rule measures (`runtime::camera::region_features`).
 fn features(
     img: &RgbImage<'_>,
     rect: Rect,
     mask: &mut [u8],
     ray: f32,
-    masked_sv: bool,
+    ground: bool,
 ) -> CameraFeatures {
-    let on = object_mask(img, rect, mask);
-    let curve = chain_code_curvature(mask, img.width(), img.height(), rect);
-    let sv = if masked_sv && on >= 4 {
-        sv_ratio_masked(img, rect, mask, ray)
+    if ground {
+        region_features(img, rect, ray)
     } else {
-        sv_ratio(img, rect, ray)
-    };
-    CameraFeatures {
-        sv_ratio: sv.map(|s| s.ratio),
-        glcm_contrast: glcm_contrast(img, rect),
-        mean_turn: curve.map(|c| c.mean_turn),
-        parallel_share: curve.map(|c| c.parallel_share),
+        object_features(img, rect, mask, ray)
     }
 }
 
@@ -185,7 +174,6 @@ pub fn measure_scene(
     jitter: Option<u64>,
     max_range: f32,
     ray: f32,
-    masked_sv: bool,
 ) -> anyhow::Result<SceneViews> {
     let Some(spec) = m.camera.clone() else {
         bail!("scenario {} has no camera", m.name);
@@ -270,7 +258,7 @@ pub fn measure_scene(
                 label: label_of(b.class),
                 range_m: r,
                 pixels: (rect.w * rect.h) as u32,
-                features: features(&img, rect, &mut mask, ray, masked_sv),
+                features: features(&img, rect, &mut mask, ray, b.class == Class::Water),
             });
         }
         // Dry ground: 2 m squares on the track ahead, 1 m clear of every object's footprint.
@@ -296,7 +284,7 @@ pub fn measure_scene(
                     label: GROUND,
                     range_m: cam_range(gx, gy),
                     pixels: (rect.w * rect.h) as u32,
-                    features: features(&img, rect, &mut mask, ray, masked_sv),
+                    features: features(&img, rect, &mut mask, ray, true),
                 });
             }
         }
@@ -349,7 +337,7 @@ pub fn fit(views: &[View]) -> CameraBpaConfig {
     let d = CameraBpaConfig::default();
     let sv = |f: &CameraFeatures| f.sv_ratio;
     let con = |f: &CameraFeatures| f.glcm_contrast;
-    let turn = |f: &CameraFeatures| f.mean_turn;
+    let turn = |f: &CameraFeatures| f.excess_turn;
     let par = |f: &CameraFeatures| f.parallel_share;
     let is = |l: u8| move |v: &View| v.label == l;
     let not = |l: u8| move |v: &View| v.label != l && v.label != GROUND;
@@ -491,7 +479,7 @@ fn print_features(views: &[View]) {
             vs.len(),
             q(|f| f.sv_ratio),
             q(|f| f.glcm_contrast),
-            q(|f| f.mean_turn),
+            q(|f| f.excess_turn),
             q(|f| f.parallel_share),
         );
     }
@@ -526,14 +514,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("reading {}", a.dir.join("manifest.toml").display()))?;
     let committed = Manifest::parse(&text)?;
     // Breakpoints are fitted on the committed scene only.
-    let base = measure_scene(
-        &committed,
-        Some(&a.dir),
-        None,
-        a.max_range,
-        a.sv_ray,
-        a.masked_sv,
-    )?;
+    let base = measure_scene(&committed, Some(&a.dir), None, a.max_range, a.sv_ray)?;
     let fitted = fit(&base.views);
     let modified = a.seed.is_some() || a.jitter.is_some();
     let scene = if modified {
@@ -541,7 +522,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         if let Some(s) = a.seed {
             m.seed = s;
         }
-        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray, a.masked_sv)?
+        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray)?
     } else {
         base
     };

@@ -117,28 +117,58 @@ pub const GLCM_LEVELS: usize = 16;
 /// neighbours, grey `(R + G + B) / 3` quantised to [`GLCM_LEVELS`] levels (contrast in
 /// squared levels, 0 for a flat patch, up to 225). `None` below 2 × 2 pixels.
 pub fn glcm_contrast(img: &RgbImage<'_>, rect: Rect) -> Option<f32> {
-    let (x0, y0, x1, y1) = rect.clip(img.width(), img.height());
+    glcm_stats(img, rect, None).map(|g| g.contrast)
+}
+
+/// Co-occurrence contrast and the number of neighbour pairs it was measured on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlcmStats {
+    /// Contrast in squared grey levels (see [`glcm_contrast`]).
+    pub contrast: f32,
+    /// Neighbour pairs counted.
+    pub pairs: u32,
+}
+
+/// [`glcm_contrast`] with its pair count; with `mask` (`width × height` of `img`), only the
+/// pairs whose two pixels are both set count — the texture of the object's own surface, not
+/// the step between the object and the background its bounding rectangle takes in (on a
+/// patch a few pixels across that step is most of the pairs). `None` when no pair counts or
+/// `mask` is too short.
+pub fn glcm_stats(img: &RgbImage<'_>, rect: Rect, mask: Option<&[u8]>) -> Option<GlcmStats> {
+    let w = img.width();
+    if mask.is_some_and(|m| m.len() < w * img.height()) {
+        return None;
+    }
+    let (x0, y0, x1, y1) = rect.clip(w, img.height());
     if x1 < x0 + 2 || y1 < y0 + 2 {
         return None;
     }
-    let grey = |x: usize, y: usize| {
-        let [r, g, b] = img.px(y * img.width() + x);
+    let on = |i: usize| mask.is_none_or(|m| m[i] != 0);
+    let grey = |i: usize| {
+        let [r, g, b] = img.px(i);
         ((r as usize + g as usize + b as usize) / 3 * GLCM_LEVELS / 256).min(GLCM_LEVELS - 1)
     };
     let mut table = [[0u32; GLCM_LEVELS]; GLCM_LEVELS];
-    let mut pairs = 0u64;
+    let mut pairs = 0u32;
     for y in y0..y1 {
         for x in x0..x1 {
-            let a = grey(x, y);
-            if x + 1 < x1 {
-                table[a][grey(x + 1, y)] += 1;
+            let i = y * w + x;
+            if !on(i) {
+                continue;
+            }
+            let a = grey(i);
+            if x + 1 < x1 && on(i + 1) {
+                table[a][grey(i + 1)] += 1;
                 pairs += 1;
             }
-            if y + 1 < y1 {
-                table[a][grey(x, y + 1)] += 1;
+            if y + 1 < y1 && on(i + w) {
+                table[a][grey(i + w)] += 1;
                 pairs += 1;
             }
         }
+    }
+    if pairs == 0 {
+        return None;
     }
     let mut c = 0.0f64;
     for (i, row) in table.iter().enumerate() {
@@ -147,7 +177,10 @@ pub fn glcm_contrast(img: &RgbImage<'_>, rect: Rect) -> Option<f32> {
             c += d * d * k as f64;
         }
     }
-    Some((c / pairs as f64) as f32)
+    Some(GlcmStats {
+        contrast: (c / f64::from(pairs)) as f32,
+        pairs,
+    })
 }
 
 /// Outline statistics from the Freeman chain code.
@@ -161,6 +194,12 @@ pub struct Curvature {
     /// Share of steps whose direction is within 45° of the outline's dominant axis or its
     /// opposite (near-parallel edges: a trunk's two sides).
     pub parallel_share: f32,
+    /// Mean turn above the least any closed outline must turn: traced once around, the
+    /// direction turns through 360° = 8 units, so the turns between directions 2 steps apart
+    /// sum to at least 16 units whatever the shape. `mean_turn` of a small convex blob is
+    /// mostly that minimum (16 / steps: 1.6 for a 10-step outline), which is no sign of a
+    /// ragged edge; `(Σ turn − 16) / turns` (≥ 0) is what the outline turns beyond it.
+    pub excess_turn: f32,
 }
 
 /// Most boundary steps traced (a longer outline is cut, the statistics use the part traced).
@@ -263,6 +302,7 @@ pub fn chain_code_curvature(
         steps,
         mean_turn: sum_turn as f32 / turns as f32,
         parallel_share: (best as f32 / steps as f32).min(1.0),
+        excess_turn: sum_turn.saturating_sub(16) as f32 / turns as f32,
     })
 }
 
@@ -537,6 +577,58 @@ mod tests {
         .is_none());
     }
 
+    #[test]
+    fn masked_contrast_ignores_the_object_background_step() {
+        // A flat grey square (levels 6) on a white background (level 15), 12 x 12 in 16 x 16.
+        let img = patch(16, 16, |x, y| {
+            if (2..14).contains(&x) && (2..14).contains(&y) {
+                [100; 3]
+            } else {
+                [255; 3]
+            }
+        });
+        let img = RgbImage::new(&img, 16, 16).unwrap();
+        let mask: Vec<u8> = (0..256)
+            .map(|i| u8::from((2..14).contains(&(i % 16)) && (2..14).contains(&(i / 16))))
+            .collect();
+        let all = Rect {
+            x: 0,
+            y: 0,
+            w: 16,
+            h: 16,
+        };
+        let whole = glcm_stats(&img, all, None).unwrap();
+        assert_eq!(whole.pairs, 2 * 16 * 15);
+        // 48 pairs straddle the square's edge, each (15 - 6)² = 81.
+        assert!(
+            (whole.contrast - 48.0 * 81.0 / 480.0).abs() < 1e-4,
+            "{whole:?}"
+        );
+        let own = glcm_stats(&img, all, Some(&mask)).unwrap();
+        assert_eq!(
+            own,
+            GlcmStats {
+                contrast: 0.0,
+                pairs: 2 * 12 * 11
+            }
+        );
+        assert!(glcm_stats(&img, all, Some(&[0u8; 256])).is_none());
+        assert!(glcm_stats(&img, all, Some(&[1u8; 10])).is_none());
+    }
+
+    #[test]
+    fn excess_turn_of_a_small_convex_blob_is_small() {
+        // A 4 x 3 block: its 10-step outline turns only at corners, yet its mean turn is
+        // 16 / 10 or so; the excess over the closed-outline minimum is 0.
+        let (w, h) = (8, 8);
+        let all = Rect { x: 0, y: 0, w, h };
+        let block = draw(w, h, |x, y| (2..6).contains(&x) && (2..5).contains(&y));
+        let c = chain_code_curvature(&block, w, h, all).unwrap();
+        assert_eq!(c.steps, 10, "{c:?}");
+        assert!(c.mean_turn >= 1.5, "{c:?}");
+        assert_eq!(c.excess_turn, 0.0, "{c:?}");
+    }
+
     fn draw(w: usize, h: usize, f: impl Fn(usize, usize) -> bool) -> Vec<u8> {
         (0..w * h).map(|i| f(i % w, i / w) as u8).collect()
     }
@@ -568,6 +660,7 @@ mod tests {
             "trunk turns only at its 4 corners: {t:?}"
         );
         assert!(s.mean_turn > 0.4, "{s:?}");
+        assert!(t.excess_turn < 0.1 && s.excess_turn > 0.3, "{t:?} {s:?}");
         assert!(
             t.parallel_share > 0.85 && s.parallel_share < 0.75,
             "{t:?} {s:?}"
