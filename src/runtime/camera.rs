@@ -28,7 +28,7 @@ use crate::nn::Profile;
 use crate::perception::camera::evidence::{
     box_rect, chain_code_curvature, glcm_stats, object_mask, sv_ratio, sv_ratio_masked, Rect,
 };
-use crate::perception::camera::registration::Camera;
+use crate::perception::camera::registration::{Camera, Plane};
 use crate::perception::camera::traversable::RgbImage;
 use crate::perception::detect::Obstacle;
 use crate::perception::pose::{Pose2, PoseFilter};
@@ -280,11 +280,48 @@ pub fn object_features(
     }
 }
 
-/// The features of a patch of ground covering `rect` (the water rule's region): S/V ratio,
-/// value and contrast over the whole rectangle; no outline.
-pub fn region_features(img: &RgbImage<'_>, rect: Rect, ray: f32) -> CameraFeatures {
-    let sv = sv_ratio(img, rect, ray);
-    let tex = glcm_stats(img, rect, None);
+/// The features of a patch of ground (the water rule's region): S/V ratio, value and
+/// contrast over the pixels of `rect` whose ray meets the ground plane `z = ground_z` (vehicle
+/// frame of `camera`) inside the axis-aligned footprint `[x_min, x_max, y_min, y_max]` —
+/// marked in `mask` (`width × height` of `img`) — so the dry ground a flat region's bounding
+/// rectangle takes in around a trapezoid does not count; no outline. Fewer than 4 such
+/// pixels: over the whole rectangle.
+pub fn region_features(
+    img: &RgbImage<'_>,
+    camera: &Camera,
+    rect: Rect,
+    footprint: [f32; 4],
+    ground_z: f32,
+    mask: &mut [u8],
+    ray: f32,
+) -> CameraFeatures {
+    let (w, h) = (img.width(), img.height());
+    let mut on = 0u32;
+    if mask.len() >= w * h {
+        let plane = Plane::horizontal(ground_z);
+        let (x0, y0, x1, y1) = rect.clip(w, h);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let inside = camera
+                    .to_plane(x as f32 + 0.5, y as f32 + 0.5, &plane)
+                    .is_some_and(|p| {
+                        p[0] >= footprint[0]
+                            && p[0] <= footprint[1]
+                            && p[1] >= footprint[2]
+                            && p[1] <= footprint[3]
+                    });
+                mask[y * w + x] = u8::from(inside);
+                on += u32::from(inside);
+            }
+        }
+    }
+    let own = on >= 4;
+    let sv = if own {
+        sv_ratio_masked(img, rect, mask, ray)
+    } else {
+        sv_ratio(img, rect, ray)
+    };
+    let tex = glcm_stats(img, rect, own.then_some(&*mask));
     CameraFeatures {
         sv_ratio: sv.map(|s| s.ratio),
         value: sv.map(|s| s.value),
@@ -486,7 +523,18 @@ impl CameraStage {
         }
         self.convert(x0, y0, x1, y1);
         let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
-        let f = region_features(&img, rect, self.params.sv_ray);
+        // The footprint in the frame's vehicle frame: the region moved by the ego motion
+        // (its small rotation between the two poses is neglected).
+        let (hx, hy) = (0.5 * size[0], 0.5 * size[1]);
+        let f = region_features(
+            &img,
+            &self.camera,
+            rect,
+            [fx - hx, fx + hx, fy - hy, fy + hy],
+            0.0,
+            &mut self.mask,
+            self.params.sv_ray,
+        );
         let m = camera_mass(&f, &self.params.bpa).ok()?;
         let w = crate::fusion::dst::singleton(crate::fusion::camera::WATER);
         water_obstacle(

@@ -24,7 +24,7 @@ use crate::fusion::camera::{
 };
 use crate::fusion::dst::singleton;
 use crate::io::camera::{FileFrameSource, Frame, FrameSource, FrameStatus, Pacing};
-use crate::perception::camera::evidence::{box_rect, Rect};
+use crate::perception::camera::evidence::box_rect;
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
 use crate::runtime::camera::{object_features, region_features};
@@ -53,6 +53,13 @@ struct Args {
     /// seeded by J: a differently laid-out scene.
     #[arg(long)]
     jitter: Option<u64>,
+    /// Fit the breakpoints on the scene with this simulator seed (rendered in memory) instead
+    /// of the committed scene, so the committed scenario stays a test.
+    #[arg(long)]
+    fit_seed: Option<u64>,
+    /// Jitter of the fitting scene (as `--jitter`).
+    #[arg(long)]
+    fit_jitter: Option<u64>,
     /// Objects farther than this from the camera are not measured (m).
     #[arg(long, default_value_t = 25.0)]
     max_range: f32,
@@ -133,23 +140,6 @@ fn jitter_world(s: &mut Session, seed: u64) {
                 width: width * k,
             },
         };
-    }
-}
-
-/// The features of one rectangle, as the vehicle measures them: an obstacle's
-/// (`runtime::camera::object_features`), or a patch of ground's — water and dry ground,
-/// what the water rule measures (`runtime::camera::region_features`).
-fn features(
-    img: &RgbImage<'_>,
-    rect: Rect,
-    mask: &mut [u8],
-    ray: f32,
-    ground: bool,
-) -> CameraFeatures {
-    if ground {
-        region_features(img, rect, ray)
-    } else {
-        object_features(img, rect, mask, ray)
     }
 }
 
@@ -258,7 +248,22 @@ pub fn measure_scene(
                 label: label_of(b.class),
                 range_m: r,
                 pixels: (rect.w * rect.h) as u32,
-                features: features(&img, rect, &mut mask, ray, b.class == Class::Water),
+                // Water as the water rule measures a region of the ground; the rest as
+                // obstacles (`runtime::camera`).
+                features: if b.class == Class::Water {
+                    let (hx, hy) = (0.5 * b.length, 0.5 * b.width);
+                    region_features(
+                        &img,
+                        &cam,
+                        rect,
+                        [vx - hx, vx + hx, vy - hy, vy + hy],
+                        b.z,
+                        &mut mask,
+                        ray,
+                    )
+                } else {
+                    object_features(&img, rect, &mut mask, ray)
+                },
             });
         }
         // Dry ground: 2 m squares on the track ahead, 1 m clear of every object's footprint.
@@ -284,7 +289,15 @@ pub fn measure_scene(
                     label: GROUND,
                     range_m: cam_range(gx, gy),
                     pixels: (rect.w * rect.h) as u32,
-                    features: features(&img, rect, &mut mask, ray, true),
+                    features: region_features(
+                        &img,
+                        &cam,
+                        rect,
+                        [gx - 1.0, gx + 1.0, gy - 1.0, gy + 1.0],
+                        z,
+                        &mut mask,
+                        ray,
+                    ),
                 });
             }
         }
@@ -339,6 +352,7 @@ pub fn fit(views: &[View]) -> CameraBpaConfig {
     let con = |f: &CameraFeatures| f.glcm_contrast;
     let turn = |f: &CameraFeatures| f.excess_turn;
     let par = |f: &CameraFeatures| f.parallel_share;
+    let val = |f: &CameraFeatures| f.value;
     let is = |l: u8| move |v: &View| v.label == l;
     let not = |l: u8| move |v: &View| v.label != l && v.label != GROUND;
     // S/V: full water support below the water views' 90 % quantile, none above the 10 %
@@ -369,8 +383,16 @@ pub fn fit(views: &[View]) -> CameraBpaConfig {
         quantile(feature_values(views, is(TRUNK), par), 0.5),
         d.parallel,
     );
+    // Value: no water support below the 90 % quantile of everything else, full at the
+    // water views' median.
+    let water_value = ramp(
+        quantile(feature_values(views, |v| v.label != WATER, val), 0.9),
+        quantile(feature_values(views, is(WATER), val), 0.5),
+        d.water_value,
+    );
     CameraBpaConfig {
         sv_water,
+        water_value,
         smooth,
         rough,
         irregular,
@@ -474,10 +496,11 @@ fn print_features(views: &[View]) {
         let px = quantile(vs.iter().map(|v| v.pixels as f32).collect(), 0.5);
         let rg = quantile(vs.iter().map(|v| v.range_m).collect(), 0.5);
         println!(
-            "features {:<6} views {:>3} median px {px:.0} range {rg:.1} m | sv {} contrast {} turn {} parallel {} (median [10%-90%])",
+            "features {:<6} views {:>3} median px {px:.0} range {rg:.1} m | sv {} value {} contrast {} turn {} parallel {} (median [10%-90%])",
             NAMES[l as usize],
             vs.len(),
             q(|f| f.sv_ratio),
+            q(|f| f.value),
             q(|f| f.glcm_contrast),
             q(|f| f.excess_turn),
             q(|f| f.parallel_share),
@@ -487,9 +510,11 @@ fn print_features(views: &[View]) {
 
 fn fmt_cfg(c: &CameraBpaConfig) -> String {
     format!(
-        "sv_water [{:.3}, {:.3}] smooth [{:.2}, {:.2}] rough [{:.2}, {:.2}] irregular [{:.3}, {:.3}] parallel [{:.3}, {:.3}]",
+        "sv_water [{:.3}, {:.3}] water_value [{:.3}, {:.3}] smooth [{:.2}, {:.2}] rough [{:.2}, {:.2}] irregular [{:.3}, {:.3}] parallel [{:.3}, {:.3}]",
         c.sv_water[0],
         c.sv_water[1],
+        c.water_value[0],
+        c.water_value[1],
         c.smooth[0],
         c.smooth[1],
         c.rough[0],
@@ -513,9 +538,27 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let text = std::fs::read_to_string(a.dir.join("manifest.toml"))
         .with_context(|| format!("reading {}", a.dir.join("manifest.toml").display()))?;
     let committed = Manifest::parse(&text)?;
-    // Breakpoints are fitted on the committed scene only.
     let base = measure_scene(&committed, Some(&a.dir), None, a.max_range, a.sv_ray)?;
-    let fitted = fit(&base.views);
+    // Breakpoints fitted on the committed scene, or on the scene `--fit-seed / --fit-jitter`.
+    let fit_other = a.fit_seed.is_some() || a.fit_jitter.is_some();
+    let fit_tag = if fit_other {
+        format!(
+            "seed {} jitter {}",
+            a.fit_seed.unwrap_or(committed.seed),
+            a.fit_jitter.map_or("none".to_string(), |j| j.to_string())
+        )
+    } else {
+        "the committed scene".to_string()
+    };
+    let fitted = if fit_other {
+        let mut m = committed.clone();
+        if let Some(s) = a.fit_seed {
+            m.seed = s;
+        }
+        fit(&measure_scene(&m, None, a.fit_jitter, a.max_range, a.sv_ray)?.views)
+    } else {
+        fit(&base.views)
+    };
     let modified = a.seed.is_some() || a.jitter.is_some();
     let scene = if modified {
         let mut m = committed.clone();
@@ -550,8 +593,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     println!("breakpoints default: {}", fmt_cfg(&d));
     report("default", &scene.views, &d, a.min_belief);
     println!(
-        "breakpoints fitted on the committed scene{}: {}",
-        if modified { "" } else { " (in sample here)" },
+        "breakpoints fitted on {fit_tag}{}: {}",
+        if !modified && !fit_other {
+            " (in sample here)"
+        } else {
+            ""
+        },
         fmt_cfg(&fitted)
     );
     report("fitted", &scene.views, &fitted, a.min_belief);
