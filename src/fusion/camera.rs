@@ -79,8 +79,10 @@ pub struct CameraBpaConfig {
 impl Default for CameraBpaConfig {
     fn default() -> Self {
         Self {
-            sv_water: [0.3, 0.6],
-            water_value: [0.5, 0.7],
+            // Fitted (`camera-eval --fit-seed 7 --fit-jitter 1`, a scene rendered in memory,
+            // not a committed one), rounded; the other ramps stay a first reading.
+            sv_water: [0.45, 0.5],
+            water_value: [0.55, 0.61],
             half_reliability: [16.0, 32.0, 32.0],
             max_mass: 0.8,
             smooth: [0.5, 2.0],

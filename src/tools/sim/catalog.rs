@@ -120,7 +120,20 @@ pub fn simulated() -> Vec<Manifest> {
         },
         interval_ms: 250,
     });
+    // The same sensors on a puddle the pushbroom's beams reach before any stop: the water
+    // rule (no returns + the camera's water belief) is exercised.
+    let mut w = base(
+        "offroad_water_reach",
+        "dirt track at 4 m/s with a wide puddle across it 13 m ahead, inside the pushbroom's reach; a rock and a shrub beside the track; LMS2xx pushbroom, MRS1104 on CoLa-A, camera",
+        "offroad-water",
+        4000,
+        4.0,
+    );
+    w.profile = m.profile.clone();
+    w.lasers = m.lasers.clone();
+    w.camera = m.camera.clone();
     v.push(m);
+    v.push(w);
     let faults: [(&str, &str, Vec<Fault>, Vec<&str>); 8] = [
         (
             "fault_corrupt_telegrams",

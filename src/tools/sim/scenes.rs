@@ -5,6 +5,7 @@
 //! | `urban-stop` | a street with kerbs, parked cars, a pole, a wall, a cyclist on the cycle path and a pedestrian who crosses and stops in the lane 35 m ahead |
 //! | `urban-static` | the same street with a car parked in the lane 30 m ahead (the fault scenarios' base) |
 //! | `offroad` | a dirt track with rocks, a standing and a fallen trunk, porous shrubs, a puddle on the track, a gentle slope and a ditch |
+//! | `offroad-water` | the same dirt track with a wide puddle across it 13 m ahead, where the pushbroom's beams reach it, a rock and a shrub beside the track |
 //! | `empty` | flat ground, nothing on it (for the recorded-device scenario's vehicle) |
 
 use super::world::{Class, Ditch, Ground, Material, Motion, Object, Shape, World};
@@ -287,6 +288,59 @@ pub fn by_name(name: &str) -> Option<World> {
                 objects,
             })
         }
+        "offroad-water" => {
+            let mut objects = vec![
+                Object {
+                    class: Class::Water,
+                    material: Material::Water,
+                    shape: Shape::Surface {
+                        length: 3.0,
+                        width: 5.0,
+                    },
+                    x: 13.0,
+                    y: 0.0,
+                    porosity: 0.0,
+                    motion: None,
+                },
+                Object {
+                    class: Class::Rock,
+                    material: Material::Rock,
+                    shape: Shape::Ellipsoid {
+                        rx: 0.5,
+                        ry: 0.45,
+                        rz: 0.4,
+                    },
+                    x: 9.0,
+                    y: 3.4,
+                    porosity: 0.0,
+                    motion: None,
+                },
+                Object {
+                    class: Class::Shrub,
+                    material: Material::Foliage,
+                    shape: Shape::Ellipsoid {
+                        rx: 0.9,
+                        ry: 0.8,
+                        rz: 0.7,
+                    },
+                    x: 17.0,
+                    y: -3.6,
+                    porosity: 0.4,
+                    motion: None,
+                },
+            ];
+            objects.shrink_to_fit();
+            Some(World {
+                ground: Ground {
+                    slope_x: 0.0,
+                    ditch: None,
+                    road: Material::Dirt,
+                    verge: Material::Grass,
+                    road_half_width: 2.5,
+                },
+                objects,
+            })
+        }
         "empty" => Some(World {
             ground: Ground {
                 slope_x: 0.0,
@@ -302,7 +356,13 @@ pub fn by_name(name: &str) -> Option<World> {
 }
 
 /// The names [`by_name`] knows.
-pub const NAMES: &[&str] = &["urban-stop", "urban-static", "offroad", "empty"];
+pub const NAMES: &[&str] = &[
+    "urban-stop",
+    "urban-static",
+    "offroad",
+    "offroad-water",
+    "empty",
+];
 
 #[cfg(test)]
 mod tests {
