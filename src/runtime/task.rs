@@ -20,12 +20,16 @@
 //!   laser's mount and the pose at its receive time), takes the newest camera frame if one
 //!   came, runs the pipeline's step at the cycle's time and hands its frames to the
 //!   [`TxQueue`]. When no scan came the cloud ages (points older than the laser's history
-//!   expire) and the laser's health is not refreshed: a silent or blind laser (no valid
-//!   point) becomes a sensor time-out in the heartbeat after `sensor_timeout_ms`.
+//!   expire). The heartbeat judges a laser by its reader's receive stamp of its newest scan
+//!   and the cycle's verdict on its content ([`super::watch`]): a silent laser becomes a
+//!   sensor time-out `sensor_timeout_ms` after its last scan, a blind one (no valid point)
+//!   that long after its last valid scan.
 //! - **camera thread** (with `[camera]`): `io::camera::CameraDriver` on a V4L2 device or a
 //!   frame file, into a drop-oldest slot channel; a camera that does not start is a warning
 //!   and the optional camera times out in the heartbeat.
-//! - **can-io thread**: owns the backend; every millisecond it receives (`VEH_Motion`
+//! - **can-io thread**: owns the backend (SCHED_FIFO one below the perception thread with
+//!   `realtime`); every millisecond, and at once when the perception thread unparks it after
+//!   queuing a cycle's frames, it receives (`VEH_Motion`
 //!   through the monitor's E2E check, `VEH_Imu` and `VEH_GnssPos` through their own),
 //!   applies the perception thread's [`MonitorEvent`]s to the [`StatusMonitor`], sends the
 //!   heartbeat when due (its own timer: it keeps coming when the cycle stalls), publishes
@@ -65,10 +69,11 @@ use super::camera::CameraParams;
 use super::clock::Clock;
 use super::config::{CameraConfig, CameraSource, CanBackendKind, LaserDriver, RunConfig, Trigger};
 use super::cycle::CycleParams;
-use super::histogram::Histogram;
+use super::histogram::{Histogram, Quantiles};
 use super::pipeline::{
     LaserSpec, Pipeline, PipelineError, PipelineParams, PipelineStorage, VehicleRx,
 };
+use super::watch::{oldest_seen, LaserWatch};
 
 /// A vehicle input handed from the can-io thread to the perception thread.
 pub use super::pipeline::VehicleInput;
@@ -76,8 +81,18 @@ pub use super::pipeline::VehicleInput;
 /// What the perception thread tells the status monitor (applied by the can-io thread).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MonitorEvent {
-    /// Valid points from monitored sensor `idx` (`messages::sensor`) at this time.
+    /// Valid data from monitored sensor `idx` (`messages::sensor`) at this time (the camera).
     SensorSeen(usize, Instant),
+    /// The cycle placed a scan of laser `laser` received at this time; `valid`: it held at
+    /// least one valid point (see [`super::watch`]).
+    LaserPlaced {
+        /// Laser index in the configuration.
+        laser: usize,
+        /// The scan's receive stamp (the reader thread's).
+        at: Instant,
+        /// It added a point to the cloud.
+        valid: bool,
+    },
     /// A cycle finished at this time after this much processing.
     CycleFinished(Instant, Duration),
     /// Input records or points were dropped.
@@ -113,8 +128,35 @@ pub struct TaskSummary {
     pub can_rx_e2e_errors: u64,
     /// Cycles with the brake requested.
     pub brake_cycles: u64,
+    /// Where the latency goes (not on the `summary:` line; the benchmark prints it).
+    pub latency: LatencyReport,
 }
 
+/// Where the time from a scan's last byte read to its cycle's CAN frames goes, per cycle
+/// that placed a scan, measured from its newest scan's receive stamp (the reader thread's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LatencyReport {
+    /// Receive stamp → the cycle that places it starts (the hand-off's wake-up).
+    pub wake: Quantiles,
+    /// Cycle start → vehicle inputs and scans drained and placed (pose, accumulation).
+    pub place: Quantiles,
+    /// Scans placed → the cycle's step done (detection … decisions, frames encoded).
+    pub step: Quantiles,
+    /// Cycle time (start → frames queued), every cycle.
+    pub cycle: Quantiles,
+    /// Receive stamp → the cycle's frames in the transmit queue.
+    pub queued: Quantiles,
+    /// Receive stamp → the cycle's frames written to the CAN backend (the can-io thread saw
+    /// its queue empty after writing; cycles whose frames it found mixed with the next
+    /// cycle's are not sampled).
+    pub written: Quantiles,
+    /// Minor page faults of the perception thread in its loop.
+    pub minor_faults: u64,
+    /// Major page faults of the perception thread in its loop.
+    pub major_faults: u64,
+    /// Cycles of the perception thread that took at least one page fault.
+    pub cycles_with_faults: u64,
+}
 impl core::fmt::Display for TaskSummary {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
@@ -188,6 +230,9 @@ struct Shared {
     brake_cycles: AtomicU64,
     can_rx: AtomicU64,
     can_rx_e2e_errors: AtomicU64,
+    /// The last cycle that placed a scan: its newest scan's receive stamp (µs) << 16 | its
+    /// cycle number & 0xffff, stored after its frames were queued; `u64::MAX`: none yet.
+    last_cycle: AtomicU64,
 }
 
 fn open_backend(cfg: &RunConfig) -> Result<Box<dyn CanBackend>, TaskError> {
@@ -320,7 +365,10 @@ pub fn run(
 ) -> Result<TaskSummary, TaskError> {
     let logger = super::log::install(cfg.task.log_level);
     let backend = open_backend(cfg)?;
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared {
+        last_cycle: AtomicU64::new(u64::MAX),
+        ..Shared::default()
+    });
     let tx = Arc::new(TxQueue::from_budget());
     let vehicle: Arc<DropOldestQueue<VehicleInput>> = Arc::new(
         DropOldestQueue::new(crate::config::budget::QUEUES_CAN_RX_QUEUE_DEPTH.max(1))
@@ -328,7 +376,7 @@ pub fn run(
     );
     let events: Arc<DropOldestQueue<MonitorEvent>> =
         Arc::new(DropOldestQueue::new(256).map_err(|_| TaskError::Laser(0, "event queue"))?);
-    let (lasers, channels, _healths) = start_lasers(cfg)?;
+    let (lasers, channels, healths) = start_lasers(cfg)?;
     // A camera that does not start is a warning, not a failure: the cycle runs without its
     // evidence (vacuous) and the heartbeat reports the optional camera timed out.
     let (camera_driver, camera_feed) = match cfg.camera.as_ref().map(start_camera) {
@@ -350,9 +398,23 @@ pub fn run(
             Arc::clone(&clock),
         );
         let params = monitor_params(cfg);
+        let healths = healths.clone();
+        let rt_priority = cfg.task.realtime.then_some(cfg.task.priority);
         std::thread::Builder::new()
             .name("can-io".into())
-            .spawn(move || can_loop(backend, params, &shared, &tx, &vehicle, &events, &*clock))
+            .spawn(move || {
+                can_loop(
+                    backend,
+                    params,
+                    rt_priority,
+                    &healths,
+                    &shared,
+                    &tx,
+                    &vehicle,
+                    &events,
+                    &*clock,
+                )
+            })
             .map_err(TaskError::Spawn)?
     };
 
@@ -367,6 +429,7 @@ pub fn run(
         );
         let cfg = cfg.clone();
         let channels = channels.clone();
+        let can_io = can_thread.thread().clone();
         std::thread::Builder::new()
             .name("perception".into())
             .stack_size(8 << 20)
@@ -380,6 +443,7 @@ pub fn run(
                     &vehicle,
                     &events,
                     &*clock,
+                    &can_io,
                 )
             })
             .map_err(TaskError::Spawn)?
@@ -445,13 +509,14 @@ pub fn run(
     }
     log_stop.store(true, Ordering::SeqCst);
     let _ = log_thread.join();
-    let hist = match rt {
+    let (hist, mut latency) = match rt {
         Ok(Ok(h)) => h,
         Ok(Err(e)) => return Err(TaskError::Cycle(e)),
         Err(_) => return Err(TaskError::Panicked("perception")),
     };
-    if can.is_err() {
-        return Err(TaskError::Panicked("can-io"));
+    match can {
+        Ok(written) => latency.written = written,
+        Err(_) => return Err(TaskError::Panicked("can-io")),
     }
     let counts = tx.counts();
     Ok(TaskSummary {
@@ -468,6 +533,7 @@ pub fn run(
         can_rx: shared.can_rx.load(Ordering::SeqCst),
         can_rx_e2e_errors: shared.can_rx_e2e_errors.load(Ordering::SeqCst),
         brake_cycles: shared.brake_cycles.load(Ordering::SeqCst),
+        latency,
     })
 }
 
@@ -475,15 +541,33 @@ pub fn run(
 fn can_loop(
     backend: Box<dyn CanBackend>,
     params: MonitorParams,
+    rt_priority: Option<i32>,
+    lasers: &[Arc<DriverHealth>],
     shared: &Shared,
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
     clock: &dyn Clock,
-) {
+) -> Quantiles {
+    if let Some(p) = rt_priority {
+        // Below the perception thread, above everything else: the heartbeat and the frames
+        // must not wait for the reader threads or other processes.
+        let req = super::rt::RtRequest {
+            priority: (p - 1).max(1),
+            cpu: None,
+            prefault_stack_bytes: 64 * 1024,
+            lock_memory: false,
+        };
+        for w in super::rt::enter_realtime(&req) {
+            log::warn!("real time (can-io): {w}; running without it");
+        }
+    }
+    let mut written = Histogram::new();
+    let mut written_seq = u64::MAX;
     let mut monitor = StatusMonitor::new(params, clock.now());
     let mut rx = VehicleRx::new();
     let mut worker = TxWorker::new(backend);
+    let mut watch = vec![LaserWatch::new(); lasers.len()];
     let tick = std::time::Duration::from_millis(1);
     let mut stopping = false;
     loop {
@@ -512,9 +596,22 @@ fn can_loop(
         while let Some(e) = events.try_pop() {
             match e {
                 MonitorEvent::SensorSeen(i, t) => monitor.sensor_seen(i, t),
+                MonitorEvent::LaserPlaced { laser, at, valid } => {
+                    if let Some(w) = watch.get_mut(laser) {
+                        w.placed(at, valid);
+                    }
+                }
                 MonitorEvent::CycleFinished(t, d) => monitor.cycle_finished(t, d),
                 MonitorEvent::InputsDropped(n) => monitor.inputs_dropped(n),
             }
+        }
+        // Each laser by the reader's stamp of its newest scan (see `runtime::watch`).
+        let seen = |i: usize| watch[i].seen(lasers[i].snapshot().last_scan);
+        if let Some(t) = (!lasers.is_empty()).then(|| seen(0)).flatten() {
+            monitor.sensor_seen(sensor::LASER_FRONT, t);
+        }
+        if let Some(t) = oldest_seen((1..lasers.len()).map(seen)) {
+            monitor.sensor_seen(sensor::LASER_AUX, t);
         }
         monitor.set_tx_counts(tx.counts().to_tx_counts());
         let beat = if stopping {
@@ -531,6 +628,13 @@ fn can_loop(
             .untrusted
             .store(monitor.output_untrusted(now), Ordering::Relaxed);
         worker.service(tx, now, usize::MAX);
+        let last = shared.last_cycle.load(Ordering::Acquire);
+        if last != u64::MAX && last & 0xffff != written_seq && tx.is_empty() {
+            // Every frame of that cycle was queued before `last` was stored, and the queue
+            // is empty now: they are written.
+            written_seq = last & 0xffff;
+            written.record(clock.now().micros - (last >> 16) as i64);
+        }
         if stopping {
             // Flush what is left (bounded: a device that never drains cannot hold us).
             let end = std::time::Instant::now() + std::time::Duration::from_millis(200);
@@ -538,7 +642,7 @@ fn can_loop(
                 worker.service(tx, clock.now(), usize::MAX);
                 std::thread::sleep(std::time::Duration::from_micros(200));
             }
-            break;
+            return written.quantiles();
         }
         if shared.stop_can.load(Ordering::SeqCst) {
             log::info!(
@@ -548,11 +652,12 @@ fn can_loop(
             stopping = true;
             continue;
         }
-        std::thread::sleep(tick);
+        // Woken early by the perception thread when it queued a cycle's frames.
+        std::thread::park_timeout(tick);
     }
 }
 
-fn log_end(latency: &Histogram, pipeline: &Pipeline<'_>) {
+fn log_end(latency: &LatencyReport, pipeline: &Pipeline<'_>) {
     if let Some(c) = pipeline.camera_stats() {
         log::info!(
             "perception thread: camera frames taken {}, refused {} (size or format)",
@@ -561,12 +666,18 @@ fn log_end(latency: &Histogram, pipeline: &Pipeline<'_>) {
         );
     }
     log::info!(
-        "perception thread: {} allocations while armed; latency scan read -> frames queued over {} cycles: p50 {} us, p99 {} us, max {} us",
+        "perception thread: {} allocations while armed; latency scan read -> frames queued: {}",
         super::alloc::thread_allocations(),
-        latency.count(),
-        latency.quantile_us(0.5),
-        latency.quantile_us(0.99),
-        latency.max_us()
+        latency.queued
+    );
+    log::info!(
+        "perception thread: wake {}; place {}; step {}; page faults {} minor, {} major in {} cycles",
+        latency.wake,
+        latency.place,
+        latency.step,
+        latency.minor_faults,
+        latency.major_faults,
+        latency.cycles_with_faults
     );
 }
 
@@ -610,7 +721,8 @@ fn perception_loop(
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
     clock: &dyn Clock,
-) -> Result<Histogram, PipelineError> {
+    can_io: &std::thread::Thread,
+) -> Result<(Histogram, LatencyReport), PipelineError> {
     if cfg.task.realtime {
         let req = super::rt::RtRequest {
             priority: cfg.task.priority,
@@ -628,8 +740,31 @@ fn perception_loop(
     let mut pipeline = Pipeline::new(params, &mut storage)?;
     let mut hist = Histogram::new();
     // Latency from the newest scan's last byte read (its receive stamp) to the cycle's
-    // frames in the transmit queue.
+    // frames in the transmit queue, and its stages.
     let mut latency = Histogram::new();
+    let (mut wake, mut place, mut step) = (Histogram::new(), Histogram::new(), Histogram::new());
+    let (minor0, major0) = super::rt::thread_page_faults();
+    let mut faults_before = minor0 + major0;
+    let mut cycles_with_faults = 0u64;
+    let report = |hist: &Histogram,
+                  latency: &Histogram,
+                  wake: &Histogram,
+                  place: &Histogram,
+                  step: &Histogram,
+                  cycles_with_faults: u64| {
+        let (minor, major) = super::rt::thread_page_faults();
+        LatencyReport {
+            wake: wake.quantiles(),
+            place: place.quantiles(),
+            step: step.quantiles(),
+            cycle: hist.quantiles(),
+            queued: latency.quantiles(),
+            written: Quantiles::default(),
+            minor_faults: minor.saturating_sub(minor0),
+            major_faults: major.saturating_sub(major0),
+            cycles_with_faults,
+        }
+    };
     let period = Duration::from_millis(i64::from(cfg.task.cycle_ms));
     let mut last_seq: Vec<Option<u64>> = vec![None; channels.len()];
     let mut next = clock.now().add(period);
@@ -639,8 +774,9 @@ fn perception_loop(
         // Wait for the tick (or, with trigger = scan, for a scan).
         loop {
             if shared.stop_rt.load(Ordering::SeqCst) {
-                log_end(&latency, &pipeline);
-                return Ok(hist);
+                let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+                log_end(&r, &pipeline);
+                return Ok((hist, r));
             }
             let now = clock.now();
             if now >= next {
@@ -677,9 +813,11 @@ fn perception_loop(
                 shared
                     .points
                     .fetch_add(u64::from(s.added), Ordering::Relaxed);
-                if s.added > 0 {
-                    events.push(MonitorEvent::SensorSeen(sensor_slot(i), t));
-                }
+                events.push(MonitorEvent::LaserPlaced {
+                    laser: i,
+                    at: t,
+                    valid: s.added > 0,
+                });
                 newest = Some(newest.map_or(t, |n: Instant| n.max(t)));
                 ch.release(rec);
             }
@@ -701,15 +839,33 @@ fn perception_loop(
         }
         let now = clock.now();
         let report = pipeline.step(now, shared.untrusted.load(Ordering::Relaxed));
+        let stepped = clock.now();
         dropped += report.dropped();
         for f in pipeline.frames() {
             tx.push(*f);
         }
         let end = clock.now();
+        let cycle_no = shared.cycles.load(Ordering::Relaxed);
+        if let Some(t) = newest {
+            shared.last_cycle.store(
+                ((t.micros.max(0) as u64) << 16) | (cycle_no & 0xffff),
+                Ordering::Release,
+            );
+        }
+        // Lock-free wake-up (a futex word): the frames go out now, not at the next tick.
+        can_io.unpark();
         let took = end.since(start);
         hist.record(took.micros);
         if let Some(t) = newest {
             latency.record(end.since(t).micros);
+            wake.record(start.since(t).micros);
+            place.record(now.since(start).micros);
+            step.record(stepped.since(now).micros);
+        }
+        let (minor, major) = super::rt::thread_page_faults();
+        if minor + major > faults_before {
+            cycles_with_faults += 1;
+            faults_before = minor + major;
         }
         if took > period {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
@@ -729,8 +885,9 @@ fn perception_loop(
             next = end.add(period);
         }
     }
-    log_end(&latency, &pipeline);
-    Ok(hist)
+    let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+    log_end(&r, &pipeline);
+    Ok((hist, r))
 }
 
 /// Starts the camera reader of `cfg`: a V4L2 device or a frame file (paced in real time),
