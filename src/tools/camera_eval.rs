@@ -1,17 +1,18 @@
-//! `ugv-perception camera-eval DIR [--seed S] [--jitter J] [--max-range M] [--min-belief B]`
+//! `ugv-perception camera-eval DIR [--seed S] [--jitter J] [--fit-seed S --fit-jitter J] [--max-range M] [--min-belief B]`
 //!
 //! The camera evidence (paper 001 §3) on the simulator's camera frames. For each camera frame
 //! of the scenario in `DIR` (its `manifest.toml`; the simulator is run open loop to know the
 //! vehicle's pose and the objects at each frame's instant, and the frames it renders are
 //! checked byte for byte against the committed `camera.ugvf`), every truth object within
 //! `--max-range` of the camera is projected into the image (`evidence::box_rect`), its features
-//! are measured as the vehicle would (`evidence::object_mask`, `sv_ratio`, `glcm_contrast`,
-//! `chain_code_curvature`) and turned into the camera's mass function
-//! (`fusion::camera::camera_mass`). Dry ground patches (2 m × 2 m on the track, clear of
-//! every object) are measured the same way as water false-alarm candidates.
+//! are measured as the vehicle would (`runtime::camera::object_features`; water as the water
+//! rule measures a ground region, `runtime::camera::region_features`) and turned into the
+//! camera's mass function (`fusion::camera::camera_mass`). Dry ground patches (2 m × 2 m on
+//! the track, clear of every object) are measured as regions, as water false-alarm candidates.
 //!
-//! Reported, for the default breakpoints and for breakpoints fitted on the committed scene
-//! (unjittered, the manifest's seed; [`fit`]): the camera's decision per object class
+//! Reported, for the default breakpoints and for breakpoints fitted ([`fit`]) on the committed
+//! scene or, with `--fit-seed` / `--fit-jitter`, on a scene rendered in memory (so the
+//! committed scenario stays a test): the camera's decision per object class
 //! (largest pignistic probability), and water detection (`Bel({water}) ≥ B`, the camera side of
 //! `fusion::camera::water_obstacle`): recall over water views, false alarms over other
 //! objects and ground patches. `--seed` changes the simulator's seed (sensor noise) and
