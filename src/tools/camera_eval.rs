@@ -1,17 +1,18 @@
-//! `ugv-perception camera-eval DIR [--seed S] [--jitter J] [--max-range M] [--min-belief B]`
+//! `ugv-perception camera-eval DIR [--seed S] [--jitter J] [--fit-seed S --fit-jitter J] [--max-range M] [--min-belief B]`
 //!
 //! The camera evidence (paper 001 §3) on the simulator's camera frames. For each camera frame
 //! of the scenario in `DIR` (its `manifest.toml`; the simulator is run open loop to know the
 //! vehicle's pose and the objects at each frame's instant, and the frames it renders are
 //! checked byte for byte against the committed `camera.ugvf`), every truth object within
 //! `--max-range` of the camera is projected into the image (`evidence::box_rect`), its features
-//! are measured as the vehicle would (`evidence::object_mask`, `sv_ratio`, `glcm_contrast`,
-//! `chain_code_curvature`) and turned into the camera's mass function
-//! (`fusion::camera::camera_mass`). Dry ground patches (2 m × 2 m on the track, clear of
-//! every object) are measured the same way as water false-alarm candidates.
+//! are measured as the vehicle would (`runtime::camera::object_features`; water as the water
+//! rule measures a ground region, `runtime::camera::region_features`) and turned into the
+//! camera's mass function (`fusion::camera::camera_mass`). Dry ground patches (2 m × 2 m on
+//! the track, clear of every object) are measured as regions, as water false-alarm candidates.
 //!
-//! Reported, for the default breakpoints and for breakpoints fitted on the committed scene
-//! (unjittered, the manifest's seed; [`fit`]): the camera's decision per object class
+//! Reported, for the default breakpoints and for breakpoints fitted ([`fit`]) on the committed
+//! scene or, with `--fit-seed` / `--fit-jitter`, on a scene rendered in memory (so the
+//! committed scenario stays a test): the camera's decision per object class
 //! (largest pignistic probability), and water detection (`Bel({water}) ≥ B`, the camera side of
 //! `fusion::camera::water_obstacle`): recall over water views, false alarms over other
 //! objects and ground patches. `--seed` changes the simulator's seed (sensor noise) and
@@ -24,11 +25,10 @@ use crate::fusion::camera::{
 };
 use crate::fusion::dst::singleton;
 use crate::io::camera::{FileFrameSource, Frame, FrameSource, FrameStatus, Pacing};
-use crate::perception::camera::evidence::{
-    box_rect, chain_code_curvature, glcm_contrast, object_mask, sv_ratio, sv_ratio_masked, Rect,
-};
+use crate::perception::camera::evidence::box_rect;
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
+use crate::runtime::camera::{object_features, region_features};
 use crate::tools::scenario::Manifest;
 use crate::tools::sim::camera::yuyv_rgb;
 use crate::tools::sim::session::{Event, Session};
@@ -54,6 +54,13 @@ struct Args {
     /// seeded by J: a differently laid-out scene.
     #[arg(long)]
     jitter: Option<u64>,
+    /// Fit the breakpoints on the scene with this simulator seed (rendered in memory) instead
+    /// of the committed scene, so the committed scenario stays a test.
+    #[arg(long)]
+    fit_seed: Option<u64>,
+    /// Jitter of the fitting scene (as `--jitter`).
+    #[arg(long)]
+    fit_jitter: Option<u64>,
     /// Objects farther than this from the camera are not measured (m).
     #[arg(long, default_value_t = 25.0)]
     max_range: f32,
@@ -63,10 +70,6 @@ struct Args {
     /// Slope of the S = ray · V line of `sv_ratio`'s below-ray share.
     #[arg(long, default_value_t = 0.45)]
     sv_ray: f32,
-    /// S/V over the object mask's pixels (`evidence::sv_ratio_masked`) instead of the whole
-    /// bounding rectangle (as `runtime::camera` measures it).
-    #[arg(long)]
-    masked_sv: bool,
 }
 
 /// Label of a measured patch: the five off-road classes, or dry ground.
@@ -141,29 +144,6 @@ fn jitter_world(s: &mut Session, seed: u64) {
     }
 }
 
-/// The features of one rectangle (as the vehicle measures them).
-fn features(
-    img: &RgbImage<'_>,
-    rect: Rect,
-    mask: &mut [u8],
-    ray: f32,
-    masked_sv: bool,
-) -> CameraFeatures {
-    let on = object_mask(img, rect, mask);
-    let curve = chain_code_curvature(mask, img.width(), img.height(), rect);
-    let sv = if masked_sv && on >= 4 {
-        sv_ratio_masked(img, rect, mask, ray)
-    } else {
-        sv_ratio(img, rect, ray)
-    };
-    CameraFeatures {
-        sv_ratio: sv.map(|s| s.ratio),
-        glcm_contrast: glcm_contrast(img, rect),
-        mean_turn: curve.map(|c| c.mean_turn),
-        parallel_share: curve.map(|c| c.parallel_share),
-    }
-}
-
 /// What one scene gave.
 pub struct SceneViews {
     /// Camera frames measured.
@@ -185,7 +165,6 @@ pub fn measure_scene(
     jitter: Option<u64>,
     max_range: f32,
     ray: f32,
-    masked_sv: bool,
 ) -> anyhow::Result<SceneViews> {
     let Some(spec) = m.camera.clone() else {
         bail!("scenario {} has no camera", m.name);
@@ -270,7 +249,22 @@ pub fn measure_scene(
                 label: label_of(b.class),
                 range_m: r,
                 pixels: (rect.w * rect.h) as u32,
-                features: features(&img, rect, &mut mask, ray, masked_sv),
+                // Water as the water rule measures a region of the ground; the rest as
+                // obstacles (`runtime::camera`).
+                features: if b.class == Class::Water {
+                    let (hx, hy) = (0.5 * b.length, 0.5 * b.width);
+                    region_features(
+                        &img,
+                        &cam,
+                        rect,
+                        [vx - hx, vx + hx, vy - hy, vy + hy],
+                        b.z,
+                        &mut mask,
+                        ray,
+                    )
+                } else {
+                    object_features(&img, rect, &mut mask, ray)
+                },
             });
         }
         // Dry ground: 2 m squares on the track ahead, 1 m clear of every object's footprint.
@@ -296,7 +290,15 @@ pub fn measure_scene(
                     label: GROUND,
                     range_m: cam_range(gx, gy),
                     pixels: (rect.w * rect.h) as u32,
-                    features: features(&img, rect, &mut mask, ray, masked_sv),
+                    features: region_features(
+                        &img,
+                        &cam,
+                        rect,
+                        [gx - 1.0, gx + 1.0, gy - 1.0, gy + 1.0],
+                        z,
+                        &mut mask,
+                        ray,
+                    ),
                 });
             }
         }
@@ -349,8 +351,9 @@ pub fn fit(views: &[View]) -> CameraBpaConfig {
     let d = CameraBpaConfig::default();
     let sv = |f: &CameraFeatures| f.sv_ratio;
     let con = |f: &CameraFeatures| f.glcm_contrast;
-    let turn = |f: &CameraFeatures| f.mean_turn;
+    let turn = |f: &CameraFeatures| f.excess_turn;
     let par = |f: &CameraFeatures| f.parallel_share;
+    let val = |f: &CameraFeatures| f.value;
     let is = |l: u8| move |v: &View| v.label == l;
     let not = |l: u8| move |v: &View| v.label != l && v.label != GROUND;
     // S/V: full water support below the water views' 90 % quantile, none above the 10 %
@@ -381,8 +384,16 @@ pub fn fit(views: &[View]) -> CameraBpaConfig {
         quantile(feature_values(views, is(TRUNK), par), 0.5),
         d.parallel,
     );
+    // Value: no water support below the 90 % quantile of everything else, full at the
+    // water views' median.
+    let water_value = ramp(
+        quantile(feature_values(views, |v| v.label != WATER, val), 0.9),
+        quantile(feature_values(views, is(WATER), val), 0.5),
+        d.water_value,
+    );
     CameraBpaConfig {
         sv_water,
+        water_value,
         smooth,
         rough,
         irregular,
@@ -486,12 +497,13 @@ fn print_features(views: &[View]) {
         let px = quantile(vs.iter().map(|v| v.pixels as f32).collect(), 0.5);
         let rg = quantile(vs.iter().map(|v| v.range_m).collect(), 0.5);
         println!(
-            "features {:<6} views {:>3} median px {px:.0} range {rg:.1} m | sv {} contrast {} turn {} parallel {} (median [10%-90%])",
+            "features {:<6} views {:>3} median px {px:.0} range {rg:.1} m | sv {} value {} contrast {} turn {} parallel {} (median [10%-90%])",
             NAMES[l as usize],
             vs.len(),
             q(|f| f.sv_ratio),
+            q(|f| f.value),
             q(|f| f.glcm_contrast),
-            q(|f| f.mean_turn),
+            q(|f| f.excess_turn),
             q(|f| f.parallel_share),
         );
     }
@@ -499,9 +511,11 @@ fn print_features(views: &[View]) {
 
 fn fmt_cfg(c: &CameraBpaConfig) -> String {
     format!(
-        "sv_water [{:.3}, {:.3}] smooth [{:.2}, {:.2}] rough [{:.2}, {:.2}] irregular [{:.3}, {:.3}] parallel [{:.3}, {:.3}]",
+        "sv_water [{:.3}, {:.3}] water_value [{:.3}, {:.3}] smooth [{:.2}, {:.2}] rough [{:.2}, {:.2}] irregular [{:.3}, {:.3}] parallel [{:.3}, {:.3}]",
         c.sv_water[0],
         c.sv_water[1],
+        c.water_value[0],
+        c.water_value[1],
         c.smooth[0],
         c.smooth[1],
         c.rough[0],
@@ -525,23 +539,34 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let text = std::fs::read_to_string(a.dir.join("manifest.toml"))
         .with_context(|| format!("reading {}", a.dir.join("manifest.toml").display()))?;
     let committed = Manifest::parse(&text)?;
-    // Breakpoints are fitted on the committed scene only.
-    let base = measure_scene(
-        &committed,
-        Some(&a.dir),
-        None,
-        a.max_range,
-        a.sv_ray,
-        a.masked_sv,
-    )?;
-    let fitted = fit(&base.views);
+    let base = measure_scene(&committed, Some(&a.dir), None, a.max_range, a.sv_ray)?;
+    // Breakpoints fitted on the committed scene, or on the scene `--fit-seed / --fit-jitter`.
+    let fit_other = a.fit_seed.is_some() || a.fit_jitter.is_some();
+    let fit_tag = if fit_other {
+        format!(
+            "seed {} jitter {}",
+            a.fit_seed.unwrap_or(committed.seed),
+            a.fit_jitter.map_or("none".to_string(), |j| j.to_string())
+        )
+    } else {
+        "the committed scene".to_string()
+    };
+    let fitted = if fit_other {
+        let mut m = committed.clone();
+        if let Some(s) = a.fit_seed {
+            m.seed = s;
+        }
+        fit(&measure_scene(&m, None, a.fit_jitter, a.max_range, a.sv_ray)?.views)
+    } else {
+        fit(&base.views)
+    };
     let modified = a.seed.is_some() || a.jitter.is_some();
     let scene = if modified {
         let mut m = committed.clone();
         if let Some(s) = a.seed {
             m.seed = s;
         }
-        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray, a.masked_sv)?
+        measure_scene(&m, None, a.jitter, a.max_range, a.sv_ray)?
     } else {
         base
     };
@@ -569,8 +594,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     println!("breakpoints default: {}", fmt_cfg(&d));
     report("default", &scene.views, &d, a.min_belief);
     println!(
-        "breakpoints fitted on the committed scene{}: {}",
-        if modified { "" } else { " (in sample here)" },
+        "breakpoints fitted on {fit_tag}{}: {}",
+        if !modified && !fit_other {
+            " (in sample here)"
+        } else {
+            ""
+        },
         fmt_cfg(&fitted)
     );
     report("fitted", &scene.views, &fitted, a.min_belief);
