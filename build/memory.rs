@@ -85,10 +85,16 @@ pub const SCHEMA: &[Region] = &[
     Region {
         name: "obstacles",
         meaning: "effective obstacles per frame (box model and features)",
-        keys: &[(
-            "max_obstacles",
-            "obstacles reported per frame; more are counted",
-        )],
+        keys: &[
+            (
+                "max_obstacles",
+                "obstacles reported per frame; more are counted",
+            ),
+            (
+                "box_points",
+                "points per obstacle kept (an even stride subsample) for the box fit",
+            ),
+        ],
     },
     Region {
         name: "tracks",

@@ -18,7 +18,7 @@
 //! bridges, sign gantries — do not block a vehicle that passes under them). A cell is
 //! occupied when it holds at least [`DetectConfig::min_cell_points`] obstacle points.
 
-use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
+use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_BOX_POINTS, OBSTACLES_MAX_OBSTACLES};
 use crate::config::Roi;
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
@@ -27,7 +27,8 @@ use crate::perception::cluster::{
     label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
-    complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
+    complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
+    Hull,
 };
 use crate::perception::grid::{Column, GridError, GridGeometry, VoxelGrid, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -36,6 +37,13 @@ use crate::point::Point;
 
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
 const NOT_OBSTACLE: u32 = 1 << 31;
+
+/// No box refit for this cluster (in `Detector::fit_slot`).
+const NO_SLOT: u16 = u16::MAX;
+
+/// Heading step (degrees) of the coarse rectangle search over raw points (refined to a
+/// sixth of it around the best).
+const BOX_FIT_STEP_DEG: f32 = 3.0;
 
 /// Configuration of the detection pipeline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +85,11 @@ pub struct DetectConfig {
     /// that size away from the sensor, so the reported centre is the object's, not its
     /// visible side's ([`crate::perception::features::complete_rect`]). Default true.
     pub box_completion: bool,
+    /// The rectangle of the box completion is searched over the cluster's raw obstacle
+    /// points (at most `memory.toml` `[obstacles] box_points`, an even stride subsample;
+    /// [`crate::perception::features::lshape_points`]) rather than over its cell centres
+    /// ([`crate::perception::features::lshape_rect`]). Default true.
+    pub box_from_points: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
@@ -101,6 +114,7 @@ impl Default for DetectConfig {
             clearance_m: 2.0,
             overhang_gap_m: 0.6,
             box_completion: true,
+            box_from_points: true,
             split: Some(SplitConfig::default()),
             report_rejected: false,
         }
@@ -366,6 +380,8 @@ pub struct DetectorBuffers<'a> {
     pub parent: &'a mut [u32],
     /// Cluster accumulators: `CLUSTERS_MAX_CLUSTERS`.
     pub clusters: &'a mut [ClusterAcc],
+    /// Points of the box fit: `OBSTACLES_MAX_OBSTACLES × OBSTACLES_BOX_POINTS`.
+    pub box_points: &'a mut [[f32; 2]],
 }
 
 /// Byte sizes of the detector's buffers by `memory.toml` region, for the memory map.
@@ -385,7 +401,8 @@ pub mod bytes {
     /// Region `clusters`.
     pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
     /// Region `obstacles`: the obstacle list inside the detector.
-    pub const OBSTACLES: usize = size_of::<heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>>();
+    pub const OBSTACLES: usize = size_of::<heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>>()
+        + OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS * size_of::<[f32; 2]>();
 }
 
 /// The detection pipeline on borrowed buffers.
@@ -403,6 +420,13 @@ pub struct Detector<'a> {
     stack: &'a mut [u32],
     parent: &'a mut [u32],
     clusters: &'a mut [ClusterAcc],
+    box_points: &'a mut [[f32; 2]],
+    /// Obstacle slot of cluster `idx` whose box is refitted over its points, or [`NO_SLOT`].
+    fit_slot: [u16; CLUSTERS_MAX_CLUSTERS],
+    /// Per obstacle slot: points of its cluster seen, taken, and the subsample stride.
+    fit_seen: [u32; OBSTACLES_MAX_OBSTACLES],
+    fit_taken: [u16; OBSTACLES_MAX_OBSTACLES],
+    fit_stride: [u32; OBSTACLES_MAX_OBSTACLES],
     label_stats: LabelStats,
     ground_stats: GroundStats,
     /// Counting-sort offsets of [`Detector::group_cells`].
@@ -437,7 +461,8 @@ impl<'a> Detector<'a> {
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
             || bufs.ground_patches.is_empty()
-            || bufs.clusters.is_empty();
+            || bufs.clusters.is_empty()
+            || bufs.box_points.len() < OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS;
         if short {
             return Err(DetectError::BufferTooSmall);
         }
@@ -456,6 +481,11 @@ impl<'a> Detector<'a> {
             stack: bufs.stack,
             parent: bufs.parent,
             clusters: bufs.clusters,
+            box_points: bufs.box_points,
+            fit_slot: [NO_SLOT; CLUSTERS_MAX_CLUSTERS],
+            fit_seen: [0; OBSTACLES_MAX_OBSTACLES],
+            fit_taken: [0; OBSTACLES_MAX_OBSTACLES],
+            fit_stride: [1; OBSTACLES_MAX_OBSTACLES],
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
@@ -978,12 +1008,15 @@ impl<'a> Detector<'a> {
     }
 
     /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
-    /// keeps the effective obstacles.
-    pub fn finish(&mut self) {
+    /// keeps the effective obstacles. `points` are the frame's points (as given to
+    /// [`Detector::cluster`]), for the box fit over raw points.
+    pub fn finish(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
         let k = self.label_stats.clusters as usize;
         let half = geom.cell_m() * 0.5;
         let mut hull = Hull::new();
+        let mut refit = false;
+        self.fit_slot[..k].fill(NO_SLOT);
         for idx in 0..k {
             if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
@@ -1042,7 +1075,14 @@ impl<'a> Detector<'a> {
                     (Some(p), Some(c)) => expected_extent(p, c),
                     _ => None,
                 };
-                if let Some([l, w]) = extent {
+                if extent.is_some() && self.cfg.box_from_points {
+                    // Refitted over the raw points once every obstacle is known.
+                    let slot = self.obstacles.len();
+                    if slot < OBSTACLES_MAX_OBSTACLES {
+                        self.fit_slot[idx] = slot as u16;
+                        refit = true;
+                    }
+                } else if let Some([l, w]) = extent {
                     let cells = self.stack[start..end]
                         .iter()
                         .map(|&i| geom.cell_center(i as usize));
@@ -1070,6 +1110,9 @@ impl<'a> Detector<'a> {
                 self.stats.obstacles_dropped += 1;
             }
         }
+        if refit {
+            self.refit_boxes(points);
+        }
         self.stats.obstacles = self.obstacles.len() as u32;
         let st = &self.stats;
         if st.truncated_points > 0 || st.clusters_dropped > 0 || st.obstacles_dropped > 0 {
@@ -1084,6 +1127,86 @@ impl<'a> Detector<'a> {
         }
     }
 
+    /// The box completion over raw points: one pass over the frame's obstacle points keeps
+    /// an even stride subsample (at most `OBSTACLES_BOX_POINTS`) of every cluster marked in
+    /// `fit_slot`; its rectangle is searched over them
+    /// ([`crate::perception::features::lshape_points`]) and completed to the class's size
+    /// away from the sensor ([`crate::perception::features::complete_rect`]).
+    fn refit_boxes(&mut self, points: &[Point]) {
+        let m = self.obstacles.len();
+        let kcap = OBSTACLES_BOX_POINTS;
+        let k = self.label_stats.clusters as usize;
+        self.fit_seen[..m].fill(0);
+        self.fit_taken[..m].fill(0);
+        for (idx, &slot) in self.fit_slot[..k].iter().enumerate() {
+            if let Some(st) = self.fit_stride.get_mut(slot as usize) {
+                let n = self.clusters[idx].n as usize;
+                *st = n.div_ceil(kcap).max(1) as u32;
+            }
+        }
+        let n = self.n_points.min(points.len());
+        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
+            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+                continue;
+            }
+            let l = self.labels[*c as usize];
+            if l == NO_LABEL {
+                continue;
+            }
+            let slot = self
+                .fit_slot
+                .get(l as usize - 1)
+                .copied()
+                .unwrap_or(NO_SLOT);
+            let s = slot as usize;
+            if s >= m {
+                continue;
+            }
+            let seen = self.fit_seen[s];
+            self.fit_seen[s] = seen + 1;
+            let taken = self.fit_taken[s] as usize;
+            if seen.is_multiple_of(self.fit_stride[s]) && taken < kcap {
+                self.box_points[s * kcap + taken] = [p.x, p.y];
+                self.fit_taken[s] += 1;
+            }
+        }
+        let profile = self.profile();
+        let geom = *self.grid.geometry();
+        let half = geom.cell_m() * 0.5;
+        for (s, o) in self.obstacles.iter_mut().enumerate() {
+            if self.fit_slot.get(o.cluster as usize - 1) != Some(&(s as u16)) {
+                continue;
+            }
+            let Some([l, w]) = profile
+                .zip(o.class.class)
+                .and_then(|(p, c)| expected_extent(p, c))
+            else {
+                continue;
+            };
+            let pts = &self.box_points[s * kcap..s * kcap + self.fit_taken[s] as usize];
+            let Some(heading) = lshape_points(pts, BOX_FIT_STEP_DEG) else {
+                continue;
+            };
+            // The heading from the points; the extent from every cell of the cluster (the
+            // subsample may miss the sparse far end of a side seen at a grazing angle).
+            let (a, b) = self.ranges[o.cluster as usize - 1];
+            let cells = self.stack[a as usize..b as usize]
+                .iter()
+                .map(|&i| geom.cell_center(i as usize));
+            if let Some(r) = rect_at(cells, heading, half) {
+                let r = complete_rect(&r, l, w);
+                o.bbox = BoxModel {
+                    x: r.x,
+                    y: r.y,
+                    length: r.length,
+                    width: r.width,
+                    yaw: r.yaw,
+                    ..o.bbox
+                };
+            }
+        }
+    }
+
     /// Run every stage on one frame; returns its obstacles.
     pub fn process(&mut self, points: &[Point]) -> &[Obstacle] {
         self.bin(points);
@@ -1091,7 +1214,7 @@ impl<'a> Detector<'a> {
         self.occupancy(points);
         self.morphology();
         self.cluster(points);
-        self.finish();
+        self.finish(points);
         &self.obstacles
     }
 }
@@ -1161,6 +1284,7 @@ pub struct DetectorStorage {
     stack: std::vec::Vec<u32>,
     parent: std::vec::Vec<u32>,
     clusters: std::vec::Vec<ClusterAcc>,
+    box_points: std::vec::Vec<[f32; 2]>,
 }
 
 #[cfg(feature = "std")]
@@ -1185,6 +1309,7 @@ impl DetectorStorage {
             stack: std::vec![0; cells],
             parent: std::vec![0; cells],
             clusters: std::vec![ClusterAcc::EMPTY; CLUSTERS_MAX_CLUSTERS],
+            box_points: std::vec![[0.0; 2]; OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS],
         }
     }
 
@@ -1204,6 +1329,7 @@ impl DetectorStorage {
             stack: &mut self.stack,
             parent: &mut self.parent,
             clusters: &mut self.clusters,
+            box_points: &mut self.box_points,
         }
     }
 }

@@ -544,6 +544,106 @@ where
     Some(rect_in_frame(c, s, a, centre, (du, dw)))
 }
 
+/// Search-based rectangle fit over raw points (the closeness criterion of Zhang et al.,
+/// "Efficient L-shape fitting for vehicle detection using laser scanners", 2017, §3.2–3.3).
+///
+/// For headings θ in [0°, 90°) every `step_deg`, then every sixth of a step within a step of
+/// the best, the points are projected on the heading and its normal; each point's distance
+/// to the nearer of the two sides along each axis is `d1`, `d2`, and it scores
+/// `1 / max(min(d1, d2), d0)` with `d0` = 0.01 m (the paper's). The heading of highest
+/// score wins: the returns of a partial view (one side, or an L of two) lie on the sides of
+/// the rectangle at the object's true heading, while a cell outline or one stray return
+/// pulls a minimum-area rectangle off it. Returns that heading (rad, in about
+/// `[−step/6, π/2)`); [`rect_at`] gives the rectangle. `None` with fewer than three points or
+/// a step that is not in (0°, 90°]. O(points · (90 / step + 12)), no allocation.
+pub fn lshape_points(points: &[[f32; 2]], step_deg: f32) -> Option<f32> {
+    if points.len() < 3 || step_deg.is_nan() || step_deg <= 0.0 || step_deg > 90.0 {
+        return None;
+    }
+    const D0: f32 = 0.01;
+    let frame = |a: f32| -> (f32, f32, (f32, f32, f32, f32)) {
+        let (c, s) = (libm::cosf(a), libm::sinf(a));
+        let (mut u0, mut u1, mut w0, mut w1) = (
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        );
+        for &[x, y] in points {
+            let u = x * c + y * s;
+            let w = -x * s + y * c;
+            u0 = u0.min(u);
+            u1 = u1.max(u);
+            w0 = w0.min(w);
+            w1 = w1.max(w);
+        }
+        (c, s, (u0, u1, w0, w1))
+    };
+    let score_at = |a: f32| -> f32 {
+        let (c, s, (u0, u1, w0, w1)) = frame(a);
+        let mut score = 0.0f32;
+        for &[x, y] in points {
+            let u = x * c + y * s;
+            let w = -x * s + y * c;
+            let d1 = (u - u0).min(u1 - u);
+            let d2 = (w - w0).min(w1 - w);
+            score += 1.0 / d1.min(d2).max(D0);
+        }
+        score
+    };
+    let step = step_deg.to_radians();
+    let steps = libm::ceilf(90.0 / step_deg) as usize;
+    let mut best: Option<(f32, f32)> = None; // (score, angle)
+    for k in 0..steps {
+        let a = k as f32 * step;
+        let sc = score_at(a);
+        if sc.is_finite() && best.is_none_or(|b| sc > b.0) {
+            best = Some((sc, a));
+        }
+    }
+    let coarse = best?.1;
+    for k in -6i32..=6 {
+        if k == 0 {
+            continue;
+        }
+        let a = coarse + k as f32 * step / 6.0;
+        let sc = score_at(a);
+        if sc.is_finite() && best.is_none_or(|b| sc > b.0) {
+            best = Some((sc, a));
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// The rectangle of heading `angle` (rad) holding `points`, each side pushed out by `pad`
+/// (m; half a cell when the points are cell centres); `None` without points.
+pub fn rect_at<I>(points: I, angle: f32, pad: f32) -> Option<Rect>
+where
+    I: Iterator<Item = (f32, f32)>,
+{
+    let (c, s) = (libm::cosf(angle), libm::sinf(angle));
+    let (mut u0, mut u1, mut w0, mut w1) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for (x, y) in points {
+        let u = x * c + y * s;
+        let w = -x * s + y * c;
+        u0 = u0.min(u);
+        u1 = u1.max(u);
+        w0 = w0.min(w);
+        w1 = w1.max(w);
+    }
+    if !(u0.is_finite() && u1.is_finite() && w0.is_finite() && w1.is_finite()) {
+        return None;
+    }
+    let centre = ((u0 + u1) * 0.5, (w0 + w1) * 0.5);
+    let size = (u1 - u0 + 2.0 * pad, w1 - w0 + 2.0 * pad);
+    Some(rect_in_frame(c, s, angle, centre, size))
+}
+
 /// The rectangle whose centre is `(u, w)` and extents `(du, dw)` in the frame turned by
 /// `angle` (cosine `c`, sine `s`): the longer side is the length, the yaw wrapped to ±π/2.
 fn rect_in_frame(c: f32, s: f32, angle: f32, (uc, wc): (f32, f32), (du, dw): (f32, f32)) -> Rect {
@@ -894,5 +994,101 @@ mod tests {
         // Too small to be a face of the object: unchanged.
         let tiny = rect(10.0, 0.0, 0.8, 0.3, 0.0);
         assert_eq!(complete_rect(&tiny, 4.4, 1.8), tiny);
+    }
+
+    /// The returns a sensor at the origin sees of a `l` × `w` box centred at (cx, cy) with
+    /// heading `yaw`: points every 5 cm on the faces whose outer side faces the origin.
+    fn visible_faces(cx: f32, cy: f32, l: f32, w: f32, yaw: f32) -> Vec<[f32; 2]> {
+        let (c, s) = (libm::cosf(yaw), libm::sinf(yaw));
+        let at = |u: f32, v: f32| [cx + u * c - v * s, cy + u * s + v * c];
+        let mut out = Vec::new();
+        // Faces: (normal in the box frame, half-extent along the face, offset).
+        for (nu, nv) in [(1.0f32, 0.0f32), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
+            let (off, along) = if nu != 0.0 {
+                (l / 2.0, w)
+            } else {
+                (w / 2.0, l)
+            };
+            let mid = at(nu * off, nv * off);
+            let normal = [nu * c - nv * s, nu * s + nv * c];
+            // Seen when the sensor lies on the outer side of the face.
+            if -(mid[0] * normal[0] + mid[1] * normal[1]) <= 0.0 {
+                continue;
+            }
+            let k = (along / 0.05) as i32;
+            for i in 0..=k {
+                let t = -along / 2.0 + i as f32 * 0.05;
+                out.push(if nu != 0.0 {
+                    at(nu * off, t)
+                } else {
+                    at(t, nv * off)
+                });
+            }
+        }
+        out
+    }
+
+    fn angle_diff_mod_half_pi(a: f32, b: f32) -> f32 {
+        let d = (a - b).rem_euclid(FRAC_PI_2);
+        d.min(FRAC_PI_2 - d)
+    }
+
+    #[test]
+    fn point_search_finds_the_heading_of_an_l_and_of_one_side() {
+        // Seen from a corner (both faces) and from the side (one face), several headings.
+        for &(cx, cy, yaw) in &[
+            (12.0f32, 5.0f32, 0.5f32),
+            (17.0, -3.0, 1.2),
+            (8.0, 6.0, -0.3),
+        ] {
+            let pts = visible_faces(cx, cy, 4.4, 1.8, yaw);
+            let h = lshape_points(&pts, 3.0).unwrap();
+            assert!(
+                angle_diff_mod_half_pi(h, yaw) < 0.6f32.to_radians(),
+                "{cx},{cy}: {h}"
+            );
+            let r = rect_at(pts.iter().map(|p| (p[0], p[1])), h, 0.0).unwrap();
+            assert!(r.length > 4.3 || r.width > 1.7, "{r:?}");
+        }
+        // One side only: a car straight to the left, seen along its length.
+        let side = visible_faces(0.0, 8.0, 4.4, 1.8, 0.0);
+        let h = lshape_points(&side, 3.0).unwrap();
+        assert!(angle_diff_mod_half_pi(h, 0.0) < 0.6f32.to_radians(), "{h}");
+    }
+
+    #[test]
+    fn point_search_is_not_pulled_by_a_stray_return() {
+        let yaw = 0.35f32;
+        let mut pts = visible_faces(10.0, 4.0, 4.4, 1.8, yaw);
+        // One return 0.6 m off the rear face, far from the rest: a minimum-area rectangle
+        // would tilt to hold it; the closeness criterion does not.
+        let n = pts.len();
+        let p = pts[n / 3];
+        pts.push([p[0] - 0.6, p[1] + 0.5]);
+        let h = lshape_points(&pts, 3.0).unwrap();
+        assert!(angle_diff_mod_half_pi(h, yaw) < 1.0f32.to_radians(), "{h}");
+    }
+
+    #[test]
+    fn point_search_refuses_too_few_points_and_bad_steps() {
+        assert_eq!(lshape_points(&[[1.0, 1.0], [2.0, 1.0]], 3.0), None);
+        let pts = visible_faces(10.0, 4.0, 4.4, 1.8, 0.2);
+        assert_eq!(lshape_points(&pts, 0.0), None);
+        assert_eq!(lshape_points(&pts, f32::NAN), None);
+        assert_eq!(lshape_points(&pts, 91.0), None);
+        assert_eq!(rect_at(core::iter::empty(), 0.0, 0.05), None);
+    }
+
+    #[test]
+    fn points_of_a_side_view_complete_to_the_car_centre() {
+        // A car at 17 m straight ahead, seen from behind: only its rear face (1.8 m) returns.
+        // The centre of the visible part lies 2.2 m short of the car's; completed, < 0.3 m.
+        let (cx, cy) = (17.0f32, 0.4f32);
+        let rear = visible_faces(cx, cy, 4.4, 1.8, 0.0);
+        let h = lshape_points(&rear, 3.0).unwrap();
+        let r = rect_at(rear.iter().map(|p| (p[0], p[1])), h, 0.05).unwrap();
+        assert!(libm::hypotf(r.x - cx, r.y - cy) > 2.0, "{r:?}");
+        let done = complete_rect(&r, 4.4, 1.8);
+        assert!(libm::hypotf(done.x - cx, done.y - cy) < 0.3, "{done:?}");
     }
 }

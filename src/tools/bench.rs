@@ -70,8 +70,8 @@ fn stage_cluster(det: &mut Detector<'_>, points: &[Point]) {
     det.cluster(points);
 }
 #[inline(never)]
-fn stage_finish(det: &mut Detector<'_>) {
-    det.finish();
+fn stage_finish(det: &mut Detector<'_>, points: &[Point]) {
+    det.finish(points);
 }
 
 /// Run every stage on `points` (the order of `Detector::process`), timing each (seconds).
@@ -93,7 +93,7 @@ fn timed_process(det: &mut Detector<'_>, points: &[Point]) -> [f64; 6] {
     stage_cluster(det, points);
     t[4] = s.elapsed().as_secs_f64();
     let s = Instant::now();
-    stage_finish(det);
+    stage_finish(det, points);
     t[5] = s.elapsed().as_secs_f64();
     t
 }

@@ -101,6 +101,10 @@ struct Args {
     /// completion to the class's size).
     #[arg(long)]
     no_box_completion: bool,
+    /// Ablation: the rectangle of the box completion searched over the cluster's cells (the
+    /// former fit), not over its raw points.
+    #[arg(long)]
+    box_from_cells: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -129,7 +133,7 @@ pub fn timed_process(det: &mut Detector<'_>, points: &[crate::point::Point]) -> 
     det.cluster(points);
     lap(4, s);
     let s = Instant::now();
-    det.finish();
+    det.finish(points);
     lap(5, s);
     t
 }
@@ -744,6 +748,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
+    }
+    if a.box_from_cells {
+        cfg.box_from_points = false;
     }
     if let Some(sp) = cfg.split.as_mut() {
         let set = |v: Option<f32>, name: &str, to: &mut f32| -> anyhow::Result<()> {
