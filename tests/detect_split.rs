@@ -5,7 +5,9 @@
 //! - a pedestrian under an awning (synthetic): the overhang cut keeps the pedestrian's box;
 //! - the same pedestrian 0.25 m from the car, closer than the coarse pass's gap: one obstacle
 //!   without the person pass, two with it;
-//! - no labelled car of the dev set is split into more obstacles than without the pass.
+//! - no labelled car of the dev set is split into more obstacles than without the pass;
+//! - a short person at 24 m beside a wall, as a 32-beam sensor sees it (top return 1.05 m):
+//!   lost with the fixed person gates, kept with the range-dependent ones.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
@@ -357,4 +359,103 @@ fn a_car_straddling_the_roi_edge_beside_a_wall_is_reported() {
             .all(|o| near(&[*o], 12.0, 10.3, 1.0) == 0 || o.bbox.width < 1.0),
         "{before:?}"
     );
+}
+
+/// A scene as a 32-beam spinning sensor 1.73 m above a flat ground sees it (beams 1.33°
+/// apart, returns every 0.16° of azimuth, ring phase `phase_deg`): a person (an upright
+/// cylinder of radius 0.3 m, `height` m tall) at range `range` straight ahead, and 0.3 m to
+/// its left a wall 2 m high and 5 m long across the line of sight. Returns the points and
+/// the person's centre.
+fn far_person_beside_wall(range: f32, height: f32, phase_deg: f32) -> (Vec<Point>, [f32; 2]) {
+    let h = 1.73f32;
+    let rad = 0.3f32;
+    let mut v = Vec::new();
+    let wall_y0 = rad + 0.3;
+    let az_step = 0.16f32.to_radians();
+    for k in 0..32 {
+        let e = -(k as f32 * 1.33 + phase_deg).to_radians();
+        let mut az = -0.1f32;
+        while az < 0.3 {
+            let (c, s) = (az.cos(), az.sin());
+            // Nearest hit along the ray: person's front, wall, else ground.
+            let mut best: Option<(f32, f32)> = None; // (horizontal distance, height)
+            let lateral = range * s;
+            if lateral.abs() < rad {
+                let d = range * c - (rad * rad - lateral * lateral).sqrt();
+                let z = h + d * e.tan();
+                if (0.0..=height).contains(&z) {
+                    best = Some((d, z));
+                }
+            }
+            let front = range - rad;
+            if best.is_none() && s > 0.0 {
+                // The wall lies on x = front, y in [wall_y0, wall_y0 + 5].
+                let d = front / c;
+                let y = d * s;
+                let z = h + d * e.tan();
+                if (wall_y0..=wall_y0 + 5.0).contains(&y) && (0.0..=2.0).contains(&z) {
+                    best = Some((d, z));
+                }
+            }
+            if best.is_none() && e < 0.0 {
+                let d = h / -e.tan();
+                if d < 40.0 {
+                    best = Some((d, 0.0));
+                }
+            }
+            if let Some((d, z)) = best {
+                v.push(Point::new(d * c, d * s, z - h, 0.3));
+            }
+            az += az_step;
+        }
+    }
+    // A dense flat ground around the scene, as the other tests use (the sparse ground rings
+    // of a 32-beam sensor at this range are the ground segmentation's matter, not this test's).
+    for i in 0..125 {
+        for j in 0..84 {
+            v.push(Point::new(
+                range - 7.5 + i as f32 * 0.12,
+                -3.0 + j as f32 * 0.12,
+                -h,
+                0.2,
+            ));
+        }
+    }
+    (v, [range, 0.0])
+}
+
+#[test]
+fn a_far_short_person_beside_a_wall_is_kept_by_the_range_dependent_gates() {
+    // At 24 m the beams over a 1.45 m person lie 0.56 m apart: its highest return is at
+    // 1.05 m, below the fixed 1.2 m "top of a person" test, and it holds ~16 points.
+    let (points, target) = far_person_beside_wall(24.0, 1.45, 0.3);
+    let roi = ugv_perception::config::Roi {
+        x_min: 0.0,
+        x_max: 30.0,
+        y_min: -10.0,
+        y_max: 10.0,
+        ..ugv_perception::config::Roi::default()
+    };
+    let with = |vertical_step_deg: f32| DetectConfig {
+        roi,
+        split: Some(SplitConfig {
+            person: Some(ugv_perception::perception::detect::PersonSplit {
+                vertical_step_deg,
+                ..Default::default()
+            }),
+            ..SplitConfig::default()
+        }),
+        ..DetectConfig::default()
+    };
+    // A vertical step of 0 gives the fixed gates (1.2 m top, 10 points) of before.
+    let fixed = run(with(0.0), &points);
+    assert_eq!(near(&fixed, target[0], target[1], 1.0), 0, "{fixed:?}");
+    let ranged = run(with(1.4), &points);
+    assert_eq!(near(&ranged, target[0], target[1], 1.0), 1, "{ranged:?}");
+    // The wall stays one obstacle, not cut into person-sized pieces.
+    let on_wall = ranged
+        .iter()
+        .filter(|o| o.bbox.y > 0.9 && (o.bbox.x - target[0]).abs() < 1.0)
+        .count();
+    assert_eq!(on_wall, 1, "{ranged:?}");
 }

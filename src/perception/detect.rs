@@ -140,7 +140,10 @@ pub struct SplitConfig {
     /// Growth of that gap per metre of range (default 0.01: returns thin out with range).
     pub gap_per_m: f32,
     /// Cells a piece needs to become a cluster (default 5: a person 20 m away leaves a
-    /// half-ring outline of more than that).
+    /// half-ring outline of more than that). With the person pass on, a smaller piece is
+    /// also kept when it is as large as a person's outline at its range (0.4 m /
+    /// max(cell, r · angular step) cells, at least 2) and looks like a person
+    /// ([`PersonSplit`]'s height and point tests): a far pedestrian is not left merged.
     pub min_piece_cells: u32,
     /// Person pass (`None`: off): inside every component longer than
     /// [`PersonSplit::min_length_m`], pieces of a person's shape separated from the rest by
@@ -181,17 +184,82 @@ pub struct PersonSplit {
     pub gap_m: f32,
     /// Largest footprint side of a person piece (m, default 1.2).
     pub max_extent_m: f32,
-    /// A person piece's highest return is at least this high above the ground (m, 1.2).
+    /// A person piece's highest return is at least this high above the ground (m, 1.2) …
     pub min_top_m: f32,
+    /// … or, far away, at least `person_height_m − r · vertical_step` (m): the beams over a
+    /// person at range `r` lie `r · vertical_step` apart, so the highest return on a
+    /// `person_height_m` body may lie that far below its head (default 1.6 m).
+    pub person_height_m: f32,
+    /// Widest vertical angle between beams of the sensors to expect (degrees, default 1.4:
+    /// 32-beam spinning sensors space 1.3–1.4°, 64-beam ones 0.4°); also lowers
+    /// [`SplitConfig::min_piece_cells`] and [`PersonSplit::min_points`] with range.
+    pub vertical_step_deg: f32,
     /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
     pub max_bottom_m: f32,
     /// Obstacle points a person piece needs (default 10; a person at 20 m leaves about 25 on
-    /// a 32-beam sensor).
+    /// a 32-beam sensor), or, far away, half of what a 0.4 m × `person_height_m` body
+    /// returns at range `r` with beams `r · vertical_step` and returns `r · angular_step`
+    /// apart ([`PersonSplit::expected_points`]), at least 4.
     pub min_points: u32,
     /// A person piece's centre lies at least this far (m) outside the footprint of what is
     /// left of its component (default 0.25: a person's half-width; a person stands beside
     /// a car or a wall, not in its outline, where a car's own corners and roof come apart).
     pub min_clearance_m: f32,
+}
+
+impl PersonSplit {
+    /// Obstacle points a 0.4 m-wide, `person_height_m`-tall body returns at range `r` (m)
+    /// on the sparsest expected sensor: rings `height / (r · vertical_step)` (at least 1)
+    /// times returns per ring `0.4 / (r · angular_step)` (at least 1).
+    pub fn expected_points(&self, r: f32) -> f32 {
+        let r = r.max(0.1);
+        let rings = (self.person_height_m / (r * self.vertical_step_deg.to_radians())).max(1.0);
+        let per_ring = (0.4 / (r * self.angular_step_deg.to_radians())).max(1.0);
+        rings * per_ring
+    }
+
+    /// The person tests at range `r` (m) for cells of edge `cell` (m).
+    fn gate_at(&self, r: f32, cell: f32) -> PersonGate {
+        let spacing = r * self.angular_step_deg.to_radians();
+        let ring_gap = r * self.vertical_step_deg.to_radians();
+        let expected_half = libm::floorf(self.expected_points(r) * 0.5) as u32;
+        PersonGate {
+            min_cells: libm::floorf(0.4 / spacing.max(cell)).max(2.0) as u32,
+            min_points: self.min_points.min(expected_half.max(4)),
+            min_top_m: self.min_top_m.min(self.person_height_m - ring_gap),
+            max_bottom_m: self.max_bottom_m,
+            max_extent_cells: libm::ceilf(self.max_extent_m / cell) as u32,
+        }
+    }
+}
+
+/// The person tests of [`PersonSplit`] at one range.
+#[derive(Debug, Clone, Copy)]
+struct PersonGate {
+    min_cells: u32,
+    min_points: u32,
+    min_top_m: f32,
+    max_bottom_m: f32,
+    max_extent_cells: u32,
+}
+
+impl PersonGate {
+    /// True when piece `p` (with height masks and point counts) looks like a person.
+    fn accepts(&self, p: &Piece, geom: &GridGeometry, ground: &GroundMap<'_>) -> bool {
+        if p.cells < self.min_cells
+            || p.extent() > self.max_extent_cells
+            || p.z_union == 0
+            || p.points < self.min_points
+        {
+            return false;
+        }
+        let Some(g) = ground.ground_height(p.root_cell as usize) else {
+            return false;
+        };
+        let lo = geom.z_of_level(p.z_union.trailing_zeros()) - g;
+        let hi = geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g;
+        lo <= self.max_bottom_m && hi >= self.min_top_m
+    }
 }
 
 impl Default for PersonSplit {
@@ -204,6 +272,8 @@ impl Default for PersonSplit {
             gap_m: 0.0,
             max_extent_m: 1.2,
             min_top_m: 1.2,
+            person_height_m: 1.6,
+            vertical_step_deg: 1.4,
             max_bottom_m: 1.0,
             min_points: 10,
             min_clearance_m: 0.25,
@@ -821,6 +891,29 @@ impl<'a> Detector<'a> {
             let gap = split.gap_m + split.gap_per_m * range;
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
             let first_new = next;
+            let max_len = libm::ceilf(split.max_length_m / cell) as u32;
+            // Pieces smaller than `min_piece_cells` are kept when they are a person at their
+            // range (far pedestrians leave fewer cells); the smallest such is the bound.
+            let person = split.person;
+            let far = person.map_or(split.min_piece_cells, |ps| {
+                ps.gate_at(range + split.max_length_m, cell).min_cells
+            });
+            let min_cells = split.min_piece_cells.min(far).max(1);
+            let ground = &self.ground;
+            let accept = |p: &Piece| -> bool {
+                if p.extent() > max_len {
+                    return false;
+                }
+                if p.cells >= split.min_piece_cells {
+                    return true;
+                }
+                let Some(ps) = person else {
+                    return false;
+                };
+                let (x, y) = geom.cell_center(p.root_cell as usize);
+                ps.gate_at(libm::hypotf(x, y), cell)
+                    .accepts(p, &geom, ground)
+            };
             if let Ok(given) = split_component(
                 &geom,
                 &self.stack[start..end],
@@ -831,11 +924,11 @@ impl<'a> Detector<'a> {
                 &mut next,
                 max_label,
                 gap_cells,
-                split.min_piece_cells,
-                &[],
-                &[],
+                min_cells,
+                self.cell_bits,
+                self.cell_points,
                 false,
-                |p: &Piece| p.extent() <= libm::ceilf(split.max_length_m / cell) as u32,
+                accept,
             ) {
                 self.stats.split_clusters += given;
                 if given > 0 {
@@ -857,7 +950,6 @@ impl<'a> Detector<'a> {
         let max_label = cap.min(CLUSTERS_MAX_CLUSTERS) as u16;
         let mut next = k as u16 + 1;
         let step = person.angular_step_deg.to_radians();
-        let max_extent = libm::ceilf(person.max_extent_m / cell) as u32;
         let min_length_cells = person.min_length_m / cell;
         let mut hull = Hull::new();
         for idx in 0..k {
@@ -880,23 +972,18 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
-            let spacing = libm::hypotf(x, y) * step;
+            let range = libm::hypotf(x, y);
+            let spacing = range * step;
             let gap = person.gap_m.max(spacing);
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
-            let min_cells = libm::floorf(0.4 / spacing.max(cell)).max(2.0) as u32;
+            let min_cells = person.gate_at(range, cell).min_cells;
             let ground = &self.ground;
-            let (min_top, max_bottom) = (person.min_top_m, person.max_bottom_m);
-            let min_points = person.min_points;
+            // Each piece is judged at its own range (a long component spans several).
             let person_like = |p: &Piece| -> bool {
-                if p.extent() > max_extent || p.z_union == 0 || p.points < min_points {
-                    return false;
-                }
-                let Some(g) = ground.ground_height(p.root_cell as usize) else {
-                    return false;
-                };
-                let lo = geom.z_of_level(p.z_union.trailing_zeros()) - g;
-                let hi = geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g;
-                lo <= max_bottom && hi >= min_top
+                let (x, y) = geom.cell_center(p.root_cell as usize);
+                person
+                    .gate_at(libm::hypotf(x, y), cell)
+                    .accepts(p, &geom, ground)
             };
             let first_new = next;
             if let Ok(given) = split_component(
