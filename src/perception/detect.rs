@@ -190,9 +190,13 @@ pub struct PersonSplit {
     /// person at range `r` lie `r · vertical_step` apart, so the highest return on a
     /// `person_height_m` body may lie that far below its head (default 1.6 m).
     pub person_height_m: f32,
-    /// Widest vertical angle between beams of the sensors to expect (degrees, default 1.4:
-    /// 32-beam spinning sensors space 1.3–1.4°, 64-beam ones 0.4°); also lowers
-    /// [`SplitConfig::min_piece_cells`] and [`PersonSplit::min_points`] with range.
+    /// Widest vertical angle between beams of the sensors to expect (degrees; 1.4 for
+    /// 32-beam spinning sensors, which space 1.3–1.4°, 64-beam ones 0.4°); also lowers
+    /// [`SplitConfig::min_piece_cells`] and [`PersonSplit::min_points`] with range, and
+    /// judges each piece at its own range. Default 0: the fixed gates (1.2 m top, 10
+    /// points, 5 cells in the coarse pass), because the range-dependent ones change the
+    /// clusters the recognition network is trained on (`train`): turning them on needs the
+    /// blobs retrained with them (see the README, *Boxes from raw points*).
     pub vertical_step_deg: f32,
     /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
     pub max_bottom_m: f32,
@@ -273,7 +277,7 @@ impl Default for PersonSplit {
             max_extent_m: 1.2,
             min_top_m: 1.2,
             person_height_m: 1.6,
-            vertical_step_deg: 1.4,
+            vertical_step_deg: 0.0,
             max_bottom_m: 1.0,
             min_points: 10,
             min_clearance_m: 0.25,
@@ -894,7 +898,7 @@ impl<'a> Detector<'a> {
             let max_len = libm::ceilf(split.max_length_m / cell) as u32;
             // Pieces smaller than `min_piece_cells` are kept when they are a person at their
             // range (far pedestrians leave fewer cells); the smallest such is the bound.
-            let person = split.person;
+            let person = split.person.filter(|ps| ps.vertical_step_deg > 0.0);
             let far = person.map_or(split.min_piece_cells, |ps| {
                 ps.gate_at(range + split.max_length_m, cell).min_cells
             });
@@ -973,6 +977,7 @@ impl<'a> Detector<'a> {
             }
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
             let range = libm::hypotf(x, y);
+            let per_piece = person.vertical_step_deg > 0.0;
             let spacing = range * step;
             let gap = person.gap_m.max(spacing);
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
@@ -980,10 +985,13 @@ impl<'a> Detector<'a> {
             let ground = &self.ground;
             // Each piece is judged at its own range (a long component spans several).
             let person_like = |p: &Piece| -> bool {
-                let (x, y) = geom.cell_center(p.root_cell as usize);
-                person
-                    .gate_at(libm::hypotf(x, y), cell)
-                    .accepts(p, &geom, ground)
+                let r = if per_piece {
+                    let (x, y) = geom.cell_center(p.root_cell as usize);
+                    libm::hypotf(x, y)
+                } else {
+                    range
+                };
+                person.gate_at(r, cell).accepts(p, &geom, ground)
             };
             let first_new = next;
             if let Ok(given) = split_component(

@@ -105,6 +105,10 @@ struct Args {
     /// former fit), not over its raw points.
     #[arg(long)]
     box_from_cells: bool,
+    /// Range-dependent person gates for beams this far apart (degrees, e.g. 1.4 for 32-beam
+    /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
+    #[arg(long)]
+    person_vertical_step: Option<f32>,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -751,6 +755,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.box_from_cells {
         cfg.box_from_points = false;
+    }
+    if let Some(v) = a.person_vertical_step {
+        if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+            bail!("--person-vertical-step must be a number of degrees in 0..=10");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.vertical_step_deg = v;
+        }
     }
     if let Some(sp) = cfg.split.as_mut() {
         let set = |v: Option<f32>, name: &str, to: &mut f32| -> anyhow::Result<()> {
