@@ -140,7 +140,8 @@ pub struct SplitConfig {
     /// Growth of that gap per metre of range (default 0.01: returns thin out with range).
     pub gap_per_m: f32,
     /// Cells a piece needs to become a cluster (default 5: a person 20 m away leaves a
-    /// half-ring outline of more than that). With the person pass on, a smaller piece is
+    /// half-ring outline of more than that). With the person pass's range-dependent gates
+    /// on ([`PersonSplit::vertical_step_deg`] > 0), a smaller piece is
     /// also kept when it is as large as a person's outline at its range (0.4 m /
     /// max(cell, r · angular step) cells, at least 2) and looks like a person
     /// ([`PersonSplit`]'s height and point tests): a far pedestrian is not left merged.
