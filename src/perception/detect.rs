@@ -18,7 +18,7 @@
 //! bridges, sign gantries — do not block a vehicle that passes under them). A cell is
 //! occupied when it holds at least [`DetectConfig::min_cell_points`] obstacle points.
 
-use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_MAX_OBSTACLES};
+use crate::config::budget::{CLUSTERS_MAX_CLUSTERS, OBSTACLES_BOX_POINTS, OBSTACLES_MAX_OBSTACLES};
 use crate::config::Roi;
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
@@ -28,7 +28,8 @@ use crate::perception::cluster::{
     NO_LABEL,
 };
 use crate::perception::features::{
-    complete_rect, features, fit_box, lshape_rect, BoxModel, FeatureVector, Hull,
+    complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
+    Hull,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -37,6 +38,13 @@ use crate::point::Point;
 
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
 const NOT_OBSTACLE: u32 = 1 << 31;
+
+/// No box refit for this cluster (in `Detector::fit_slot`).
+const NO_SLOT: u16 = u16::MAX;
+
+/// Heading step (degrees) of the coarse rectangle search over raw points (refined to a
+/// sixth of it around the best).
+const BOX_FIT_STEP_DEG: f32 = 3.0;
 
 /// Configuration of the detection pipeline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -78,6 +86,11 @@ pub struct DetectConfig {
     /// that size away from the sensor, so the reported centre is the object's, not its
     /// visible side's ([`crate::perception::features::complete_rect`]). Default true.
     pub box_completion: bool,
+    /// The rectangle of the box completion is searched over the cluster's raw obstacle
+    /// points (at most `memory.toml` `[obstacles] box_points`, an even stride subsample;
+    /// [`crate::perception::features::lshape_points`]) rather than over its cell centres
+    /// ([`crate::perception::features::lshape_rect`]). Default true.
+    pub box_from_points: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
@@ -102,6 +115,7 @@ impl Default for DetectConfig {
             clearance_m: 2.0,
             overhang_gap_m: 0.6,
             box_completion: true,
+            box_from_points: true,
             split: Some(SplitConfig::default()),
             report_rejected: false,
         }
@@ -127,7 +141,11 @@ pub struct SplitConfig {
     /// Growth of that gap per metre of range (default 0.01: returns thin out with range).
     pub gap_per_m: f32,
     /// Cells a piece needs to become a cluster (default 5: a person 20 m away leaves a
-    /// half-ring outline of more than that).
+    /// half-ring outline of more than that). With the person pass's range-dependent gates
+    /// on ([`PersonSplit::vertical_step_deg`] > 0), a smaller piece is
+    /// also kept when it is as large as a person's outline at its range (0.4 m /
+    /// max(cell, r · angular step) cells, at least 2) and looks like a person
+    /// ([`PersonSplit`]'s height and point tests): a far pedestrian is not left merged.
     pub min_piece_cells: u32,
     /// Person pass (`None`: off): inside every component longer than
     /// [`PersonSplit::min_length_m`], pieces of a person's shape separated from the rest by
@@ -168,17 +186,86 @@ pub struct PersonSplit {
     pub gap_m: f32,
     /// Largest footprint side of a person piece (m, default 1.2).
     pub max_extent_m: f32,
-    /// A person piece's highest return is at least this high above the ground (m, 1.2).
+    /// A person piece's highest return is at least this high above the ground (m, 1.2) …
     pub min_top_m: f32,
+    /// … or, far away, at least `person_height_m − r · vertical_step` (m): the beams over a
+    /// person at range `r` lie `r · vertical_step` apart, so the highest return on a
+    /// `person_height_m` body may lie that far below its head (default 1.6 m).
+    pub person_height_m: f32,
+    /// Widest vertical angle between beams of the sensors to expect (degrees; 1.4 for
+    /// 32-beam spinning sensors, which space 1.3–1.4°, 64-beam ones 0.4°); also lowers
+    /// [`SplitConfig::min_piece_cells`] and [`PersonSplit::min_points`] with range, and
+    /// judges each piece at its own range. Default 0: the fixed gates (1.2 m top, 10
+    /// points, 5 cells in the coarse pass), because the range-dependent ones change the
+    /// clusters the recognition network is trained on (`train`): turning them on needs the
+    /// blobs retrained with them (see the README, *Boxes from raw points*).
+    pub vertical_step_deg: f32,
     /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
     pub max_bottom_m: f32,
     /// Obstacle points a person piece needs (default 10; a person at 20 m leaves about 25 on
-    /// a 32-beam sensor).
+    /// a 32-beam sensor), or, far away, half of what a 0.4 m × `person_height_m` body
+    /// returns at range `r` with beams `r · vertical_step` and returns `r · angular_step`
+    /// apart ([`PersonSplit::expected_points`]), at least 4.
     pub min_points: u32,
     /// A person piece's centre lies at least this far (m) outside the footprint of what is
     /// left of its component (default 0.25: a person's half-width; a person stands beside
     /// a car or a wall, not in its outline, where a car's own corners and roof come apart).
     pub min_clearance_m: f32,
+}
+
+impl PersonSplit {
+    /// Obstacle points a 0.4 m-wide, `person_height_m`-tall body returns at range `r` (m)
+    /// on the sparsest expected sensor: rings `height / (r · vertical_step)` (at least 1)
+    /// times returns per ring `0.4 / (r · angular_step)` (at least 1).
+    pub fn expected_points(&self, r: f32) -> f32 {
+        let r = r.max(0.1);
+        let rings = (self.person_height_m / (r * self.vertical_step_deg.to_radians())).max(1.0);
+        let per_ring = (0.4 / (r * self.angular_step_deg.to_radians())).max(1.0);
+        rings * per_ring
+    }
+
+    /// The person tests at range `r` (m) for cells of edge `cell` (m).
+    fn gate_at(&self, r: f32, cell: f32) -> PersonGate {
+        let spacing = r * self.angular_step_deg.to_radians();
+        let ring_gap = r * self.vertical_step_deg.to_radians();
+        let expected_half = libm::floorf(self.expected_points(r) * 0.5) as u32;
+        PersonGate {
+            min_cells: libm::floorf(0.4 / spacing.max(cell)).max(2.0) as u32,
+            min_points: self.min_points.min(expected_half.max(4)),
+            min_top_m: self.min_top_m.min(self.person_height_m - ring_gap),
+            max_bottom_m: self.max_bottom_m,
+            max_extent_cells: libm::ceilf(self.max_extent_m / cell) as u32,
+        }
+    }
+}
+
+/// The person tests of [`PersonSplit`] at one range.
+#[derive(Debug, Clone, Copy)]
+struct PersonGate {
+    min_cells: u32,
+    min_points: u32,
+    min_top_m: f32,
+    max_bottom_m: f32,
+    max_extent_cells: u32,
+}
+
+impl PersonGate {
+    /// True when piece `p` (with height masks and point counts) looks like a person.
+    fn accepts(&self, p: &Piece, geom: &GridGeometry, ground: &GroundMap<'_>) -> bool {
+        if p.cells < self.min_cells
+            || p.extent() > self.max_extent_cells
+            || p.z_union == 0
+            || p.points < self.min_points
+        {
+            return false;
+        }
+        let Some(g) = ground.ground_height(p.root_cell as usize) else {
+            return false;
+        };
+        let lo = geom.z_of_level(p.z_union.trailing_zeros()) - g;
+        let hi = geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g;
+        lo <= self.max_bottom_m && hi >= self.min_top_m
+    }
 }
 
 impl Default for PersonSplit {
@@ -191,6 +278,8 @@ impl Default for PersonSplit {
             gap_m: 0.0,
             max_extent_m: 1.2,
             min_top_m: 1.2,
+            person_height_m: 1.6,
+            vertical_step_deg: 0.0,
             max_bottom_m: 1.0,
             min_points: 10,
             min_clearance_m: 0.25,
@@ -365,6 +454,8 @@ pub struct DetectorBuffers<'a> {
     pub parent: &'a mut [u32],
     /// Cluster accumulators: `CLUSTERS_MAX_CLUSTERS`.
     pub clusters: &'a mut [ClusterAcc],
+    /// Points of the box fit: `OBSTACLES_MAX_OBSTACLES × OBSTACLES_BOX_POINTS`.
+    pub box_points: &'a mut [[f32; 2]],
 }
 
 /// Byte sizes of the detector's buffers by `memory.toml` region, for the memory map.
@@ -385,7 +476,8 @@ pub mod bytes {
     /// Region `clusters`.
     pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
     /// Region `obstacles`: the obstacle list inside the detector.
-    pub const OBSTACLES: usize = size_of::<heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>>();
+    pub const OBSTACLES: usize = size_of::<heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>>()
+        + OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS * size_of::<[f32; 2]>();
 }
 
 /// The detection pipeline on borrowed buffers.
@@ -403,6 +495,13 @@ pub struct Detector<'a> {
     stack: &'a mut [u32],
     parent: &'a mut [u32],
     clusters: &'a mut [ClusterAcc],
+    box_points: &'a mut [[f32; 2]],
+    /// Obstacle slot of cluster `idx` whose box is refitted over its points, or [`NO_SLOT`].
+    fit_slot: [u16; CLUSTERS_MAX_CLUSTERS],
+    /// Per obstacle slot: points of its cluster seen, taken, and the subsample stride.
+    fit_seen: [u32; OBSTACLES_MAX_OBSTACLES],
+    fit_taken: [u16; OBSTACLES_MAX_OBSTACLES],
+    fit_stride: [u32; OBSTACLES_MAX_OBSTACLES],
     label_stats: LabelStats,
     ground_stats: GroundStats,
     /// Counting-sort offsets of [`Detector::group_cells`].
@@ -437,7 +536,8 @@ impl<'a> Detector<'a> {
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
             || bufs.ground_patches.is_empty()
-            || bufs.clusters.is_empty();
+            || bufs.clusters.is_empty()
+            || bufs.box_points.len() < OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS;
         if short {
             return Err(DetectError::BufferTooSmall);
         }
@@ -456,6 +556,11 @@ impl<'a> Detector<'a> {
             stack: bufs.stack,
             parent: bufs.parent,
             clusters: bufs.clusters,
+            box_points: bufs.box_points,
+            fit_slot: [NO_SLOT; CLUSTERS_MAX_CLUSTERS],
+            fit_seen: [0; OBSTACLES_MAX_OBSTACLES],
+            fit_taken: [0; OBSTACLES_MAX_OBSTACLES],
+            fit_stride: [1; OBSTACLES_MAX_OBSTACLES],
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
@@ -805,6 +910,29 @@ impl<'a> Detector<'a> {
             let gap = split.gap_m + split.gap_per_m * range;
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
             let first_new = next;
+            let max_len = libm::ceilf(split.max_length_m / cell) as u32;
+            // Pieces smaller than `min_piece_cells` are kept when they are a person at their
+            // range (far pedestrians leave fewer cells); the smallest such is the bound.
+            let person = split.person.filter(|ps| ps.vertical_step_deg > 0.0);
+            let far = person.map_or(split.min_piece_cells, |ps| {
+                ps.gate_at(range + split.max_length_m, cell).min_cells
+            });
+            let min_cells = split.min_piece_cells.min(far).max(1);
+            let ground = &self.ground;
+            let accept = |p: &Piece| -> bool {
+                if p.extent() > max_len {
+                    return false;
+                }
+                if p.cells >= split.min_piece_cells {
+                    return true;
+                }
+                let Some(ps) = person else {
+                    return false;
+                };
+                let (x, y) = geom.cell_center(p.root_cell as usize);
+                ps.gate_at(libm::hypotf(x, y), cell)
+                    .accepts(p, &geom, ground)
+            };
             if let Ok(given) = split_component(
                 &geom,
                 &self.stack[start..end],
@@ -815,11 +943,11 @@ impl<'a> Detector<'a> {
                 &mut next,
                 max_label,
                 gap_cells,
-                split.min_piece_cells,
-                &[],
-                &[],
+                min_cells,
+                self.cell_bits,
+                self.cell_points,
                 false,
-                |p: &Piece| p.extent() <= libm::ceilf(split.max_length_m / cell) as u32,
+                accept,
             ) {
                 self.stats.split_clusters += given;
                 if given > 0 {
@@ -841,7 +969,6 @@ impl<'a> Detector<'a> {
         let max_label = cap.min(CLUSTERS_MAX_CLUSTERS) as u16;
         let mut next = k as u16 + 1;
         let step = person.angular_step_deg.to_radians();
-        let max_extent = libm::ceilf(person.max_extent_m / cell) as u32;
         let min_length_cells = person.min_length_m / cell;
         let mut hull = Hull::new();
         for idx in 0..k {
@@ -864,23 +991,22 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
-            let spacing = libm::hypotf(x, y) * step;
+            let range = libm::hypotf(x, y);
+            let per_piece = person.vertical_step_deg > 0.0;
+            let spacing = range * step;
             let gap = person.gap_m.max(spacing);
             let gap_cells = libm::floorf(gap / cell).max(0.0) as usize;
-            let min_cells = libm::floorf(0.4 / spacing.max(cell)).max(2.0) as u32;
+            let min_cells = person.gate_at(range, cell).min_cells;
             let ground = &self.ground;
-            let (min_top, max_bottom) = (person.min_top_m, person.max_bottom_m);
-            let min_points = person.min_points;
+            // Each piece is judged at its own range (a long component spans several).
             let person_like = |p: &Piece| -> bool {
-                if p.extent() > max_extent || p.z_union == 0 || p.points < min_points {
-                    return false;
-                }
-                let Some(g) = ground.ground_height(p.root_cell as usize) else {
-                    return false;
+                let r = if per_piece {
+                    let (x, y) = geom.cell_center(p.root_cell as usize);
+                    libm::hypotf(x, y)
+                } else {
+                    range
                 };
-                let lo = geom.z_of_level(p.z_union.trailing_zeros()) - g;
-                let hi = geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g;
-                lo <= max_bottom && hi >= min_top
+                person.gate_at(r, cell).accepts(p, &geom, ground)
             };
             let first_new = next;
             if let Ok(given) = split_component(
@@ -992,12 +1118,15 @@ impl<'a> Detector<'a> {
     }
 
     /// Stage 5–6: box model, features and the front/top-view evidence of every cluster;
-    /// keeps the effective obstacles.
-    pub fn finish(&mut self) {
+    /// keeps the effective obstacles. `points` are the frame's points (as given to
+    /// [`Detector::cluster`]), for the box fit over raw points.
+    pub fn finish(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
         let k = self.label_stats.clusters as usize;
         let half = geom.cell_m() * 0.5;
         let mut hull = Hull::new();
+        let mut refit = false;
+        self.fit_slot[..k].fill(NO_SLOT);
         for idx in 0..k {
             if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
@@ -1056,7 +1185,14 @@ impl<'a> Detector<'a> {
                     (Some(p), Some(c)) => expected_extent(p, c),
                     _ => None,
                 };
-                if let Some([l, w]) = extent {
+                if extent.is_some() && self.cfg.box_from_points {
+                    // Refitted over the raw points once every obstacle is known.
+                    let slot = self.obstacles.len();
+                    if slot < OBSTACLES_MAX_OBSTACLES {
+                        self.fit_slot[idx] = slot as u16;
+                        refit = true;
+                    }
+                } else if let Some([l, w]) = extent {
                     let cells = self.stack[start..end]
                         .iter()
                         .map(|&i| geom.cell_center(i as usize));
@@ -1084,6 +1220,9 @@ impl<'a> Detector<'a> {
                 self.stats.obstacles_dropped += 1;
             }
         }
+        if refit {
+            self.refit_boxes(points);
+        }
         self.stats.obstacles = self.obstacles.len() as u32;
         let st = &self.stats;
         if st.truncated_points > 0 || st.clusters_dropped > 0 || st.obstacles_dropped > 0 {
@@ -1098,6 +1237,86 @@ impl<'a> Detector<'a> {
         }
     }
 
+    /// The box completion over raw points: one pass over the frame's obstacle points keeps
+    /// an even stride subsample (at most `OBSTACLES_BOX_POINTS`) of every cluster marked in
+    /// `fit_slot`; its rectangle is searched over them
+    /// ([`crate::perception::features::lshape_points`]) and completed to the class's size
+    /// away from the sensor ([`crate::perception::features::complete_rect`]).
+    fn refit_boxes(&mut self, points: &[Point]) {
+        let m = self.obstacles.len();
+        let kcap = OBSTACLES_BOX_POINTS;
+        let k = self.label_stats.clusters as usize;
+        self.fit_seen[..m].fill(0);
+        self.fit_taken[..m].fill(0);
+        for (idx, &slot) in self.fit_slot[..k].iter().enumerate() {
+            if let Some(st) = self.fit_stride.get_mut(slot as usize) {
+                let n = self.clusters[idx].n as usize;
+                *st = n.div_ceil(kcap).max(1) as u32;
+            }
+        }
+        let n = self.n_points.min(points.len());
+        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
+            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+                continue;
+            }
+            let l = self.labels[*c as usize];
+            if l == NO_LABEL {
+                continue;
+            }
+            let slot = self
+                .fit_slot
+                .get(l as usize - 1)
+                .copied()
+                .unwrap_or(NO_SLOT);
+            let s = slot as usize;
+            if s >= m {
+                continue;
+            }
+            let seen = self.fit_seen[s];
+            self.fit_seen[s] = seen + 1;
+            let taken = self.fit_taken[s] as usize;
+            if seen.is_multiple_of(self.fit_stride[s]) && taken < kcap {
+                self.box_points[s * kcap + taken] = [p.x, p.y];
+                self.fit_taken[s] += 1;
+            }
+        }
+        let profile = self.profile();
+        let geom = *self.grid.geometry();
+        let half = geom.cell_m() * 0.5;
+        for (s, o) in self.obstacles.iter_mut().enumerate() {
+            if self.fit_slot.get(o.cluster as usize - 1) != Some(&(s as u16)) {
+                continue;
+            }
+            let Some([l, w]) = profile
+                .zip(o.class.class)
+                .and_then(|(p, c)| expected_extent(p, c))
+            else {
+                continue;
+            };
+            let pts = &self.box_points[s * kcap..s * kcap + self.fit_taken[s] as usize];
+            let Some(heading) = lshape_points(pts, BOX_FIT_STEP_DEG) else {
+                continue;
+            };
+            // The heading from the points; the extent from every cell of the cluster (the
+            // subsample may miss the sparse far end of a side seen at a grazing angle).
+            let (a, b) = self.ranges[o.cluster as usize - 1];
+            let cells = self.stack[a as usize..b as usize]
+                .iter()
+                .map(|&i| geom.cell_center(i as usize));
+            if let Some(r) = rect_at(cells, heading, half) {
+                let r = complete_rect(&r, l, w);
+                o.bbox = BoxModel {
+                    x: r.x,
+                    y: r.y,
+                    length: r.length,
+                    width: r.width,
+                    yaw: r.yaw,
+                    ..o.bbox
+                };
+            }
+        }
+    }
+
     /// Run every stage on one frame; returns its obstacles.
     pub fn process(&mut self, points: &[Point]) -> &[Obstacle] {
         self.bin(points);
@@ -1105,7 +1324,7 @@ impl<'a> Detector<'a> {
         self.occupancy(points);
         self.morphology();
         self.cluster(points);
-        self.finish();
+        self.finish(points);
         &self.obstacles
     }
 }
@@ -1174,6 +1393,7 @@ pub struct DetectorStorage {
     stack: std::vec::Vec<u32>,
     parent: std::vec::Vec<u32>,
     clusters: std::vec::Vec<ClusterAcc>,
+    box_points: std::vec::Vec<[f32; 2]>,
 }
 
 #[cfg(feature = "std")]
@@ -1197,6 +1417,7 @@ impl DetectorStorage {
             stack: std::vec![0; cells],
             parent: std::vec![0; cells],
             clusters: std::vec![ClusterAcc::EMPTY; CLUSTERS_MAX_CLUSTERS],
+            box_points: std::vec![[0.0; 2]; OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS],
         }
     }
 
@@ -1215,6 +1436,7 @@ impl DetectorStorage {
             stack: &mut self.stack,
             parent: &mut self.parent,
             clusters: &mut self.clusters,
+            box_points: &mut self.box_points,
         }
     }
 }

@@ -101,6 +101,14 @@ struct Args {
     /// completion to the class's size).
     #[arg(long)]
     no_box_completion: bool,
+    /// Ablation: the rectangle of the box completion searched over the cluster's cells (the
+    /// former fit), not over its raw points.
+    #[arg(long)]
+    box_from_cells: bool,
+    /// Range-dependent person gates for beams this far apart (degrees, e.g. 1.4 for 32-beam
+    /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
+    #[arg(long)]
+    person_vertical_step: Option<f32>,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -129,7 +137,7 @@ pub fn timed_process(det: &mut Detector<'_>, points: &[crate::point::Point]) -> 
     det.cluster(points);
     lap(4, s);
     let s = Instant::now();
-    det.finish();
+    det.finish(points);
     lap(5, s);
     t
 }
@@ -744,6 +752,17 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut cfg = a.grid.checked_config()?;
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
+    }
+    if a.box_from_cells {
+        cfg.box_from_points = false;
+    }
+    if let Some(v) = a.person_vertical_step {
+        if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+            bail!("--person-vertical-step must be a number of degrees in 0..=10");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.vertical_step_deg = v;
+        }
     }
     if let Some(sp) = cfg.split.as_mut() {
         let set = |v: Option<f32>, name: &str, to: &mut f32| -> anyhow::Result<()> {
