@@ -502,7 +502,7 @@ where
     let n = v.len();
     let score_at = |a: f32| -> f32 {
         let (c, s) = (libm::cosf(a), libm::sinf(a));
-        let (u0, u1, w0, w1) = extent(&v[..n], c, s);
+        let (u0, u1, w0, w1) = extent(v[..n].iter().copied(), c, s);
         let mut score = 0.0f32;
         for (x, y) in cells.clone() {
             let u = x * c + y * s;
@@ -513,31 +513,9 @@ where
         }
         score
     };
-    // Coarse to fine: every `step_deg`, then around the best every quarter step.
-    let step = step_deg.to_radians();
-    let steps = libm::ceilf(90.0 / step_deg) as usize;
-    let mut best: Option<(f32, f32)> = None; // (score, angle)
-    for k in 0..steps {
-        let a = k as f32 * step;
-        let sc = score_at(a);
-        if best.is_none_or(|b| sc > b.0) {
-            best = Some((sc, a));
-        }
-    }
-    let coarse = best.map_or(0.0, |b| b.1);
-    for k in -3i32..=3 {
-        if k == 0 {
-            continue;
-        }
-        let a = coarse + k as f32 * step * 0.25;
-        let sc = score_at(a);
-        if best.is_none_or(|b| sc > b.0) {
-            best = Some((sc, a));
-        }
-    }
-    let (_, a) = best?;
+    let a = best_heading(step_deg, 4, score_at)?;
     let (c, s) = (libm::cosf(a), libm::sinf(a));
-    let (u0, u1, w0, w1) = extent(&v[..n], c, s);
+    let (u0, u1, w0, w1) = extent(v[..n].iter().copied(), c, s);
     let pad = half * (libm::fabsf(c) + libm::fabsf(s));
     let (du, dw) = (u1 - u0 + 2.0 * pad, w1 - w0 + 2.0 * pad);
     let centre = ((u0 + u1) * 0.5, (w0 + w1) * 0.5);
@@ -561,26 +539,9 @@ pub fn lshape_points(points: &[[f32; 2]], step_deg: f32) -> Option<f32> {
         return None;
     }
     const D0: f32 = 0.01;
-    let frame = |a: f32| -> (f32, f32, (f32, f32, f32, f32)) {
-        let (c, s) = (libm::cosf(a), libm::sinf(a));
-        let (mut u0, mut u1, mut w0, mut w1) = (
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-        );
-        for &[x, y] in points {
-            let u = x * c + y * s;
-            let w = -x * s + y * c;
-            u0 = u0.min(u);
-            u1 = u1.max(u);
-            w0 = w0.min(w);
-            w1 = w1.max(w);
-        }
-        (c, s, (u0, u1, w0, w1))
-    };
     let score_at = |a: f32| -> f32 {
-        let (c, s, (u0, u1, w0, w1)) = frame(a);
+        let (c, s) = (libm::cosf(a), libm::sinf(a));
+        let (u0, u1, w0, w1) = extent(points.iter().map(|&[x, y]| (x, y)), c, s);
         let mut score = 0.0f32;
         for &[x, y] in points {
             let u = x * c + y * s;
@@ -591,28 +552,7 @@ pub fn lshape_points(points: &[[f32; 2]], step_deg: f32) -> Option<f32> {
         }
         score
     };
-    let step = step_deg.to_radians();
-    let steps = libm::ceilf(90.0 / step_deg) as usize;
-    let mut best: Option<(f32, f32)> = None; // (score, angle)
-    for k in 0..steps {
-        let a = k as f32 * step;
-        let sc = score_at(a);
-        if sc.is_finite() && best.is_none_or(|b| sc > b.0) {
-            best = Some((sc, a));
-        }
-    }
-    let coarse = best?.1;
-    for k in -6i32..=6 {
-        if k == 0 {
-            continue;
-        }
-        let a = coarse + k as f32 * step / 6.0;
-        let sc = score_at(a);
-        if sc.is_finite() && best.is_none_or(|b| sc > b.0) {
-            best = Some((sc, a));
-        }
-    }
-    best.map(|b| b.1)
+    best_heading(step_deg, 6, score_at)
 }
 
 /// The rectangle of heading `angle` (rad) holding `points`, each side pushed out by `pad`
@@ -622,20 +562,7 @@ where
     I: Iterator<Item = (f32, f32)>,
 {
     let (c, s) = (libm::cosf(angle), libm::sinf(angle));
-    let (mut u0, mut u1, mut w0, mut w1) = (
-        f32::INFINITY,
-        f32::NEG_INFINITY,
-        f32::INFINITY,
-        f32::NEG_INFINITY,
-    );
-    for (x, y) in points {
-        let u = x * c + y * s;
-        let w = -x * s + y * c;
-        u0 = u0.min(u);
-        u1 = u1.max(u);
-        w0 = w0.min(w);
-        w1 = w1.max(w);
-    }
+    let (u0, u1, w0, w1) = extent(points, c, s);
     if !(u0.is_finite() && u1.is_finite() && w0.is_finite() && w1.is_finite()) {
         return None;
     }
@@ -662,14 +589,14 @@ fn rect_in_frame(c: f32, s: f32, angle: f32, (uc, wc): (f32, f32), (du, dw): (f3
 }
 
 /// Extreme projections of `v` on the direction (c, s) and its normal.
-fn extent(v: &[(f32, f32)], c: f32, s: f32) -> (f32, f32, f32, f32) {
+fn extent(v: impl IntoIterator<Item = (f32, f32)>, c: f32, s: f32) -> (f32, f32, f32, f32) {
     let (mut u0, mut u1, mut w0, mut w1) = (
         f32::INFINITY,
         f32::NEG_INFINITY,
         f32::INFINITY,
         f32::NEG_INFINITY,
     );
-    for &(x, y) in v {
+    for (x, y) in v {
         let u = x * c + y * s;
         let w = -x * s + y * c;
         u0 = u0.min(u);
@@ -678,6 +605,29 @@ fn extent(v: &[(f32, f32)], c: f32, s: f32) -> (f32, f32, f32, f32) {
         w1 = w1.max(w);
     }
     (u0, u1, w0, w1)
+}
+
+/// The heading in `[0°, 90°)` of highest `score`, searched coarse to fine: every `step_deg`,
+/// then every `step / fine` within a step of the best (the closeness search of both L-shape
+/// fits). Non-finite scores never win; `None` when none is finite.
+fn best_heading(step_deg: f32, fine: i32, score: impl Fn(f32) -> f32) -> Option<f32> {
+    let step = step_deg.to_radians();
+    let steps = libm::ceilf(90.0 / step_deg) as usize;
+    let consider = |best: &mut Option<(f32, f32)>, a: f32| {
+        let sc = score(a);
+        if sc.is_finite() && best.is_none_or(|b| sc > b.0) {
+            *best = Some((sc, a));
+        }
+    };
+    let mut best: Option<(f32, f32)> = None; // (score, angle)
+    for k in 0..steps {
+        consider(&mut best, k as f32 * step);
+    }
+    let coarse = best?.1;
+    for k in (-fine..=fine).filter(|&k| k != 0) {
+        consider(&mut best, coarse + k as f32 * step / fine as f32);
+    }
+    best.map(|b| b.1)
 }
 
 /// The footprint of an object of expected size `length` × `width` (m, length ≥ width) of
