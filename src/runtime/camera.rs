@@ -261,22 +261,37 @@ pub fn object_features(
 ) -> CameraFeatures {
     let on = object_mask(img, rect, mask);
     let curve = chain_code_curvature(mask, img.width(), img.height(), rect);
+    CameraFeatures {
+        excess_turn: curve.map(|c| c.excess_turn),
+        parallel_share: curve.map(|c| c.parallel_share),
+        outline_steps: curve.map_or(0, |c| c.steps),
+        ..colour_features(img, rect, mask, on, ray)
+    }
+}
+
+/// S/V ratio, value and texture contrast over the `on` pixels of `rect` marked in `mask`, or
+/// over the whole rectangle when fewer than 4 are marked; no outline.
+fn colour_features(
+    img: &RgbImage<'_>,
+    rect: Rect,
+    mask: &[u8],
+    on: u32,
+    ray: f32,
+) -> CameraFeatures {
     let own = on >= 4;
     let sv = if own {
         sv_ratio_masked(img, rect, mask, ray)
     } else {
         sv_ratio(img, rect, ray)
     };
-    let tex = glcm_stats(img, rect, own.then_some(&*mask));
+    let tex = glcm_stats(img, rect, own.then_some(mask));
     CameraFeatures {
         sv_ratio: sv.map(|s| s.ratio),
         value: sv.map(|s| s.value),
         sv_pixels: sv.map_or(0, |s| s.pixels),
         glcm_contrast: tex.map(|t| t.contrast),
         texture_pairs: tex.map_or(0, |t| t.pairs),
-        excess_turn: curve.map(|c| c.excess_turn),
-        parallel_share: curve.map(|c| c.parallel_share),
-        outline_steps: curve.map_or(0, |c| c.steps),
+        ..CameraFeatures::default()
     }
 }
 
@@ -315,21 +330,7 @@ pub fn region_features(
             }
         }
     }
-    let own = on >= 4;
-    let sv = if own {
-        sv_ratio_masked(img, rect, mask, ray)
-    } else {
-        sv_ratio(img, rect, ray)
-    };
-    let tex = glcm_stats(img, rect, own.then_some(&*mask));
-    CameraFeatures {
-        sv_ratio: sv.map(|s| s.ratio),
-        value: sv.map(|s| s.value),
-        sv_pixels: sv.map_or(0, |s| s.pixels),
-        glcm_contrast: tex.map(|t| t.contrast),
-        texture_pairs: tex.map_or(0, |t| t.pairs),
-        ..CameraFeatures::default()
-    }
+    colour_features(img, rect, mask, on, ray)
 }
 
 /// Cells per side of the [`WaterMap`] (1 m cells: 48 m × 48 m at most).
