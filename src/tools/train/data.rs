@@ -494,6 +494,17 @@ pub fn load_lidarnet(
     Ok(())
 }
 
+/// The split group of a KITTI frame: `kitti/<set>/<split>/<stem>` from the folder's last two
+/// names (`kitti_full/training`), never its absolute path, so the groups, the split and the
+/// views' seeds (FNV-1a of the group) are the same in every checkout.
+fn kitti_group(dir: &Path, stem: &str) -> String {
+    let name = |p: Option<&Path>| {
+        p.and_then(Path::file_name)
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned())
+    };
+    format!("kitti/{}/{}/{stem}", name(dir.parent()), name(Some(dir)))
+}
+
 /// Load one KITTI `training` directory (`velodyne` or `velodyne_reduced`, `label_2`, `calib`).
 ///
 /// # Errors
@@ -554,7 +565,7 @@ pub fn load_kitti(
                 })
                 .map(|(_, p)| *p)
                 .collect();
-            let group = format!("kitti/{}/{stem}", dir.display());
+            let group = kitti_group(dir, &stem);
             push(out, stats, &inside, o.kind, group.clone(), "kitti", thin);
             if !thin && inside.len() >= MIN_POINTS {
                 let seed = view_seed(&group, k);
@@ -719,9 +730,7 @@ pub fn load_all_with(
         let d = root.join(k);
         if d.join("label_2").is_dir() {
             let frames = crate::tools::dataset::load_kitti(&d)?;
-            let group = |f: &crate::tools::dataset::LabelledFrame| {
-                format!("kitti/{}/{}", d.display(), f.name)
-            };
+            let group = |f: &crate::tools::dataset::LabelledFrame| kitti_group(&d, &f.name);
             detector_clusters(&frames, group, false, &mut out)?;
             detector_clusters(&thinned(&frames), group, true, &mut out)?;
         }
