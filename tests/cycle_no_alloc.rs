@@ -35,13 +35,7 @@ impl CanBackend for Bus {
 #[test]
 fn ten_thousand_whole_cycles_allocate_nothing() {
     // ---- start-up ----
-    let mut scene = vec![Point::default(); ugv_perception::config::budget::FRAME_MAX_POINTS];
-    let n = {
-        let mut f = Frame::new(&mut scene);
-        f.extend_from_xyzr_le(ugv_perception::tools::scene::DEFAULT_FRAME, 1.0);
-        f.len()
-    };
-    scene.truncate(n);
+    let scene = ugv_perception::tools::scene::default_frame_points();
     let mut storage = DetectorStorage::new();
     let mut cycle = Cycle::new(CycleParams::default(), &mut storage).unwrap();
     let mut ring = vec![WorldPoint::default(); 20_000];

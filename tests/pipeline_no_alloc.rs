@@ -10,7 +10,6 @@ use ugv_perception::nn::Profile;
 use ugv_perception::perception::accumulate::Mount;
 use ugv_perception::perception::camera::registration::Camera;
 use ugv_perception::perception::pose::PoseParams;
-use ugv_perception::point::{Frame, Point};
 use ugv_perception::runtime::alloc::{self, CountingAlloc};
 use ugv_perception::runtime::camera::CameraParams;
 use ugv_perception::runtime::cycle::CycleParams;
@@ -55,13 +54,7 @@ fn camera_frame(seed: u32) -> Box<CameraFrame> {
 #[test]
 fn ten_thousand_pipeline_steps_with_camera_allocate_nothing() {
     // ---- start-up ----
-    let mut scene = vec![Point::default(); ugv_perception::config::budget::FRAME_MAX_POINTS];
-    let n = {
-        let mut f = Frame::new(&mut scene);
-        f.extend_from_xyzr_le(ugv_perception::tools::scene::DEFAULT_FRAME, 1.0);
-        f.len()
-    };
-    scene.truncate(n);
+    let scene = ugv_perception::tools::scene::default_frame_points();
     let camera = Camera::from_mount(
         500.0,
         500.0,

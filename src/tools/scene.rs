@@ -284,6 +284,18 @@ pub const DEFAULT_FRAME: &[u8] = include_bytes!("../../hil/scenes/default.bin");
 /// The embedded default scenario's ground truth (`hil/scenes/default.truth.txt`).
 pub const DEFAULT_TRUTH: &str = include_str!("../../hil/scenes/default.truth.txt");
 
+/// [`DEFAULT_FRAME`] decoded (reflectance as stored), at most the frame budget's points.
+pub fn default_frame_points() -> std::vec::Vec<Point> {
+    let mut points = std::vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
+    let n = {
+        let mut f = crate::point::Frame::new(&mut points);
+        f.extend_from_xyzr_le(DEFAULT_FRAME, 1.0);
+        f.len()
+    };
+    points.truncate(n);
+    points
+}
+
 #[cfg(test)]
 mod golden {
     use super::*;
