@@ -197,6 +197,21 @@ pub fn camera_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, Ds
     Ok(b)
 }
 
+/// The camera's mass function for a patch of **ground where the laser got no return** (the
+/// water rule's region): [`camera_mass`] without the value gate. The value gate separates the
+/// sky's mirror from a grey rock, which is as unsaturated but dark; a rock (or anything
+/// standing) returns the laser's beams, so it cannot be the alternative here — only dry
+/// terrain is, and that is saturated. The gate would also reject near water: the Fresnel
+/// reflectance falls from most of the light at grazing angles to about 15 % at the 15–20°
+/// a vehicle camera looks down at a puddle a few metres ahead, so near water shows the dark
+/// water body, as dark as the rock the gate excludes.
+///
+/// # Errors
+/// As [`camera_mass`].
+pub fn ground_water_mass(f: &CameraFeatures, cfg: &CameraBpaConfig) -> Result<Mass, DstError> {
+    camera_mass(&CameraFeatures { value: None, ..*f }, cfg)
+}
+
 /// Paper 001's water rule: where the laser got no valid return (water absorbs or mirrors the
 /// beam away) and the camera believes water, report a water obstacle. True when the share of
 /// invalid laser returns over the region is at least `min_invalid` and `Bel({water}) ≥
@@ -269,6 +284,35 @@ mod tests {
         let m = camera_mass(&tiny, &cfg).unwrap();
         assert!(m.bel(singleton(WATER)) < 0.3, "{m:?}");
         assert!(!water_obstacle(0.9, &m, 0.5, 0.5));
+    }
+
+    #[test]
+    fn dark_water_on_no_return_ground_is_water_but_a_dark_grey_obstacle_is_not() {
+        let cfg = CameraBpaConfig::default();
+        // Unsaturated and dark: near water (weak Fresnel mirror) or a grey rock.
+        let dark = CameraFeatures {
+            sv_ratio: Some(0.35),
+            value: Some(0.3),
+            glcm_contrast: Some(0.2),
+            ..MEASURED
+        };
+        let on_ground = ground_water_mass(&dark, &cfg).unwrap();
+        assert!(on_ground.bel(singleton(WATER)) > 0.7, "{on_ground:?}");
+        assert!(water_obstacle(0.9, &on_ground, 0.5, 0.5));
+        let obstacle = camera_mass(&dark, &cfg).unwrap();
+        assert!(obstacle.bel(singleton(WATER)) < 0.05, "{obstacle:?}");
+        // Dry, saturated terrain is no water on the ground either.
+        let soil = CameraFeatures {
+            sv_ratio: Some(0.7),
+            ..dark
+        };
+        let m = ground_water_mass(&soil, &cfg).unwrap();
+        assert!(m.pl(singleton(WATER)) < 0.25, "{m:?}");
+        assert!(!water_obstacle(0.9, &m, 0.5, 0.5));
+        assert_eq!(
+            ground_water_mass(&CameraFeatures::default(), &cfg).unwrap(),
+            Mass::vacuous(N).unwrap()
+        );
     }
 
     #[test]

@@ -21,7 +21,9 @@
 //!
 //! No allocation after [`CameraStage::new`], no panic on any frame or box.
 
-use crate::fusion::camera::{camera_mass, water_obstacle, CameraBpaConfig, CameraFeatures};
+use crate::fusion::camera::{
+    camera_mass, ground_water_mass, water_obstacle, CameraBpaConfig, CameraFeatures,
+};
 use crate::fusion::dst::Mass;
 use crate::io::camera::{Frame as CameraFrame, PixelFormat, FRAME_SLOT_BYTES};
 use crate::nn::Profile;
@@ -71,6 +73,9 @@ pub struct CameraStats {
     pub vacuous: u32,
     /// Water obstacles the last cycle reported (laser no-returns + camera water belief).
     pub water: u32,
+    /// No-return regions left unexamined so far (more than the pipeline's `MAX_WATER` in
+    /// one cycle).
+    pub water_regions_dropped: u64,
 }
 
 /// The camera stage (see the module documentation).
@@ -153,6 +158,11 @@ impl CameraStage {
         self.stats.fresh = self.fresh;
         self.stats.measured = 0;
         self.stats.vacuous = 0;
+    }
+
+    /// Counts `n` no-return regions the cycle could not examine.
+    pub fn count_water_dropped(&mut self, n: u64) {
+        self.stats.water_regions_dropped += n;
     }
 
     /// The statistics (last cycle and totals).
@@ -297,15 +307,15 @@ fn colour_features(
 
 /// The features of a patch of ground (the water rule's region): S/V ratio, value and
 /// contrast over the pixels of `rect` whose ray meets the ground plane `z = ground_z` (vehicle
-/// frame of `camera`) inside the axis-aligned footprint `[x_min, x_max, y_min, y_max]` —
-/// marked in `mask` (`width × height` of `img`) — so the dry ground a flat region's bounding
-/// rectangle takes in around a trapezoid does not count; no outline. Fewer than 4 such
-/// pixels: over the whole rectangle.
+/// frame of `camera`) at a point `inside` accepts — marked in `mask` (`width × height` of
+/// `img`) — so the dry ground a flat region's bounding rectangle takes in around a trapezoid
+/// (or around the region's own cells) does not count; no outline. Fewer than 4 such pixels:
+/// over the whole rectangle. [`footprint`] is the `inside` of an axis-aligned rectangle.
 pub fn region_features(
     img: &RgbImage<'_>,
     camera: &Camera,
     rect: Rect,
-    footprint: [f32; 4],
+    inside: impl Fn([f32; 3]) -> bool,
     ground_z: f32,
     mask: &mut [u8],
     ray: f32,
@@ -317,26 +327,33 @@ pub fn region_features(
         let (x0, y0, x1, y1) = rect.clip(w, h);
         for y in y0..y1 {
             for x in x0..x1 {
-                let inside = camera
+                let keep = camera
                     .to_plane(x as f32 + 0.5, y as f32 + 0.5, &plane)
-                    .is_some_and(|p| {
-                        p[0] >= footprint[0]
-                            && p[0] <= footprint[1]
-                            && p[1] >= footprint[2]
-                            && p[1] <= footprint[3]
-                    });
-                mask[y * w + x] = u8::from(inside);
-                on += u32::from(inside);
+                    .is_some_and(&inside);
+                mask[y * w + x] = u8::from(keep);
+                on += u32::from(keep);
             }
         }
     }
     colour_features(img, rect, mask, on, ray)
 }
 
+/// The `inside` test of [`region_features`] for the axis-aligned footprint `[x_min, x_max,
+/// y_min, y_max]` (m).
+pub fn footprint(f: [f32; 4]) -> impl Fn([f32; 3]) -> bool {
+    move |p| p[0] >= f[0] && p[0] <= f[1] && p[1] >= f[2] && p[1] <= f[3]
+}
+
 /// Cells per side of the [`WaterMap`] (1 m cells: 48 m × 48 m at most).
 pub const WATER_GRID: usize = 48;
 /// Edge of a water-map cell (m).
 pub const WATER_CELL_M: f32 = 1.0;
+/// Fine cells per coarse cell side: the water map also counts beams per
+/// `WATER_CELL_M / WATER_FINE` cell (0.25 m), so the camera measures only the pixels where the
+/// laser itself found no return, not the dry part of a 1 m cell the puddle's edge crosses.
+pub const WATER_FINE: usize = 4;
+const FINE_GRID: usize = WATER_GRID * WATER_FINE;
+
 /// A cell needs at least this many no-return beams to be a water candidate.
 pub const WATER_MIN_VOIDS: u16 = 6;
 /// Share of no-return beams among a region's ground beams for `water_obstacle`.
@@ -359,6 +376,8 @@ pub struct WaterRegion {
     pub invalid_share: f32,
     /// No-return beams in the region.
     pub voids: u32,
+    /// The region's label in its [`WaterMap`] ([`WaterMap::label_at`]), 1 and up.
+    pub label: u16,
 }
 
 /// Where the laser's beams found no return on the ground (paper 001: water absorbs the beam
@@ -367,6 +386,8 @@ pub struct WaterRegion {
 /// downward beams, placed where they would have met the ground plane). No allocation: fixed
 /// arrays of [`WATER_GRID`]².
 pub struct WaterMap {
+    fine_valid: [u8; FINE_GRID * FINE_GRID],
+    fine_void: [u8; FINE_GRID * FINE_GRID],
     valid: [u16; WATER_GRID * WATER_GRID],
     void: [u16; WATER_GRID * WATER_GRID],
     label: [u16; WATER_GRID * WATER_GRID],
@@ -387,6 +408,8 @@ impl WaterMap {
     /// An empty map.
     pub fn new() -> Self {
         Self {
+            fine_valid: [0; FINE_GRID * FINE_GRID],
+            fine_void: [0; FINE_GRID * FINE_GRID],
             valid: [0; WATER_GRID * WATER_GRID],
             void: [0; WATER_GRID * WATER_GRID],
             label: [0; WATER_GRID * WATER_GRID],
@@ -414,6 +437,8 @@ impl WaterMap {
         self.ny = cells(y_min, y_max);
         self.valid.fill(0);
         self.void.fill(0);
+        self.fine_valid.fill(0);
+        self.fine_void.fill(0);
         self.label.fill(0);
     }
 
@@ -427,10 +452,24 @@ impl WaterMap {
         (cx < self.nx && cy < self.ny).then_some(cy * WATER_GRID + cx)
     }
 
+    fn fine(&self, x: f32, y: f32) -> Option<usize> {
+        let k = WATER_FINE as f32 / WATER_CELL_M;
+        let cx = (x - self.x0) * k;
+        let cy = (y - self.y0) * k;
+        if !(cx >= 0.0 && cy >= 0.0) {
+            return None;
+        }
+        let (cx, cy) = (cx as usize, cy as usize);
+        (cx < self.nx * WATER_FINE && cy < self.ny * WATER_FINE).then_some(cy * FINE_GRID + cx)
+    }
+
     /// A ground return at `(x, y)`.
     pub fn add_valid(&mut self, x: f32, y: f32) {
         if let Some(i) = self.cell(x, y) {
             self.valid[i] = self.valid[i].saturating_add(1);
+        }
+        if let Some(j) = self.fine(x, y) {
+            self.fine_valid[j] = self.fine_valid[j].saturating_add(1);
         }
     }
 
@@ -439,11 +478,30 @@ impl WaterMap {
         if let Some(i) = self.cell(x, y) {
             self.void[i] = self.void[i].saturating_add(1);
         }
+        if let Some(j) = self.fine(x, y) {
+            self.fine_void[j] = self.fine_void[j].saturating_add(1);
+        }
+    }
+
+    /// True when `(x, y)` lies in region `label` (after [`WaterMap::regions`]) **and** its
+    /// fine cell ([`WATER_FINE`]) had more beams without a return than ground returns.
+    pub fn no_return_at(&self, x: f32, y: f32, label: u16) -> bool {
+        label != 0
+            && self.label_at(x, y) == label
+            && self
+                .fine(x, y)
+                .is_some_and(|j| self.fine_void[j] > self.fine_valid[j])
     }
 
     fn candidate(&self, i: usize) -> bool {
         let (v, n) = (u32::from(self.void[i]), u32::from(self.valid[i]));
         self.void[i] >= WATER_MIN_VOIDS && v as f32 >= WATER_MIN_INVALID * (v + n) as f32
+    }
+
+    /// The label of the candidate region the cell at `(x, y)` belongs to after
+    /// [`WaterMap::regions`] (0: no region, outside the map).
+    pub fn label_at(&self, x: f32, y: f32) -> u16 {
+        self.cell(x, y).map_or(0, |i| self.label[i])
     }
 
     /// Calls `f` with every 4-connected region of candidate cells (at least
@@ -490,16 +548,19 @@ impl WaterMap {
                 y_max: self.y0 + (y1 + 1) as f32 * WATER_CELL_M,
                 invalid_share: voids as f32 / (voids + valid).max(1) as f32,
                 voids,
+                label: next,
             });
         }
     }
 }
 
 impl CameraStage {
-    /// Paper 001's water rule on `region`: its rectangle on the ground projected into the
-    /// newest frame, the camera's mass there, and [`water_obstacle`] with the region's
-    /// no-return share. Returns the camera's Bel / Pl of water when it reports water.
-    pub fn water(&mut self, region: &WaterRegion) -> Option<(f32, f32)> {
+    /// Paper 001's water rule on `region` of `map` (after [`WaterMap::regions`]): its
+    /// rectangle on the ground projected into the newest frame, the camera's mass
+    /// ([`ground_water_mass`]) over the pixels whose ground point lies in one of the region's
+    /// own cells, in a fine cell where the laser had no return ([`WaterMap::no_return_at`]), and [`water_obstacle`] with the region's no-return share. Returns the
+    /// camera's Bel / Pl of water when it reports water.
+    pub fn water(&mut self, region: &WaterRegion, map: &WaterMap) -> Option<(f32, f32)> {
         if !self.applies || !self.fresh {
             return None;
         }
@@ -524,19 +585,24 @@ impl CameraStage {
         }
         self.convert(x0, y0, x1, y1);
         let img = RgbImage::new(&self.rgb, self.width, self.height).ok()?;
-        // The footprint in the frame's vehicle frame: the region moved by the ego motion
-        // (its small rotation between the two poses is neglected).
-        let (hx, hy) = (0.5 * size[0], 0.5 * size[1]);
+        // A pixel counts when its ground point (frame's vehicle frame), moved to the cycle's
+        // vehicle frame by the ego motion, falls in one of the region's cells.
+        let (pf, pn) = (self.pose_frame, self.pose_now);
+        let inside = |p: [f32; 3]| {
+            let (wx, wy) = pf.to_world(p[0], p[1]);
+            let (nx, ny) = pn.to_vehicle(wx, wy);
+            map.no_return_at(nx, ny, region.label)
+        };
         let f = region_features(
             &img,
             &self.camera,
             rect,
-            [fx - hx, fx + hx, fy - hy, fy + hy],
+            inside,
             0.0,
             &mut self.mask,
             self.params.sv_ray,
         );
-        let m = camera_mass(&f, &self.params.bpa).ok()?;
+        let m = ground_water_mass(&f, &self.params.bpa).ok()?;
         let w = crate::fusion::dst::singleton(crate::fusion::camera::WATER);
         water_obstacle(
             region.invalid_share,
@@ -595,6 +661,13 @@ mod tests {
         );
         // 600 voids against 30 + 6 * 10 ground returns.
         assert_eq!(r.voids, 600);
+        assert_eq!(m.label_at(11.5, 0.5), r.label);
+        assert_eq!(m.label_at(5.5, 0.5), 0, "a ground cell is in no region");
+        assert_eq!(m.label_at(-30.0, 0.5), 0, "outside the map");
+        assert!(m.no_return_at(11.2, 1.2, r.label));
+        // The fine cell of the 30 ground returns at (10.5, -0.5..-0.2) is not a no-return one.
+        assert!(!m.no_return_at(10.6, -0.4, r.label));
+        assert!(!m.no_return_at(11.2, 1.2, 0));
         assert!((r.invalid_share - 600.0 / 690.0).abs() < 1e-4, "{r:?}");
     }
 }

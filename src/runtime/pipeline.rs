@@ -501,12 +501,20 @@ impl<'a> Pipeline<'a> {
                     for p in f.points() {
                         w.map.add_void(p.x, p.y);
                     }
-                    let dets = &mut w.detections;
-                    w.map.regions(|r| {
-                        if nw >= dets.len() {
-                            return;
+                    // The regions first (the map labels its cells), then the camera on each.
+                    let mut regions = [None; MAX_WATER];
+                    let (mut nr, mut lost) = (0, 0u64);
+                    w.map.regions(|r| match regions.get_mut(nr) {
+                        Some(slot) => {
+                            *slot = Some(r);
+                            nr += 1;
                         }
-                        if let Some((bel, pl)) = c.water(&r) {
+                        None => lost += 1,
+                    });
+                    c.count_water_dropped(lost);
+                    let dets = &mut w.detections;
+                    for r in regions.iter().flatten() {
+                        if let Some((bel, pl)) = c.water(r, &w.map) {
                             dets[nw] = Detection {
                                 x: 0.5 * (r.x_min + r.x_max),
                                 y: 0.5 * (r.y_min + r.y_max),
@@ -523,7 +531,7 @@ impl<'a> Pipeline<'a> {
                             };
                             nw += 1;
                         }
-                    });
+                    }
                     camera.water = nw as u32;
                 }
                 let extra = match self.water.as_deref() {

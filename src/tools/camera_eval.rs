@@ -21,19 +21,19 @@
 //! written to disk.
 
 use crate::fusion::camera::{
-    camera_mass, CameraBpaConfig, CameraFeatures, OTHER, ROCK, SHRUB, TRUNK, WATER,
+    camera_mass, ground_water_mass, CameraBpaConfig, CameraFeatures, OTHER, ROCK, SHRUB, TRUNK,
+    WATER,
 };
 use crate::fusion::dst::singleton;
 use crate::io::camera::{FileFrameSource, Frame, FrameSource, FrameStatus, Pacing};
 use crate::perception::camera::evidence::box_rect;
 use crate::perception::camera::registration::Camera;
 use crate::perception::camera::traversable::RgbImage;
-use crate::runtime::camera::{object_features, region_features};
+use crate::runtime::camera::{footprint, object_features, region_features};
 use crate::tools::scenario::Manifest;
 use crate::tools::sim::camera::yuyv_rgb;
 use crate::tools::sim::session::{Event, Session};
-use crate::tools::sim::world::{Class, Shape};
-use crate::tools::sim::Rng;
+use crate::tools::sim::world::Class;
 use anyhow::{bail, Context};
 use clap::Parser;
 use std::path::PathBuf;
@@ -99,51 +99,6 @@ fn label_of(c: Class) -> u8 {
     }
 }
 
-fn jitter_world(s: &mut Session, seed: u64) {
-    let mut rng = Rng::new(seed, 77);
-    let mut u = |lo: f32, hi: f32| lo + (hi - lo) * rng.uniform();
-    for o in &mut s.world.objects {
-        o.x += u(-2.5, 2.5);
-        o.y += u(-1.0, 1.0);
-        let k = u(0.8, 1.25);
-        o.shape = match o.shape {
-            Shape::Box {
-                length,
-                width,
-                height,
-                yaw,
-            } => Shape::Box {
-                length: length * k,
-                width: width * k,
-                height: height * k,
-                yaw,
-            },
-            Shape::Cylinder { radius, height } => Shape::Cylinder {
-                radius: radius * k,
-                height: height * k,
-            },
-            Shape::Log {
-                radius,
-                length,
-                yaw,
-            } => Shape::Log {
-                radius: radius * k,
-                length: length * k,
-                yaw: yaw + u(-0.3, 0.3),
-            },
-            Shape::Ellipsoid { rx, ry, rz } => Shape::Ellipsoid {
-                rx: rx * k,
-                ry: ry * k,
-                rz: rz * k,
-            },
-            Shape::Surface { length, width } => Shape::Surface {
-                length: length * k,
-                width: width * k,
-            },
-        };
-    }
-}
-
 /// What one scene gave.
 pub struct SceneViews {
     /// Camera frames measured.
@@ -169,10 +124,12 @@ pub fn measure_scene(
     let Some(spec) = m.camera.clone() else {
         bail!("scenario {} has no camera", m.name);
     };
-    let mut s = Session::new(m)?;
-    if let Some(j) = jitter {
-        jitter_world(&mut s, j);
+    let mut m = m.clone();
+    if jitter.is_some() {
+        m.jitter = jitter;
     }
+    let m = &m;
+    let mut s = Session::new(m)?;
     let (w, h) = (usize::from(spec.width), usize::from(spec.height));
     let f = (spec.width as f64 / 2.0) / ((spec.hfov_deg as f64).to_radians() / 2.0).tan();
     let mt = spec.mount;
@@ -257,7 +214,7 @@ pub fn measure_scene(
                         &img,
                         &cam,
                         rect,
-                        [vx - hx, vx + hx, vy - hy, vy + hy],
+                        footprint([vx - hx, vx + hx, vy - hy, vy + hy]),
                         b.z,
                         &mut mask,
                         ray,
@@ -294,7 +251,7 @@ pub fn measure_scene(
                         &img,
                         &cam,
                         rect,
-                        [gx - 1.0, gx + 1.0, gy - 1.0, gy + 1.0],
+                        footprint([gx - 1.0, gx + 1.0, gy - 1.0, gy + 1.0]),
                         z,
                         &mut mask,
                         ray,
@@ -415,7 +372,14 @@ pub fn decide(
     for v in views {
         let l = v.label as usize;
         total[l] += 1;
-        let Ok(m) = camera_mass(&v.features, cfg) else {
+        // Water and the dry-ground squares are measured as the water rule measures a region
+        // of ground without laser returns (`ground_water_mass`); the rest as obstacles.
+        let mass = if v.label == WATER || v.label == GROUND {
+            ground_water_mass(&v.features, cfg)
+        } else {
+            camera_mass(&v.features, cfg)
+        };
+        let Ok(m) = mass else {
             conf[l][5] += 1;
             continue;
         };

@@ -212,6 +212,10 @@ pub struct Manifest {
     pub profile: String,
     /// Simulator scene (`None`: a recording).
     pub scene: Option<String>,
+    /// Layout jitter of the simulator scene (`jitter = J`, optional): every object moved and
+    /// resized by a generator seeded by `J` (`sim::jitter_world`), a differently laid-out
+    /// scene of the same kind. `None` (the committed scenarios): the scene as designed.
+    pub jitter: Option<u64>,
     /// The simulated vehicle (also what the recording's vehicle is said to do).
     pub vehicle: VehicleParams,
     /// Lasers.
@@ -268,6 +272,9 @@ impl Manifest {
         let _ = writeln!(s, "profile = \"{}\"", self.profile);
         if let Some(sc) = &self.scene {
             let _ = writeln!(s, "scene = \"{sc}\"");
+        }
+        if let Some(j) = self.jitter {
+            let _ = writeln!(s, "jitter = {j}");
         }
         let _ = writeln!(
             s,
@@ -447,6 +454,14 @@ impl Manifest {
             cycle_ms: u32::try_from(i(&t, "cycle_ms")?).context("cycle_ms")?,
             profile: s(&t, "profile")?,
             scene: s(&t, "scene").ok(),
+            jitter: match t.get("jitter") {
+                Some(v) => Some(
+                    v.as_integer()
+                        .and_then(|j| u64::try_from(j).ok())
+                        .ok_or_else(|| anyhow!("manifest: jitter is not a non-negative integer"))?,
+                ),
+                None => None,
+            },
             vehicle,
             lasers,
             camera,
@@ -610,6 +625,7 @@ mod tests {
             cycle_ms: 100,
             profile: "urban".into(),
             scene: Some("urban-static".into()),
+            jitter: None,
             vehicle: VehicleParams::default(),
             lasers: vec![LaserSpec {
                 name: "laser0".into(),

@@ -51,6 +51,7 @@ fn base(name: &str, description: &str, scene: &str, duration_ms: i64, cruise: f3
         cycle_ms: 100,
         profile: "urban".into(),
         scene: Some(scene.into()),
+        jitter: None,
         vehicle: VehicleParams {
             cruise_mps: cruise,
             ..VehicleParams::default()
@@ -245,6 +246,7 @@ pub fn write_recorded(dir: &Path, pcapng: &Path) -> Result<()> {
         cycle_ms: 100,
         profile: "urban".into(),
         scene: None,
+        jitter: None,
         vehicle: VehicleParams {
             cruise_mps: 0.0,
             ..VehicleParams::default()

@@ -24,6 +24,8 @@ pub mod session;
 pub mod vehicle;
 pub mod world;
 
+use world::{Shape, World};
+
 pub use vehicle::Vehicle;
 
 /// A seeded SplitMix64 generator: small, fast, and the same sequence on every machine.
@@ -165,7 +167,55 @@ mod tests {
     }
 }
 
-/// `ugv-perception sim --out DIR [--only NAME] [--recording FILE]`: writes the committed
+/// Moves (±2.5 m along, ±1 m across) and resizes (×0.8–1.25) every object of `world` with a
+/// generator seeded by `seed`: a differently laid-out scene of the same kind (the manifest's
+/// `jitter`).
+pub fn jitter_world(world: &mut World, seed: u64) {
+    let mut rng = Rng::new(seed, 77);
+    let mut u = |lo: f32, hi: f32| lo + (hi - lo) * rng.uniform();
+    for o in &mut world.objects {
+        o.x += u(-2.5, 2.5);
+        o.y += u(-1.0, 1.0);
+        let k = u(0.8, 1.25);
+        o.shape = match o.shape {
+            Shape::Box {
+                length,
+                width,
+                height,
+                yaw,
+            } => Shape::Box {
+                length: length * k,
+                width: width * k,
+                height: height * k,
+                yaw,
+            },
+            Shape::Cylinder { radius, height } => Shape::Cylinder {
+                radius: radius * k,
+                height: height * k,
+            },
+            Shape::Log {
+                radius,
+                length,
+                yaw,
+            } => Shape::Log {
+                radius: radius * k,
+                length: length * k,
+                yaw: yaw + u(-0.3, 0.3),
+            },
+            Shape::Ellipsoid { rx, ry, rz } => Shape::Ellipsoid {
+                rx: rx * k,
+                ry: ry * k,
+                rz: rz * k,
+            },
+            Shape::Surface { length, width } => Shape::Surface {
+                length: length * k,
+                width: width * k,
+            },
+        };
+    }
+}
+
+/// `ugv-perception sim --out DIR [--only NAME] [--seed S] [--jitter J] [--recording FILE]`: writes the committed
 /// scenarios (see [`catalog`]) into `DIR` and records each one's golden run
 /// (`replay --update-golden`).
 pub mod cmd {
@@ -188,6 +238,15 @@ pub mod cmd {
         /// Only the scenario of this name.
         #[arg(long)]
         only: Option<String>,
+        /// Simulator seed instead of the catalog's (sensor and camera noise); with `--jitter`,
+        /// scenes to measure on that are not the committed ones (write them to a temporary
+        /// folder, not over `hil/scenarios`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Lay the scene out differently: every object moved and resized by a generator seeded
+        /// by J (the manifest's `jitter`).
+        #[arg(long)]
+        jitter: Option<u64>,
         /// The TiM781S capture for the recorded scenario.
         #[arg(long, default_value = "hil/recordings/tim781s_1s.pcapng")]
         recording: PathBuf,
@@ -209,10 +268,14 @@ pub mod cmd {
             update_golden: true,
             ..Options::default()
         };
-        for m in catalog::simulated() {
+        for mut m in catalog::simulated() {
             if !want(&m.name) {
                 continue;
             }
+            if let Some(s) = a.seed {
+                m.seed = s;
+            }
+            m.jitter = a.jitter;
             let dir = a.out.join(&m.name);
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             std::fs::write(dir.join("manifest.toml"), m.to_toml())?;

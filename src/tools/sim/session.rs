@@ -120,12 +120,15 @@ impl Session {
             .scene
             .as_deref()
             .ok_or_else(|| anyhow!("scenario {} has no simulator scene", m.name))?;
-        let world = scenes::by_name(name).ok_or_else(|| {
+        let mut world = scenes::by_name(name).ok_or_else(|| {
             anyhow!(
                 "unknown scene `{name}` (known: {})",
                 scenes::NAMES.join(", ")
             )
         })?;
+        if let Some(j) = m.jitter {
+            super::jitter_world(&mut world, j);
+        }
         let mut lasers = Vec::new();
         for (i, l) in m.lasers.iter().enumerate() {
             let seed = m.seed.wrapping_add(i as u64 * 1_000_003);
@@ -401,6 +404,7 @@ mod tests {
             cycle_ms: 100,
             profile: "urban".into(),
             scene: Some("urban-static".into()),
+            jitter: None,
             vehicle: VehicleParams::default(),
             lasers: vec![LaserSpec {
                 name: "laser0".into(),
