@@ -1162,6 +1162,79 @@ mod tests {
     }
 
     #[test]
+    fn connect_reaches_exactly_the_pixels_a_reference_fill_reaches() {
+        let (w, h) = (37usize, 23usize);
+        for seed in 0..20u32 {
+            // A random mask (traversable share 40-80 %, some undecided) and a few seeds.
+            let mut s = seed.wrapping_mul(0x9e37_79b9) | 1;
+            let mut next = || {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                s
+            };
+            let share = 40 + seed % 5 * 10;
+            let mask: std::vec::Vec<u8> = (0..w * h)
+                .map(|_| match next() % 100 {
+                    v if v < share => TRAVERSABLE,
+                    v if v < share + 5 => UNDECIDED,
+                    _ => NOT_TRAVERSABLE,
+                })
+                .collect();
+            let seeds: std::vec::Vec<usize> =
+                (0..4).map(|_| next() as usize % (w * h + 3)).collect();
+            // Reference: a plain 4-neighbour fill.
+            let mut want = mask.clone();
+            let mut todo: std::vec::Vec<usize> = seeds
+                .iter()
+                .copied()
+                .filter(|&i| i < w * h && want[i] == TRAVERSABLE)
+                .collect();
+            let mut reached = std::vec![false; w * h];
+            while let Some(i) = todo.pop() {
+                if reached[i] || want[i] != TRAVERSABLE {
+                    continue;
+                }
+                reached[i] = true;
+                let (x, y) = (i % w, i / w);
+                if x > 0 {
+                    todo.push(i - 1);
+                }
+                if x + 1 < w {
+                    todo.push(i + 1);
+                }
+                if y > 0 {
+                    todo.push(i - w);
+                }
+                if y + 1 < h {
+                    todo.push(i + w);
+                }
+            }
+            for (m, r) in want.iter_mut().zip(&reached) {
+                if *m == TRAVERSABLE && !r {
+                    *m = 77;
+                }
+            }
+            let mut got = mask.clone();
+            let mut stack = std::vec![0u32; w * h];
+            let mut c = MaskCounts::default();
+            connect(
+                &mut got,
+                w,
+                h,
+                seeds.iter().copied(),
+                &mut stack,
+                77,
+                &mut c,
+            )
+            .unwrap();
+            assert_eq!(got, want, "seed {seed}");
+            let t = want.iter().filter(|&&m| m == TRAVERSABLE).count() as u32;
+            assert_eq!(c.traversable, t, "seed {seed}");
+        }
+    }
+
+    #[test]
     fn bad_buffers_are_refused() {
         let (rgb, cam) = scene();
         assert_eq!(
