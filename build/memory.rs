@@ -176,6 +176,14 @@ pub const SCHEMA: &[Region] = &[
         ],
     },
     Region {
+        name: "water",
+        meaning: "water map: ground beams returned and not, per 1 m and per fine cell, region labels",
+        keys: &[
+            ("grid_cells", "1 m cells per side of the water map (the region it covers, m)"),
+            ("fine_per_cell", "fine cells per 1 m cell side (beam counts per fine cell)"),
+        ],
+    },
+    Region {
         name: "accumulate",
         meaning: "pushbroom / multi-layer accumulation: world-frame points over the scan history",
         keys: &[(

@@ -21,6 +21,7 @@
 //!
 //! No allocation after [`CameraStage::new`], no panic on any frame or box.
 
+use crate::config::budget;
 use crate::fusion::camera::{
     camera_mass, ground_water_mass, water_obstacle, CameraBpaConfig, CameraFeatures,
 };
@@ -344,14 +345,14 @@ pub fn footprint(f: [f32; 4]) -> impl Fn([f32; 3]) -> bool {
     move |p| p[0] >= f[0] && p[0] <= f[1] && p[1] >= f[2] && p[1] <= f[3]
 }
 
-/// Cells per side of the [`WaterMap`] (1 m cells: 48 m × 48 m at most).
-pub const WATER_GRID: usize = 48;
+/// Cells per side of the [`WaterMap`] (1 m cells: `memory.toml [water] grid_cells`, 48 m × 48 m).
+pub const WATER_GRID: usize = budget::WATER_GRID_CELLS;
 /// Edge of a water-map cell (m).
 pub const WATER_CELL_M: f32 = 1.0;
 /// Fine cells per coarse cell side: the water map also counts beams per
 /// `WATER_CELL_M / WATER_FINE` cell (0.25 m), so the camera measures only the pixels where the
 /// laser itself found no return, not the dry part of a 1 m cell the puddle's edge crosses.
-pub const WATER_FINE: usize = 4;
+pub const WATER_FINE: usize = budget::WATER_FINE_PER_CELL;
 const FINE_GRID: usize = WATER_GRID * WATER_FINE;
 
 /// A cell needs at least this many no-return beams to be a water candidate.
@@ -405,6 +406,9 @@ impl Default for WaterMap {
 }
 
 impl WaterMap {
+    /// Bytes of one map (`memory.toml [water]`).
+    pub const BYTES: usize = core::mem::size_of::<Self>();
+
     /// An empty map.
     pub fn new() -> Self {
         Self {

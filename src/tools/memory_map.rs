@@ -133,6 +133,16 @@ pub fn regions() -> Vec<Region> {
             budget: b::ACCUMULATE_BUDGET_BYTES,
         },
         Region {
+            name: "water",
+            capacity: format!(
+                "{0}x{0} cells of 1 m, {1}x{1} fine cells each",
+                b::WATER_GRID_CELLS,
+                b::WATER_FINE_PER_CELL
+            ),
+            used: crate::runtime::camera::WaterMap::BYTES,
+            budget: b::WATER_BUDGET_BYTES,
+        },
+        Region {
             name: "nn",
             capacity: format!(
                 "{}-{}-{}-{} int8 network, classifier and masses",
