@@ -112,6 +112,20 @@ struct Args {
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
+    /// Growth of the adaptive element's edge per metre of range (m/m; default the
+    /// element's 0.025; the traditional variant is not changed).
+    #[arg(long)]
+    element_slope: Option<f32>,
+    /// Score this many proxy cases instead of the labelled frames: real pedestrian
+    /// cut-outs placed beside the dev frames' cars and structures (see `eval_proxy`).
+    #[arg(long)]
+    proxy: Option<usize>,
+    /// Seed of the proxy's cases.
+    #[arg(long, default_value_t = 2026)]
+    proxy_seed: u64,
+    /// The LiDARNet objects CSV for the proxy's cut-outs (default: the shared data's).
+    #[arg(long)]
+    lidarnet: Option<PathBuf>,
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -269,7 +283,9 @@ fn miss_stage(
     (stage, note)
 }
 
-fn miss_stage_of<'d>(
+/// [`miss_stage`] without the note: the stage, the main cluster's obstacle, the object's
+/// obstacle points in it and in all.
+pub(crate) fn miss_stage_of<'d>(
     f: &LabelledFrame,
     det: &'d Detector<'_>,
     l: &Labelled,
@@ -568,19 +584,46 @@ pub struct VariantScores {
     pub by_source: Vec<(&'static str, Score)>,
 }
 
+/// The two morphology variants: the adaptive element (its slope replaced when given) and
+/// the traditional one.
+pub fn variants(slope: Option<f32>) -> [(&'static str, Element); 2] {
+    let mut adaptive = Element::ADAPTIVE;
+    if let (Some(s), Element::DepthAdaptive { slope: to, .. }) = (slope, &mut adaptive) {
+        *to = s;
+    }
+    [
+        ("adaptive", adaptive),
+        ("traditional", Element::TRADITIONAL),
+    ]
+}
+
 /// Evaluate `frames` with both morphology variants.
+///
+/// # Errors
+/// A configuration the budget refuses.
 pub fn evaluate(
     frames: &[LabelledFrame],
     base: DetectConfig,
     min_points: usize,
     verbose: bool,
 ) -> anyhow::Result<Vec<(&'static str, VariantScores)>> {
+    evaluate_with(frames, base, min_points, verbose, None)
+}
+
+/// [`evaluate`] with the adaptive element's slope replaced when `slope` is given.
+///
+/// # Errors
+/// A configuration the budget refuses.
+pub fn evaluate_with(
+    frames: &[LabelledFrame],
+    base: DetectConfig,
+    min_points: usize,
+    verbose: bool,
+    slope: Option<f32>,
+) -> anyhow::Result<Vec<(&'static str, VariantScores)>> {
     let mut storage = DetectorStorage::new();
     let mut out = Vec::new();
-    for (name, element) in [
-        ("adaptive", Element::ADAPTIVE),
-        ("traditional", Element::TRADITIONAL),
-    ] {
+    for (name, element) in variants(slope) {
         let cfg = DetectConfig {
             element,
             report_rejected: true,
@@ -677,6 +720,52 @@ pub fn print_summary(variants: &[(&str, VariantScores)]) {
     }
 }
 
+/// `eval --proxy N`: draw the cases with the reference configuration, score both variants
+/// of `cfg` on them.
+fn proxy(
+    frames: &[LabelledFrame],
+    peds: &[super::eval_proxy::PedSource],
+    reference: DetectConfig,
+    cfg: DetectConfig,
+    a: &Args,
+    n: usize,
+) -> anyhow::Result<ExitCode> {
+    use super::eval_proxy as p;
+    if n == 0 {
+        bail!("--proxy needs at least one case");
+    }
+    let opts = p::ProxyOptions {
+        cases: n,
+        seed: a.proxy_seed,
+        keep_rings: a.keep_rings,
+        z_offset: a.z_offset,
+    };
+    let mut storage = DetectorStorage::new();
+    let (cases, rejected) = p::draw_cases(frames, peds, reference, &opts, &mut storage)?;
+    let lidarnet = peds.iter().filter(|s| s.kind == "lidarnet").count();
+    println!(
+        "proxy: {} cases (seed {}) on {} host frames, {} pedestrian cut-outs ({} LiDARNet, {} dev); draws refused: {}",
+        cases.len(),
+        a.proxy_seed,
+        frames.len(),
+        peds.len(),
+        lidarnet,
+        peds.len() - lidarnet,
+        rejected
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for (name, element) in variants(a.element_slope) {
+        let c = DetectConfig { element, ..cfg };
+        let verbose = a.verbose.then_some(name);
+        let scores = p::score_cases(&cases, frames, peds, c, &opts, &mut storage, verbose)?;
+        p::print_scores(name, &scores);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 /// Every `k`-th laser ring of a scan stored ring by ring with the azimuth rising along each
 /// ring (KITTI, SemanticKITTI): a new ring starts where the azimuth falls by more than 1 rad
 /// (the wrap at ±180°, or the edge of a camera-cropped view).
@@ -705,7 +794,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         Ok(a) => a,
         Err(code) => return Ok(code),
     };
-    let (mut kitti, mut argo, mut sk) = (a.kitti, a.argoverse, a.semantickitti);
+    let (mut kitti, mut argo, mut sk) = (
+        a.kitti.clone(),
+        a.argoverse.clone(),
+        a.semantickitti.clone(),
+    );
     if kitti.is_empty() && argo.is_empty() && sk.is_empty() {
         let Some(d) = dataset::shared_lidar_dir() else {
             bail!("no --kitti / --argoverse given and ../shared/data/lidar not found");
@@ -730,6 +823,23 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if frames.is_empty() {
         bail!("no frames found");
     }
+    // The proxy's cut-outs come from the frames as recorded (the proxy thins them itself).
+    let proxy_peds = match a.proxy {
+        Some(_) => {
+            let csv = match &a.lidarnet {
+                Some(p) => p.clone(),
+                None => dataset::shared_lidar_dir()
+                    .map(|d| d.join("lidarnet_objects/lidarnet_objects.csv"))
+                    .ok_or_else(|| {
+                        anyhow::anyhow!("--lidarnet not given and ../shared/data/lidar not found")
+                    })?,
+            };
+            let mut peds = super::eval_proxy::load_lidarnet_peds(&csv)?;
+            peds.extend(super::eval_proxy::dev_peds(&frames));
+            peds
+        }
+        None => Vec::new(),
+    };
     if a.keep_rings == 0 {
         bail!("--keep-rings must be at least 1");
     }
@@ -750,6 +860,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
     }
     let mut cfg = a.grid.checked_config()?;
+    let reference = cfg;
+    if let Some(v) = a.element_slope {
+        if !(v.is_finite() && (0.0..=0.2).contains(&v)) {
+            bail!("--element-slope must be a number of m/m in 0..=0.2");
+        }
+    }
     if a.no_margin {
         cfg.roi_margin_m = 0.0;
     }
@@ -796,7 +912,10 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;
     }
-    let variants = evaluate(&frames, cfg, a.min_points, a.verbose)?;
+    if let Some(n) = a.proxy {
+        return proxy(&frames, &proxy_peds, reference, cfg, &a, n);
+    }
+    let variants = evaluate_with(&frames, cfg, a.min_points, a.verbose, a.element_slope)?;
     let pooled: Vec<(&str, Score)> = variants
         .iter()
         .map(|(n, v)| (*n, v.pooled.clone()))

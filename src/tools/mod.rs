@@ -9,6 +9,7 @@ pub mod detect;
 pub mod dst;
 pub mod emulate;
 pub mod eval;
+pub mod eval_proxy;
 pub mod ground_eval;
 pub mod logger;
 pub mod memory_map;

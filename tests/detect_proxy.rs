@@ -1,0 +1,95 @@
+//! `eval --proxy N` through the real binary (real pedestrian cut-outs placed in the real dev
+//! frames): the cases are seeded and deterministic, every case is counted once per grouping,
+//! and a pedestrian placed alone on open ground is found (the control that says the
+//! composition itself does not destroy the body).
+//!
+//! Reads the shared data (`../shared/data/lidar`); prints SKIPPED and passes when it is absent.
+
+use std::process::Command;
+
+fn data_present() -> bool {
+    ugv_perception::tools::dataset::shared_lidar_dir()
+        .is_some_and(|d| d.join("lidarnet_objects/lidarnet_objects.csv").is_file())
+}
+
+fn proxy(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .arg("eval")
+        .args(args)
+        .output()
+        .expect("binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Rows of one variant: (group, bin, cases, pedestrians found).
+fn rows(text: &str, variant: &str) -> Vec<(String, String, usize, usize)> {
+    text.lines()
+        .filter(|l| l.starts_with(&format!("| {variant} |")))
+        .map(|l| {
+            let f: Vec<&str> = l.split('|').map(str::trim).collect();
+            let found: usize = f[5].split('/').next().unwrap().parse().unwrap();
+            (
+                f[2].to_string(),
+                f[3].to_string(),
+                f[4].parse().unwrap(),
+                found,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn proxy_cases_are_seeded_counted_and_the_alone_control_is_found() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let a = proxy(&["--proxy", "96", "--proxy-seed", "7"]);
+    assert_eq!(
+        a,
+        proxy(&["--proxy", "96", "--proxy-seed", "7"]),
+        "deterministic"
+    );
+    assert!(a.starts_with("proxy: 96 cases (seed 7)"), "{a}");
+    let b = proxy(&["--proxy", "96", "--proxy-seed", "8"]);
+    assert_ne!(a, b, "another seed draws other cases");
+    for variant in ["adaptive", "traditional"] {
+        let r = rows(&a, variant);
+        let all = r.iter().find(|x| x.0 == "all").expect("pooled row");
+        assert_eq!(all.2, 96);
+        for group in ["data", "gap", "kind", "source"] {
+            let n: usize = r.iter().filter(|x| x.0 == group).map(|x| x.2).sum();
+            assert_eq!(n, 96, "{group} bins hold every case once");
+            let found: usize = r.iter().filter(|x| x.0 == group).map(|x| x.3).sum();
+            assert_eq!(found, all.3, "{group}");
+        }
+        let alone = r
+            .iter()
+            .find(|x| x.0 == "kind" && x.1 == "alone")
+            .expect("alone cases drawn");
+        assert!(alone.2 >= 5, "{alone:?}");
+        assert!(
+            alone.3 * 10 >= alone.2 * 9,
+            "{variant}: a pedestrian alone on open ground is found: {alone:?}"
+        );
+    }
+}
+
+#[test]
+fn proxy_refuses_zero_cases() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["eval", "--proxy", "0"])
+        .output()
+        .expect("binary runs");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--proxy"));
+}
