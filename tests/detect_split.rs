@@ -459,3 +459,63 @@ fn a_far_short_person_beside_a_wall_is_kept_by_the_range_dependent_gates() {
         .count();
     assert_eq!(on_wall, 1, "{ranged:?}");
 }
+
+/// A real KITTI pedestrian 0.3 m beside a hedge that runs round a corner (an L of two
+/// 1.8 m-high walls, 10 m and 6 m long): the minimum-area rectangle of the hedge holds the
+/// pedestrian, so the person pass's clearance test against the whole rest (the former rule)
+/// gives the pedestrian back to the hedge; against the hedge's cells within 3 m of it
+/// (`PersonSplit::clearance_window_m`, default) the pedestrian is kept.
+#[test]
+fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let frames = kitti_frames(&d);
+    let (f, ped) = frames
+        .iter()
+        .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
+        .filter(|(_, l)| l.class == Class::Pedestrian && (5.0..18.0).contains(&l.center[0]))
+        .max_by_key(|(f, l)| cut_out(f, l).len())
+        .unwrap();
+    let ped_pts = cut_out(f, ped);
+    let ground = -1.7;
+    let bottom = ped.center[2] - ped.size[2] * 0.5;
+    // Hedge: x 8–18 at y = -3, then x = 18 from y = -3 to 3.
+    let mut points = flat_ground(ground);
+    for i in 0..=200 {
+        for k in 0..18 {
+            let z = ground + 0.1 * k as f32;
+            points.push(Point::new(8.0 + 0.05 * i as f32, -3.0, z, 0.3));
+            if i <= 120 {
+                points.push(Point::new(18.0, -3.0 + 0.05 * i as f32, z, 0.3));
+            }
+        }
+    }
+    let min_y = ped_pts.iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
+    let dy = -3.0 + 0.3 - min_y;
+    let target = [13.0, ped.center[1] + dy];
+    points.extend(ped_pts.iter().map(|p| {
+        Point::new(
+            p.x - ped.center[0] + target[0],
+            p.y + dy,
+            p.z - bottom + ground,
+            p.reflectance,
+        )
+    }));
+    let with_window = |w: f32| DetectConfig {
+        split: Some(SplitConfig {
+            person: Some(ugv_perception::perception::detect::PersonSplit {
+                clearance_window_m: w,
+                ..Default::default()
+            }),
+            ..SplitConfig::default()
+        }),
+        ..DetectConfig::default()
+    };
+    let whole = run(with_window(f32::INFINITY), &points);
+    assert_eq!(near(&whole, target[0], target[1], 1.0), 0, "{whole:?}");
+    let local = run(DetectConfig::default(), &points);
+    assert_eq!(near(&local, target[0], target[1], 1.0), 1, "{local:?}");
+    assert_eq!(run(with_window(3.0), &points), local);
+}

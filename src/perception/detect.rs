@@ -175,7 +175,10 @@ pub struct PersonSplit {
     /// length within this range (m, default 2.5–5.0) and width at most
     /// [`PersonSplit::car_max_width_m`]. A person beside a car widens or lengthens the
     /// footprint beyond it; a car alone, whose sparse returns the touching-cells join would
-    /// cut into pieces, is left whole.
+    /// cut into pieces, is left whole. The price (`eval --proxy`, README *Proxy*): a person
+    /// beside a pole, a bush or a sign whose joint footprint is car-sized stays merged;
+    /// `(∞, ∞)` exempts nothing (`eval --no-person-car-exemption`), which cuts a
+    /// person-sized piece off a partly seen dev car.
     pub car_length_m: (f32, f32),
     /// Widest footprint of one car (m, default 2.0).
     pub car_max_width_m: f32,
@@ -211,6 +214,12 @@ pub struct PersonSplit {
     /// left of its component (default 0.25: a person's half-width; a person stands beside
     /// a car or a wall, not in its outline, where a car's own corners and roof come apart).
     pub min_clearance_m: f32,
+    /// The footprint of "what is left" in that test is taken over its cells within this
+    /// distance (m) of the piece's centre (default 3.0, about a car's half-diagonal): near a
+    /// car that is the car's outline, but beside a long wall, a hedge round a corner or a
+    /// building, whose rectangle as a whole would hold a person standing next to them, it
+    /// is the outline of the stretch the person stands by. `f32::INFINITY`: the whole rest.
+    pub clearance_window_m: f32,
 }
 
 impl PersonSplit {
@@ -283,6 +292,7 @@ impl Default for PersonSplit {
             max_bottom_m: 1.0,
             min_points: 10,
             min_clearance_m: 0.25,
+            clearance_window_m: 3.0,
         }
     }
 }
@@ -1026,7 +1036,7 @@ impl<'a> Detector<'a> {
                 person_like,
             ) {
                 if given > 0 {
-                    let clear = person.min_clearance_m;
+                    let clear = (person.min_clearance_m, person.clearance_window_m);
                     let kept =
                         self.keep_outside(idx, start, end, (first_new, next), clear, &mut hull);
                     next = first_new + kept;
@@ -1042,40 +1052,49 @@ impl<'a> Detector<'a> {
 
     /// Of the person pieces `first..next` cut from cluster `idx` (cells `stack[start..end]`),
     /// keep those whose centre lies at least `clear` m outside the footprint of what is left
-    /// (its minimum-area rectangle): a person stands beside a car or a wall, not inside its
-    /// outline, where the roof, bonnet and corner returns of a car come apart.
+    /// near them (the minimum-area rectangle of its cells within `window` m of the piece's
+    /// centre): a person stands beside a car or a wall, not inside its outline, where the
+    /// roof, bonnet and corner returns of a car come apart.
     /// The others go back to `idx`; the kept ones are renumbered from `first`. Returns how
-    /// many were kept.
+    /// many were kept. O(pieces × cells), at most 32 pieces.
     fn keep_outside(
         &mut self,
         idx: usize,
         start: usize,
         end: usize,
         (first, next): (u16, u16),
-        clear: f32,
+        (clear, window): (f32, f32),
         hull: &mut Hull,
     ) -> u16 {
         let geom = *self.grid.geometry();
         let label = idx as u16 + 1;
         let n = usize::from(next - first).min(32);
         let mut sums = [(0.0f32, 0.0f32, 0u32); 32];
-        hull.clear();
         for &i in &self.stack[start..end] {
-            let (x, y) = geom.cell_center(i as usize);
             let l = self.labels[i as usize];
-            if l == label {
-                hull.push((x, y));
-            } else if l >= first && usize::from(l - first) < n {
+            if l >= first && usize::from(l - first) < n {
+                let (x, y) = geom.cell_center(i as usize);
                 let s = &mut sums[usize::from(l - first)];
                 *s = (s.0 + x, s.1 + y, s.2 + 1);
             }
         }
-        let rest = hull.min_area_rect(geom.cell_m() * 0.5);
         let mut map = [label; 32];
         let mut kept = 0u16;
         for (j, &(sx, sy, c)) in sums[..n].iter().enumerate() {
+            let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
+            // Cells are visited in row-major order, as the hull needs.
+            hull.clear();
+            for &i in &self.stack[start..end] {
+                if self.labels[i as usize] == label {
+                    let (x, y) = geom.cell_center(i as usize);
+                    if libm::fabsf(x - cx) <= window && libm::fabsf(y - cy) <= window {
+                        hull.push((x, y));
+                    }
+                }
+            }
+            let rest = hull.min_area_rect(geom.cell_m() * 0.5);
             let inside = rest.is_some_and(|r| {
-                let (px, py) = (sx / c.max(1) as f32 - r.x, sy / c.max(1) as f32 - r.y);
+                let (px, py) = (cx - r.x, cy - r.y);
                 let (cs, sn) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
                 let u = px * cs + py * sn;
                 let w = -px * sn + py * cs;

@@ -109,6 +109,14 @@ struct Args {
     /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
     #[arg(long)]
     person_vertical_step: Option<f32>,
+    /// Person pass: judge a person piece's clearance against what is left within this
+    /// many m of it (`PersonSplit::clearance_window_m`; `inf`: the whole rest, as before).
+    #[arg(long)]
+    person_clearance_window: Option<f32>,
+    /// Person pass: search also the components whose footprint is that of one car
+    /// (`PersonSplit::car_length_m` emptied).
+    #[arg(long)]
+    no_person_car_exemption: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -266,7 +274,7 @@ pub const MISS_STAGES: [&str; 7] = [
 /// after the frame; `taken` lists the clusters of kept obstacles matched to other objects.
 /// Also a note for `--verbose`: the main cluster's box and how many of the object's obstacle
 /// points it holds.
-fn miss_stage(
+pub(crate) fn miss_stage(
     f: &LabelledFrame,
     det: &Detector<'_>,
     l: &Labelled,
@@ -741,6 +749,7 @@ fn proxy(
         z_offset: a.z_offset,
     };
     let mut storage = DetectorStorage::new();
+    let reference = p::reference_config(reference);
     let (cases, rejected) = p::draw_cases(frames, peds, reference, &opts, &mut storage)?;
     let lidarnet = peds.iter().filter(|s| s.kind == "lidarnet").count();
     println!(
@@ -878,6 +887,19 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.vertical_step_deg = v;
+        }
+    }
+    if let Some(v) = a.person_clearance_window {
+        if v.is_nan() || v <= 0.0 {
+            bail!("--person-clearance-window must be a positive number of m (or inf)");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.clearance_window_m = v;
+        }
+    }
+    if a.no_person_car_exemption {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.car_length_m = (f32::INFINITY, f32::INFINITY);
         }
     }
     if let Some(sp) = cfg.split.as_mut() {

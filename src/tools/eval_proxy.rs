@@ -9,7 +9,8 @@
 //!   signs: a kept obstacle matching no label and lying in no labelled box), on its left or
 //!   right as seen from the sensor or in front of it, with a gap of 0.2–1.5 m between the
 //!   neighbour's box and the pedestrian's nearest point (the gap reported is the one
-//!   measured after placement);
+//!   measured after placement, to that box or to the nearest obstacle point of the host,
+//!   whichever is nearer: another piece of a wall, a second car);
 //! - **alone** (`free`): on open ground with no obstacle point within 2 m, the control that
 //!   separates the losses to range from the losses to merging.
 //!
@@ -26,9 +27,10 @@
 //! obstacle point may lie within 0.15 m of its points. A case is kept only when the
 //! pedestrian, and a car neighbour, still hold ≥ 20 points (the hidden sets' rule).
 //!
-//! The cases are drawn with a seeded generator and the *reference* detector (the default
-//! configuration for the given ROI and cell), so every variant under test sees the same
-//! cases; `eval`'s ablation flags change only the detector that is scored.
+//! The cases are drawn with a seeded generator and the *reference* detector
+//! ([`reference_config`]: the given ROI and cell, the element and coarse split pinned, no
+//! person pass), so every variant under test sees the same cases; `eval`'s ablation flags
+//! change only the detector that is scored.
 //!
 //! Scored per case: the pedestrian found (a kept obstacle within 1 m of its centre; greedy
 //! one-to-one matching with the neighbour, as `eval`), the neighbour found (car: its label's
@@ -45,7 +47,7 @@
 //! there is no motion blur, no mixed pixels at the body's edge, and no second return.
 
 use super::dataset::{Class, Labelled, LabelledFrame};
-use super::eval::{match_objects, miss_stage_of, MISS_STAGES};
+use super::eval::{match_objects, miss_stage, miss_stage_of, MISS_STAGES};
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use anyhow::{bail, Context};
@@ -265,7 +267,8 @@ pub struct Case {
     pub ground_z: f32,
     /// Phase of the sampling grid (in steps).
     pub phase: [f32; 2],
-    /// Measured gap to the neighbour's box (m; 0 when alone).
+    /// Measured gap (m; 0 when alone): from the body's nearest point to the neighbour's box
+    /// or to the nearest obstacle point of the host, whichever is nearer.
     pub gap: f32,
     /// Range of its centre (m).
     pub range: f32,
@@ -499,6 +502,31 @@ pub struct ProxyOptions {
     pub z_offset: f32,
 }
 
+/// The detector that draws the cases: `base`'s ROI, cell and height band with the element
+/// and coarse split pinned to their values when the proxy was written (0.3 m + 0.025 m/m,
+/// 0.3–0.9 m; split above 2.6 × 5.5 m over gaps of 0.2 m + 0.01 m/m, pieces of ≥ 5 cells)
+/// and no person pass, so the cases stay the same while those defaults are tuned (the
+/// ground segmentation is not pinned).
+pub fn reference_config(base: DetectConfig) -> DetectConfig {
+    DetectConfig {
+        element: crate::perception::morph::Element::DepthAdaptive {
+            near_m: 0.3,
+            slope: 0.025,
+            min_m: 0.3,
+            max_m: 0.9,
+        },
+        split: Some(crate::perception::detect::SplitConfig {
+            max_width_m: 2.6,
+            max_length_m: 5.5,
+            gap_m: 0.2,
+            gap_per_m: 0.01,
+            min_piece_cells: 5,
+            person: None,
+        }),
+        ..base
+    }
+}
+
 fn in_roi(cfg: &DetectConfig, x: f32, y: f32) -> bool {
     let r = cfg.roi;
     x >= r.x_min && x < r.x_max && y >= r.y_min && y < r.y_max
@@ -690,7 +718,9 @@ pub fn draw_cases(
             }
             let shift = range - src.range();
             let placed = place(src, rot, shift, g);
-            // Free space: no obstacle point within 0.15 m of the body (2 m when alone).
+            // Free space: no obstacle point within 0.15 m of the body (2 m when alone). The
+            // gap of the report is the distance to the nearest obstacle point, whichever
+            // object it belongs to (another piece of a wall, a second car).
             let clear = if neighbour == Neighbour::Alone {
                 2.0
             } else {
@@ -700,13 +730,18 @@ pub fn draw_cases(
                 .iter()
                 .map(|p| (p.x - target.0).hypot(p.y - target.1))
                 .fold(0.0f32, f32::max)
-                + clear;
-            let blocked = obstacle_pts.iter().any(|q| {
-                (q.x - target.0).abs() <= reach
-                    && (q.y - target.1).abs() <= reach
-                    && placed.iter().any(|p| (p.x - q.x).hypot(p.y - q.y) < clear)
-            });
-            if blocked {
+                + 2.0;
+            let nearest = obstacle_pts
+                .iter()
+                .filter(|q| (q.x - target.0).abs() <= reach && (q.y - target.1).abs() <= reach)
+                .map(|q| {
+                    placed
+                        .iter()
+                        .map(|p| (p.x - q.x).hypot(p.y - q.y))
+                        .fold(f32::INFINITY, f32::min)
+                })
+                .fold(f32::INFINITY, f32::min);
+            if nearest < clear {
                 *rejected.entry("not free").or_default() += 1;
                 continue;
             }
@@ -721,6 +756,7 @@ pub fn draw_cases(
                 *rejected.entry("gap off").or_default() += 1;
                 continue;
             }
+            let gap = gap.min(nearest);
             let (mut x0, mut x1, mut y0, mut y1) = (
                 f32::INFINITY,
                 f32::NEG_INFINITY,
@@ -906,6 +942,11 @@ pub fn score_cases(
             on_ped,
             lost_at,
         };
+        if let (Some(v), Some(_)) = (verbose, lost_at) {
+            let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
+            let (_, note) = miss_stage(&frame, &det, &case.label, &taken);
+            println!("{v:<12} proxy miss: {note}");
+        }
         if let Some(v) = verbose {
             println!(
                 "{v:<12} proxy {}/{} {} beside {} gap {:.2} m at ({:.1}, {:.1}) r {:.1} m: pedestrian {} neighbour {}{}",
