@@ -8,6 +8,8 @@
 //! - no labelled car of the dev set is split into more obstacles than without the pass;
 //! - a short person at 24 m beside a wall, as a 32-beam sensor sees it (top return 1.05 m):
 //!   lost with the fixed person gates, kept with the range-dependent ones.
+//! - a real pedestrian 0.3 m beside an L-shaped hedge: merged when the person pass's
+//!   clearance is judged against the whole hedge's rectangle, kept with the local window.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
