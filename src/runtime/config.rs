@@ -140,6 +140,9 @@ pub struct TaskConfig {
     pub profile: Profile,
     /// Cycle trigger.
     pub trigger: Trigger,
+    /// With `trigger = "scan"`: the longest a cycle waits for another laser's scan that is
+    /// due within half a cycle (µs; 0: never waits). See `runtime::coalesce`.
+    pub coalesce_us: u32,
     /// How long scans stay in the accumulated cloud (ms).
     pub history_ms: u32,
     /// A laser whose newest scan with valid points was received this long ago is timed out
@@ -230,6 +233,7 @@ pub const TASK_KEYS: &[&str] = &[
     "cpu",
     "profile",
     "trigger",
+    "coalesce_us",
     "history_ms",
     "sensor_timeout_ms",
     "duration_s",
@@ -579,6 +583,10 @@ fn parse_task(t: Option<&Table>, slowest_scan_ms: u32) -> Result<TaskConfig, Con
         "scan" => Trigger::Scan,
         o => return Err(err("task.trigger", format!("`{o}` is not tick or scan"))),
     };
+    let coalesce_us = get_u32(t, p, "coalesce_us")?.unwrap_or(2000);
+    if coalesce_us > 100_000 {
+        return Err(err("task.coalesce_us", "must be 0..=100000"));
+    }
     let history_ms = get_u32(t, p, "history_ms")?.unwrap_or(1000);
     let sensor_timeout_ms = get_u32(t, p, "sensor_timeout_ms")?
         .unwrap_or_else(|| default_sensor_timeout_ms(cycle_ms, slowest_scan_ms));
@@ -606,6 +614,7 @@ fn parse_task(t: Option<&Table>, slowest_scan_ms: u32) -> Result<TaskConfig, Con
         cpu,
         profile,
         trigger,
+        coalesce_us,
         history_ms,
         sensor_timeout_ms,
         duration_s,

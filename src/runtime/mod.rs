@@ -8,6 +8,7 @@
 //! | [`clock`] | the injectable clock: monotonic when live, stepped by hand in a replay |
 //! | [`config`] | the TOML configuration of `ugv-perception run --config` |
 //! | [`task`] | the live task: readers, queues, the real-time thread, transmit, heartbeat |
+//! | [`coalesce`] | scan-triggered cycles: start now, or wait briefly for another laser's scan that is due |
 //! | [`watch`] | a laser's data age for the heartbeat: its reader's newest receive stamp, the cycle's verdict on content |
 //! | [`rt`] | SCHED_FIFO, mlockall, pinning, pre-faulted stack, signals (the unsafe calls) |
 //! | [`alloc`] | the counting global allocator behind `allocations_after_start` |
@@ -20,6 +21,7 @@
 pub mod alloc;
 pub mod camera;
 pub mod clock;
+pub mod coalesce;
 pub mod config;
 pub mod cycle;
 pub mod histogram;

@@ -67,6 +67,7 @@ use crate::wire::lms2xx::Baud;
 
 use super::camera::CameraParams;
 use super::clock::Clock;
+use super::coalesce::Coalescer;
 use super::config::{CameraConfig, CameraSource, CanBackendKind, LaserDriver, RunConfig, Trigger};
 use super::cycle::CycleParams;
 use super::histogram::{Histogram, Quantiles};
@@ -132,24 +133,39 @@ pub struct TaskSummary {
     pub latency: LatencyReport,
 }
 
-/// Where the time from a scan's last byte read to its cycle's CAN frames goes, per cycle
-/// that placed a scan, measured from its newest scan's receive stamp (the reader thread's).
+/// Where the time from a scan telegram's last byte read to its cycle's CAN frames goes: one
+/// sample per telegram (every telegram a cycle placed, also those a cycle served together),
+/// from its receive stamp (the reader thread's, after the telegram's last byte was read).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LatencyReport {
-    /// Receive stamp → the cycle that places it starts (the hand-off's wake-up).
+    /// Receive stamp → taken from its channel by the perception thread (it waits here while
+    /// a cycle runs, and for the poll).
     pub wake: Quantiles,
-    /// Cycle start → vehicle inputs and scans drained and placed (pose, accumulation).
+    /// Taken → placed in its laser's accumulator (pose at its time, mount transform).
     pub place: Quantiles,
-    /// Scans placed → the cycle's step done (detection … decisions, frames encoded).
+    /// Placed → its cycle's step starts (waiting for another laser's scan that is due,
+    /// [`super::coalesce`], and placing the batch's other scans).
+    pub hold: Quantiles,
+    /// Per cycle that served a telegram: step start → frames encoded (detection …
+    /// decisions).
     pub step: Quantiles,
-    /// Cycle time (start → frames queued), every cycle.
+    /// Cycle time (placement + step + frames queued), every cycle.
     pub cycle: Quantiles,
     /// Receive stamp → the cycle's frames in the transmit queue.
     pub queued: Quantiles,
     /// Receive stamp → the cycle's frames written to the CAN backend (the can-io thread saw
-    /// its queue empty after writing; cycles whose frames it found mixed with the next
-    /// cycle's are not sampled).
+    /// the transmit queue empty after that cycle's frames were queued; a telegram whose
+    /// cycle's frames it found mixed with the next cycle's counts at the later time).
     pub written: Quantiles,
+    /// Cycles that served more than one telegram.
+    pub coalesced_cycles: u64,
+    /// Cycles whose start waited for another laser's scan that was due.
+    pub held_cycles: u64,
+    /// Of those, cycles that got the awaited scan before the wait's deadline.
+    pub held_served: u64,
+    /// Telegrams beyond the per-cycle sample table ([`MAX_SAMPLED`]), placed but not in
+    /// the latency figures (counted, not hidden).
+    pub unsampled: u64,
     /// Minor page faults of the perception thread in its loop.
     pub minor_faults: u64,
     /// Major page faults of the perception thread in its loop.
@@ -157,6 +173,19 @@ pub struct LatencyReport {
     /// Cycles of the perception thread that took at least one page fault.
     pub cycles_with_faults: u64,
 }
+
+/// Telegrams one cycle keeps latency samples of (more are counted in
+/// [`LatencyReport::unsampled`]).
+pub const MAX_SAMPLED: usize = 64;
+
+/// One telegram's latency sample handed to the can-io thread: the cycle that served it and
+/// its receive stamp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct WrittenSample {
+    cycle: u64,
+    received_at: Instant,
+}
+
 impl core::fmt::Display for TaskSummary {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
@@ -230,8 +259,8 @@ struct Shared {
     brake_cycles: AtomicU64,
     can_rx: AtomicU64,
     can_rx_e2e_errors: AtomicU64,
-    /// The last cycle that placed a scan: its newest scan's receive stamp (µs) << 16 | its
-    /// cycle number & 0xffff, stored after its frames were queued; `u64::MAX`: none yet.
+    /// The number of the last cycle that placed a scan, stored after its frames and its
+    /// [`WrittenSample`]s were queued; `u64::MAX`: none yet.
     last_cycle: AtomicU64,
 }
 
@@ -376,6 +405,9 @@ pub fn run(
     );
     let events: Arc<DropOldestQueue<MonitorEvent>> =
         Arc::new(DropOldestQueue::new(256).map_err(|_| TaskError::Laser(0, "event queue"))?);
+    let samples: Arc<DropOldestQueue<WrittenSample>> = Arc::new(
+        DropOldestQueue::new(8 * MAX_SAMPLED).map_err(|_| TaskError::Laser(0, "sample queue"))?,
+    );
     let (lasers, channels, healths) = start_lasers(cfg)?;
     // A camera that does not start is a warning, not a failure: the cycle runs without its
     // evidence (vacuous) and the heartbeat reports the optional camera timed out.
@@ -397,6 +429,7 @@ pub fn run(
             Arc::clone(&events),
             Arc::clone(&clock),
         );
+        let samples = Arc::clone(&samples);
         let params = monitor_params(cfg);
         let healths = healths.clone();
         let rt_priority = cfg.task.realtime.then_some(cfg.task.priority);
@@ -412,6 +445,7 @@ pub fn run(
                     &tx,
                     &vehicle,
                     &events,
+                    &samples,
                     &*clock,
                 )
             })
@@ -427,6 +461,7 @@ pub fn run(
             Arc::clone(&events),
             Arc::clone(&clock),
         );
+        let samples = Arc::clone(&samples);
         let cfg = cfg.clone();
         let channels = channels.clone();
         let can_io = can_thread.thread().clone();
@@ -442,6 +477,7 @@ pub fn run(
                     &tx,
                     &vehicle,
                     &events,
+                    &samples,
                     &*clock,
                     &can_io,
                 )
@@ -547,6 +583,7 @@ fn can_loop(
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
+    samples: &DropOldestQueue<WrittenSample>,
     clock: &dyn Clock,
 ) -> Quantiles {
     if let Some(p) = rt_priority {
@@ -564,6 +601,18 @@ fn can_loop(
     }
     let mut written = Histogram::new();
     let mut written_seq = u64::MAX;
+    // A sample of a cycle whose frames may not be written yet, taken from the queue early.
+    let mut early: Option<WrittenSample> = None;
+    // Records every queued sample of cycles up to `last` as written at `t`.
+    let mut record_written = |written: &mut Histogram, last: u64, t: Instant| {
+        while let Some(s) = early.take().or_else(|| samples.try_pop()) {
+            if s.cycle > last {
+                early = Some(s);
+                break;
+            }
+            written.record(t.since(s.received_at).micros);
+        }
+    };
     let mut monitor = StatusMonitor::new(params, clock.now());
     let mut rx = VehicleRx::new();
     let mut worker = TxWorker::new(backend);
@@ -629,11 +678,11 @@ fn can_loop(
             .store(monitor.output_untrusted(now), Ordering::Relaxed);
         worker.service(tx, now, usize::MAX);
         let last = shared.last_cycle.load(Ordering::Acquire);
-        if last != u64::MAX && last & 0xffff != written_seq && tx.is_empty() {
-            // Every frame of that cycle was queued before `last` was stored, and the queue
-            // is empty now: they are written.
-            written_seq = last & 0xffff;
-            written.record(clock.now().micros - (last >> 16) as i64);
+        if last != u64::MAX && last != written_seq && tx.is_empty() {
+            // Every frame and sample of that cycle was queued before `last` was stored, and
+            // the queue is empty now: they are written.
+            written_seq = last;
+            record_written(&mut written, last, clock.now());
         }
         if stopping {
             // Flush what is left (bounded: a device that never drains cannot hold us).
@@ -641,6 +690,10 @@ fn can_loop(
             while !tx.is_empty() && std::time::Instant::now() < end {
                 worker.service(tx, clock.now(), usize::MAX);
                 std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+            let last = shared.last_cycle.load(Ordering::Acquire);
+            if last != u64::MAX && tx.is_empty() {
+                record_written(&mut written, last, clock.now());
             }
             return written.quantiles();
         }
@@ -671,9 +724,10 @@ fn log_end(latency: &LatencyReport, pipeline: &Pipeline<'_>) {
         latency.queued
     );
     log::info!(
-        "perception thread: wake {}; place {}; step {}; page faults {} minor, {} major in {} cycles",
+        "perception thread: wake {}; place {}; hold {}; step {}; page faults {} minor, {} major in {} cycles",
         latency.wake,
         latency.place,
+        latency.hold,
         latency.step,
         latency.minor_faults,
         latency.major_faults,
@@ -720,6 +774,7 @@ fn perception_loop(
     tx: &TxQueue,
     vehicle: &DropOldestQueue<VehicleInput>,
     events: &DropOldestQueue<MonitorEvent>,
+    samples: &DropOldestQueue<WrittenSample>,
     clock: &dyn Clock,
     can_io: &std::thread::Thread,
 ) -> Result<(Histogram, LatencyReport), PipelineError> {
@@ -739,88 +794,130 @@ fn perception_loop(
     params.camera = camera.map(|c| (c.camera, c.params));
     let mut pipeline = Pipeline::new(params, &mut storage)?;
     let mut hist = Histogram::new();
-    // Latency from the newest scan's last byte read (its receive stamp) to the cycle's
-    // frames in the transmit queue, and its stages.
-    let mut latency = Histogram::new();
-    let (mut wake, mut place, mut step) = (Histogram::new(), Histogram::new(), Histogram::new());
+    // Per telegram: receive stamp → frames queued, and its stages; per cycle: the step.
+    let mut lat = LatencyHists {
+        queued: Histogram::new(),
+        wake: Histogram::new(),
+        place: Histogram::new(),
+        hold: Histogram::new(),
+        step: Histogram::new(),
+        report: LatencyReport::default(),
+    };
     let (minor0, major0) = super::rt::thread_page_faults();
     let mut faults_before = minor0 + major0;
-    let mut cycles_with_faults = 0u64;
-    let report = |hist: &Histogram,
-                  latency: &Histogram,
-                  wake: &Histogram,
-                  place: &Histogram,
-                  step: &Histogram,
-                  cycles_with_faults: u64| {
+    let report = |hist: &Histogram, lat: &LatencyHists| {
         let (minor, major) = super::rt::thread_page_faults();
         LatencyReport {
-            wake: wake.quantiles(),
-            place: place.quantiles(),
-            step: step.quantiles(),
+            wake: lat.wake.quantiles(),
+            place: lat.place.quantiles(),
+            hold: lat.hold.quantiles(),
+            step: lat.step.quantiles(),
             cycle: hist.quantiles(),
-            queued: latency.quantiles(),
+            queued: lat.queued.quantiles(),
             written: Quantiles::default(),
             minor_faults: minor.saturating_sub(minor0),
             major_faults: major.saturating_sub(major0),
-            cycles_with_faults,
+            ..lat.report
         }
     };
     let period = Duration::from_millis(i64::from(cfg.task.cycle_ms));
+    let scan_trigger = cfg.task.trigger == Trigger::Scan;
+    let mut coalescer = Coalescer::new(
+        channels.len(),
+        Duration::from_micros(i64::from(cfg.task.coalesce_us)),
+    );
     let mut last_seq: Vec<Option<u64>> = vec![None; channels.len()];
+    // The telegrams the next cycle serves: receive stamp and when each was placed.
+    let mut batch = [(Instant::default(), Instant::default()); MAX_SAMPLED];
     let mut next = clock.now().add(period);
     shared.rt_ready.store(true, Ordering::SeqCst);
     // ---- the loop: no allocation from here on ----
     while !shared.stop_rt.load(Ordering::SeqCst) {
-        // Wait for the tick (or, with trigger = scan, for a scan).
-        loop {
+        // Wait for the tick, or (trigger = scan) for a batch of scans, placing every scan
+        // as it is taken from its channel.
+        let mut n_batch = 0usize;
+        let mut in_batch = 0u32;
+        let mut newest = None::<Instant>;
+        let mut dropped = 0u64;
+        let mut placing = Duration::default();
+        let mut ready = None::<Instant>;
+        // The batch's lasers when it began to wait for another laser's due scan.
+        let mut held = None::<u32>;
+        let start = loop {
             if shared.stop_rt.load(Ordering::SeqCst) {
-                let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+                let r = report(&hist, &lat);
                 log_end(&r, &pipeline);
                 return Ok((hist, r));
             }
+            while let Some(v) = vehicle.try_pop() {
+                pipeline.on_vehicle(v);
+            }
+            for (i, ch) in channels.iter().enumerate() {
+                while let Some(rec) = ch.try_recv() {
+                    let taken = clock.now();
+                    if let Some(prev) = last_seq[i] {
+                        dropped += rec.sequence.saturating_sub(prev + 1);
+                    }
+                    last_seq[i] = Some(rec.sequence);
+                    let t = rec.received_at;
+                    coalescer.observe(i, t);
+                    let s = pipeline.on_scan(i, &rec, t);
+                    ch.release(rec);
+                    shared.scans.fetch_add(1, Ordering::Relaxed);
+                    shared
+                        .points
+                        .fetch_add(u64::from(s.added), Ordering::Relaxed);
+                    events.push(MonitorEvent::LaserPlaced {
+                        laser: i,
+                        at: t,
+                        valid: s.added > 0,
+                    });
+                    newest = Some(newest.map_or(t, |n: Instant| n.max(t)));
+                    in_batch |= 1 << i.min(31);
+                    let placed = clock.now();
+                    placing.micros += placed.since(taken).micros;
+                    lat.wake.record(taken.since(t).micros);
+                    lat.place.record(placed.since(taken).micros);
+                    match batch.get_mut(n_batch) {
+                        Some(slot) => {
+                            *slot = (t, placed);
+                            n_batch += 1;
+                        }
+                        None => lat.report.unsampled += 1,
+                    }
+                }
+            }
             let now = clock.now();
             if now >= next {
-                break;
+                break now;
             }
-            if cfg.task.trigger == Trigger::Scan && channels.iter().any(|c| c.has_pending()) {
-                break;
+            let mut wait_until = now.add(Duration::from_micros(if scan_trigger {
+                200
+            } else {
+                2_000
+            }));
+            if scan_trigger && newest.is_some() {
+                let r = *ready.get_or_insert(now);
+                match coalescer.hold_until(in_batch, r, now) {
+                    None => break now,
+                    Some(deadline) => {
+                        held = Some(held.unwrap_or(in_batch));
+                        wait_until = deadline.min(now.add(Duration::from_micros(50)));
+                    }
+                }
             }
-            let wait = next
-                .since(now)
-                .micros
-                .min(if cfg.task.trigger == Trigger::Scan {
-                    200
-                } else {
-                    2_000
-                });
-            clock.sleep_until(now.add(Duration::from_micros(wait)));
+            clock.sleep_until(wait_until.min(next));
+        };
+        if let Some(before) = held {
+            lat.report.held_cycles += 1;
+            lat.report.held_served += u64::from(in_batch != before);
         }
-        let start = clock.now();
+        lat.report.coalesced_cycles += u64::from(n_batch > 1);
+        for &(_, placed) in &batch[..n_batch] {
+            lat.hold.record(start.since(placed).micros);
+        }
         while let Some(v) = vehicle.try_pop() {
             pipeline.on_vehicle(v);
-        }
-        let mut newest = None::<Instant>;
-        let mut dropped = 0u64;
-        for (i, ch) in channels.iter().enumerate() {
-            while let Some(rec) = ch.try_recv() {
-                if let Some(prev) = last_seq[i] {
-                    dropped += rec.sequence.saturating_sub(prev + 1);
-                }
-                last_seq[i] = Some(rec.sequence);
-                let t = rec.received_at;
-                let s = pipeline.on_scan(i, &rec, t);
-                shared.scans.fetch_add(1, Ordering::Relaxed);
-                shared
-                    .points
-                    .fetch_add(u64::from(s.added), Ordering::Relaxed);
-                events.push(MonitorEvent::LaserPlaced {
-                    laser: i,
-                    at: t,
-                    valid: s.added > 0,
-                });
-                newest = Some(newest.map_or(t, |n: Instant| n.max(t)));
-                ch.release(rec);
-            }
         }
         if let Some(c) = camera {
             // Only the newest frame matters: older ones go straight back to the pool.
@@ -846,25 +943,25 @@ fn perception_loop(
         }
         let end = clock.now();
         let cycle_no = shared.cycles.load(Ordering::Relaxed);
-        if let Some(t) = newest {
-            shared.last_cycle.store(
-                ((t.micros.max(0) as u64) << 16) | (cycle_no & 0xffff),
-                Ordering::Release,
-            );
+        if newest.is_some() {
+            for &(t, _) in &batch[..n_batch] {
+                lat.queued.record(end.since(t).micros);
+                samples.push(WrittenSample {
+                    cycle: cycle_no,
+                    received_at: t,
+                });
+            }
+            shared.last_cycle.store(cycle_no, Ordering::Release);
+            lat.step.record(stepped.since(now).micros);
         }
         // Lock-free wake-up (a futex word): the frames go out now, not at the next tick.
         can_io.unpark();
-        let took = end.since(start);
+        let took = Duration::from_micros(end.since(start).micros + placing.micros);
         hist.record(took.micros);
-        if let Some(t) = newest {
-            latency.record(end.since(t).micros);
-            wake.record(start.since(t).micros);
-            place.record(now.since(start).micros);
-            step.record(stepped.since(now).micros);
-        }
+        coalescer.cycle_done(took);
         let (minor, major) = super::rt::thread_page_faults();
         if minor + major > faults_before {
-            cycles_with_faults += 1;
+            lat.report.cycles_with_faults += 1;
             faults_before = minor + major;
         }
         if took > period {
@@ -885,9 +982,20 @@ fn perception_loop(
             next = end.add(period);
         }
     }
-    let r = report(&hist, &latency, &wake, &place, &step, cycles_with_faults);
+    let r = report(&hist, &lat);
     log_end(&r, &pipeline);
     Ok((hist, r))
+}
+
+/// The perception thread's latency histograms and counters.
+struct LatencyHists {
+    queued: Histogram,
+    wake: Histogram,
+    place: Histogram,
+    hold: Histogram,
+    step: Histogram,
+    /// The counters (its quantiles are filled at the end).
+    report: LatencyReport,
 }
 
 /// Starts the camera reader of `cfg`: a V4L2 device or a frame file (paced in real time),

@@ -15,10 +15,15 @@
 //!   `VEH_Motion` every 20 ms (speed `--speed`, E2E counter and CRC) and reads every frame the
 //!   task sends.
 //!
-//! It prints `emulate: ready` when both are up, one status line per second, and on SIGINT /
+//! - **LMS2xx** (with `--lms2xx-link PATH`): the project's LMS2xx emulator
+//!   ([`crate::testkit::emulator_lms2xx`]) on a pty linked at `PATH`, streaming synthetic
+//!   scans at 75 Hz once the task's driver asks for continuous output.
+//!
+//! It prints `emulate: ready` when all are up, one status line per second, and on SIGINT /
 //! SIGTERM (or after `--duration-s`) the last line
 //! `emulate: summary: seconds=T connections=C scans_sent=S veh_motion_sent=V frames_from_task=F status_frames=H brake_requests=B sensor_timeout_frames=K`
-//! (K: `UGV_Status` frames with the sensor time-out fault),
+//! (K: `UGV_Status` frames with the sensor time-out fault; with `--lms2xx-link` the line ends
+//! ` lms2xx_scans_sent=L`),
 //! removes the link and exits 0. A test double: it allocates freely.
 
 use std::collections::BTreeMap;
@@ -37,6 +42,7 @@ use crate::runtime::rt;
 use crate::testkit::emulator_cola::{
     ColaEmuConfig, ColaEmulator, RecFraming, RecordedFrame, Recording,
 };
+use crate::testkit::emulator_lms2xx::{Lms2xxEmuConfig, Lms2xxEmulator};
 use crate::testkit::pty::PtyPair;
 use crate::wire::can::e2e::AliveCounter;
 use crate::wire::can::messages;
@@ -62,6 +68,10 @@ struct Args {
     /// Stop after this many seconds (0: run until SIGINT / SIGTERM).
     #[arg(long, default_value_t = 0.0)]
     duration_s: f64,
+    /// Also an LMS2xx (the project's emulator, synthetic scans at 75 Hz once the driver
+    /// starts continuous output) on a second pty, linked here (a `[[laser]] device`).
+    #[arg(long)]
+    lms2xx_link: Option<PathBuf>,
 }
 
 /// The scanner's recording: a `*.telegrams.txt` as recorded (both directions); otherwise the
@@ -211,12 +221,16 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     .with_context(|| format!("listening on {}", a.listen))?;
     let mut pty = PtyPair::open().context("openpty for the vehicle bus")?;
     let slave = pty.slave_path().to_path_buf();
-    if std::fs::symlink_metadata(&a.can_link).is_ok_and(|m| m.file_type().is_symlink()) {
-        std::fs::remove_file(&a.can_link)
-            .with_context(|| format!("removing the old link {}", a.can_link.display()))?;
-    }
-    std::os::unix::fs::symlink(&slave, &a.can_link)
-        .with_context(|| format!("linking {} to {}", a.can_link.display(), slave.display()))?;
+    link(&slave, &a.can_link)?;
+    let lms = match &a.lms2xx_link {
+        Some(l) => {
+            let e = Lms2xxEmulator::start(Lms2xxEmuConfig::default())
+                .context("openpty for the LMS2xx")?;
+            link(e.path(), l)?;
+            Some(e)
+        }
+        None => None,
+    };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     writeln!(
@@ -237,15 +251,45 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         a.can_link.display(),
         a.speed
     )?;
+    if let (Some(e), Some(l)) = (&lms, &a.lms2xx_link) {
+        writeln!(
+            out,
+            "emulate: LMS2xx on {}, linked at {}; 75 Hz synthetic scans once the driver starts them",
+            e.path().display(),
+            l.display()
+        )?;
+    }
     writeln!(out, "emulate: ready")?;
     out.flush()?;
 
-    let result = serve(&a, &emu, &mut pty, &mut out);
+    let result = serve(&a, &emu, lms.as_ref(), &mut pty, &mut out);
     let _ = std::fs::remove_file(&a.can_link);
+    if let Some(l) = &a.lms2xx_link {
+        let _ = std::fs::remove_file(l);
+    }
+    if let Some(e) = lms {
+        let _ = e.stop();
+    }
     result
 }
 
-fn serve(a: &Args, emu: &ColaEmulator, pty: &mut PtyPair, out: &mut dyn Write) -> Result<ExitCode> {
+/// Makes `link` a symbolic link to `target`, replacing an old link (never another file).
+fn link(target: &Path, link: &Path) -> Result<()> {
+    if std::fs::symlink_metadata(link).is_ok_and(|m| m.file_type().is_symlink()) {
+        std::fs::remove_file(link)
+            .with_context(|| format!("removing the old link {}", link.display()))?;
+    }
+    std::os::unix::fs::symlink(target, link)
+        .with_context(|| format!("linking {} to {}", link.display(), target.display()))
+}
+
+fn serve(
+    a: &Args,
+    emu: &ColaEmulator,
+    lms: Option<&Lms2xxEmulator>,
+    pty: &mut PtyPair,
+    out: &mut dyn Write,
+) -> Result<ExitCode> {
     let t0 = Instant::now();
     let mut bus = Bus::default();
     let mut counter = AliveCounter::new();
@@ -302,7 +346,7 @@ fn serve(a: &Args, emu: &ColaEmulator, pty: &mut PtyPair, out: &mut dyn Write) -
     }
     // What the task sent last is still in the pty: count it.
     while bus.read(pty, Duration::from_millis(20))? > 0 {}
-    writeln!(
+    write!(
         out,
         "emulate: summary: seconds={:.1} connections={} scans_sent={} veh_motion_sent={} frames_from_task={} status_frames={} brake_requests={} sensor_timeout_frames={}",
         t0.elapsed().as_secs_f64(),
@@ -314,6 +358,14 @@ fn serve(a: &Args, emu: &ColaEmulator, pty: &mut PtyPair, out: &mut dyn Write) -
         bus.brake_requests,
         bus.sensor_timeout_frames,
     )?;
+    if let Some(e) = lms {
+        write!(
+            out,
+            " lms2xx_scans_sent={}",
+            e.stats.scans_sent.load(Ordering::Relaxed)
+        )?;
+    }
+    writeln!(out)?;
     out.flush()?;
     Ok(ExitCode::SUCCESS)
 }
