@@ -13,7 +13,8 @@
 //!
 //! `cargo run --release --example live_bench -- [SECONDS] [both|mrs|lms] [rt|nort] [scan|tick] [nocoalesce]`
 //!
-//! Defaults: both streams, `realtime = true` (SCHED_FIFO, mlockall; `nort`: without),
+//! Defaults: both streams, `realtime = true` (SCHED_FIFO, mlockall, and the emulator process
+//! at SCHED_FIFO 20; `nort`: none of it),
 //! `trigger = "scan"` (a cycle as soon as a scan arrives; `tick`: every 100 ms), the default
 //! `coalesce_us` (`nocoalesce`: 0, a cycle never waits for another laser's due scan).
 
@@ -91,8 +92,23 @@ fn wait_ready(out: &Path, child: &mut std::process::Child) -> Result<String, Str
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("--emulate") {
-        // The child: `ugv-perception emulate`, out of the task's process.
-        return match ugv_perception::tools::emulate::main(&args[1..]) {
+        // The child: `ugv-perception emulate`, out of the task's process. With `--fifo P`
+        // its threads run at SCHED_FIFO P (they inherit it): the emulated scanners are
+        // devices with their own clocks, whose timing should not carry this machine's load.
+        let mut rest = &args[1..];
+        if let (Some("--fifo"), Some(p)) = (rest.first().map(String::as_str), rest.get(1)) {
+            let req = ugv_perception::runtime::rt::RtRequest {
+                priority: p.parse().unwrap_or(20),
+                cpu: None,
+                prefault_stack_bytes: 0,
+                lock_memory: false,
+            };
+            for w in ugv_perception::runtime::rt::enter_realtime(&req) {
+                eprintln!("live_bench emulator: {w}; running without it");
+            }
+            rest = &rest[2..];
+        }
+        return match ugv_perception::tools::emulate::main(rest) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("live_bench emulator: {e:#}");
@@ -145,8 +161,11 @@ fn bench(args: &[String]) -> Result<(), String> {
     let err = std::fs::File::create(dir.join("emulate.err")).map_err(|e| e.to_string())?;
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut cmd = Command::new(exe);
-    cmd.arg("--emulate")
-        .arg("--recording")
+    cmd.arg("--emulate");
+    if realtime {
+        cmd.args(["--fifo", "20"]);
+    }
+    cmd.arg("--recording")
         .arg(&rec)
         .args(["--listen", "127.0.0.1:0", "--can-link"])
         .arg(&can_link);
@@ -239,6 +258,10 @@ fn bench(args: &[String]) -> Result<(), String> {
     println!(
         "  hold (placed -> its cycle's step starts):               {}",
         l.hold
+    );
+    println!(
+        "  due error (|receive stamp - when its period said it was due|): {}",
+        l.due_error
     );
     println!("per cycle:");
     println!("  step (step start -> frames encoded): {}", l.step);

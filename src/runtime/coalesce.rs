@@ -29,23 +29,35 @@ pub struct ArrivalPredictor {
     last: Option<Instant>,
     /// Smoothed period (µs); 0 until two scans were seen.
     period_us: i64,
+    /// Gaps in a row that did not enter the period.
+    outliers: u8,
 }
 
 impl ArrivalPredictor {
-    /// A scan received at `t`. The period is an exponential average (1/8) of the gaps; a gap
-    /// longer than three periods (a stall, a reconnect) does not enter it.
-    pub fn observe(&mut self, t: Instant) {
+    /// A scan received at `t`; returns how far it came from when it was due (positive:
+    /// late; `None` before the period is known). The period is an exponential average (1/8)
+    /// of the gaps; a gap outside half to twice the period (a stall, a reconnect, a backlog
+    /// read at once) does not enter it, unless four gaps in a row do not: then the stream
+    /// has a new period, and the last gap starts it.
+    pub fn observe(&mut self, t: Instant) -> Option<Duration> {
+        let error = self.next_due().map(|due| t.since(due));
         if let Some(l) = self.last {
             let d = t.since(l).micros;
             if d > 0 {
-                if self.period_us == 0 {
+                let p = self.period_us;
+                if p == 0 || self.outliers >= 3 {
                     self.period_us = d;
-                } else if d < 3 * self.period_us {
-                    self.period_us += (d - self.period_us) / 8;
+                    self.outliers = 0;
+                } else if (p / 2..=2 * p).contains(&d) {
+                    self.period_us += (d - p) / 8;
+                    self.outliers = 0;
+                } else {
+                    self.outliers += 1;
                 }
             }
         }
         self.last = Some(t.max(self.last.unwrap_or(t)));
+        error
     }
 
     /// The learnt period (`None` before two scans).
@@ -80,11 +92,10 @@ impl Coalescer {
         }
     }
 
-    /// Laser `laser`'s scan received at `t` (an unknown laser is ignored).
-    pub fn observe(&mut self, laser: usize, t: Instant) {
-        if let Some(p) = self.lasers[..self.n].get_mut(laser) {
-            p.observe(t);
-        }
+    /// Laser `laser`'s scan received at `t` (an unknown laser is ignored); returns how far
+    /// it came from when it was due ([`ArrivalPredictor::observe`]).
+    pub fn observe(&mut self, laser: usize, t: Instant) -> Option<Duration> {
+        self.lasers[..self.n].get_mut(laser)?.observe(t)
     }
 
     /// A cycle took `took` (placement and step): the cycle time the budget is half of.
@@ -150,6 +161,18 @@ mod tests {
         }
         let period = p.period().unwrap().micros;
         assert!((19_800..20_200).contains(&period), "{period}");
+        // A stream that starts with two scans read at once learns its period all the same.
+        let mut q = ArrivalPredictor::default();
+        q.observe(at(0));
+        q.observe(at(50));
+        for k in 1..=8 {
+            q.observe(at(50 + k * 13_333));
+        }
+        assert!((13_000..13_700).contains(&q.period().unwrap().micros));
+        // How far a scan came from when it was due.
+        let due = p.next_due().unwrap();
+        let e = p.observe(due.add(Duration::from_micros(250))).unwrap();
+        assert_eq!(e.micros, 250);
         // A one-second stall, then the stream resumes: the period stays.
         p.observe(at(1_400_000));
         assert!((19_800..20_200).contains(&p.period().unwrap().micros));

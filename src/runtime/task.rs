@@ -157,6 +157,9 @@ pub struct LatencyReport {
     /// the transmit queue empty after that cycle's frames were queued; a telegram whose
     /// cycle's frames it found mixed with the next cycle's counts at the later time).
     pub written: Quantiles,
+    /// How far each telegram came from when its laser's learnt period said it was due
+    /// (absolute; [`super::coalesce`]): the prediction the wait relies on.
+    pub due_error: Quantiles,
     /// Cycles that served more than one telegram.
     pub coalesced_cycles: u64,
     /// Cycles whose start waited for another laser's scan that was due.
@@ -408,7 +411,30 @@ pub fn run(
     let samples: Arc<DropOldestQueue<WrittenSample>> = Arc::new(
         DropOldestQueue::new(8 * MAX_SAMPLED).map_err(|_| TaskError::Laser(0, "sample queue"))?,
     );
-    let (lasers, channels, healths) = start_lasers(cfg)?;
+    // With `realtime`, the readers run at SCHED_FIFO two below the perception thread: a
+    // scan's last byte is read and stamped when it comes, not when the machine's other work
+    // lets the reader run (the stamps are the period the cycle's wait predicts from). They
+    // inherit the policy of the thread that spawns them.
+    let (lasers, channels, healths) = if cfg.task.realtime {
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let req = super::rt::RtRequest {
+                    priority: (cfg.task.priority - 2).max(1),
+                    cpu: None,
+                    prefault_stack_bytes: 0,
+                    lock_memory: false,
+                };
+                for w in super::rt::enter_realtime(&req) {
+                    log::warn!("real time (laser readers): {w}; running without it");
+                }
+                start_lasers(cfg)
+            })
+            .join()
+            .map_err(|_| TaskError::Panicked("laser start-up"))?
+        })?
+    } else {
+        start_lasers(cfg)?
+    };
     // A camera that does not start is a warning, not a failure: the cycle runs without its
     // evidence (vacuous) and the heartbeat reports the optional camera timed out.
     let (camera_driver, camera_feed) = match cfg.camera.as_ref().map(start_camera) {
@@ -801,6 +827,7 @@ fn perception_loop(
         place: Histogram::new(),
         hold: Histogram::new(),
         step: Histogram::new(),
+        due_error: Histogram::new(),
         report: LatencyReport::default(),
     };
     let (minor0, major0) = super::rt::thread_page_faults();
@@ -812,6 +839,7 @@ fn perception_loop(
             place: lat.place.quantiles(),
             hold: lat.hold.quantiles(),
             step: lat.step.quantiles(),
+            due_error: lat.due_error.quantiles(),
             cycle: hist.quantiles(),
             queued: lat.queued.quantiles(),
             written: Quantiles::default(),
@@ -860,7 +888,9 @@ fn perception_loop(
                     }
                     last_seq[i] = Some(rec.sequence);
                     let t = rec.received_at;
-                    coalescer.observe(i, t);
+                    if let Some(e) = coalescer.observe(i, t) {
+                        lat.due_error.record(e.micros.abs());
+                    }
                     let s = pipeline.on_scan(i, &rec, t);
                     ch.release(rec);
                     shared.scans.fetch_add(1, Ordering::Relaxed);
@@ -994,6 +1024,7 @@ struct LatencyHists {
     place: Histogram,
     hold: Histogram,
     step: Histogram,
+    due_error: Histogram,
     /// The counters (its quantiles are filled at the end).
     report: LatencyReport,
 }

@@ -493,18 +493,28 @@ impl Server {
         stop: &AtomicBool,
     ) -> std::io::Result<()> {
         sock.set_nonblocking(false)?;
-        sock.set_read_timeout(Some(Duration::from_millis(2)))?;
         sock.set_nodelay(true)?;
         let framing = self.rec.frames.first().map_or(RecFraming::B, |f| f.framing);
         let mut rx: Vec<u8> = Vec::new();
         let mut buf = [0u8; 4096];
         let mut subscribed_at: Option<(Instant, f64)> = None;
         let mut stalled = false;
+        // Until the next look at the socket: 1 ms, or less when a scan is due sooner. A
+        // socket read timeout would do, but the kernel rounds it up to its tick (4 ms at
+        // HZ = 250), and the scans would leave on that grid instead of at their times; the
+        // thread sleeps on a high-resolution timer and reads without blocking instead
+        // (writes block, as before).
+        let mut pause = Duration::from_millis(1);
         loop {
             if stop.load(Ordering::Relaxed) {
                 return Ok(());
             }
-            match sock.read(&mut buf) {
+            std::thread::sleep(pause);
+            pause = Duration::from_millis(1);
+            sock.set_nonblocking(true)?;
+            let got = sock.read(&mut buf);
+            sock.set_nonblocking(false)?;
+            match got {
                 Ok(0) => return Ok(()),
                 Ok(n) => rx.extend_from_slice(&buf[..n]),
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
@@ -567,7 +577,9 @@ impl Server {
                 let f = &self.rec.frames[scans[cur % scans.len()]];
                 let t = self.timeline(scans, cur);
                 let due = Duration::from_secs_f64(((t - t0) * self.cfg.time_scale).max(0.0));
-                if start.elapsed() < due {
+                let elapsed = start.elapsed();
+                if elapsed < due {
+                    pause = pause.min(due - elapsed);
                     break;
                 }
                 let lap = cur / scans.len();
