@@ -15,11 +15,13 @@
 //!
 //! - **Perception thread**: runs [`super::pipeline::Pipeline`] (the per-cycle body the replay
 //!   runs too) on a fixed `cycle_ms` tick (or as soon as a scan arrives with
-//!   `trigger = "scan"`), never waits on I/O. Each cycle feeds the vehicle inputs to the pose
-//!   filter, drains the scan channels into the accumulators (each scan placed with its
-//!   laser's mount and the pose at its receive time), takes the newest camera frame if one
-//!   came, runs the pipeline's step at the cycle's time and hands its frames to the
-//!   [`TxQueue`]. When no scan came the cloud ages (points older than the laser's history
+//!   `trigger = "scan"`), never waits on I/O. Between cycles it feeds the vehicle inputs to
+//!   the pose filter and places every scan as it takes it from its channel (the laser's
+//!   mount and the pose at its receive time, into the accumulators); with `trigger = "scan"`
+//!   a cycle starts as soon as a scan is placed, or, when another laser's scan is due within
+//!   half a cycle, once that scan came (at most half a cycle later, [`super::coalesce`]), so
+//!   one cycle serves both. Each cycle takes the newest camera frame if one came, runs the
+//!   pipeline's step at the cycle's time and hands its frames to the [`TxQueue`]. When no scan came the cloud ages (points older than the laser's history
 //!   expire). The heartbeat judges a laser by its reader's receive stamp of its newest scan
 //!   and the cycle's verdict on its content ([`super::watch`]): a silent laser becomes a
 //!   sensor time-out `sensor_timeout_ms` after its last scan, a blind one (no valid point)
@@ -34,6 +36,7 @@
 //!   applies the perception thread's [`MonitorEvent`]s to the [`StatusMonitor`], sends the
 //!   heartbeat when due (its own timer: it keeps coming when the cycle stalls), publishes
 //!   "untrusted" in an atomic for the next cycle and drains the transmit queue.
+//! - **laser readers**: with `realtime`, SCHED_FIFO two below the perception thread.
 //! - No lock is shared between the perception thread and any other thread.
 //!
 //! Shutdown ([`run`] returns when `stop()` says so): the perception thread ends its cycle,
