@@ -411,6 +411,14 @@ impl Piece {
 /// are scanned word by word there, else cell by cell (the same joins either way). Returns
 /// the number of new labels given.
 ///
+/// Where `forest` has room past `cells.len()` entries for two bitmaps of the bounding box
+/// grown by `gap_cells` and their runs (and `gap_cells < 32`), the pieces come instead from
+/// the components of the cells' bitmap dilated by a square of `gap_cells + 1` cells anchored
+/// at each cell (two such squares touch or overlap exactly when their cells lie within
+/// `gap_cells + 1` of each other in both axes, the joins above), labelled run by run: cells,
+/// runs and bounding-box words times `gap_cells`, without the per-cell window search. Both
+/// ways give the same pieces in the same order (a unit test compares them).
+///
 /// O(cells · gap_cells); no allocation.
 ///
 /// # Errors
@@ -440,6 +448,61 @@ pub fn split_component(
     if m < 2 * min_piece_cells.max(1) as usize {
         return Ok(0);
     }
+    if let Some(given) = split_by_dilation(
+        geom,
+        cells,
+        labels,
+        forest,
+        next_label,
+        max_label,
+        gap_cells + 1,
+        min_piece_cells,
+        z_bits,
+        counts,
+        largest_too,
+        &accept,
+    ) {
+        return Ok(given);
+    }
+    split_by_windows(
+        geom,
+        cells,
+        labels,
+        index,
+        forest,
+        label,
+        next_label,
+        max_label,
+        gap_cells,
+        min_piece_cells,
+        z_bits,
+        counts,
+        largest_too,
+        accept,
+    )
+}
+
+/// [`split_component`] by the window search (the reference and the fallback): the checks of
+/// [`split_component`] are done.
+#[allow(clippy::too_many_arguments)]
+fn split_by_windows(
+    geom: &GridGeometry,
+    cells: &[u32],
+    labels: &mut [u16],
+    index: &mut [u32],
+    forest: &mut [u32],
+    label: u16,
+    next_label: &mut u16,
+    max_label: u16,
+    gap_cells: usize,
+    min_piece_cells: u32,
+    z_bits: &[u64],
+    counts: &[u16],
+    largest_too: bool,
+    accept: impl Fn(&Piece) -> bool,
+) -> Result<u32, ClusterError> {
+    let m = cells.len();
+    let (nx, ny) = (geom.nx(), geom.ny());
     // Mark the component's cells: index[cell] = position. Cells of other components never
     // match because their label differs; stale entries elsewhere are never read.
     for (k, &c) in cells.iter().enumerate() {
@@ -640,6 +703,287 @@ pub fn split_component(
         }
     }
     Ok(given)
+}
+
+/// `line |= line << s` over a bitmap row of 32-bit words (bit `c` of the row is bit `c % 32`
+/// of word `c / 32`), `0 < s < 32`.
+#[inline]
+fn shl_or(line: &mut [u32], s: usize) {
+    for i in (0..line.len()).rev() {
+        let carry = if i > 0 { line[i - 1] >> (32 - s) } else { 0 };
+        line[i] |= (line[i] << s) | carry;
+    }
+}
+
+/// Grow every set bit `c` of a bitmap row to `c .. c + r` (`1 ≤ r ≤ 32`), by doubling.
+#[inline]
+fn widen(line: &mut [u32], r: usize) {
+    let mut w = 1;
+    while 2 * w <= r {
+        shl_or(line, w);
+        w *= 2;
+    }
+    if w < r {
+        shl_or(line, r - w);
+    }
+}
+
+/// First set bit of a bitmap row at or after `from`.
+#[inline]
+fn next_one(line: &[u32], from: usize) -> Option<usize> {
+    let mut w = from / 32;
+    let mut v = line.get(w)? & (u32::MAX << (from % 32));
+    loop {
+        if v != 0 {
+            return Some(w * 32 + v.trailing_zeros() as usize);
+        }
+        w += 1;
+        v = *line.get(w)?;
+    }
+}
+
+/// First clear bit of a bitmap row at or after `from` (`32 · words` when none).
+#[inline]
+fn next_zero(line: &[u32], from: usize) -> usize {
+    let mut w = from / 32;
+    let Some(first) = line.get(w) else {
+        return line.len() * 32;
+    };
+    let mut v = !first & (u32::MAX << (from % 32));
+    loop {
+        if v != 0 {
+            return w * 32 + v.trailing_zeros() as usize;
+        }
+        w += 1;
+        match line.get(w) {
+            Some(x) => v = !x,
+            None => return line.len() * 32,
+        }
+    }
+}
+
+/// [`split_component`] by dilation (see there): the pieces of `cells` under joins within `r`
+/// cells (Chebyshev) are the 8-connected components of their bitmap dilated by an `r × r`
+/// square anchored at each cell. `None` when `forest` has no room for it or `r > 32` (then
+/// nothing was written but scratch in `forest`).
+#[allow(clippy::too_many_arguments)]
+fn split_by_dilation(
+    geom: &GridGeometry,
+    cells: &[u32],
+    labels: &mut [u16],
+    forest: &mut [u32],
+    next_label: &mut u16,
+    max_label: u16,
+    r: usize,
+    min_piece_cells: u32,
+    z_bits: &[u64],
+    counts: &[u16],
+    largest_too: bool,
+    accept: &impl Fn(&Piece) -> bool,
+) -> Option<u32> {
+    const NONE: u32 = u32::MAX;
+    let m = cells.len();
+    let (nx, ny) = (geom.nx(), geom.ny());
+    if m == 0 || !(1..=32).contains(&r) || forest.len() < m {
+        return None;
+    }
+    let (mut r_lo, mut r_hi, mut c_lo, mut c_hi) = (usize::MAX, 0, usize::MAX, 0);
+    for &c in cells {
+        let (row, col) = (c as usize / ny, c as usize % ny);
+        (r_lo, r_hi) = (r_lo.min(row), r_hi.max(row));
+        (c_lo, c_hi) = (c_lo.min(col), c_hi.max(col));
+    }
+    if r_hi >= nx {
+        return None;
+    }
+    // Rows and columns of the dilated bitmap (each cell's square reaches r − 1 further).
+    let rows_in = r_hi - r_lo + 1;
+    let rows = rows_in + r - 1;
+    let cols = c_hi - c_lo + r;
+    let wpr = cols.div_ceil(32);
+    if wpr * 32 >= 0xFFFF {
+        return None;
+    }
+    let (piece_of, scratch) = forest.split_at_mut(m);
+    if scratch.len() < (rows_in + rows) * wpr + rows + 1 {
+        return None;
+    }
+    let (a, rest) = scratch.split_at_mut(rows_in * wpr);
+    let (b, rest) = rest.split_at_mut(rows * wpr);
+    let (row_start, rest) = rest.split_at_mut(rows + 1);
+    // The cells, each widened to r columns...
+    a.fill(0);
+    for &c in cells {
+        let (row, col) = (c as usize / ny - r_lo, c as usize % ny - c_lo);
+        a[row * wpr + col / 32] |= 1 << (col % 32);
+    }
+    for line in a.chunks_exact_mut(wpr) {
+        widen(line, r);
+    }
+    // ... and to r rows.
+    for (i, out) in b.chunks_exact_mut(wpr).enumerate() {
+        let (lo, hi) = ((i + 1).saturating_sub(r), i.min(rows_in - 1));
+        out.copy_from_slice(&a[lo * wpr..(lo + 1) * wpr]);
+        for src in a[(lo + 1) * wpr..(hi + 1) * wpr].chunks_exact(wpr) {
+            for (o, s) in out.iter_mut().zip(src) {
+                *o |= s;
+            }
+        }
+    }
+    // Runs of the dilated bitmap, joined to the touching runs of the row above (as
+    // `label_components` does). A run is `c0 | c1 << 16` (c1 exclusive).
+    let cap = rest.len() / 2;
+    let (spans, parent) = rest.split_at_mut(cap);
+    let mut nruns = 0usize;
+    let (mut prev_start, mut prev_end) = (0usize, 0usize);
+    for (i, line) in b.chunks_exact(wpr).enumerate() {
+        row_start[i] = nruns as u32;
+        let mut j = prev_start;
+        let mut c = 0usize;
+        while let Some(c0) = next_one(line, c) {
+            c = next_zero(line, c0);
+            if nruns == cap {
+                return None;
+            }
+            let k = nruns;
+            spans[k] = c0 as u32 | (c as u32) << 16;
+            parent[k] = k as u32;
+            nruns += 1;
+            while j < prev_end && (spans[j] >> 16) < c0 as u32 {
+                j += 1;
+            }
+            let mut t = j;
+            while t < prev_end && (spans[t] & 0xFFFF) <= c as u32 {
+                union(parent, t, k);
+                t += 1;
+            }
+        }
+        prev_start = row_start[i] as usize;
+        prev_end = nruns;
+    }
+    row_start[rows] = nruns as u32;
+    // Roots precede their members (the smaller index stays the root).
+    for k in 0..nruns {
+        parent[k] = parent[parent[k] as usize];
+    }
+    // Each cell's run (its own bit is set in its row), then its component's root.
+    let mut cur = usize::MAX;
+    let (mut j, mut end) = (0usize, 0usize);
+    for (k, &c) in cells.iter().enumerate() {
+        let (row, col) = (c as usize / ny - r_lo, c as usize % ny - c_lo);
+        if row != cur {
+            cur = row;
+            (j, end) = (row_start[row] as usize, row_start[row + 1] as usize);
+        }
+        while j < end && (spans[j] >> 16) as usize <= col {
+            j += 1;
+        }
+        if j == end || (spans[j] & 0xFFFF) as usize > col {
+            // Cells not in row-major order: the window search handles them.
+            return None;
+        }
+        piece_of[k] = parent[j];
+    }
+    // Pieces numbered in order of first appearance (the window search's roots are the
+    // pieces' first cells, so the same order).
+    let pid = &mut spans[..nruns];
+    pid.fill(NONE);
+    let mut np = 0u32;
+    for p in piece_of.iter_mut() {
+        let root = *p as usize;
+        if pid[root] == NONE {
+            pid[root] = np;
+            np += 1;
+        }
+        *p = pid[root];
+    }
+    let np = np as usize;
+    if np < 2 {
+        // One piece: nothing to separate.
+        return Some(0);
+    }
+    if scratch.len() < 3 * np {
+        return None;
+    }
+    let (count, rest) = scratch.split_at_mut(np);
+    let (first, rest) = rest.split_at_mut(np);
+    let slot = &mut rest[..np];
+    count.fill(0);
+    for (k, &p) in piece_of.iter().enumerate() {
+        let p = p as usize;
+        if count[p] == 0 {
+            first[p] = k as u32;
+        }
+        count[p] += 1;
+    }
+    let mut largest = 0usize;
+    for p in 1..np {
+        if count[p] > count[largest] {
+            largest = p;
+        }
+    }
+    const PIECES: usize = 32;
+    let mut sel = [0usize; PIECES];
+    let mut ns = 0;
+    if largest_too {
+        sel[0] = largest;
+        ns = 1;
+    }
+    for (p, &size) in count.iter().enumerate() {
+        if p != largest && size >= min_piece_cells {
+            if ns == PIECES {
+                break;
+            }
+            sel[ns] = p;
+            ns += 1;
+        }
+    }
+    let empty = Piece {
+        cells: 0,
+        rows: (u32::MAX, 0),
+        cols: (u32::MAX, 0),
+        z_union: 0,
+        points: 0,
+        root_cell: 0,
+    };
+    let mut pieces = [empty; PIECES];
+    slot.fill(NONE);
+    for (i, &p) in sel[..ns].iter().enumerate() {
+        slot[p] = i as u32;
+        pieces[i].cells = count[p];
+        pieces[i].root_cell = cells[first[p] as usize];
+    }
+    for (&p, &cell) in piece_of.iter().zip(cells) {
+        let s = slot[p as usize];
+        if s != NONE {
+            let pc = &mut pieces[s as usize];
+            let cell = cell as usize;
+            let (r, c) = ((cell / ny) as u32, (cell % ny) as u32);
+            pc.rows = (pc.rows.0.min(r), pc.rows.1.max(r));
+            pc.cols = (pc.cols.0.min(c), pc.cols.1.max(c));
+            pc.z_union |= z_bits.get(cell).copied().unwrap_or(0);
+            pc.points += u32::from(counts.get(cell).copied().unwrap_or(0));
+        }
+    }
+    // New labels for the pieces the test takes, in order; the others stay with the largest.
+    let mut new_label = [0u16; PIECES];
+    let mut given = 0;
+    for (p, l) in pieces[..ns].iter().zip(new_label.iter_mut()) {
+        if *next_label <= max_label && accept(p) {
+            *l = *next_label;
+            *next_label += 1;
+            given += 1;
+        }
+    }
+    if given > 0 {
+        for (&p, &cell) in piece_of.iter().zip(cells) {
+            let s = slot[p as usize];
+            if s != NONE && new_label[s as usize] != NO_LABEL {
+                labels[cell as usize] = new_label[s as usize];
+            }
+        }
+    }
+    Some(given)
 }
 
 #[cfg(test)]
@@ -1034,6 +1378,150 @@ mod tests {
             compared += usize::from(word_scan.0 > 0);
         }
         assert!(compared > 10, "only {compared} rounds split anything");
+    }
+
+    #[test]
+    fn split_by_dilation_gives_the_window_search_pieces() {
+        // Random components (sparse and dense, some with clumps far apart), random gaps,
+        // height masks and counts: the dilation path offers the same pieces in the same
+        // order, gives the same labels and the same count as both window searches.
+        let roi = Roi {
+            x_min: -3.0,
+            x_max: 4.3,
+            y_min: -5.0,
+            y_max: 4.9,
+            ..Roi::default()
+        };
+        let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+        let n = g.len();
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let (mut split, mut dilated) = (0, 0);
+        for round in 0..200 {
+            let density = 1 + round % 7 * 5;
+            let (r0, c0) = (rnd() as usize % (g.nx() / 2), rnd() as usize % (g.ny() / 2));
+            let (r1, c1) = if round % 9 == 0 {
+                (g.nx(), g.ny())
+            } else {
+                (
+                    r0 + 1 + rnd() as usize % (g.nx() - r0),
+                    c0 + 1 + rnd() as usize % (g.ny() - c0),
+                )
+            };
+            let cells: std::vec::Vec<u32> = (0..n as u32)
+                .filter(|&c| {
+                    let (r, col) = (c as usize / g.ny(), c as usize % g.ny());
+                    (r0..r1).contains(&r) && (c0..c1).contains(&col)
+                })
+                .filter(|_| rnd() % 100 < density as u64)
+                .collect();
+            if cells.len() < 4 {
+                continue;
+            }
+            let gap = [0, 1, 2, 3, 4, 7, 12, 31, 40][round % 9];
+            let min_cells = 1 + (rnd() % 4) as u32;
+            if cells.len() < 2 * min_cells as usize {
+                // `split_component` returns before either search.
+                continue;
+            }
+            let z_bits: std::vec::Vec<u64> = (0..n).map(|_| rnd() & rnd()).collect();
+            let counts: std::vec::Vec<u16> = (0..n).map(|_| (rnd() % 9) as u16).collect();
+            let largest_too = round % 2 == 0;
+            let run = |forest_len: usize, windows: bool| {
+                let mut labels = std::vec![0u16; n];
+                for &c in &cells {
+                    labels[c as usize] = 7;
+                }
+                let mut index = std::vec![0xa5a5_a5a5u32; n];
+                let mut forest = std::vec![0x5a5a_5a5au32; forest_len];
+                let mut next = 8;
+                let offered = std::cell::RefCell::new(std::vec::Vec::new());
+                let accept = |p: &Piece| {
+                    offered.borrow_mut().push(*p);
+                    p.extent() <= 25 && (!p.points.is_multiple_of(3) || p.z_union.count_ones() > 20)
+                };
+                let given = if windows {
+                    split_by_windows(
+                        &g,
+                        &cells,
+                        &mut labels,
+                        &mut index,
+                        &mut forest,
+                        7,
+                        &mut next,
+                        60,
+                        gap,
+                        min_cells,
+                        &z_bits,
+                        &counts,
+                        largest_too,
+                        accept,
+                    )
+                    .unwrap()
+                } else {
+                    split_component(
+                        &g,
+                        &cells,
+                        &mut labels,
+                        &mut index,
+                        &mut forest,
+                        7,
+                        &mut next,
+                        60,
+                        gap,
+                        min_cells,
+                        &z_bits,
+                        &counts,
+                        largest_too,
+                        accept,
+                    )
+                    .unwrap()
+                };
+                (given, next, labels, offered.into_inner())
+            };
+            let fast = run(4 * n, false);
+            assert_eq!(fast, run(4 * n, true), "round {round} gap {gap}: word scan");
+            assert_eq!(
+                fast,
+                run(cells.len(), true),
+                "round {round} gap {gap}: cell scan"
+            );
+            split += usize::from(fast.0 > 0);
+            let mut forest = std::vec![0u32; 4 * n];
+            let mut labels = std::vec![0u16; n];
+            for &c in &cells {
+                labels[c as usize] = 7;
+            }
+            let mut next = 8;
+            dilated += usize::from(
+                split_by_dilation(
+                    &g,
+                    &cells,
+                    &mut labels,
+                    &mut forest,
+                    &mut next,
+                    60,
+                    gap + 1,
+                    min_cells,
+                    &z_bits,
+                    &counts,
+                    largest_too,
+                    &|_: &Piece| false,
+                )
+                .is_some(),
+            );
+        }
+        assert!(split > 40, "only {split} rounds split anything");
+        // Every gap below 32 took the dilation path (the two of 40 cells fall back).
+        assert!(
+            dilated > 150,
+            "only {dilated} rounds took the dilation path"
+        );
     }
 
     #[test]
