@@ -783,13 +783,15 @@ fn split_by_dilation(
 ) -> Option<u32> {
     const NONE: u32 = u32::MAX;
     let m = cells.len();
-    let (nx, ny) = (geom.nx(), geom.ny());
+    let nx = geom.nx();
     if m == 0 || !(1..=32).contains(&r) || forest.len() < m {
         return None;
     }
+    // Rows and columns without a division per cell (`cells` are in row-major order).
+    let mut rc = geom.row_cursor();
     let (mut r_lo, mut r_hi, mut c_lo, mut c_hi) = (usize::MAX, 0, usize::MAX, 0);
     for &c in cells {
-        let (row, col) = (c as usize / ny, c as usize % ny);
+        let (row, col) = rc.rc(c as usize);
         (r_lo, r_hi) = (r_lo.min(row), r_hi.max(row));
         (c_lo, c_hi) = (c_lo.min(col), c_hi.max(col));
     }
@@ -813,8 +815,10 @@ fn split_by_dilation(
     let (row_start, rest) = rest.split_at_mut(rows + 1);
     // The cells, each widened to r columns...
     a.fill(0);
+    let mut rc = geom.row_cursor();
     for &c in cells {
-        let (row, col) = (c as usize / ny - r_lo, c as usize % ny - c_lo);
+        let (row, col) = rc.rc(c as usize);
+        let (row, col) = (row - r_lo, col - c_lo);
         a[row * wpr + col / 32] |= 1 << (col % 32);
     }
     for line in a.chunks_exact_mut(wpr) {
@@ -869,8 +873,10 @@ fn split_by_dilation(
     // Each cell's run (its own bit is set in its row), then its component's root.
     let mut cur = usize::MAX;
     let (mut j, mut end) = (0usize, 0usize);
+    let mut rc = geom.row_cursor();
     for (k, &c) in cells.iter().enumerate() {
-        let (row, col) = (c as usize / ny - r_lo, c as usize % ny - c_lo);
+        let (row, col) = rc.rc(c as usize);
+        let (row, col) = (row - r_lo, col - c_lo);
         if row != cur {
             cur = row;
             (j, end) = (row_start[row] as usize, row_start[row + 1] as usize);
@@ -953,12 +959,14 @@ fn split_by_dilation(
         pieces[i].cells = count[p];
         pieces[i].root_cell = cells[first[p] as usize];
     }
+    let mut rc = geom.row_cursor();
     for (&p, &cell) in piece_of.iter().zip(cells) {
         let s = slot[p as usize];
         if s != NONE {
             let pc = &mut pieces[s as usize];
             let cell = cell as usize;
-            let (r, c) = ((cell / ny) as u32, (cell % ny) as u32);
+            let (r, c) = rc.rc(cell);
+            let (r, c) = (r as u32, c as u32);
             pc.rows = (pc.rows.0.min(r), pc.rows.1.max(r));
             pc.cols = (pc.cols.0.min(c), pc.cols.1.max(c));
             pc.z_union |= z_bits.get(cell).copied().unwrap_or(0);

@@ -1060,8 +1060,10 @@ impl<'a> Detector<'a> {
         let n = usize::from(next - first).min(32);
         let mut sums = [(0.0f32, 0.0f32, 0u32); 32];
         hull.clear();
+        let mut rc = geom.row_cursor();
         for &i in &self.stack[start..end] {
-            let (x, y) = geom.cell_center(i as usize);
+            let (r, c) = rc.rc(i as usize);
+            let (x, y) = geom.rc_center(r as f32, c as f32);
             let l = self.labels[i as usize];
             if l == label {
                 hull.push((x, y));
@@ -1137,10 +1139,12 @@ impl<'a> Detector<'a> {
             let acc = &mut self.clusters[idx];
             let roi = self.cfg.roi;
             let mut touches_roi = false;
+            let mut rc = geom.row_cursor();
             for &i in &self.stack[start..end] {
                 let i = i as usize;
                 acc.add_cell(self.cell_bits[i], self.ground.ground_height(i));
-                let (cx, cy) = geom.cell_center(i);
+                let (r, c) = rc.rc(i);
+                let (cx, cy) = geom.rc_center(r as f32, c as f32);
                 touches_roi |= roi.contains(cx, cy, roi.z_min);
                 hull.push((cx, cy));
             }
@@ -1451,8 +1455,9 @@ impl Default for DetectorStorage {
 /// at least one).
 fn axis_extent_cells(geom: &GridGeometry, cells: &[u32]) -> usize {
     let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+    let mut rc = geom.row_cursor();
     for &i in cells {
-        let (r, c) = geom.cell_rc(i as usize);
+        let (r, c) = rc.rc(i as usize);
         r0 = r0.min(r);
         r1 = r1.max(r);
         c0 = c0.min(c);
@@ -1468,8 +1473,10 @@ fn cells_rect(
     hull: &mut Hull,
 ) -> Option<crate::perception::features::Rect> {
     hull.clear();
+    let mut rc = geom.row_cursor();
     for &i in cells {
-        hull.push(geom.cell_center(i as usize));
+        let (r, c) = rc.rc(i as usize);
+        hull.push(geom.rc_center(r as f32, c as f32));
     }
     hull.min_area_rect(geom.cell_m() * 0.5)
 }

@@ -207,6 +207,16 @@ impl GridGeometry {
         (index / self.ny, index % self.ny)
     }
 
+    /// A [`RowCursor`] over this grid's rows.
+    #[inline]
+    pub fn row_cursor(&self) -> RowCursor {
+        RowCursor {
+            ny: self.ny.max(1),
+            row: 0,
+            base: 0,
+        }
+    }
+
     /// Index of row `ix`, column `iy` (no bounds check beyond debug builds).
     #[inline]
     pub fn index(&self, ix: usize, iy: usize) -> usize {
@@ -257,6 +267,38 @@ impl GridGeometry {
     #[inline]
     pub fn z_of_level(&self, level: u32) -> f32 {
         self.roi.z_min + level as f32 * self.z_cell_m
+    }
+}
+
+/// [`GridGeometry::cell_rc`] for cell indices visited in non-decreasing order (the row-major
+/// cell lists of the clustering): the row is carried from one index to the next, so the
+/// usual step (same row or the next) costs a comparison, not a division. Any other index
+/// falls back to the division; the answer is the same either way.
+#[derive(Debug, Clone, Copy)]
+pub struct RowCursor {
+    ny: usize,
+    row: usize,
+    base: usize,
+}
+
+impl RowCursor {
+    /// Row and column of cell `index`.
+    #[inline]
+    pub fn rc(&mut self, index: usize) -> (usize, usize) {
+        if index >= self.base {
+            let d = index - self.base;
+            if d < self.ny {
+                return (self.row, d);
+            }
+            if d < 2 * self.ny {
+                self.row += 1;
+                self.base += self.ny;
+                return (self.row, d - self.ny);
+            }
+        }
+        self.row = index / self.ny;
+        self.base = self.row * self.ny;
+        (self.row, index - self.base)
     }
 }
 
@@ -419,6 +461,37 @@ impl<'a> VoxelGrid<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn row_cursor_gives_cell_rc_in_and_out_of_order() {
+        let g = GridGeometry::new(roi(), 0.1, 0.1).unwrap();
+        let n = g.len() as u64;
+        let mut seed = 0x1234_5678_9abc_def1u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for round in 0..50 {
+            let mut cur = g.row_cursor();
+            let mut i = 0u64;
+            for _ in 0..500 {
+                // Steps within a row, to the next rows, far ahead, and (some rounds) back.
+                i = match rnd() % 8 {
+                    0 if round % 2 == 1 => rnd() % n,
+                    0..=3 => i + rnd() % 4,
+                    4..=5 => i + g.ny() as u64 + rnd() % 3,
+                    _ => i + rnd() % (5 * g.ny() as u64),
+                } % n;
+                assert_eq!(
+                    cur.rc(i as usize),
+                    g.cell_rc(i as usize),
+                    "round {round} index {i}"
+                );
+            }
+        }
+    }
 
     fn roi() -> Roi {
         Roi {

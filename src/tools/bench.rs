@@ -1,11 +1,14 @@
-//! `ugv-perception bench [FILE.bin] [--runs N] [--warmup N] [--element adaptive|traditional] [--cpu K]`:
+//! `ugv-perception bench [FILE.bin] [--runs N] [--warmup N] [--element adaptive|traditional] [--cpu K] [--clock wall|thread]`:
 //! per-stage and whole-detection latency, p50 / p99 / max over N runs on one thread.
 //!
 //! Default frame: KITTI `kitti_full/training/velodyne/000000.bin` (120k points) from
 //! `../shared/data/lidar`, else the embedded scene. The detector and its buffers are set up
 //! once; every run re-processes the frame from scratch (grid cleared, nothing cached), as the
 //! vehicle loop does. `--cpu K` pins the thread to core K. This is a benchmark, not a test:
-//! the figures depend on the machine and its load.
+//! the figures depend on the machine and its load. `--clock thread` times each stage by the
+//! thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`) instead of the wall clock: time the thread
+//! spends preempted on a loaded machine is then left out (cache misses and the caches that
+//! other processes evict are not).
 
 use super::eval::STAGES;
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
@@ -45,6 +48,55 @@ struct Args {
     /// print both with their ratio.
     #[arg(long)]
     baseline: bool,
+    /// Clock of the timings: wall (default) or thread (the thread's CPU time, which leaves
+    /// out the time it waits preempted on a loaded machine).
+    #[arg(long, default_value = "wall")]
+    clock: String,
+}
+
+/// The clock stages are timed by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Clock {
+    /// `Instant` (monotonic wall clock).
+    Wall,
+    /// The calling thread's CPU time.
+    Thread,
+}
+
+/// The thread's CPU time (s).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec on the stack; the call only writes it.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0.0;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Start of an interval on `clock`; [`elapsed_s`] gives the seconds since.
+#[derive(Clone, Copy)]
+enum Mark {
+    Wall(Instant),
+    Thread(f64),
+}
+
+fn mark(clock: Clock) -> Mark {
+    match clock {
+        Clock::Wall => Mark::Wall(Instant::now()),
+        Clock::Thread => Mark::Thread(thread_cpu_s()),
+    }
+}
+
+fn elapsed_s(m: Mark) -> f64 {
+    match m {
+        Mark::Wall(s) => s.elapsed().as_secs_f64(),
+        Mark::Thread(s) => (thread_cpu_s() - s).max(0.0),
+    }
 }
 
 // One function per stage, never inlined, so that `valgrind --tool=callgrind` (inclusive
@@ -74,27 +126,28 @@ fn stage_finish(det: &mut Detector<'_>, points: &[Point]) {
     det.finish(points);
 }
 
-/// Run every stage on `points` (the order of `Detector::process`), timing each (seconds).
-fn timed_process(det: &mut Detector<'_>, points: &[Point]) -> [f64; 6] {
+/// Run every stage on `points` (the order of `Detector::process`), timing each on `clock`
+/// (seconds).
+fn timed_process(det: &mut Detector<'_>, points: &[Point], clock: Clock) -> [f64; 6] {
     let mut t = [0.0; 6];
-    let s = Instant::now();
+    let s = mark(clock);
     stage_grid(det, points);
-    t[0] = s.elapsed().as_secs_f64();
-    let s = Instant::now();
+    t[0] = elapsed_s(s);
+    let s = mark(clock);
     stage_ground(det);
-    t[1] = s.elapsed().as_secs_f64();
-    let s = Instant::now();
+    t[1] = elapsed_s(s);
+    let s = mark(clock);
     stage_occupancy(det, points);
-    t[2] = s.elapsed().as_secs_f64();
-    let s = Instant::now();
+    t[2] = elapsed_s(s);
+    let s = mark(clock);
     stage_morph(det);
-    t[3] = s.elapsed().as_secs_f64();
-    let s = Instant::now();
+    t[3] = elapsed_s(s);
+    let s = mark(clock);
     stage_cluster(det, points);
-    t[4] = s.elapsed().as_secs_f64();
-    let s = Instant::now();
+    t[4] = elapsed_s(s);
+    let s = mark(clock);
     stage_finish(det, points);
-    t[5] = s.elapsed().as_secs_f64();
+    t[5] = elapsed_s(s);
     t
 }
 
@@ -136,6 +189,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if let Some(c) = a.cpu {
         pin(c)?;
     }
+    let clock = match a.clock.as_str() {
+        "wall" => Clock::Wall,
+        "thread" => Clock::Thread,
+        other => anyhow::bail!("--clock {other}: expected wall or thread"),
+    };
     let mut storage_points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
     let default = super::dataset::shared_lidar_dir()
         .map(|d| d.join("kitti_full/training/velodyne/000000.bin"));
@@ -181,9 +239,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         None => None,
     };
     for _ in 0..a.warmup {
-        timed_process(&mut det, points);
+        timed_process(&mut det, points, clock);
         if let Some(b) = base.as_mut() {
-            timed_process(b, points);
+            timed_process(b, points, clock);
         }
     }
     let runs = a.runs.max(1);
@@ -192,13 +250,13 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let mut base_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(runs); STAGES.len()];
     let mut base_total = Vec::with_capacity(runs);
     for _ in 0..runs {
-        let t = timed_process(&mut det, points);
+        let t = timed_process(&mut det, points, clock);
         for (k, v) in t.iter().enumerate() {
             per_stage[k].push(v * 1e3);
         }
         total.push(t.iter().sum::<f64>() * 1e3);
         if let Some(b) = base.as_mut() {
-            let t = timed_process(b, points);
+            let t = timed_process(b, points, clock);
             for (k, v) in t.iter().enumerate() {
                 base_stage[k].push(v * 1e3);
             }
@@ -207,11 +265,16 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     let g = det.geometry();
     println!(
-        "frame: {name} ({n} points), element {}, grid {} x {} cells of {} m, {runs} runs, one thread, classifier on",
+        "frame: {name} ({n} points), element {}, grid {} x {} cells of {} m, {runs} runs, one thread, classifier on{}",
         a.element,
         g.nx(),
         g.ny(),
-        g.cell_m()
+        g.cell_m(),
+        if clock == Clock::Thread {
+            ", thread CPU time"
+        } else {
+            ""
+        }
     );
     if base.is_none() {
         println!(
