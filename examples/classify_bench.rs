@@ -75,6 +75,8 @@ fn features(i: usize) -> FeatureVector {
         linearity: 0.8 - 0.5 * k,
         planarity: 0.1 + 0.4 * k,
         verticality: 0.6 - 0.5 * k,
+        z_centroid: 0.5,
+        z_spread: 0.29,
     }
 }
 

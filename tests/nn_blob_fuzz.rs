@@ -29,7 +29,7 @@ proptest! {
     fn mutated_real_blob_is_refused_or_safe(
         edits in prop::collection::vec((0usize..4000, any::<u8>()), 1..12),
         cut in 0usize..64,
-        features in prop::array::uniform16(any::<f32>()),
+        features in prop::array::uniform32(any::<f32>()),
     ) {
         let mut b = URBAN_BLOB.to_vec();
         for (at, v) in edits {
@@ -41,7 +41,8 @@ proptest! {
         }
         let b = with_crc(b);
         if let Ok(net) = blob::parse(&b) {
-            let f: [f32; FEATURE_LEN] = features;
+            let mut f = [0.0f32; FEATURE_LEN];
+            f.copy_from_slice(&features[..FEATURE_LEN]);
             let out = net.infer_array(&f);
             prop_assert!((out.class as usize) < net.n_out());
             let p = out.probabilities();

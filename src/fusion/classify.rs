@@ -331,6 +331,8 @@ mod tests {
             linearity: 0.728,
             planarity: 0.234,
             verticality: 0.1,
+            z_centroid: 0.5,
+            z_spread: 0.29,
         }
     }
 

@@ -420,6 +420,8 @@ mod tests {
             linearity: 0.728,
             planarity: 0.234,
             verticality: 0.1,
+            z_centroid: 0.5,
+            z_spread: 0.29,
         };
         let pole = FeatureVector {
             area: 0.09,
@@ -436,6 +438,8 @@ mod tests {
             linearity: 0.99,
             planarity: 0.001,
             verticality: 0.99,
+            z_centroid: 0.5,
+            z_spread: 0.29,
         };
         assert_eq!(net.infer(&car).class, 0, "{:?}", net.infer(&car));
         assert_ne!(net.infer(&pole).class, 0);

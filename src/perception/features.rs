@@ -45,7 +45,7 @@ pub struct BoxModel {
 }
 
 /// Number of values in [`FeatureVector::to_array`].
-pub const FEATURE_LEN: usize = 16;
+pub const FEATURE_LEN: usize = 18;
 
 /// The feature vector of one obstacle.
 ///
@@ -87,6 +87,14 @@ pub struct FeatureVector {
     /// Share of the point variance that is vertical, var(z) / trace, 0–1 (a pole or a
     /// person: high; a car, a wall seen along it: low).
     pub verticality: f32,
+    /// Height of the points' centroid above the box bottom (the ground where known) as a
+    /// share of the box height, 0–1: where the object's mass sits (a car's returns
+    /// come from its sides and roof, a tree's from its crown, a person's and a pole's from
+    /// all along). A uniform thinning of the beams leaves it unchanged.
+    pub z_centroid: f32,
+    /// Standard deviation of the points' height as a share of the box height, 0–1 (points
+    /// spread evenly over the height: about 0.29; bunched at one level: low).
+    pub z_spread: f32,
 }
 
 impl FeatureVector {
@@ -108,6 +116,8 @@ impl FeatureVector {
         "linearity",
         "planarity",
         "verticality",
+        "z_centroid",
+        "z_spread",
     ];
 
     /// The features as one array (order of [`FeatureVector::NAMES`]).
@@ -129,6 +139,8 @@ impl FeatureVector {
             self.linearity,
             self.planarity,
             self.verticality,
+            self.z_centroid,
+            self.z_spread,
         ]
     }
 
@@ -150,6 +162,8 @@ impl FeatureVector {
             linearity: f[13],
             planarity: f[14],
             verticality: f[15],
+            z_centroid: f[16],
+            z_spread: f[17],
         }
     }
 }
@@ -389,6 +403,16 @@ pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> F
         }
         _ => 0.0,
     };
+    // Height profile: the centroid's height above the bottom and the spread of the heights,
+    // both as shares of the box height (0 for a flat box).
+    let bottom = b.z - 0.5 * b.height;
+    let (z_centroid, z_spread) = match (acc.mean(), cov) {
+        (Some(m), Some(c)) if b.height > 0.0 && b.height.is_finite() => (
+            ((m[2] - bottom) / b.height).clamp(0.0, 1.0),
+            (libm::sqrtf(c[5].max(0.0) as f32) / b.height).clamp(0.0, 1.0),
+        ),
+        _ => (0.0, 0.0),
+    };
     FeatureVector {
         area,
         volume: area * b.height,
@@ -404,6 +428,8 @@ pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> F
         linearity,
         planarity,
         verticality,
+        z_centroid,
+        z_spread,
     }
 }
 
@@ -781,7 +807,17 @@ mod tests {
         assert!((f.linearity - 0.80).abs() < 0.05, "{f:?}");
         assert!((f.planarity - 0.06).abs() < 0.05, "{f:?}");
         assert!((f.verticality - 0.11).abs() < 0.03, "{f:?}");
+        // Points spread evenly over the height from the ground: centroid at half the
+        // height, spread 1/√12 of it.
+        assert!((f.z_centroid - 0.5).abs() < 0.03, "{f:?}");
+        assert!((f.z_spread - 0.289).abs() < 0.02, "{f:?}");
         assert_eq!(FeatureVector::from_array(&f.to_array()), f);
+        // The same box's upper third alone (a crown, a roof) standing on the ground at 0:
+        // the centroid is high, the spread small.
+        let top: Vec<Point> = pts.iter().filter(|p| p.z >= 1.0).copied().collect();
+        let (_, t, _) = from_points(&top, 0.1, 0.1, Some(0.0)).unwrap();
+        assert!((t.height - 1.5).abs() < 0.01, "{t:?}");
+        assert!(t.z_centroid > 0.75 && t.z_spread < 0.15, "{t:?}");
     }
 
     #[test]

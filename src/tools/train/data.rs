@@ -100,6 +100,9 @@ pub fn thin_rings(points: &[Point], sensor_z: f32) -> Vec<Point> {
 pub const VIEW_ELEVATION_STEPS_DEG: [f32; 5] = [0.33, 0.4, 1.0, 1.33, 2.0];
 /// Farthest a resampled view moves an object (m from the sensor, horizontally).
 pub const VIEW_MAX_RANGE_M: f32 = 40.0;
+/// Largest error of the ground under a resampled view (m): the detector measures heights
+/// from the segmented ground, an estimate off by about a cell's height.
+pub const VIEW_GROUND_ERROR_M: f32 = 0.1;
 /// Resampled views of every ground-truth cut-out of KITTI and Argoverse 2 (LiDARNet, ten
 /// times as many objects: one).
 pub const VIEWS_PER_CUT_OUT: usize = 3;
@@ -123,12 +126,17 @@ pub struct View {
     pub occluded: f32,
     /// Which side the occluder hides (true: the lower azimuths).
     pub occlude_low: bool,
+    /// How the view's height is measured: `None` from its lowest return (the detector where
+    /// the ground segmentation knows no ground under the object), else from the ground
+    /// offset by this error (m; the segmented ground is itself an estimate).
+    pub ground_error: Option<f32>,
 }
 
 impl View {
     /// A random view: range × 1–2 (at most [`VIEW_MAX_RANGE_M`]), mount −0.25…+0.75 m, one of
-    /// [`VIEW_ELEVATION_STEPS_DEG`], 0.1–0.4° between firings, and in one view of three 20–50 %
-    /// of the object hidden from one side.
+    /// [`VIEW_ELEVATION_STEPS_DEG`], 0.1–0.4° between firings, in one view of three 20–50 %
+    /// of the object hidden from one side, and in one of three its height measured from its
+    /// lowest return, in the others from the ground ±[`VIEW_GROUND_ERROR_M`].
     pub fn random(rng: &mut crate::tools::train::network::Rng) -> View {
         let k = VIEW_ELEVATION_STEPS_DEG.len() as u64;
         let range_factor = 1.0 + rng.unit();
@@ -141,6 +149,12 @@ impl View {
         } else {
             0.0
         };
+        let occlude_low = rng.unit() < 0.5;
+        let ground_error = if rng.unit() < 1.0 / 3.0 {
+            None
+        } else {
+            Some(VIEW_GROUND_ERROR_M * (2.0 * rng.unit() - 1.0))
+        };
         View {
             range_factor,
             mount_dz,
@@ -148,7 +162,8 @@ impl View {
             azimuth_step_deg,
             phase,
             occluded,
-            occlude_low: rng.unit() < 0.5,
+            occlude_low,
+            ground_error,
         }
     }
 }
@@ -361,10 +376,17 @@ pub fn default_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/lidar")
 }
 
+/// One cut-out's sample; `ground_z` is the ground under it (the labelled box's bottom face),
+/// so its height is measured from the ground as the detector measures its clusters' (from
+/// the segmented ground), not from its lowest return — which a sparse or far view lifts
+/// well above the ground (`None`: the lowest point, as the detector does where it knows no
+/// ground).
+#[allow(clippy::too_many_arguments)]
 fn push(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     pts: &[Point],
+    ground_z: Option<f32>,
     label: &str,
     group: String,
     source: &'static str,
@@ -374,7 +396,7 @@ fn push(
         stats.too_few_points += 1;
         return;
     }
-    match from_points(pts, CELL_M, Z_CELL_M, None) {
+    match from_points(pts, CELL_M, Z_CELL_M, ground_z) {
         Some((_, f, drops)) => {
             stats.points_outside += drops.outside as u64;
             out.push(Sample {
@@ -397,6 +419,7 @@ fn push(
 fn push_views(
     out: &mut Vec<Sample>,
     pts: &[Point],
+    ground_z: Option<f32>,
     label: &str,
     group: &str,
     source: &'static str,
@@ -408,10 +431,15 @@ fn push_views(
     for _ in 0..views {
         let v = View::random(&mut rng);
         let p = resample_view(pts, sensor_z(source), &v);
+        let ground = match (ground_z, v.ground_error) {
+            (Some(g), Some(e)) => Some(g + e),
+            _ => None,
+        };
         push(
             out,
             &mut ignored,
             &p,
+            ground,
             label,
             group.to_string(),
             source,
@@ -478,11 +506,23 @@ pub fn load_lidarnet(
             pts
         };
         let group = format!("lidarnet/{id}");
-        push(out, stats, &pts, &label, group.clone(), "lidarnet", thin);
+        // LiDARNet's objects come cut out without their ground: the lowest point stands
+        // for it.
+        push(
+            out,
+            stats,
+            &pts,
+            None,
+            &label,
+            group.clone(),
+            "lidarnet",
+            thin,
+        );
         if !thin && pts.len() >= MIN_POINTS {
             push_views(
                 out,
                 &pts,
+                None,
                 &label,
                 &group,
                 "lidarnet",
@@ -532,6 +572,7 @@ pub fn load_kitti(
             .with_context(|| format!("reading calib of {stem}"))?;
         let calib =
             dataset::KittiCalib::parse(&calib).with_context(|| format!("calib of {stem}"))?;
+        let to_velo = calib.rect_to_velo();
         let pts = dataset::read_bin(&velo_dir.join(format!("{stem}.bin")), 1.0)?;
         let pts = if thin {
             thin_rings(&pts, sensor_z("kitti"))
@@ -566,10 +607,21 @@ pub fn load_kitti(
                 .map(|(_, p)| *p)
                 .collect();
             let group = kitti_group(dir, &stem);
-            push(out, stats, &inside, o.kind, group.clone(), "kitti", thin);
+            // The ground under the box: its bottom face's centre in the LiDAR frame.
+            let ground = Some(dataset::apply(&to_velo.0, &to_velo.1, o.bottom)[2] as f32);
+            push(
+                out,
+                stats,
+                &inside,
+                ground,
+                o.kind,
+                group.clone(),
+                "kitti",
+                thin,
+            );
             if !thin && inside.len() >= MIN_POINTS {
                 let seed = view_seed(&group, k);
-                push_views(out, &inside, o.kind, &group, "kitti", views, seed);
+                push_views(out, &inside, ground, o.kind, &group, "kitti", views, seed);
             }
         }
     }
@@ -621,10 +673,13 @@ pub fn load_argoverse2(
                 .copied()
                 .collect();
             let group = format!("argoverse2/{log}");
+            // The ground under the box: its bottom face.
+            let ground = Some(cz - h / 2.0);
             push(
                 out,
                 stats,
                 &inside,
+                ground,
                 b.category,
                 group.clone(),
                 "argoverse2",
@@ -632,7 +687,16 @@ pub fn load_argoverse2(
             );
             if !thin && inside.len() >= MIN_POINTS {
                 let seed = view_seed(&format!("{group}/{stem}"), k);
-                push_views(out, &inside, b.category, &group, "argoverse2", views, seed);
+                push_views(
+                    out,
+                    &inside,
+                    ground,
+                    b.category,
+                    &group,
+                    "argoverse2",
+                    views,
+                    seed,
+                );
             }
         }
     }
@@ -805,6 +869,7 @@ mod tests {
             phase: [0.0, 0.0],
             occluded: 0.0,
             occlude_low: true,
+            ground_error: None,
         };
         let v = resample_view(&pts, 0.0, &view);
         // At 20 m the wall spans 2 / 20 rad = 5.7° of azimuth and 4.3° of elevation: about
@@ -848,6 +913,55 @@ mod tests {
             assert!((1.0..2.0).contains(&va.range_factor));
             assert!(VIEW_ELEVATION_STEPS_DEG.contains(&va.elevation_step_deg));
         }
+    }
+
+    #[test]
+    fn cut_out_heights_are_measured_from_the_ground_when_it_is_known() {
+        // A 1.6 m person-sized column on the ground at z = -1.7 whose lowest returns are at
+        // 0.5 m (the lower beams miss the legs): from the ground it is 1.6 m tall, as the
+        // detector measures it; from its lowest return 1.1 m.
+        let pts: Vec<Point> = (0..60)
+            .map(|k| {
+                let z = -1.7 + 0.5 + 1.1 * k as f32 / 59.0;
+                Point::new(15.0 + 0.01 * (k % 5) as f32, 0.02 * (k % 7) as f32, z, 0.0)
+            })
+            .collect();
+        let (mut out, mut stats) = (Vec::new(), LoadStats::default());
+        push(
+            &mut out,
+            &mut stats,
+            &pts,
+            Some(-1.7),
+            "pedestrian",
+            "g".into(),
+            "kitti",
+            false,
+        );
+        push(
+            &mut out,
+            &mut stats,
+            &pts,
+            None,
+            "pedestrian",
+            "g".into(),
+            "kitti",
+            false,
+        );
+        let h =
+            |s: &Sample| crate::perception::features::FeatureVector::from_array(&s.features).height;
+        assert_eq!(out.len(), 2);
+        assert!((h(&out[0]) - 1.6).abs() < 0.02, "{}", h(&out[0]));
+        assert!((h(&out[1]) - 1.1).abs() < 0.02, "{}", h(&out[1]));
+        // Resampled views keep the ground (±VIEW_GROUND_ERROR_M) or, in about one of three,
+        // measure from their lowest return.
+        let mut rng = crate::tools::train::network::Rng::new(3);
+        let views: Vec<View> = (0..300).map(|_| View::random(&mut rng)).collect();
+        let lowest = views.iter().filter(|v| v.ground_error.is_none()).count();
+        assert!((70..130).contains(&lowest), "{lowest} of 300");
+        assert!(views
+            .iter()
+            .filter_map(|v| v.ground_error)
+            .all(|e| e.abs() <= VIEW_GROUND_ERROR_M));
     }
 
     #[test]

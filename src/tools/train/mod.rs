@@ -41,7 +41,7 @@ struct Args {
     seed: u64,
     /// Feature set: paper 000's Table 6 A, B, C, D, E (D + point count + range), F (E
     /// without reflectance), G (F without point count), H (shape only, the default), I (H
-    /// without range), J (H + area, volume, density), or a comma-separated list of names.
+    /// without length), J (H + area, volume, density), or a comma-separated list of names.
     #[arg(long, default_value = "H")]
     features: String,
     /// Write the int8 blob here.
@@ -74,6 +74,13 @@ struct Args {
     /// higher or lower, partly occluded; `data::resample_view`); 0 for none (comparison).
     #[arg(long, default_value_t = data::VIEWS_PER_CUT_OUT)]
     views: usize,
+    /// L2 weight decay per back-propagation step (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f32,
+    /// Write every training object (source, group, label, class, detector cluster or
+    /// cut-out, augmented, the features) to this CSV file, for analysis.
+    #[arg(long)]
+    dump: Option<PathBuf>,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -261,6 +268,34 @@ fn report_fusion(
     Ok(())
 }
 
+/// Write the training objects to `path` as CSV: source, group, label, class index (empty
+/// when the profile does not use the label), detector cluster (0/1), augmented (0/1), then
+/// the features in the order of [`FeatureVector::NAMES`].
+fn write_dump(path: &std::path::Path, samples: &[data::Sample], profile: Profile) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut s = format!(
+        "source,group,label,class,from_detector,augmented,{}\n",
+        FeatureVector::NAMES.join(",")
+    );
+    for x in samples {
+        let class = data::class_of(profile, &x.label).map_or(String::new(), |c| c.to_string());
+        let _ = write!(
+            s,
+            "{},{},{},{class},{},{}",
+            x.source,
+            x.group,
+            x.label,
+            u8::from(x.from_detector),
+            u8::from(x.augmented)
+        );
+        for v in x.features {
+            let _ = write!(s, ",{v}");
+        }
+        s.push('\n');
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
 /// Entry point of the subcommand.
 ///
 /// # Errors
@@ -305,6 +340,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             .count();
         println!("  {src}: {n} cut-outs, {d} detector clusters; {t} augmented (frames thinned to half the beams, resampled views of cut-outs; trained on, never scored)");
     }
+    if let Some(p) = &a.dump {
+        write_dump(p, &samples, profile)?;
+    }
     let cfg = TrainConfig {
         lr: a.lr,
         epochs: a.epochs,
@@ -312,6 +350,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         feature_mask: mask_of(&a.features)?,
         balance: !a.no_balance,
         calibrate: !a.no_calibrate,
+        weight_decay: a.weight_decay,
         ..Default::default()
     };
     println!(

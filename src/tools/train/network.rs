@@ -58,16 +58,19 @@ pub const FEATURE_SETS: [(&str, &str, u32); 10] = [
     ("G", "F without point count", 0b1_0111_0111),
     (
         "H",
-        "shape only: eigenvalues, range, length, width, height, fill, linearity, planarity, verticality",
+        "shape only: eigenvalues, length, width, height, fill, linearity, planarity, verticality",
         0b1111_1110_0111_0000,
     ),
-    ("I", "H without range", 0b1111_1100_0111_0000),
+    // (Until now described as "H without range": H's mask never held the range, bit 8, and
+    // this one leaves out the length, bit 9.)
+    ("I", "H without length", 0b1111_1100_0111_0000),
     ("J", "H + area + volume + density", 0b1111_1110_0111_0111),
 ];
 
 /// The feature set the embedded networks use: H, the shape alone — the covariance's
-/// eigenvalues, the box's sides, the footprint fill, linearity, planarity, verticality — and
-/// the range. No reflectance (sensors scale it differently and some report none; it stays
+/// eigenvalues, the box's sides, the footprint fill, linearity, planarity, verticality; not
+/// the range (its distribution is the data set's: LiDARNet's objects lie at 5–12 m, the
+/// others' at 15–25 m). No reflectance (sensors scale it differently and some report none; it stays
 /// optional evidence outside the network), no point count and no voxel density (both grow
 /// with the sensor's beams, 32 to 128, and fall with the range): a network that leans on
 /// them learns the sensor, not the object. Leave-one-dataset-out, H beats G (the same
@@ -97,6 +100,8 @@ pub struct TrainConfig {
     /// Soften the soft-max by the temperature that makes it honest on held-out objects
     /// (folded into the output layer before quantization).
     pub calibrate: bool,
+    /// L2 weight decay per step (0: none): each weight shrinks by `lr · weight_decay · w`.
+    pub weight_decay: f32,
 }
 
 impl Default for TrainConfig {
@@ -110,6 +115,7 @@ impl Default for TrainConfig {
             feature_mask: DEPLOYED_FEATURES,
             balance: true,
             calibrate: true,
+            weight_decay: 0.0,
         }
     }
 }
@@ -246,6 +252,11 @@ impl Mlp {
 
     /// One on-line back-propagation step on sample `(x, y)` with learning rate `lr`.
     pub fn step(&mut self, x: &[f32], y: usize, lr: f32) {
+        self.step_decay(x, y, lr, 0.0);
+    }
+
+    /// [`Mlp::step`] with L2 weight decay `wd` (biases are not decayed).
+    pub fn step_decay(&mut self, x: &[f32], y: usize, lr: f32, wd: f32) {
         let (h1, h2, z) = self.forward(x);
         let p = softmax(&z);
         let d3: Vec<f32> = p
@@ -279,7 +290,7 @@ impl Mlp {
             for (o, &g) in d.iter().enumerate() {
                 let row = &mut self.w[l][o * n_in..(o + 1) * n_in];
                 for (w, &xi) in row.iter_mut().zip(inp) {
-                    *w -= lr * g * xi;
+                    *w -= lr * g * xi + lr * wd * *w;
                 }
                 self.b[l][o] -= lr * g;
             }
@@ -346,7 +357,7 @@ pub fn train_mlp(
             None => rng.shuffle(&mut order),
         }
         for &i in &order {
-            net.step(&x[i], y[i], cfg.lr);
+            net.step_decay(&x[i], y[i], cfg.lr, cfg.weight_decay);
         }
         if let Some(p) = progress {
             p.inc(1);
@@ -1023,6 +1034,31 @@ mod tests {
             .filter(|(xi, &yi)| wnet.predict(xi) == yi)
             .count();
         assert!(wacc >= 190, "weighted float accuracy {wacc}/200");
+        // Weight decay keeps the weights smaller and still learns the problem.
+        let norm = |m: &Mlp| m.w.iter().flatten().map(|w| w * w).sum::<f32>();
+        let dnet = train_mlp(
+            &x,
+            &y,
+            2,
+            &TrainConfig {
+                weight_decay: 1e-3,
+                ..cfg
+            },
+            None,
+            None,
+        );
+        assert!(
+            norm(&dnet) < 0.9 * norm(&net),
+            "{} vs {}",
+            norm(&dnet),
+            norm(&net)
+        );
+        let dacc = x
+            .iter()
+            .zip(&y)
+            .filter(|(xi, &yi)| dnet.predict(xi) == yi)
+            .count();
+        assert!(dacc >= 190, "decayed float accuracy {dacc}/200");
         let lr = LogReg::fit(&x, &y, 2, 0.5, 200);
         assert!(
             x.iter()
