@@ -1000,6 +1000,42 @@ mod tests {
     use super::*;
     use crate::config::Roi;
 
+    /// A xorshift64 stream from `seed` (the random tests' only source).
+    fn xorshift(mut seed: u64) -> impl FnMut() -> u64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        }
+    }
+
+    /// The cells of `g` inside a random box (the whole grid when `whole`), each kept with a
+    /// chance of `density` %, in row-major order.
+    fn random_cells(
+        g: &GridGeometry,
+        rnd: &mut impl FnMut() -> u64,
+        whole: bool,
+        density: u64,
+    ) -> std::vec::Vec<u32> {
+        let (r0, c0) = (rnd() as usize % (g.nx() / 2), rnd() as usize % (g.ny() / 2));
+        let (r1, c1) = if whole {
+            (g.nx(), g.ny())
+        } else {
+            (
+                r0 + 1 + rnd() as usize % (g.nx() - r0),
+                c0 + 1 + rnd() as usize % (g.ny() - c0),
+            )
+        };
+        (0..g.len() as u32)
+            .filter(|&c| {
+                let (r, col) = (c as usize / g.ny(), c as usize % g.ny());
+                (r0..r1).contains(&r) && (c0..c1).contains(&col)
+            })
+            .filter(|_| rnd() % 100 < density)
+            .collect()
+    }
+
     fn geom() -> GridGeometry {
         let roi = Roi {
             x_min: 0.0,
@@ -1323,33 +1359,10 @@ mod tests {
         };
         let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
         let n = g.len();
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut rnd = xorshift(0x2545_f491_4f6c_dd1d);
         let mut compared = 0;
         for round in 0..60 {
-            let density = 2 + round % 5 * 6;
-            // Cells inside a random box (sometimes the whole grid).
-            let (r0, c0) = (rnd() as usize % (g.nx() / 2), rnd() as usize % (g.ny() / 2));
-            let (r1, c1) = if round % 7 == 0 {
-                (g.nx(), g.ny())
-            } else {
-                (
-                    r0 + 1 + rnd() as usize % (g.nx() - r0),
-                    c0 + 1 + rnd() as usize % (g.ny() - c0),
-                )
-            };
-            let cells: std::vec::Vec<u32> = (0..n as u32)
-                .filter(|&c| {
-                    let (r, col) = (c as usize / g.ny(), c as usize % g.ny());
-                    (r0..r1).contains(&r) && (c0..c1).contains(&col)
-                })
-                .filter(|_| rnd() % 100 < density as u64)
-                .collect();
+            let cells = random_cells(&g, &mut rnd, round % 7 == 0, 2 + round as u64 % 5 * 6);
             if cells.len() < 4 {
                 continue;
             }
@@ -1402,32 +1415,10 @@ mod tests {
         };
         let g = GridGeometry::new(roi, 0.1, 0.1).unwrap();
         let n = g.len();
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut rnd = xorshift(0x9e37_79b9_7f4a_7c15);
         let (mut split, mut dilated) = (0, 0);
         for round in 0..200 {
-            let density = 1 + round % 7 * 5;
-            let (r0, c0) = (rnd() as usize % (g.nx() / 2), rnd() as usize % (g.ny() / 2));
-            let (r1, c1) = if round % 9 == 0 {
-                (g.nx(), g.ny())
-            } else {
-                (
-                    r0 + 1 + rnd() as usize % (g.nx() - r0),
-                    c0 + 1 + rnd() as usize % (g.ny() - c0),
-                )
-            };
-            let cells: std::vec::Vec<u32> = (0..n as u32)
-                .filter(|&c| {
-                    let (r, col) = (c as usize / g.ny(), c as usize % g.ny());
-                    (r0..r1).contains(&r) && (c0..c1).contains(&col)
-                })
-                .filter(|_| rnd() % 100 < density as u64)
-                .collect();
+            let cells = random_cells(&g, &mut rnd, round % 9 == 0, 1 + round as u64 % 7 * 5);
             if cells.len() < 4 {
                 continue;
             }
