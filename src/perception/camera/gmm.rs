@@ -1,8 +1,11 @@
 //! The adaptive Gaussian mixture of the traversable colour (paper 001 §3), fitted by EM.
 //!
 //! Each frame a bounded, subsampled [`TrainSet`] is drawn from the pixels the laser found
-//! traversable (reservoir sampling with a fixed-seed generator: the same frame always gives
-//! the same set). [`Gmm::update`] then adapts the model the two ways the paper names:
+//! traversable (stratified sampling when the caller announces how many samples it will
+//! offer — [`TrainSet::clear_stratified`]: the offers are cut into [`MAX_TRAIN`] consecutive
+//! strata and one sample is drawn from each, so every part of the seed order, i.e. every part
+//! of the near road, is represented whatever the draw — else reservoir sampling; both with a
+//! fixed-seed generator: the same frame always gives the same set). [`Gmm::update`] then adapts the model the two ways the paper names:
 //! - **light changes**: EM warm-started from the previous frame's components, the result
 //!   blended into them with [`GmmConfig::learning_rate`], so the components follow a slow
 //!   change of illumination;
@@ -203,6 +206,12 @@ pub struct TrainSet {
     n: usize,
     offered: u64,
     rng: u64,
+    /// Stratified mode: offers announced (0 = reservoir mode).
+    expected: u64,
+    /// Stratified mode: first offer index of the next stratum.
+    next_start: u64,
+    /// Stratified mode: offers seen in the current stratum.
+    in_stratum: u64,
 }
 
 impl TrainSet {
@@ -216,17 +225,38 @@ impl TrainSet {
             n: 0,
             offered: 0,
             rng: 0x9e37_79b9_7f4a_7c15,
+            expected: 0,
+            next_start: 0,
+            in_stratum: 0,
         }
     }
 
-    /// Empty the set and reseed the sampler (same seed ⇒ same subsample).
+    /// Empty the set and reseed the sampler (same seed ⇒ same subsample); reservoir mode.
     pub fn clear(&mut self, seed: u64) {
         self.n = 0;
         self.offered = 0;
+        self.expected = 0;
+        self.next_start = 0;
+        self.in_stratum = 0;
         self.rng = seed ^ 0x9e37_79b9_7f4a_7c15;
         if self.rng == 0 {
             self.rng = 1;
         }
+    }
+
+    /// [`TrainSet::clear`], then stratified mode for `expected` offers: offer `i` belongs to
+    /// stratum `⌊i · M / expected⌋` (`M` = [`MAX_TRAIN`]) and each stratum keeps one of its
+    /// offers, uniformly at random (a size-1 reservoir). With `expected ≤ M` every offer is
+    /// kept. Offers beyond `expected` join the last stratum (a wrong count costs
+    /// representativeness, never memory); fewer leave the later strata empty.
+    pub fn clear_stratified(&mut self, seed: u64, expected: u64) {
+        self.clear(seed);
+        self.expected = expected;
+    }
+
+    /// First offer index of stratum `j` (stratified mode).
+    fn stratum_start(&self, j: u64) -> u64 {
+        ((j as u128 * self.expected as u128) / MAX_TRAIN as u128) as u64
     }
 
     fn next(&mut self) -> u64 {
@@ -244,6 +274,27 @@ impl TrainSet {
             return false;
         }
         self.offered += 1;
+        if self.expected > MAX_TRAIN as u64 {
+            let i = self.offered - 1;
+            if i >= self.next_start && self.n < MAX_TRAIN {
+                // A new stratum: its first offer is kept until a later one replaces it.
+                self.x[self.n] = x;
+                self.n += 1;
+                self.in_stratum = 1;
+                self.next_start = if self.n < MAX_TRAIN {
+                    self.stratum_start(self.n as u64).max(i + 1)
+                } else {
+                    u64::MAX
+                };
+            } else if self.n > 0 {
+                self.in_stratum += 1;
+                let j = ((self.next() >> 32) * self.in_stratum) >> 32;
+                if j == 0 {
+                    self.x[self.n - 1] = x;
+                }
+            }
+            return true;
+        }
         if self.n < MAX_TRAIN {
             self.x[self.n] = x;
             self.n += 1;
@@ -436,8 +487,10 @@ impl Gmm {
         st
     }
 
-    /// Hard k-means start: seeds at quantiles of the samples' coordinate sum, three
-    /// assignment rounds, then each cluster's weight, mean and covariance.
+    /// Hard k-means start: the samples cut into `k` bands of equal count by their coordinate
+    /// sum (brightness), each band's mean a seed — averages over many samples, so the start
+    /// hardly depends on which pixels the sampler drew — three assignment rounds, then each
+    /// cluster's weight, mean and covariance.
     fn init(&mut self, xs: &[[f32; 3]], k: usize, reg: f32) {
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         for x in xs {
@@ -445,18 +498,54 @@ impl Gmm {
             lo = lo.min(s);
             hi = hi.max(s);
         }
-        // Seeds: the sample nearest each of k evenly spaced levels of the coordinate sum.
-        let mut means = [[0.0f32; 3]; MAX_COMPONENTS];
-        for (j, m) in means.iter_mut().enumerate().take(k) {
-            let level = lo + (hi - lo) * (j as f32 + 0.5) / k as f32;
-            let mut best = (f32::INFINITY, [0.0; 3]);
-            for x in xs {
-                let d = (x[0] + x[1] + x[2] - level).abs();
-                if d < best.0 {
-                    best = (d, *x);
-                }
+        // Histogram of the coordinate sum, its k-quantile cuts, each band's mean.
+        const BINS: usize = 256;
+        let span = (hi - lo).max(f32::MIN_POSITIVE);
+        let bin = |x: &[f32; 3]| -> usize {
+            let t = (x[0] + x[1] + x[2] - lo) / span * BINS as f32;
+            if t.is_finite() {
+                (t.max(0.0) as usize).min(BINS - 1)
+            } else {
+                0
             }
-            *m = best.1;
+        };
+        let mut hist = [0u32; BINS];
+        for x in xs {
+            hist[bin(x)] += 1;
+        }
+        // band_of[b]: the band of histogram bin b (bands of about xs.len() / k samples).
+        let mut band_of = [0u8; BINS];
+        let mut below = 0u64;
+        for (b, &n) in hist.iter().enumerate() {
+            // The band of the bin's middle sample.
+            let mid = below + n as u64 / 2;
+            band_of[b] = ((mid * k as u64) / xs.len().max(1) as u64).min(k as u64 - 1) as u8;
+            below += n as u64;
+        }
+        let mut means = [[0.0f32; 3]; MAX_COMPONENTS];
+        let mut band = [([0.0f64; 3], 0u32); MAX_COMPONENTS];
+        for x in xs {
+            let j = band_of[bin(x)] as usize;
+            for (a, v) in band[j].0.iter_mut().zip(x) {
+                *a += *v as f64;
+            }
+            band[j].1 += 1;
+        }
+        // An empty band (a sum histogram with few distinct values) takes the level's sample.
+        for (j, m) in means.iter_mut().enumerate().take(k) {
+            if band[j].1 > 0 {
+                *m = band[j].0.map(|v| (v / band[j].1 as f64) as f32);
+            } else {
+                let level = lo + span * (j as f32 + 0.5) / k as f32;
+                let mut best = (f32::INFINITY, [0.0; 3]);
+                for x in xs {
+                    let d = (x[0] + x[1] + x[2] - level).abs();
+                    if d < best.0 {
+                        best = (d, *x);
+                    }
+                }
+                *m = best.1;
+            }
         }
         let mut acc = [([0.0f64; 3], 0u32); MAX_COMPONENTS];
         for _ in 0..3 {
@@ -867,5 +956,59 @@ mod tests {
         let mean: f64 = a.samples().iter().map(|x| x[0] as f64).sum::<f64>() / MAX_TRAIN as f64;
         let mid = 1.5 * MAX_TRAIN as f64;
         assert!((mean - mid).abs() < 0.1 * mid, "{mean} vs {mid}");
+    }
+
+    #[test]
+    fn stratified_set_keeps_one_sample_per_stratum() {
+        let total = 3 * MAX_TRAIN as u64 + 7;
+        let mut a = Box::new(TrainSet::new());
+        let mut b = Box::new(TrainSet::new());
+        for (s, seed) in [(&mut a, 1u64), (&mut b, 2)] {
+            s.clear_stratified(seed, total);
+            for i in 0..total {
+                s.offer([i as f32, 0.0, 0.0]);
+            }
+        }
+        assert_eq!(a.samples().len(), MAX_TRAIN);
+        assert_eq!(a.offered(), total);
+        // Sample j lies in stratum j: [⌊j·total/M⌋, ⌊(j+1)·total/M⌋).
+        for (j, x) in a.samples().iter().enumerate() {
+            let lo = (j as u64 * total / MAX_TRAIN as u64) as f32;
+            let hi = ((j as u64 + 1) * total / MAX_TRAIN as u64) as f32;
+            assert!(
+                x[0] >= lo && x[0] < hi,
+                "sample {j}: {} not in [{lo}, {hi})",
+                x[0]
+            );
+        }
+        // The draw within the strata still depends on the seed, and is not always the first.
+        assert_ne!(a.samples(), b.samples());
+        let first = a
+            .samples()
+            .iter()
+            .enumerate()
+            .filter(|(j, x)| x[0] == (*j as u64 * total / MAX_TRAIN as u64) as f32)
+            .count();
+        assert!(
+            first < MAX_TRAIN / 2,
+            "{first} strata kept their first offer"
+        );
+        // Fewer offers than announced: bounded, in order; more: bounded, no panic.
+        a.clear_stratified(3, total);
+        for i in 0..100 {
+            a.offer([i as f32, 0.0, 0.0]);
+        }
+        assert!(a.samples().len() <= 100 && !a.samples().is_empty());
+        a.clear_stratified(3, MAX_TRAIN as u64 + 1);
+        for i in 0..(4 * MAX_TRAIN) {
+            a.offer([i as f32, 0.0, 0.0]);
+        }
+        assert_eq!(a.samples().len(), MAX_TRAIN);
+        // Announced at most MAX_TRAIN: every offer kept, as in reservoir mode.
+        a.clear_stratified(3, 10);
+        for i in 0..10 {
+            a.offer([i as f32, 0.0, 0.0]);
+        }
+        assert_eq!(a.samples().len(), 10);
     }
 }

@@ -504,7 +504,7 @@ impl CameraModel {
     pub fn train(
         &mut self,
         img: &RgbImage<'_>,
-        seeds: impl Iterator<Item = usize>,
+        seeds: impl Iterator<Item = usize> + Clone,
         others: impl Iterator<Item = usize>,
         cfg: &TraversableConfig,
     ) -> TrainStats {
@@ -513,11 +513,14 @@ impl CameraModel {
 
     /// [`CameraModel::train`] with a keep probability per seed (`(index, p)`, e.g.
     /// [`seed_keep_probability`]); a seed is dropped by a fixed hash of its index, so the
-    /// same input always keeps the same seeds.
+    /// same input always keeps the same seeds. The seeds are walked twice: once to count
+    /// the pixels they offer, so the training set is a stratified sample over the seed order
+    /// ([`TrainSet::clear_stratified`]: every part of the near road represented, whatever
+    /// [`TraversableConfig::sample_seed`]), then to draw it.
     pub fn train_weighted(
         &mut self,
         img: &RgbImage<'_>,
-        seeds: impl Iterator<Item = (usize, f32)>,
+        seeds: impl Iterator<Item = (usize, f32)> + Clone,
         others: impl Iterator<Item = usize>,
         cfg: &TraversableConfig,
     ) -> TrainStats {
@@ -528,10 +531,22 @@ impl CameraModel {
         }
         self.frame += 1;
         self.scaled = cfg.scaled_score;
-        self.train
-            .clear(self.frame ^ cfg.sample_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let (w, h) = (img.width as i64, img.height as i64);
         let r = cfg.seed_radius.min(8) as i64;
+        let mut offers = 0u64;
+        for (s, p) in seeds.clone() {
+            if s >= img.len() || !keep_seed(s, p) {
+                continue;
+            }
+            let (y0, x0) = ((s / img.width) as i64, (s % img.width) as i64);
+            let rows = (y0 + r).min(h - 1) - (y0 - r).max(0) + 1;
+            let cols = (x0 + r).min(w - 1) - (x0 - r).max(0) + 1;
+            offers += (rows.max(0) * cols.max(0)) as u64;
+        }
+        self.train.clear_stratified(
+            self.frame ^ cfg.sample_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            offers,
+        );
         let mut st = TrainStats::default();
         let gate = cfg.texture_quantile < 1.0;
         if gate {
