@@ -134,8 +134,8 @@ fn far_range_score_on_the_dev_frames() {
             s.decided()
         );
         assert!(s.points > 5000, "{name}: {s:?}");
-        // Floors a little under the default's figures in README (balanced / decided 0.826 /
-        // 0.791 and 0.885 / 0.758), the target (0.80 at 0.70), well above the
+        // Floors a little under the default's figures in README (balanced / decided 0.820 /
+        // 0.718 and 0.863 / 0.768), the target (0.80 at 0.70), well above the
         // RGB-mixture baseline of 0.54 at 0.47 decided.
         assert!(s.balanced() > 0.80 && s.decided() > 0.70, "{name}: {s:?}");
     }
