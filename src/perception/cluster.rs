@@ -384,6 +384,25 @@ pub struct Piece {
 }
 
 impl Piece {
+    /// No cell yet: spans empty, counts 0.
+    const EMPTY: Piece = Piece {
+        cells: 0,
+        rows: (u32::MAX, 0),
+        cols: (u32::MAX, 0),
+        z_union: 0,
+        points: 0,
+        root_cell: 0,
+    };
+
+    /// Takes in the cell at `(row, col)` with its height mask and obstacle points (the
+    /// spans, `z_union` and `points`; `cells` is counted by the caller).
+    fn add_cell(&mut self, row: u32, col: u32, z_bits: u64, points: u16) {
+        self.rows = (self.rows.0.min(row), self.rows.1.max(row));
+        self.cols = (self.cols.0.min(col), self.cols.1.max(col));
+        self.z_union |= z_bits;
+        self.points += u32::from(points);
+    }
+
     /// The longer of its row and column spans, in cells.
     pub fn extent(&self) -> u32 {
         (self.rows.1 - self.rows.0).max(self.cols.1 - self.cols.0) + 1
@@ -637,15 +656,7 @@ fn split_by_windows(
     // The big pieces' extents and height masks, at most PIECES of them (the largest first
     // when it is offered too).
     const PIECES: usize = 32;
-    let empty = Piece {
-        cells: 0,
-        rows: (u32::MAX, 0),
-        cols: (u32::MAX, 0),
-        z_union: 0,
-        points: 0,
-        root_cell: 0,
-    };
-    let mut pieces = [empty; PIECES];
+    let mut pieces = [Piece::EMPTY; PIECES];
     let mut roots = [0u32; PIECES];
     let mut np = 0;
     if largest_too {
@@ -672,13 +683,13 @@ fn split_by_windows(
     for k in 0..m {
         let v = index[cells[forest[k] as usize] as usize];
         if v & PIECE != 0 {
-            let p = &mut pieces[(v & 0xFF) as usize];
             let cell = cells[k] as usize;
-            let (r, c) = ((cell / ny) as u32, (cell % ny) as u32);
-            p.rows = (p.rows.0.min(r), p.rows.1.max(r));
-            p.cols = (p.cols.0.min(c), p.cols.1.max(c));
-            p.z_union |= z_bits.get(cell).copied().unwrap_or(0);
-            p.points += u32::from(counts.get(cell).copied().unwrap_or(0));
+            pieces[(v & 0xFF) as usize].add_cell(
+                (cell / ny) as u32,
+                (cell % ny) as u32,
+                z_bits.get(cell).copied().unwrap_or(0),
+                counts.get(cell).copied().unwrap_or(0),
+            );
         }
     }
     for &root in &roots[..np] {
@@ -944,15 +955,7 @@ fn split_by_dilation(
             ns += 1;
         }
     }
-    let empty = Piece {
-        cells: 0,
-        rows: (u32::MAX, 0),
-        cols: (u32::MAX, 0),
-        z_union: 0,
-        points: 0,
-        root_cell: 0,
-    };
-    let mut pieces = [empty; PIECES];
+    let mut pieces = [Piece::EMPTY; PIECES];
     slot.fill(NONE);
     for (i, &p) in sel[..ns].iter().enumerate() {
         slot[p] = i as u32;
@@ -963,14 +966,14 @@ fn split_by_dilation(
     for (&p, &cell) in piece_of.iter().zip(cells) {
         let s = slot[p as usize];
         if s != NONE {
-            let pc = &mut pieces[s as usize];
             let cell = cell as usize;
             let (r, c) = rc.rc(cell);
-            let (r, c) = (r as u32, c as u32);
-            pc.rows = (pc.rows.0.min(r), pc.rows.1.max(r));
-            pc.cols = (pc.cols.0.min(c), pc.cols.1.max(c));
-            pc.z_union |= z_bits.get(cell).copied().unwrap_or(0);
-            pc.points += u32::from(counts.get(cell).copied().unwrap_or(0));
+            pieces[s as usize].add_cell(
+                r as u32,
+                c as u32,
+                z_bits.get(cell).copied().unwrap_or(0),
+                counts.get(cell).copied().unwrap_or(0),
+            );
         }
     }
     // New labels for the pieces the test takes, in order; the others stay with the largest.

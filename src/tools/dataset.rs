@@ -590,6 +590,58 @@ pub fn shared_lidar_dir() -> Option<PathBuf> {
     p.is_dir().then_some(p)
 }
 
+/// LiDARNet's unit in metres (its README: a pedestrian is about 8.2 units tall).
+pub const LIDARNET_UNIT_M: f32 = 0.2;
+
+/// The objects of the LiDARNet CSV (`object,label,complexity,x,y,z`, y up, unit
+/// [`LIDARNET_UNIT_M`]) by object id: each one's label and its points in metres, z up
+/// (x, z, y of the file).
+///
+/// # Errors
+/// Unreadable file, or a line without 6 fields or with a bad or non-finite number (with its
+/// line number).
+pub fn lidarnet_objects(
+    csv: &Path,
+) -> anyhow::Result<std::collections::BTreeMap<u32, (String, Vec<Point>)>> {
+    let text =
+        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let mut objects = std::collections::BTreeMap::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 6 {
+            bail!(
+                "{}:{}: expected 6 fields, got {}",
+                csv.display(),
+                i + 1,
+                f.len()
+            );
+        }
+        let id: u32 = f[0]
+            .parse()
+            .with_context(|| format!("{}:{}: object id", csv.display(), i + 1))?;
+        let num = |s: &str| -> anyhow::Result<f32> {
+            let v: f32 = s
+                .trim()
+                .parse()
+                .with_context(|| format!("{}:{}: bad number `{s}`", csv.display(), i + 1))?;
+            if !v.is_finite() {
+                bail!("{}:{}: non-finite number", csv.display(), i + 1);
+            }
+            Ok(v * LIDARNET_UNIT_M)
+        };
+        let (x, up, z) = (num(f[3])?, num(f[4])?, num(f[5])?);
+        objects
+            .entry(id)
+            .or_insert_with(|| (f[1].to_string(), Vec::new()))
+            .1
+            .push(Point::new(x, z, up, 0.0));
+    }
+    Ok(objects)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

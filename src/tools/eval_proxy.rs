@@ -46,16 +46,14 @@
 //! only with the move); the ground is the host's where it is flat, never slopes or kerbs;
 //! there is no motion blur, no mixed pixels at the body's edge, and no second return.
 
-use super::dataset::{Class, Labelled, LabelledFrame};
+use super::dataset::{self, Class, Labelled, LabelledFrame};
 use super::eval::{match_objects, miss_stage, miss_stage_of, MISS_STAGES};
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
-use anyhow::{bail, Context};
+use anyhow::bail;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// LiDARNet's unit in metres (its README: a pedestrian is about 8.2 units tall).
-const LIDARNET_UNIT_M: f32 = 0.2;
 /// Points a pedestrian cut-out needs to be used.
 const MIN_SOURCE_POINTS: usize = 40;
 /// Points the inserted pedestrian (and a car neighbour) keeps, else the case is not drawn.
@@ -94,41 +92,11 @@ impl PedSource {
 /// # Errors
 /// Unreadable file or a malformed line (with its number).
 pub fn load_lidarnet_peds(csv: &Path) -> anyhow::Result<Vec<PedSource>> {
-    let text =
-        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut objects: BTreeMap<u32, Vec<Point>> = BTreeMap::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 6 {
-            bail!("{}:{}: expected 6 fields", csv.display(), i + 1);
-        }
-        if f[1] != "pedestrian" {
-            continue;
-        }
-        let num = |s: &str| -> anyhow::Result<f32> {
-            let v: f32 = s
-                .trim()
-                .parse()
-                .with_context(|| format!("{}:{}: bad number `{s}`", csv.display(), i + 1))?;
-            if !v.is_finite() {
-                bail!("{}:{}: non-finite number", csv.display(), i + 1);
-            }
-            Ok(v * LIDARNET_UNIT_M)
-        };
-        let id: u32 = f[0]
-            .parse()
-            .with_context(|| format!("{}:{}: object id", csv.display(), i + 1))?;
-        let (x, up, z) = (num(f[3])?, num(f[4])?, num(f[5])?);
-        objects
-            .entry(id)
-            .or_default()
-            .push(Point::new(x, z, up, 0.0));
-    }
     let mut out = Vec::new();
-    for (id, pts) in objects {
+    for (id, (label, pts)) in dataset::lidarnet_objects(csv)? {
+        if label != "pedestrian" {
+            continue;
+        }
         if let Some(p) = ped_from_points(format!("lidarnet/{id}"), "lidarnet", pts, None) {
             out.push(p);
         }

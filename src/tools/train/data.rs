@@ -24,7 +24,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 
 use crate::nn::Profile;
 use crate::perception::features::{from_points, FEATURE_LEN};
@@ -35,8 +35,6 @@ use crate::tools::dataset;
 pub const MIN_POINTS: usize = 20;
 /// Points this close above a box's bottom face count as ground and are left out (m).
 pub const GROUND_MARGIN_M: f32 = 0.15;
-/// LiDARNet's unit in metres.
-pub const LIDARNET_UNIT_M: f32 = 0.2;
 /// Cell and height-voxel size used for the features (the detection grid's default, m).
 pub const CELL_M: f32 = crate::config::budget::GRID_DEFAULT_CELL_MM as f32 / 1000.0;
 /// Height-voxel size (m).
@@ -468,37 +466,7 @@ pub fn load_lidarnet(
     thin: bool,
     views: usize,
 ) -> Result<()> {
-    let text =
-        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut objects: BTreeMap<u32, (String, Vec<Point>)> = BTreeMap::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 6 {
-            bail!(
-                "{}:{}: expected 6 fields, got {}",
-                csv.display(),
-                i + 1,
-                f.len()
-            );
-        }
-        let id: u32 = f[0]
-            .parse()
-            .with_context(|| format!("{}:{}: object id", csv.display(), i + 1))?;
-        let num = |s: &str| -> Result<f32> {
-            s.trim()
-                .parse::<f32>()
-                .with_context(|| format!("{}:{}: bad number `{s}`", csv.display(), i + 1))
-        };
-        let (x, y, z) = (num(f[3])?, num(f[4])?, num(f[5])?);
-        let u = LIDARNET_UNIT_M;
-        let e = objects
-            .entry(id)
-            .or_insert_with(|| (f[1].to_string(), Vec::new()));
-        e.1.push(Point::new(x * u, z * u, y * u, 0.0));
-    }
+    let objects = dataset::lidarnet_objects(csv)?;
     for (id, (label, pts)) in objects {
         let pts = if thin {
             thin_rings(&pts, sensor_z("lidarnet"))
