@@ -70,6 +70,17 @@ fn committed_blobs_match_the_training_output() {
             "{name}: {} vs {acc:?}",
             net.reliability
         );
+        // One reliability for every class (the per-class discount is measured by
+        // `train --lodo`, not deployed); entries beyond the outputs are 0.
+        let n_out = profile.classes().len();
+        assert!(
+            net.class_reliability[..n_out]
+                .iter()
+                .all(|&r| r == net.reliability)
+                && net.class_reliability[n_out..].iter().all(|&r| r == 0.0),
+            "{name}: class reliabilities {:?}",
+            net.class_reliability
+        );
         assert!(
             dep.temperature >= 1.0,
             "{name}: temperature {}",

@@ -4,7 +4,9 @@
 //!
 //! Sources, all over the profile's frame (5 classes):
 //! 1. the network ([`crate::nn::QuantNet`]): soft-max of its logits as a Bayesian mass
-//!    function, discounted by the network's measured held-out reliability (stored in its blob);
+//!    function, each class's mass discounted by that class's measured reliability on data
+//!    sets the network was not trained on ([`crate::nn::QuantNet::class_reliability`], stored
+//!    in its blob); its overall reliability weighs it against the feature evidence;
 //! 2. the covariance shape (linear / planar / scattered, [`bpa::shape_correlation`]) and
 //! 3. the laser penetration rate (fuzzy interpolation, [`bpa::FuzzyFeature`]), both turned
 //!    into masses together by paper 001's equations 1–3 ([`bpa::assign`]);
@@ -213,10 +215,12 @@ impl Classifier {
         let mut dropped = 0u8;
         let net = self.net.infer(f);
         let reliability = (self.net.reliability as f64).clamp(0.0, 1.0);
-        let m_net = net.mass(reliability).unwrap_or_else(|_| {
-            dropped += 1;
-            vac
-        });
+        let m_net = net
+            .mass_by_class(&self.net.class_reliability)
+            .unwrap_or_else(|_| {
+                dropped += 1;
+                vac
+            });
         // Feature evidence by equations 1–3. The network's probabilities take part as a
         // source (weight = its reliability) so that R_i weighs each feature against the
         // network; its own mass stays the discounted soft-max. A missing feature is left out
@@ -444,7 +448,7 @@ mod tests {
         let no_feat = c
             .net
             .infer(&f)
-            .mass(c.net.reliability as f64)
+            .mass_by_class(&c.net.class_reliability)
             .unwrap()
             .betp(2);
         assert!(

@@ -24,7 +24,8 @@
 //!   general from `yager(a, yager(b, c))` and from `yager_n(&[a, b, c])`. The n-ary rule used
 //!   by the `dst` tool is the unnormalised conjunctive combination of *all* sources followed by
 //!   moving the total conflict to Θ.
-//! - [`Mass::discount`]: Shafer's discounting by a reliability `r ∈ [0, 1]`.
+//! - [`Mass::discount`]: Shafer's discounting by a reliability `r ∈ [0, 1]`;
+//!   [`Mass::discount_by_class`]: the same with one reliability per class.
 //! - [`murphy`]: Murphy's averaging rule (weighted average of the sources, then the average
 //!   combined with itself `n − 1` times by Dempster's rule) — paper 001's "weight coefficient
 //!   under high conflict". [`credibility_weights`] gives Deng-style weights from the Jousselme
@@ -374,6 +375,44 @@ impl Mass {
             *v *= r;
         }
         out.m[self.theta() as usize] += 1.0 - r;
+        Ok(out)
+    }
+
+    /// Discounting by a reliability per class (a class-dependent Shafer discount): a focal
+    /// set `A ≠ Θ` keeps `r_A·m(A)`, where `r_A` is the smallest `r_c` over the classes `c`
+    /// of `A` (for a Bayesian source, its singletons: `m'({c}) = r_c·m({c})`), and Θ takes
+    /// what the discount removed. All `r_c` equal to `r` is [`Mass::discount`]`(r)`; a class
+    /// whose `r_c` is low carries less belief than the source gives it. `r` holds one entry
+    /// per class of the frame (extra entries are ignored).
+    ///
+    /// # Errors
+    /// [`DstError::BadWeight`] unless every `r_c` of the frame is in `[0, 1]`;
+    /// [`DstError::BadFrameSize`] when `r` is shorter than the frame.
+    pub fn discount_by_class(&self, r: &[f64]) -> Result<Self, DstError> {
+        let n = self.n as usize;
+        if r.len() < n {
+            return Err(DstError::BadFrameSize);
+        }
+        if r[..n].iter().any(|v| !(0.0..=1.0).contains(v)) {
+            return Err(DstError::BadWeight);
+        }
+        let top = self.theta() as usize;
+        let mut out = *self;
+        let mut removed = 0.0;
+        for (s, v) in out.m.iter_mut().enumerate().take(top).skip(1) {
+            if *v == 0.0 {
+                continue;
+            }
+            let mut r_a = 1.0f64;
+            for (c, &rc) in r[..n].iter().enumerate() {
+                if s & (1 << c) != 0 && rc < r_a {
+                    r_a = rc;
+                }
+            }
+            removed += (1.0 - r_a) * *v;
+            *v *= r_a;
+        }
+        out.m[top] += removed;
         Ok(out)
     }
 
@@ -857,6 +896,41 @@ mod tests {
         assert_eq!(m.discount(1.0).unwrap(), m);
         assert_eq!(m.discount(1.5), Err(DstError::BadWeight));
         assert_eq!(m.discount(f64::NAN), Err(DstError::BadWeight));
+    }
+
+    #[test]
+    fn discounting_by_class() {
+        // Equal reliabilities are Shafer's discount.
+        let m = Mass::from_focal(3, &[(A, 0.6), (B, 0.3), (A | B, 0.1)]).unwrap();
+        let same = m.discount_by_class(&[0.9, 0.9, 0.9]).unwrap();
+        let d = m.discount(0.9).unwrap();
+        for s in [A, B, A | B, TH] {
+            assert!(close(same.get(s), d.get(s)), "set {s:#b}");
+        }
+        // Per class: A keeps 0.4 of its mass, B all of it, {A, B} the smaller share (0.4);
+        // Θ takes the rest, so the total stays 1.
+        let c = m.discount_by_class(&[0.4, 1.0, 0.2]).unwrap();
+        assert!(close(c.get(A), 0.24));
+        assert!(close(c.get(B), 0.3));
+        assert!(close(c.get(A | B), 0.04));
+        assert!(close(c.get(TH), 0.42));
+        // B now carries the most belief, though the source gave A twice as much.
+        assert!(c.betp(1) > c.betp(0));
+        assert_eq!(m.discount_by_class(&[1.0; 3]).unwrap(), m);
+        let v = m.discount_by_class(&[0.0; 3]).unwrap();
+        assert!(close(v.get(TH), 1.0) && v.focal().count() == 1);
+        assert_eq!(
+            m.discount_by_class(&[0.5, 1.5, 0.5]),
+            Err(DstError::BadWeight)
+        );
+        assert_eq!(
+            m.discount_by_class(&[0.5, f64::NAN, 0.5]),
+            Err(DstError::BadWeight)
+        );
+        assert_eq!(
+            m.discount_by_class(&[0.5, 0.5]),
+            Err(DstError::BadFrameSize)
+        );
     }
 
     #[test]

@@ -1,18 +1,19 @@
 //! The versioned binary format of a quantized network, read by the firmware and written by
 //! the training program.
 //!
-//! All integers little-endian. Version 1:
+//! All integers little-endian. Version 2 (written; version 1 is read too):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
 //! | 0 | 4 | magic `b"UGVN"` |
-//! | 4 | 2 | version (`1`) |
+//! | 4 | 2 | version (`2`; `1` has no class reliabilities) |
 //! | 6 | 1 | profile code ([`Profile::code`]) |
 //! | 7 | 1 | reserved, 0 |
 //! | 8 | 2 × 4 | `n_in`, `n_h1`, `n_h2`, `n_out` (u16) |
 //! | 16 | 4 | feature mask (u32, bit k ⇔ `FeatureVector::NAMES[k]`) |
 //! | 20 | 4 | reliability (f32, held-out int8 accuracy) |
-//! | 24 | `n_in` | transform codes (u8) |
+//! | 24 | 4 `n_out` | class reliabilities (f32 each, 0–1; version 2 only: [`QuantNet::class_reliability`]) |
+//! | … | `n_in` | transform codes (u8) |
 //! | … | 4 `n_in` | means (f32) |
 //! | … | 4 `n_in` | 1 / standard deviations (f32) |
 //! | … | 256 | sigmoid lookup table (i8) |
@@ -27,8 +28,10 @@ use crate::perception::features::FEATURE_LEN;
 
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"UGVN";
-/// The only version this build reads and writes.
-pub const VERSION: u16 = 1;
+/// The version this build writes.
+pub const VERSION: u16 = 2;
+/// The oldest version this build reads (one reliability for every class).
+pub const VERSION_V1: u16 = 1;
 
 /// Why a blob was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,8 +88,13 @@ pub fn crc32(bytes: &[u8]) -> u32 {
     !crc
 }
 
-/// Exact byte length of a blob with these sizes.
+/// Exact byte length of a blob of [`VERSION`] with these sizes.
 pub const fn blob_len(n_in: usize, h1: usize, h2: usize, n_out: usize) -> usize {
+    blob_len_v1(n_in, h1, h2, n_out) + 4 * n_out
+}
+
+/// Exact byte length of a version-1 blob (no class reliabilities) with these sizes.
+pub const fn blob_len_v1(n_in: usize, h1: usize, h2: usize, n_out: usize) -> usize {
     const fn layer(o: usize, i: usize) -> usize {
         o * i + o * 9
     }
@@ -161,7 +169,7 @@ pub fn parse(b: &[u8]) -> Result<QuantNet, BlobError> {
         return Err(BlobError::BadMagic);
     }
     let version = r.u16()?;
-    if version != VERSION {
+    if version != VERSION && version != VERSION_V1 {
         return Err(BlobError::UnknownVersion(version));
     }
     let pcode = r.u8()?;
@@ -185,7 +193,11 @@ pub fn parse(b: &[u8]) -> Result<QuantNet, BlobError> {
     if !shape_ok {
         return Err(BlobError::BadShape);
     }
-    let want = blob_len(n_in, h1, h2, n_out);
+    let want = if version == VERSION_V1 {
+        blob_len_v1(n_in, h1, h2, n_out)
+    } else {
+        blob_len(n_in, h1, h2, n_out)
+    };
     if b.len() < want {
         return Err(BlobError::Truncated);
     }
@@ -196,10 +208,23 @@ pub fn parse(b: &[u8]) -> Result<QuantNet, BlobError> {
     if crc32(&b[..want - 4]) != stored {
         return Err(BlobError::BadCrc);
     }
+    // Entries beyond the outputs stay 0; a version-1 blob has one reliability for all.
+    let mut class_reliability = [0.0f32; MAX_OUTPUTS];
+    for c in class_reliability.iter_mut().take(n_out) {
+        *c = if version == VERSION_V1 {
+            reliability
+        } else {
+            r.f32()?
+        };
+        if !(0.0..=1.0).contains(c) {
+            return Err(BlobError::BadShape);
+        }
+    }
     let mut net = QuantNet {
         profile,
         feature_mask,
         reliability,
+        class_reliability,
         n_in,
         transform: [Transform::Identity; MAX_INPUTS],
         mean: [0.0; MAX_INPUTS],
@@ -270,7 +295,12 @@ pub fn emit(net: &QuantNet, buf: &mut [u8]) -> Result<usize, BlobError> {
         && (1..=HIDDEN1).contains(&h1)
         && (1..=HIDDEN2).contains(&h2)
         && (2..=MAX_OUTPUTS).contains(&n_out)
-        && net.feature_mask.count_ones() as usize == n_in;
+        && net.feature_mask.count_ones() as usize == n_in
+        && net
+            .class_reliability
+            .iter()
+            .take(n_out)
+            .all(|c| (0.0..=1.0).contains(c));
     if !shape_ok {
         return Err(BlobError::BadShape);
     }
@@ -287,6 +317,9 @@ pub fn emit(net: &QuantNet, buf: &mut [u8]) -> Result<usize, BlobError> {
     }
     w.put(&net.feature_mask.to_le_bytes());
     w.put(&net.reliability.to_le_bytes());
+    for c in net.class_reliability.iter().take(n_out) {
+        w.put(&c.to_le_bytes());
+    }
     for t in net.transform.iter().take(n_in) {
         w.put(&[t.code()]);
     }
@@ -316,6 +349,7 @@ mod tests {
             profile: Profile::OffRoad,
             feature_mask: 0b11,
             reliability: 0.5,
+            class_reliability: [0.0; MAX_OUTPUTS],
             n_in: 2,
             transform: [Transform::Identity; MAX_INPUTS],
             mean: [0.0; MAX_INPUTS],
@@ -341,6 +375,7 @@ mod tests {
         }
         n.inv_std[..2].copy_from_slice(&[1.0, 0.5]);
         n.l3.mult[1] = 12345;
+        n.class_reliability[..2].copy_from_slice(&[0.25, 0.75]);
         n
     }
 
@@ -368,6 +403,34 @@ mod tests {
     }
 
     #[test]
+    fn version_1_blobs_read_with_one_reliability_for_every_class() {
+        // A version-1 blob: the version-2 bytes without the class reliabilities, CRC redone.
+        let n = tiny();
+        let mut buf = [0u8; MAX_BLOB_BYTES];
+        let len = emit(&n, &mut buf).unwrap();
+        let mut v1: heapless::Vec<u8, MAX_BLOB_BYTES> = heapless::Vec::new();
+        v1.extend_from_slice(&buf[..24]).unwrap();
+        v1.extend_from_slice(&buf[24 + 4 * 2..len - 4]).unwrap();
+        v1[4] = 1;
+        let crc = crc32(&v1);
+        v1.extend_from_slice(&crc.to_le_bytes()).unwrap();
+        assert_eq!(v1.len(), blob_len_v1(2, 3, 2, 2));
+        let back = parse(&v1).unwrap();
+        assert_eq!(back.class_reliability[..3], [0.5, 0.5, 0.0]);
+        assert_eq!(
+            QuantNet {
+                class_reliability: n.class_reliability,
+                ..back
+            },
+            n
+        );
+        // A version-2 blob with a class reliability outside [0, 1] is refused.
+        let mut bad = n;
+        bad.class_reliability[1] = 1.5;
+        assert_eq!(emit(&bad, &mut buf), Err(BlobError::BadShape));
+    }
+
+    #[test]
     fn corrupt_blobs_are_refused() {
         let n = tiny();
         let mut buf = [0u8; MAX_BLOB_BYTES];
@@ -377,8 +440,8 @@ mod tests {
         b[0] = b'X';
         assert_eq!(parse(&b[..len]), Err(BlobError::BadMagic));
         let mut b = good;
-        b[4] = 2;
-        assert_eq!(parse(&b[..len]), Err(BlobError::UnknownVersion(2)));
+        b[4] = 3;
+        assert_eq!(parse(&b[..len]), Err(BlobError::UnknownVersion(3)));
         let mut b = good;
         b[6] = 9;
         assert_eq!(parse(&b[..len]), Err(BlobError::UnknownProfile(9)));

@@ -220,6 +220,12 @@ pub struct QuantNet {
     /// The held-out accuracy of this int8 network measured by the training program (0–1):
     /// the reliability used to discount its mass function.
     pub reliability: f32,
+    /// Reliability of each class's output (0–1; entries `≥ n_out` unused): the share of the
+    /// objects the network calls class `c` on data sets it was not trained on that are of
+    /// class `c` (leave-one-dataset-out precision, blob version 2); each class's mass is
+    /// discounted by its own ([`NetOutput::mass_by_class`]). A version-1 blob sets every
+    /// entry to `reliability`.
+    pub class_reliability: [f32; MAX_OUTPUTS],
     /// Inputs in use.
     pub n_in: usize,
     /// Per-input transform.
@@ -279,6 +285,22 @@ impl NetOutput {
         let p = self.probabilities();
         let n = (self.n as usize).min(MAX_OUTPUTS);
         Mass::from_scores(&p[..n])?.discount(reliability)
+    }
+
+    /// The soft-max mass function discounted per class ([`Mass::discount_by_class`]): the
+    /// mass of class `c` is `reliability[c]·p_c`, Θ takes the rest.
+    ///
+    /// # Errors
+    /// [`DstError::BadWeight`] unless every used entry is in `[0, 1]`;
+    /// [`DstError::BadFrameSize`] if the network has no output.
+    pub fn mass_by_class(&self, reliability: &[f32; MAX_OUTPUTS]) -> Result<Mass, DstError> {
+        let p = self.probabilities();
+        let n = (self.n as usize).min(MAX_OUTPUTS);
+        let mut r = [0.0f64; MAX_OUTPUTS];
+        for (d, &s) in r.iter_mut().zip(reliability) {
+            *d = f64::from(s);
+        }
+        Mass::from_scores(&p[..n])?.discount_by_class(&r[..n])
     }
 }
 

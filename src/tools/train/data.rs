@@ -260,10 +260,12 @@ pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
         Profile::Urban => match l {
             "car" | "regular_vehicle" => 0,
             "pedestrian" | "person_sitting" | "official_signaler" => 1,
-            // As `tools::dataset` labels the detector's clusters (and `eval` scores them):
-            // a bicycle or motorcycle, ridden or parked, is a cyclist.
+            // A ridden bicycle or motorcycle, or its rider, is a cyclist; one standing
+            // parked (`PARKED_TWO_WHEELER`, Argoverse 2's bicycles and motorcycles with no
+            // rider on them) is an obstacle of another shape: *other*.
             "cyclist" | "bicyclist" | "motorcyclist" | "bicycle" | "motorcycle"
             | "wheeled_rider" => 2,
+            PARKED_TWO_WHEELER => 4,
             "van" | "truck" | "tram" | "large_vehicle" | "bus" | "box_truck" | "school_bus"
             | "articulated_bus" | "vehicular_trailer" | "truck_cab" => 3,
             _ => 4,
@@ -281,6 +283,50 @@ pub fn class_of(profile: Profile, label: &str) -> Option<usize> {
 /// Label of a detector cluster that lies on no labelled object.
 pub const UNLABELLED: &str = "unlabelled_cluster";
 
+/// Label of an Argoverse 2 `BICYCLE` or `MOTORCYCLE` box with no rider on it
+/// ([`parked_two_wheelers`]): class *other* in the urban profile (a parked bicycle is
+/// 1.5 × 0.4 × 1.0 m, a ridden one with its rider 1.6–1.9 m tall; one class for both taught
+/// the network neither shape).
+pub const PARKED_TWO_WHEELER: &str = "parked_two_wheeler";
+
+/// Horizontal margin (m) around a two-wheeler's box within which a rider's box centre makes
+/// it ridden ([`parked_two_wheelers`]).
+pub const RIDER_MARGIN_M: f32 = 0.5;
+
+/// For each Argoverse 2 box, whether it is a two-wheeler standing parked: a `BICYCLE` or
+/// `MOTORCYCLE` whose box, grown by [`RIDER_MARGIN_M`], holds the centre of no rider's box
+/// (`BICYCLIST`, `MOTORCYCLIST`, `WHEELED_RIDER`: Argoverse 2 boxes the rider and the
+/// vehicle apart, and labels a bicycle whether or not anyone rides it).
+pub fn parked_two_wheelers(boxes: &[dataset::Av2Box<'_>]) -> Vec<bool> {
+    let rider = |b: &&dataset::Av2Box<'_>| {
+        matches!(b.category, "BICYCLIST" | "MOTORCYCLIST" | "WHEELED_RIDER")
+    };
+    boxes
+        .iter()
+        .map(|b| {
+            matches!(b.category, "BICYCLE" | "MOTORCYCLE")
+                && !boxes.iter().filter(rider).any(|r| {
+                    dataset::Labelled {
+                        class: dataset::Class::Cyclist,
+                        center: b.center,
+                        size: [
+                            b.size[0] + 2.0 * RIDER_MARGIN_M,
+                            b.size[1] + 2.0 * RIDER_MARGIN_M,
+                            b.size[2] + 4.0,
+                        ],
+                        yaw: b.yaw,
+                    }
+                    .contains(&Point::new(
+                        r.center[0],
+                        r.center[1],
+                        r.center[2],
+                        0.0,
+                    ))
+                })
+        })
+        .collect()
+}
+
 /// Half-angle of KITTI's camera view (rad): KITTI labels objects only inside it, so a
 /// detector cluster outside it cannot be called "not a road user".
 const KITTI_VIEW_HALF_ANGLE: f32 = 0.70;
@@ -291,13 +337,16 @@ const KITTI_VIEW_HALF_ANGLE: f32 = 0.70;
 /// labelled box its centre lies in (grown by 0.3 m: fragments), else of the labelled object
 /// it matches under the evaluation's gate (partial views whose box centre lies outside the
 /// box), else [`UNLABELLED`] — except on KITTI outside the camera's view, where it is left
-/// out. `group` names each frame's split group (the same as its cut-outs').
+/// out. `group` names each frame's split group (the same as its cut-outs'); `parked[k][i]`
+/// marks label `i` of frame `k` a parked two-wheeler ([`PARKED_TWO_WHEELER`]; missing
+/// entries: not parked).
 ///
 /// # Errors
 /// A detector configuration the budget refuses.
 pub fn detector_clusters(
     frames: &[crate::tools::dataset::LabelledFrame],
     group: impl Fn(&crate::tools::dataset::LabelledFrame) -> String,
+    parked: &[Vec<bool>],
     augmented: bool,
     out: &mut Vec<Sample>,
 ) -> Result<()> {
@@ -323,7 +372,14 @@ pub fn detector_clusters(
         Class::OtherVehicle => "van",
         Class::Other => "other",
     };
-    for f in frames {
+    for (fi, f) in frames.iter().enumerate() {
+        let is_parked = |i: usize| {
+            parked
+                .get(fi)
+                .and_then(|p| p.get(i))
+                .copied()
+                .unwrap_or(false)
+        };
         det.process(&f.points);
         let kept: Vec<_> = det
             .obstacles()
@@ -334,20 +390,21 @@ pub fn detector_clusters(
         let mut by_match = vec![None; kept.len()];
         for (i, m) in matched.iter().enumerate() {
             if let Some(j) = m {
-                by_match[*j] = Some(f.labels[i].class);
+                by_match[*j] = Some(i);
             }
         }
         for (o, m) in kept.iter().zip(by_match) {
             let c = Point::new(o.bbox.x, o.bbox.y, o.bbox.z, 0.0);
-            let inside = f.labels.iter().find(|l| {
+            let inside = f.labels.iter().position(|l| {
                 Labelled {
                     size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 2.0],
-                    ..**l
+                    ..*l
                 }
                 .contains(&c)
             });
-            let label = match (inside.map(|l| l.class).or(m), f.source) {
-                (Some(class), _) => name(class),
+            let label = match (inside.or(m), f.source) {
+                (Some(i), _) if is_parked(i) => PARKED_TWO_WHEELER,
+                (Some(i), _) => name(f.labels[i].class),
                 (None, "kitti")
                     if !(o.bbox.x > 0.0
                         && libm::atan2f(o.bbox.y, o.bbox.x).abs() < KITTI_VIEW_HALF_ANGLE) =>
@@ -624,7 +681,13 @@ pub fn load_argoverse2(
         };
         let text = std::fs::read_to_string(&txt)?;
         let boxes = dataset::argoverse_boxes(&text).with_context(|| txt.display().to_string())?;
+        let parked = parked_two_wheelers(&boxes);
         for (k, b) in boxes.into_iter().enumerate() {
+            let label = if parked[k] {
+                PARKED_TWO_WHEELER
+            } else {
+                b.category
+            };
             let ([cx, cy, cz], [l, w, h], yaw) = (b.center, b.size, b.yaw);
             let (c, s) = (yaw.cos(), yaw.sin());
             let inside: Vec<Point> = pts
@@ -648,7 +711,7 @@ pub fn load_argoverse2(
                 stats,
                 &inside,
                 ground,
-                b.category,
+                label,
                 group.clone(),
                 "argoverse2",
                 thin,
@@ -659,7 +722,7 @@ pub fn load_argoverse2(
                     out,
                     &inside,
                     ground,
-                    b.category,
+                    label,
                     &group,
                     "argoverse2",
                     views,
@@ -763,8 +826,8 @@ pub fn load_all_with(
         if d.join("label_2").is_dir() {
             let frames = crate::tools::dataset::load_kitti(&d)?;
             let group = |f: &crate::tools::dataset::LabelledFrame| kitti_group(&d, &f.name);
-            detector_clusters(&frames, group, false, &mut out)?;
-            detector_clusters(&thinned(&frames), group, true, &mut out)?;
+            detector_clusters(&frames, group, &[], false, &mut out)?;
+            detector_clusters(&thinned(&frames), group, &[], true, &mut out)?;
         }
     }
     if av.is_dir() {
@@ -773,8 +836,18 @@ pub fn load_all_with(
             let log = f.name.split('_').next().unwrap_or_default();
             format!("argoverse2/{log}")
         };
-        detector_clusters(&frames, group, false, &mut out)?;
-        detector_clusters(&thinned(&frames), group, true, &mut out)?;
+        // The same boxes, in the same order, as `dataset::argoverse_labels` reads them.
+        let parked = frames
+            .iter()
+            .map(|f| {
+                let txt = av.join(format!("{}.txt", f.name));
+                let text =
+                    std::fs::read_to_string(&txt).with_context(|| txt.display().to_string())?;
+                Ok(parked_two_wheelers(&dataset::argoverse_boxes(&text)?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        detector_clusters(&frames, group, &parked, false, &mut out)?;
+        detector_clusters(&thinned(&frames), group, &parked, true, &mut out)?;
     }
     Ok((out, stats, missing))
 }
@@ -930,6 +1003,26 @@ mod tests {
             .iter()
             .filter_map(|v| v.ground_error)
             .all(|e| e.abs() <= VIEW_GROUND_ERROR_M));
+    }
+
+    #[test]
+    fn two_wheelers_without_a_rider_are_parked() {
+        let text = "BICYCLE 10 2 -1.2 1.7 0.5 1.1 0.0 40\n\
+                    BICYCLE 20 -3 -1.2 1.7 0.5 1.1 1.57 40\n\
+                    BICYCLIST 20.1 -3.2 -0.8 1.8 0.7 1.8 1.57 80\n\
+                    MOTORCYCLE 30 5 -1.1 2.1 0.8 1.2 0.0 60\n\
+                    PEDESTRIAN 10.2 2.9 -0.9 0.6 0.6 1.7 0.0 50\n";
+        let boxes = dataset::argoverse_boxes(text).unwrap();
+        // The first bicycle has a pedestrian beside it (not a rider), the second a rider on
+        // it, the motorcycle no one.
+        assert_eq!(
+            parked_two_wheelers(&boxes),
+            [true, false, false, true, false]
+        );
+        assert_eq!(class_of(Profile::Urban, PARKED_TWO_WHEELER), Some(4));
+        assert_eq!(class_of(Profile::Urban, "bicycle"), Some(2));
+        assert_eq!(class_of(Profile::Urban, "BICYCLIST"), Some(2));
+        assert_eq!(class_of(Profile::OffRoad, PARKED_TWO_WHEELER), Some(4));
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod data;
 pub mod network;
 pub mod sim_data;
 
-use self::network::{self as train, progress_bar, TrainConfig, FEATURE_SETS};
+use self::network::{self as train, progress_bar, FusedLodo, TrainConfig, FEATURE_SETS};
 use crate::nn::Profile;
 
 #[derive(Parser, Debug)]
@@ -81,6 +81,18 @@ struct Args {
     /// cut-out, augmented, the features) to this CSV file, for analysis.
     #[arg(long)]
     dump: Option<PathBuf>,
+    /// Train Argoverse 2's parked bicycles and motorcycles as *cyclist*, as ridden ones
+    /// (the mapping before; for comparison — the default makes them *other*).
+    #[arg(long)]
+    parked_as_cyclists: bool,
+    /// Discount each class's mass by its leave-one-dataset-out precision instead of one
+    /// reliability for every class (measured, not deployed: it costs pedestrians).
+    #[arg(long)]
+    class_reliability: bool,
+    /// Fit the temperature to the soft-max before its Shafer discount (before; for
+    /// comparison — the default fits it to the discounted soft-max).
+    #[arg(long)]
+    calibrate_before_discount: bool,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -268,6 +280,117 @@ fn report_fusion(
     Ok(())
 }
 
+/// The fused decision on each left-out data set, calibrated and discounted from the other
+/// runs only ([`train::lodo_fused`]): with one reliability for every class and with one
+/// per class; road users are cars and pedestrians (urban), unknown counts as wrong.
+fn report_lodo_fused(
+    lodo: &[(&'static str, train::Outcome)],
+    profile: Profile,
+    discounted_t: bool,
+) {
+    let classes = profile.classes();
+    let road: &[usize] = if profile == Profile::Urban {
+        &[0, 1]
+    } else {
+        &[]
+    };
+    let all: Vec<usize> = (0..classes.len()).collect();
+    for (per_class, dt, name) in [
+        (
+            false,
+            false,
+            "one reliability, temperature before the discount",
+        ),
+        (
+            false,
+            true,
+            "one reliability, temperature after the discount",
+        ),
+        (true, discounted_t, "per-class reliability"),
+    ] {
+        let runs = train::lodo_fused(lodo, profile, per_class, dt, None);
+        println!("\nfused decision on the left-out data sets ({name}, calibrated and discounted by the other runs):");
+        println!("| left out | temperature | class reliabilities | five classes | car | pedestrian | road users | unknown |");
+        println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+        let (mut mean_road, mut mean_all) = (0.0, 0.0);
+        for r in &runs {
+            let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
+            let (ro, rn) = r.recognised(road);
+            let (ao, an) = r.recognised(&all);
+            let (co, cn) = r.recognised(&[0]);
+            let (po, pn) = r.recognised(&[1]);
+            mean_road += frac((ro, rn)) / runs.len() as f64;
+            mean_all += frac((ao, an)) / runs.len() as f64;
+            println!(
+                "| {} | {:.2} | {} | {} | {co}/{cn} | {po}/{pn} | {} | {} |",
+                r.left,
+                r.temperature,
+                r.class_reliability
+                    .iter()
+                    .take(classes.len())
+                    .map(|v| format!("{v:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" / "),
+                pct_of(ao, an),
+                pct_of(ro, rn),
+                r.unknown()
+            );
+        }
+        println!(
+            "fused ({name}): mean road users {:.1} %, mean five classes {:.1} %",
+            100.0 * mean_road,
+            100.0 * mean_all
+        );
+    }
+    // The decision rule's thresholds (one reliability): road users per left-out data set,
+    // the mean, unknown answers and the share right among the decided.
+    println!("\ndecision rule on the left-out data sets (one reliability, temperature {} the discount): min BetP / min margin -> road users per left-out set, mean road users, five-class mean, unknown, correct among decided", if discounted_t { "after" } else { "before" });
+    let default = crate::fusion::dst::DecisionRule::default();
+    for (betp, margin) in [
+        (0.4, 0.05),
+        (0.4, 0.0),
+        (0.3, 0.05),
+        (0.3, 0.02),
+        (0.25, 0.02),
+        (0.0, 0.02),
+        (0.0, 0.0),
+    ] {
+        let rule = crate::fusion::dst::DecisionRule {
+            min_betp: betp,
+            min_margin: margin,
+            ..default
+        };
+        let runs = train::lodo_fused(lodo, profile, false, discounted_t, Some(rule));
+        let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
+        let per: Vec<String> = runs
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {}",
+                    r.left,
+                    pct_of(r.recognised(road).0, r.recognised(road).1)
+                )
+            })
+            .collect();
+        let k = runs.len().max(1) as f64;
+        let mean_road = runs.iter().map(|r| frac(r.recognised(road))).sum::<f64>() / k;
+        let mean_all = runs.iter().map(|r| frac(r.recognised(&all))).sum::<f64>() / k;
+        let unknown: usize = runs.iter().map(FusedLodo::unknown).sum();
+        let (ok, n) = runs.iter().fold((0, 0), |(a, b), r| {
+            let (o, t) = r.recognised(&all);
+            (a + o, b + t)
+        });
+        let decided = n - unknown;
+        println!(
+            "  {betp:.2} / {margin:.2}: {}; mean {:.1} %, five-class {:.1} %, unknown {unknown} of {n}, correct among decided {}",
+            per.join(", "),
+            100.0 * mean_road,
+            100.0 * mean_all,
+            pct_of(ok, decided)
+        );
+    }
+}
+
 /// Write the training objects to `path` as CSV: source, group, label, class index (empty
 /// when the profile does not use the label), detector cluster (0/1), augmented (0/1), then
 /// the features in the order of [`FeatureVector::NAMES`].
@@ -308,7 +431,15 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     let profile = Profile::from_name(&a.profile)
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
     let root = a.data.clone().unwrap_or_else(data::default_root);
-    let (samples, stats, missing) = data::load_for_with(&root, profile, a.views)?;
+    let (mut samples, stats, missing) = data::load_for_with(&root, profile, a.views)?;
+    if a.parked_as_cyclists {
+        for s in samples
+            .iter_mut()
+            .filter(|s| s.label == data::PARKED_TWO_WHEELER)
+        {
+            s.label = "cyclist".into();
+        }
+    }
     // With --cut-outs-only the detector's clusters are only tested on, never trained on.
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
@@ -351,6 +482,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         balance: !a.no_balance,
         calibrate: !a.no_calibrate,
         weight_decay: a.weight_decay,
+        class_reliability: a.class_reliability,
+        calibrate_discounted: !a.calibrate_before_discount,
         ..Default::default()
     };
     println!(
@@ -398,8 +531,15 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     let (pl, py) = train::pooled_calibration_set(out);
     let t = dep.temperature;
     println!(
-        "calibration: temperature {t:.3}, reliability {:.3}, both from {}",
+        "calibration: temperature {t:.3}, reliability {:.3} (per class {}), both from {}",
         dep.reliability,
+        dep.quant
+            .class_reliability
+            .iter()
+            .take(classes.len())
+            .map(|r| format!("{r:.3}"))
+            .collect::<Vec<_>>()
+            .join(" / "),
         if train::calibrates_across_sensors(profile) {
             "the leave-one-dataset-out runs (left-out objects of classes the run trained on; reliability = mean int8 accuracy over the runs)"
         } else {
@@ -418,6 +558,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         train::nll(&pl, &py, t),
         train::ece(&pl, &py, 1.0),
         train::ece(&pl, &py, t),
+    );
+    let r = dep.reliability;
+    println!(
+        "  soft-max discounted by {r:.3} (what the decision reads): leave-one-out NLL {:.3} -> {:.3}; pooled held out NLL {:.3} -> {:.3}",
+        train::nll_discounted(&logits, &y, 1.0, r),
+        train::nll_discounted(&logits, &y, t, r),
+        train::nll_discounted(&pl, &py, 1.0, r),
+        train::nll_discounted(&pl, &py, t, r),
     );
     report_fusion(&dep.quant, out, profile)?;
     println!("\nint8 accuracy on held-out objects:");
@@ -473,6 +621,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             "mean leave-one-dataset-out int8 accuracy: {:.1} %",
             100.0 * mean
         );
+        if train::calibrates_across_sensors(profile) {
+            report_lodo_fused(&dep.lodo, profile, cfg.calibrate_discounted);
+        }
     }
     if let Some(p) = &a.out {
         std::fs::write(p, &dep.blob).with_context(|| format!("writing {}", p.display()))?;

@@ -102,6 +102,12 @@ pub struct TrainConfig {
     pub calibrate: bool,
     /// L2 weight decay per step (0: none): each weight shrinks by `lr · weight_decay · w`.
     pub weight_decay: f32,
+    /// Discount each class's mass by that class's leave-one-dataset-out precision
+    /// ([`class_precision`]) instead of one reliability for every class.
+    pub class_reliability: bool,
+    /// Fit the temperature to the soft-max *after* its Shafer discount
+    /// ([`fit_temperature_discounted`]) instead of before it ([`fit_temperature`]).
+    pub calibrate_discounted: bool,
 }
 
 impl Default for TrainConfig {
@@ -116,6 +122,8 @@ impl Default for TrainConfig {
             balance: true,
             calibrate: true,
             weight_decay: 0.0,
+            class_reliability: false,
+            calibrate_discounted: true,
         }
     }
 }
@@ -426,6 +434,13 @@ pub fn quantize(net: &Mlp, st: &Standardizer, profile: Profile, reliability: f32
         profile,
         feature_mask: st.mask,
         reliability: reliability.clamp(0.0, 1.0),
+        class_reliability: core::array::from_fn(|c| {
+            if c < n_out {
+                reliability.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        }),
         n_in,
         transform: [Transform::Identity; MAX_INPUTS],
         mean: [0.0; MAX_INPUTS],
@@ -673,10 +688,36 @@ pub fn ece(logits: &[Vec<f32>], y: &[usize], t: f32) -> f64 {
 /// The temperature in [0.25, 20] that minimises [`nll`] (golden-section search on ln t);
 /// 1 without objects.
 pub fn fit_temperature(logits: &[Vec<f32>], y: &[usize]) -> f32 {
+    fit_temperature_discounted(logits, y, 1.0)
+}
+
+/// Mean negative log-likelihood of the true classes under the pignistic probabilities of
+/// `softmax(z / t)` discounted by `r` (what the decision reads of the network alone):
+/// `r·p_c + (1 − r)/n`.
+pub fn nll_discounted(logits: &[Vec<f32>], y: &[usize], t: f32, r: f32) -> f64 {
+    let n = logits.len().max(1) as f64;
+    let r = f64::from(r.clamp(0.0, 1.0));
+    logits
+        .iter()
+        .zip(y)
+        .map(|(z, &c)| {
+            let zt: Vec<f32> = z.iter().map(|v| v / t).collect();
+            let p = f64::from(softmax(&zt).get(c).copied().unwrap_or(0.0));
+            let k = z.len().max(1) as f64;
+            -(r * p + (1.0 - r) / k).max(1e-12).ln()
+        })
+        .sum::<f64>()
+        / n
+}
+
+/// The temperature (0.25–20) of minimum [`nll_discounted`] for reliability `r`: the soft-max
+/// made honest *after* the discount of its mass, so the discount and the temperature do not
+/// both flatten it for the same uncertainty (`r = 1`: [`fit_temperature`]).
+pub fn fit_temperature_discounted(logits: &[Vec<f32>], y: &[usize], r: f32) -> f32 {
     if logits.is_empty() {
         return 1.0;
     }
-    let f = |u: f64| nll(logits, y, u.exp() as f32);
+    let f = |u: f64| nll_discounted(logits, y, u.exp() as f32, r);
     let (mut a, mut b) = (0.25f64.ln(), 20f64.ln());
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
@@ -815,7 +856,9 @@ pub struct Deployment {
     pub lodo: Vec<(&'static str, Outcome)>,
     /// Temperature that makes the soft-max honest (minimum NLL over the left-out objects of
     /// [`calibration_set`], or the pooled held-out objects, per
-    /// [`calibrates_across_sensors`]); 1 when calibration is off.
+    /// [`calibrates_across_sensors`]), fitted to the soft-max after its discount by
+    /// `reliability` ([`fit_temperature_discounted`]) unless
+    /// [`TrainConfig::calibrate_discounted`] is off; 1 when calibration is off.
     pub temperature: f32,
     /// Mean over the data sets of the leave-one-out int8 accuracy on the objects of classes
     /// the run was trained on ([`calibration_set`]; the discount of the network's mass);
@@ -866,8 +909,8 @@ pub fn calibration_set(lodo: &[(&'static str, Outcome)]) -> (Vec<Vec<f32>>, Vec<
 
 /// Train the deployed network of `profile` on `samples` (those `trainable` accepts are
 /// trained on): the pooled split, one leave-one-dataset-out run per data set holding
-/// objects of the profile, the temperature fitted to the left-out objects' soft-max, the
-/// reliability from their accuracy (both over [`calibration_set`], or over the pooled
+/// objects of the profile, the reliability from the left-out objects' accuracy, the
+/// temperature fitted to their soft-max as discounted by that reliability (both over [`calibration_set`], or over the pooled
 /// held-out objects for a profile not calibrated across sensors).
 pub fn deploy(
     samples: &[Sample],
@@ -904,36 +947,26 @@ pub fn deploy(
     } else {
         pooled_calibration_set(&pooled)
     };
-    let temperature = if cfg.calibrate {
-        fit_temperature(&logits, &y)
-    } else {
-        1.0
-    };
+    let runs: Vec<&(&'static str, Outcome)> = lodo.iter().collect();
     let reliability = if !across {
         pooled.int8_confusion.accuracy() as f32
     } else {
-        let acc: Vec<f64> = lodo
-            .iter()
-            .filter_map(|(_, o)| {
-                let (ok, n) = o
-                    .test
-                    .iter()
-                    .filter(|t| o.counts.0.get(t.1).copied().unwrap_or(0) > 0)
-                    .fold((0usize, 0usize), |(ok, n), t| {
-                        let hit = o.quant.infer_array(&t.0).class as usize == t.1;
-                        (ok + usize::from(hit), n + 1)
-                    });
-                (n > 0).then(|| ok as f64 / n as f64)
-            })
-            .collect();
-        (acc.iter().sum::<f64>() / acc.len().max(1) as f64) as f32
+        mean_lodo_accuracy(&runs)
     };
-    let quant = quantize(
+    let temperature = match (cfg.calibrate, cfg.calibrate_discounted) {
+        (false, _) => 1.0,
+        (true, false) => fit_temperature(&logits, &y),
+        (true, true) => fit_temperature_discounted(&logits, &y, reliability),
+    };
+    let mut quant = quantize(
         &pooled.mlp.with_temperature(temperature),
         &pooled.standardizer,
         profile,
         reliability,
     );
+    if across && cfg.class_reliability {
+        quant.class_reliability = class_precision(&runs, profile.classes().len(), reliability);
+    }
     let blob = emit_blob(&quant);
     Deployment {
         pooled,
@@ -943,6 +976,180 @@ pub fn deploy(
         quant,
         blob,
     }
+}
+
+/// The left-out objects of a leave-one-dataset-out run whose class it was trained on, with
+/// the int8 network's class: (features, true class, predicted class).
+fn scored_left_out(o: &Outcome) -> impl Iterator<Item = (&[f32; FEATURE_LEN], usize, usize)> {
+    o.test
+        .iter()
+        .filter(|t| o.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+        .map(|t| (&t.0, t.1, o.quant.infer_array(&t.0).class as usize))
+}
+
+/// Mean over `runs` of the int8 accuracy on their left-out objects of trained classes (the
+/// network's overall reliability on a sensor never seen).
+pub fn mean_lodo_accuracy(runs: &[&(&'static str, Outcome)]) -> f32 {
+    let acc: Vec<f64> = runs
+        .iter()
+        .filter_map(|(_, o)| {
+            let (ok, n) = scored_left_out(o).fold((0usize, 0usize), |(ok, n), (_, y, p)| {
+                (ok + usize::from(y == p), n + 1)
+            });
+            (n > 0).then(|| ok as f64 / n as f64)
+        })
+        .collect();
+    (acc.iter().sum::<f64>() / acc.len().max(1) as f64) as f32
+}
+
+/// Weight (in objects) of the prior `overall` in [`class_precision`]: a class the runs
+/// predicted a few times keeps a reliability near the network's overall one.
+pub const CLASS_PRECISION_PRIOR: f64 = 4.0;
+
+/// Reliability of each class's output: of the left-out objects the runs' int8 networks call
+/// class `c` (data sets they were not trained on), the share that are of class `c`, each run
+/// weighing alike (its counts scaled to one mean object count), smoothed towards `overall`
+/// by [`CLASS_PRECISION_PRIOR`] objects: `(tp + k·overall) / (called + k)`. Entries `≥ n_out`
+/// are 0.
+pub fn class_precision(
+    runs: &[&(&'static str, Outcome)],
+    n_out: usize,
+    overall: f32,
+) -> [f32; MAX_OUTPUTS] {
+    let mut tp = [0.0f64; MAX_OUTPUTS];
+    let mut called = [0.0f64; MAX_OUTPUTS];
+    let sizes: Vec<usize> = runs
+        .iter()
+        .map(|(_, o)| scored_left_out(o).count())
+        .collect();
+    let mean = sizes.iter().sum::<usize>() as f64 / sizes.len().max(1) as f64;
+    for ((_, o), &n) in runs.iter().zip(&sizes) {
+        let w = if n > 0 { mean / n as f64 } else { 0.0 };
+        for (_, y, p) in scored_left_out(o) {
+            if p < MAX_OUTPUTS {
+                called[p] += w;
+                tp[p] += w * f64::from(u8::from(y == p));
+            }
+        }
+    }
+    let k = CLASS_PRECISION_PRIOR;
+    let prior = f64::from(overall.clamp(0.0, 1.0));
+    core::array::from_fn(|c| {
+        if c < n_out {
+            ((tp[c] + k * prior) / (called[c] + k)).clamp(0.0, 1.0) as f32
+        } else {
+            0.0
+        }
+    })
+}
+
+/// The fused decision (network + shape evidence, no penetration or camera) on one
+/// left-out data set, by a deployment measured without it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedLodo {
+    /// The data set left out.
+    pub left: &'static str,
+    /// Temperature fitted on the other runs' left-out objects.
+    pub temperature: f32,
+    /// Class reliabilities from the other runs (all equal to their mean accuracy when one
+    /// reliability serves every class).
+    pub class_reliability: [f32; MAX_OUTPUTS],
+    /// Rows truth, columns the decision; the last column is *unknown*.
+    pub confusion: Vec<Vec<usize>>,
+}
+
+impl FusedLodo {
+    /// (correct, total) over the objects of `classes`; unknown counts as wrong.
+    pub fn recognised(&self, classes: &[usize]) -> (usize, usize) {
+        classes.iter().fold((0, 0), |(ok, n), &c| {
+            let row = self.confusion.get(c).map_or(&[][..], |r| &r[..]);
+            (
+                ok + row.get(c).copied().unwrap_or(0),
+                n + row.iter().sum::<usize>(),
+            )
+        })
+    }
+
+    /// Objects answered *unknown*.
+    pub fn unknown(&self) -> usize {
+        self.confusion
+            .iter()
+            .map(|r| r.last().copied().unwrap_or(0))
+            .sum()
+    }
+}
+
+/// The deployed decision measured as on a sensor never seen: for each left-out data set,
+/// its run's network calibrated (temperature; fitted after the discount with
+/// `discounted_t`) and discounted (one reliability, or one per class with `per_class`)
+/// from the *other* runs only, then the fused decision of
+/// [`crate::fusion::classify::Classifier`] on its left-out objects of trained classes.
+pub fn lodo_fused(
+    lodo: &[(&'static str, Outcome)],
+    profile: Profile,
+    per_class: bool,
+    discounted_t: bool,
+    rule: Option<crate::fusion::dst::DecisionRule>,
+) -> Vec<FusedLodo> {
+    use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
+    use crate::perception::features::FeatureVector;
+    let n_out = profile.classes().len();
+    let Ok(mut config) = ClassifierConfig::for_profile(profile) else {
+        return Vec::new();
+    };
+    if let Some(r) = rule {
+        config.rule = r;
+    }
+    lodo.iter()
+        .filter_map(|(left, o)| {
+            let others: Vec<&(&'static str, Outcome)> =
+                lodo.iter().filter(|(l, _)| l != left).collect();
+            if others.is_empty() {
+                return None;
+            }
+            let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
+                .iter()
+                .flat_map(|(_, r)| {
+                    r.test_logits
+                        .iter()
+                        .zip(&r.test)
+                        .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+                        .map(|(z, t)| (z.clone(), t.1))
+                })
+                .unzip();
+            let overall = mean_lodo_accuracy(&others);
+            let temperature = if discounted_t {
+                fit_temperature_discounted(&logits, &y, overall)
+            } else {
+                fit_temperature(&logits, &y)
+            };
+            let mut q = quantize(
+                &o.mlp.with_temperature(temperature),
+                &o.standardizer,
+                profile,
+                overall,
+            );
+            if per_class {
+                q.class_reliability = class_precision(&others, n_out, overall);
+            }
+            let c = Classifier::with(q, config).ok()?;
+            let mut confusion = vec![vec![0usize; n_out + 1]; n_out];
+            for (f, t, _) in scored_left_out(o) {
+                let r = c.classify(&FeatureVector::from_array(f), &Evidence::default());
+                let col = r
+                    .decision
+                    .verdict
+                    .map_or(n_out, |k| (k as usize).min(n_out));
+                confusion[t][col] += 1;
+            }
+            Some(FusedLodo {
+                left,
+                temperature,
+                class_reliability: q.class_reliability,
+                confusion,
+            })
+        })
+        .collect()
 }
 
 /// A progress bar over `epochs` (hidden when standard error is not a terminal).
@@ -1119,6 +1326,15 @@ mod tests {
         assert!((t - 3.0).abs() < 0.3, "temperature {t}");
         assert!(nll(&logits, &y, t) < nll(&logits, &y, 1.0));
         assert!(ece(&logits, &y, t) < 0.5 * ece(&logits, &y, 1.0));
+        // The soft-max that the decision reads is discounted by a reliability: its floor
+        // (1 − r)/n already tempers the confident mistakes, so the temperature fitted after
+        // the discount flattens less, and the discounted likelihood is best there.
+        let r = 0.7;
+        let td = fit_temperature_discounted(&logits, &y, r);
+        assert!(td > 1.0 && td < t, "{td} vs {t}");
+        assert!(nll_discounted(&logits, &y, td, r) < nll_discounted(&logits, &y, t, r));
+        assert!(nll_discounted(&logits, &y, td, r) < nll_discounted(&logits, &y, 1.0, r));
+        assert!((nll_discounted(&logits, &y, t, 1.0) - nll(&logits, &y, t)).abs() < 1e-9);
         // Folding it into the output layer divides the logits.
         let mut rng = Rng::new(5);
         let net = Mlp::new([2, 4, 3, 3], &mut rng);
