@@ -24,8 +24,7 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, next_nonzero, next_set_byte, split_component, ClusterAcc, LabelStats, Piece,
-    NO_LABEL,
+    label_components, next_set_byte, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
@@ -442,6 +441,9 @@ impl core::error::Error for DetectError {
 pub struct DetectorBuffers<'a> {
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
+    /// The cells that held obstacle points in the last frame, in order of their first point
+    /// (the occupied-cell list): `FRAME_MAX_POINTS` (one per point at most).
+    pub occupied_cells: &'a mut [u32],
     /// Ground map cells: `GRID_MAX_CELLS`.
     pub ground_cells: &'a mut [GroundCell],
     /// Ground patches: `GROUND_MAX_PATCHES`.
@@ -474,8 +476,9 @@ pub mod bytes {
     use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
     use core::mem::size_of;
 
-    /// Region `frame`: the points and the per-point cell index.
-    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
+    /// Region `frame`: the points, the per-point cell index and the occupied-cell list (at
+    /// most one cell per point).
+    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + 2 * size_of::<u32>());
     /// Region `grid`: the geometry only (the points are binned straight into the ground
     /// lattice and the per-point cell index; there is no column table).
     pub const GRID: usize = size_of::<GridGeometry>();
@@ -495,6 +498,11 @@ pub struct Detector<'a> {
     cfg: DetectConfig,
     grid: GridGeometry,
     point_cell: &'a mut [u32],
+    /// Cells holding obstacle points, `occupied_cells[..n_occupied]`: outside them
+    /// `cell_points`, `cell_bits` and `occupancy` are zero (kept from frame to frame, so a
+    /// frame clears only what the last one set).
+    occupied_cells: &'a mut [u32],
+    n_occupied: usize,
     ground: GroundMap<'a>,
     cell_points: &'a mut [u16],
     cell_bits: &'a mut [u64],
@@ -545,6 +553,7 @@ impl<'a> Detector<'a> {
             || bufs.stack.len() < n
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
+            || bufs.occupied_cells.len() < bufs.point_cell.len().min(n)
             || bufs.ground_patches.is_empty()
             || bufs.clusters.is_empty()
             || bufs.box_points.len() < OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS;
@@ -552,10 +561,16 @@ impl<'a> Detector<'a> {
             return Err(DetectError::BufferTooSmall);
         }
         let grid = geom;
+        // Once, at start-up: the per-frame clear visits only the occupied-cell list.
+        bufs.cell_points[..n].fill(0);
+        bufs.cell_bits[..n].fill(0);
+        bufs.occupancy[..n].fill(0);
         Ok(Self {
             cfg,
             grid,
             point_cell: bufs.point_cell,
+            occupied_cells: bufs.occupied_cells,
+            n_occupied: 0,
             ground: GroundMap::new(bufs.ground_cells, bufs.ground_patches),
             cell_points: bufs.cell_points,
             cell_bits: bufs.cell_bits,
@@ -682,9 +697,14 @@ impl<'a> Detector<'a> {
     /// Stage 4a: obstacle points and the top-view occupancy image.
     pub fn occupancy(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
-        let n = geom.len();
-        self.cell_points[..n].fill(0);
-        self.cell_bits[..n].fill(0);
+        // Clear only the cells the last frame set (everything else is zero already).
+        for &c in &self.occupied_cells[..self.n_occupied] {
+            let c = c as usize;
+            self.cell_points[c] = 0;
+            self.cell_bits[c] = 0;
+            self.occupancy[c] = 0;
+        }
+        let mut listed = 0;
         let tol = self.ground.point_tol_m();
         for (p, c) in points[..self.n_points]
             .iter()
@@ -707,20 +727,33 @@ impl<'a> Detector<'a> {
                 continue;
             }
             self.stats.obstacle_points += 1;
-            self.cell_points[cell] = self.cell_points[cell].saturating_add(1);
+            let k = &mut self.cell_points[cell];
+            if *k == 0 {
+                // First obstacle point of the cell: list it. At most one entry per point,
+                // and the list holds as many as `point_cell` (checked in `new`).
+                if let Some(slot) = self.occupied_cells.get_mut(listed) {
+                    *slot = cell as u32;
+                    listed += 1;
+                }
+            }
+            *k = k.saturating_add(1);
             if let Some(l) = geom.z_level(p.z) {
                 self.cell_bits[cell] |= 1u64 << l;
             }
         }
+        self.n_occupied = listed;
         if self.cfg.clearance_m.is_finite() {
             self.cut_overhangs(points);
         }
         let min = self.cfg.min_cell_points.max(1);
-        // Two branch-free passes (both vectorise): the image, then its count.
-        for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
-            *o = (*k >= min) as u8;
+        // The image and its count over the listed cells only (the rest stays zero).
+        let mut occupied = 0;
+        for &c in &self.occupied_cells[..listed] {
+            let c = c as usize;
+            let o = (self.cell_points[c] >= min) as u8;
+            self.occupancy[c] = o;
+            occupied += u32::from(o);
         }
-        let occupied = self.occupancy[..n].iter().map(|&o| u32::from(o)).sum();
         self.stats.occupied_cells = occupied;
     }
 
@@ -730,16 +763,19 @@ impl<'a> Detector<'a> {
     /// mask, then the points at or above it are flagged and taken out of the cell's count.
     fn cut_overhangs(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
-        let n = geom.len();
         const NO_CUT: u8 = u8::MAX;
         let zc = geom.z_cell_m();
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
-        self.closed[..n].fill(NO_CUT);
-        let mut from = 0;
-        while let Some(i) = next_nonzero(&self.cell_bits[..n], from) {
-            from = i + 1;
+        // Every obstacle point's cell is listed, so the cut level is set (and read below)
+        // on the listed cells only; each cell is cut on its own, in any order.
+        for &c in &self.occupied_cells[..self.n_occupied] {
+            let i = c as usize;
+            self.closed[i] = NO_CUT;
             let bits = self.cell_bits[i];
+            if bits == 0 {
+                continue;
+            }
             let Some(g) = self.ground.ground_height(i) else {
                 continue;
             };
@@ -1405,6 +1441,7 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
     point_cell: std::vec::Vec<u32>,
+    occupied_cells: std::vec::Vec<u32>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
     cell_points: std::vec::Vec<u16>,
@@ -1429,6 +1466,7 @@ impl DetectorStorage {
         let cells = GRID_MAX_CELLS;
         Self {
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
+            occupied_cells: std::vec![0; FRAME_MAX_POINTS],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
             cell_points: std::vec![0; cells],
@@ -1450,6 +1488,7 @@ impl DetectorStorage {
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
             point_cell: &mut self.point_cell,
+            occupied_cells: &mut self.occupied_cells,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,
             cell_points: &mut self.cell_points,
