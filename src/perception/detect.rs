@@ -706,6 +706,13 @@ impl<'a> Detector<'a> {
         }
         let mut listed = 0;
         let tol = self.ground.point_tol_m();
+        let max_height = self.cfg.max_height_m;
+        // Locals, not fields: the loop then keeps the slices and counts in registers.
+        let heights = self.ground.heights();
+        let cell_points = &mut *self.cell_points;
+        let cell_bits = &mut *self.cell_bits;
+        let list = &mut *self.occupied_cells;
+        let (mut ground_points, mut overhang_points, mut obstacle_points) = (0u32, 0u32, 0u32);
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -715,32 +722,38 @@ impl<'a> Detector<'a> {
             }
             let cell = *c as usize;
             // One ground look-up serves both tests (`is_ground`, `height_above_ground`).
-            let g = self.ground.ground_height(cell);
+            let g = heights.get(cell).map(|h| h.height);
             if g.is_some_and(|g| p.z <= g + tol) {
-                self.stats.ground_points += 1;
+                ground_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            if g.is_some_and(|g| p.z - g > self.cfg.max_height_m) {
-                self.stats.overhang_points += 1;
+            if g.is_some_and(|g| p.z - g > max_height) {
+                overhang_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            self.stats.obstacle_points += 1;
-            let k = &mut self.cell_points[cell];
+            obstacle_points += 1;
+            // Binned cells lie inside the grid, so both look-ups succeed.
+            let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
+                continue;
+            };
             if *k == 0 {
                 // First obstacle point of the cell: list it. At most one entry per point,
                 // and the list holds as many as `point_cell` (checked in `new`).
-                if let Some(slot) = self.occupied_cells.get_mut(listed) {
+                if let Some(slot) = list.get_mut(listed) {
                     *slot = cell as u32;
                     listed += 1;
                 }
             }
             *k = k.saturating_add(1);
             if let Some(l) = geom.z_level(p.z) {
-                self.cell_bits[cell] |= 1u64 << l;
+                *bits |= 1u64 << l;
             }
         }
+        self.stats.ground_points += ground_points;
+        self.stats.overhang_points += overhang_points;
+        self.stats.obstacle_points += obstacle_points;
         self.n_occupied = listed;
         if self.cfg.clearance_m.is_finite() {
             self.cut_overhangs(points);
@@ -807,6 +820,9 @@ impl<'a> Detector<'a> {
         if !any {
             return;
         }
+        let closed = &*self.closed;
+        let cell_points = &mut *self.cell_points;
+        let mut cut_points = 0u32;
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -815,17 +831,20 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let cell = *c as usize;
-            let cut = self.closed[cell];
+            let (Some(&cut), Some(k)) = (closed.get(cell), cell_points.get_mut(cell)) else {
+                continue;
+            };
             if cut == NO_CUT {
                 continue;
             }
             if geom.z_level(p.z).is_none_or(|l| l >= cut as u32) {
                 *c |= NOT_OBSTACLE;
-                self.stats.obstacle_points -= 1;
-                self.stats.overhang_points += 1;
-                self.cell_points[cell] = self.cell_points[cell].saturating_sub(1);
+                cut_points += 1;
+                *k = k.saturating_sub(1);
             }
         }
+        self.stats.obstacle_points -= cut_points;
+        self.stats.overhang_points += cut_points;
     }
 
     /// Stage 4b: closing of the occupancy image with the configured element.
@@ -870,13 +889,17 @@ impl<'a> Detector<'a> {
         self.stats.clusters_dropped = self.label_stats.dropped;
         let k = self.label_stats.clusters as usize;
         self.clusters[..k].fill(ClusterAcc::EMPTY);
+        let labels = &*self.labels;
+        let clusters = &mut self.clusters[..k];
         for (p, c) in points[..self.n_points].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
                 continue;
             }
-            let l = self.labels[*c as usize];
+            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l != NO_LABEL {
-                self.clusters[l as usize - 1].add_point(p.x, p.y, p.z, p.reflectance);
+                if let Some(acc) = clusters.get_mut(l as usize - 1) {
+                    acc.add_point(p.x, p.y, p.z, p.reflectance);
+                }
             }
         }
     }
@@ -890,12 +913,14 @@ impl<'a> Detector<'a> {
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
         let occ = &self.occupancy[..n];
-        let mut from = 0;
-        while let Some(i) = next_set_byte(occ, from) {
-            from = i + 1;
-            let l = self.labels[i];
-            if l != NO_LABEL {
-                off[l as usize] += 1;
+        // The counts in any order: from the occupied-cell list (the image is set nowhere else).
+        for &c in &self.occupied_cells[..self.n_occupied] {
+            let i = c as usize;
+            if occ.get(i) == Some(&1) {
+                let l = self.labels[i];
+                if l != NO_LABEL {
+                    off[l as usize] += 1;
+                }
             }
         }
         for l in 1..=k {

@@ -553,6 +553,17 @@ impl<'a> GroundMap<'a> {
         self.pk
     }
 
+    /// The cells whose ground height [`GroundMap::ground_height`] gives: those of the last
+    /// segmentation, none when no ground was found anywhere. `heights().get(cell)` is
+    /// `ground_height(cell)` as one slice look-up (for per-point loops).
+    #[inline]
+    pub fn heights(&self) -> &[GroundCell] {
+        if !self.any_ground {
+            return &[];
+        }
+        &self.cells[..self.ncells]
+    }
+
     /// Estimated ground z under `cell` (interpolated where the cell shows no ground);
     /// `None` when the cell is out of range or no ground was found anywhere.
     #[inline]
