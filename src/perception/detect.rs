@@ -1222,9 +1222,10 @@ impl<'a> Detector<'a> {
             let roi = self.cfg.roi;
             let mut touches_roi = false;
             let mut rc = geom.row_cursor();
+            let heights = self.ground.heights();
             for &i in &self.stack[start..end] {
                 let i = i as usize;
-                acc.add_cell(self.cell_bits[i], self.ground.ground_height(i));
+                acc.add_cell(self.cell_bits[i], heights.get(i).map(|h| h.height));
                 let (r, c) = rc.rc(i);
                 let (cx, cy) = geom.rc_center(r as f32, c as f32);
                 touches_roi |= roi.contains(cx, cy, roi.z_min);
@@ -1341,29 +1342,30 @@ impl<'a> Detector<'a> {
             }
         }
         let n = self.n_points.min(points.len());
+        // Locals, not fields, in the per-point loop (as in `occupancy`).
+        let labels = &*self.labels;
+        let fit_slot = &self.fit_slot;
+        let (fit_seen, fit_taken) = (&mut self.fit_seen, &mut self.fit_taken);
+        let (fit_stride, box_points) = (&self.fit_stride, &mut *self.box_points);
         for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
                 continue;
             }
-            let l = self.labels[*c as usize];
+            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l == NO_LABEL {
                 continue;
             }
-            let slot = self
-                .fit_slot
-                .get(l as usize - 1)
-                .copied()
-                .unwrap_or(NO_SLOT);
+            let slot = fit_slot.get(l as usize - 1).copied().unwrap_or(NO_SLOT);
             let s = slot as usize;
             if s >= m {
                 continue;
             }
-            let seen = self.fit_seen[s];
-            self.fit_seen[s] = seen + 1;
-            let taken = self.fit_taken[s] as usize;
-            if seen.is_multiple_of(self.fit_stride[s]) && taken < kcap {
-                self.box_points[s * kcap + taken] = [p.x, p.y];
-                self.fit_taken[s] += 1;
+            let seen = fit_seen[s];
+            fit_seen[s] = seen + 1;
+            let taken = fit_taken[s] as usize;
+            if seen.is_multiple_of(fit_stride[s]) && taken < kcap {
+                box_points[s * kcap + taken] = [p.x, p.y];
+                fit_taken[s] += 1;
             }
         }
         let profile = self.profile();
