@@ -24,7 +24,7 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, next_set_byte, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
+    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
@@ -441,9 +441,9 @@ impl core::error::Error for DetectError {
 pub struct DetectorBuffers<'a> {
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
-    /// The cells that held obstacle points in the last frame, in order of their first point
-    /// (the occupied-cell list): `FRAME_MAX_POINTS` (one per point at most).
-    pub occupied_cells: &'a mut [u32],
+    /// One bit per cell (row-major, bit `i % 64` of word `i / 64`), set for the cells that
+    /// held obstacle points in the last frame: `GRID_MAX_CELLS / 64` words, rounded up.
+    pub occupied_bits: &'a mut [u64],
     /// Ground map cells: `GRID_MAX_CELLS`.
     pub ground_cells: &'a mut [GroundCell],
     /// Ground patches: `GROUND_MAX_PATCHES`.
@@ -476,16 +476,17 @@ pub mod bytes {
     use crate::config::budget::{FRAME_MAX_POINTS, GRID_MAX_CELLS};
     use core::mem::size_of;
 
-    /// Region `frame`: the points, the per-point cell index and the occupied-cell list (at
-    /// most one cell per point).
-    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + 2 * size_of::<u32>());
+    /// Region `frame`: the points and the per-point cell index.
+    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
     /// Region `grid`: the geometry only (the points are binned straight into the ground
     /// lattice and the per-point cell index; there is no column table).
     pub const GRID: usize = size_of::<GridGeometry>();
     /// Region `ground`.
     pub const GROUND: usize = GroundMap::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
-    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4) + morph::SCRATCH_BYTES;
+    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4)
+        + GRID_MAX_CELLS.div_ceil(64) * 8
+        + morph::SCRATCH_BYTES;
     /// Region `clusters`.
     pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
     /// Region `obstacles`: the obstacle list inside the detector.
@@ -498,11 +499,11 @@ pub struct Detector<'a> {
     cfg: DetectConfig,
     grid: GridGeometry,
     point_cell: &'a mut [u32],
-    /// Cells holding obstacle points, `occupied_cells[..n_occupied]`: outside them
+    /// The occupied-cell bitmap: the cells holding obstacle points. Outside them
     /// `cell_points`, `cell_bits` and `occupancy` are zero (kept from frame to frame, so a
-    /// frame clears only what the last one set).
-    occupied_cells: &'a mut [u32],
-    n_occupied: usize,
+    /// frame clears only what the last one set), and the passes over occupied cells visit its
+    /// set bits, in row-major order.
+    occupied_bits: &'a mut [u64],
     ground: GroundMap<'a>,
     cell_points: &'a mut [u16],
     cell_bits: &'a mut [u64],
@@ -553,7 +554,7 @@ impl<'a> Detector<'a> {
             || bufs.stack.len() < n
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
-            || bufs.occupied_cells.len() < bufs.point_cell.len().min(n)
+            || bufs.occupied_bits.len() < n.div_ceil(64)
             || bufs.ground_patches.is_empty()
             || bufs.clusters.is_empty()
             || bufs.box_points.len() < OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS;
@@ -565,12 +566,12 @@ impl<'a> Detector<'a> {
         bufs.cell_points[..n].fill(0);
         bufs.cell_bits[..n].fill(0);
         bufs.occupancy[..n].fill(0);
+        bufs.occupied_bits[..n.div_ceil(64)].fill(0);
         Ok(Self {
             cfg,
             grid,
             point_cell: bufs.point_cell,
-            occupied_cells: bufs.occupied_cells,
-            n_occupied: 0,
+            occupied_bits: bufs.occupied_bits,
             ground: GroundMap::new(bufs.ground_cells, bufs.ground_patches),
             cell_points: bufs.cell_points,
             cell_bits: bufs.cell_bits,
@@ -697,21 +698,21 @@ impl<'a> Detector<'a> {
     /// Stage 4a: obstacle points and the top-view occupancy image.
     pub fn occupancy(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
+        let nw = geom.len().div_ceil(64);
         // Clear only the cells the last frame set (everything else is zero already).
-        for &c in &self.occupied_cells[..self.n_occupied] {
-            let c = c as usize;
+        for c in SetBits::new(&self.occupied_bits[..nw]) {
             self.cell_points[c] = 0;
             self.cell_bits[c] = 0;
             self.occupancy[c] = 0;
         }
-        let mut listed = 0;
+        self.occupied_bits[..nw].fill(0);
         let tol = self.ground.point_tol_m();
         let max_height = self.cfg.max_height_m;
         // Locals, not fields: the loop then keeps the slices and counts in registers.
         let heights = self.ground.heights();
         let cell_points = &mut *self.cell_points;
         let cell_bits = &mut *self.cell_bits;
-        let list = &mut *self.occupied_cells;
+        let occupied_bits = &mut self.occupied_bits[..nw];
         let (mut ground_points, mut overhang_points, mut obstacle_points) = (0u32, 0u32, 0u32);
         for (p, c) in points[..self.n_points]
             .iter()
@@ -739,11 +740,9 @@ impl<'a> Detector<'a> {
                 continue;
             };
             if *k == 0 {
-                // First obstacle point of the cell: list it. At most one entry per point,
-                // and the list holds as many as `point_cell` (checked in `new`).
-                if let Some(slot) = list.get_mut(listed) {
-                    *slot = cell as u32;
-                    listed += 1;
+                // First obstacle point of the cell: mark it (cells < 64 · nw).
+                if let Some(w) = occupied_bits.get_mut(cell / 64) {
+                    *w |= 1u64 << (cell % 64);
                 }
             }
             *k = k.saturating_add(1);
@@ -754,15 +753,13 @@ impl<'a> Detector<'a> {
         self.stats.ground_points += ground_points;
         self.stats.overhang_points += overhang_points;
         self.stats.obstacle_points += obstacle_points;
-        self.n_occupied = listed;
         if self.cfg.clearance_m.is_finite() {
             self.cut_overhangs(points);
         }
         let min = self.cfg.min_cell_points.max(1);
-        // The image and its count over the listed cells only (the rest stays zero).
+        // The image and its count over the marked cells only (the rest stays zero).
         let mut occupied = 0;
-        for &c in &self.occupied_cells[..listed] {
-            let c = c as usize;
+        for c in SetBits::new(&self.occupied_bits[..nw]) {
             let o = (self.cell_points[c] >= min) as u8;
             self.occupancy[c] = o;
             occupied += u32::from(o);
@@ -780,10 +777,10 @@ impl<'a> Detector<'a> {
         let zc = geom.z_cell_m();
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
-        // Every obstacle point's cell is listed, so the cut level is set (and read below)
-        // on the listed cells only; each cell is cut on its own, in any order.
-        for &c in &self.occupied_cells[..self.n_occupied] {
-            let i = c as usize;
+        // Every obstacle point's cell is marked, so the cut level is set (and read below)
+        // on the marked cells only, in row-major order as the scan of all cells was.
+        let nw = geom.len().div_ceil(64);
+        for i in SetBits::new(&self.occupied_bits[..nw]) {
             self.closed[i] = NO_CUT;
             let bits = self.cell_bits[i];
             if bits == 0 {
@@ -913,10 +910,10 @@ impl<'a> Detector<'a> {
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
         let occ = &self.occupancy[..n];
-        // The counts in any order: from the occupied-cell list (the image is set nowhere else).
-        for &c in &self.occupied_cells[..self.n_occupied] {
-            let i = c as usize;
-            if occ.get(i) == Some(&1) {
+        // Both passes over the occupied-cell bitmap, row-major (the image is set only there).
+        let marked = &self.occupied_bits[..n.div_ceil(64)];
+        for i in SetBits::new(marked) {
+            if occ.get(i).is_some_and(|&o| o != 0) {
                 let l = self.labels[i];
                 if l != NO_LABEL {
                     off[l as usize] += 1;
@@ -932,9 +929,10 @@ impl<'a> Detector<'a> {
             off[l] = off[l - 1];
         }
         off[0] = 0;
-        let mut from = 0;
-        while let Some(i) = next_set_byte(occ, from) {
-            from = i + 1;
+        for i in SetBits::new(marked) {
+            if occ.get(i).is_none_or(|&o| o == 0) {
+                continue;
+            }
             let l = self.labels[i] as usize;
             if l != 0 {
                 self.stack[off[l] as usize] = i as u32;
@@ -1417,6 +1415,39 @@ impl<'a> Detector<'a> {
     }
 }
 
+/// The indices of the set bits of a bitmap (bit `i % 64` of word `i / 64`), ascending: one
+/// word load per 64 indices, one `trailing_zeros` per set bit.
+struct SetBits<'b> {
+    words: &'b [u64],
+    w: usize,
+    cur: u64,
+}
+
+impl<'b> SetBits<'b> {
+    fn new(words: &'b [u64]) -> Self {
+        Self {
+            words,
+            w: 0,
+            cur: words.first().copied().unwrap_or(0),
+        }
+    }
+}
+
+impl Iterator for SetBits<'_> {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        while self.cur == 0 {
+            self.w += 1;
+            self.cur = *self.words.get(self.w)?;
+        }
+        let b = self.cur.trailing_zeros() as usize;
+        self.cur &= self.cur - 1;
+        Some(self.w * 64 + b)
+    }
+}
+
 /// Expected footprint (length, width in m) of class `c` of profile `p`, where one size fits
 /// the class: cars and cyclists of the urban profile.
 pub fn expected_extent(p: Profile, c: u8) -> Option<[f32; 2]> {
@@ -1468,7 +1499,7 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
     point_cell: std::vec::Vec<u32>,
-    occupied_cells: std::vec::Vec<u32>,
+    occupied_bits: std::vec::Vec<u64>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
     cell_points: std::vec::Vec<u16>,
@@ -1493,7 +1524,7 @@ impl DetectorStorage {
         let cells = GRID_MAX_CELLS;
         Self {
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
-            occupied_cells: std::vec![0; FRAME_MAX_POINTS],
+            occupied_bits: std::vec![0; GRID_MAX_CELLS.div_ceil(64)],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
             cell_points: std::vec![0; cells],
@@ -1515,7 +1546,7 @@ impl DetectorStorage {
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
             point_cell: &mut self.point_cell,
-            occupied_cells: &mut self.occupied_cells,
+            occupied_bits: &mut self.occupied_bits,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,
             cell_points: &mut self.cell_points,
@@ -1566,4 +1597,34 @@ fn cells_rect(
         hull.push(geom.rc_center(r as f32, c as f32));
     }
     hull.min_area_rect(geom.cell_m() * 0.5)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SetBits;
+
+    #[test]
+    fn set_bits_are_the_set_indices_in_order() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for len in [0usize, 1, 2, 5, 17] {
+            for density in [0u32, 1, 8, 63, 64] {
+                let mut words = std::vec![0u64; len];
+                for w in words.iter_mut() {
+                    for b in 0..64 {
+                        x ^= x << 13;
+                        x ^= x >> 7;
+                        x ^= x << 17;
+                        if (x % 64) < u64::from(density) {
+                            *w |= 1 << b;
+                        }
+                    }
+                }
+                let want: std::vec::Vec<usize> = (0..len * 64)
+                    .filter(|i| words[i / 64] >> (i % 64) & 1 == 1)
+                    .collect();
+                let got: std::vec::Vec<usize> = SetBits::new(&words).collect();
+                assert_eq!(got, want, "len {len} density {density}");
+            }
+        }
+    }
 }
