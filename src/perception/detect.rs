@@ -24,8 +24,7 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, next_nonzero, next_set_byte, split_component, ClusterAcc, LabelStats, Piece,
-    NO_LABEL,
+    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
@@ -442,6 +441,9 @@ impl core::error::Error for DetectError {
 pub struct DetectorBuffers<'a> {
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
+    /// One bit per cell (row-major, bit `i % 64` of word `i / 64`), set for the cells that
+    /// held obstacle points in the last frame: `GRID_MAX_CELLS / 64` words, rounded up.
+    pub occupied_bits: &'a mut [u64],
     /// Ground map cells: `GRID_MAX_CELLS`.
     pub ground_cells: &'a mut [GroundCell],
     /// Ground patches: `GROUND_MAX_PATCHES`.
@@ -482,7 +484,9 @@ pub mod bytes {
     /// Region `ground`.
     pub const GROUND: usize = GroundMap::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
-    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4) + morph::SCRATCH_BYTES;
+    pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4)
+        + GRID_MAX_CELLS.div_ceil(64) * 8
+        + morph::SCRATCH_BYTES;
     /// Region `clusters`.
     pub const CLUSTERS: usize = CLUSTERS_MAX_CLUSTERS * ClusterAcc::BYTES;
     /// Region `obstacles`: the obstacle list inside the detector.
@@ -495,6 +499,11 @@ pub struct Detector<'a> {
     cfg: DetectConfig,
     grid: GridGeometry,
     point_cell: &'a mut [u32],
+    /// The occupied-cell bitmap: the cells holding obstacle points. Outside them
+    /// `cell_points`, `cell_bits` and `occupancy` are zero (kept from frame to frame, so a
+    /// frame clears only what the last one set), and the passes over occupied cells visit its
+    /// set bits, in row-major order.
+    occupied_bits: &'a mut [u64],
     ground: GroundMap<'a>,
     cell_points: &'a mut [u16],
     cell_bits: &'a mut [u64],
@@ -545,6 +554,7 @@ impl<'a> Detector<'a> {
             || bufs.stack.len() < n
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
+            || bufs.occupied_bits.len() < n.div_ceil(64)
             || bufs.ground_patches.is_empty()
             || bufs.clusters.is_empty()
             || bufs.box_points.len() < OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS;
@@ -552,10 +562,16 @@ impl<'a> Detector<'a> {
             return Err(DetectError::BufferTooSmall);
         }
         let grid = geom;
+        // Once, at start-up: the per-frame clear visits only the occupied-cell list.
+        bufs.cell_points[..n].fill(0);
+        bufs.cell_bits[..n].fill(0);
+        bufs.occupancy[..n].fill(0);
+        bufs.occupied_bits[..n.div_ceil(64)].fill(0);
         Ok(Self {
             cfg,
             grid,
             point_cell: bufs.point_cell,
+            occupied_bits: bufs.occupied_bits,
             ground: GroundMap::new(bufs.ground_cells, bufs.ground_patches),
             cell_points: bufs.cell_points,
             cell_bits: bufs.cell_bits,
@@ -682,10 +698,22 @@ impl<'a> Detector<'a> {
     /// Stage 4a: obstacle points and the top-view occupancy image.
     pub fn occupancy(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
-        let n = geom.len();
-        self.cell_points[..n].fill(0);
-        self.cell_bits[..n].fill(0);
+        let nw = geom.len().div_ceil(64);
+        // Clear only the cells the last frame set (everything else is zero already).
+        for c in SetBits::new(&self.occupied_bits[..nw]) {
+            self.cell_points[c] = 0;
+            self.cell_bits[c] = 0;
+            self.occupancy[c] = 0;
+        }
+        self.occupied_bits[..nw].fill(0);
         let tol = self.ground.point_tol_m();
+        let max_height = self.cfg.max_height_m;
+        // Locals, not fields: the loop then keeps the slices and counts in registers.
+        let heights = self.ground.heights();
+        let cell_points = &mut *self.cell_points;
+        let cell_bits = &mut *self.cell_bits;
+        let occupied_bits = &mut self.occupied_bits[..nw];
+        let (mut ground_points, mut overhang_points, mut obstacle_points) = (0u32, 0u32, 0u32);
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -695,32 +723,47 @@ impl<'a> Detector<'a> {
             }
             let cell = *c as usize;
             // One ground look-up serves both tests (`is_ground`, `height_above_ground`).
-            let g = self.ground.ground_height(cell);
+            let g = heights.get(cell).map(|h| h.height);
             if g.is_some_and(|g| p.z <= g + tol) {
-                self.stats.ground_points += 1;
+                ground_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            if g.is_some_and(|g| p.z - g > self.cfg.max_height_m) {
-                self.stats.overhang_points += 1;
+            if g.is_some_and(|g| p.z - g > max_height) {
+                overhang_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            self.stats.obstacle_points += 1;
-            self.cell_points[cell] = self.cell_points[cell].saturating_add(1);
+            obstacle_points += 1;
+            // Binned cells lie inside the grid, so both look-ups succeed.
+            let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
+                continue;
+            };
+            if *k == 0 {
+                // First obstacle point of the cell: mark it (cells < 64 · nw).
+                if let Some(w) = occupied_bits.get_mut(cell / 64) {
+                    *w |= 1u64 << (cell % 64);
+                }
+            }
+            *k = k.saturating_add(1);
             if let Some(l) = geom.z_level(p.z) {
-                self.cell_bits[cell] |= 1u64 << l;
+                *bits |= 1u64 << l;
             }
         }
+        self.stats.ground_points += ground_points;
+        self.stats.overhang_points += overhang_points;
+        self.stats.obstacle_points += obstacle_points;
         if self.cfg.clearance_m.is_finite() {
             self.cut_overhangs(points);
         }
         let min = self.cfg.min_cell_points.max(1);
-        // Two branch-free passes (both vectorise): the image, then its count.
-        for (o, k) in self.occupancy[..n].iter_mut().zip(self.cell_points.iter()) {
-            *o = (*k >= min) as u8;
+        // The image and its count over the marked cells only (the rest stays zero).
+        let mut occupied = 0;
+        for c in SetBits::new(&self.occupied_bits[..nw]) {
+            let o = (self.cell_points[c] >= min) as u8;
+            self.occupancy[c] = o;
+            occupied += u32::from(o);
         }
-        let occupied = self.occupancy[..n].iter().map(|&o| u32::from(o)).sum();
         self.stats.occupied_cells = occupied;
     }
 
@@ -730,16 +773,19 @@ impl<'a> Detector<'a> {
     /// mask, then the points at or above it are flagged and taken out of the cell's count.
     fn cut_overhangs(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
-        let n = geom.len();
         const NO_CUT: u8 = u8::MAX;
         let zc = geom.z_cell_m();
         let gap = libm::ceilf(self.cfg.overhang_gap_m.max(zc) / zc) as u32;
         let mut any = false;
-        self.closed[..n].fill(NO_CUT);
-        let mut from = 0;
-        while let Some(i) = next_nonzero(&self.cell_bits[..n], from) {
-            from = i + 1;
+        // Every obstacle point's cell is marked, so the cut level is set (and read below)
+        // on the marked cells only, in row-major order as the scan of all cells was.
+        let nw = geom.len().div_ceil(64);
+        for i in SetBits::new(&self.occupied_bits[..nw]) {
+            self.closed[i] = NO_CUT;
             let bits = self.cell_bits[i];
+            if bits == 0 {
+                continue;
+            }
             let Some(g) = self.ground.ground_height(i) else {
                 continue;
             };
@@ -771,6 +817,9 @@ impl<'a> Detector<'a> {
         if !any {
             return;
         }
+        let closed = &*self.closed;
+        let cell_points = &mut *self.cell_points;
+        let mut cut_points = 0u32;
         for (p, c) in points[..self.n_points]
             .iter()
             .zip(self.point_cell.iter_mut())
@@ -779,17 +828,20 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let cell = *c as usize;
-            let cut = self.closed[cell];
+            let (Some(&cut), Some(k)) = (closed.get(cell), cell_points.get_mut(cell)) else {
+                continue;
+            };
             if cut == NO_CUT {
                 continue;
             }
             if geom.z_level(p.z).is_none_or(|l| l >= cut as u32) {
                 *c |= NOT_OBSTACLE;
-                self.stats.obstacle_points -= 1;
-                self.stats.overhang_points += 1;
-                self.cell_points[cell] = self.cell_points[cell].saturating_sub(1);
+                cut_points += 1;
+                *k = k.saturating_sub(1);
             }
         }
+        self.stats.obstacle_points -= cut_points;
+        self.stats.overhang_points += cut_points;
     }
 
     /// Stage 4b: closing of the occupancy image with the configured element.
@@ -834,13 +886,17 @@ impl<'a> Detector<'a> {
         self.stats.clusters_dropped = self.label_stats.dropped;
         let k = self.label_stats.clusters as usize;
         self.clusters[..k].fill(ClusterAcc::EMPTY);
+        let labels = &*self.labels;
+        let clusters = &mut self.clusters[..k];
         for (p, c) in points[..self.n_points].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
                 continue;
             }
-            let l = self.labels[*c as usize];
+            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l != NO_LABEL {
-                self.clusters[l as usize - 1].add_point(p.x, p.y, p.z, p.reflectance);
+                if let Some(acc) = clusters.get_mut(l as usize - 1) {
+                    acc.add_point(p.x, p.y, p.z, p.reflectance);
+                }
             }
         }
     }
@@ -854,12 +910,14 @@ impl<'a> Detector<'a> {
         let off = &mut self.offsets[..k + 2];
         off.fill(0);
         let occ = &self.occupancy[..n];
-        let mut from = 0;
-        while let Some(i) = next_set_byte(occ, from) {
-            from = i + 1;
-            let l = self.labels[i];
-            if l != NO_LABEL {
-                off[l as usize] += 1;
+        // Both passes over the occupied-cell bitmap, row-major (the image is set only there).
+        let marked = &self.occupied_bits[..n.div_ceil(64)];
+        for i in SetBits::new(marked) {
+            if occ.get(i).is_some_and(|&o| o != 0) {
+                let l = self.labels[i];
+                if l != NO_LABEL {
+                    off[l as usize] += 1;
+                }
             }
         }
         for l in 1..=k {
@@ -871,9 +929,10 @@ impl<'a> Detector<'a> {
             off[l] = off[l - 1];
         }
         off[0] = 0;
-        let mut from = 0;
-        while let Some(i) = next_set_byte(occ, from) {
-            from = i + 1;
+        for i in SetBits::new(marked) {
+            if occ.get(i).is_none_or(|&o| o == 0) {
+                continue;
+            }
             let l = self.labels[i] as usize;
             if l != 0 {
                 self.stack[off[l] as usize] = i as u32;
@@ -1161,9 +1220,10 @@ impl<'a> Detector<'a> {
             let roi = self.cfg.roi;
             let mut touches_roi = false;
             let mut rc = geom.row_cursor();
+            let heights = self.ground.heights();
             for &i in &self.stack[start..end] {
                 let i = i as usize;
-                acc.add_cell(self.cell_bits[i], self.ground.ground_height(i));
+                acc.add_cell(self.cell_bits[i], heights.get(i).map(|h| h.height));
                 let (r, c) = rc.rc(i);
                 let (cx, cy) = geom.rc_center(r as f32, c as f32);
                 touches_roi |= roi.contains(cx, cy, roi.z_min);
@@ -1280,29 +1340,30 @@ impl<'a> Detector<'a> {
             }
         }
         let n = self.n_points.min(points.len());
+        // Locals, not fields, in the per-point loop (as in `occupancy`).
+        let labels = &*self.labels;
+        let fit_slot = &self.fit_slot;
+        let (fit_seen, fit_taken) = (&mut self.fit_seen, &mut self.fit_taken);
+        let (fit_stride, box_points) = (&self.fit_stride, &mut *self.box_points);
         for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
                 continue;
             }
-            let l = self.labels[*c as usize];
+            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l == NO_LABEL {
                 continue;
             }
-            let slot = self
-                .fit_slot
-                .get(l as usize - 1)
-                .copied()
-                .unwrap_or(NO_SLOT);
+            let slot = fit_slot.get(l as usize - 1).copied().unwrap_or(NO_SLOT);
             let s = slot as usize;
             if s >= m {
                 continue;
             }
-            let seen = self.fit_seen[s];
-            self.fit_seen[s] = seen + 1;
-            let taken = self.fit_taken[s] as usize;
-            if seen.is_multiple_of(self.fit_stride[s]) && taken < kcap {
-                self.box_points[s * kcap + taken] = [p.x, p.y];
-                self.fit_taken[s] += 1;
+            let seen = fit_seen[s];
+            fit_seen[s] = seen + 1;
+            let taken = fit_taken[s] as usize;
+            if seen.is_multiple_of(fit_stride[s]) && taken < kcap {
+                box_points[s * kcap + taken] = [p.x, p.y];
+                fit_taken[s] += 1;
             }
         }
         let profile = self.profile();
@@ -1351,6 +1412,39 @@ impl<'a> Detector<'a> {
         self.cluster(points);
         self.finish(points);
         &self.obstacles
+    }
+}
+
+/// The indices of the set bits of a bitmap (bit `i % 64` of word `i / 64`), ascending: one
+/// word load per 64 indices, one `trailing_zeros` per set bit.
+struct SetBits<'b> {
+    words: &'b [u64],
+    w: usize,
+    cur: u64,
+}
+
+impl<'b> SetBits<'b> {
+    fn new(words: &'b [u64]) -> Self {
+        Self {
+            words,
+            w: 0,
+            cur: words.first().copied().unwrap_or(0),
+        }
+    }
+}
+
+impl Iterator for SetBits<'_> {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        while self.cur == 0 {
+            self.w += 1;
+            self.cur = *self.words.get(self.w)?;
+        }
+        let b = self.cur.trailing_zeros() as usize;
+        self.cur &= self.cur - 1;
+        Some(self.w * 64 + b)
     }
 }
 
@@ -1405,6 +1499,7 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
     point_cell: std::vec::Vec<u32>,
+    occupied_bits: std::vec::Vec<u64>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
     cell_points: std::vec::Vec<u16>,
@@ -1429,6 +1524,7 @@ impl DetectorStorage {
         let cells = GRID_MAX_CELLS;
         Self {
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
+            occupied_bits: std::vec![0; GRID_MAX_CELLS.div_ceil(64)],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
             cell_points: std::vec![0; cells],
@@ -1450,6 +1546,7 @@ impl DetectorStorage {
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
             point_cell: &mut self.point_cell,
+            occupied_bits: &mut self.occupied_bits,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,
             cell_points: &mut self.cell_points,
@@ -1500,4 +1597,34 @@ fn cells_rect(
         hull.push(geom.rc_center(r as f32, c as f32));
     }
     hull.min_area_rect(geom.cell_m() * 0.5)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SetBits;
+
+    #[test]
+    fn set_bits_are_the_set_indices_in_order() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for len in [0usize, 1, 2, 5, 17] {
+            for density in [0u32, 1, 8, 63, 64] {
+                let mut words = std::vec![0u64; len];
+                for w in words.iter_mut() {
+                    for b in 0..64 {
+                        x ^= x << 13;
+                        x ^= x >> 7;
+                        x ^= x << 17;
+                        if (x % 64) < u64::from(density) {
+                            *w |= 1 << b;
+                        }
+                    }
+                }
+                let want: std::vec::Vec<usize> = (0..len * 64)
+                    .filter(|i| words[i / 64] >> (i % 64) & 1 == 1)
+                    .collect();
+                let got: std::vec::Vec<usize> = SetBits::new(&words).collect();
+                assert_eq!(got, want, "len {len} density {density}");
+            }
+        }
+    }
 }
