@@ -29,7 +29,7 @@ use crate::perception::cluster::{
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
-    Hull,
+    Hull, Rect,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -171,17 +171,30 @@ pub struct PersonSplit {
     /// Components longer than this (m) are searched (default 1.2: room for a person and
     /// something beside them) …
     pub min_length_m: f32,
-    /// … unless their footprint (minimum-area rectangle of the cells) is that of one car:
-    /// length within this range (m, default 2.5–5.0) and width at most
-    /// [`PersonSplit::car_max_width_m`]. A person beside a car widens or lengthens the
-    /// footprint beyond it; a car alone, whose sparse returns the touching-cells join would
-    /// cut into pieces, is left whole. The price (`eval --proxy`, README *Proxy*): a person
-    /// beside a pole, a bush or a sign whose joint footprint is car-sized stays merged;
-    /// `(∞, ∞)` exempts nothing (`eval --no-person-car-exemption`), which cuts a
-    /// person-sized piece off a partly seen dev car.
+    /// … and those whose footprint (minimum-area rectangle of the cells) is that of one car
+    /// — length within this range (m, default 2.5–5.0) and width at most
+    /// [`PersonSplit::car_max_width_m`] — get the car tests of
+    /// [`PersonSplit::car_outline_m`] (or, when that is `None`, are left whole: a car alone,
+    /// whose sparse returns the touching-cells join would cut into pieces, but also a person
+    /// beside a partly seen car, a pole, a bush or a sign whose joint footprint is car-sized).
+    /// `(∞, ∞)` gives no component the car tests (`eval --no-person-car-exemption`), which
+    /// cuts a person-sized piece off a partly seen dev car.
     pub car_length_m: (f32, f32),
     /// Widest footprint of one car (m, default 2.0).
     pub car_max_width_m: f32,
+    /// A component whose footprint is that of one car is searched as well when this is set
+    /// (default 4.4 × 1.8 m, the urban car), with two more tests. A person piece cut from it
+    /// is refused when its centre lies inside the footprint a car would have whose visible
+    /// part is the rest ([`crate::perception::features::complete_rect`] of the rest's
+    /// rectangle near the piece: grown to this size away from the sensor, along the axes
+    /// whose faces the sensor cannot see): a person stands beside a car, not where its
+    /// unseen body is, and a car seen in part leaves its far corner, roof or bonnet returns
+    /// exactly there. And no piece is cut when what is left is no longer than
+    /// [`PersonSplit::max_extent_m`]: a component that falls apart into person-sized pieces
+    /// only has no car to stand beside (a partly seen car whose sparse returns leave single
+    /// empty cells, or a group). `None`: such components are not searched (the blanket
+    /// exemption of before, `eval --person-car-exemption-whole`).
+    pub car_outline_m: Option<(f32, f32)>,
     /// Horizontal angle between returns of a scan line (degrees, default 0.2: spinning
     /// sensors of 32 to 128 beams at 10 Hz turn 0.1–0.2° per return; some 0.35°).
     pub angular_step_deg: f32,
@@ -283,6 +296,7 @@ impl Default for PersonSplit {
             min_length_m: 1.2,
             car_length_m: (2.5, 5.0),
             car_max_width_m: 2.0,
+            car_outline_m: Some((4.4, 1.8)),
             angular_step_deg: 0.2,
             gap_m: 0.0,
             max_extent_m: 1.2,
@@ -997,9 +1011,10 @@ impl<'a> Detector<'a> {
             let (l0, l1) = person.car_length_m;
             let one_car =
                 rect.width <= person.car_max_width_m && rect.length >= l0 && rect.length <= l1;
-            if rect.length <= person.min_length_m || one_car {
+            if rect.length <= person.min_length_m || (one_car && person.car_outline_m.is_none()) {
                 continue;
             }
+            let outline = person.car_outline_m.filter(|_| one_car);
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
             let range = libm::hypotf(x, y);
             let per_piece = person.vertical_step_deg > 0.0;
@@ -1037,8 +1052,15 @@ impl<'a> Detector<'a> {
             ) {
                 if given > 0 {
                     let clear = (person.min_clearance_m, person.clearance_window_m);
-                    let kept =
-                        self.keep_outside(idx, start, end, (first_new, next), clear, &mut hull);
+                    let kept = self.keep_outside(
+                        idx,
+                        start,
+                        end,
+                        (first_new, next),
+                        clear,
+                        (outline, person.max_extent_m),
+                        &mut hull,
+                    );
                     next = first_new + kept;
                     self.stats.split_clusters += u32::from(kept);
                     if kept > 0 {
@@ -1055,8 +1077,12 @@ impl<'a> Detector<'a> {
     /// near them (the minimum-area rectangle of its cells within `window` m of the piece's
     /// centre): a person stands beside a car or a wall, not inside its outline, where the
     /// roof, bonnet and corner returns of a car come apart.
+    /// With `car` (length, width), a piece is also refused when its centre lies inside that
+    /// rectangle completed from the rest's ([`PersonSplit::car_outline_m`]), and every piece
+    /// when the rest (all of it) is no longer than `min_rest_m` (no car left to stand by).
     /// The others go back to `idx`; the kept ones are renumbered from `first`. Returns how
     /// many were kept. O(pieces × cells), at most 32 pieces.
+    #[allow(clippy::too_many_arguments)]
     fn keep_outside(
         &mut self,
         idx: usize,
@@ -1064,11 +1090,13 @@ impl<'a> Detector<'a> {
         end: usize,
         (first, next): (u16, u16),
         (clear, window): (f32, f32),
+        (car, min_rest_m): (Option<(f32, f32)>, f32),
         hull: &mut Hull,
     ) -> u16 {
         let geom = *self.grid.geometry();
         let label = idx as u16 + 1;
         let n = usize::from(next - first).min(32);
+        let mut judged = n;
         let mut sums = [(0.0f32, 0.0f32, 0u32); 32];
         let mut rc = geom.row_cursor();
         for &i in &self.stack[start..end] {
@@ -1082,7 +1110,25 @@ impl<'a> Detector<'a> {
         }
         let mut map = [label; 32];
         let mut kept = 0u16;
-        for (j, &(sx, sy, c)) in sums[..n].iter().enumerate() {
+        if car.is_some() {
+            // A car-sized component: a person is cut off only beside a car, that is when what
+            // is left is longer than any person piece. When it falls apart into person-sized
+            // pieces only, there is no car to stand beside: one object (a partly seen car
+            // whose sparse returns leave single empty cells) or a group, left whole.
+            hull.clear();
+            let mut rc = geom.row_cursor();
+            for &i in &self.stack[start..end] {
+                let (r, c) = rc.rc(i as usize);
+                if self.labels[i as usize] == label {
+                    hull.push(geom.rc_center(r as f32, c as f32));
+                }
+            }
+            let rest = hull.min_area_rect(geom.cell_m() * 0.5);
+            if rest.is_none_or(|r| r.length <= min_rest_m) {
+                judged = 0;
+            }
+        }
+        for (j, &(sx, sy, c)) in sums[..judged].iter().enumerate() {
             let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
             // Cells are visited in row-major order, as the hull needs.
             hull.clear();
@@ -1097,12 +1143,15 @@ impl<'a> Detector<'a> {
                 }
             }
             let rest = hull.min_area_rect(geom.cell_m() * 0.5);
-            let inside = rest.is_some_and(|r| {
+            let within = |r: &Rect, margin: f32| {
                 let (px, py) = (cx - r.x, cy - r.y);
                 let (cs, sn) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
                 let u = px * cs + py * sn;
                 let w = -px * sn + py * cs;
-                libm::fabsf(u) < r.length * 0.5 + clear && libm::fabsf(w) < r.width * 0.5 + clear
+                libm::fabsf(u) < r.length * 0.5 + margin && libm::fabsf(w) < r.width * 0.5 + margin
+            };
+            let inside = rest.is_some_and(|r| {
+                within(&r, clear) || car.is_some_and(|(l, w)| within(&complete_rect(&r, l, w), 0.0))
             });
             if !inside {
                 map[j] = first + kept;

@@ -117,6 +117,15 @@ struct Args {
     /// (`PersonSplit::car_length_m` emptied).
     #[arg(long)]
     no_person_car_exemption: bool,
+    /// Person pass: join cells across at least this gap (m) when looking for person pieces
+    /// (`PersonSplit::gap_m`; default the pass's).
+    #[arg(long)]
+    person_gap: Option<f32>,
+    /// Person pass: leave the components whose footprint is that of one car whole (the
+    /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
+    /// searching them and refusing pieces inside the car the rest would be.
+    #[arg(long)]
+    person_car_exemption_whole: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -900,6 +909,19 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_person_car_exemption {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.car_length_m = (f32::INFINITY, f32::INFINITY);
+        }
+    }
+    if let Some(v) = a.person_gap {
+        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+            bail!("--person-gap must be a number of m in 0..=1");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.gap_m = v;
+        }
+    }
+    if a.person_car_exemption_whole {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.car_outline_m = None;
         }
     }
     if let Some(sp) = cfg.split.as_mut() {
