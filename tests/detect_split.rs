@@ -10,6 +10,7 @@
 //!   lost with the fixed person gates, kept with the range-dependent ones.
 //! - a real pedestrian 0.3 m beside an L-shaped hedge: merged when the person pass's
 //!   clearance is judged against the whole hedge's rectangle, kept with the local window.
+//! - the merge-back joins some dev car's fragments again and puts no dev car in more pieces.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
@@ -520,4 +521,72 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
     let local = run(DetectConfig::default(), &points);
     assert_eq!(near(&local, target[0], target[1], 1.0), 1, "{local:?}");
     assert_eq!(run(with_window(3.0), &points), local);
+}
+
+/// Cars of the dev frames (all around, ≥ 100 points) and the obstacles centred in each's box
+/// grown by 0.3 m, for `cfg`.
+fn pieces_per_car(cfg: DetectConfig) -> Vec<usize> {
+    let Some(d) = data_dir() else {
+        return Vec::new();
+    };
+    let mut frames = kitti_frames(&d);
+    frames.extend(dataset::load_argoverse(&d.join("argoverse2")).unwrap());
+    let cfg = DetectConfig {
+        roi: ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+        ..cfg
+    };
+    let mut out = Vec::new();
+    for f in &frames {
+        let obs = run(cfg, &f.points);
+        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
+            if l.count_inside(&f.points) < 100
+                || l.center[0].abs() > 19.0
+                || l.center[1].abs() > 19.0
+            {
+                continue;
+            }
+            let grown = Labelled {
+                size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
+                ..*l
+            };
+            out.push(
+                obs.iter()
+                    .filter(|o| grown.contains(&Point::new(o.bbox.x, o.bbox.y, l.center[2], 0.0)))
+                    .count(),
+            );
+        }
+    }
+    out
+}
+
+#[test]
+fn the_merge_back_joins_car_fragments_and_cuts_no_dev_car() {
+    let without = pieces_per_car(DetectConfig {
+        merge_back: None,
+        ..DetectConfig::default()
+    });
+    if without.is_empty() {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    }
+    assert!(without.len() >= 20, "{} cars checked", without.len());
+    let with = pieces_per_car(DetectConfig::default());
+    // No car is in more pieces with the merge-back than without it …
+    for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+        assert!(
+            a <= &(*b).max(1),
+            "car {k}: {a} pieces, without the merge-back {b}"
+        );
+    }
+    // … and some car's fragments are joined again.
+    assert!(
+        with.iter().zip(&without).any(|(a, b)| a < b && *b > 1),
+        "{with:?} vs {without:?}"
+    );
 }

@@ -11,7 +11,9 @@
 //! Clusters are the connected components of the *dilated* occupancy image (the element joins
 //! the sparse returns of one object; see [`crate::perception::morph`]); every occupied cell takes its
 //! component's label. The closed image (dilation then erosion) is the obstacle outline that
-//! [`Detector::closed_image`] exposes for the traversable map.
+//! [`Detector::closed_image`] exposes for the traversable map. Inside the components, the
+//! split passes ([`SplitConfig`], [`PersonSplit`]) separate what the dilation joined, and the
+//! merge-back ([`MergeBack`]) joins again the car-sized fragments that are not a person.
 //!
 //! Obstacle points are the points of the region of interest that are not ground and lie at
 //! most [`DetectConfig::max_height_m`] above the ground (higher returns — tree canopies,
@@ -93,6 +95,8 @@ pub struct DetectConfig {
     pub box_from_points: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
+    /// Merge-back of fragments after the split passes (`None`: off): see [`MergeBack`].
+    pub merge_back: Option<MergeBack>,
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
     /// for evaluation. Default false.
     pub report_rejected: bool,
@@ -117,6 +121,7 @@ impl Default for DetectConfig {
             box_completion: true,
             box_from_points: true,
             split: Some(SplitConfig::default()),
+            merge_back: Some(MergeBack::default()),
             report_rejected: false,
         }
     }
@@ -320,6 +325,41 @@ impl Default for SplitConfig {
             gap_per_m: 0.01,
             min_piece_cells: 5,
             person: Some(PersonSplit::default()),
+        }
+    }
+}
+
+/// Merge-back of fragments: a flatter element than the default separates more (a person
+/// 0.4 m from a car at 10 m), but a car whose sparse returns leave gaps wider than it falls
+/// into pieces. Two clusters are joined again when (1) a wider element (`reach`) would have
+/// joined them: their cells' bounding boxes come within its reach at the nearer one's range;
+/// (2) their union's footprint (minimum-area rectangle of the cells) is that of one car or
+/// smaller (length ≤ `max_length_m`, width ≤ `max_width_m`), so walls and rows of cars are
+/// not rebuilt; and (3) neither looks like a person by the person pass's tests
+/// ([`PersonSplit`]): a person standing beside a car stays apart, a car's corner, roof or
+/// bonnet (flat, low or not person-tall) goes back to it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MergeBack {
+    /// The element whose reach bounds a merge (default 0.3 m + 0.025 m/m, 0.3–0.9 m: the
+    /// former default element, so no merge joins what it would not have).
+    pub reach: Element,
+    /// Longest footprint of a merged pair (m, default 5.0: one car).
+    pub max_length_m: f32,
+    /// Widest footprint of a merged pair (m, default 2.0).
+    pub max_width_m: f32,
+}
+
+impl Default for MergeBack {
+    fn default() -> Self {
+        Self {
+            reach: Element::DepthAdaptive {
+                near_m: 0.3,
+                slope: 0.025,
+                min_m: 0.3,
+                max_m: 0.9,
+            },
+            max_length_m: 5.0,
+            max_width_m: 2.0,
         }
     }
 }
@@ -844,6 +884,9 @@ impl<'a> Detector<'a> {
         if let Some(split) = self.cfg.split {
             self.split_large(&split, cap);
         }
+        if let Some(mb) = self.cfg.merge_back {
+            self.merge_back(&mb);
+        }
         self.stats.clusters = self.label_stats.clusters as u32;
         self.stats.clusters_dropped = self.label_stats.dropped;
         let k = self.label_stats.clusters as usize;
@@ -1070,6 +1113,173 @@ impl<'a> Detector<'a> {
             }
         }
         self.label_stats.clusters = next - 1;
+    }
+
+    /// The merge-back ([`MergeBack`]) over every cluster after the split passes. Scratch:
+    /// `parent` holds per cluster its bounding box, union–find parent and person flag; the
+    /// morphology's integral image the cells of a candidate union. O(clusters² + merged
+    /// cells · log); no allocation.
+    fn merge_back(&mut self, mb: &MergeBack) {
+        const W: usize = 6;
+        let geom = *self.grid.geometry();
+        let cell = geom.cell_m();
+        let k = self.label_stats.clusters as usize;
+        if k < 2 || self.parent.len() < k * W {
+            return;
+        }
+        let gate = self.cfg.split.and_then(|s| s.person).unwrap_or_default();
+        // Per cluster: rows, cols, parent, person flag.
+        for idx in 0..k {
+            let (a, b) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
+            let mut p = Piece {
+                cells: (b - a) as u32,
+                rows: (u32::MAX, 0),
+                cols: (u32::MAX, 0),
+                z_union: 0,
+                points: 0,
+                root_cell: self.stack.get(a).copied().unwrap_or(0),
+            };
+            let mut rc = geom.row_cursor();
+            for &i in &self.stack[a..b] {
+                let (r, c) = rc.rc(i as usize);
+                let (r, c) = (r as u32, c as u32);
+                p.rows = (p.rows.0.min(r), p.rows.1.max(r));
+                p.cols = (p.cols.0.min(c), p.cols.1.max(c));
+                p.z_union |= self.cell_bits[i as usize];
+                p.points += u32::from(self.cell_points[i as usize]);
+            }
+            let (x, y) = geom.rc_center(
+                (p.rows.0 + p.rows.1) as f32 * 0.5,
+                (p.cols.0 + p.cols.1) as f32 * 0.5,
+            );
+            let person = b > a
+                && gate
+                    .gate_at(libm::hypotf(x, y), cell)
+                    .accepts(&p, &geom, &self.ground);
+            let e = &mut self.parent[idx * W..idx * W + W];
+            e.copy_from_slice(&[
+                p.rows.0,
+                p.rows.1,
+                p.cols.0,
+                p.cols.1,
+                idx as u32,
+                u32::from(person),
+            ]);
+        }
+        let root = |parent: &mut [u32], mut i: usize| -> usize {
+            while parent[i * W + 4] as usize != i {
+                let gp = parent[parent[i * W + 4] as usize * W + 4];
+                parent[i * W + 4] = gp;
+                i = gp as usize;
+            }
+            i
+        };
+        let mut hull = Hull::new();
+        let mut merged = false;
+        for i in 0..k {
+            if self.parent[i * W + 5] != 0 || self.parent[i * W] == u32::MAX {
+                continue;
+            }
+            for j in i + 1..k {
+                let (bi, bj) = (
+                    &self.parent[i * W..i * W + 4],
+                    &self.parent[j * W..j * W + 4],
+                );
+                if self.parent[j * W + 5] != 0 || bj[0] == u32::MAX {
+                    continue;
+                }
+                let dr = bj[0].saturating_sub(bi[1]).max(bi[0].saturating_sub(bj[1]));
+                let dc = bj[2].saturating_sub(bi[3]).max(bi[2].saturating_sub(bj[3]));
+                // Union's axis-aligned extent: a footprint longer than √2 · max_length in
+                // both axes cannot be one car's.
+                let span_r = bi[1].max(bj[1]) - bi[0].min(bj[0]) + 1;
+                let span_c = bi[3].max(bj[3]) - bi[2].min(bj[2]) + 1;
+                let max_cells = libm::ceilf(mb.max_length_m / cell) as u32;
+                if span_r > max_cells || span_c > max_cells {
+                    continue;
+                }
+                let near = |b: &[u32]| {
+                    let (x, y) =
+                        geom.rc_center((b[0] + b[1]) as f32 * 0.5, (b[2] + b[3]) as f32 * 0.5);
+                    libm::hypotf(x, y)
+                };
+                let range = near(bi).min(near(bj));
+                let reach = 2 * u32::from(mb.reach.radius_cells(range, cell)) + 1;
+                if dr.max(dc) > reach {
+                    continue;
+                }
+                let (ri, rj) = (root(self.parent, i), root(self.parent, j));
+                if ri == rj {
+                    continue;
+                }
+                // Cells of both groups, row-major, for the hull.
+                let mut m = 0usize;
+                for g in 0..k {
+                    let rg = root(self.parent, g);
+                    if rg != ri && rg != rj {
+                        continue;
+                    }
+                    let (a, b) = (self.ranges[g].0 as usize, self.ranges[g].1 as usize);
+                    if m + (b - a) > self.morph.integral.len() {
+                        m = usize::MAX;
+                        break;
+                    }
+                    self.morph.integral[m..m + (b - a)].copy_from_slice(&self.stack[a..b]);
+                    m += b - a;
+                }
+                if m == usize::MAX {
+                    continue;
+                }
+                let cells = &mut self.morph.integral[..m];
+                cells.sort_unstable();
+                hull.clear();
+                let mut rc = geom.row_cursor();
+                for &c in cells.iter() {
+                    let (r, cc) = rc.rc(c as usize);
+                    hull.push(geom.rc_center(r as f32, cc as f32));
+                }
+                let fits = hull
+                    .min_area_rect(cell * 0.5)
+                    .is_some_and(|r| r.length <= mb.max_length_m && r.width <= mb.max_width_m);
+                if fits {
+                    let (lo, hi) = (ri.min(rj), ri.max(rj));
+                    self.parent[hi * W + 4] = lo as u32;
+                    merged = true;
+                }
+            }
+        }
+        if !merged {
+            return;
+        }
+        // New labels: roots in order; every labelled cell follows its root.
+        let mut next = 0u32;
+        for idx in 0..k {
+            let r = root(self.parent, idx);
+            if r == idx {
+                next += 1;
+                self.parent[idx * W + 5] = next;
+            } else {
+                self.parent[idx * W + 5] = 0;
+            }
+        }
+        for idx in 0..k {
+            let r = root(self.parent, idx);
+            let l = self.parent[r * W + 5] as u16;
+            let (a, b) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
+            for &i in &self.stack[a..b] {
+                self.labels[i as usize] = l;
+            }
+        }
+        // Cells of the dilation that hold no obstacle point follow their old label's root.
+        let n = geom.len();
+        for (l, &o) in self.labels[..n].iter_mut().zip(self.occupancy[..n].iter()) {
+            if o == 0 && *l != NO_LABEL && (*l as usize) <= k {
+                let r = root(self.parent, *l as usize - 1);
+                *l = self.parent[r * W + 5] as u16;
+            }
+        }
+        self.label_stats.clusters = next as u16;
+        self.group_cells();
     }
 
     /// Of the person pieces `first..next` cut from cluster `idx` (cells `stack[start..end]`),

@@ -117,6 +117,12 @@ struct Args {
     /// (`PersonSplit::car_length_m` emptied).
     #[arg(long)]
     no_person_car_exemption: bool,
+    /// Ablation: no merge-back of fragments after the split passes
+    /// (`DetectConfig::merge_back`, see `MergeBack`: pairs within the former element's
+    /// reach whose union is one car's footprint or smaller, neither person-shaped, are
+    /// joined again).
+    #[arg(long)]
+    no_merge_back: bool,
     /// Person pass: join cells across at least this gap (m) when looking for person pieces
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
@@ -918,6 +924,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.gap_m = v;
         }
+    }
+    if a.no_merge_back {
+        cfg.merge_back = None;
     }
     if a.person_car_exemption_whole {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {

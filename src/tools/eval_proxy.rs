@@ -473,7 +473,7 @@ pub struct ProxyOptions {
 /// The detector that draws the cases: `base`'s ROI, cell and height band with the element
 /// and coarse split pinned to their values when the proxy was written (0.3 m + 0.025 m/m,
 /// 0.3–0.9 m; split above 2.6 × 5.5 m over gaps of 0.2 m + 0.01 m/m, pieces of ≥ 5 cells)
-/// and no person pass, so the cases stay the same while those defaults are tuned (the
+/// and no person pass nor merge-back, so the cases stay the same while those defaults are tuned (the
 /// ground segmentation is not pinned).
 pub fn reference_config(base: DetectConfig) -> DetectConfig {
     DetectConfig {
@@ -491,6 +491,7 @@ pub fn reference_config(base: DetectConfig) -> DetectConfig {
             min_piece_cells: 5,
             person: None,
         }),
+        merge_back: None,
         ..base
     }
 }
