@@ -66,6 +66,27 @@ fn near(obs: &[Obstacle], x: f32, y: f32, r: f32) -> usize {
         .count()
 }
 
+/// The KITTI and Argoverse 2 dev frames.
+fn kitti_and_argoverse_frames(d: &std::path::Path) -> Vec<LabelledFrame> {
+    let mut frames = kitti_frames(d);
+    frames.extend(dataset::load_argoverse(&d.join("argoverse2")).unwrap());
+    frames
+}
+
+/// `cfg` with the all-around ROI (±20 m).
+fn all_around(cfg: DetectConfig) -> DetectConfig {
+    DetectConfig {
+        roi: ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+        ..cfg
+    }
+}
+
 fn kitti_frames(d: &std::path::Path) -> Vec<LabelledFrame> {
     dataset::load_kitti(&d.join("kitti_full/training")).unwrap()
 }
@@ -237,18 +258,8 @@ fn no_labelled_car_is_split_by_the_second_pass() {
         println!("SKIPPED: ../shared/data/lidar not found");
         return;
     };
-    let mut frames = kitti_frames(&d);
-    frames.extend(dataset::load_argoverse(&d.join("argoverse2")).unwrap());
-    let all_around = DetectConfig {
-        roi: ugv_perception::config::Roi {
-            x_min: -20.0,
-            x_max: 20.0,
-            y_min: -20.0,
-            y_max: 20.0,
-            ..Default::default()
-        },
-        ..DetectConfig::default()
-    };
+    let frames = kitti_and_argoverse_frames(&d);
+    let all_around = all_around(DetectConfig::default());
     let mut cars = 0;
     for f in &frames {
         let with = run(all_around, &f.points);
@@ -529,18 +540,8 @@ fn pieces_per_car(cfg: DetectConfig) -> Vec<usize> {
     let Some(d) = data_dir() else {
         return Vec::new();
     };
-    let mut frames = kitti_frames(&d);
-    frames.extend(dataset::load_argoverse(&d.join("argoverse2")).unwrap());
-    let cfg = DetectConfig {
-        roi: ugv_perception::config::Roi {
-            x_min: -20.0,
-            x_max: 20.0,
-            y_min: -20.0,
-            y_max: 20.0,
-            ..Default::default()
-        },
-        ..cfg
-    };
+    let frames = kitti_and_argoverse_frames(&d);
+    let cfg = all_around(cfg);
     let mut out = Vec::new();
     for f in &frames {
         let obs = run(cfg, &f.points);
