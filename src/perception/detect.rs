@@ -1233,6 +1233,7 @@ impl<'a> Detector<'a> {
             }
             i
         };
+        let max_cells = libm::ceilf(mb.max_length_m / cell) as u32;
         let mut hull = Hull::new();
         let mut merged = false;
         for i in 0..k {
@@ -1253,7 +1254,6 @@ impl<'a> Detector<'a> {
                 // both axes cannot be one car's.
                 let span_r = bi[1].max(bj[1]) - bi[0].min(bj[0]) + 1;
                 let span_c = bi[3].max(bj[3]) - bi[2].min(bj[2]) + 1;
-                let max_cells = libm::ceilf(mb.max_length_m / cell) as u32;
                 if span_r > max_cells || span_c > max_cells {
                     continue;
                 }
