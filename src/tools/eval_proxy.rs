@@ -29,8 +29,9 @@
 //!
 //! The cases are drawn with a seeded generator and the *reference* detector
 //! ([`reference_config`]: the given ROI and cell, the element and coarse split pinned, no
-//! person pass), so every variant under test sees the same cases; `eval`'s ablation flags
-//! change only the detector that is scored.
+//! person pass, no classifier: no box is completed by class), so every variant under test
+//! sees the same cases, and retrained blobs do not move them; `eval`'s ablation flags change
+//! only the detector that is scored.
 //!
 //! Scored per case: the pedestrian found (a kept obstacle within 1 m of its centre; greedy
 //! one-to-one matching with the neighbour, as `eval`), the neighbour found (car: its label's
@@ -501,9 +502,14 @@ fn in_roi(cfg: &DetectConfig, x: f32, y: f32) -> bool {
     x >= r.x_min && x < r.x_max && y >= r.y_min && y < r.y_max
 }
 
+/// A detector for `cfg`, classifying with the urban network when `classify` (the scored
+/// detectors) and without a classifier when not (the reference that draws the cases: its
+/// boxes are then never completed by class, so the cases do not move when the blobs are
+/// retrained and stay paired across commits that change only the network).
 fn detector<'a>(
     cfg: DetectConfig,
     storage: &'a mut DetectorStorage,
+    classify: bool,
 ) -> anyhow::Result<Detector<'a>> {
     let mut det = Detector::new(
         DetectConfig {
@@ -513,9 +519,11 @@ fn detector<'a>(
         storage.buffers(),
     )
     .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
-    let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-        .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
-    det.set_classifier(Some(classifier));
+    if classify {
+        let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
+            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
+        det.set_classifier(Some(classifier));
+    }
     Ok(det)
 }
 
@@ -539,7 +547,7 @@ pub fn draw_cases(
     opts: &ProxyOptions,
     storage: &mut DetectorStorage,
 ) -> anyhow::Result<(Vec<Case>, BTreeMap<&'static str, usize>)> {
-    let mut det = detector(reference, storage)?;
+    let mut det = detector(reference, storage, false)?;
     let mut rng = Rng(opts.seed);
     let mut cases = Vec::new();
     let mut rejected: BTreeMap<&'static str, usize> = BTreeMap::new();
@@ -860,7 +868,7 @@ pub fn score_cases(
     storage: &mut DetectorStorage,
     verbose: Option<&str>,
 ) -> anyhow::Result<ProxyScores> {
-    let mut det = detector(cfg, storage)?;
+    let mut det = detector(cfg, storage, true)?;
     // Kept obstacles of each host alone.
     let mut base = vec![0usize; frames.len()];
     for (k, f) in frames.iter().enumerate() {
