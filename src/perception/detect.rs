@@ -30,7 +30,7 @@ use crate::perception::cluster::{
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
-    Hull, Rect,
+    Hull, Rect, RowEnds,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -945,16 +945,32 @@ impl<'a> Detector<'a> {
         self.clusters[..k].fill(ClusterAcc::EMPTY);
         let labels = &*self.labels;
         let clusters = &mut self.clusters[..k];
+        // Consecutive points mostly belong to one cluster (a scan line crosses an object), so
+        // the current cluster's accumulator is held in a local (registers) and written back
+        // when the label changes. Each accumulator still receives its points in frame order,
+        // so the sums are the same, bit for bit.
+        let mut cur = ClusterAcc::EMPTY;
+        let mut cur_idx = usize::MAX;
         for (p, c) in points[..self.n_points].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
                 continue;
             }
             let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
-            if l != NO_LABEL {
-                if let Some(acc) = clusters.get_mut(l as usize - 1) {
-                    acc.add_point(p.x, p.y, p.z, p.reflectance);
-                }
+            if l == NO_LABEL || l as usize > k {
+                continue;
             }
+            let idx = l as usize - 1;
+            if idx != cur_idx {
+                if let Some(acc) = clusters.get_mut(cur_idx) {
+                    *acc = cur;
+                }
+                cur = clusters[idx];
+                cur_idx = idx;
+            }
+            cur.add_point(p.x, p.y, p.z, p.reflectance);
+        }
+        if let Some(acc) = clusters.get_mut(cur_idx) {
+            *acc = cur;
         }
     }
 
@@ -1293,10 +1309,12 @@ impl<'a> Detector<'a> {
                 cells.sort_unstable();
                 hull.clear();
                 let mut rc = geom.row_cursor();
+                let mut ends = RowEnds::new(&mut hull);
                 for &c in cells.iter() {
                     let (r, cc) = rc.rc(c as usize);
-                    hull.push(geom.rc_center(r as f32, cc as f32));
+                    ends.push(geom.rc_center(r as f32, cc as f32));
                 }
+                drop(ends);
                 let fits = hull
                     .min_area_rect(cell * 0.5)
                     .is_some_and(|r| r.length <= mb.max_length_m && r.width <= mb.max_width_m);
@@ -1321,20 +1339,26 @@ impl<'a> Detector<'a> {
                 self.parent[idx * W + 5] = 0;
             }
         }
+        // Old label → new label (identity outside 1..=k, where no label lies).
+        let mut remap = [0u16; CLUSTERS_MAX_CLUSTERS + 1];
+        for (l, m) in remap.iter_mut().enumerate() {
+            *m = l as u16;
+        }
         for idx in 0..k {
             let r = root(self.parent, idx);
-            let l = self.parent[r * W + 5] as u16;
-            let (a, b) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
-            for &i in &self.stack[a..b] {
-                self.labels[i as usize] = l;
-            }
+            remap[idx + 1] = self.parent[r * W + 5] as u16;
         }
-        // Cells of the dilation that hold no obstacle point follow their old label's root.
+        // Every labelled cell, with obstacle points or only dilated, follows its old label's
+        // root. The labels are read 16 at a time: an empty stretch of the grid is one test.
         let n = geom.len();
-        for (l, &o) in self.labels[..n].iter_mut().zip(self.occupancy[..n].iter()) {
-            if o == 0 && *l != NO_LABEL && (*l as usize) <= k {
-                let r = root(self.parent, *l as usize - 1);
-                *l = self.parent[r * W + 5] as u16;
+        for run in self.labels[..n].chunks_mut(16) {
+            if run.iter().all(|&l| l == NO_LABEL) {
+                continue;
+            }
+            for l in run.iter_mut() {
+                if let Some(&m) = remap.get(*l as usize) {
+                    *l = m;
+                }
             }
         }
         self.label_stats.clusters = next as u16;
@@ -1386,12 +1410,14 @@ impl<'a> Detector<'a> {
             // whose sparse returns leave single empty cells) or a group, left whole.
             hull.clear();
             let mut rc = geom.row_cursor();
+            let mut ends = RowEnds::new(hull);
             for &i in &self.stack[start..end] {
                 let (r, c) = rc.rc(i as usize);
                 if self.labels[i as usize] == label {
-                    hull.push(geom.rc_center(r as f32, c as f32));
+                    ends.push(geom.rc_center(r as f32, c as f32));
                 }
             }
+            drop(ends);
             let rest = hull.min_area_rect(geom.cell_m() * 0.5);
             if rest.is_none_or(|r| r.length <= min_rest_m) {
                 judged = 0;
@@ -1402,15 +1428,17 @@ impl<'a> Detector<'a> {
             // Cells are visited in row-major order, as the hull needs.
             hull.clear();
             let mut rc = geom.row_cursor();
+            let mut ends = RowEnds::new(hull);
             for &i in &self.stack[start..end] {
                 let (r, c) = rc.rc(i as usize);
                 if self.labels[i as usize] == label {
                     let (x, y) = geom.rc_center(r as f32, c as f32);
                     if libm::fabsf(x - cx) <= window && libm::fabsf(y - cy) <= window {
-                        hull.push((x, y));
+                        ends.push((x, y));
                     }
                 }
             }
+            drop(ends);
             let rest = hull.min_area_rect(geom.cell_m() * 0.5);
             let within = |r: &Rect, margin: f32| {
                 let (px, py) = (cx - r.x, cy - r.y);
@@ -1480,14 +1508,16 @@ impl<'a> Detector<'a> {
             let mut touches_roi = false;
             let mut rc = geom.row_cursor();
             let heights = self.ground.heights();
+            let mut ends = RowEnds::new(&mut hull);
             for &i in &self.stack[start..end] {
                 let i = i as usize;
                 acc.add_cell(self.cell_bits[i], heights.get(i).map(|h| h.height));
                 let (r, c) = rc.rc(i);
                 let (cx, cy) = geom.rc_center(r as f32, c as f32);
                 touches_roi |= roi.contains(cx, cy, roi.z_min);
-                hull.push((cx, cy));
+                ends.push((cx, cy));
             }
+            drop(ends);
             if !touches_roi {
                 // Wholly in the margin: seen only to judge objects the ROI's edge cuts.
                 self.stats.outside_roi_clusters += 1;
@@ -1851,10 +1881,12 @@ fn cells_rect(
 ) -> Option<crate::perception::features::Rect> {
     hull.clear();
     let mut rc = geom.row_cursor();
+    let mut ends = RowEnds::new(hull);
     for &i in cells {
         let (r, c) = rc.rc(i as usize);
-        hull.push(geom.rc_center(r as f32, c as f32));
+        ends.push(geom.rc_center(r as f32, c as f32));
     }
+    drop(ends);
     hull.min_area_rect(geom.cell_m() * 0.5)
 }
 

@@ -336,6 +336,52 @@ impl Hull {
     }
 }
 
+/// Feeds a [`Hull`] only the two ends of each run of points with one x (a grid row of a
+/// row-major cell list): the points between them lie on the segment joining them, and the
+/// monotone chain drops such points exactly (their cross products are 0), so the hull is the
+/// same, at a fraction of the pushes. Points must come in the hull's ascending order; the
+/// run's last point is pushed when the next run starts or this feeder is dropped.
+pub struct RowEnds<'h> {
+    hull: &'h mut Hull,
+    /// Last point of the current run, held back while the run may continue.
+    tail: Option<(f32, f32)>,
+    /// x of the current run (NaN before the first point).
+    run_x: f32,
+}
+
+impl<'h> RowEnds<'h> {
+    /// A feeder into `hull`.
+    pub fn new(hull: &'h mut Hull) -> Self {
+        Self {
+            hull,
+            tail: None,
+            run_x: f32::NAN,
+        }
+    }
+
+    /// Offer the next point.
+    #[inline]
+    pub fn push(&mut self, p: (f32, f32)) {
+        if p.0 == self.run_x {
+            self.tail = Some(p);
+            return;
+        }
+        if let Some(t) = self.tail.take() {
+            self.hull.push(t);
+        }
+        self.run_x = p.0;
+        self.hull.push(p);
+    }
+}
+
+impl Drop for RowEnds<'_> {
+    fn drop(&mut self) {
+        if let Some(t) = self.tail.take() {
+            self.hull.push(t);
+        }
+    }
+}
+
 /// The oriented box of a cluster from its footprint rectangle; `None` when it has no point.
 /// The bottom is the ground under the cluster where known and below the lowest point, else
 /// the lowest point; the top is the highest point.
@@ -772,6 +818,51 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn row_ends_give_the_hull_of_every_cell() {
+        // Random cell sets of grid-like clusters (cell centres as the grid computes them,
+        // far from the origin as in an all-around grid), row-major: the hull fed every cell
+        // and the hull fed the row ends only are the same, chain for chain.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = |m: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % m
+        };
+        for case in 0..300 {
+            let (rows, cols) = (1 + rnd(40) as u32, 1 + rnd(40) as u32);
+            let density = 5 + rnd(95);
+            let (r0, c0) = (rnd(400) as f32, rnd(400) as f32);
+            let mut cells = Vec::new();
+            for r in 0..rows {
+                for c in 0..cols {
+                    if rnd(100) < density {
+                        let x = -22.0 + (r0 + r as f32 + 0.5) * 0.1;
+                        let y = -22.0 + (c0 + c as f32 + 0.5) * 0.1;
+                        cells.push((x, y));
+                    }
+                }
+            }
+            let mut all = Hull::new();
+            for &p in &cells {
+                all.push(p);
+            }
+            let mut ends = Hull::new();
+            {
+                let mut feed = RowEnds::new(&mut ends);
+                for &p in &cells {
+                    feed.push(p);
+                }
+            }
+            assert_eq!(all.lower, ends.lower, "case {case}");
+            assert_eq!(all.upper, ends.upper, "case {case}");
+            assert_eq!(all.min_area_rect(0.05), ends.min_area_rect(0.05), "case {case}");
+            // At most two pushes per row.
+            assert!(ends.points <= 2 * rows, "case {case}");
+        }
     }
 
     #[test]
