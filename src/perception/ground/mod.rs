@@ -367,15 +367,9 @@ impl<'a> GroundMap<'a> {
             let pc = ((iy as u64 * m) >> 32) as usize;
             if let Some(q) = patches.get_mut(pr * pny + pc) {
                 q.n += 1;
-                // The point is inside the ROI, so p.z is finite: plain compares, as `fmin` and
-                // `fmax`, but as branches: after a patch's first points they are rarely taken,
-                // where the selects cost a dozen instructions on every point.
-                if p.z < q.low {
-                    q.low = p.z;
-                }
-                if p.z > q.top {
-                    q.top = p.z;
-                }
+                // The point is inside the ROI, so p.z is finite: plain compares.
+                q.low = fmin(q.low, p.z);
+                q.top = fmax(q.top, p.z);
             }
         }
         stats.outside_roi += n as u32 - stats.in_grid;
