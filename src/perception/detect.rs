@@ -793,11 +793,10 @@ impl<'a> Detector<'a> {
             let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
                 continue;
             };
-            if *k == 0 {
-                // First obstacle point of the cell: mark it (cells < 64 · nw).
-                if let Some(w) = occupied_bits.get_mut(cell / 64) {
-                    *w |= 1u64 << (cell % 64);
-                }
+            // Mark the cell (cells < 64 · nw) at every obstacle point: no branch on whether
+            // it is the cell's first, which the scan order makes hard to predict.
+            if let Some(w) = occupied_bits.get_mut(cell / 64) {
+                *w |= 1u64 << (cell % 64);
             }
             *k = k.saturating_add(1);
             if let Some(l) = geom.z_level(p.z) {
