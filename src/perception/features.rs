@@ -859,7 +859,11 @@ mod tests {
             }
             assert_eq!(all.lower, ends.lower, "case {case}");
             assert_eq!(all.upper, ends.upper, "case {case}");
-            assert_eq!(all.min_area_rect(0.05), ends.min_area_rect(0.05), "case {case}");
+            assert_eq!(
+                all.min_area_rect(0.05),
+                ends.min_area_rect(0.05),
+                "case {case}"
+            );
             // At most two pushes per row.
             assert!(ends.points <= 2 * rows, "case {case}");
         }
