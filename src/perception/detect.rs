@@ -29,8 +29,8 @@ use crate::perception::cluster::{
     label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
-    complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
-    Hull, Rect,
+    complete_rect, features, fit_box, ground_refutes, lshape_points, lshape_rect, part_fits_class,
+    rect_at, BoxModel, FeatureVector, Hull, Rect,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -92,6 +92,14 @@ pub struct DetectConfig {
     /// [`crate::perception::features::lshape_points`]) rather than over its cell centres
     /// ([`crate::perception::features::lshape_rect`]). Default true.
     pub box_from_points: bool,
+    /// The box completion grows only what can be a clean partial view of the class: the
+    /// visible footprint fits one member of it
+    /// ([`crate::perception::features::part_fits_class`]), and no ground return lies in the
+    /// part the completion adds deeper than a ray can run under a body
+    /// ([`crate::perception::features::ground_refutes`]; three such returns refuse it: the
+    /// sensor saw the ground there, so nothing stands on it). A refused obstacle keeps its
+    /// fitted rectangle. Default true.
+    pub completion_refusal: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
     /// Merge-back of fragments after the split passes (`None`: off): see [`MergeBack`].
@@ -119,6 +127,7 @@ impl Default for DetectConfig {
             overhang_gap_m: 0.6,
             box_completion: true,
             box_from_points: true,
+            completion_refusal: true,
             split: Some(SplitConfig::default()),
             merge_back: Some(MergeBack::default()),
             report_rejected: false,
@@ -460,6 +469,8 @@ pub struct FrameStats {
     pub obstacles_dropped: u32,
     /// Obstacles reported.
     pub obstacles: u32,
+    /// Box completions refused ([`DetectConfig::completion_refusal`]).
+    pub completions_refused: u32,
 }
 
 /// Why a detector could not be built.
@@ -575,6 +586,10 @@ pub struct Detector<'a> {
     fit_seen: [u32; OBSTACLES_MAX_OBSTACLES],
     fit_taken: [u16; OBSTACLES_MAX_OBSTACLES],
     fit_stride: [u32; OBSTACLES_MAX_OBSTACLES],
+    /// Per obstacle slot: the fitted rectangle its completion grew (`None`: not grown), and
+    /// the ground returns that refute the growth.
+    completed_from: [Option<Rect>; OBSTACLES_MAX_OBSTACLES],
+    refuting: [u16; OBSTACLES_MAX_OBSTACLES],
     label_stats: LabelStats,
     ground_stats: GroundStats,
     /// Counting-sort offsets of [`Detector::group_cells`].
@@ -641,6 +656,8 @@ impl<'a> Detector<'a> {
             fit_seen: [0; OBSTACLES_MAX_OBSTACLES],
             fit_taken: [0; OBSTACLES_MAX_OBSTACLES],
             fit_stride: [1; OBSTACLES_MAX_OBSTACLES],
+            completed_from: [None; OBSTACLES_MAX_OBSTACLES],
+            refuting: [0; OBSTACLES_MAX_OBSTACLES],
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
@@ -1468,6 +1485,7 @@ impl<'a> Detector<'a> {
         let mut hull = Hull::new();
         let mut refit = false;
         self.fit_slot[..k].fill(NO_SLOT);
+        self.completed_from.fill(None);
         for idx in 0..k {
             if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
@@ -1541,7 +1559,14 @@ impl<'a> Detector<'a> {
                         .iter()
                         .map(|&i| geom.cell_center(i as usize));
                     if let Some(r) = lshape_rect(&hull, cells, half, 6.0) {
-                        let r = complete_rect(&r, l, w);
+                        let slot = self.obstacles.len();
+                        let (r, refused) = complete_one(
+                            self.cfg.completion_refusal,
+                            self.completed_from.get_mut(slot),
+                            &r,
+                            [l, w],
+                        );
+                        self.stats.completions_refused += u32::from(refused);
                         b = BoxModel {
                             x: r.x,
                             y: r.y,
@@ -1566,6 +1591,9 @@ impl<'a> Detector<'a> {
         }
         if refit {
             self.refit_boxes(points);
+        }
+        if self.cfg.completion_refusal {
+            self.refuse_refuted_completions(points);
         }
         self.stats.obstacles = self.obstacles.len() as u32;
         let st = &self.stats;
@@ -1649,7 +1677,13 @@ impl<'a> Detector<'a> {
                 .iter()
                 .map(|&i| geom.cell_center(i as usize));
             if let Some(r) = rect_at(cells, heading, half) {
-                let r = complete_rect(&r, l, w);
+                let (r, refused) = complete_one(
+                    self.cfg.completion_refusal,
+                    self.completed_from.get_mut(s),
+                    &r,
+                    [l, w],
+                );
+                self.stats.completions_refused += u32::from(refused);
                 o.bbox = BoxModel {
                     x: r.x,
                     y: r.y,
@@ -1658,6 +1692,83 @@ impl<'a> Detector<'a> {
                     yaw: r.yaw,
                     ..o.bbox
                 };
+            }
+        }
+    }
+
+    /// The completions the ground refutes, undone: one pass over the frame's ground returns
+    /// counts, per obstacle whose box the completion grew, the returns lying in the added
+    /// part deeper than a ray can run under a body
+    /// ([`crate::perception::features::ground_refutes`]); with [`REFUTING_RETURNS`] or more
+    /// the obstacle keeps its fitted rectangle. O(ground points · grown boxes), a circle test
+    /// first.
+    fn refuse_refuted_completions(&mut self, points: &[Point]) {
+        let m = self.obstacles.len();
+        // The grown boxes: slot, centre and squared half-diagonal.
+        let mut grown = [(0u16, 0.0f32, 0.0f32, 0.0f32); OBSTACLES_MAX_OBSTACLES];
+        let mut g = 0;
+        for (s, o) in self.obstacles.iter().enumerate() {
+            if self.completed_from[s].is_some() {
+                let b = &o.bbox;
+                let r2 = (b.length * b.length + b.width * b.width) * 0.25;
+                grown[g] = (s as u16, b.x, b.y, r2);
+                g += 1;
+            }
+        }
+        if g == 0 {
+            return;
+        }
+        self.refuting[..m].fill(0);
+        let tol = self.ground.point_tol_m();
+        let heights = self.ground.heights();
+        let n = self.n_points.min(points.len());
+        let (obstacles, completed_from) = (&self.obstacles, &self.completed_from);
+        let refuting = &mut self.refuting;
+        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
+            if *c == NO_CELL || *c & NOT_OBSTACLE == 0 {
+                continue;
+            }
+            let cell = (*c & !NOT_OBSTACLE) as usize;
+            if !heights.get(cell).is_some_and(|h| p.z <= h.height + tol) {
+                continue; // an overhang, not the ground
+            }
+            for &(s, x, y, r2) in &grown[..g] {
+                let (dx, dy) = (p.x - x, p.y - y);
+                if dx * dx + dy * dy > r2 {
+                    continue;
+                }
+                let s = s as usize;
+                let (Some(seen), Some(o)) = (completed_from[s], obstacles.get(s)) else {
+                    continue;
+                };
+                let b = &o.bbox;
+                let done = Rect {
+                    x: b.x,
+                    y: b.y,
+                    length: b.length,
+                    width: b.width,
+                    yaw: b.yaw,
+                };
+                if ground_refutes(&seen, &done, p.x, p.y) {
+                    refuting[s] = refuting[s].saturating_add(1);
+                }
+            }
+        }
+        for &(s, ..) in &grown[..g] {
+            let s = s as usize;
+            if self.refuting[s] < REFUTING_RETURNS {
+                continue;
+            }
+            if let (Some(r), Some(o)) = (self.completed_from[s], self.obstacles.get_mut(s)) {
+                o.bbox = BoxModel {
+                    x: r.x,
+                    y: r.y,
+                    length: r.length,
+                    width: r.width,
+                    yaw: r.yaw,
+                    ..o.bbox
+                };
+                self.stats.completions_refused += 1;
             }
         }
     }
@@ -1705,6 +1816,30 @@ impl Iterator for SetBits<'_> {
         self.cur &= self.cur - 1;
         Some(self.w * 64 + b)
     }
+}
+
+/// Ground returns in the part a completion adds that refuse it (one return may be a stray or
+/// mixed return; a ray that met the ground leaves a run of them along its scan line).
+const REFUTING_RETURNS: u16 = 3;
+
+/// The box completion of the fitted rectangle `r` to the class's `[length, width]`
+/// ([`complete_rect`]): with `refusal`, `r` is kept when it cannot be part of one member of
+/// the class ([`part_fits_class`]). Records in `from` the rectangle the completion grew (for
+/// the ground test), or `None`. Returns the box and whether the completion was refused.
+fn complete_one(
+    refusal: bool,
+    from: Option<&mut Option<Rect>>,
+    r: &Rect,
+    [length, width]: [f32; 2],
+) -> (Rect, bool) {
+    if refusal && !part_fits_class(r, length, width) {
+        return (*r, true);
+    }
+    let done = complete_rect(r, length, width);
+    if let Some(f) = from {
+        *f = (refusal && done != *r).then_some(*r);
+    }
+    (done, false)
 }
 
 /// Expected footprint (length, width in m) of class `c` of profile `p`, where one size fits

@@ -744,6 +744,71 @@ pub fn complete_rect(r: &Rect, length: f32, width: f32) -> Rect {
     }
 }
 
+/// Ground clearance (m) a completed car or cyclist is granted: a ray may pass under the body
+/// and reach the ground below it, no higher than this (cars 0.15–0.25 m; generous).
+pub const UNDERBODY_CLEARANCE_M: f32 = 0.3;
+
+/// Lowest sensor mount (m above the ground) a completion allows for: the lower the sensor, the
+/// farther a ray runs under a body before it meets the ground (issue 12: 1.5–2.5 m).
+pub const LOWEST_MOUNT_M: f32 = 1.5;
+
+/// How far (m) a ray that meets the ground at horizontal range `range` may have run under a
+/// body of [`UNDERBODY_CLEARANCE_M`] before it: `clearance · range / mount` for a sensor at
+/// least [`LOWEST_MOUNT_M`] up (0.2 m per metre of range: 2 m at 10 m).
+pub fn underbody_reach_m(range: f32) -> f32 {
+    UNDERBODY_CLEARANCE_M * range / LOWEST_MOUNT_M
+}
+
+/// Whether the visible footprint `seen` can be part of an object of expected size `length` ×
+/// `width`: it is no longer than `length` and no wider than `width` by more than a real
+/// member of the class can be (25 % longer, 45 % wider: 5.5 × 2.6 m for a 4.4 × 1.8 m car, the
+/// split pass's bounds of one road user). A footprint beyond that is two objects merged, or
+/// not one of the class, and completing it invents a centre.
+pub fn part_fits_class(seen: &Rect, length: f32, width: f32) -> bool {
+    seen.length <= 1.25 * length && seen.width <= 1.45 * width
+}
+
+/// Whether the return at `(x, y)` (a ground return: the ray met the ground there) shows that
+/// the part `done` adds to the visible footprint `seen` is empty: it lies inside `done`,
+/// outside `seen`, and farther inside `done` (measured back along its ray towards the sensor
+/// at the origin, to `done`'s edge) than a ray can run under a body
+/// ([`underbody_reach_m`]). A body there would have stopped that ray before the ground.
+pub fn ground_refutes(seen: &Rect, done: &Rect, x: f32, y: f32) -> bool {
+    let range = libm::sqrtf(x * x + y * y);
+    if !(range > 0.0) || rect_contains(seen, x, y) {
+        return false;
+    }
+    let (c, s) = (libm::cosf(done.yaw), libm::sinf(done.yaw));
+    let (dx, dy) = (x - done.x, y - done.y);
+    let u = dx * c + dy * s;
+    let w = -dx * s + dy * c;
+    let (hl, hw) = (done.length * 0.5, done.width * 0.5);
+    if libm::fabsf(u) > hl || libm::fabsf(w) > hw {
+        return false;
+    }
+    // The ray's direction (away from the sensor) in `done`'s frame; walking back along it
+    // from (u, w), the distance to the edge of `done`.
+    let (ru, rw) = ((x * c + y * s) / range, (-x * s + y * c) / range);
+    let back = |p: f32, d: f32, h: f32| -> f32 {
+        if d > 1e-6 {
+            (p + h) / d
+        } else if d < -1e-6 {
+            (p - h) / d
+        } else {
+            f32::INFINITY
+        }
+    };
+    let depth = back(u, ru, hl).min(back(w, rw, hw));
+    depth > underbody_reach_m(range)
+}
+
+/// Whether `(x, y)` lies inside the rectangle `r` (edges included).
+fn rect_contains(r: &Rect, x: f32, y: f32) -> bool {
+    let (c, s) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
+    let (dx, dy) = (x - r.x, y - r.y);
+    libm::fabsf(dx * c + dy * s) <= r.length * 0.5 && libm::fabsf(-dx * s + dy * c) <= r.width * 0.5
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -1076,5 +1141,162 @@ mod tests {
         assert!(libm::hypotf(r.x - cx, r.y - cy) > 2.0, "{r:?}");
         let done = complete_rect(&r, 4.4, 1.8);
         assert!(libm::hypotf(done.x - cx, done.y - cy) < 0.3, "{done:?}");
+    }
+
+    /// A box standing on the ground: centre, length, width, heading (rad), bottom and top
+    /// heights (m).
+    type Solid = (f32, f32, f32, f32, f32, f32, f32);
+
+    /// Whether the segment from the sensor `(0, 0, mount)` to the ground point `(x, y, 0)`
+    /// passes through `b` (slab test in the box's frame).
+    fn blocks(b: &Solid, mount: f32, x: f32, y: f32) -> bool {
+        let &(cx, cy, l, w, yaw, z0, z1) = b;
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let local = |px: f32, py: f32| {
+            (
+                (px - cx) * c + (py - cy) * s,
+                -(px - cx) * s + (py - cy) * c,
+            )
+        };
+        let (u0, w0) = local(0.0, 0.0);
+        let (u1, w1) = local(x, y);
+        let (mut lo, mut hi) = (0.0f32, 1.0f32);
+        for (a, b, min, max) in [
+            (u0, u1, -l / 2.0, l / 2.0),
+            (w0, w1, -w / 2.0, w / 2.0),
+            (mount, 0.0, z0, z1),
+        ] {
+            let d = b - a;
+            if d.abs() < 1e-9 {
+                if a < min || a > max {
+                    return false;
+                }
+                continue;
+            }
+            let (t0, t1) = ((min - a) / d, (max - a) / d);
+            lo = lo.max(t0.min(t1));
+            hi = hi.min(t0.max(t1));
+        }
+        lo <= hi && lo < 0.999
+    }
+
+    /// The ground returns of a sensor `mount` m up around bearing `bearing` (±25°, every
+    /// 0.2°, every 0.1 m of range from 2 to 30 m) that no solid in `solids` stops.
+    fn ground_returns(mount: f32, bearing: f32, solids: &[Solid]) -> Vec<(f32, f32)> {
+        let mut out = Vec::new();
+        for k in -125..=125 {
+            let a = bearing + (k as f32 * 0.2).to_radians();
+            for i in 20..=300 {
+                let r = i as f32 * 0.1;
+                let (x, y) = (r * a.cos(), r * a.sin());
+                if !solids.iter().any(|b| blocks(b, mount, x, y)) {
+                    out.push((x, y));
+                }
+            }
+        }
+        out
+    }
+
+    /// The fitted rectangle of the faces the sensor sees, its completion to a car, and the
+    /// ground returns refuting the completion.
+    fn refuting(seen_pts: &[[f32; 2]], ground: &[(f32, f32)]) -> (Rect, Rect, usize) {
+        let h = lshape_points(seen_pts, 3.0).unwrap();
+        let seen = rect_at(seen_pts.iter().map(|p| (p[0], p[1])), h, 0.05).unwrap();
+        let done = complete_rect(&seen, 4.4, 1.8);
+        let n = ground
+            .iter()
+            .filter(|&&(x, y)| ground_refutes(&seen, &done, x, y))
+            .count();
+        (seen, done, n)
+    }
+
+    #[test]
+    fn a_clean_partial_view_is_completed_and_the_ground_does_not_refute_it() {
+        let mount = 1.73;
+        // I: a car 15 m straight ahead seen from behind (its rear face only); its body hides
+        // the ground the completion adds (a ray runs under it by at most 0.2 m · 15 / 1.73).
+        let car: Solid = (15.0, 0.3, 4.4, 1.8, 0.0, 0.2, 1.5);
+        let rear = visible_faces(car.0, car.1, 4.4, 1.8, 0.0);
+        let ground = ground_returns(mount, 0.0, &[car]);
+        let (seen, done, n) = refuting(&rear, &ground);
+        assert!(part_fits_class(&seen, 4.4, 1.8), "{seen:?}");
+        assert!(
+            libm::hypotf(done.x - car.0, done.y - car.1) < 0.3,
+            "{done:?}"
+        );
+        assert!(n < 3, "{n} ground returns refute the I view's completion");
+        // I, broadside: a car 8 m to the left seen along its side (one face).
+        let side_car: Solid = (1.0, 8.0, 4.4, 1.8, 0.0, 0.2, 1.5);
+        let side = visible_faces(side_car.0, side_car.1, 4.4, 1.8, 0.0);
+        let ground = ground_returns(mount, 1.45, &[side_car]);
+        let (_, done, n) = refuting(&side, &ground);
+        assert!(
+            libm::hypotf(done.x - side_car.0, done.y - side_car.1) < 0.3,
+            "{done:?}"
+        );
+        assert!(
+            n < 3,
+            "{n} ground returns refute the side view's completion"
+        );
+        // L: a car ahead-left seen from behind-left, both faces; nothing to add.
+        let l_car: Solid = (12.0, 5.0, 4.4, 1.8, 0.5, 0.2, 1.5);
+        let l = visible_faces(l_car.0, l_car.1, 4.4, 1.8, 0.5);
+        let ground = ground_returns(mount, 0.4, &[l_car]);
+        let (_, done, n) = refuting(&l, &ground);
+        assert!(
+            libm::hypotf(done.x - l_car.0, done.y - l_car.1) < 0.3,
+            "{done:?}"
+        );
+        assert_eq!(n, 0);
+    }
+
+    #[test]
+    fn a_completion_into_seen_ground_is_refuted() {
+        let mount = 2.0;
+        // Not a car's partial view: a low object (0.4 m high, 1.5 × 0.8 m: a planter, a bench)
+        // 9 m away across the ray, called a car, so grown 4.4 m along the ray as if it were a
+        // car's end. Its shadow ends 12.3 m out; beyond, the box covers ground the sensor
+        // sees, deeper inside it than any ray runs under a body.
+        let bearing = 1.0f32;
+        let (cx, cy) = (9.0 * bearing.cos(), 9.0 * bearing.sin());
+        let low: Solid = (cx, cy, 1.5, 0.8, bearing + FRAC_PI_2, 0.0, 0.4);
+        let near = visible_faces(cx, cy, 1.5, 0.8, bearing + FRAC_PI_2);
+        let ground = ground_returns(mount, bearing, &[low]);
+        let (seen, done, n) = refuting(&near, &ground);
+        assert!(done.length > seen.length + 1.0, "{seen:?} -> {done:?}");
+        assert!(n >= 3, "only {n} ground returns refute the completion");
+        // The same object in front of a real car (the car's body hides the ground behind):
+        // then the completion stands.
+        let car: Solid = (
+            cx + 2.5 * bearing.cos(),
+            cy + 2.5 * bearing.sin(),
+            4.4,
+            1.8,
+            bearing,
+            0.2,
+            1.5,
+        );
+        let ground = ground_returns(mount, bearing, &[low, car]);
+        let n = ground
+            .iter()
+            .filter(|&&(x, y)| ground_refutes(&seen, &done, x, y))
+            .count();
+        assert!(n < 3, "{n}");
+        // A return inside the visible part, or shallower than a ray runs under a body, never
+        // refutes.
+        assert!(!ground_refutes(&seen, &done, seen.x, seen.y));
+        let reach = underbody_reach_m(9.0);
+        assert!((reach - 1.8).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_visible_part_larger_than_one_member_of_the_class_is_not_completed() {
+        assert!(part_fits_class(&rect(10.0, 0.0, 4.8, 1.9, 0.0), 4.4, 1.8));
+        assert!(part_fits_class(&rect(10.0, 0.0, 1.5, 0.8, 0.0), 4.4, 1.8));
+        // Two cars side by side (3.3 m wide), or a wall called a car (6 m long).
+        assert!(!part_fits_class(&rect(10.0, 0.0, 3.4, 3.3, 0.0), 4.4, 1.8));
+        assert!(!part_fits_class(&rect(10.0, 0.0, 6.0, 0.4, 0.0), 4.4, 1.8));
+        // A cyclist's part: 1.8 × 0.6 m expected.
+        assert!(!part_fits_class(&rect(10.0, 0.0, 1.5, 1.4, 0.0), 1.8, 0.6));
     }
 }

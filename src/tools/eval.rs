@@ -105,6 +105,11 @@ struct Args {
     /// former fit), not over its raw points.
     #[arg(long)]
     box_from_cells: bool,
+    /// Ablation: box completion grows every car / cyclist box, also when the visible part is
+    /// too large for one of the class or the ground is seen inside the part it would add
+    /// (`DetectConfig::completion_refusal` off).
+    #[arg(long)]
+    no_completion_refusal: bool,
     /// Range-dependent person gates for beams this far apart (degrees, e.g. 1.4 for 32-beam
     /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
     #[arg(long)]
@@ -961,6 +966,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_box_completion {
         cfg.box_completion = false;
+    }
+    if a.no_completion_refusal {
+        cfg.completion_refusal = false;
     }
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;
