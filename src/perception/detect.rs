@@ -208,6 +208,10 @@ pub struct PersonSplit {
     /// empty cells, or a group). `None`: such components are not searched (the blanket
     /// exemption of before, `eval --person-car-exemption-whole`).
     pub car_outline_m: Option<(f32, f32)>,
+    /// The car tests of [`PersonSplit::car_outline_m`] on every searched component, not only
+    /// on those whose footprint is that of one car (default false; measured with the flatter
+    /// element, not taken: it also keeps two people side by side whole).
+    pub outline_on_every_component: bool,
     /// Horizontal angle between returns of a scan line (degrees, default 0.2: spinning
     /// sensors of 32 to 128 beams at 10 Hz turn 0.1–0.2° per return; some 0.35°).
     pub angular_step_deg: f32,
@@ -310,6 +314,7 @@ impl Default for PersonSplit {
             car_length_m: (2.5, 5.0),
             car_max_width_m: 2.0,
             car_outline_m: Some((4.4, 1.8)),
+            outline_on_every_component: false,
             angular_step_deg: 0.2,
             gap_m: 0.0,
             max_extent_m: 1.2,
@@ -1133,7 +1138,9 @@ impl<'a> Detector<'a> {
             if rect.length <= person.min_length_m || (one_car && person.car_outline_m.is_none()) {
                 continue;
             }
-            let outline = person.car_outline_m.filter(|_| one_car);
+            let outline = person
+                .car_outline_m
+                .filter(|_| one_car || person.outline_on_every_component);
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
             let range = libm::hypotf(x, y);
             let per_piece = person.vertical_step_deg > 0.0;
@@ -1707,12 +1714,18 @@ impl<'a> Detector<'a> {
         // The grown boxes: slot, centre and squared half-diagonal.
         let mut grown = [(0u16, 0.0f32, 0.0f32, 0.0f32); OBSTACLES_MAX_OBSTACLES];
         let mut g = 0;
+        // The axis-aligned box holding every grown box's circle: most ground returns lie
+        // outside it and cost two comparisons.
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
         for (s, o) in self.obstacles.iter().enumerate() {
             if self.completed_from[s].is_some() {
                 let b = &o.bbox;
                 let r2 = (b.length * b.length + b.width * b.width) * 0.25;
                 grown[g] = (s as u16, b.x, b.y, r2);
                 g += 1;
+                let r = libm::sqrtf(r2);
+                lo = [lo[0].min(b.x - r), lo[1].min(b.y - r)];
+                hi = [hi[0].max(b.x + r), hi[1].max(b.y + r)];
             }
         }
         if g == 0 {
@@ -1725,7 +1738,13 @@ impl<'a> Detector<'a> {
         let (obstacles, completed_from) = (&self.obstacles, &self.completed_from);
         let refuting = &mut self.refuting;
         for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
-            if *c == NO_CELL || *c & NOT_OBSTACLE == 0 {
+            if *c == NO_CELL
+                || *c & NOT_OBSTACLE == 0
+                || p.x < lo[0]
+                || p.x > hi[0]
+                || p.y < lo[1]
+                || p.y > hi[1]
+            {
                 continue;
             }
             let cell = (*c & !NOT_OBSTACLE) as usize;

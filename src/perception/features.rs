@@ -775,7 +775,7 @@ pub fn part_fits_class(seen: &Rect, length: f32, width: f32) -> bool {
 /// ([`underbody_reach_m`]). A body there would have stopped that ray before the ground.
 pub fn ground_refutes(seen: &Rect, done: &Rect, x: f32, y: f32) -> bool {
     let range = libm::sqrtf(x * x + y * y);
-    if !(range > 0.0) || rect_contains(seen, x, y) {
+    if range.is_nan() || range <= 0.0 || rect_contains(seen, x, y) {
         return false;
     }
     let (c, s) = (libm::cosf(done.yaw), libm::sinf(done.yaw));

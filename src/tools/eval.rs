@@ -137,6 +137,10 @@ struct Args {
     /// searching them and refusing pieces inside the car the rest would be.
     #[arg(long)]
     person_car_exemption_whole: bool,
+    /// Person pass: the car-outline tests on every searched component, not only those whose
+    /// footprint is that of one car (`PersonSplit::outline_on_every_component`).
+    #[arg(long)]
+    person_outline_everywhere: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -932,6 +936,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_merge_back {
         cfg.merge_back = None;
+    }
+    if a.person_outline_everywhere {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.outline_on_every_component = true;
+        }
     }
     if a.person_car_exemption_whole {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {

@@ -492,6 +492,9 @@ pub fn reference_config(base: DetectConfig) -> DetectConfig {
             person: None,
         }),
         merge_back: None,
+        // Pinned as it drew the cases before the completion's refusal (its structure
+        // neighbours' reference boxes are completed boxes when called car).
+        completion_refusal: false,
         ..base
     }
 }
