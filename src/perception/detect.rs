@@ -1567,21 +1567,9 @@ impl<'a> Detector<'a> {
                         .map(|&i| geom.cell_center(i as usize));
                     if let Some(r) = lshape_rect(&hull, cells, half, 6.0) {
                         let slot = self.obstacles.len();
-                        let (r, refused) = complete_one(
-                            self.cfg.completion_refusal,
-                            self.completed_from.get_mut(slot),
-                            &r,
-                            [l, w],
-                        );
-                        self.stats.completions_refused += u32::from(refused);
-                        b = BoxModel {
-                            x: r.x,
-                            y: r.y,
-                            length: r.length,
-                            width: r.width,
-                            yaw: r.yaw,
-                            ..b
-                        };
+                        let from = self.completed_from.get_mut(slot);
+                        let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
+                        b = placed(&b, &r);
                     }
                 }
             }
@@ -1684,21 +1672,9 @@ impl<'a> Detector<'a> {
                 .iter()
                 .map(|&i| geom.cell_center(i as usize));
             if let Some(r) = rect_at(cells, heading, half) {
-                let (r, refused) = complete_one(
-                    self.cfg.completion_refusal,
-                    self.completed_from.get_mut(s),
-                    &r,
-                    [l, w],
-                );
-                self.stats.completions_refused += u32::from(refused);
-                o.bbox = BoxModel {
-                    x: r.x,
-                    y: r.y,
-                    length: r.length,
-                    width: r.width,
-                    yaw: r.yaw,
-                    ..o.bbox
-                };
+                let from = self.completed_from.get_mut(s);
+                let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
+                o.bbox = placed(&o.bbox, &r);
             }
         }
     }
@@ -1779,14 +1755,7 @@ impl<'a> Detector<'a> {
                 continue;
             }
             if let (Some(r), Some(o)) = (self.completed_from[s], self.obstacles.get_mut(s)) {
-                o.bbox = BoxModel {
-                    x: r.x,
-                    y: r.y,
-                    length: r.length,
-                    width: r.width,
-                    yaw: r.yaw,
-                    ..o.bbox
-                };
+                o.bbox = placed(&o.bbox, &r);
                 self.stats.completions_refused += 1;
             }
         }
@@ -1842,23 +1811,38 @@ impl Iterator for SetBits<'_> {
 const REFUTING_RETURNS: u16 = 3;
 
 /// The box completion of the fitted rectangle `r` to the class's `[length, width]`
-/// ([`complete_rect`]): with `refusal`, `r` is kept when it cannot be part of one member of
-/// the class ([`part_fits_class`]). Records in `from` the rectangle the completion grew (for
-/// the ground test), or `None`. Returns the box and whether the completion was refused.
+/// ([`complete_rect`]): with [`DetectConfig::completion_refusal`], `r` is kept (and counted in
+/// `stats`) when it cannot be part of one member of the class ([`part_fits_class`]). Records
+/// in `from` the rectangle the completion grew (for the ground test), or `None`.
 fn complete_one(
-    refusal: bool,
+    cfg: &DetectConfig,
     from: Option<&mut Option<Rect>>,
+    stats: &mut FrameStats,
     r: &Rect,
     [length, width]: [f32; 2],
-) -> (Rect, bool) {
+) -> Rect {
+    let refusal = cfg.completion_refusal;
     if refusal && !part_fits_class(r, length, width) {
-        return (*r, true);
+        stats.completions_refused += 1;
+        return *r;
     }
     let done = complete_rect(r, length, width);
     if let Some(f) = from {
         *f = (refusal && done != *r).then_some(*r);
     }
-    (done, false)
+    done
+}
+
+/// `b` moved to the ground-plane rectangle `r` (heights and the rest kept).
+fn placed(b: &BoxModel, r: &Rect) -> BoxModel {
+    BoxModel {
+        x: r.x,
+        y: r.y,
+        length: r.length,
+        width: r.width,
+        yaw: r.yaw,
+        ..*b
+    }
 }
 
 /// Expected footprint (length, width in m) of class `c` of profile `p`, where one size fits
