@@ -595,6 +595,8 @@ pub struct Detector<'a> {
     /// the ground returns that refute the growth.
     completed_from: [Option<Rect>; OBSTACLES_MAX_OBSTACLES],
     refuting: [u16; OBSTACLES_MAX_OBSTACLES],
+    /// Per cluster: the merge-back's scratch.
+    merge: [MergeEntry; CLUSTERS_MAX_CLUSTERS],
     label_stats: LabelStats,
     ground_stats: GroundStats,
     /// Counting-sort offsets of [`Detector::group_cells`].
@@ -663,6 +665,7 @@ impl<'a> Detector<'a> {
             fit_stride: [1; OBSTACLES_MAX_OBSTACLES],
             completed_from: [None; OBSTACLES_MAX_OBSTACLES],
             refuting: [0; OBSTACLES_MAX_OBSTACLES],
+            merge: [MergeEntry::EMPTY; CLUSTERS_MAX_CLUSTERS],
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
@@ -1199,15 +1202,15 @@ impl<'a> Detector<'a> {
     }
 
     /// The merge-back ([`MergeBack`]) over every cluster after the split passes. Scratch:
-    /// `parent` holds per cluster its bounding box, union–find parent and person flag; the
+    /// one [`MergeEntry`] per cluster (`memory.toml` `[clusters] max_clusters` of them, in the
+    /// detector) holds its bounding box, union–find parent, person flag and new label; the
     /// morphology's integral image the cells of a candidate union. O(clusters² + merged
     /// cells · log); no allocation.
     fn merge_back(&mut self, mb: &MergeBack) {
-        const W: usize = 6;
         let geom = *self.grid.geometry();
         let cell = geom.cell_m();
-        let k = self.label_stats.clusters as usize;
-        if k < 2 || self.parent.len() < k * W {
+        let k = (self.label_stats.clusters as usize).min(self.merge.len());
+        if k < 2 {
             return;
         }
         let gate = self.cfg.split.and_then(|s| s.person).unwrap_or_default();
@@ -1239,20 +1242,18 @@ impl<'a> Detector<'a> {
                 && gate
                     .gate_at(libm::hypotf(x, y), cell)
                     .accepts(&p, &geom, &self.ground);
-            let e = &mut self.parent[idx * W..idx * W + W];
-            e.copy_from_slice(&[
-                p.rows.0,
-                p.rows.1,
-                p.cols.0,
-                p.cols.1,
-                idx as u32,
-                u32::from(person),
-            ]);
+            self.merge[idx] = MergeEntry {
+                rows: [p.rows.0, p.rows.1],
+                cols: [p.cols.0, p.cols.1],
+                parent: idx as u32,
+                person: u32::from(person),
+                label: 0,
+            };
         }
-        let root = |parent: &mut [u32], mut i: usize| -> usize {
-            while parent[i * W + 4] as usize != i {
-                let gp = parent[parent[i * W + 4] as usize * W + 4];
-                parent[i * W + 4] = gp;
+        let root = |merge: &mut [MergeEntry], mut i: usize| -> usize {
+            while merge[i].parent as usize != i {
+                let gp = merge[merge[i].parent as usize].parent;
+                merge[i].parent = gp;
                 i = gp as usize;
             }
             i
@@ -1261,17 +1262,14 @@ impl<'a> Detector<'a> {
         let mut hull = Hull::new();
         let mut merged = false;
         for i in 0..k {
-            if self.parent[i * W + 5] != 0 || self.parent[i * W] == u32::MAX {
+            if self.merge[i].person != 0 || self.merge[i].is_empty() {
                 continue;
             }
             for j in i + 1..k {
-                let (bi, bj) = (
-                    &self.parent[i * W..i * W + 4],
-                    &self.parent[j * W..j * W + 4],
-                );
-                if self.parent[j * W + 5] != 0 || bj[0] == u32::MAX {
+                if self.merge[j].person != 0 || self.merge[j].is_empty() {
                     continue;
                 }
+                let (bi, bj) = (self.merge[i].bounds(), self.merge[j].bounds());
                 let dr = bj[0].saturating_sub(bi[1]).max(bi[0].saturating_sub(bj[1]));
                 let dc = bj[2].saturating_sub(bi[3]).max(bi[2].saturating_sub(bj[3]));
                 // Union's axis-aligned extent: a footprint longer than √2 · max_length in
@@ -1286,19 +1284,19 @@ impl<'a> Detector<'a> {
                         geom.rc_center((b[0] + b[1]) as f32 * 0.5, (b[2] + b[3]) as f32 * 0.5);
                     libm::hypotf(x, y)
                 };
-                let range = near(bi).min(near(bj));
+                let range = near(&bi).min(near(&bj));
                 let reach = 2 * u32::from(mb.reach.radius_cells(range, cell)) + 1;
                 if dr.max(dc) > reach {
                     continue;
                 }
-                let (ri, rj) = (root(self.parent, i), root(self.parent, j));
+                let (ri, rj) = (root(&mut self.merge, i), root(&mut self.merge, j));
                 if ri == rj {
                     continue;
                 }
                 // Cells of both groups, row-major, for the hull.
                 let mut m = 0usize;
                 for g in 0..k {
-                    let rg = root(self.parent, g);
+                    let rg = root(&mut self.merge, g);
                     if rg != ri && rg != rj {
                         continue;
                     }
@@ -1326,7 +1324,7 @@ impl<'a> Detector<'a> {
                     .is_some_and(|r| r.length <= mb.max_length_m && r.width <= mb.max_width_m);
                 if fits {
                     let (lo, hi) = (ri.min(rj), ri.max(rj));
-                    self.parent[hi * W + 4] = lo as u32;
+                    self.merge[hi].parent = lo as u32;
                     merged = true;
                 }
             }
@@ -1337,17 +1335,17 @@ impl<'a> Detector<'a> {
         // New labels: roots in order; every labelled cell follows its root.
         let mut next = 0u32;
         for idx in 0..k {
-            let r = root(self.parent, idx);
-            if r == idx {
+            let r = root(&mut self.merge, idx);
+            self.merge[idx].label = if r == idx {
                 next += 1;
-                self.parent[idx * W + 5] = next;
+                next
             } else {
-                self.parent[idx * W + 5] = 0;
-            }
+                0
+            };
         }
         for idx in 0..k {
-            let r = root(self.parent, idx);
-            let l = self.parent[r * W + 5] as u16;
+            let r = root(&mut self.merge, idx);
+            let l = self.merge[r].label as u16;
             let (a, b) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
             for &i in &self.stack[a..b] {
                 self.labels[i as usize] = l;
@@ -1357,8 +1355,8 @@ impl<'a> Detector<'a> {
         let n = geom.len();
         for (l, &o) in self.labels[..n].iter_mut().zip(self.occupancy[..n].iter()) {
             if o == 0 && *l != NO_LABEL && (*l as usize) <= k {
-                let r = root(self.parent, *l as usize - 1);
-                *l = self.parent[r * W + 5] as u16;
+                let r = root(&mut self.merge, *l as usize - 1);
+                *l = self.merge[r].label as u16;
             }
         }
         self.label_stats.clusters = next as u16;
@@ -1803,6 +1801,44 @@ impl Iterator for SetBits<'_> {
         let b = self.cur.trailing_zeros() as usize;
         self.cur &= self.cur - 1;
         Some(self.w * 64 + b)
+    }
+}
+
+/// One cluster in [`Detector::merge_back`]: its cells' bounding rows and columns, its parent
+/// in the union–find over clusters, whether it looks like a person (never merged), and its
+/// new label once the merges are done.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct MergeEntry {
+    /// First and last grid row of its cells (`u32::MAX, 0` without cells).
+    rows: [u32; 2],
+    /// First and last grid column of its cells.
+    cols: [u32; 2],
+    /// Parent cluster index (itself at a root).
+    parent: u32,
+    /// 1 when it passes the person tests.
+    person: u32,
+    /// Its label after the merge (at a root; 0 elsewhere).
+    label: u32,
+}
+
+impl MergeEntry {
+    const EMPTY: MergeEntry = MergeEntry {
+        rows: [u32::MAX, 0],
+        cols: [u32::MAX, 0],
+        parent: 0,
+        person: 0,
+        label: 0,
+    };
+
+    /// Whether the cluster has no cells.
+    fn is_empty(&self) -> bool {
+        self.rows[0] == u32::MAX
+    }
+
+    /// `[first row, last row, first column, last column]`.
+    fn bounds(&self) -> [u32; 4] {
+        [self.rows[0], self.rows[1], self.cols[0], self.cols[1]]
     }
 }
 
