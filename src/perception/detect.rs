@@ -29,8 +29,8 @@ use crate::perception::cluster::{
     label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
 };
 use crate::perception::features::{
-    complete_rect, features, fit_box, lshape_points, lshape_rect, rect_at, BoxModel, FeatureVector,
-    Hull, Rect, RowEnds,
+    complete_rect, features, fit_box, ground_refutes, lshape_points, lshape_rect, part_fits_class,
+    rect_at, BoxModel, FeatureVector, Hull, Rect, RowEnds,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -92,6 +92,14 @@ pub struct DetectConfig {
     /// [`crate::perception::features::lshape_points`]) rather than over its cell centres
     /// ([`crate::perception::features::lshape_rect`]). Default true.
     pub box_from_points: bool,
+    /// The box completion grows only what can be a clean partial view of the class: the
+    /// visible footprint fits one member of it
+    /// ([`crate::perception::features::part_fits_class`]), and no ground return lies in the
+    /// part the completion adds deeper than a ray can run under a body
+    /// ([`crate::perception::features::ground_refutes`]; three such returns refuse it: the
+    /// sensor saw the ground there, so nothing stands on it). A refused obstacle keeps its
+    /// fitted rectangle. Default true.
+    pub completion_refusal: bool,
     /// Second pass inside implausibly large components (`None`: off).
     pub split: Option<SplitConfig>,
     /// Merge-back of fragments after the split passes (`None`: off): see [`MergeBack`].
@@ -119,6 +127,7 @@ impl Default for DetectConfig {
             overhang_gap_m: 0.6,
             box_completion: true,
             box_from_points: true,
+            completion_refusal: true,
             split: Some(SplitConfig::default()),
             merge_back: Some(MergeBack::default()),
             report_rejected: false,
@@ -199,6 +208,10 @@ pub struct PersonSplit {
     /// empty cells, or a group). `None`: such components are not searched (the blanket
     /// exemption of before, `eval --person-car-exemption-whole`).
     pub car_outline_m: Option<(f32, f32)>,
+    /// The car tests of [`PersonSplit::car_outline_m`] on every searched component, not only
+    /// on those whose footprint is that of one car (default false; measured with the flatter
+    /// element, not taken: it also keeps two people side by side whole).
+    pub outline_on_every_component: bool,
     /// Horizontal angle between returns of a scan line (degrees, default 0.2: spinning
     /// sensors of 32 to 128 beams at 10 Hz turn 0.1–0.2° per return; some 0.35°).
     pub angular_step_deg: f32,
@@ -301,6 +314,7 @@ impl Default for PersonSplit {
             car_length_m: (2.5, 5.0),
             car_max_width_m: 2.0,
             car_outline_m: Some((4.4, 1.8)),
+            outline_on_every_component: false,
             angular_step_deg: 0.2,
             gap_m: 0.0,
             max_extent_m: 1.2,
@@ -460,6 +474,8 @@ pub struct FrameStats {
     pub obstacles_dropped: u32,
     /// Obstacles reported.
     pub obstacles: u32,
+    /// Box completions refused ([`DetectConfig::completion_refusal`]).
+    pub completions_refused: u32,
 }
 
 /// Why a detector could not be built.
@@ -575,6 +591,12 @@ pub struct Detector<'a> {
     fit_seen: [u32; OBSTACLES_MAX_OBSTACLES],
     fit_taken: [u16; OBSTACLES_MAX_OBSTACLES],
     fit_stride: [u32; OBSTACLES_MAX_OBSTACLES],
+    /// Per obstacle slot: the fitted rectangle its completion grew (`None`: not grown), and
+    /// the ground returns that refute the growth.
+    completed_from: [Option<Rect>; OBSTACLES_MAX_OBSTACLES],
+    refuting: [u16; OBSTACLES_MAX_OBSTACLES],
+    /// Per cluster: the merge-back's scratch.
+    merge: [MergeEntry; CLUSTERS_MAX_CLUSTERS],
     label_stats: LabelStats,
     ground_stats: GroundStats,
     /// Counting-sort offsets of [`Detector::group_cells`].
@@ -641,6 +663,9 @@ impl<'a> Detector<'a> {
             fit_seen: [0; OBSTACLES_MAX_OBSTACLES],
             fit_taken: [0; OBSTACLES_MAX_OBSTACLES],
             fit_stride: [1; OBSTACLES_MAX_OBSTACLES],
+            completed_from: [None; OBSTACLES_MAX_OBSTACLES],
+            refuting: [0; OBSTACLES_MAX_OBSTACLES],
+            merge: [MergeEntry::EMPTY; CLUSTERS_MAX_CLUSTERS],
             label_stats: LabelStats::default(),
             ground_stats: GroundStats::default(),
             offsets: [0; CLUSTERS_MAX_CLUSTERS + 2],
@@ -1131,7 +1156,9 @@ impl<'a> Detector<'a> {
             if rect.length <= person.min_length_m || (one_car && person.car_outline_m.is_none()) {
                 continue;
             }
-            let outline = person.car_outline_m.filter(|_| one_car);
+            let outline = person
+                .car_outline_m
+                .filter(|_| one_car || person.outline_on_every_component);
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
             let range = libm::hypotf(x, y);
             let per_piece = person.vertical_step_deg > 0.0;
@@ -1190,15 +1217,15 @@ impl<'a> Detector<'a> {
     }
 
     /// The merge-back ([`MergeBack`]) over every cluster after the split passes. Scratch:
-    /// `parent` holds per cluster its bounding box, union–find parent and person flag; the
+    /// one [`MergeEntry`] per cluster (`memory.toml` `[clusters] max_clusters` of them, in the
+    /// detector) holds its bounding box, union–find parent, person flag and new label; the
     /// morphology's integral image the cells of a candidate union. O(clusters² + merged
     /// cells · log); no allocation.
     fn merge_back(&mut self, mb: &MergeBack) {
-        const W: usize = 6;
         let geom = *self.grid.geometry();
         let cell = geom.cell_m();
-        let k = self.label_stats.clusters as usize;
-        if k < 2 || self.parent.len() < k * W {
+        let k = (self.label_stats.clusters as usize).min(self.merge.len());
+        if k < 2 {
             return;
         }
         let gate = self.cfg.split.and_then(|s| s.person).unwrap_or_default();
@@ -1230,20 +1257,18 @@ impl<'a> Detector<'a> {
                 && gate
                     .gate_at(libm::hypotf(x, y), cell)
                     .accepts(&p, &geom, &self.ground);
-            let e = &mut self.parent[idx * W..idx * W + W];
-            e.copy_from_slice(&[
-                p.rows.0,
-                p.rows.1,
-                p.cols.0,
-                p.cols.1,
-                idx as u32,
-                u32::from(person),
-            ]);
+            self.merge[idx] = MergeEntry {
+                rows: [p.rows.0, p.rows.1],
+                cols: [p.cols.0, p.cols.1],
+                parent: idx as u32,
+                person: u32::from(person),
+                label: 0,
+            };
         }
-        let root = |parent: &mut [u32], mut i: usize| -> usize {
-            while parent[i * W + 4] as usize != i {
-                let gp = parent[parent[i * W + 4] as usize * W + 4];
-                parent[i * W + 4] = gp;
+        let root = |merge: &mut [MergeEntry], mut i: usize| -> usize {
+            while merge[i].parent as usize != i {
+                let gp = merge[merge[i].parent as usize].parent;
+                merge[i].parent = gp;
                 i = gp as usize;
             }
             i
@@ -1252,17 +1277,14 @@ impl<'a> Detector<'a> {
         let mut hull = Hull::new();
         let mut merged = false;
         for i in 0..k {
-            if self.parent[i * W + 5] != 0 || self.parent[i * W] == u32::MAX {
+            if self.merge[i].person != 0 || self.merge[i].is_empty() {
                 continue;
             }
             for j in i + 1..k {
-                let (bi, bj) = (
-                    &self.parent[i * W..i * W + 4],
-                    &self.parent[j * W..j * W + 4],
-                );
-                if self.parent[j * W + 5] != 0 || bj[0] == u32::MAX {
+                if self.merge[j].person != 0 || self.merge[j].is_empty() {
                     continue;
                 }
+                let (bi, bj) = (self.merge[i].bounds(), self.merge[j].bounds());
                 let dr = bj[0].saturating_sub(bi[1]).max(bi[0].saturating_sub(bj[1]));
                 let dc = bj[2].saturating_sub(bi[3]).max(bi[2].saturating_sub(bj[3]));
                 // Union's axis-aligned extent: a footprint longer than √2 · max_length in
@@ -1277,19 +1299,19 @@ impl<'a> Detector<'a> {
                         geom.rc_center((b[0] + b[1]) as f32 * 0.5, (b[2] + b[3]) as f32 * 0.5);
                     libm::hypotf(x, y)
                 };
-                let range = near(bi).min(near(bj));
+                let range = near(&bi).min(near(&bj));
                 let reach = 2 * u32::from(mb.reach.radius_cells(range, cell)) + 1;
                 if dr.max(dc) > reach {
                     continue;
                 }
-                let (ri, rj) = (root(self.parent, i), root(self.parent, j));
+                let (ri, rj) = (root(&mut self.merge, i), root(&mut self.merge, j));
                 if ri == rj {
                     continue;
                 }
                 // Cells of both groups, row-major, for the hull.
                 let mut m = 0usize;
                 for g in 0..k {
-                    let rg = root(self.parent, g);
+                    let rg = root(&mut self.merge, g);
                     if rg != ri && rg != rj {
                         continue;
                     }
@@ -1319,7 +1341,7 @@ impl<'a> Detector<'a> {
                     .is_some_and(|r| r.length <= mb.max_length_m && r.width <= mb.max_width_m);
                 if fits {
                     let (lo, hi) = (ri.min(rj), ri.max(rj));
-                    self.parent[hi * W + 4] = lo as u32;
+                    self.merge[hi].parent = lo as u32;
                     merged = true;
                 }
             }
@@ -1330,13 +1352,13 @@ impl<'a> Detector<'a> {
         // New labels: roots in order; every labelled cell follows its root.
         let mut next = 0u32;
         for idx in 0..k {
-            let r = root(self.parent, idx);
-            if r == idx {
+            let r = root(&mut self.merge, idx);
+            self.merge[idx].label = if r == idx {
                 next += 1;
-                self.parent[idx * W + 5] = next;
+                next
             } else {
-                self.parent[idx * W + 5] = 0;
-            }
+                0
+            };
         }
         // Old label → new label (identity outside 1..=k, where no label lies).
         let mut remap = [0u16; CLUSTERS_MAX_CLUSTERS + 1];
@@ -1344,8 +1366,8 @@ impl<'a> Detector<'a> {
             *m = l as u16;
         }
         for idx in 0..k {
-            let r = root(self.parent, idx);
-            remap[idx + 1] = self.parent[r * W + 5] as u16;
+            let r = root(&mut self.merge, idx);
+            remap[idx + 1] = self.merge[r].label as u16;
         }
         // Every labelled cell, with obstacle points or only dilated, follows its old label's
         // root. The labels are read 16 at a time: an empty stretch of the grid is one test.
@@ -1495,6 +1517,7 @@ impl<'a> Detector<'a> {
         let mut hull = Hull::new();
         let mut refit = false;
         self.fit_slot[..k].fill(NO_SLOT);
+        self.completed_from.fill(None);
         for idx in 0..k {
             if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
@@ -1570,15 +1593,10 @@ impl<'a> Detector<'a> {
                         .iter()
                         .map(|&i| geom.cell_center(i as usize));
                     if let Some(r) = lshape_rect(&hull, cells, half, 6.0) {
-                        let r = complete_rect(&r, l, w);
-                        b = BoxModel {
-                            x: r.x,
-                            y: r.y,
-                            length: r.length,
-                            width: r.width,
-                            yaw: r.yaw,
-                            ..b
-                        };
+                        let slot = self.obstacles.len();
+                        let from = self.completed_from.get_mut(slot);
+                        let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
+                        b = placed(&b, &r);
                     }
                 }
             }
@@ -1595,6 +1613,9 @@ impl<'a> Detector<'a> {
         }
         if refit {
             self.refit_boxes(points);
+        }
+        if self.cfg.completion_refusal {
+            self.refuse_refuted_completions(points);
         }
         self.stats.obstacles = self.obstacles.len() as u32;
         let st = &self.stats;
@@ -1678,15 +1699,91 @@ impl<'a> Detector<'a> {
                 .iter()
                 .map(|&i| geom.cell_center(i as usize));
             if let Some(r) = rect_at(cells, heading, half) {
-                let r = complete_rect(&r, l, w);
-                o.bbox = BoxModel {
-                    x: r.x,
-                    y: r.y,
-                    length: r.length,
-                    width: r.width,
-                    yaw: r.yaw,
-                    ..o.bbox
+                let from = self.completed_from.get_mut(s);
+                let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
+                o.bbox = placed(&o.bbox, &r);
+            }
+        }
+    }
+
+    /// The completions the ground refutes, undone: one pass over the frame's ground returns
+    /// counts, per obstacle whose box the completion grew, the returns lying in the added
+    /// part deeper than a ray can run under a body
+    /// ([`crate::perception::features::ground_refutes`]); with [`REFUTING_RETURNS`] or more
+    /// the obstacle keeps its fitted rectangle. O(ground points · grown boxes), a circle test
+    /// first.
+    fn refuse_refuted_completions(&mut self, points: &[Point]) {
+        let m = self.obstacles.len();
+        // The grown boxes: slot, centre and squared half-diagonal.
+        let mut grown = [(0u16, 0.0f32, 0.0f32, 0.0f32); OBSTACLES_MAX_OBSTACLES];
+        let mut g = 0;
+        // The axis-aligned box holding every grown box's circle: most ground returns lie
+        // outside it and cost two comparisons.
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for (s, o) in self.obstacles.iter().enumerate() {
+            if self.completed_from[s].is_some() {
+                let b = &o.bbox;
+                let r2 = (b.length * b.length + b.width * b.width) * 0.25;
+                grown[g] = (s as u16, b.x, b.y, r2);
+                g += 1;
+                let r = libm::sqrtf(r2);
+                lo = [lo[0].min(b.x - r), lo[1].min(b.y - r)];
+                hi = [hi[0].max(b.x + r), hi[1].max(b.y + r)];
+            }
+        }
+        if g == 0 {
+            return;
+        }
+        self.refuting[..m].fill(0);
+        let tol = self.ground.point_tol_m();
+        let heights = self.ground.heights();
+        let n = self.n_points.min(points.len());
+        let (obstacles, completed_from) = (&self.obstacles, &self.completed_from);
+        let refuting = &mut self.refuting;
+        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
+            if *c == NO_CELL
+                || *c & NOT_OBSTACLE == 0
+                || p.x < lo[0]
+                || p.x > hi[0]
+                || p.y < lo[1]
+                || p.y > hi[1]
+            {
+                continue;
+            }
+            let cell = (*c & !NOT_OBSTACLE) as usize;
+            if !heights.get(cell).is_some_and(|h| p.z <= h.height + tol) {
+                continue; // an overhang, not the ground
+            }
+            for &(s, x, y, r2) in &grown[..g] {
+                let (dx, dy) = (p.x - x, p.y - y);
+                if dx * dx + dy * dy > r2 {
+                    continue;
+                }
+                let s = s as usize;
+                let (Some(seen), Some(o)) = (completed_from[s], obstacles.get(s)) else {
+                    continue;
                 };
+                let b = &o.bbox;
+                let done = Rect {
+                    x: b.x,
+                    y: b.y,
+                    length: b.length,
+                    width: b.width,
+                    yaw: b.yaw,
+                };
+                if ground_refutes(&seen, &done, p.x, p.y) {
+                    refuting[s] = refuting[s].saturating_add(1);
+                }
+            }
+        }
+        for &(s, ..) in &grown[..g] {
+            let s = s as usize;
+            if self.refuting[s] < REFUTING_RETURNS {
+                continue;
+            }
+            if let (Some(r), Some(o)) = (self.completed_from[s], self.obstacles.get_mut(s)) {
+                o.bbox = placed(&o.bbox, &r);
+                self.stats.completions_refused += 1;
             }
         }
     }
@@ -1733,6 +1830,83 @@ impl Iterator for SetBits<'_> {
         let b = self.cur.trailing_zeros() as usize;
         self.cur &= self.cur - 1;
         Some(self.w * 64 + b)
+    }
+}
+
+/// One cluster in [`Detector::merge_back`]: its cells' bounding rows and columns, its parent
+/// in the union–find over clusters, whether it looks like a person (never merged), and its
+/// new label once the merges are done.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct MergeEntry {
+    /// First and last grid row of its cells (`u32::MAX, 0` without cells).
+    rows: [u32; 2],
+    /// First and last grid column of its cells.
+    cols: [u32; 2],
+    /// Parent cluster index (itself at a root).
+    parent: u32,
+    /// 1 when it passes the person tests.
+    person: u32,
+    /// Its label after the merge (at a root; 0 elsewhere).
+    label: u32,
+}
+
+impl MergeEntry {
+    const EMPTY: MergeEntry = MergeEntry {
+        rows: [u32::MAX, 0],
+        cols: [u32::MAX, 0],
+        parent: 0,
+        person: 0,
+        label: 0,
+    };
+
+    /// Whether the cluster has no cells.
+    fn is_empty(&self) -> bool {
+        self.rows[0] == u32::MAX
+    }
+
+    /// `[first row, last row, first column, last column]`.
+    fn bounds(&self) -> [u32; 4] {
+        [self.rows[0], self.rows[1], self.cols[0], self.cols[1]]
+    }
+}
+
+/// Ground returns in the part a completion adds that refuse it (one return may be a stray or
+/// mixed return; a ray that met the ground leaves a run of them along its scan line).
+const REFUTING_RETURNS: u16 = 3;
+
+/// The box completion of the fitted rectangle `r` to the class's `[length, width]`
+/// ([`complete_rect`]): with [`DetectConfig::completion_refusal`], `r` is kept (and counted in
+/// `stats`) when it cannot be part of one member of the class ([`part_fits_class`]). Records
+/// in `from` the rectangle the completion grew (for the ground test), or `None`.
+fn complete_one(
+    cfg: &DetectConfig,
+    from: Option<&mut Option<Rect>>,
+    stats: &mut FrameStats,
+    r: &Rect,
+    [length, width]: [f32; 2],
+) -> Rect {
+    let refusal = cfg.completion_refusal;
+    if refusal && !part_fits_class(r, length, width) {
+        stats.completions_refused += 1;
+        return *r;
+    }
+    let done = complete_rect(r, length, width);
+    if let Some(f) = from {
+        *f = (refusal && done != *r).then_some(*r);
+    }
+    done
+}
+
+/// `b` moved to the ground-plane rectangle `r` (heights and the rest kept).
+fn placed(b: &BoxModel, r: &Rect) -> BoxModel {
+    BoxModel {
+        x: r.x,
+        y: r.y,
+        length: r.length,
+        width: r.width,
+        yaw: r.yaw,
+        ..*b
     }
 }
 

@@ -105,6 +105,11 @@ struct Args {
     /// former fit), not over its raw points.
     #[arg(long)]
     box_from_cells: bool,
+    /// Ablation: box completion grows every car / cyclist box, also when the visible part is
+    /// too large for one of the class or the ground is seen inside the part it would add
+    /// (`DetectConfig::completion_refusal` off).
+    #[arg(long)]
+    no_completion_refusal: bool,
     /// Range-dependent person gates for beams this far apart (degrees, e.g. 1.4 for 32-beam
     /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
     #[arg(long)]
@@ -132,6 +137,10 @@ struct Args {
     /// searching them and refusing pieces inside the car the rest would be.
     #[arg(long)]
     person_car_exemption_whole: bool,
+    /// Person pass: the car-outline tests on every searched component, not only those whose
+    /// footprint is that of one car (`PersonSplit::outline_on_every_component`).
+    #[arg(long)]
+    person_outline_everywhere: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -928,6 +937,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_merge_back {
         cfg.merge_back = None;
     }
+    if a.person_outline_everywhere {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.outline_on_every_component = true;
+        }
+    }
     if a.person_car_exemption_whole {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.car_outline_m = None;
@@ -961,6 +975,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_box_completion {
         cfg.box_completion = false;
+    }
+    if a.no_completion_refusal {
+        cfg.completion_refusal = false;
     }
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;

@@ -493,6 +493,9 @@ pub fn reference_config(base: DetectConfig) -> DetectConfig {
             person: None,
         }),
         merge_back: None,
+        // The reference runs without a classifier, so no box of it is completed and the
+        // refusal never acts; pinned anyway so the cases do not depend on it.
+        completion_refusal: false,
         ..base
     }
 }
