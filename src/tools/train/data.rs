@@ -104,12 +104,52 @@ pub const VIEW_GROUND_ERROR_M: f32 = 0.1;
 /// Resampled views of every ground-truth cut-out of KITTI and Argoverse 2 (LiDARNet, ten
 /// times as many objects: one).
 pub const VIEWS_PER_CUT_OUT: usize = 3;
+/// Range a resampled view may move any object to (m), however near it was recorded, with
+/// `train --view-reach 30`: the range factor spans 1 to max(2, this / range). The sensors
+/// never seen meet cars and pedestrians anywhere in the ROI (all around ±20 m: up to 28 m
+/// away), while LiDARNet's objects were recorded at 3–12 m, so views of at most twice their
+/// range never show the network a far LiDARNet car or pedestrian. Measured and not the
+/// default (`Views::DEFAULT` reaches 0 m, ×1–2 as before): it cost road users left out on
+/// all three seeds (README).
+pub const VIEW_REACH_M: f32 = 30.0;
+
+/// How many resampled views each cut-out gets and how far they may move it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Views {
+    /// Views per KITTI and Argoverse 2 cut-out (LiDARNet: at most one).
+    pub per_cut_out: usize,
+    /// [`View::reach_m`] of every view.
+    pub reach_m: f32,
+}
+
+impl Views {
+    /// The default: [`VIEWS_PER_CUT_OUT`] views, each moving its object × 1–2.
+    pub const DEFAULT: Views = Views {
+        per_cut_out: VIEWS_PER_CUT_OUT,
+        reach_m: 0.0,
+    };
+    /// No views.
+    pub const NONE: Views = Views {
+        per_cut_out: 0,
+        reach_m: 0.0,
+    };
+    /// The same with at most `n` views per cut-out.
+    pub fn at_most(self, n: usize) -> Views {
+        Views {
+            per_cut_out: self.per_cut_out.min(n),
+            ..self
+        }
+    }
+}
 
 /// How one resampled view is drawn ([`resample_view`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct View {
-    /// The object's horizontal distance is multiplied by this (≥ 1: farther).
+    /// The object's horizontal distance is multiplied by this (≥ 1: farther), scaled so
+    /// that its range 1–2 spans the factors 1 to max(2, `reach_m` / distance).
     pub range_factor: f32,
+    /// Distance (m) the largest range factor reaches at least (0: the factor as drawn, ×1–2).
+    pub reach_m: f32,
     /// Height of the simulated sensor above the data set's sensor (m; mounts of 1.5–2.5 m
     /// against KITTI's 1.73 m).
     pub mount_dz: f32,
@@ -155,6 +195,7 @@ impl View {
         };
         View {
             range_factor,
+            reach_m: 0.0,
             mount_dz,
             elevation_step_deg,
             azimuth_step_deg,
@@ -183,9 +224,11 @@ pub fn resample_view(points: &[Point], sensor_z: f32, view: &View) -> Vec<Point>
     if !(r > 0.5 && r.is_finite()) {
         return Vec::new();
     }
-    let k = view
-        .range_factor
-        .clamp(1.0, (VIEW_MAX_RANGE_M / r).max(1.0));
+    // The factor's span 1–2 stretched to 1 – max(2, reach / r): a near object may be moved
+    // out to the reach.
+    let top = (view.reach_m / r).max(2.0);
+    let k =
+        (1.0 + (view.range_factor - 1.0) * (top - 1.0)).clamp(1.0, (VIEW_MAX_RANGE_M / r).max(1.0));
     let (dx, dy) = ((k - 1.0) * cx, (k - 1.0) * cy);
     let sz = sensor_z + view.mount_dz;
     let moved: Vec<Point> = points
@@ -478,13 +521,16 @@ fn push_views(
     label: &str,
     group: &str,
     source: &'static str,
-    views: usize,
+    views: Views,
     seed: u64,
 ) {
     let mut rng = crate::tools::train::network::Rng::new(seed);
     let mut ignored = LoadStats::default();
-    for _ in 0..views {
-        let v = View::random(&mut rng);
+    for _ in 0..views.per_cut_out {
+        let v = View {
+            reach_m: views.reach_m,
+            ..View::random(&mut rng)
+        };
         let p = resample_view(pts, sensor_z(source), &v);
         let ground = match (ground_z, v.ground_error) {
             (Some(g), Some(e)) => Some(g + e),
@@ -521,7 +567,7 @@ pub fn load_lidarnet(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
-    views: usize,
+    views: Views,
 ) -> Result<()> {
     let objects = dataset::lidarnet_objects(csv)?;
     for (id, (label, pts)) in objects {
@@ -551,7 +597,7 @@ pub fn load_lidarnet(
                 &label,
                 &group,
                 "lidarnet",
-                views.min(1),
+                views.at_most(1),
                 view_seed(&group, 0),
             );
         }
@@ -579,7 +625,7 @@ pub fn load_kitti(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
-    views: usize,
+    views: Views,
 ) -> Result<()> {
     let velo_dir = if dir.join("velodyne").is_dir() {
         dir.join("velodyne")
@@ -663,7 +709,7 @@ pub fn load_argoverse2(
     out: &mut Vec<Sample>,
     stats: &mut LoadStats,
     thin: bool,
-    views: usize,
+    views: Views,
 ) -> Result<()> {
     let sweeps = dataset::list_sorted(dir, "txt")?;
     for txt in sweeps {
@@ -740,7 +786,7 @@ pub fn load_argoverse2(
 /// # Errors
 /// A source that exists but cannot be read.
 pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
-    load_all_with(root, true, VIEWS_PER_CUT_OUT)
+    load_all_with(root, true, Views::DEFAULT)
 }
 
 /// The training objects of `profile`: [`load_all`], and for the off-road profile also the
@@ -750,7 +796,7 @@ pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
 /// # Errors
 /// As [`load_all`]; a detector configuration the budget refuses.
 pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
-    load_for_with(root, profile, VIEWS_PER_CUT_OUT)
+    load_for_with(root, profile, Views::DEFAULT)
 }
 
 /// [`load_for`] with `views` resampled views per cut-out ([`push_views`]; 0: none).
@@ -760,7 +806,7 @@ pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats
 pub fn load_for_with(
     root: &Path,
     profile: Profile,
-    views: usize,
+    views: Views,
 ) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let (mut out, stats, missing) = load_all_with(root, true, views)?;
     if profile == Profile::OffRoad {
@@ -777,7 +823,7 @@ pub fn load_for_with(
 pub fn load_all_with(
     root: &Path,
     detector: bool,
-    views: usize,
+    views: Views,
 ) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let mut out = Vec::new();
     let mut stats = LoadStats::default();
@@ -787,7 +833,7 @@ pub fn load_all_with(
     let csv = root.join("lidarnet_objects/lidarnet_objects.csv");
     if csv.is_file() {
         load_lidarnet(&csv, &mut out, &mut stats, false, views)?;
-        load_lidarnet(&csv, &mut out, &mut thin_stats, true, 0)?;
+        load_lidarnet(&csv, &mut out, &mut thin_stats, true, Views::NONE)?;
     } else {
         missing.push(csv.display().to_string());
     }
@@ -795,7 +841,7 @@ pub fn load_all_with(
         let d = root.join(k);
         if d.join("label_2").is_dir() {
             load_kitti(&d, &mut out, &mut stats, false, views)?;
-            load_kitti(&d, &mut out, &mut thin_stats, true, 0)?;
+            load_kitti(&d, &mut out, &mut thin_stats, true, Views::NONE)?;
         } else {
             missing.push(d.display().to_string());
         }
@@ -803,7 +849,7 @@ pub fn load_all_with(
     let av = root.join("argoverse2");
     if av.is_dir() {
         load_argoverse2(&av, &mut out, &mut stats, false, views)?;
-        load_argoverse2(&av, &mut out, &mut thin_stats, true, 0)?;
+        load_argoverse2(&av, &mut out, &mut thin_stats, true, Views::NONE)?;
     } else {
         missing.push(av.display().to_string());
     }
@@ -904,6 +950,7 @@ mod tests {
         }
         let view = View {
             range_factor: 2.0,
+            reach_m: 0.0,
             mount_dz: 0.0,
             elevation_step_deg: 1.0,
             azimuth_step_deg: 0.5,
@@ -934,6 +981,37 @@ mod tests {
             },
         );
         assert!(far.iter().all(|p| p.x <= VIEW_MAX_RANGE_M + 1e-3));
+        // With a reach of 30 m the largest factor moves the wall at 10 m to 30 m (×3, not
+        // ×2), half of it to 20 m; an object beyond half the reach keeps ×1–2.
+        for (factor, to) in [(2.0, 30.0), (1.5, 20.0)] {
+            let reached = resample_view(
+                &pts,
+                0.0,
+                &View {
+                    range_factor: factor,
+                    reach_m: 30.0,
+                    ..view
+                },
+            );
+            assert!(!reached.is_empty());
+            assert!(
+                reached.iter().all(|p| (p.x - to).abs() < 0.05),
+                "moved to {to} m"
+            );
+        }
+        let far_away: Vec<Point> = pts
+            .iter()
+            .map(|p| Point::new(p.x + 10.0, p.y, p.z, 0.0))
+            .collect();
+        let kept = resample_view(
+            &far_away,
+            0.0,
+            &View {
+                reach_m: 30.0,
+                ..view
+            },
+        );
+        assert!(kept.iter().all(|p| (p.x - 40.0).abs() < 0.05), "20 m × 2");
         // An occluder hiding 40 % of the span from the low azimuths (right side, y < 0).
         let hidden = resample_view(
             &pts,

@@ -74,6 +74,11 @@ struct Args {
     /// higher or lower, partly occluded; `data::resample_view`); 0 for none (comparison).
     #[arg(long, default_value_t = data::VIEWS_PER_CUT_OUT)]
     views: usize,
+    /// Range (m) a resampled view may move any cut-out to, however near it was recorded (the
+    /// range factor spans 1 to max(2, reach / range)); 0, the default, for ×1–2 only (30 m
+    /// was measured and costs road users left out: README).
+    #[arg(long, default_value_t = 0.0)]
+    view_reach: f32,
     /// L2 weight decay per back-propagation step (0: none).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f32,
@@ -93,6 +98,14 @@ struct Args {
     /// comparison — the default fits it to the discounted soft-max).
     #[arg(long)]
     calibrate_before_discount: bool,
+    /// Share of the last epochs whose weights are averaged into the trained network
+    /// (stochastic weight averaging; 0: the last epoch's weights, as before).
+    #[arg(long, default_value_t = network::AVERAGE_LAST_EPOCHS)]
+    average_last: f32,
+    /// Standard deviation of Gaussian noise on the standardised inputs of every training
+    /// step, in units of each input's spread (0: none, as before).
+    #[arg(long, default_value_t = network::INPUT_NOISE)]
+    input_noise: f32,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -431,7 +444,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     let profile = Profile::from_name(&a.profile)
         .with_context(|| format!("unknown profile `{}`", a.profile))?;
     let root = a.data.clone().unwrap_or_else(data::default_root);
-    let (mut samples, stats, missing) = data::load_for_with(&root, profile, a.views)?;
+    let (mut samples, stats, missing) = data::load_for_with(
+        &root,
+        profile,
+        data::Views {
+            per_cut_out: a.views,
+            reach_m: a.view_reach,
+        },
+    )?;
     if a.parked_as_cyclists {
         for s in samples
             .iter_mut()
@@ -484,10 +504,12 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         weight_decay: a.weight_decay,
         class_reliability: a.class_reliability,
         calibrate_discounted: !a.calibrate_before_discount,
+        average_last: a.average_last,
+        input_noise: a.input_noise,
         ..Default::default()
     };
     println!(
-        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}",
+        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}",
         cfg.feature_mask.count_ones(),
         cfg.hidden1,
         cfg.hidden2,
@@ -495,7 +517,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         features_of(cfg.feature_mask),
         cfg.lr,
         cfg.epochs,
-        cfg.seed
+        cfg.seed,
+        100.0 * cfg.average_last.clamp(0.0, 1.0),
+        cfg.input_noise
     );
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
     let dep = train::deploy(

@@ -38,6 +38,12 @@ impl Rng {
     pub fn unit(&mut self) -> f32 {
         (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
     }
+    /// Standard normal (Box–Muller).
+    pub fn gauss(&mut self) -> f32 {
+        let u1 = self.unit().max(1e-7);
+        let u2 = self.unit();
+        libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+    }
     /// Fisher–Yates shuffle.
     pub fn shuffle<T>(&mut self, v: &mut [T]) {
         for i in (1..v.len()).rev() {
@@ -108,6 +114,14 @@ pub struct TrainConfig {
     /// Fit the temperature to the soft-max *after* its Shafer discount
     /// ([`fit_temperature_discounted`]) instead of before it ([`fit_temperature`]).
     pub calibrate_discounted: bool,
+    /// Share of the last epochs whose end-of-epoch weights are averaged into the returned
+    /// network ([`train_mlp`]; stochastic weight averaging, Izmailov et al. 2018); 0 returns
+    /// the last epoch's weights.
+    pub average_last: f32,
+    /// Standard deviation of the Gaussian noise added to every standardised input of every
+    /// training step (0: none): the boundary between classes is learned for a neighbourhood
+    /// of each object, not for its exact measurements.
+    pub input_noise: f32,
 }
 
 impl Default for TrainConfig {
@@ -124,9 +138,30 @@ impl Default for TrainConfig {
             weight_decay: 0.0,
             class_reliability: false,
             calibrate_discounted: true,
+            average_last: AVERAGE_LAST_EPOCHS,
+            input_noise: INPUT_NOISE,
         }
     }
 }
+
+/// Standard deviation of the Gaussian noise on the standardised inputs while training (the
+/// default of [`TrainConfig::input_noise`]; in units of each input's spread over the
+/// training objects). A sensor never seen measures the same object with other extents,
+/// fill and eigenvalue ratios than the data sets trained on (its beams, range, mount and
+/// the detector's cut differ); 2000 epochs on noise-free inputs draw the class boundaries
+/// tight around the training objects' exact values, and the left-out data sets fall just
+/// beside them. Noise on the inputs (equivalent to a penalty on the network's slope,
+/// Bishop 1995) keeps each boundary a few tenths of a spread away from every training
+/// object.
+pub const INPUT_NOISE: f32 = 0.3;
+
+/// Share of the epochs at the end of training whose weights are averaged (the default of
+/// [`TrainConfig::average_last`]). On-line steps at a constant learning rate of 0.1 leave
+/// the weights wandering about a minimum to the last sample drawn: where the network ends
+/// up, and so where the boundary between car and bush falls, is the seed's; the mean of
+/// the weights over the last quarter of the epochs lies nearer the middle of the region the
+/// steps visit (a flatter, wider solution).
+pub const AVERAGE_LAST_EPOCHS: f32 = 0.25;
 
 /// Input preprocessing: feature selection, transform, standardisation.
 #[derive(Debug, Clone, PartialEq)]
@@ -328,7 +363,8 @@ pub fn softmax(z: &[f32]) -> Vec<f32> {
 /// Train a network on standardised inputs; `progress` ticks once per epoch. With `weights`
 /// (one per sample, not all zero) each epoch draws `x.len()` samples with replacement, each
 /// with probability proportional to its weight; without, each epoch visits every sample once
-/// in a shuffled order.
+/// in a shuffled order. With `cfg.average_last` > 0 the returned weights are the mean of the
+/// weights at the end of each of the last `average_last · epochs` epochs (at least one).
 pub fn train_mlp(
     x: &[Vec<f32>],
     y: &[usize],
@@ -353,7 +389,20 @@ pub fn train_mlp(
             .collect();
         (c.len() == x.len() && acc > 0.0).then_some(c)
     });
-    for _ in 0..cfg.epochs {
+    // Epochs from which the weights are averaged (`epochs`: none).
+    let share = f64::from(cfg.average_last.clamp(0.0, 1.0));
+    let average_from = if share > 0.0 {
+        cfg.epochs
+            .saturating_sub(((cfg.epochs as f64 * share).round() as usize).max(1))
+    } else {
+        cfg.epochs
+    };
+    let mut average: Option<Mlp> = None;
+    let mut averaged = 0usize;
+    // The input noise has its own generator: without noise the draws are as before.
+    let mut noise = Rng::new(cfg.seed ^ 0x6E6F_6973_6521);
+    let mut noisy: Vec<f32> = Vec::with_capacity(n_in);
+    for epoch in 0..cfg.epochs {
         match &cumulative {
             Some(c) => {
                 let total = c.last().copied().unwrap_or(1.0);
@@ -365,13 +414,58 @@ pub fn train_mlp(
             None => rng.shuffle(&mut order),
         }
         for &i in &order {
-            net.step_decay(&x[i], y[i], cfg.lr, cfg.weight_decay);
+            if cfg.input_noise > 0.0 {
+                noisy.clear();
+                noisy.extend(x[i].iter().map(|v| v + cfg.input_noise * noise.gauss()));
+                net.step_decay(&noisy, y[i], cfg.lr, cfg.weight_decay);
+            } else {
+                net.step_decay(&x[i], y[i], cfg.lr, cfg.weight_decay);
+            }
+        }
+        if epoch >= average_from {
+            let sum = average.get_or_insert_with(|| net.scaled(0.0));
+            sum.add_scaled(&net, 1.0);
+            averaged += 1;
         }
         if let Some(p) = progress {
             p.inc(1);
         }
     }
-    net
+    match average {
+        Some(mut sum) if averaged > 1 => {
+            sum.scale(1.0 / averaged as f32);
+            sum
+        }
+        _ => net,
+    }
+}
+
+impl Mlp {
+    /// The same network with every weight and bias multiplied by `k`.
+    fn scaled(&self, k: f32) -> Mlp {
+        let mut m = self.clone();
+        m.scale(k);
+        m
+    }
+
+    /// Multiply every weight and bias by `k`.
+    fn scale(&mut self, k: f32) {
+        for v in self.w.iter_mut().chain(self.b.iter_mut()) {
+            v.iter_mut().for_each(|x| *x *= k);
+        }
+    }
+
+    /// Add `k` times the weights and biases of `other` (same sizes).
+    fn add_scaled(&mut self, other: &Mlp, k: f32) {
+        for (a, b) in self
+            .w
+            .iter_mut()
+            .chain(self.b.iter_mut())
+            .zip(other.w.iter().chain(other.b.iter()))
+        {
+            a.iter_mut().zip(b).for_each(|(x, y)| *x += k * y);
+        }
+    }
 }
 
 /// `M = m0 · 2^-shift` with `m0 ∈ [2^30, 2^31)` (`(0, 0)` for `M ≤ 0`).
@@ -1266,6 +1360,45 @@ mod tests {
             .filter(|(xi, &yi)| dnet.predict(xi) == yi)
             .count();
         assert!(dacc >= 190, "decayed float accuracy {dacc}/200");
+        // The averaged weights (the default: the last quarter of the epochs) are not the
+        // last epoch's, the default noisy inputs not the clean ones; all learn the problem.
+        assert!(cfg.average_last > 0.0);
+        let last = train_mlp(
+            &x,
+            &y,
+            2,
+            &TrainConfig {
+                average_last: 0.0,
+                ..cfg
+            },
+            None,
+            None,
+        );
+        assert_ne!(last, net);
+        assert!(cfg.input_noise > 0.0);
+        let clean_cfg = TrainConfig {
+            input_noise: 0.0,
+            ..cfg
+        };
+        let clean = train_mlp(&x, &y, 2, &clean_cfg, None, None);
+        assert_ne!(clean, net);
+        assert_eq!(train_mlp(&x, &y, 2, &clean_cfg, None, None), clean);
+        for m in [&last, &clean] {
+            let ok = x
+                .iter()
+                .zip(&y)
+                .filter(|(xi, &yi)| m.predict(xi) == yi)
+                .count();
+            assert!(ok >= 194, "{ok}/200");
+        }
+        let mut rng = Rng::new(11);
+        let g: Vec<f32> = (0..4000).map(|_| rng.gauss()).collect();
+        let mean = g.iter().sum::<f32>() / g.len() as f32;
+        let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / g.len() as f32;
+        assert!(
+            mean.abs() < 0.05 && (var - 1.0).abs() < 0.08,
+            "{mean} {var}"
+        );
         let lr = LogReg::fit(&x, &y, 2, 0.5, 200);
         assert!(
             x.iter()
