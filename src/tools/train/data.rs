@@ -104,13 +104,13 @@ pub const VIEW_GROUND_ERROR_M: f32 = 0.1;
 /// Resampled views of every ground-truth cut-out of KITTI and Argoverse 2 (LiDARNet, ten
 /// times as many objects: one).
 pub const VIEWS_PER_CUT_OUT: usize = 3;
-/// Range a resampled view may move any object to (m), however near it was recorded, with
-/// `train --view-reach 30`: the range factor spans 1 to max(2, this / range). The sensors
+/// Range a resampled view may move any object to (m), however near it was recorded (the
+/// default of `train --view-reach`): the range factor spans 1 to max(2, this / range). The sensors
 /// never seen meet cars and pedestrians anywhere in the ROI (all around ±20 m: up to 28 m
 /// away), while LiDARNet's objects were recorded at 3–12 m, so views of at most twice their
-/// range never show the network a far LiDARNet car or pedestrian. Measured and not the
-/// default (`Views::DEFAULT` reaches 0 m, ×1–2 as before): it cost road users left out on
-/// all three seeds (README).
+/// range never show the network a far LiDARNet car or pedestrian (`train --view-reach 0`:
+/// ×1–2 only, as before). With the input noise (`network::INPUT_NOISE`) it gains Argoverse 2
+/// left out, whose cars lie at 23 m, on every seed; without it, it costs (README).
 pub const VIEW_REACH_M: f32 = 30.0;
 
 /// How many resampled views each cut-out gets and how far they may move it.
@@ -123,10 +123,10 @@ pub struct Views {
 }
 
 impl Views {
-    /// The default: [`VIEWS_PER_CUT_OUT`] views, each moving its object × 1–2.
+    /// The default: [`VIEWS_PER_CUT_OUT`] views reaching [`VIEW_REACH_M`].
     pub const DEFAULT: Views = Views {
         per_cut_out: VIEWS_PER_CUT_OUT,
-        reach_m: 0.0,
+        reach_m: VIEW_REACH_M,
     };
     /// No views.
     pub const NONE: Views = Views {

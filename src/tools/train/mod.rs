@@ -75,9 +75,8 @@ struct Args {
     #[arg(long, default_value_t = data::VIEWS_PER_CUT_OUT)]
     views: usize,
     /// Range (m) a resampled view may move any cut-out to, however near it was recorded (the
-    /// range factor spans 1 to max(2, reach / range)); 0, the default, for ×1–2 only (30 m
-    /// was measured and costs road users left out: README).
-    #[arg(long, default_value_t = 0.0)]
+    /// range factor spans 1 to max(2, reach / range)); 0 for ×1–2 only, as before.
+    #[arg(long, default_value_t = data::VIEW_REACH_M)]
     view_reach: f32,
     /// L2 weight decay per back-propagation step (0: none).
     #[arg(long, default_value_t = 0.0)]
