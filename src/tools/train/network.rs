@@ -1309,11 +1309,14 @@ mod tests {
             ..Default::default()
         };
         let net = train_mlp(&x, &y, 2, &cfg, None, None);
-        let acc = x
-            .iter()
-            .zip(&y)
-            .filter(|(xi, &yi)| net.predict(xi) == yi)
-            .count();
+        // Training objects a float network classifies right.
+        let correct = |m: &Mlp| {
+            x.iter()
+                .zip(&y)
+                .filter(|(xi, &yi)| m.predict(xi) == yi)
+                .count()
+        };
+        let acc = correct(&net);
         assert!(acc >= 196, "float accuracy {acc}/200");
         let q = quantize(&net, &st, Profile::Urban, 0.9);
         let agree = raw
@@ -1329,11 +1332,7 @@ mod tests {
         let w: Vec<f32> = y.iter().map(|&c| if c == 0 { 20.0 } else { 1.0 }).collect();
         let wnet = train_mlp(&x, &y, 2, &cfg, Some(&w), None);
         assert_eq!(train_mlp(&x, &y, 2, &cfg, Some(&w), None), wnet);
-        let wacc = x
-            .iter()
-            .zip(&y)
-            .filter(|(xi, &yi)| wnet.predict(xi) == yi)
-            .count();
+        let wacc = correct(&wnet);
         assert!(wacc >= 190, "weighted float accuracy {wacc}/200");
         // Weight decay keeps the weights smaller and still learns the problem.
         let norm = |m: &Mlp| m.w.iter().flatten().map(|w| w * w).sum::<f32>();
@@ -1354,11 +1353,7 @@ mod tests {
             norm(&dnet),
             norm(&net)
         );
-        let dacc = x
-            .iter()
-            .zip(&y)
-            .filter(|(xi, &yi)| dnet.predict(xi) == yi)
-            .count();
+        let dacc = correct(&dnet);
         assert!(dacc >= 190, "decayed float accuracy {dacc}/200");
         // The averaged weights (the default: the last quarter of the epochs) are not the
         // last epoch's, the default noisy inputs not the clean ones; all learn the problem.
@@ -1384,11 +1379,7 @@ mod tests {
         assert_ne!(clean, net);
         assert_eq!(train_mlp(&x, &y, 2, &clean_cfg, None, None), clean);
         for m in [&last, &clean] {
-            let ok = x
-                .iter()
-                .zip(&y)
-                .filter(|(xi, &yi)| m.predict(xi) == yi)
-                .count();
+            let ok = correct(m);
             assert!(ok >= 194, "{ok}/200");
         }
         let mut rng = Rng::new(11);
