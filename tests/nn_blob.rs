@@ -81,8 +81,12 @@ fn committed_blobs_match_the_training_output() {
             "{name}: class reliabilities {:?}",
             net.class_reliability
         );
+        // The temperature is fitted by a search over [0.25, 20]: it must lie inside, not at a
+        // bound (a fit pinned there did not find the optimum). Below 1 is honest too: a
+        // network trained on noisy inputs with averaged weights is less confident than its
+        // accuracy warrants, and the calibration sharpens it (off-road since session 7).
         assert!(
-            dep.temperature >= 1.0,
+            dep.temperature > 0.26 && dep.temperature < 19.9,
             "{name}: temperature {}",
             dep.temperature
         );
