@@ -1714,17 +1714,32 @@ impl<'a> Detector<'a> {
     /// first.
     fn refuse_refuted_completions(&mut self, points: &[Point]) {
         let m = self.obstacles.len();
-        // The grown boxes: slot, centre and squared half-diagonal.
-        let mut grown = [(0u16, 0.0f32, 0.0f32, 0.0f32); OBSTACLES_MAX_OBSTACLES];
+        // The grown boxes: slot, the fitted rectangle it was grown from, the grown rectangle,
+        // and the squared half-diagonal of the circle around it.
+        let none = Rect {
+            x: 0.0,
+            y: 0.0,
+            length: 0.0,
+            width: 0.0,
+            yaw: 0.0,
+        };
+        let mut grown = [(0u16, none, none, 0.0f32); OBSTACLES_MAX_OBSTACLES];
         let mut g = 0;
         // The axis-aligned box holding every grown box's circle: most ground returns lie
         // outside it and cost two comparisons.
         let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
         for (s, o) in self.obstacles.iter().enumerate() {
-            if self.completed_from[s].is_some() {
+            if let Some(seen) = self.completed_from[s] {
                 let b = &o.bbox;
+                let done = Rect {
+                    x: b.x,
+                    y: b.y,
+                    length: b.length,
+                    width: b.width,
+                    yaw: b.yaw,
+                };
                 let r2 = (b.length * b.length + b.width * b.width) * 0.25;
-                grown[g] = (s as u16, b.x, b.y, r2);
+                grown[g] = (s as u16, seen, done, r2);
                 g += 1;
                 let r = libm::sqrtf(r2);
                 lo = [lo[0].min(b.x - r), lo[1].min(b.y - r)];
@@ -1738,7 +1753,6 @@ impl<'a> Detector<'a> {
         let tol = self.ground.point_tol_m();
         let heights = self.ground.heights();
         let n = self.n_points.min(points.len());
-        let (obstacles, completed_from) = (&self.obstacles, &self.completed_from);
         let refuting = &mut self.refuting;
         for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
             if *c == NO_CELL
@@ -1754,35 +1768,21 @@ impl<'a> Detector<'a> {
             if !heights.get(cell).is_some_and(|h| p.z <= h.height + tol) {
                 continue; // an overhang, not the ground
             }
-            for &(s, x, y, r2) in &grown[..g] {
-                let (dx, dy) = (p.x - x, p.y - y);
-                if dx * dx + dy * dy > r2 {
-                    continue;
-                }
-                let s = s as usize;
-                let (Some(seen), Some(o)) = (completed_from[s], obstacles.get(s)) else {
-                    continue;
-                };
-                let b = &o.bbox;
-                let done = Rect {
-                    x: b.x,
-                    y: b.y,
-                    length: b.length,
-                    width: b.width,
-                    yaw: b.yaw,
-                };
-                if ground_refutes(&seen, &done, p.x, p.y) {
-                    refuting[s] = refuting[s].saturating_add(1);
+            for (s, seen, done, r2) in &grown[..g] {
+                let (dx, dy) = (p.x - done.x, p.y - done.y);
+                if dx * dx + dy * dy <= *r2 && ground_refutes(seen, done, p.x, p.y) {
+                    let r = &mut refuting[*s as usize];
+                    *r = r.saturating_add(1);
                 }
             }
         }
-        for &(s, ..) in &grown[..g] {
-            let s = s as usize;
+        for (s, seen, ..) in &grown[..g] {
+            let s = *s as usize;
             if self.refuting[s] < REFUTING_RETURNS {
                 continue;
             }
-            if let (Some(r), Some(o)) = (self.completed_from[s], self.obstacles.get_mut(s)) {
-                o.bbox = placed(&o.bbox, &r);
+            if let Some(o) = self.obstacles.get_mut(s) {
+                o.bbox = placed(&o.bbox, seen);
                 self.stats.completions_refused += 1;
             }
         }
