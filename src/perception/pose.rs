@@ -12,10 +12,20 @@
 //! filter's time is applied at the filter's time (the bus delivers them in order, so the
 //! error is one frame period at most).
 //!
-//! [`PoseFilter::pose_at`] gives the pose at any time near the filter's (a scan's time)
-//! without changing the filter: the mean is propagated forward or backward with the
-//! current rates. Non-finite measurements are refused and counted; no panic, no allocation,
-//! no clock.
+//! Two poses come out, as in an odometry frame and a map frame (ROS REP 105):
+//! - the **local pose** ([`PoseFilter::pose`], [`PoseFilter::pose_at`]) integrates the
+//!   filter's rates and takes the small corrections a rate measurement makes to the pose,
+//!   but never a GNSS fix's, so it is continuous: without GNSS it is the world pose. Everything that places data of one
+//!   moment against another (the scan accumulator, the camera's projection, the water voids)
+//!   uses it; a jump there would move every held scan against the newest and make parked
+//!   objects look as if they moved (after a stale gap the dead-reckoned position is metres
+//!   off and the first fixes pull it back over several cycles).
+//! - the **world pose** ([`PoseFilter::world_pose`]) is the filter's mean, GNSS-corrected,
+//!   for whoever needs a position on the map; it may jump.
+//!
+//! [`PoseFilter::pose_at`] gives the local pose at any time near the filter's (a scan's time)
+//! without changing the filter: it is propagated forward or backward with the current rates.
+//! Non-finite measurements are refused and counted; no panic, no allocation, no clock.
 
 use nalgebra::{Matrix5, Vector5};
 
@@ -98,6 +108,8 @@ pub struct PoseFilter {
     params: PoseParams,
     x: Vector5<f32>,
     p: Matrix5<f32>,
+    /// The local pose: the rates integrated, never corrected.
+    local: Pose2,
     t: Option<Instant>,
     gnss_origin: Option<(f64, f64)>,
     stats: PoseStats,
@@ -117,6 +129,7 @@ impl PoseFilter {
             params,
             x: Vector5::zeros(),
             p: Matrix5::from_diagonal(&Vector5::new(0.01, 0.01, 0.0001, 100.0, 1.0)),
+            local: Pose2::default(),
             t: None,
             gnss_origin: None,
             stats: PoseStats::default(),
@@ -138,8 +151,14 @@ impl PoseFilter {
         (self.x[V], self.x[W])
     }
 
-    /// The pose at the filter's time.
+    /// The local (continuous) pose at the filter's time.
     pub fn pose(&self) -> Pose2 {
+        self.local
+    }
+
+    /// The world pose at the filter's time: the filter's mean, GNSS-corrected where fixes
+    /// come (it may jump; see the module notes).
+    pub fn world_pose(&self) -> Pose2 {
         Pose2 {
             x: self.x[X],
             y: self.x[Y],
@@ -147,18 +166,13 @@ impl PoseFilter {
         }
     }
 
-    /// The pose at `t` (mean propagated with the current rates, forward or backward).
+    /// The local pose at `t` (propagated with the current rates, forward or backward).
     pub fn pose_at(&self, t: Instant) -> Pose2 {
         let dt = match self.t {
             Some(ft) => t.since(ft).as_secs_f32().clamp(-1.0, 1.0),
             None => 0.0,
         };
-        let x = motion(&self.x, dt);
-        Pose2 {
-            x: x[X],
-            y: x[Y],
-            yaw: x[YAW],
-        }
+        advance(self.local, self.x[V], self.x[W], dt)
     }
 
     /// Propagates the filter to `t` (no-op when `t` is not later than the filter's time).
@@ -195,6 +209,7 @@ impl PoseFilter {
         let xn = motion(&self.x, dt);
         let pn = f * self.p * f.transpose() + q;
         if xn.iter().all(|v| v.is_finite()) && pn.iter().all(|v| v.is_finite()) {
+            self.local = advance(self.local, self.x[V], self.x[W], dt);
             self.x = xn;
             self.p = pn;
         }
@@ -230,18 +245,32 @@ impl PoseFilter {
     /// vehicle marks invalid.
     pub fn motion(&mut self, t: Instant, speed_mps: Option<f32>, yaw_rate_rps: Option<f32>) {
         self.predict_to(t);
+        let before = self.world_pose();
         if let Some(v) = speed_mps {
             self.scalar_update(V, v, self.params.speed_std);
         }
         if let Some(w) = yaw_rate_rps {
             self.scalar_update(W, w, self.params.yaw_rate_std);
         }
+        self.follow_rate_update(before);
     }
 
     /// An IMU yaw rate (rad/s) at `t`.
     pub fn imu_yaw_rate(&mut self, t: Instant, yaw_rate_rps: f32) {
         self.predict_to(t);
+        let before = self.world_pose();
         self.scalar_update(W, yaw_rate_rps, self.params.imu_yaw_rate_std);
+        self.follow_rate_update(before);
+    }
+
+    /// A rate measurement also moves the pose a little through its correlation with the
+    /// rates (the distance driven since the last one, corrected): the local pose takes that
+    /// small step too, so that without GNSS the two poses are the same.
+    fn follow_rate_update(&mut self, before: Pose2) {
+        let after = self.world_pose();
+        self.local.x += after.x - before.x;
+        self.local.y += after.y - before.y;
+        self.local.yaw = wrap(self.local.yaw + wrap(after.yaw - before.yaw));
     }
 
     /// A GNSS fix (local east and north, m) at `t`. The first fix fixes the world origin
@@ -278,16 +307,28 @@ fn wrap(a: f32) -> f32 {
 
 /// The CTRV mean propagation by `dt` (s, may be negative).
 fn motion(x: &Vector5<f32>, dt: f32) -> Vector5<f32> {
-    let (v, w) = (x[V], x[W]);
-    let yaw = x[YAW] + 0.5 * w * dt;
+    let p = advance(
+        Pose2 {
+            x: x[X],
+            y: x[Y],
+            yaw: x[YAW],
+        },
+        x[V],
+        x[W],
+        dt,
+    );
+    Vector5::new(p.x, p.y, p.yaw, x[V], x[W])
+}
+
+/// A pose moved by `dt` (s, may be negative) at speed `v` and yaw rate `w` (midpoint heading).
+fn advance(p: Pose2, v: f32, w: f32, dt: f32) -> Pose2 {
+    let yaw = p.yaw + 0.5 * w * dt;
     let (s, c) = libm::sincosf(yaw);
-    Vector5::new(
-        x[X] + v * c * dt,
-        x[Y] + v * s * dt,
-        wrap(x[YAW] + w * dt),
-        v,
-        w,
-    )
+    Pose2 {
+        x: p.x + v * c * dt,
+        y: p.y + v * s * dt,
+        yaw: wrap(p.yaw + w * dt),
+    }
 }
 
 #[cfg(test)]
@@ -332,12 +373,62 @@ mod tests {
             g.motion(t, Some(4.5), Some(0.0));
             g.gnss(t, 1000.0 + 5.0 * 0.1 * k as f64, 2000.0);
         }
-        let (e_dr, e_g) = ((dr.pose().x - 50.0).abs(), (g.pose().x - 50.0).abs());
+        let (e_dr, e_g) = ((dr.pose().x - 50.0).abs(), (g.world_pose().x - 50.0).abs());
         assert!(e_dr > 4.5, "dead reckoning {e_dr}");
         assert!(e_g < 0.5 * e_dr, "with GNSS {e_g} vs {e_dr}");
         assert_eq!(g.stats().gnss_fixes, 101);
         g.motion(ms(6000), Some(f32::NAN), None);
         assert_eq!(g.stats().refused, 1);
+    }
+
+    #[test]
+    fn without_gnss_the_local_pose_is_the_world_pose() {
+        // Braking at 2 m/s² from 8 m/s in a turn, speed at 100 Hz, IMU at 50 Hz.
+        let mut f = PoseFilter::new(PoseParams::default());
+        for k in 0..=300 {
+            let t = k as f32 * 0.01;
+            f.motion(ms(k * 10), Some((8.0 - 2.0 * t).max(0.0)), Some(0.2));
+            if k % 2 == 0 {
+                f.imu_yaw_rate(ms(k * 10 + 5), 0.2);
+            }
+            let (l, w) = (f.pose(), f.world_pose());
+            assert!(
+                (l.x - w.x).abs() < 1e-3
+                    && (l.y - w.y).abs() < 1e-3
+                    && (l.yaw - w.yaw).abs() < 1e-4,
+                "{l:?} vs {w:?} at {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn gnss_moves_the_world_pose_never_the_local_one() {
+        // 2 s of dead reckoning at 3 m/s without any input (a stale gap: the position runs
+        // 6 m ahead of a vehicle that stood), then fixes of where it really is.
+        let mut f = PoseFilter::new(PoseParams::default());
+        for k in 0..=10 {
+            f.motion(ms(k * 100), Some(3.0), Some(0.0));
+            f.gnss(ms(k * 100), 500.0 + 0.3 * k as f64, 100.0);
+        }
+        for k in 11..=30 {
+            f.predict_to(ms(k * 100));
+        }
+        let before = (f.pose(), f.world_pose());
+        assert!((before.0.x - 9.0).abs() < 0.05, "{before:?}");
+        let mut last = f.pose();
+        for k in 31..=40 {
+            f.motion(ms(k * 100), Some(3.0), Some(0.0));
+            f.gnss(ms(k * 100), 503.0 + 0.3 * (k - 30) as f64, 100.0);
+            let p = f.pose();
+            // The local pose moves by the speed over the interval, nothing else.
+            assert!((p.x - last.x - 0.3).abs() < 0.01, "{last:?} -> {p:?}");
+            assert!(p.y.abs() < 1e-4 && p.yaw.abs() < 1e-4, "{p:?}");
+            last = p;
+        }
+        // The world pose is pulled back toward the fixes (6 m behind the dead reckoning).
+        let w = f.world_pose();
+        assert!(w.x < last.x - 3.0, "world {w:?} local {last:?}");
+        assert!(f.pose_at(ms(4050)).x - last.x > 0.14);
     }
 
     #[test]

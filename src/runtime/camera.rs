@@ -77,6 +77,12 @@ pub struct CameraStats {
     /// No-return regions left unexamined so far (more than the pipeline's `MAX_WATER` in
     /// one cycle).
     pub water_regions_dropped: u64,
+    /// Of [`CameraStats::water`], those held from memory (`runtime::water_memory`): seen
+    /// before, not seen this cycle, not passed or seen dry.
+    pub water_held: u32,
+    /// Water regions the memory lost so far: forgotten for newer ones (its table full) or
+    /// refused (a non-finite box).
+    pub water_memory_evicted: u64,
 }
 
 /// The camera stage (see the module documentation).
@@ -485,6 +491,35 @@ impl WaterMap {
         if let Some(j) = self.fine(x, y) {
             self.fine_void[j] = self.fine_void[j].saturating_add(1);
         }
+    }
+
+    /// Ground returns and no-return beams (this cycle's map) in the cells that the box
+    /// centred at `(x, y)` (`length` along `yaw`, `width` across; vehicle frame) touches, by
+    /// its axis-aligned bounds.
+    pub fn beams_in_box(&self, x: f32, y: f32, length: f32, width: f32, yaw: f32) -> (u32, u32) {
+        let (s, c) = libm::sincosf(yaw);
+        let hx = 0.5 * (length * c.abs() + width * s.abs());
+        let hy = 0.5 * (length * s.abs() + width * c.abs());
+        let span = |lo: f32, hi: f32, o: f32, n: usize| {
+            let a = ((lo - o) / WATER_CELL_M).floor().max(0.0);
+            let b = ((hi - o) / WATER_CELL_M).ceil().min(n as f32);
+            if a.is_finite() && b.is_finite() && b > a {
+                (a as usize, b as usize)
+            } else {
+                (0, 0)
+            }
+        };
+        let (x0, x1) = span(x - hx, x + hx, self.x0, self.nx);
+        let (y0, y1) = span(y - hy, y + hy, self.y0, self.ny);
+        let (mut valid, mut void) = (0u32, 0u32);
+        for cy in y0..y1 {
+            for cx in x0..x1 {
+                let i = cy * WATER_GRID + cx;
+                valid += u32::from(self.valid[i]);
+                void += u32::from(self.void[i]);
+            }
+        }
+        (valid, void)
     }
 
     /// True when `(x, y)` lies in region `label` (after [`WaterMap::regions`]) **and** its

@@ -5,6 +5,7 @@
 //! | [`cycle`] | one perception cycle: points → detect → classify → track → decide → CAN frames |
 //! | [`pipeline`] | the per-cycle body of the live task and the replay: accumulation, pose, camera, cycle |
 //! | [`camera`] | the camera's part of the cycle: newest frame, per-obstacle evidence and mass |
+//! | [`water_memory`] | confirmed water held where it was seen until passed, seen dry or 10 s old |
 //! | [`clock`] | the injectable clock: monotonic when live, stepped by hand in a replay |
 //! | [`config`] | the TOML configuration of `ugv-perception run --config` |
 //! | [`task`] | the live task: readers, queues, the real-time thread, transmit, heartbeat |
@@ -30,3 +31,4 @@ pub mod pipeline;
 pub mod rt;
 pub mod task;
 pub mod watch;
+pub mod water_memory;

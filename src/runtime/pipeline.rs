@@ -38,6 +38,7 @@ use crate::wire::can::{CanFrame, CanId};
 
 use super::camera::{CameraParams, CameraStage, CameraStats, WaterMap};
 use super::cycle::{Cycle, CycleError, CycleInput, CycleParams, CycleReport};
+use super::water_memory::{WaterMemory, DRY_MIN_RETURNS, DRY_VOID_SHARE};
 use crate::decide::track::Clip;
 use crate::wire::can::messages::ObjectClass;
 use crate::wire::scan::{flags, ANGLE_UNITS_PER_DEG};
@@ -274,6 +275,8 @@ struct WaterState<'a> {
     map: WaterMap,
     history: Duration,
     detections: [Detection; MAX_WATER],
+    /// Confirmed regions held on the ground after their no-return beams expired.
+    memory: WaterMemory,
 }
 
 /// Most water obstacles reported per cycle.
@@ -367,6 +370,7 @@ impl<'a> Pipeline<'a> {
                 map: WaterMap::new(),
                 history,
                 detections: [blank; MAX_WATER],
+                memory: WaterMemory::new(),
             };
             (rest, Some(Box::new(w)))
         } else {
@@ -532,7 +536,17 @@ impl<'a> Pipeline<'a> {
                             nw += 1;
                         }
                     }
+                    // Water seen before and not contradicted stays where it was seen.
+                    let map = &w.map;
+                    nw = w.memory.cycle(now, pose, 0.0, dets, nw, |d| {
+                        let (valid, void) = map.beams_in_box(d.x, d.y, d.length, d.width, d.yaw);
+                        valid >= DRY_MIN_RETURNS
+                            && (void as f32) < DRY_VOID_SHARE * (valid + void) as f32
+                    });
                     camera.water = nw as u32;
+                    let m = w.memory.stats();
+                    camera.water_held = m.held;
+                    camera.water_memory_evicted = m.evicted + m.refused;
                 }
                 let extra = match self.water.as_deref() {
                     Some(w) => &w.detections[..nw],

@@ -742,9 +742,11 @@ fn can_loop(
 fn log_end(latency: &LatencyReport, pipeline: &Pipeline<'_>) {
     if let Some(c) = pipeline.camera_stats() {
         log::info!(
-            "perception thread: camera frames taken {}, refused {} (size or format)",
+            "perception thread: camera frames taken {}, refused {} (size or format); water regions unexamined {}, remembered ones forgotten for newer {}",
             c.frames,
-            c.refused
+            c.refused,
+            c.water_regions_dropped,
+            c.water_memory_evicted
         );
     }
     log::info!(
