@@ -110,8 +110,11 @@ pub struct ObstacleBox {
 }
 
 impl ObstacleBox {
-    /// The box of a track.
+    /// The box of a track. Water does not move: its velocity over ground is zero whatever
+    /// the track's filter reads from a region whose seen extent changes (a pushbroom sweeps
+    /// a puddle a band at a time), so its time to collision comes from the vehicle's speed.
     pub fn from_track(t: &Track) -> Self {
+        let moves = t.class != ObjectClass::Water.raw();
         Self {
             id: t.id,
             x: t.x[0],
@@ -119,8 +122,8 @@ impl ObstacleBox {
             length: t.size[0],
             width: t.size[1],
             yaw: t.yaw,
-            vx: t.x[2],
-            vy: t.x[3],
+            vx: if moves { t.x[2] } else { 0.0 },
+            vy: if moves { t.x[3] } else { 0.0 },
             class: t.class,
             bel: t.bel,
             pl: t.pl,
@@ -693,6 +696,40 @@ mod tests {
             confirmed: true,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn water_does_not_move_whatever_its_track_reads() {
+        let mut tt: TrackTable = TrackTable::new(TrackParams::default());
+        let det = |x: f32, class: ObjectClass| Detection {
+            x,
+            length: 3.0,
+            width: 5.0,
+            height: 0.05,
+            class: class.raw(),
+            bel: 0.7,
+            pl: 0.9,
+            ..Detection::default()
+        };
+        // A puddle's box whose centre comes 1 m closer per 0.1 s (its seen extent grows toward
+        // the vehicle) while the vehicle stands: the filter reads an approach.
+        for k in 0..5 {
+            tt.update(
+                Instant::from_millis(100 * k),
+                EgoMotion::default(),
+                &[det(20.0 - k as f32, ObjectClass::Water)],
+            );
+        }
+        let t = tt.iter().next().copied().expect("a track");
+        assert!(t.x[2] < -3.0, "the filter reads motion: {}", t.x[2]);
+        let b = ObstacleBox::from_track(&t);
+        assert_eq!((b.vx, b.vy), (0.0, 0.0));
+        // Any other class keeps what its track measured.
+        let car = Track {
+            class: ObjectClass::Car.raw(),
+            ..t
+        };
+        assert_eq!(ObstacleBox::from_track(&car).vx, t.x[2]);
     }
 
     #[test]

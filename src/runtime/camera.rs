@@ -493,10 +493,15 @@ impl WaterMap {
         }
     }
 
-    /// Ground returns and no-return beams (this cycle's map) in the cells that the box
-    /// centred at `(x, y)` (`length` along `yaw`, `width` across; vehicle frame) touches, by
-    /// its axis-aligned bounds.
-    pub fn beams_in_box(&self, x: f32, y: f32, length: f32, width: f32, yaw: f32) -> (u32, u32) {
+    /// Calls `f` with the ground returns and no-return beams (this cycle's map) of every cell
+    /// that the box centred at `(x, y)` (`length` along `yaw`, `width` across; vehicle frame)
+    /// touches, by its axis-aligned bounds, clipped to the map.
+    pub fn cells_in_box(
+        &self,
+        (x, y): (f32, f32),
+        (length, width, yaw): (f32, f32, f32),
+        mut f: impl FnMut(u16, u16),
+    ) {
         let (s, c) = libm::sincosf(yaw);
         let hx = 0.5 * (length * c.abs() + width * s.abs());
         let hy = 0.5 * (length * s.abs() + width * c.abs());
@@ -511,15 +516,12 @@ impl WaterMap {
         };
         let (x0, x1) = span(x - hx, x + hx, self.x0, self.nx);
         let (y0, y1) = span(y - hy, y + hy, self.y0, self.ny);
-        let (mut valid, mut void) = (0u32, 0u32);
         for cy in y0..y1 {
             for cx in x0..x1 {
                 let i = cy * WATER_GRID + cx;
-                valid += u32::from(self.valid[i]);
-                void += u32::from(self.void[i]);
+                f(self.valid[i], self.void[i]);
             }
         }
-        (valid, void)
     }
 
     /// True when `(x, y)` lies in region `label` (after [`WaterMap::regions`]) **and** its

@@ -1,6 +1,8 @@
 //! Water remembered where it was seen: a confirmed water region stays reported at its place on
 //! the ground (local pose, `perception::pose`) until the vehicle has passed it, the laser sees
-//! dry ground there again, or [`WATER_MEMORY_MAX`] has gone by.
+//! dry ground over most of it again ([`DRY_CELL_SHARE`]), or [`WATER_MEMORY_MAX`] has gone by.
+//! A region seen again grows the remembered one to hold both views (`decide::corridor` takes
+//! water as not moving, so the growing box is no approach speed).
 //!
 //! Why: water is found where the laser's downward beams come back empty, and those beams are
 //! kept only over a laser's history (a pushbroom's 1.5 s sweep). A pushbroom looks a fixed
@@ -22,12 +24,23 @@ pub const MAX_REMEMBERED: usize = 8;
 /// Longest a region is held without being seen again.
 pub const WATER_MEMORY_MAX: Duration = Duration::from_millis(10_000);
 
-/// A region counts as seen dry again when the laser's ground returns inside it are at least
-/// this many and the no-return beams fewer than [`DRY_VOID_SHARE`] of all beams there.
-pub const DRY_MIN_RETURNS: u32 = 20;
+/// A region counts as seen dry again when at least this share of the map cells it covers are
+/// dry this cycle ([`cell_is_dry`]). Not every cell: a region's box (whole 1 m cells) also
+/// covers the dry ground around a puddle's edge, and cells the laser does not see this cycle
+/// (no returns, no voids) are no evidence either way.
+pub const DRY_CELL_SHARE: f32 = 0.8;
 
-/// See [`DRY_MIN_RETURNS`].
+/// A cell is dry when it has at least this many ground returns ...
+pub const DRY_CELL_MIN_RETURNS: u16 = 3;
+
+/// ... and its no-return beams are fewer than this share of its beams.
 pub const DRY_VOID_SHARE: f32 = 0.1;
+
+/// One map cell's beams this cycle say dry ground: see [`DRY_CELL_MIN_RETURNS`].
+pub fn cell_is_dry(returns: u16, voids: u16) -> bool {
+    returns >= DRY_CELL_MIN_RETURNS
+        && f32::from(voids) < DRY_VOID_SHARE * (f32::from(returns) + f32::from(voids))
+}
 
 /// One remembered region, on the ground (local frame of the pose filter).
 #[derive(Debug, Clone, Copy)]
@@ -94,8 +107,8 @@ impl WaterMemory {
     }
 
     /// One cycle at `now` with the vehicle at `pose`: `dets[..seen]` are the water regions
-    /// this cycle confirmed (vehicle frame); they replace a remembered region they overlap
-    /// or enter the memory, and `dets` is rewritten from the memory: the regions seen this
+    /// this cycle confirmed (vehicle frame); they grow a remembered region they overlap (to
+    /// hold both) or enter the memory, and `dets` is rewritten from the memory: the regions seen this
     /// cycle, then every other
     /// remembered region still ahead of the vehicle (`x_max` of its box beyond `passed_x`,
     /// vehicle frame), not older than [`WATER_MEMORY_MAX`] and not seen dry by `dry` (called
@@ -127,11 +140,22 @@ impl WaterMemory {
                 det: *d,
                 seen: now,
             };
-            // Seen again (it overlaps a remembered region, not one already refreshed this
-            // cycle): the new view replaces it. Else a free slot, else the oldest.
-            let slot = (0..MAX_REMEMBERED)
-                .find(|&k| !fresh[k] && self.slots[k].is_some_and(|r| overlaps(&r, &entry)))
-                .or_else(|| self.slots.iter().position(Option::is_none))
+            // Seen again (it overlaps a remembered region): the remembered box grows to hold
+            // both, since what is seen again is often only the part the newest beams cover
+            // (the near edge has left a pushbroom's sweep). Else a free slot, else the oldest.
+            if let Some(k) =
+                (0..MAX_REMEMBERED).find(|&k| self.slots[k].is_some_and(|r| overlaps(&r, &entry)))
+            {
+                if let Some(r) = self.slots[k].as_mut() {
+                    grow(r, &entry);
+                }
+                fresh[k] = true;
+                continue;
+            }
+            let slot = self
+                .slots
+                .iter()
+                .position(Option::is_none)
                 .unwrap_or_else(|| {
                     self.stats.evicted += 1;
                     oldest(&self.slots)
@@ -199,6 +223,29 @@ fn oldest(slots: &[Option<Remembered>; MAX_REMEMBERED]) -> usize {
         }
     }
     best
+}
+
+/// `r` grown to hold `e` too (in `r`'s own axes), with `e`'s evidence and time.
+fn grow(r: &mut Remembered, e: &Remembered) {
+    let (s, c) = libm::sincosf(r.yaw);
+    let (mut u0, mut u1) = (-0.5 * r.det.length, 0.5 * r.det.length);
+    let (mut v0, mut v1) = (-0.5 * r.det.width, 0.5 * r.det.width);
+    let (se, ce) = libm::sincosf(e.yaw);
+    for (a, b) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+        let (lx, ly) = (a * 0.5 * e.det.length, b * 0.5 * e.det.width);
+        let (wx, wy) = (e.x + ce * lx - se * ly - r.x, e.y + se * lx + ce * ly - r.y);
+        let (u, v) = (c * wx + s * wy, -s * wx + c * wy);
+        (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
+    }
+    let (um, vm) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+    r.x += c * um - s * vm;
+    r.y += s * um + c * vm;
+    r.det = Detection {
+        length: u1 - u0,
+        width: v1 - v0,
+        ..e.det
+    };
+    r.seen = e.seen;
 }
 
 /// Half the box's extent along the vehicle's x axis.
@@ -354,19 +401,21 @@ mod tests {
         m.cycle(Instant::from_millis(0), at(0.0), 0.0, &mut dets, 1, |_| {
             false
         });
-        // Seen again 0.5 m farther: one region, the newest view.
+        // Seen again 0.5 m farther (its near edge left the sweep): one region holding both.
         dets[0] = water(10.5, 0.0);
-        let n = m.cycle(
-            Instant::from_millis(100),
-            at(0.0),
-            0.0,
-            &mut dets,
-            1,
-            |_| false,
-        );
+        let later = Instant::from_millis(100);
+        let n = m.cycle(later, at(0.0), 0.0, &mut dets, 1, |_| false);
         assert_eq!(n, 1);
         assert_eq!(m.slots.iter().flatten().count(), 1);
-        assert!((dets[0].x - 10.5).abs() < 1e-4, "{:?}", dets[0]);
+        let d = dets[0];
+        assert!(
+            (d.x - 0.5 * d.length - 8.5).abs() < 1e-4,
+            "near edge kept: {d:?}"
+        );
+        assert!(
+            (d.x + 0.5 * d.length - 12.0).abs() < 1e-4,
+            "far edge grown: {d:?}"
+        );
         // Nine distinct puddles in one cycle into eight slots: one eviction, counted.
         let mut many = [Detection::default(); 12];
         for (k, d) in many.iter_mut().enumerate().take(9) {
