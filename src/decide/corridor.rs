@@ -52,7 +52,8 @@ pub struct CorridorParams {
     pub vehicle_width_m: f32,
     /// Margin added on each side of the vehicle (m).
     pub margin_m: f32,
-    /// Distance from the vehicle origin (sensor frame) to the front bumper (m).
+    /// Distance from the vehicle frame's origin to the front bumper (m): the brake's distances
+    /// and times to collision are measured from it (`[vehicle] front_bumper_x_m`).
     pub front_x_m: f32,
     /// Corridor length along the path (m).
     pub horizon_m: f32,

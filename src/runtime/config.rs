@@ -154,6 +154,17 @@ pub struct TaskConfig {
     pub log_level: log::LevelFilter,
 }
 
+/// `[vehicle]`: the vehicle's own geometry, for the driving corridor and the brake.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleConfig {
+    /// Front bumper ahead of the vehicle frame's origin (m, 0..=20). `None`: not given; the
+    /// corridor keeps its default (1.0 m) and the task warns at start, since the brake's
+    /// distances are measured from it.
+    pub front_bumper_x_m: Option<f32>,
+    /// Vehicle width (m, 0.3..=6); `None`: the corridor's default (2.0 m).
+    pub width_m: Option<f32>,
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -165,6 +176,8 @@ pub struct RunConfig {
     pub can: CanConfig,
     /// Task.
     pub task: TaskConfig,
+    /// Vehicle geometry.
+    pub vehicle: VehicleConfig,
 }
 
 /// A configuration error: which key, and what is wrong with it.
@@ -337,7 +350,7 @@ impl RunConfig {
         let root: Table = text
             .parse()
             .map_err(|e: toml::de::Error| err("", format!("not valid TOML: {e}")))?;
-        check_keys(&root, "", &["laser", "camera", "can", "task"])?;
+        check_keys(&root, "", &["laser", "camera", "can", "task", "vehicle"])?;
         let lasers = match root.get("laser") {
             None => return Err(err("laser", "at least one [[laser]] is required")),
             Some(v) => v
@@ -391,6 +404,7 @@ impl RunConfig {
         }
         let tty_baud = get_u32(can_t, "can", "tty_baud")?.unwrap_or(115_200);
         let task = parse_task(sub(&root, "", "task")?, slowest_scan_ms)?;
+        let vehicle = parse_vehicle(sub(&root, "", "vehicle")?)?;
         Ok(Self {
             lasers: out_lasers,
             camera,
@@ -401,8 +415,31 @@ impl RunConfig {
                 tty_baud,
             },
             task,
+            vehicle,
         })
     }
+}
+
+fn parse_vehicle(t: Option<&Table>) -> Result<VehicleConfig, ConfigError> {
+    let Some(t) = t else {
+        return Ok(VehicleConfig {
+            front_bumper_x_m: None,
+            width_m: None,
+        });
+    };
+    check_keys(t, "vehicle", &["front_bumper_x_m", "width_m"])?;
+    let ranged = |k: &str, lo: f64, hi: f64| -> Result<Option<f32>, ConfigError> {
+        match get_f64(t, "vehicle", k)? {
+            Some(v) if !(lo..=hi).contains(&v) => {
+                Err(err(&format!("vehicle.{k}"), format!("must be {lo}..={hi}")))
+            }
+            v => Ok(v.map(|v| v as f32)),
+        }
+    };
+    Ok(VehicleConfig {
+        front_bumper_x_m: ranged("front_bumper_x_m", 0.0, 20.0)?,
+        width_m: ranged("width_m", 0.3, 6.0)?,
+    })
 }
 
 fn parse_mount(t: &Table, path: &str) -> Result<Mount, ConfigError> {
@@ -644,6 +681,23 @@ bitrate = 500000
 cycle_ms = 100
 realtime = false
 "#;
+
+    #[test]
+    fn the_vehicle_geometry_is_optional_and_checked() {
+        let c = RunConfig::parse(ISSUE_EXAMPLE).unwrap();
+        assert_eq!(c.vehicle.front_bumper_x_m, None);
+        let with = format!("{ISSUE_EXAMPLE}\n[vehicle]\nfront_bumper_x_m = 3.6\nwidth_m = 1.9\n");
+        let c = RunConfig::parse(&with).unwrap();
+        assert_eq!(c.vehicle.front_bumper_x_m, Some(3.6));
+        assert_eq!(c.vehicle.width_m, Some(1.9));
+        let e = RunConfig::parse(&format!(
+            "{ISSUE_EXAMPLE}\n[vehicle]\nfront_bumper_x_m = -1\n"
+        ))
+        .unwrap_err();
+        assert_eq!(e.key, "vehicle.front_bumper_x_m");
+        let e = RunConfig::parse(&format!("{ISSUE_EXAMPLE}\n[vehicle]\nfront = 3\n")).unwrap_err();
+        assert!(e.to_string().contains("vehicle.front"), "{e}");
+    }
 
     #[test]
     fn the_issue_example_parses() {

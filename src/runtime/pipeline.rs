@@ -36,7 +36,7 @@ use crate::wire::can::e2e::{E2eReceiver, E2eStatus};
 use crate::wire::can::messages::{self, GnssFix, VehGnssPos, VehImu};
 use crate::wire::can::{CanFrame, CanId};
 
-use super::camera::{CameraParams, CameraStage, CameraStats, WaterMap, WATER_CELL_M};
+use super::camera::{CameraParams, CameraStage, CameraStats, WaterMap};
 use super::cycle::{Cycle, CycleError, CycleInput, CycleParams, CycleReport};
 use super::water_memory::{cell_is_dry, WaterMemory, DRY_CELL_SHARE};
 use crate::decide::track::Clip;
@@ -282,12 +282,6 @@ struct WaterState<'a> {
 /// Most water obstacles reported per cycle.
 pub const MAX_WATER: usize = 8;
 
-/// A water region is built of whole map cells that each had mostly no-return beams, so the
-/// puddle's edge lies somewhere inside the first cell beyond it that failed the test: the
-/// reported box is grown by one cell on every side, the bound a brake must plan to (measured
-/// on `offroad_water_reach`: the stop's gap to the true edge is the pad, 0.00 m without it).
-const WATER_EDGE_PAD_M: f32 = WATER_CELL_M;
-
 /// Ground returns for the water map: points within this height of z = 0 (m).
 const GROUND_BAND_M: f32 = 0.3;
 
@@ -529,8 +523,8 @@ impl<'a> Pipeline<'a> {
                                 x: 0.5 * (r.x_min + r.x_max),
                                 y: 0.5 * (r.y_min + r.y_max),
                                 z: 0.0,
-                                length: r.x_max - r.x_min + 2.0 * WATER_EDGE_PAD_M,
-                                width: r.y_max - r.y_min + 2.0 * WATER_EDGE_PAD_M,
+                                length: r.x_max - r.x_min,
+                                width: r.y_max - r.y_min,
                                 height: 0.05,
                                 yaw: 0.0,
                                 class: ObjectClass::Water.raw(),

@@ -78,6 +78,7 @@ use super::pipeline::{
     LaserSpec, Pipeline, PipelineError, PipelineParams, PipelineStorage, VehicleRx,
 };
 use super::watch::{oldest_seen, LaserWatch};
+use crate::decide::corridor::CorridorParams;
 
 /// A vehicle input handed from the can-io thread to the perception thread.
 pub use super::pipeline::VehicleInput;
@@ -775,9 +776,21 @@ struct CameraFeed {
 
 /// The pipeline parameters of `cfg` (lasers with their mount and history, the profile).
 pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
+    let mut corridor = CorridorParams::default();
+    match cfg.vehicle.front_bumper_x_m {
+        Some(x) => corridor.front_x_m = x,
+        None => log::warn!(
+            "[vehicle] front_bumper_x_m not given: the brake measures distances from a front bumper {} m ahead of the vehicle origin",
+            corridor.front_x_m
+        ),
+    }
+    if let Some(w) = cfg.vehicle.width_m {
+        corridor.vehicle_width_m = w;
+    }
     PipelineParams {
         cycle: CycleParams {
             profile: cfg.task.profile,
+            corridor,
             ..Default::default()
         },
         lasers: cfg

@@ -14,7 +14,7 @@
 use anyhow::anyhow;
 
 use crate::config::Roi;
-use crate::decide::corridor::{frames_per_cycle, MAX_OBSTACLES};
+use crate::decide::corridor::{frames_per_cycle, CorridorParams, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor, TxCounts};
 use crate::decide::track::Detection;
 use crate::io::camera::Frame as CameraFrame;
@@ -154,10 +154,16 @@ impl TaskPerception {
             },
             ..DetectConfig::default()
         };
+        // The brake measures distances from the simulated vehicle's front bumper.
+        let corridor = CorridorParams {
+            front_x_m: m.vehicle.front_overhang_m,
+            ..CorridorParams::default()
+        };
         let params = PipelineParams {
             cycle: CycleParams {
                 detect,
                 profile,
+                corridor,
                 ..CycleParams::default()
             },
             lasers: lasers.clone(),
