@@ -10,8 +10,9 @@
 //!
 //! Clusters are the connected components of the *dilated* occupancy image (the element joins
 //! the sparse returns of one object; see [`crate::perception::morph`]); every occupied cell takes its
-//! component's label. The closed image (dilation then erosion) is the obstacle outline that
-//! [`Detector::closed_image`] exposes for the traversable map. Inside the components, the
+//! component's label. The closed image (dilation then erosion), the obstacle outline, is
+//! computed only when [`DetectConfig::closed_image`] asks for it ([`Detector::closed_image`]
+//! then exposes it); nothing in the pipeline reads it. Inside the components, the
 //! split passes ([`SplitConfig`], [`PersonSplit`]) separate what the dilation joined, and the
 //! merge-back ([`MergeBack`]) joins again the car-sized fragments that are not a person.
 //!
@@ -107,6 +108,10 @@ pub struct DetectConfig {
     /// Also report the candidates the evidence rejected (their `verdict.keep` is false);
     /// for evaluation. Default false.
     pub report_rejected: bool,
+    /// Also compute the closed occupancy image ([`Detector::closed_image`]), the erosion
+    /// after the dilation. Nothing in the pipeline reads it (clusters are the components of
+    /// the dilated image), so by default (false) the morphology stops at the dilation.
+    pub closed_image: bool,
 }
 
 impl Default for DetectConfig {
@@ -131,6 +136,7 @@ impl Default for DetectConfig {
             split: Some(SplitConfig::default()),
             merge_back: Some(MergeBack::default()),
             report_rejected: false,
+            closed_image: false,
         }
     }
 }
@@ -511,6 +517,9 @@ impl core::error::Error for DetectError {
 pub struct DetectorBuffers<'a> {
     /// Per-point cell index: `FRAME_MAX_POINTS`.
     pub point_cell: &'a mut [u32],
+    /// The frame's obstacle points (indices, in frame order) from the front and its ground
+    /// points from the back, as the occupancy pass sorted them: `FRAME_MAX_POINTS`.
+    pub point_order: &'a mut [u32],
     /// One bit per cell (row-major, bit `i % 64` of word `i / 64`), set for the cells that
     /// held obstacle points in the last frame: `GRID_MAX_CELLS / 64` words, rounded up.
     pub occupied_bits: &'a mut [u64],
@@ -547,7 +556,7 @@ pub mod bytes {
     use core::mem::size_of;
 
     /// Region `frame`: the points and the per-point cell index.
-    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + size_of::<u32>());
+    pub const FRAME: usize = FRAME_MAX_POINTS * (size_of::<Point>() + 2 * size_of::<u32>());
     /// Region `grid`: the geometry only (the points are binned straight into the ground
     /// lattice and the per-point cell index; there is no column table).
     pub const GRID: usize = size_of::<GridGeometry>();
@@ -569,6 +578,8 @@ pub struct Detector<'a> {
     cfg: DetectConfig,
     grid: GridGeometry,
     point_cell: &'a mut [u32],
+    /// Obstacle points from the front, ground points from the back (see `n_obstacle`).
+    point_order: &'a mut [u32],
     /// The occupied-cell bitmap: the cells holding obstacle points. Outside them
     /// `cell_points`, `cell_bits` and `occupancy` are zero (kept from frame to frame, so a
     /// frame clears only what the last one set), and the passes over occupied cells visit its
@@ -608,6 +619,13 @@ pub struct Detector<'a> {
     obstacles: heapless::Vec<Obstacle, OBSTACLES_MAX_OBSTACLES>,
     stats: FrameStats,
     n_points: usize,
+    /// `point_order[..n_obstacle]`: the obstacle points, in frame order (with those the
+    /// overhang cut flagged).
+    n_obstacle: usize,
+    /// `point_order[ground_from..n_listed]`: the ground points, last first.
+    ground_from: usize,
+    /// Points the occupancy pass listed (the frame's, up to `n_points`).
+    n_listed: usize,
 }
 
 impl<'a> Detector<'a> {
@@ -630,6 +648,7 @@ impl<'a> Detector<'a> {
             || bufs.stack.len() < n
             || bufs.parent.len() < n
             || bufs.ground_cells.len() < n
+            || bufs.point_order.len() < bufs.point_cell.len()
             || bufs.occupied_bits.len() < n.div_ceil(64)
             || bufs.ground_patches.is_empty()
             || bufs.clusters.is_empty()
@@ -647,6 +666,7 @@ impl<'a> Detector<'a> {
             cfg,
             grid,
             point_cell: bufs.point_cell,
+            point_order: bufs.point_order,
             occupied_bits: bufs.occupied_bits,
             ground: GroundMap::new(bufs.ground_cells, bufs.ground_patches),
             cell_points: bufs.cell_points,
@@ -674,6 +694,9 @@ impl<'a> Detector<'a> {
             obstacles: heapless::Vec::new(),
             stats: FrameStats::default(),
             n_points: 0,
+            n_obstacle: 0,
+            ground_from: 0,
+            n_listed: 0,
         })
     }
 
@@ -723,9 +746,12 @@ impl<'a> Detector<'a> {
         &self.obstacles
     }
 
-    /// The closed occupancy image of the last frame (`nx × ny`, row-major).
-    pub fn closed_image(&self) -> &[u8] {
-        &self.closed[..self.grid.geometry().len()]
+    /// The closed occupancy image of the last frame (`nx × ny`, row-major); `None` unless
+    /// [`DetectConfig::closed_image`] asks for it.
+    pub fn closed_image(&self) -> Option<&[u8]> {
+        self.cfg
+            .closed_image
+            .then(|| &self.closed[..self.grid.geometry().len()])
     }
 
     /// True when point `i` of the last frame was an obstacle point.
@@ -754,6 +780,7 @@ impl<'a> Detector<'a> {
         self.obstacles.clear();
         let n = points.len().min(self.point_cell.len());
         self.n_points = n;
+        (self.n_obstacle, self.ground_from, self.n_listed) = (0, 0, 0);
         self.stats.truncated_points = (points.len() - n) as u32;
         // The ground lattice is measured straight from the points (no column table).
         let geom = *self.grid.geometry();
@@ -793,9 +820,16 @@ impl<'a> Detector<'a> {
         let cell_bits = &mut *self.cell_bits;
         let occupied_bits = &mut self.occupied_bits[..nw];
         let (mut ground_points, mut overhang_points, mut obstacle_points) = (0u32, 0u32, 0u32);
-        for (p, c) in points[..self.n_points]
+        // Obstacle points listed from the front, ground points from the back, in the branches
+        // the tests take anyway: the later per-point passes visit only the points they need.
+        // A point takes at most one slot, so neither end reaches the other.
+        let n = self.n_points.min(points.len());
+        let order = &mut self.point_order[..n];
+        let (mut front, mut back) = (0usize, n);
+        for (i, (p, c)) in points[..n]
             .iter()
             .zip(self.point_cell.iter_mut())
+            .enumerate()
         {
             if *c == NO_CELL {
                 continue;
@@ -806,6 +840,10 @@ impl<'a> Detector<'a> {
             if g.is_some_and(|g| p.z <= g + tol) {
                 ground_points += 1;
                 *c |= NOT_OBSTACLE;
+                back -= 1;
+                if let Some(o) = order.get_mut(back) {
+                    *o = i as u32;
+                }
                 continue;
             }
             if g.is_some_and(|g| p.z - g > max_height) {
@@ -814,6 +852,10 @@ impl<'a> Detector<'a> {
                 continue;
             }
             obstacle_points += 1;
+            if let Some(o) = order.get_mut(front) {
+                *o = i as u32;
+            }
+            front += 1;
             // Binned cells lie inside the grid, so both look-ups succeed.
             let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
                 continue;
@@ -831,8 +873,9 @@ impl<'a> Detector<'a> {
         self.stats.ground_points += ground_points;
         self.stats.overhang_points += overhang_points;
         self.stats.obstacle_points += obstacle_points;
-        if self.cfg.clearance_m.is_finite() {
-            self.cut_overhangs(points);
+        (self.n_obstacle, self.ground_from, self.n_listed) = (front, back, n);
+        if self.cfg.clearance_m.is_finite() && self.cut_overhang_cells() {
+            self.cut_overhang_points(points);
         }
         let min = self.cfg.min_cell_points.max(1);
         // The image and its count over the marked cells only (the rest stays zero).
@@ -848,8 +891,9 @@ impl<'a> Detector<'a> {
     /// Points high above the ground over a vertical gap (or with nothing under them in their
     /// cell) become overhang points: per cell the lowest height voxel of the overhang is found
     /// from the voxel mask (kept in `closed`, free until the morphology) and cut from the
-    /// mask, then the points at or above it are flagged and taken out of the cell's count.
-    fn cut_overhangs(&mut self, points: &[Point]) {
+    /// mask; [`Detector::sort_points`] then flags the points at or above it and takes them
+    /// out of the cell's count. Returns whether any cell was cut.
+    fn cut_overhang_cells(&mut self) -> bool {
         let geom = *self.grid.geometry();
         const NO_CUT: u8 = u8::MAX;
         let zc = geom.z_cell_m();
@@ -892,27 +936,28 @@ impl<'a> Detector<'a> {
                 top = next;
             }
         }
-        if !any {
-            return;
-        }
+        any
+    }
+
+    /// The obstacle points cut by [`Detector::cut_overhang_cells`]: those at or above their
+    /// cell's cut level are flagged (they stay in the obstacle list; its readers skip them)
+    /// and taken out of the cell's count.
+    fn cut_overhang_points(&mut self, points: &[Point]) {
+        const NO_CUT: u8 = u8::MAX;
+        let geom = *self.grid.geometry();
         let closed = &*self.closed;
         let cell_points = &mut *self.cell_points;
+        let point_cell = &mut *self.point_cell;
         let mut cut_points = 0u32;
-        for (p, c) in points[..self.n_points]
-            .iter()
-            .zip(self.point_cell.iter_mut())
-        {
-            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+        for &i in &self.point_order[..self.n_obstacle] {
+            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get_mut(i as usize)) else {
                 continue;
-            }
+            };
             let cell = *c as usize;
             let (Some(&cut), Some(k)) = (closed.get(cell), cell_points.get_mut(cell)) else {
                 continue;
             };
-            if cut == NO_CUT {
-                continue;
-            }
-            if geom.z_level(p.z).is_none_or(|l| l >= cut as u32) {
+            if cut != NO_CUT && geom.z_level(p.z).is_none_or(|l| l >= cut as u32) {
                 *c |= NOT_OBSTACLE;
                 cut_points += 1;
                 *k = k.saturating_sub(1);
@@ -922,19 +967,23 @@ impl<'a> Detector<'a> {
         self.stats.overhang_points += cut_points;
     }
 
-    /// Stage 4b: closing of the occupancy image with the configured element.
+    /// Stage 4b: dilation of the occupancy image with the configured element, and its closing
+    /// when [`DetectConfig::closed_image`] asks for it.
     pub fn morphology(&mut self) {
         let geom = *self.grid.geometry();
         // Buffers were checked in `new`; on an impossible error fall back to the raw image.
-        if morph::close(
-            &geom,
-            &self.cfg.element,
-            self.occupancy,
-            self.closed,
-            &mut self.morph,
-        )
-        .is_err()
-        {
+        let done = if self.cfg.closed_image {
+            morph::close(
+                &geom,
+                &self.cfg.element,
+                self.occupancy,
+                self.closed,
+                &mut self.morph,
+            )
+        } else {
+            morph::dilate(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
+        };
+        if done.is_err() {
             let n = geom.len();
             self.closed[..n].copy_from_slice(&self.occupancy[..n]);
             self.morph.dilated[..n].copy_from_slice(&self.occupancy[..n]);
@@ -975,9 +1024,13 @@ impl<'a> Detector<'a> {
         // so the sums are the same, bit for bit.
         let mut cur = ClusterAcc::EMPTY;
         let mut cur_idx = usize::MAX;
-        for (p, c) in points[..self.n_points].iter().zip(self.point_cell.iter()) {
-            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+        let point_cell = &*self.point_cell;
+        for &i in &self.point_order[..self.n_obstacle] {
+            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get(i as usize)) else {
                 continue;
+            };
+            if *c & NOT_OBSTACLE != 0 {
+                continue; // cut as an overhang
             }
             let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l == NO_LABEL || l as usize > k {
@@ -1383,7 +1436,46 @@ impl<'a> Detector<'a> {
             }
         }
         self.label_stats.clusters = next as u16;
-        self.group_cells();
+        self.merge_ranges(k, &remap);
+    }
+
+    /// After the merge-back relabelled cluster `idx` (of `k`) to `remap[idx + 1]`, the cells
+    /// of every new label, grouped in label order as [`Detector::group_cells`] leaves them:
+    /// each new label's old ranges, copied in turn and, where more than one, sorted (each
+    /// range is row-major, so their merge is the row-major order the hull needs). O(cells)
+    /// plus a sort of the merged clusters' cells; the morphology's integral image is the
+    /// scratch (free by now).
+    fn merge_ranges(&mut self, k: usize, remap: &[u16; CLUSTERS_MAX_CLUSTERS + 1]) {
+        const END: u16 = u16::MAX;
+        // Per new label its old clusters, a list in ascending order (built backwards).
+        let mut head = [END; CLUSTERS_MAX_CLUSTERS + 1];
+        let mut link = [END; CLUSTERS_MAX_CLUSTERS];
+        let mut total = 0usize;
+        for idx in (0..k).rev() {
+            let l = usize::from(remap[idx + 1]);
+            link[idx] = head[l];
+            head[l] = idx as u16;
+            total = total.max(self.ranges[idx].1 as usize);
+        }
+        let scratch = &mut self.morph.integral[..total];
+        scratch.copy_from_slice(&self.stack[..total]);
+        let labels = self.label_stats.clusters as usize;
+        let mut at = 0usize;
+        for l in 1..=labels {
+            let from = at;
+            let mut g = head[l];
+            while g != END {
+                let (a, b) = self.ranges[g as usize];
+                let (a, b) = (a as usize, b as usize);
+                self.stack[at..at + (b - a)].copy_from_slice(&scratch[a..b]);
+                at += b - a;
+                g = link[g as usize];
+            }
+            if head[l] != END && link[usize::from(head[l])] != END {
+                self.stack[from..at].sort_unstable();
+            }
+            self.ranges[l - 1] = (from as u32, at as u32);
+        }
     }
 
     /// Of the person pieces `first..next` cut from cluster `idx` (cells `stack[start..end]`),
@@ -1487,22 +1579,46 @@ impl<'a> Detector<'a> {
 
     /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and
     /// `first..next`, group them again by label (each group keeps the row-major order) and
-    /// set their ranges. The morphology's integral image is the scratch (free by now).
+    /// set their ranges: a counting sort, one pass to count and one to place. The
+    /// morphology's integral image is the scratch (free by now).
     fn regroup(&mut self, idx: usize, start: usize, end: usize, first: u16, next: u16) {
         let m = end - start;
         let scratch = &mut self.morph.integral[..m];
         scratch.copy_from_slice(&self.stack[start..end]);
-        let mut at = start;
-        for label in core::iter::once(idx as u16 + 1).chain(first..next) {
-            let from = at;
-            for &c in scratch.iter() {
-                if self.labels[c as usize] == label {
-                    self.stack[at] = c;
-                    at += 1;
-                }
+        let own = idx as u16 + 1;
+        // Group 0 is `idx + 1`, group j + 1 is `first + j`; other labels are left out.
+        let groups = usize::from(next.saturating_sub(first)) + 1;
+        let group = |l: u16| -> Option<usize> {
+            if l == own {
+                Some(0)
+            } else if l >= first && l < next {
+                Some(usize::from(l - first) + 1)
+            } else {
+                None
             }
+        };
+        let mut at = [0u32; CLUSTERS_MAX_CLUSTERS + 2];
+        if groups >= at.len() {
+            return;
+        }
+        for &c in scratch.iter() {
+            if let Some(g) = group(self.labels[c as usize]) {
+                at[g + 1] += 1;
+            }
+        }
+        at[0] = start as u32;
+        for g in 0..groups {
+            at[g + 1] += at[g];
+        }
+        for (g, label) in core::iter::once(own).chain(first..next).enumerate() {
             if let Some(r) = self.ranges.get_mut(label as usize - 1) {
-                *r = (from as u32, at as u32);
+                *r = (at[g], at[g + 1]);
+            }
+        }
+        for &c in scratch.iter() {
+            if let Some(g) = group(self.labels[c as usize]) {
+                self.stack[at[g] as usize] = c;
+                at[g] += 1;
             }
         }
     }
@@ -1648,15 +1764,18 @@ impl<'a> Detector<'a> {
                 *st = n.div_ceil(kcap).max(1) as u32;
             }
         }
-        let n = self.n_points.min(points.len());
         // Locals, not fields, in the per-point loop (as in `occupancy`).
         let labels = &*self.labels;
         let fit_slot = &self.fit_slot;
         let (fit_seen, fit_taken) = (&mut self.fit_seen, &mut self.fit_taken);
         let (fit_stride, box_points) = (&self.fit_stride, &mut *self.box_points);
-        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
-            if *c == NO_CELL || *c & NOT_OBSTACLE != 0 {
+        let point_cell = &*self.point_cell;
+        for &i in &self.point_order[..self.n_obstacle] {
+            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get(i as usize)) else {
                 continue;
+            };
+            if *c & NOT_OBSTACLE != 0 {
+                continue; // cut as an overhang
             }
             let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
             if l == NO_LABEL {
@@ -1750,23 +1869,16 @@ impl<'a> Detector<'a> {
             return;
         }
         self.refuting[..m].fill(0);
-        let tol = self.ground.point_tol_m();
-        let heights = self.ground.heights();
-        let n = self.n_points.min(points.len());
         let refuting = &mut self.refuting;
-        for (p, c) in points[..n].iter().zip(self.point_cell.iter()) {
-            if *c == NO_CELL
-                || *c & NOT_OBSTACLE == 0
-                || p.x < lo[0]
-                || p.x > hi[0]
-                || p.y < lo[1]
-                || p.y > hi[1]
-            {
+        // The ground returns as the occupancy pass listed them (overhangs are not among
+        // them); each adds one to counts, so their order does not matter.
+        let ground = &self.point_order[self.ground_from.min(self.n_listed)..self.n_listed];
+        for &i in ground {
+            let Some(p) = points.get(i as usize) else {
                 continue;
-            }
-            let cell = (*c & !NOT_OBSTACLE) as usize;
-            if !heights.get(cell).is_some_and(|h| p.z <= h.height + tol) {
-                continue; // an overhang, not the ground
+            };
+            if p.x < lo[0] || p.x > hi[0] || p.y < lo[1] || p.y > hi[1] {
+                continue;
             }
             for (s, seen, done, r2) in &grown[..g] {
                 let (dx, dy) = (p.x - done.x, p.y - done.y);
@@ -1961,6 +2073,7 @@ fn front_view(acc: &ClusterAcc, b: &BoxModel) -> FrontView {
 #[cfg(feature = "std")]
 pub struct DetectorStorage {
     point_cell: std::vec::Vec<u32>,
+    point_order: std::vec::Vec<u32>,
     occupied_bits: std::vec::Vec<u64>,
     ground_cells: std::vec::Vec<GroundCell>,
     ground_patches: std::vec::Vec<GroundPatch>,
@@ -1986,6 +2099,7 @@ impl DetectorStorage {
         let cells = GRID_MAX_CELLS;
         Self {
             point_cell: std::vec![NO_CELL; FRAME_MAX_POINTS],
+            point_order: std::vec![0; FRAME_MAX_POINTS],
             occupied_bits: std::vec![0; GRID_MAX_CELLS.div_ceil(64)],
             ground_cells: std::vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
             ground_patches: std::vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN],
@@ -2008,6 +2122,7 @@ impl DetectorStorage {
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
         DetectorBuffers {
             point_cell: &mut self.point_cell,
+            point_order: &mut self.point_order,
             occupied_bits: &mut self.occupied_bits,
             ground_cells: &mut self.ground_cells,
             ground_patches: &mut self.ground_patches,

@@ -211,22 +211,38 @@ pub fn close(
     out: &mut [u8],
     scratch: &mut MorphScratch<'_>,
 ) -> Result<(), MorphError> {
-    close_via(geom, element, occupancy, out, scratch, false)
+    close_via(geom, element, occupancy, Some(out), scratch, false)
 }
 
-/// [`close`], on the summed-area path when `summed` (for comparing the two paths).
+/// The dilation of [`close`] alone, into `scratch.dilated` (the same image [`close`] leaves
+/// there): for a caller that needs the components of the dilated image but not the closed
+/// outline, which saves the erosion.
+///
+/// # Errors
+/// [`MorphError::ImageTooSmall`] when an image holds fewer than `geom.len()` cells.
+pub fn dilate(
+    geom: &GridGeometry,
+    element: &Element,
+    occupancy: &[u8],
+    scratch: &mut MorphScratch<'_>,
+) -> Result<(), MorphError> {
+    close_via(geom, element, occupancy, None, scratch, false)
+}
+
+/// [`close`] (the erosion into `out`; without `out` the dilation alone, [`dilate`]), on the
+/// summed-area path when `summed` (for comparing the two paths).
 fn close_via(
     geom: &GridGeometry,
     element: &Element,
     occupancy: &[u8],
-    out: &mut [u8],
+    out: Option<&mut [u8]>,
     scratch: &mut MorphScratch<'_>,
     summed: bool,
 ) -> Result<(), MorphError> {
     let (nx, ny) = (geom.nx(), geom.ny());
     let n = nx * ny;
     if occupancy.len() < n
-        || out.len() < n
+        || out.as_ref().is_some_and(|o| o.len() < n)
         || scratch.radius.len() < n
         || scratch.dilated.len() < n
         || scratch.integral.len() < (nx + 1) * (ny + 1)
@@ -520,12 +536,13 @@ fn row_op(
     (e0, e1)
 }
 
-/// The closing on bitsets, `scratch.radius` holding the run lists.
+/// The closing on bitsets, `scratch.radius` holding the run lists (the dilation alone
+/// without `out`).
 fn close_bits(
     nx: usize,
     ny: usize,
     occupancy: &[u8],
-    out: &mut [u8],
+    out: Option<&mut [u8]>,
     scratch: &mut MorphScratch<'_>,
 ) {
     let w = ny.div_ceil(32);
@@ -539,7 +556,6 @@ fn close_bits(
     let runs = &scratch.radius[..nx * RUN_SLOT];
     pack(occupancy, nx, ny, w, x);
     d.fill(0);
-    o.fill(0);
     let mut m = [0u32; ROW_WORDS];
     let m = &mut m[..w];
     let mut share = [0u32; ROW_WORDS];
@@ -596,6 +612,11 @@ fn close_bits(
             dd[w - 1] &= keep;
         }
     }
+    unpack(d, nx, ny, w, scratch.dilated);
+    let Some(out) = out else {
+        return;
+    };
+    o.fill(0);
     // Erosion: a cell of radius k stays when its square (outside the image counts as set)
     // is all set in the dilation.
     for k in 0..=127u16 {
@@ -635,17 +656,16 @@ fn close_bits(
             }
         }
     }
-    unpack(d, nx, ny, w, scratch.dilated);
     unpack(o, nx, ny, w, out);
 }
 
 /// The closing through a difference array and a summed-area table, `scratch.radius` holding
-/// the half-width of every cell.
+/// the half-width of every cell (the dilation alone without `out`).
 fn close_summed(
     nx: usize,
     ny: usize,
     occupancy: &[u8],
-    out: &mut [u8],
+    out: Option<&mut [u8]>,
     scratch: &mut MorphScratch<'_>,
 ) {
     let n = nx * ny;
@@ -689,6 +709,9 @@ fn close_summed(
             }
         }
     }
+    let Some(out) = out else {
+        return;
+    };
     // Erosion by gather, the adjoint of the scatter dilation: a cell is set when its own
     // element's square (clipped to the image: outside counts as occupied) is full. The pair
     // makes the closing extensive even where the element size changes from cell to cell.
@@ -877,6 +900,7 @@ mod tests {
         ];
         let mut bufs = Bufs::new();
         let mut bufs_ref = Bufs::new();
+        let mut bufs_dilate = Bufs::new();
         let mut seed = 1u64;
         for (x_min, x_max, y_min, y_max) in rois {
             let roi = Roi {
@@ -897,7 +921,7 @@ mod tests {
                     let mut st = bufs.scratch();
                     close(&g, &e, &occ, &mut out, &mut st).unwrap();
                     let mut st_ref = bufs_ref.scratch();
-                    close_via(&g, &e, &occ, &mut want, &mut st_ref, true).unwrap();
+                    close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true).unwrap();
                     let first = |a: &[u8], b: &[u8]| a.iter().zip(b).position(|(x, y)| x != y);
                     assert_eq!(
                         first(&st.dilated[..n], &st_ref.dilated[..n]),
@@ -914,6 +938,17 @@ mod tests {
                         g.ny()
                     );
                     assert!(occ.iter().zip(&out).all(|(a, b)| *a == 0 || *b == 1));
+                    // The dilation alone leaves the same dilated image, on both paths.
+                    for summed in [false, true] {
+                        let mut st_d = bufs_dilate.scratch();
+                        st_d.dilated[..n].fill(0x33);
+                        close_via(&g, &e, &occ, None, &mut st_d, summed).unwrap();
+                        assert_eq!(
+                            first(&st_d.dilated[..n], &st_ref.dilated[..n]),
+                            None,
+                            "dilate (summed {summed}), {roi:?} {e:?} {percent} %"
+                        );
+                    }
                 }
             }
         }
@@ -946,7 +981,7 @@ mod tests {
         let mut bufs_ref = Bufs::new();
         let mut st_ref = bufs_ref.scratch();
         let mut want = std::vec![0x5au8; n];
-        close_via(&g, &e, &occ, &mut want, &mut st_ref, true).unwrap();
+        close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true).unwrap();
         assert_eq!(out, want);
         // The default element on the same geometry runs on bitsets.
         close(&g, &Element::ADAPTIVE, &occ, &mut out, &mut st).unwrap();
