@@ -950,7 +950,8 @@ impl<'a> Detector<'a> {
         let point_cell = &mut *self.point_cell;
         let mut cut_points = 0u32;
         for &i in &self.point_order[..self.n_obstacle] {
-            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get_mut(i as usize)) else {
+            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get_mut(i as usize))
+            else {
                 continue;
             };
             let cell = *c as usize;
