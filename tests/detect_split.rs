@@ -11,6 +11,8 @@
 //! - a real pedestrian 0.3 m beside an L-shaped hedge: merged when the person pass's
 //!   clearance is judged against the whole hedge's rectangle, kept with the local window.
 //! - the merge-back joins some dev car's fragments again and puts no dev car in more pieces.
+//! - a real pedestrian 0.3 m before a hedge band with lone returns around it: merged by the
+//!   rectangle clearance, cut out by the structure rule; a 2.6 m post there is not.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
@@ -485,14 +487,7 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
         println!("SKIPPED: ../shared/data/lidar not found");
         return;
     };
-    let frames = kitti_frames(&d);
-    let (f, ped) = frames
-        .iter()
-        .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
-        .filter(|(_, l)| l.class == Class::Pedestrian && (5.0..18.0).contains(&l.center[0]))
-        .max_by_key(|(f, l)| cut_out(f, l).len())
-        .unwrap();
-    let ped_pts = cut_out(f, ped);
+    let (ped_pts, ped) = best_kitti_pedestrian(&d);
     let ground = -1.7;
     let bottom = ped.center[2] - ped.size[2] * 0.5;
     // Hedge: x 8–18 at y = -3, then x = 18 from y = -3 to 3.
@@ -521,6 +516,9 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
         split: Some(SplitConfig {
             person: Some(ugv_perception::perception::detect::PersonSplit {
                 clearance_window_m: w,
+                // The hedge (10 + 6 m) is longer than any road user: judged by the
+                // rectangle rule only without the structure rule.
+                structure_window_m: None,
                 ..Default::default()
             }),
             ..SplitConfig::default()
@@ -529,9 +527,124 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
     };
     let whole = run(with_window(f32::INFINITY), &points);
     assert_eq!(near(&whole, target[0], target[1], 1.0), 0, "{whole:?}");
-    let local = run(DetectConfig::default(), &points);
+    let local = run(with_window(3.0), &points);
     assert_eq!(near(&local, target[0], target[1], 1.0), 1, "{local:?}");
-    assert_eq!(run(with_window(3.0), &points), local);
+    let default = run(DetectConfig::default(), &points);
+    assert_eq!(near(&default, target[0], target[1], 1.0), 1, "{default:?}");
+}
+
+/// The dev frames' KITTI pedestrian 5–18 m ahead with the most points: its cut-out and label.
+fn best_kitti_pedestrian(d: &std::path::Path) -> (Vec<Point>, Labelled) {
+    let frames = kitti_frames(d);
+    let (f, ped) = frames
+        .iter()
+        .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
+        .filter(|(_, l)| l.class == Class::Pedestrian && (5.0..18.0).contains(&l.center[0]))
+        .max_by_key(|(f, l)| cut_out(f, l).len())
+        .unwrap();
+    (cut_out(f, ped), *ped)
+}
+
+/// A hedge 10 m long (x 8–18) whose face at y = −3 m the sensor sees up to 1.8 m and whose top
+/// it sees 1 m deep (a band, as vegetation and buildings look in the top view), on a flat
+/// ground at −1.7 m; `body` (feet at z = 0, centred on the origin) stands at x = 10.5 with its
+/// nearest point 0.3 m before the face, and with `strays` three lone returns lie 0.6–0.7 m
+/// around it on the sensor's side (clutter the dilation joins). Points and body centre.
+fn before_hedge(body: &[Point], strays: bool) -> (Vec<Point>, [f32; 2]) {
+    let ground = -1.7;
+    let mut points = flat_ground(ground);
+    for i in 0..=200 {
+        let x = 8.0 + 0.05 * i as f32;
+        for k in 0..18 {
+            points.push(Point::new(x, -3.0, ground + 0.1 * k as f32, 0.3));
+        }
+        for k in 1..=10 {
+            points.push(Point::new(x, -3.0 - 0.1 * k as f32, ground + 1.8, 0.3));
+        }
+    }
+    let min_y = body.iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
+    let dy = -3.0 + 0.3 - min_y;
+    let target = [10.5, dy];
+    points.extend(
+        body.iter()
+            .map(|p| Point::new(p.x + target[0], p.y + dy, p.z + ground, p.reflectance)),
+    );
+    if strays {
+        for (sx, sy) in [(-0.7, 0.35), (0.7, 0.35), (0.0, 0.65)] {
+            points.push(Point::new(
+                target[0] + sx,
+                target[1] + sy,
+                ground + 0.6,
+                0.3,
+            ));
+        }
+    }
+    (points, target)
+}
+
+/// Inside a component longer than any road user, a person piece's clearance is judged
+/// against the hull of the structure beside it (`PersonSplit::structure_window_m`): a real
+/// KITTI pedestrian 0.3 m before a hedge band, with three lone returns around it, is merged
+/// by the rectangle rule (the strays put it inside the rest's rectangle) and kept by the
+/// structure rule; a post 2.6 m tall in its place, which the rectangle rule (without strays)
+/// cuts out as a person, is not cut by the structure rule (no person is that tall).
+#[test]
+fn a_pedestrian_before_a_hedge_band_is_cut_out_but_not_a_post() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let (ped_pts, ped) = best_kitti_pedestrian(&d);
+    let bottom = ped.center[2] - ped.size[2] * 0.5;
+    let body: Vec<Point> = ped_pts
+        .iter()
+        .map(|p| {
+            Point::new(
+                p.x - ped.center[0],
+                p.y - ped.center[1],
+                p.z - bottom,
+                p.reflectance,
+            )
+        })
+        .collect();
+    let rectangle_rule = DetectConfig {
+        split: Some(SplitConfig {
+            person: Some(ugv_perception::perception::detect::PersonSplit {
+                structure_window_m: None,
+                ..Default::default()
+            }),
+            ..SplitConfig::default()
+        }),
+        ..DetectConfig::default()
+    };
+    let (points, target) = before_hedge(&body, true);
+    let before = run(rectangle_rule, &points);
+    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
+    let after = run(DetectConfig::default(), &points);
+    assert_eq!(near(&after, target[0], target[1], 1.0), 1, "{after:?}");
+    // A square post 0.3 m wide and 2.6 m tall on the person's spot, its faces sampled every
+    // 5 cm.
+    let mut post = Vec::new();
+    for i in 0..=6 {
+        for k in 0..=52 {
+            let (a, z) = (-0.15 + 0.05 * i as f32, 0.05 * k as f32);
+            post.extend([
+                Point::new(a, 0.15, z, 0.3),
+                Point::new(a, -0.15, z, 0.3),
+                Point::new(0.15, a, z, 0.3),
+                Point::new(-0.15, a, z, 0.3),
+            ]);
+        }
+    }
+    let (points, target) = before_hedge(&post, false);
+    let rect = run(rectangle_rule, &points);
+    assert_eq!(near(&rect, target[0], target[1], 0.5), 1, "{rect:?}");
+    let structure = run(DetectConfig::default(), &points);
+    assert_eq!(
+        near(&structure, target[0], target[1], 0.5),
+        0,
+        "{structure:?}"
+    );
 }
 
 /// Cars of the dev frames (all around, ≥ 100 points) and the obstacles centred in each's box

@@ -250,6 +250,25 @@ pub struct PersonSplit {
     /// building, whose rectangle as a whole would hold a person standing next to them, it
     /// is the outline of the stretch the person stands by. `f32::INFINITY`: the whole rest.
     pub clearance_window_m: f32,
+    /// In a component too large for any road user (its footprint wider than
+    /// [`SplitConfig::max_width_m`] or longer than [`SplitConfig::max_length_m`]: a wall, a
+    /// hedge, a building, vegetation), the clearance is measured instead to the convex hull
+    /// of what is left within this distance (m) of the piece's centre (default 1.2, one
+    /// person's largest footprint): the stretch of structure the person stands by, not the
+    /// rectangle of a 2-D blob of structure, which holds a person standing in any concave
+    /// part of it. Bits of the rest smaller than the piece that lie wholly within that
+    /// distance are left out (the person's own stray returns, lone returns of the structure:
+    /// through them the rectangle of before held most persons 0.2–0.5 m from a wall or a
+    /// hedge). `None`: the rectangle within [`PersonSplit::clearance_window_m`] there too
+    /// (`eval --no-structure-person`).
+    pub structure_window_m: Option<f32>,
+    /// A person piece cut from such a structure stands in the open beside it, so the sensor
+    /// sees it down to the shins: its lowest return is at most this high (m, default 0.5;
+    /// a chunk of foliage, a branch or the top of a hedge floats higher) …
+    pub structure_max_bottom_m: f32,
+    /// … and its highest at most this high (m, default 2.1: no person is taller; a post, a
+    /// trunk or a stretch of wall reaches higher).
+    pub structure_max_top_m: f32,
 }
 
 impl PersonSplit {
@@ -325,6 +344,9 @@ impl Default for PersonSplit {
             min_points: 10,
             min_clearance_m: 0.25,
             clearance_window_m: 3.0,
+            structure_window_m: Some(1.2),
+            structure_max_bottom_m: 0.5,
+            structure_max_top_m: 2.1,
         }
     }
 }
@@ -1123,12 +1145,14 @@ impl<'a> Detector<'a> {
         }
         self.label_stats.clusters = next - 1;
         if let Some(person) = split.person {
-            self.split_persons(&person, cap);
+            self.split_persons(&person, (split.max_length_m, split.max_width_m), cap);
         }
     }
 
-    /// The person pass ([`PersonSplit`]) over every cluster, after the coarse split.
-    fn split_persons(&mut self, person: &PersonSplit, cap: usize) {
+    /// The person pass ([`PersonSplit`]) over every cluster, after the coarse split; a
+    /// cluster whose footprint exceeds `one_user` (length, width: the coarse split's bounds)
+    /// is a structure ([`PersonSplit::structure_window_m`]).
+    fn split_persons(&mut self, person: &PersonSplit, one_user: (f32, f32), cap: usize) {
         let geom = *self.grid.geometry();
         let cell = geom.cell_m();
         let k = self.label_stats.clusters as usize;
@@ -1159,6 +1183,9 @@ impl<'a> Detector<'a> {
             let outline = person
                 .car_outline_m
                 .filter(|_| one_car || person.outline_on_every_component);
+            let structure = person
+                .structure_window_m
+                .filter(|_| rect.length > one_user.0 || rect.width > one_user.1);
             let (x, y) = geom.cell_center(self.stack[(start + end) / 2] as usize);
             let range = libm::hypotf(x, y);
             let per_piece = person.vertical_step_deg > 0.0;
@@ -1202,6 +1229,12 @@ impl<'a> Detector<'a> {
                         end,
                         (first_new, next),
                         clear,
+                        structure.map(|w| {
+                            (
+                                w,
+                                (person.structure_max_bottom_m, person.structure_max_top_m),
+                            )
+                        }),
                         (outline, person.max_extent_m),
                         &mut hull,
                     );
@@ -1394,6 +1427,11 @@ impl<'a> Detector<'a> {
     /// With `car` (length, width), a piece is also refused when its centre lies inside that
     /// rectangle completed from the rest's ([`PersonSplit::car_outline_m`]), and every piece
     /// when the rest (all of it) is no longer than `min_rest_m` (no car left to stand by).
+    /// With `structure` (window, (highest bottom, highest top): a component too large for
+    /// any road user, [`PersonSplit::structure_window_m`]), a piece is kept when its lowest
+    /// and highest returns lie within those heights and its centre lies `clear` m outside the
+    /// convex hull of the rest's cells within the window of it, leaving out the rest's bits
+    /// smaller than the piece that lie wholly inside that window.
     /// The others go back to `idx`; the kept ones are renumbered from `first`. Returns how
     /// many were kept. O(pieces × cells), at most 32 pieces.
     #[allow(clippy::too_many_arguments)]
@@ -1404,6 +1442,7 @@ impl<'a> Detector<'a> {
         end: usize,
         (first, next): (u16, u16),
         (clear, window): (f32, f32),
+        structure: Option<(f32, (f32, f32))>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         hull: &mut Hull,
     ) -> u16 {
@@ -1446,6 +1485,20 @@ impl<'a> Detector<'a> {
         }
         for (j, &(sx, sy, c)) in sums[..judged].iter().enumerate() {
             let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
+            let half = geom.cell_m() * 0.5;
+            if let Some((reach, (max_bottom, max_top))) = structure {
+                // Bits of the rest smaller than the piece itself, wholly near it, are not a
+                // surface it stands beside.
+                self.local_rest_hull(start, end, label, (cx, cy), reach, c, hull);
+                let standing = self
+                    .piece_heights(start, end, first + j as u16)
+                    .is_some_and(|(lo, hi)| lo <= max_bottom && hi <= max_top);
+                if standing && hull.clearance((cx, cy), half).is_none_or(|d| d >= clear) {
+                    map[j] = first + kept;
+                    kept += 1;
+                }
+                continue;
+            }
             // Cells are visited in row-major order, as the hull needs.
             hull.clear();
             let mut rc = geom.row_cursor();
@@ -1460,7 +1513,7 @@ impl<'a> Detector<'a> {
                 }
             }
             drop(ends);
-            let rest = hull.min_area_rect(geom.cell_m() * 0.5);
+            let rest = hull.min_area_rect(half);
             let within = |r: &Rect, margin: f32| {
                 let (px, py) = (cx - r.x, cy - r.y);
                 let (cs, sn) = (libm::cosf(r.yaw), libm::sinf(r.yaw));
@@ -1483,6 +1536,107 @@ impl<'a> Detector<'a> {
             }
         }
         kept
+    }
+
+    /// Lowest and highest return above the ground (m) of the cells labelled `label` among
+    /// `stack[start..end]`, the ground taken under the first of them; `None` when none has
+    /// a return or the ground is unknown there.
+    fn piece_heights(&self, start: usize, end: usize, label: u16) -> Option<(f32, f32)> {
+        let geom = self.grid.geometry();
+        let (mut z, mut first) = (0u64, None);
+        for &i in &self.stack[start..end] {
+            if self.labels[i as usize] == label {
+                z |= self.cell_bits[i as usize];
+                first = first.or(Some(i as usize));
+            }
+        }
+        let g = self.ground.ground_height(first?)?;
+        if z == 0 {
+            return None;
+        }
+        let lo = geom.z_of_level(z.trailing_zeros()) - g;
+        let hi = geom.z_of_level(63 - z.leading_zeros()) + geom.z_cell_m() - g;
+        Some((lo, hi))
+    }
+
+    /// Into `hull`: the cells labelled `label` among `stack[start..end]` within `reach` m
+    /// (at most 15 cells) of `at` in both axes, without the bits of fewer than `min_cells`
+    /// touching cells that lie wholly inside that window (a person's own stray returns, a
+    /// lone return of the structure: nothing a person stands beside). Row-major, as the hull
+    /// needs. O(cells + window); no allocation (window bitmaps and a fill list on the stack).
+    #[allow(clippy::too_many_arguments)]
+    fn local_rest_hull(
+        &self,
+        start: usize,
+        end: usize,
+        label: u16,
+        at: (f32, f32),
+        reach: f32,
+        min_cells: u32,
+        hull: &mut Hull,
+    ) {
+        const W: usize = 31;
+        hull.clear();
+        let geom = self.grid.geometry();
+        let Some(centre) = geom.cell_index(at.0, at.1) else {
+            return;
+        };
+        let (r0, c0) = geom.cell_rc(centre);
+        let h = (libm::floorf(reach / geom.cell_m()) as usize).min(W / 2);
+        let n = 2 * h + 1;
+        let (r_lo, c_lo) = (r0 as isize - h as isize, c0 as isize - h as isize);
+        let mut todo = [0u32; W];
+        for &i in &self.stack[start..end] {
+            if self.labels[i as usize] != label {
+                continue;
+            }
+            let (r, c) = geom.cell_rc(i as usize);
+            let (dr, dc) = (r as isize - r_lo, c as isize - c_lo);
+            if (0..n as isize).contains(&dr) && (0..n as isize).contains(&dc) {
+                todo[dr as usize] |= 1 << dc;
+            }
+        }
+        // Touching bits by a fill over the window; big ones or those reaching its edge stay.
+        let mut keep = [0u32; W];
+        let mut list = [(0u8, 0u8); W * W];
+        for r in 0..n {
+            while todo[r] != 0 {
+                let c = todo[r].trailing_zeros() as usize;
+                todo[r] &= !(1 << c);
+                list[0] = (r as u8, c as u8);
+                let (mut len, mut i, mut edge) = (1usize, 0usize, false);
+                while i < len {
+                    let (pr, pc) = (list[i].0 as usize, list[i].1 as usize);
+                    i += 1;
+                    edge |= pr == 0 || pr == n - 1 || pc == 0 || pc == n - 1;
+                    let cols = (0b111u32 << pc) >> 1;
+                    let (lo, hi) = (pr.saturating_sub(1), (pr + 1).min(n - 1));
+                    for (rr, line) in todo.iter_mut().enumerate().skip(lo).take(hi + 1 - lo) {
+                        let mut hits = *line & cols;
+                        *line &= !hits;
+                        while hits != 0 {
+                            list[len] = (rr as u8, hits.trailing_zeros() as u8);
+                            len += 1;
+                            hits &= hits - 1;
+                        }
+                    }
+                }
+                if edge || len >= min_cells as usize {
+                    for &(pr, pc) in &list[..len] {
+                        keep[pr as usize] |= 1 << pc;
+                    }
+                }
+            }
+        }
+        let mut ends = RowEnds::new(hull);
+        for (r, &bits) in keep[..n].iter().enumerate() {
+            let mut b = bits;
+            while b != 0 {
+                let c = b.trailing_zeros() as isize;
+                b &= b - 1;
+                ends.push(geom.rc_center((r_lo + r as isize) as f32, (c_lo + c) as f32));
+            }
+        }
     }
 
     /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and

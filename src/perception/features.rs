@@ -285,6 +285,37 @@ impl Hull {
         out
     }
 
+    /// How far `p` lies outside the hull of the squares of half-width `half` centred on the
+    /// points (m): the distance from `p` to the points' convex polygon (a point or a segment
+    /// when they are one or collinear) less `half`, negative inside (less the distance to
+    /// its boundary); `None` when no point was added.
+    pub fn clearance(&self, p: (f32, f32), half: f32) -> Option<f32> {
+        if self.points == 0 {
+            return None;
+        }
+        let v = self.vertices();
+        let n = v.len();
+        let to_segment = |a: (f32, f32), b: (f32, f32)| {
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            let len2 = dx * dx + dy * dy;
+            let t = if len2 > 0.0 {
+                (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            libm::hypotf(p.0 - a.0 - t * dx, p.1 - a.1 - t * dy)
+        };
+        let mut d = f32::INFINITY;
+        let mut inside = n >= 3;
+        for i in 0..n {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            d = d.min(to_segment(a, b));
+            // Counter-clockwise: inside lies left of every edge.
+            inside &= cross(a, b, p) >= 0.0;
+        }
+        Some(if inside { -d - half } else { d - half })
+    }
+
     /// The minimum-area rectangle holding the squares of half-width `half` centred on the
     /// points; `None` when no point was added.
     pub fn min_area_rect(&self, half: f32) -> Option<Rect> {
@@ -883,6 +914,38 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn clearance_is_the_distance_to_the_hull_signed() {
+        let fed = |pts: &[(f32, f32)]| {
+            let mut h = Hull::new();
+            let mut v = pts.to_vec();
+            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            for p in v {
+                h.push(p);
+            }
+            h
+        };
+        assert_eq!(Hull::new().clearance((0.0, 0.0), 0.05), None);
+        // One point, a segment, a square (2 × 2 m about the origin).
+        let one = fed(&[(1.0, 1.0)]);
+        assert!((one.clearance((4.0, 5.0), 0.0).unwrap() - 5.0).abs() < 1e-5);
+        let seg = fed(&[(0.0, 0.0), (2.0, 0.0)]);
+        assert!((seg.clearance((1.0, 0.5), 0.05).unwrap() - 0.45).abs() < 1e-5);
+        assert!((seg.clearance((3.0, 0.0), 0.0).unwrap() - 1.0).abs() < 1e-5);
+        let sq = fed(&[
+            (-1.0, -1.0),
+            (-1.0, 1.0),
+            (1.0, -1.0),
+            (1.0, 1.0),
+            (0.0, 0.3),
+        ]);
+        assert!((sq.clearance((1.5, 0.0), 0.05).unwrap() - 0.45).abs() < 1e-5);
+        assert!((sq.clearance((2.0, 2.0), 0.0).unwrap() - 2f32.sqrt()).abs() < 1e-5);
+        // Inside: minus the distance to the nearest edge, less the cells' half-width.
+        assert!((sq.clearance((0.5, 0.0), 0.05).unwrap() + 0.55).abs() < 1e-5);
+        assert!((sq.clearance((0.0, 0.0), 0.0).unwrap() + 1.0).abs() < 1e-5);
     }
 
     #[test]

@@ -141,6 +141,16 @@ struct Args {
     /// footprint is that of one car (`PersonSplit::outline_on_every_component`).
     #[arg(long)]
     person_outline_everywhere: bool,
+    /// Person pass: in a component too large for any road user, measure a person piece's
+    /// clearance to the convex hull of what is left within this many m of it
+    /// (`PersonSplit::structure_window_m`; default the pass's).
+    #[arg(long)]
+    structure_window: Option<f32>,
+    /// Ablation: in components too large for any road user, the person pass's clearance
+    /// against the rest's rectangle as in any other component
+    /// (`PersonSplit::structure_window_m` = None).
+    #[arg(long)]
+    no_structure_person: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -936,6 +946,19 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_merge_back {
         cfg.merge_back = None;
+    }
+    if let Some(v) = a.structure_window {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("--structure-window must be a positive number of m");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.structure_window_m = Some(v);
+        }
+    }
+    if a.no_structure_person {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.structure_window_m = None;
+        }
     }
     if a.person_outline_everywhere {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
