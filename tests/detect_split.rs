@@ -5,7 +5,8 @@
 //! - a pedestrian under an awning (synthetic): the overhang cut keeps the pedestrian's box;
 //! - the same pedestrian 0.25 m from the car, closer than the coarse pass's gap: one obstacle
 //!   without the person pass, two with it;
-//! - no labelled car of the dev set is split into more obstacles than without the pass;
+//! - no labelled car of the dev set is split into more obstacles than without the pass,
+//!   counted by obstacles centred in its box and (fairer) by obstacles holding its own points;
 //! - a short person at 24 m beside a wall, as a 32-beam sensor sees it (top return 1.05 m):
 //!   lost with the fixed person gates, kept with the range-dependent ones.
 //! - a real pedestrian 0.3 m beside an L-shaped hedge: merged when the person pass's
@@ -302,6 +303,73 @@ fn no_labelled_car_is_split_by_the_second_pass() {
         }
     }
     assert!(cars >= 20, "{cars} cars checked");
+}
+
+/// Kept obstacles holding a car's own points (obstacle points inside its label box): those
+/// with at least max(10, a tenth) of them, for `cfg` on frame `f`. A neighbour separated off
+/// the car, which the centre count of `no_labelled_car_is_split_by_the_second_pass` counts
+/// as a piece, holds none of them.
+fn pieces_by_own_points(cfg: DetectConfig, f: &LabelledFrame, cars: &[Labelled]) -> Vec<usize> {
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+    det.process(&f.points);
+    let kept: Vec<u16> = det.obstacles().iter().map(|o| o.cluster).collect();
+    cars.iter()
+        .map(|l| {
+            let mut per_label = std::collections::BTreeMap::<u16, usize>::new();
+            for (i, p) in f.points.iter().enumerate() {
+                let label = det.point_label(i);
+                if l.contains(p) && kept.contains(&label) {
+                    *per_label.entry(label).or_default() += 1;
+                }
+            }
+            let own: usize = per_label.values().sum();
+            per_label
+                .values()
+                .filter(|&&n| n >= 10.max(own / 10))
+                .count()
+        })
+        .collect()
+}
+
+/// The fairer guard: no dev car (all around, ≥ 100 points) has its own points in more kept
+/// obstacles with the split passes than without them.
+#[test]
+fn no_labelled_car_s_own_points_are_split_by_the_second_pass() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let frames = kitti_and_argoverse_frames(&d);
+    let cfg = all_around(DetectConfig::default());
+    let mut checked = 0;
+    for f in &frames {
+        let cars: Vec<Labelled> = f
+            .labels
+            .iter()
+            .filter(|l| {
+                l.class == Class::Car
+                    && l.count_inside(&f.points) >= 100
+                    && l.center[0].abs() <= 19.0
+                    && l.center[1].abs() <= 19.0
+            })
+            .copied()
+            .collect();
+        let with = pieces_by_own_points(cfg, f, &cars);
+        let without = pieces_by_own_points(DetectConfig { split: None, ..cfg }, f, &cars);
+        for ((l, a), b) in cars.iter().zip(&with).zip(&without) {
+            checked += 1;
+            assert!(
+                *a <= (*b).max(1),
+                "{}/{}: car at ({:.1}, {:.1}): its points in {a} obstacles (without the pass {b})",
+                f.source,
+                f.name,
+                l.center[0],
+                l.center[1],
+            );
+        }
+    }
+    assert!(checked >= 20, "{checked} cars checked");
 }
 
 /// Surface points of an axis-aligned box (sides and top every 0.1 m) on the ground at `z0`.
