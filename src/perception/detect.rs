@@ -382,6 +382,10 @@ pub struct MergeBack {
     pub max_length_m: f32,
     /// Widest footprint of a merged pair (m, default 2.0).
     pub max_width_m: f32,
+    /// The reach is at least this (m, default 0: the element's alone): a car's side returns
+    /// nothing from its windows or dark paint, so a thinned sensor sees it as pieces up to a
+    /// window's length apart (measured with the flatter element, not taken).
+    pub min_reach_m: f32,
 }
 
 impl Default for MergeBack {
@@ -395,6 +399,7 @@ impl Default for MergeBack {
             },
             max_length_m: 5.0,
             max_width_m: 2.0,
+            min_reach_m: 0.0,
         }
     }
 }
@@ -1333,7 +1338,8 @@ impl<'a> Detector<'a> {
                     libm::hypotf(x, y)
                 };
                 let range = near(&bi).min(near(&bj));
-                let reach = 2 * u32::from(mb.reach.radius_cells(range, cell)) + 1;
+                let reach = (2 * u32::from(mb.reach.radius_cells(range, cell)) + 1)
+                    .max(libm::floorf(mb.min_reach_m / cell) as u32);
                 if dr.max(dc) > reach {
                     continue;
                 }

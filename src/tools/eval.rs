@@ -128,6 +128,10 @@ struct Args {
     /// joined again).
     #[arg(long)]
     no_merge_back: bool,
+    /// Merge-back: join pairs up to at least this far apart (m; `MergeBack::min_reach_m`,
+    /// default 0: the former element's reach alone).
+    #[arg(long)]
+    merge_min_reach: Option<f32>,
     /// Person pass: join cells across at least this gap (m) when looking for person pieces
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
@@ -942,6 +946,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.gap_m = v;
+        }
+    }
+    if let Some(v) = a.merge_min_reach {
+        if !(v.is_finite() && (0.0..=3.0).contains(&v)) {
+            bail!("--merge-min-reach must be a number of m in 0..=3");
+        }
+        if let Some(mb) = cfg.merge_back.as_mut() {
+            mb.min_reach_m = v;
         }
     }
     if a.no_merge_back {
