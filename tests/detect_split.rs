@@ -255,6 +255,14 @@ fn a_pedestrian_under_an_awning_keeps_its_own_box() {
     assert!((ped[0].bbox.height - 1.7).abs() < 0.3, "{:?}", ped[0]);
 }
 
+/// A dev car the guards check: at least 100 points, its centre within 19 m all around.
+fn guarded_car(f: &LabelledFrame, l: &Labelled) -> bool {
+    l.class == Class::Car
+        && l.count_inside(&f.points) >= 100
+        && l.center[0].abs() <= 19.0
+        && l.center[1].abs() <= 19.0
+}
+
 #[test]
 fn no_labelled_car_is_split_by_the_second_pass() {
     let Some(d) = data_dir() else {
@@ -273,13 +281,7 @@ fn no_labelled_car_is_split_by_the_second_pass() {
             },
             &f.points,
         );
-        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
-            if l.count_inside(&f.points) < 100
-                || l.center[0].abs() > 19.0
-                || l.center[1].abs() > 19.0
-            {
-                continue;
-            }
+        for l in f.labels.iter().filter(|l| guarded_car(f, l)) {
             cars += 1;
             let grown = Labelled {
                 size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
@@ -347,12 +349,7 @@ fn no_labelled_car_s_own_points_are_split_by_the_second_pass() {
         let cars: Vec<Labelled> = f
             .labels
             .iter()
-            .filter(|l| {
-                l.class == Class::Car
-                    && l.count_inside(&f.points) >= 100
-                    && l.center[0].abs() <= 19.0
-                    && l.center[1].abs() <= 19.0
-            })
+            .filter(|l| guarded_car(f, l))
             .copied()
             .collect();
         let with = pieces_by_own_points(cfg, f, &cars);
@@ -726,13 +723,7 @@ fn pieces_per_car(cfg: DetectConfig) -> Vec<usize> {
     let mut out = Vec::new();
     for f in &frames {
         let obs = run(cfg, &f.points);
-        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
-            if l.count_inside(&f.points) < 100
-                || l.center[0].abs() > 19.0
-                || l.center[1].abs() > 19.0
-            {
-                continue;
-            }
+        for l in f.labels.iter().filter(|l| guarded_car(f, l)) {
             let grown = Labelled {
                 size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
                 ..*l
