@@ -5,12 +5,15 @@
 //! - a pedestrian under an awning (synthetic): the overhang cut keeps the pedestrian's box;
 //! - the same pedestrian 0.25 m from the car, closer than the coarse pass's gap: one obstacle
 //!   without the person pass, two with it;
-//! - no labelled car of the dev set is split into more obstacles than without the pass;
+//! - no labelled car of the dev set is split into more obstacles than without the pass,
+//!   counted by obstacles centred in its box and (fairer) by obstacles holding its own points;
 //! - a short person at 24 m beside a wall, as a 32-beam sensor sees it (top return 1.05 m):
 //!   lost with the fixed person gates, kept with the range-dependent ones.
 //! - a real pedestrian 0.3 m beside an L-shaped hedge: merged when the person pass's
 //!   clearance is judged against the whole hedge's rectangle, kept with the local window.
 //! - the merge-back joins some dev car's fragments again and puts no dev car in more pieces.
+//! - a real pedestrian 0.3 m before a hedge band with lone returns around it: merged by the
+//!   rectangle clearance, cut out by the structure rule; a 2.6 m post there is not.
 //!
 //! Reads KITTI / Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`;
 //! prints SKIPPED and passes when they are absent.
@@ -252,6 +255,14 @@ fn a_pedestrian_under_an_awning_keeps_its_own_box() {
     assert!((ped[0].bbox.height - 1.7).abs() < 0.3, "{:?}", ped[0]);
 }
 
+/// A dev car the guards check: at least 100 points, its centre within 19 m all around.
+fn guarded_car(f: &LabelledFrame, l: &Labelled) -> bool {
+    l.class == Class::Car
+        && l.count_inside(&f.points) >= 100
+        && l.center[0].abs() <= 19.0
+        && l.center[1].abs() <= 19.0
+}
+
 #[test]
 fn no_labelled_car_is_split_by_the_second_pass() {
     let Some(d) = data_dir() else {
@@ -270,13 +281,7 @@ fn no_labelled_car_is_split_by_the_second_pass() {
             },
             &f.points,
         );
-        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
-            if l.count_inside(&f.points) < 100
-                || l.center[0].abs() > 19.0
-                || l.center[1].abs() > 19.0
-            {
-                continue;
-            }
+        for l in f.labels.iter().filter(|l| guarded_car(f, l)) {
             cars += 1;
             let grown = Labelled {
                 size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
@@ -300,6 +305,68 @@ fn no_labelled_car_is_split_by_the_second_pass() {
         }
     }
     assert!(cars >= 20, "{cars} cars checked");
+}
+
+/// Kept obstacles holding a car's own points (obstacle points inside its label box): those
+/// with at least max(10, a tenth) of them, for `cfg` on frame `f`. A neighbour separated off
+/// the car, which the centre count of `no_labelled_car_is_split_by_the_second_pass` counts
+/// as a piece, holds none of them.
+fn pieces_by_own_points(cfg: DetectConfig, f: &LabelledFrame, cars: &[Labelled]) -> Vec<usize> {
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+    det.process(&f.points);
+    let kept: Vec<u16> = det.obstacles().iter().map(|o| o.cluster).collect();
+    cars.iter()
+        .map(|l| {
+            let mut per_label = std::collections::BTreeMap::<u16, usize>::new();
+            for (i, p) in f.points.iter().enumerate() {
+                let label = det.point_label(i);
+                if l.contains(p) && kept.contains(&label) {
+                    *per_label.entry(label).or_default() += 1;
+                }
+            }
+            let own: usize = per_label.values().sum();
+            per_label
+                .values()
+                .filter(|&&n| n >= 10.max(own / 10))
+                .count()
+        })
+        .collect()
+}
+
+/// The fairer guard: no dev car (all around, ≥ 100 points) has its own points in more kept
+/// obstacles with the split passes than without them.
+#[test]
+fn no_labelled_car_s_own_points_are_split_by_the_second_pass() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let frames = kitti_and_argoverse_frames(&d);
+    let cfg = all_around(DetectConfig::default());
+    let mut checked = 0;
+    for f in &frames {
+        let cars: Vec<Labelled> = f
+            .labels
+            .iter()
+            .filter(|l| guarded_car(f, l))
+            .copied()
+            .collect();
+        let with = pieces_by_own_points(cfg, f, &cars);
+        let without = pieces_by_own_points(DetectConfig { split: None, ..cfg }, f, &cars);
+        for ((l, a), b) in cars.iter().zip(&with).zip(&without) {
+            checked += 1;
+            assert!(
+                *a <= (*b).max(1),
+                "{}/{}: car at ({:.1}, {:.1}): its points in {a} obstacles (without the pass {b})",
+                f.source,
+                f.name,
+                l.center[0],
+                l.center[1],
+            );
+        }
+    }
+    assert!(checked >= 20, "{checked} cars checked");
 }
 
 /// Surface points of an axis-aligned box (sides and top every 0.1 m) on the ground at `z0`.
@@ -485,14 +552,7 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
         println!("SKIPPED: ../shared/data/lidar not found");
         return;
     };
-    let frames = kitti_frames(&d);
-    let (f, ped) = frames
-        .iter()
-        .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
-        .filter(|(_, l)| l.class == Class::Pedestrian && (5.0..18.0).contains(&l.center[0]))
-        .max_by_key(|(f, l)| cut_out(f, l).len())
-        .unwrap();
-    let ped_pts = cut_out(f, ped);
+    let (ped_pts, ped) = best_kitti_pedestrian(&d);
     let ground = -1.7;
     let bottom = ped.center[2] - ped.size[2] * 0.5;
     // Hedge: x 8–18 at y = -3, then x = 18 from y = -3 to 3.
@@ -521,6 +581,9 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
         split: Some(SplitConfig {
             person: Some(ugv_perception::perception::detect::PersonSplit {
                 clearance_window_m: w,
+                // The hedge (10 + 6 m) is longer than any road user: judged by the
+                // rectangle rule only without the structure rule.
+                structure_window_m: None,
                 ..Default::default()
             }),
             ..SplitConfig::default()
@@ -529,9 +592,124 @@ fn a_pedestrian_beside_a_hedge_round_a_corner_is_kept() {
     };
     let whole = run(with_window(f32::INFINITY), &points);
     assert_eq!(near(&whole, target[0], target[1], 1.0), 0, "{whole:?}");
-    let local = run(DetectConfig::default(), &points);
+    let local = run(with_window(3.0), &points);
     assert_eq!(near(&local, target[0], target[1], 1.0), 1, "{local:?}");
-    assert_eq!(run(with_window(3.0), &points), local);
+    let default = run(DetectConfig::default(), &points);
+    assert_eq!(near(&default, target[0], target[1], 1.0), 1, "{default:?}");
+}
+
+/// The dev frames' KITTI pedestrian 5–18 m ahead with the most points: its cut-out and label.
+fn best_kitti_pedestrian(d: &std::path::Path) -> (Vec<Point>, Labelled) {
+    let frames = kitti_frames(d);
+    let (f, ped) = frames
+        .iter()
+        .flat_map(|f| f.labels.iter().map(move |l| (f, l)))
+        .filter(|(_, l)| l.class == Class::Pedestrian && (5.0..18.0).contains(&l.center[0]))
+        .max_by_key(|(f, l)| cut_out(f, l).len())
+        .unwrap();
+    (cut_out(f, ped), *ped)
+}
+
+/// A hedge 10 m long (x 8–18) whose face at y = −3 m the sensor sees up to 1.8 m and whose top
+/// it sees 1 m deep (a band, as vegetation and buildings look in the top view), on a flat
+/// ground at −1.7 m; `body` (feet at z = 0, centred on the origin) stands at x = 10.5 with its
+/// nearest point 0.3 m before the face, and with `strays` three lone returns lie 0.6–0.7 m
+/// around it on the sensor's side (clutter the dilation joins). Points and body centre.
+fn before_hedge(body: &[Point], strays: bool) -> (Vec<Point>, [f32; 2]) {
+    let ground = -1.7;
+    let mut points = flat_ground(ground);
+    for i in 0..=200 {
+        let x = 8.0 + 0.05 * i as f32;
+        for k in 0..18 {
+            points.push(Point::new(x, -3.0, ground + 0.1 * k as f32, 0.3));
+        }
+        for k in 1..=10 {
+            points.push(Point::new(x, -3.0 - 0.1 * k as f32, ground + 1.8, 0.3));
+        }
+    }
+    let min_y = body.iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
+    let dy = -3.0 + 0.3 - min_y;
+    let target = [10.5, dy];
+    points.extend(
+        body.iter()
+            .map(|p| Point::new(p.x + target[0], p.y + dy, p.z + ground, p.reflectance)),
+    );
+    if strays {
+        for (sx, sy) in [(-0.7, 0.35), (0.7, 0.35), (0.0, 0.65)] {
+            points.push(Point::new(
+                target[0] + sx,
+                target[1] + sy,
+                ground + 0.6,
+                0.3,
+            ));
+        }
+    }
+    (points, target)
+}
+
+/// Inside a component longer than any road user, a person piece's clearance is judged
+/// against the hull of the structure beside it (`PersonSplit::structure_window_m`): a real
+/// KITTI pedestrian 0.3 m before a hedge band, with three lone returns around it, is merged
+/// by the rectangle rule (the strays put it inside the rest's rectangle) and kept by the
+/// structure rule; a post 2.6 m tall in its place, which the rectangle rule (without strays)
+/// cuts out as a person, is not cut by the structure rule (no person is that tall).
+#[test]
+fn a_pedestrian_before_a_hedge_band_is_cut_out_but_not_a_post() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar not found");
+        return;
+    };
+    let (ped_pts, ped) = best_kitti_pedestrian(&d);
+    let bottom = ped.center[2] - ped.size[2] * 0.5;
+    let body: Vec<Point> = ped_pts
+        .iter()
+        .map(|p| {
+            Point::new(
+                p.x - ped.center[0],
+                p.y - ped.center[1],
+                p.z - bottom,
+                p.reflectance,
+            )
+        })
+        .collect();
+    let rectangle_rule = DetectConfig {
+        split: Some(SplitConfig {
+            person: Some(ugv_perception::perception::detect::PersonSplit {
+                structure_window_m: None,
+                ..Default::default()
+            }),
+            ..SplitConfig::default()
+        }),
+        ..DetectConfig::default()
+    };
+    let (points, target) = before_hedge(&body, true);
+    let before = run(rectangle_rule, &points);
+    assert_eq!(near(&before, target[0], target[1], 1.0), 0, "{before:?}");
+    let after = run(DetectConfig::default(), &points);
+    assert_eq!(near(&after, target[0], target[1], 1.0), 1, "{after:?}");
+    // A square post 0.3 m wide and 2.6 m tall on the person's spot, its faces sampled every
+    // 5 cm.
+    let mut post = Vec::new();
+    for i in 0..=6 {
+        for k in 0..=52 {
+            let (a, z) = (-0.15 + 0.05 * i as f32, 0.05 * k as f32);
+            post.extend([
+                Point::new(a, 0.15, z, 0.3),
+                Point::new(a, -0.15, z, 0.3),
+                Point::new(0.15, a, z, 0.3),
+                Point::new(-0.15, a, z, 0.3),
+            ]);
+        }
+    }
+    let (points, target) = before_hedge(&post, false);
+    let rect = run(rectangle_rule, &points);
+    assert_eq!(near(&rect, target[0], target[1], 0.5), 1, "{rect:?}");
+    let structure = run(DetectConfig::default(), &points);
+    assert_eq!(
+        near(&structure, target[0], target[1], 0.5),
+        0,
+        "{structure:?}"
+    );
 }
 
 /// Cars of the dev frames (all around, ≥ 100 points) and the obstacles centred in each's box
@@ -545,13 +723,7 @@ fn pieces_per_car(cfg: DetectConfig) -> Vec<usize> {
     let mut out = Vec::new();
     for f in &frames {
         let obs = run(cfg, &f.points);
-        for l in f.labels.iter().filter(|l| l.class == Class::Car) {
-            if l.count_inside(&f.points) < 100
-                || l.center[0].abs() > 19.0
-                || l.center[1].abs() > 19.0
-            {
-                continue;
-            }
+        for l in f.labels.iter().filter(|l| guarded_car(f, l)) {
             let grown = Labelled {
                 size: [l.size[0] + 0.6, l.size[1] + 0.6, l.size[2] + 0.6],
                 ..*l

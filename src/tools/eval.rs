@@ -128,6 +128,10 @@ struct Args {
     /// joined again).
     #[arg(long)]
     no_merge_back: bool,
+    /// Merge-back: join pairs up to at least this far apart (m; `MergeBack::min_reach_m`,
+    /// default 0: the former element's reach alone).
+    #[arg(long)]
+    merge_min_reach: Option<f32>,
     /// Person pass: join cells across at least this gap (m) when looking for person pieces
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
@@ -141,6 +145,16 @@ struct Args {
     /// footprint is that of one car (`PersonSplit::outline_on_every_component`).
     #[arg(long)]
     person_outline_everywhere: bool,
+    /// Person pass: in a component too large for any road user, measure a person piece's
+    /// clearance to the convex hull of what is left within this many m of it
+    /// (`PersonSplit::structure_window_m`; default the pass's).
+    #[arg(long)]
+    structure_window: Option<f32>,
+    /// Ablation: in components too large for any road user, the person pass's clearance
+    /// against the rest's rectangle as in any other component
+    /// (`PersonSplit::structure_window_m` = None).
+    #[arg(long)]
+    no_structure_person: bool,
     /// Ablation: no overhang cut (points high above a vertical gap stay obstacle points).
     #[arg(long)]
     no_overhang: bool,
@@ -934,8 +948,29 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             ps.gap_m = v;
         }
     }
+    if let Some(v) = a.merge_min_reach {
+        if !(v.is_finite() && (0.0..=3.0).contains(&v)) {
+            bail!("--merge-min-reach must be a number of m in 0..=3");
+        }
+        if let Some(mb) = cfg.merge_back.as_mut() {
+            mb.min_reach_m = v;
+        }
+    }
     if a.no_merge_back {
         cfg.merge_back = None;
+    }
+    if let Some(v) = a.structure_window {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("--structure-window must be a positive number of m");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.structure_window_m = Some(v);
+        }
+    }
+    if a.no_structure_person {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.structure_window_m = None;
+        }
     }
     if a.person_outline_everywhere {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
