@@ -789,17 +789,25 @@ pub fn load_all(root: &Path) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     load_all_with(root, true, Views::DEFAULT)
 }
 
-/// The training objects of `profile`: [`load_all`], and for the off-road profile also the
-/// simulator's clusters of rock, trunk, shrub and water ([`super::sim_data`]; the urban
-/// network is trained on real data only).
+/// The training objects of `profile`: [`load_all`], and the simulator's clusters: for the
+/// off-road profile of rock, trunk, shrub and water ([`super::sim_data::offroad_clusters`]),
+/// for the urban profile of cars, pedestrians, cyclists and *other* on random streets as the
+/// four-line MRS1104 sees them ([`super::sim_data::urban_clusters`],
+/// [`super::sim_data::URBAN_WORLDS`] streets).
 ///
 /// # Errors
 /// As [`load_all`]; a detector configuration the budget refuses.
 pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
-    load_for_with(root, profile, Views::DEFAULT)
+    load_for_with(
+        root,
+        profile,
+        Views::DEFAULT,
+        super::sim_data::URBAN_WORLDS,
+    )
 }
 
-/// [`load_for`] with `views` resampled views per cut-out ([`push_views`]; 0: none).
+/// [`load_for`] with `views` resampled views per cut-out ([`push_views`]; 0: none) and
+/// `urban_sim_worlds` simulated streets for the urban profile (0: real data only).
 ///
 /// # Errors
 /// As [`load_for`].
@@ -807,10 +815,12 @@ pub fn load_for_with(
     root: &Path,
     profile: Profile,
     views: Views,
+    urban_sim_worlds: u64,
 ) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let (mut out, stats, missing) = load_all_with(root, true, views)?;
-    if profile == Profile::OffRoad {
-        super::sim_data::offroad_clusters(&mut out)?;
+    match profile {
+        Profile::OffRoad => super::sim_data::offroad_clusters(&mut out)?,
+        Profile::Urban => super::sim_data::urban_clusters(urban_sim_worlds, &mut out)?,
     }
     Ok((out, stats, missing))
 }

@@ -105,6 +105,15 @@ struct Args {
     /// step, in units of each input's spread (0: none, as before).
     #[arg(long, default_value_t = network::INPUT_NOISE)]
     input_noise: f32,
+    /// Random simulated streets whose MRS1104 clusters the urban network is also trained on
+    /// (`sim_data::urban_clusters`; never left out, never scored in the left-out figures);
+    /// 0 for real data only (before; for comparison).
+    #[arg(long, default_value_t = sim_data::URBAN_WORLDS)]
+    urban_sim_worlds: u64,
+    /// Total draw weight of the simulator's clusters relative to one real data set (1:
+    /// alike, as the off-road profile has always drawn them).
+    #[arg(long, default_value_t = 1.0)]
+    sim_share: f32,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -450,6 +459,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             per_cut_out: a.views,
             reach_m: a.view_reach,
         },
+        a.urban_sim_worlds,
     )?;
     if a.parked_as_cyclists {
         for s in samples
@@ -505,6 +515,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         calibrate_discounted: !a.calibrate_before_discount,
         average_last: a.average_last,
         input_noise: a.input_noise,
+        sim_share: a.sim_share,
         ..Default::default()
     };
     println!(
@@ -607,6 +618,22 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             profile
         )
     );
+    // With simulator clusters in the pooled split: its real and simulated held-out objects
+    // apart (the real ones compare with a network trained without the simulator).
+    let (te_sim, te_real): (Vec<usize>, Vec<usize>) = te
+        .iter()
+        .partition(|&&i| samples[i].source == sim_data::SOURCE);
+    if !te_sim.is_empty() {
+        for (name, idx) in [
+            ("pooled, real data sets only", &te_real),
+            ("pooled, simulator only", &te_sim),
+        ] {
+            println!(
+                "{}",
+                accuracy_row(name, &dep.quant, &samples, idx, profile)
+            );
+        }
+    }
     if a.lodo {
         for (left, o) in &dep.lodo {
             let te: Vec<usize> = (0..samples.len())

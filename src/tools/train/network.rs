@@ -122,6 +122,9 @@ pub struct TrainConfig {
     /// training step (0: none): the boundary between classes is learned for a neighbourhood
     /// of each object, not for its exact measurements.
     pub input_noise: f32,
+    /// Total draw weight of the simulator's clusters relative to one real data set (with
+    /// [`TrainConfig::balance`]; 1: alike).
+    pub sim_share: f32,
 }
 
 impl Default for TrainConfig {
@@ -140,6 +143,7 @@ impl Default for TrainConfig {
             calibrate_discounted: true,
             average_last: AVERAGE_LAST_EPOCHS,
             input_noise: INPUT_NOISE,
+            sim_share: 1.0,
         }
     }
 }
@@ -722,6 +726,12 @@ pub const CLASS_BALANCE_EXPONENT: f64 = 0.5;
 /// Draw weights of training samples `(source, class)`: every data set weighs the same in
 /// total, and within one, class `c` with `n_c` samples weighs `n_c^CLASS_BALANCE_EXPONENT`.
 pub fn balance_weights(items: &[(&str, usize)]) -> Vec<f32> {
+    balance_weights_with(items, 1.0)
+}
+
+/// [`balance_weights`] with the simulator's clusters (source [`super::sim_data::SOURCE`])
+/// weighing `sim_share` times as much in total as one real data set.
+pub fn balance_weights_with(items: &[(&str, usize)], sim_share: f64) -> Vec<f32> {
     use std::collections::BTreeMap;
     let mut cell: BTreeMap<(&str, usize), usize> = BTreeMap::new();
     for &(s, c) in items {
@@ -731,7 +741,15 @@ pub fn balance_weights(items: &[(&str, usize)]) -> Vec<f32> {
     for (&(s, _), &n) in &cell {
         *per_source.entry(s).or_default() += (n as f64).powf(CLASS_BALANCE_EXPONENT);
     }
-    let sources = per_source.len().max(1) as f64;
+    let share = |s: &str| {
+        if s == super::sim_data::SOURCE {
+            sim_share.max(0.0)
+        } else {
+            1.0
+        }
+    };
+    let sources: f64 = per_source.keys().map(|s| share(s)).sum::<f64>();
+    let sources = if sources > 0.0 { sources } else { 1.0 };
     let n = items.len() as f64;
     items
         .iter()
@@ -739,7 +757,7 @@ pub fn balance_weights(items: &[(&str, usize)]) -> Vec<f32> {
             let nc = cell.get(&(s, c)).copied().unwrap_or(1) as f64;
             let z = per_source.get(s).copied().unwrap_or(1.0);
             // Share of the cell / its samples, scaled so the mean weight is 1.
-            (n * nc.powf(CLASS_BALANCE_EXPONENT) / (z * sources) / nc) as f32
+            (n * share(s) * nc.powf(CLASS_BALANCE_EXPONENT) / (z * sources) / nc) as f32
         })
         .collect()
 }
@@ -888,7 +906,12 @@ pub fn run_split(
     let ytr: Vec<usize> = train.iter().map(|s| s.1).collect();
     let weights = cfg
         .balance
-        .then(|| balance_weights(&train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>()));
+        .then(|| {
+            balance_weights_with(
+                &train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>(),
+                f64::from(cfg.sim_share),
+            )
+        });
     let mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
     let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
     let float_pred: Vec<usize> = xte.iter().map(|x| mlp.predict(x)).collect();
@@ -975,6 +998,13 @@ pub fn calibrates_across_sensors(profile: Profile) -> bool {
     profile == Profile::Urban
 }
 
+/// Whether `source` gets a leave-one-dataset-out run: every data set, but for a profile
+/// calibrated across sensors not the simulator (its clusters train every run; a left-out
+/// run measures and calibrates for a real sensor never seen).
+pub fn is_left_out(profile: Profile, source: &str) -> bool {
+    !(calibrates_across_sensors(profile) && source == super::sim_data::SOURCE)
+}
+
 /// The pooled split's held-out objects: float logits and classes.
 pub fn pooled_calibration_set(pooled: &Outcome) -> (Vec<Vec<f32>>, Vec<usize>) {
     pooled
@@ -1023,6 +1053,7 @@ pub fn deploy(
         .collect();
     sources.sort_unstable();
     sources.dedup();
+    sources.retain(|s| is_left_out(profile, s));
     let mut lodo = Vec::new();
     if sources.len() > 1 {
         for &left in &sources {
@@ -1424,6 +1455,17 @@ mod tests {
         // Within a: class totals 90^0.5 : 10^0.5 = 3 : 1.
         let ratio = total(&|i| *i == ("a", 0)) / total(&|i| *i == ("a", 1));
         assert!((ratio - 3.0).abs() < 1e-3, "{ratio}");
+        // The simulator at half a data set's share: a third of the draws beside one data set.
+        let mut items = vec![("a", 0usize); 30];
+        items.extend(vec![("sim", 0); 70]);
+        let w = balance_weights_with(&items, 0.5);
+        let sim: f64 = items
+            .iter()
+            .zip(&w)
+            .filter(|(i, _)| i.0 == "sim")
+            .map(|(_, &v)| f64::from(v))
+            .sum();
+        assert!((sim - 100.0 / 3.0).abs() < 1e-3, "{sim}");
     }
 
     #[test]
