@@ -16,10 +16,11 @@
 //!
 //! [`urban_clusters`] does the same for random streets ([`random_street`]: kerbs, parked
 //! and moving cars of random size and heading, pedestrians standing, walking and crossing,
-//! cyclists, poles and walls at random places) seen by the MRS1104 alone, as the urban HIL
+//! cyclists, poles, street furniture and walls at random places) seen by the MRS1104 alone, as the urban HIL
 //! scenarios mount it (±50°, one revolution of 80 ms in the cloud), driven at 2–9 m/s;
 //! its obstacles are labelled the same way (car, pedestrian, cyclist; pole, wall, kerb and
-//! clusters on nothing are *other*).
+//! clusters on nothing are *other*; so are posts, bins and trees, the things of a road
+//! user's size a street holds besides road users).
 //!
 //! The worlds are drawn from seeds [`SEED_BASE`]`..` and [`URBAN_SEED_BASE`]`..`: none is a
 //! committed scenario (those use the fixed scenes of `tools::sim::scenes` with seed 2026),
@@ -423,8 +424,9 @@ fn pedestrian_shape(rng: &mut Rng) -> Shape {
 /// one in four angle-parked at 0.6–1.6 rad), up to two cars in the road (standing, driving
 /// ahead or oncoming at up to 8 m/s, or crossing), 1–4 pedestrians (standing on the
 /// pavement, walking along it or crossing the road), up to two cyclists riding along
-/// either side, up to three poles and a wall or fence beside either pavement. Objects lie
-/// 5–40 m ahead; the vehicle starts at the origin.
+/// either side, up to three poles, one to four pieces of street furniture (posts, bins,
+/// trees) and a wall or fence beside either pavement. Objects lie 5–40 m ahead; the vehicle
+/// starts at the origin.
 pub fn random_street(seed: u64) -> World {
     let mut rng = Rng::new(seed, 13);
     let rng = &mut rng;
@@ -612,6 +614,55 @@ pub fn random_street(seed: u64) -> World {
             });
         }
     }
+    // Street furniture, *other* of a road user's size: bollards and posts (0.1–0.5 m
+    // across, 0.5–2.2 m tall), bins and cabinets (0.4–1.2 m, 0.7–1.6 m tall) and street
+    // trees (trunks 0.2–0.6 m across, 3–8 m tall) on the pavements.
+    for _ in 0..count(rng, 1, 4) {
+        let (x, y) = (uniform(rng, 6.0, 40.0), side(rng) * (half + uniform(rng, 0.3, 3.0)));
+        if !free(&objects, x, y, 1.0) {
+            continue;
+        }
+        let kind = rng.uniform();
+        let (class, material, shape) = if kind < 0.4 {
+            (
+                Class::Pole,
+                Material::Metal,
+                Shape::Cylinder {
+                    radius: uniform(rng, 0.05, 0.25),
+                    height: uniform(rng, 0.5, 2.2),
+                },
+            )
+        } else if kind < 0.7 {
+            (
+                Class::Wall,
+                Material::Concrete,
+                Shape::Box {
+                    length: uniform(rng, 0.4, 1.2),
+                    width: uniform(rng, 0.4, 0.8),
+                    height: uniform(rng, 0.7, 1.6),
+                    yaw: uniform(rng, -0.3, 0.3),
+                },
+            )
+        } else {
+            (
+                Class::Trunk,
+                Material::Bark,
+                Shape::Cylinder {
+                    radius: uniform(rng, 0.1, 0.3),
+                    height: uniform(rng, 3.0, 8.0),
+                },
+            )
+        };
+        objects.push(Object {
+            class,
+            material,
+            shape,
+            x,
+            y,
+            porosity: 0.0,
+            motion: None,
+        });
+    }
     // A wall or fence beside either pavement.
     if rng.uniform() < 0.7 {
         let len = uniform(rng, 8.0, 40.0);
@@ -709,7 +760,7 @@ mod tests {
                     Class::Car => seen[0] += 1,
                     Class::Pedestrian => seen[1] += 1,
                     Class::Cyclist => seen[2] += 1,
-                    Class::Pole | Class::Wall => seen[3] += 1,
+                    Class::Pole | Class::Wall | Class::Trunk => seen[3] += 1,
                     Class::Kerb => {}
                     other => panic!("unexpected class {other:?}"),
                 }
