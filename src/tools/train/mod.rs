@@ -110,10 +110,11 @@ struct Args {
     /// 0 for real data only (before; for comparison).
     #[arg(long, default_value_t = sim_data::URBAN_WORLDS)]
     urban_sim_worlds: u64,
-    /// Total draw weight of the simulator's clusters relative to one real data set (1:
-    /// alike, as the off-road profile has always drawn them).
-    #[arg(long, default_value_t = 1.0)]
-    sim_share: f32,
+    /// Total draw weight of the simulator's clusters relative to one real data set (default
+    /// `sim_data::URBAN_SIM_SHARE` for the urban profile, 1 — alike, as always — for the
+    /// off-road one).
+    #[arg(long)]
+    sim_share: Option<f32>,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -515,11 +516,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         calibrate_discounted: !a.calibrate_before_discount,
         average_last: a.average_last,
         input_noise: a.input_noise,
-        sim_share: a.sim_share,
+        sim_share: a.sim_share.unwrap_or(match profile {
+            Profile::Urban => sim_data::URBAN_SIM_SHARE,
+            Profile::OffRoad => 1.0,
+        }),
         ..Default::default()
     };
     println!(
-        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}",
+        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}, simulator share {}",
         cfg.feature_mask.count_ones(),
         cfg.hidden1,
         cfg.hidden2,
@@ -529,7 +533,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         cfg.epochs,
         cfg.seed,
         100.0 * cfg.average_last.clamp(0.0, 1.0),
-        cfg.input_noise
+        cfg.input_noise,
+        cfg.sim_share
     );
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
     let dep = train::deploy(

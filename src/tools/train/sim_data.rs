@@ -44,6 +44,12 @@ pub const WORLDS: u64 = 24;
 pub const URBAN_SEED_BASE: u64 = 930_000;
 /// Urban streets generated for training by default (`train --urban-sim-worlds`).
 pub const URBAN_WORLDS: u64 = 24;
+/// Total draw weight of the urban simulator clusters relative to one real data set
+/// (`train --sim-share`). Alike (1) they cost the pooled real held-out objects 2 points and
+/// the left-out five-class figure 11 points (other → pedestrian, cyclist) on three seeds; a
+/// third keeps the pooled figure and the road users as they were (README, *The MRS1104 in
+/// the urban network*).
+pub const URBAN_SIM_SHARE: f32 = 0.33;
 /// Source name of the simulator's samples.
 pub const SOURCE: &str = "sim";
 /// Vehicle speed (m/s), as in the committed off-road scenario.
