@@ -803,11 +803,13 @@ pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats
         profile,
         Views::DEFAULT,
         super::sim_data::URBAN_WORLDS,
+        false,
     )
 }
 
 /// [`load_for`] with `views` resampled views per cut-out ([`push_views`]; 0: none) and
-/// `urban_sim_worlds` simulated streets for the urban profile (0: real data only).
+/// `urban_sim_worlds` simulated streets for the urban profile (0: real data only), with
+/// street furniture when `furniture` is set ([`super::sim_data::random_street`]).
 ///
 /// # Errors
 /// As [`load_for`].
@@ -816,11 +818,14 @@ pub fn load_for_with(
     profile: Profile,
     views: Views,
     urban_sim_worlds: u64,
+    furniture: bool,
 ) -> Result<(Vec<Sample>, LoadStats, Vec<String>)> {
     let (mut out, stats, missing) = load_all_with(root, true, views)?;
     match profile {
         Profile::OffRoad => super::sim_data::offroad_clusters(&mut out)?,
-        Profile::Urban => super::sim_data::urban_clusters(urban_sim_worlds, &mut out)?,
+        Profile::Urban => {
+            super::sim_data::urban_clusters(urban_sim_worlds, furniture, &mut out)?;
+        }
     }
     Ok((out, stats, missing))
 }

@@ -115,6 +115,10 @@ struct Args {
     /// off-road one).
     #[arg(long)]
     sim_share: Option<f32>,
+    /// Put street furniture (posts, bins, trees, labelled *other*) on the simulated streets
+    /// (measured, not deployed).
+    #[arg(long)]
+    street_furniture: bool,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -461,6 +465,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             reach_m: a.view_reach,
         },
         a.urban_sim_worlds,
+        a.street_furniture,
     )?;
     if a.parked_as_cyclists {
         for s in samples
@@ -633,10 +638,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             ("pooled, real data sets only", &te_real),
             ("pooled, simulator only", &te_sim),
         ] {
-            println!(
-                "{}",
-                accuracy_row(name, &dep.quant, &samples, idx, profile)
-            );
+            println!("{}", accuracy_row(name, &dep.quant, &samples, idx, profile));
         }
     }
     if a.lodo {

@@ -904,14 +904,12 @@ pub fn run_split(
     );
     let xtr: Vec<Vec<f32>> = train.iter().map(|s| st.apply(&s.0)).collect();
     let ytr: Vec<usize> = train.iter().map(|s| s.1).collect();
-    let weights = cfg
-        .balance
-        .then(|| {
-            balance_weights_with(
-                &train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>(),
-                f64::from(cfg.sim_share),
-            )
-        });
+    let weights = cfg.balance.then(|| {
+        balance_weights_with(
+            &train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>(),
+            f64::from(cfg.sim_share),
+        )
+    });
     let mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
     let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
     let float_pred: Vec<usize> = xte.iter().map(|x| mlp.predict(x)).collect();

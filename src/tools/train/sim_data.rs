@@ -16,11 +16,10 @@
 //!
 //! [`urban_clusters`] does the same for random streets ([`random_street`]: kerbs, parked
 //! and moving cars of random size and heading, pedestrians standing, walking and crossing,
-//! cyclists, poles, street furniture and walls at random places) seen by the MRS1104 alone, as the urban HIL
+//! cyclists, poles and walls at random places) seen by the MRS1104 alone, as the urban HIL
 //! scenarios mount it (±50°, one revolution of 80 ms in the cloud), driven at 2–9 m/s;
 //! its obstacles are labelled the same way (car, pedestrian, cyclist; pole, wall, kerb and
-//! clusters on nothing are *other*; so are posts, bins and trees, the things of a road
-//! user's size a street holds besides road users).
+//! clusters on nothing are *other*; with `furniture` so are posts, bins and trees).
 //!
 //! The worlds are drawn from seeds [`SEED_BASE`]`..` and [`URBAN_SEED_BASE`]`..`: none is a
 //! committed scenario (those use the fixed scenes of `tools::sim::scenes` with seed 2026),
@@ -45,11 +44,10 @@ pub const URBAN_SEED_BASE: u64 = 930_000;
 /// Urban streets generated for training by default (`train --urban-sim-worlds`).
 pub const URBAN_WORLDS: u64 = 24;
 /// Total draw weight of the urban simulator clusters relative to one real data set
-/// (`train --sim-share`). Alike (1) they cost the pooled real held-out objects 2 points and
-/// the left-out five-class figure 11 points (other → pedestrian, cyclist) on three seeds; a
-/// third keeps the pooled figure and the road users as they were (README, *The MRS1104 in
-/// the urban network*).
-pub const URBAN_SIM_SHARE: f32 = 0.33;
+/// (`train --sim-share`): alike. A third keeps the pooled real held-out figure but brings
+/// back false brakes in four HIL fault scenes and recognises fewer of their objects
+/// (README, *The MRS1104 in the urban network*).
+pub const URBAN_SIM_SHARE: f32 = 1.0;
 /// Source name of the simulator's samples.
 pub const SOURCE: &str = "sim";
 /// Vehicle speed (m/s), as in the committed off-road scenario.
@@ -430,22 +428,19 @@ fn pedestrian_shape(rng: &mut Rng) -> Shape {
 /// one in four angle-parked at 0.6–1.6 rad), up to two cars in the road (standing, driving
 /// ahead or oncoming at up to 8 m/s, or crossing), 1–4 pedestrians (standing on the
 /// pavement, walking along it or crossing the road), up to two cyclists riding along
-/// either side, up to three poles, one to four pieces of street furniture (posts, bins,
-/// trees) and a wall or fence beside either pavement. Objects lie 5–40 m ahead; the vehicle
-/// starts at the origin.
-pub fn random_street(seed: u64) -> World {
+/// either side, up to three poles, with `furniture` one to four pieces of street furniture
+/// (posts, bins, trees; measured, not deployed: README), and a wall or fence beside either
+/// pavement. Objects lie 5–40 m ahead; the vehicle starts at the origin.
+pub fn random_street(seed: u64, furniture: bool) -> World {
     let mut rng = Rng::new(seed, 13);
     let rng = &mut rng;
     let half = uniform(rng, 2.75, 4.5);
-    let count = |rng: &mut Rng, lo: u32, hi: u32| {
-        lo + (rng.next_u64() % u64::from(hi - lo + 1)) as u32
-    };
+    let count =
+        |rng: &mut Rng, lo: u32, hi: u32| lo + (rng.next_u64() % u64::from(hi - lo + 1)) as u32;
     let side = |rng: &mut Rng| if rng.uniform() < 0.5 { -1.0f32 } else { 1.0 };
     let mut objects: Vec<Object> = Vec::new();
     let free = |objects: &[Object], x: f32, y: f32, clearance: f32| {
-        objects
-            .iter()
-            .all(|o| (o.x - x).hypot(o.y - y) > clearance)
+        objects.iter().all(|o| (o.x - x).hypot(o.y - y) > clearance)
     };
     let boxed = |class, material, x, y, (length, width, height, yaw), motion| Object {
         class,
@@ -578,7 +573,10 @@ pub fn random_street(seed: u64) -> World {
     // Cyclists riding along either side of the road.
     for _ in 0..count(rng, 0, 2) {
         let s = side(rng);
-        let (x, y) = (uniform(rng, 6.0, 35.0), s * (half + uniform(rng, -1.2, 1.8)));
+        let (x, y) = (
+            uniform(rng, 6.0, 35.0),
+            s * (half + uniform(rng, -1.2, 1.8)),
+        );
         let v = uniform(rng, 2.0, 6.0) * if rng.uniform() < 0.7 { 1.0 } else { -1.0 };
         if free(&objects, x, y, 2.0) {
             let size = (
@@ -604,7 +602,10 @@ pub fn random_street(seed: u64) -> World {
     }
     // Poles at the pavements' edges.
     for _ in 0..count(rng, 0, 3) {
-        let (x, y) = (uniform(rng, 6.0, 40.0), side(rng) * (half + uniform(rng, 0.4, 1.0)));
+        let (x, y) = (
+            uniform(rng, 6.0, 40.0),
+            side(rng) * (half + uniform(rng, 0.4, 1.0)),
+        );
         if free(&objects, x, y, 1.0) {
             objects.push(Object {
                 class: Class::Pole,
@@ -623,8 +624,11 @@ pub fn random_street(seed: u64) -> World {
     // Street furniture, *other* of a road user's size: bollards and posts (0.1–0.5 m
     // across, 0.5–2.2 m tall), bins and cabinets (0.4–1.2 m, 0.7–1.6 m tall) and street
     // trees (trunks 0.2–0.6 m across, 3–8 m tall) on the pavements.
-    for _ in 0..count(rng, 1, 4) {
-        let (x, y) = (uniform(rng, 6.0, 40.0), side(rng) * (half + uniform(rng, 0.3, 3.0)));
+    for _ in 0..if furniture { count(rng, 1, 4) } else { 0 } {
+        let (x, y) = (
+            uniform(rng, 6.0, 40.0),
+            side(rng) * (half + uniform(rng, 0.3, 3.0)),
+        );
         if !free(&objects, x, y, 1.0) {
             continue;
         }
@@ -673,13 +677,23 @@ pub fn random_street(seed: u64) -> World {
     if rng.uniform() < 0.7 {
         let len = uniform(rng, 8.0, 40.0);
         let size = (len, uniform(rng, 0.15, 0.4), uniform(rng, 0.8, 3.0), 0.0);
-        let (x, y) = (uniform(rng, 8.0, 40.0), side(rng) * (half + uniform(rng, 2.5, 5.0)));
+        let (x, y) = (
+            uniform(rng, 8.0, 40.0),
+            side(rng) * (half + uniform(rng, 2.5, 5.0)),
+        );
         objects.push(boxed(Class::Wall, Material::Concrete, x, y, size, None));
     }
     // Kerbs last: a cluster on a car beside the kerb is the car's.
     for s in [-1.0f32, 1.0] {
         let size = (90.0, 0.2, uniform(rng, 0.1, 0.15), 0.0);
-        objects.push(boxed(Class::Kerb, Material::Concrete, 40.0, s * (half + 0.1), size, None));
+        objects.push(boxed(
+            Class::Kerb,
+            Material::Concrete,
+            40.0,
+            s * (half + 0.1),
+            size,
+            None,
+        ));
     }
     World {
         ground: Ground {
@@ -699,13 +713,13 @@ pub fn random_street(seed: u64) -> World {
 ///
 /// # Errors
 /// A detector configuration the budget refuses.
-pub fn urban_clusters(worlds: u64, out: &mut Vec<Sample>) -> Result<()> {
+pub fn urban_clusters(worlds: u64, furniture: bool, out: &mut Vec<Sample>) -> Result<()> {
     let mut storage = DetectorStorage::new();
     let mut det = replay_detector(&mut storage)?;
     let mut points = Vec::new();
     for w in 0..worlds {
         let seed = URBAN_SEED_BASE + w;
-        let world = random_street(seed);
+        let world = random_street(seed, furniture);
         let mut rng = Rng::new(seed, 11);
         let rig = Rig {
             pushbroom: None,
@@ -759,8 +773,12 @@ mod tests {
     fn random_streets_hold_the_urban_classes_and_none_is_a_committed_scene() {
         let mut seen = [0usize; 4];
         for w in 0..URBAN_WORLDS {
-            let world = random_street(URBAN_SEED_BASE + w);
-            assert_eq!(world, random_street(URBAN_SEED_BASE + w), "deterministic");
+            let world = random_street(URBAN_SEED_BASE + w, true);
+            assert_eq!(
+                world,
+                random_street(URBAN_SEED_BASE + w, true),
+                "deterministic"
+            );
             for o in &world.objects {
                 match o.class {
                     Class::Car => seen[0] += 1,
@@ -775,7 +793,9 @@ mod tests {
         assert!(seen.iter().all(|&n| n >= 10), "{seen:?}");
         for name in ["urban-stop", "urban-static"] {
             let committed = crate::tools::sim::scenes::by_name(name).unwrap();
-            assert!((0..URBAN_WORLDS).all(|w| random_street(URBAN_SEED_BASE + w) != committed));
+            assert!(
+                (0..URBAN_WORLDS).all(|w| random_street(URBAN_SEED_BASE + w, false) != committed)
+            );
         }
     }
 }
