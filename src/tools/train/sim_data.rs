@@ -423,6 +423,16 @@ fn pedestrian_shape(rng: &mut Rng) -> Shape {
     }
 }
 
+/// A motion at (`vx`, `vy`) m/s for the whole drive.
+fn steady(vx: f32, vy: f32) -> Option<Motion> {
+    Some(Motion {
+        vx,
+        vy,
+        t_start_us: 0,
+        t_stop_us: 60_000_000,
+    })
+}
+
 /// One random street of seed `seed`: a straight road 5.5–9 m wide between kerbs, with 1–5
 /// parked cars beside the kerbs (3.6–5.2 × 1.6–2.0 × 1.35–1.9 m, heading within ±0.15 rad,
 /// one in four angle-parked at 0.6–1.6 rad), up to two cars in the road (standing, driving
@@ -456,6 +466,7 @@ pub fn random_street(seed: u64, furniture: bool) -> World {
         porosity: 0.0,
         motion,
     };
+    let car = |x, y, size, motion| boxed(Class::Car, Material::CarPaint, x, y, size, motion);
     let car_size = |rng: &mut Rng| {
         (
             uniform(rng, 3.6, 5.2),
@@ -477,14 +488,7 @@ pub fn random_street(seed: u64, furniture: bool) -> World {
         for _ in 0..20 {
             let (x, y) = (uniform(rng, 6.0, 40.0), s * (half + 0.3 + reach));
             if free(&objects, x, y, 0.6 * l + 2.0) {
-                objects.push(boxed(
-                    Class::Car,
-                    Material::CarPaint,
-                    x,
-                    y,
-                    (l, w, h, yaw),
-                    None,
-                ));
+                objects.push(car(x, y, (l, w, h, yaw), None));
                 break;
             }
         }
@@ -495,38 +499,18 @@ pub fn random_street(seed: u64, furniture: bool) -> World {
         let kind = rng.uniform();
         let (yaw, motion) = if kind < 0.25 {
             let v = uniform(rng, 2.0, 8.0) * side(rng);
-            (
-                core::f32::consts::FRAC_PI_2,
-                Some(Motion {
-                    vx: 0.0,
-                    vy: v,
-                    t_start_us: 0,
-                    t_stop_us: 60_000_000,
-                }),
-            )
+            (core::f32::consts::FRAC_PI_2, steady(0.0, v))
         } else if kind < 0.75 {
             (
                 uniform(rng, -0.1, 0.1),
-                Some(Motion {
-                    vx: uniform(rng, -8.0, 8.0),
-                    vy: 0.0,
-                    t_start_us: 0,
-                    t_stop_us: 60_000_000,
-                }),
+                steady(uniform(rng, -8.0, 8.0), 0.0),
             )
         } else {
             (uniform(rng, -0.3, 0.3), None)
         };
         let (x, y) = (uniform(rng, 10.0, 40.0), uniform(rng, -0.6, 0.6) * half);
         if free(&objects, x, y, 0.6 * l + 2.0) {
-            objects.push(boxed(
-                Class::Car,
-                Material::CarPaint,
-                x,
-                y,
-                (l, w, h, yaw),
-                motion,
-            ));
+            objects.push(car(x, y, (l, w, h, yaw), motion));
         }
     }
     // Pedestrians: standing or walking on a pavement, or crossing.
@@ -538,12 +522,7 @@ pub fn random_street(seed: u64, furniture: bool) -> World {
         } else if kind < 0.7 {
             (
                 s * (half + uniform(rng, 0.5, 2.5)),
-                Some(Motion {
-                    vx: uniform(rng, -1.6, 1.6),
-                    vy: 0.0,
-                    t_start_us: 0,
-                    t_stop_us: 60_000_000,
-                }),
+                steady(uniform(rng, -1.6, 1.6), 0.0),
             )
         } else {
             let start = uniform(rng, 0.0, 3.0e6) as i64;
@@ -591,12 +570,7 @@ pub fn random_street(seed: u64, furniture: bool) -> World {
                 x,
                 y,
                 size,
-                Some(Motion {
-                    vx: v,
-                    vy: 0.0,
-                    t_start_us: 0,
-                    t_stop_us: 60_000_000,
-                }),
+                steady(v, 0.0),
             ));
         }
     }
