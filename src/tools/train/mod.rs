@@ -105,6 +105,20 @@ struct Args {
     /// step, in units of each input's spread (0: none, as before).
     #[arg(long, default_value_t = network::INPUT_NOISE)]
     input_noise: f32,
+    /// Random simulated streets whose MRS1104 clusters the urban network is also trained on
+    /// (`sim_data::urban_clusters`; never left out, never scored in the left-out figures);
+    /// 0 for real data only (before; for comparison).
+    #[arg(long, default_value_t = sim_data::URBAN_WORLDS)]
+    urban_sim_worlds: u64,
+    /// Total draw weight of the simulator's clusters relative to one real data set (default
+    /// `sim_data::URBAN_SIM_SHARE` for the urban profile, 1 — alike, as always — for the
+    /// off-road one).
+    #[arg(long)]
+    sim_share: Option<f32>,
+    /// Put street furniture (posts, bins, trees, labelled *other*) on the simulated streets
+    /// (measured, not deployed).
+    #[arg(long)]
+    street_furniture: bool,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -450,6 +464,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             per_cut_out: a.views,
             reach_m: a.view_reach,
         },
+        a.urban_sim_worlds,
+        a.street_furniture,
     )?;
     if a.parked_as_cyclists {
         for s in samples
@@ -505,10 +521,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         calibrate_discounted: !a.calibrate_before_discount,
         average_last: a.average_last,
         input_noise: a.input_noise,
+        sim_share: a.sim_share.unwrap_or(match profile {
+            Profile::Urban => sim_data::URBAN_SIM_SHARE,
+            Profile::OffRoad => 1.0,
+        }),
         ..Default::default()
     };
     println!(
-        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}",
+        "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}, simulator share {}",
         cfg.feature_mask.count_ones(),
         cfg.hidden1,
         cfg.hidden2,
@@ -518,7 +538,8 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         cfg.epochs,
         cfg.seed,
         100.0 * cfg.average_last.clamp(0.0, 1.0),
-        cfg.input_noise
+        cfg.input_noise,
+        cfg.sim_share
     );
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
     let dep = train::deploy(
@@ -607,6 +628,19 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             profile
         )
     );
+    // With simulator clusters in the pooled split: its real and simulated held-out objects
+    // apart (the real ones compare with a network trained without the simulator).
+    let (te_sim, te_real): (Vec<usize>, Vec<usize>) = te
+        .iter()
+        .partition(|&&i| samples[i].source == sim_data::SOURCE);
+    if !te_sim.is_empty() {
+        for (name, idx) in [
+            ("pooled, real data sets only", &te_real),
+            ("pooled, simulator only", &te_sim),
+        ] {
+            println!("{}", accuracy_row(name, &dep.quant, &samples, idx, profile));
+        }
+    }
     if a.lodo {
         for (left, o) in &dep.lodo {
             let te: Vec<usize> = (0..samples.len())
