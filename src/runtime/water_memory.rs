@@ -107,13 +107,12 @@ impl WaterMemory {
     }
 
     /// One cycle at `now` with the vehicle at `pose`: `dets[..seen]` are the water regions
-    /// this cycle confirmed (vehicle frame); they grow a remembered region they overlap (to
-    /// hold both) or enter the memory, and `dets` is rewritten from the memory: the regions seen this
-    /// cycle, then every other
-    /// remembered region still ahead of the vehicle (`x_max` of its box beyond `passed_x`,
-    /// vehicle frame), not older than [`WATER_MEMORY_MAX`] and not seen dry by `dry` (called
-    /// with its box in the vehicle frame: centre, length, width, yaw) is appended to `dets`
-    /// while room is left. Returns the new count.
+    /// this cycle confirmed (vehicle frame); each grows a remembered region it overlaps (to
+    /// hold both) or enters the memory. Then `dets` is rewritten from the memory, in table
+    /// order, while room is left: the regions seen this cycle (grown), and every other one
+    /// still ahead of the vehicle (`x_max` of its box beyond `passed_x`, vehicle frame), not
+    /// older than [`WATER_MEMORY_MAX`] and not seen dry by `dry` (called with its box in the
+    /// vehicle frame). Returns the new count.
     pub fn cycle(
         &mut self,
         now: Instant,
@@ -163,7 +162,7 @@ impl WaterMemory {
             self.slots[slot] = Some(entry);
             fresh[slot] = true;
         }
-        // What this cycle saw goes out first, then what is held.
+        // Every remembered region, in table order: seen this cycle, or held.
         let mut n = 0;
         self.stats.held = 0;
         for (k, s) in self.slots.iter_mut().enumerate() {
