@@ -53,11 +53,13 @@ fn embedded_scenario_brakes_and_its_can_log_is_valid_and_deterministic() {
             .unwrap_or_else(|| panic!("{k} in {summary}"))
     };
     assert_eq!(field("cycles"), 30);
-    // The pedestrian is confirmed at cycle 2 (8.7 m, TTC 1.1 s: emergency) and braked for
-    // until its near face reaches the bumper (cycle 12, 0.7 m), then the request holds two
-    // cycles at the emergency deceleration and is released: 13 cycles.
-    assert_eq!(field("brake_cycles"), 13, "{summary}");
-    assert_eq!(field("emergency_cycles"), 13, "{summary}");
+    // The pedestrian is confirmed at cycle 2 (8.82 m, TTC 1.1 s: emergency) and braked for
+    // until its near face reaches the bumper (cycle 13, 0.02 m), then the request holds two
+    // cycles at the emergency deceleration and is released: 14 cycles. (13 before session 8's
+    // merged detector and retrained blobs put her near face 0.1 m farther: 8.7 m at cycle 2,
+    // 0.7 m at cycle 12.)
+    assert_eq!(field("brake_cycles"), 14, "{summary}");
+    assert_eq!(field("emergency_cycles"), 14, "{summary}");
     assert_eq!(field("log_errors"), 0);
     assert_eq!(field("truncated"), 0);
     // The first cycles see the scene far enough away that nothing is confirmed yet, and the
