@@ -181,6 +181,8 @@ pub const SCHEMA: &[Region] = &[
         keys: &[
             ("grid_cells", "1 m cells per side of the water map (the region it covers, m)"),
             ("fine_per_cell", "fine cells per 1 m cell side (beam counts per fine cell)"),
+            ("max_regions", "water obstacles reported per cycle (regions examined)"),
+            ("max_remembered", "water regions held where they were seen (runtime::water_memory)"),
         ],
     },
     Region {

@@ -280,7 +280,7 @@ struct WaterState<'a> {
 }
 
 /// Most water obstacles reported per cycle.
-pub const MAX_WATER: usize = 8;
+pub const MAX_WATER: usize = budget::WATER_MAX_REGIONS;
 
 /// Ground returns for the water map: points within this height of z = 0 (m).
 const GROUND_BAND_M: f32 = 0.3;

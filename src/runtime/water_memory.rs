@@ -18,8 +18,9 @@ use crate::decide::track::Detection;
 use crate::perception::pose::Pose2;
 use crate::time::{Duration, Instant};
 
-/// Regions remembered at most (the oldest is forgotten for a new one; counted).
-pub const MAX_REMEMBERED: usize = 8;
+/// Regions remembered at most (`memory.toml [water] max_remembered`; the oldest is forgotten
+/// for a new one, counted).
+pub const MAX_REMEMBERED: usize = crate::config::budget::WATER_MAX_REMEMBERED;
 
 /// Longest a region is held without being seen again.
 pub const WATER_MEMORY_MAX: Duration = Duration::from_millis(10_000);

@@ -135,11 +135,15 @@ pub fn regions() -> Vec<Region> {
         Region {
             name: "water",
             capacity: format!(
-                "{0}x{0} cells of 1 m, {1}x{1} fine cells each",
+                "{0}x{0} cells of 1 m, {1}x{1} fine cells each; {2} regions per cycle, {3} held",
                 b::WATER_GRID_CELLS,
-                b::WATER_FINE_PER_CELL
+                b::WATER_FINE_PER_CELL,
+                b::WATER_MAX_REGIONS,
+                b::WATER_MAX_REMEMBERED
             ),
-            used: crate::runtime::camera::WaterMap::BYTES,
+            used: crate::runtime::camera::WaterMap::BYTES
+                + b::WATER_MAX_REGIONS * core::mem::size_of::<crate::decide::track::Detection>()
+                + core::mem::size_of::<crate::runtime::water_memory::WaterMemory>(),
             budget: b::WATER_BUDGET_BYTES,
         },
         Region {
