@@ -14,7 +14,7 @@
 //!
 //! No allocation: a fixed table of [`MAX_REMEMBERED`] regions.
 
-use crate::decide::track::Detection;
+use crate::decide::track::{wrap_angle, Detection};
 use crate::perception::pose::Pose2;
 use crate::time::{Duration, Instant};
 
@@ -54,6 +54,19 @@ struct Remembered {
     /// The detection as last seen (extent, height, class, belief, plausibility, points).
     det: Detection,
     seen: Instant,
+}
+
+impl Remembered {
+    /// The region as a detection in the vehicle frame of `pose`.
+    fn in_vehicle_frame(&self, pose: Pose2) -> Detection {
+        let (x, y) = pose.to_vehicle(self.x, self.y);
+        Detection {
+            x,
+            y,
+            yaw: wrap_angle(self.yaw - pose.yaw),
+            ..self.det
+        }
+    }
 }
 
 /// Counters of the memory.
@@ -169,14 +182,8 @@ impl WaterMemory {
         for (k, s) in self.slots.iter_mut().enumerate() {
             let Some(r) = *s else { continue };
             if fresh[k] {
-                let (x, y) = pose.to_vehicle(r.x, r.y);
                 if let Some(slot) = dets.get_mut(n) {
-                    *slot = Detection {
-                        x,
-                        y,
-                        yaw: wrap(r.yaw - pose.yaw),
-                        ..r.det
-                    };
+                    *slot = r.in_vehicle_frame(pose);
                     n += 1;
                 }
                 continue;
@@ -186,14 +193,8 @@ impl WaterMemory {
                 *s = None;
                 continue;
             }
-            let (x, y) = pose.to_vehicle(r.x, r.y);
-            let d = Detection {
-                x,
-                y,
-                yaw: wrap(r.yaw - pose.yaw),
-                ..r.det
-            };
-            if x + reach_along_x(&d) < passed_x {
+            let d = r.in_vehicle_frame(pose);
+            if d.x + reach_along_x(&d) < passed_x {
                 self.stats.passed += 1;
                 *s = None;
                 continue;
@@ -259,16 +260,6 @@ fn overlaps(a: &Remembered, b: &Remembered) -> bool {
     let ra = 0.5 * libm::hypotf(a.det.length, a.det.width);
     let rb = 0.5 * libm::hypotf(b.det.length, b.det.width);
     libm::hypotf(a.x - b.x, a.y - b.y) <= ra + rb
-}
-
-fn wrap(a: f32) -> f32 {
-    use core::f32::consts::PI;
-    let r = libm::remainderf(a, 2.0 * PI);
-    if r.is_finite() {
-        r
-    } else {
-        0.0
-    }
 }
 
 #[cfg(test)]
