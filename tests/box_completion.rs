@@ -5,7 +5,11 @@
 //! refusal (`DetectConfig::completion_refusal`) the box of the cluster holding the car's
 //! points lies within the gate in both sweeps.
 //!
-//! Reads Argoverse 2 from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`; prints SKIPPED
+//! And on every dev frame: a completed box keeps the centre of the part the sensor saw
+//! (`Obstacle::seen_centre`, which the tracker follows), nearer the sensor than the grown box's
+//! centre; a box not grown is its seen part.
+//!
+//! Reads Argoverse 2 (and KITTI) from `$UGV_SHARED_DATA/lidar` or `../shared/data/lidar`; prints SKIPPED
 //! and passes when it is absent.
 
 use std::path::PathBuf;
@@ -81,4 +85,55 @@ fn the_merged_argoverse_car_keeps_its_box_within_the_gate() {
             "{name}: box {err:.2} m from the car, gate {gate:.2} m"
         );
     }
+}
+
+#[test]
+fn a_completed_box_keeps_the_seen_part_nearer_the_sensor() {
+    let Some(d) = data_dir() else {
+        println!("SKIPPED: ../shared/data/lidar/argoverse2 not found");
+        return;
+    };
+    let mut frames = dataset::load_argoverse(&d.join("argoverse2")).unwrap();
+    if d.join("kitti_full/training").is_dir() {
+        frames.extend(dataset::load_kitti(&d.join("kitti_full/training")).unwrap());
+    }
+    let mut storage = DetectorStorage::new();
+    let (mut grown, mut seen_only) = (0, 0);
+    for f in &frames {
+        let mut det = Detector::new(DetectConfig::default(), storage.buffers()).unwrap();
+        det.set_classifier(Some(Classifier::new(Profile::Urban).unwrap()));
+        for o in det.process(&f.points) {
+            let b = &o.bbox;
+            let [sx, sy] = o.seen_centre;
+            let shift = (b.x - sx).hypot(b.y - sy);
+            if shift < 1e-4 {
+                seen_only += 1;
+                continue;
+            }
+            grown += 1;
+            assert!(
+                sx.hypot(sy) < b.x.hypot(b.y),
+                "{}: seen part ({sx:.2}, {sy:.2}) farther than the box ({:.2}, {:.2})",
+                f.name,
+                b.x,
+                b.y
+            );
+            assert!(
+                shift <= 0.5 * b.length.max(b.width) + 1e-3,
+                "{}: the box ({:.2}, {:.2}) grew {shift:.2} m from its seen part, more than half its length {:.2}",
+                f.name,
+                b.x,
+                b.y,
+                b.length
+            );
+        }
+    }
+    println!(
+        "{grown} boxes grown, {seen_only} kept as seen, over {} frames",
+        frames.len()
+    );
+    assert!(
+        grown > 0,
+        "no box was completed on the dev frames: the check saw nothing"
+    );
 }

@@ -116,10 +116,11 @@ impl ObstacleBox {
     /// a puddle a band at a time), so its time to collision comes from the vehicle's speed.
     pub fn from_track(t: &Track) -> Self {
         let moves = t.class != ObjectClass::Water.raw();
+        let [x, y] = t.position();
         Self {
             id: t.id,
-            x: t.x[0],
-            y: t.x[1],
+            x,
+            y,
             length: t.size[0],
             width: t.size[1],
             yaw: t.yaw,

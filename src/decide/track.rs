@@ -62,6 +62,11 @@ pub struct Detection {
     pub points: u32,
     /// Whether the box is cut by the edge of the region of interest.
     pub clip: Clip,
+    /// How far the detector's box completion moved the centre away from the part the
+    /// sensor saw (m, box centre minus seen part's centre; zero when the box is the seen
+    /// part). The filter measures the seen part, which does not move when the class that
+    /// decides the completion flickers between cycles.
+    pub completion: [f32; 2],
 }
 
 /// Where a detected box is cut by the edge of the region of interest (its visible extent
@@ -79,10 +84,17 @@ pub enum Clip {
 }
 
 impl Detection {
+    /// Centre of the part the sensor saw: the box centre less the completion.
+    pub fn seen_part(&self) -> [f32; 2] {
+        [self.x - self.completion[0], self.y - self.completion[1]]
+    }
+
     fn is_finite(&self) -> bool {
         [
             self.x,
             self.y,
+            self.completion[0],
+            self.completion[1],
             self.z,
             self.length,
             self.width,
@@ -164,7 +176,8 @@ pub struct Track {
     pub id: u8,
     /// Life-cycle state.
     pub state: TrackState,
-    /// Filter state `[x, y, vx, vy]` (m, m/s, vehicle frame, velocity over ground).
+    /// Filter state `[x, y, vx, vy]` (m, m/s, vehicle frame, velocity over ground) of the
+    /// part of the object the sensor sees; the box centre is [`Track::position`].
     pub x: Vector4<f32>,
     /// State covariance.
     pub p: Matrix4<f32>,
@@ -172,6 +185,11 @@ pub struct Track {
     pub z: f32,
     /// Smoothed box length, width, height (m).
     pub size: [f32; 3],
+    /// Smoothed shift from the seen part (the filter's position) to the box centre
+    /// ([`Detection::completion`]), rotated with the vehicle while coasting. A class flicker
+    /// that completes the box in one cycle and not in the next moves this, not the filter:
+    /// it reads as a change of shape, never as motion.
+    pub completion: [f32; 2],
     /// Box yaw of the last measurement (rad), rotated with the vehicle while coasting.
     pub yaw: f32,
     /// Class of the last measurement.
@@ -193,9 +211,12 @@ pub struct Track {
 }
 
 impl Track {
-    /// Box centre (m).
+    /// Box centre (m): the filtered seen part plus the smoothed completion.
     pub fn position(&self) -> [f32; 2] {
-        [self.x[0], self.x[1]]
+        [
+            self.x[0] + self.completion[0],
+            self.x[1] + self.completion[1],
+        ]
     }
 
     /// Velocity over ground in the vehicle axes (m/s).
@@ -217,7 +238,7 @@ impl Track {
     /// box's near face and the longitudinal closing speed; `None` when not closing.
     pub fn time_to_collision(&self, ego_speed_mps: f32, front_x_m: f32) -> Option<f32> {
         let closing = -(self.x[2] - ego_speed_mps);
-        let gap = (self.x[0] - 0.5 * self.size[0] - front_x_m).max(0.0);
+        let gap = (self.position()[0] - 0.5 * self.size[0] - front_x_m).max(0.0);
         if closing > 1e-3 && gap.is_finite() {
             Some(gap / closing)
         } else {
@@ -389,7 +410,8 @@ impl<const N: usize> TrackTable<N> {
                 if !det_ok[di] {
                     continue;
                 }
-                let nu = Vector2::new(d.x - t.x[0], d.y - t.x[1]);
+                let [sx, sy] = d.seen_part();
+                let nu = Vector2::new(sx - t.x[0], sy - t.x[1]);
                 if nu.norm_squared() > self.params.gate_m * self.params.gate_m {
                     continue;
                 }
@@ -554,6 +576,8 @@ fn predict(t: &mut Track, dt: f32, ego: EgoMotion, p: &TrackParams) {
         t.x = x;
         t.p = pn;
         t.yaw = wrap_angle(t.yaw - dpsi);
+        let c = r * Vector2::new(t.completion[0], t.completion[1]);
+        t.completion = [c[0], c[1]];
     }
 }
 
@@ -561,16 +585,17 @@ fn correct(t: &mut Track, d: &Detection, now: Instant, p: &TrackParams) {
     let r = Matrix2::identity() * meas_var(d.x, d.y, p);
     let s = H * t.p * H.transpose() + r;
     // A box cut by the region's edge: the centre implied by its uncut face and the track's
-    // (uncut) length.
+    // (uncut) length. The filter measures the seen part (the centre less the completion).
     let half = 0.5 * t.size[0];
+    let [sx, sy] = d.seen_part();
     let mx = match d.clip {
-        Clip::None => d.x,
-        Clip::Rear => d.x + 0.5 * d.length.max(0.0) - half,
-        Clip::Front => d.x - 0.5 * d.length.max(0.0) + half,
+        Clip::None => sx,
+        Clip::Rear => sx + 0.5 * d.length.max(0.0) - half,
+        Clip::Front => sx - 0.5 * d.length.max(0.0) + half,
     };
     if let Some(s_inv) = s.try_inverse() {
         let k = t.p * H.transpose() * s_inv;
-        let nu = Vector2::new(mx - t.x[0], d.y - t.x[1]);
+        let nu = Vector2::new(mx - t.x[0], sy - t.x[1]);
         let x = t.x + k * nu;
         // Joseph form keeps P symmetric positive definite.
         let i_kh = Matrix4::identity() - k * H;
@@ -590,6 +615,9 @@ fn correct(t: &mut Track, d: &Detection, now: Instant, p: &TrackParams) {
     let meas = [length, d.width.max(0.0), d.height.max(0.0)];
     for (s, m) in t.size.iter_mut().zip(meas) {
         *s += a * (m - *s);
+    }
+    for (c, m) in t.completion.iter_mut().zip(d.completion) {
+        *c += a * (m - *c);
     }
     t.z = d.z;
     t.yaw = wrap_angle(d.yaw);
@@ -617,10 +645,14 @@ fn birth(id: u8, d: &Detection, now: Instant, p: &TrackParams) -> Track {
         } else {
             TrackState::Tentative
         },
-        x: Vector4::new(d.x, d.y, 0.0, 0.0),
+        x: {
+            let [sx, sy] = d.seen_part();
+            Vector4::new(sx, sy, 0.0, 0.0)
+        },
         p: Matrix4::from_diagonal(&Vector4::new(pv, pv, vv, vv)),
         z: d.z,
         size: [d.length.max(0.0), d.width.max(0.0), d.height.max(0.0)],
+        completion: d.completion,
         yaw: wrap_angle(d.yaw),
         class: d.class,
         bel: d.bel.clamp(0.0, 1.0),
@@ -740,6 +772,73 @@ mod tests {
         assert!((t.relative_velocity(5.0)[0] + 5.0).abs() < 0.1);
         let ttc = t.time_to_collision(5.0, 0.0).unwrap();
         assert!((ttc - (t.x[0] - 0.5) / 5.0).abs() < 0.05);
+    }
+
+    /// A parked car 23 m ahead of a vehicle driving at 3 m/s, of which the sensor sees the
+    /// 1 m deep rear (near face 23 m), called car in every other cycle only: completed to
+    /// 4.4 m then (centre 1.7 m farther), the seen part's box in between. Measured by the box
+    /// centre, every flicker is a 1.7 m jump of a young track: read as motion toward the
+    /// vehicle (the filter's velocity swings by metres per second) and a time to collision
+    /// far below the 7.7 s at the vehicle's own speed. Measured by the seen part, it is a
+    /// change of shape: the car stands still and its near face stays where it is.
+    #[test]
+    fn a_completion_that_flickers_is_a_change_of_shape_not_motion() {
+        let mut tt: TrackTable<8> = TrackTable::new(TrackParams::default());
+        let v = 3.0;
+        let ego = EgoMotion {
+            speed_mps: v,
+            yaw_rate_rps: 0.0,
+        };
+        let mut worst_v: f32 = 0.0;
+        let mut worst_face: f32 = 0.0;
+        let mut worst_ttc = f32::INFINITY;
+        for k in 0..20 {
+            let near = 23.0 - v * 0.1 * k as f32;
+            let seen = near + 0.5;
+            let d = if k % 2 == 0 {
+                Detection {
+                    x: near + 2.2,
+                    length: 4.4,
+                    width: 1.8,
+                    class: 0,
+                    completion: [1.7, 0.0],
+                    ..det(0.0, 0.0)
+                }
+            } else {
+                Detection {
+                    x: seen,
+                    length: 1.0,
+                    width: 1.8,
+                    class: 5,
+                    ..det(0.0, 0.0)
+                }
+            };
+            tt.update(ms(100 * k), ego, &[d]);
+            assert_eq!(tt.len(), 1, "one track at cycle {k}");
+            let t = tt.iter().next().unwrap();
+            if k >= 2 {
+                worst_v = worst_v.max(t.velocity()[0].abs());
+                // The reported box's near face (centre less half the smoothed length).
+                worst_face = worst_face.max((t.position()[0] - 0.5 * t.size[0] - near).abs());
+                worst_ttc = worst_ttc.min(t.time_to_collision(v, 0.0).unwrap_or(f32::INFINITY));
+            }
+        }
+        assert!(
+            worst_v < 0.3,
+            "ground speed read from the flicker: {worst_v} m/s"
+        );
+        assert!(worst_face < 0.05, "near face moved by {worst_face} m");
+        let at_last = (23.0 - v * 1.9) / v;
+        assert!(
+            worst_ttc > at_last - 0.2,
+            "time to collision {worst_ttc} s (the vehicle's own: {at_last} s at the last cycle)"
+        );
+        let t = tt.iter().next().unwrap();
+        assert!(
+            t.completion[0] > 0.5 && t.completion[0] < 1.2,
+            "smoothed completion {:?}",
+            t.completion
+        );
     }
 
     #[test]

@@ -470,6 +470,11 @@ pub struct Obstacle {
     pub class: ClassDecision,
     /// Its cluster label in the current frame.
     pub cluster: u16,
+    /// Centre of the part the sensor saw (m, vehicle frame): the box centre unless the box
+    /// completion grew the box away from the sensor to the class's size. The tracker follows
+    /// this point, so a class that flickers between cycles (completed, then not) does not
+    /// move the tracked object.
+    pub seen_centre: [f32; 2],
 }
 
 /// Counts of one frame: where every input point and every cluster went.
@@ -1853,6 +1858,7 @@ impl<'a> Detector<'a> {
                 _ => ClassDecision::UNKNOWN,
             };
             let mut b = b;
+            let mut seen = [b.x, b.y];
             if self.cfg.box_completion {
                 let extent = match (self.profile(), class.class) {
                     (Some(p), Some(c)) => expected_extent(p, c),
@@ -1872,6 +1878,7 @@ impl<'a> Detector<'a> {
                     if let Some(r) = lshape_rect(&hull, cells, half, 6.0) {
                         let slot = self.obstacles.len();
                         let from = self.completed_from.get_mut(slot);
+                        seen = [r.x, r.y];
                         let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
                         b = placed(&b, &r);
                     }
@@ -1883,6 +1890,7 @@ impl<'a> Detector<'a> {
                 verdict,
                 class,
                 cluster: idx as u16 + 1,
+                seen_centre: seen,
             };
             if self.obstacles.push(o).is_err() {
                 self.stats.obstacles_dropped += 1;
@@ -1980,6 +1988,7 @@ impl<'a> Detector<'a> {
                 .map(|&i| geom.cell_center(i as usize));
             if let Some(r) = rect_at(cells, heading, half) {
                 let from = self.completed_from.get_mut(s);
+                o.seen_centre = [r.x, r.y];
                 let r = complete_one(&self.cfg, from, &mut self.stats, &r, [l, w]);
                 o.bbox = placed(&o.bbox, &r);
             }
@@ -2056,6 +2065,7 @@ impl<'a> Detector<'a> {
             }
             if let Some(o) = self.obstacles.get_mut(s) {
                 o.bbox = placed(&o.bbox, seen);
+                o.seen_centre = [seen.x, seen.y];
                 self.stats.completions_refused += 1;
             }
         }

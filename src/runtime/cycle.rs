@@ -364,6 +364,7 @@ pub fn detection_of(o: &Obstacle, roi: &Roi, edge: f32, profile: Profile) -> Det
         pl: o.class.pl,
         points: o.features.points,
         clip,
+        completion: [b.x - o.seen_centre[0], b.y - o.seen_centre[1]],
     }
 }
 

@@ -532,6 +532,7 @@ impl<'a> Pipeline<'a> {
                                 pl,
                                 points: r.voids,
                                 clip: Clip::None,
+                                completion: [0.0; 2],
                             };
                             nw += 1;
                         }
