@@ -31,6 +31,12 @@ pub const MAX_TRACKS: usize = budget::TRACKS_MAX_TRACKS;
 /// Most detections one update considers (indices are `u8`); the rest are counted.
 pub const MAX_DETECTIONS_PER_UPDATE: usize = 255;
 
+/// Class codes a track keeps evidence for (`ObjectClass` raw values; 0 is *undecided*).
+pub const CLASS_CODES: usize = 10;
+
+/// Default [`TrackParams::class_alpha`].
+pub const CLASS_ALPHA: f32 = 0.3;
+
 /// Candidate detections kept per track during association (a track whose candidates all
 /// went to closer tracks stays unassociated this update).
 const CANDIDATES: usize = 4;
@@ -149,6 +155,11 @@ pub struct TrackParams {
     pub init_vel_std: f32,
     /// Smoothing weight of a new box size measurement (0..1).
     pub size_alpha: f32,
+    /// Smoothing weight of a new class measurement (0..1]: every class's belief and
+    /// plausibility are averaged over the track's measurements with this weight and the
+    /// track reports the class of highest smoothed belief. 1 reports the last measurement's
+    /// class, belief and plausibility as they came.
+    pub class_alpha: f32,
 }
 
 impl Default for TrackParams {
@@ -165,6 +176,7 @@ impl Default for TrackParams {
             meas_noise_per_m: 0.01,
             init_vel_std: 10.0,
             size_alpha: 0.5,
+            class_alpha: CLASS_ALPHA,
         }
     }
 }
@@ -192,12 +204,18 @@ pub struct Track {
     pub completion: [f32; 2],
     /// Box yaw of the last measurement (rad), rotated with the vehicle while coasting.
     pub yaw: f32,
-    /// Class of the last measurement.
+    /// Class reported: the one of highest smoothed belief (the last measurement's with
+    /// [`TrackParams::class_alpha`] 1).
     pub class: u8,
-    /// Belief of the class of the last measurement.
+    /// Smoothed belief of the reported class.
     pub bel: f32,
-    /// Plausibility of the class of the last measurement.
+    /// Smoothed plausibility of the reported class.
     pub pl: f32,
+    /// Smoothed belief and plausibility per class code ([`CLASS_CODES`]). A measurement of
+    /// class `c` with (bel, pl) is, for every other class, a belief of 0 and a plausibility
+    /// of at most 1 − bel; an *undecided* measurement carries no class evidence and leaves
+    /// them as they are.
+    pub class_evidence: [[f32; 2]; CLASS_CODES],
     /// Points of the last measurement.
     pub points: u32,
     /// Measurements associated so far.
@@ -621,9 +639,7 @@ fn correct(t: &mut Track, d: &Detection, now: Instant, p: &TrackParams) {
     }
     t.z = d.z;
     t.yaw = wrap_angle(d.yaw);
-    t.class = d.class;
-    t.bel = d.bel.clamp(0.0, 1.0);
-    t.pl = d.pl.clamp(0.0, 1.0);
+    update_class(t, d, p.class_alpha);
     t.points = d.points;
     t.hits = t.hits.saturating_add(1);
     t.misses = 0;
@@ -657,12 +673,55 @@ fn birth(id: u8, d: &Detection, now: Instant, p: &TrackParams) -> Track {
         class: d.class,
         bel: d.bel.clamp(0.0, 1.0),
         pl: d.pl.clamp(0.0, 1.0),
+        class_evidence: measured_evidence(d),
         points: d.points,
         hits: 1,
         misses: 0,
         born: now,
         last_seen: now,
     }
+}
+
+/// The class evidence of one measurement ([`Track::class_evidence`]).
+fn measured_evidence(d: &Detection) -> [[f32; 2]; CLASS_CODES] {
+    let (bel, pl) = (d.bel.clamp(0.0, 1.0), d.pl.clamp(0.0, 1.0));
+    let mut e = [[0.0, 1.0 - bel]; CLASS_CODES];
+    e[0] = [0.0, 1.0];
+    if let Some(m) = e.get_mut(usize::from(d.class)).filter(|_| d.class != 0) {
+        *m = [bel, pl];
+    } else {
+        e = [[0.0, 1.0]; CLASS_CODES];
+    }
+    e
+}
+
+/// The track's class after measurement `d`: smoothed evidence with weight `alpha`, the class
+/// of highest smoothed belief reported (ties to the measured class). With `alpha` ≥ 1 (or not
+/// finite) the measurement's class, belief and plausibility as they came.
+fn update_class(t: &mut Track, d: &Detection, alpha: f32) {
+    let (bel, pl) = (d.bel.clamp(0.0, 1.0), d.pl.clamp(0.0, 1.0));
+    if alpha.is_nan() || alpha >= 1.0 {
+        t.class_evidence = measured_evidence(d);
+        (t.class, t.bel, t.pl) = (d.class, bel, pl);
+        return;
+    }
+    if d.class == 0 || usize::from(d.class) >= CLASS_CODES {
+        return; // no class evidence: the track keeps what it had
+    }
+    let a = alpha.max(0.0);
+    let m = measured_evidence(d);
+    for (e, m) in t.class_evidence.iter_mut().zip(m).skip(1) {
+        e[0] += a * (m[0] - e[0]);
+        e[1] += a * (m[1] - e[1]);
+    }
+    let mut best = usize::from(d.class);
+    for (k, e) in t.class_evidence.iter().enumerate().skip(1) {
+        if e[0] > t.class_evidence[best][0] {
+            best = k;
+        }
+    }
+    let [b, p] = t.class_evidence[best];
+    (t.class, t.bel, t.pl) = (best as u8, b, p);
 }
 
 /// `a` wrapped into [−π, π).
@@ -839,6 +898,52 @@ mod tests {
             "smoothed completion {:?}",
             t.completion
         );
+    }
+
+    /// A pedestrian whose single cycles are sometimes called cyclist or undecided: the
+    /// smoothed class stays pedestrian, with a belief and plausibility between the
+    /// measurements'; with `class_alpha` 1 the track reports every cycle's class as it came.
+    #[test]
+    fn the_class_is_smoothed_over_the_track_and_a_stray_call_does_not_flip_it() {
+        let calls = [
+            (2u8, 0.6f32, 0.9f32),
+            (2, 0.5, 0.8),
+            (3, 0.4, 0.7),
+            (0, 0.0, 1.0),
+            (2, 0.6, 0.9),
+            (3, 0.45, 0.75),
+        ];
+        let run = |alpha: f32| {
+            let mut tt: TrackTable<8> = TrackTable::new(TrackParams {
+                class_alpha: alpha,
+                ..TrackParams::default()
+            });
+            let mut out = Vec::new();
+            for (k, &(class, bel, pl)) in calls.iter().enumerate() {
+                let d = Detection {
+                    class,
+                    bel,
+                    pl,
+                    ..det(8.0, 0.0)
+                };
+                tt.update(ms(100 * k as i64), EgoMotion::default(), &[d]);
+                let t = tt.iter().next().unwrap();
+                out.push((t.class, t.bel, t.pl));
+            }
+            out
+        };
+        let smooth = run(CLASS_ALPHA);
+        assert!(smooth.iter().all(|&(c, ..)| c == 2), "{smooth:?}");
+        for &(_, bel, pl) in &smooth {
+            assert!(
+                (0.0..=0.6).contains(&bel) && bel <= pl && pl <= 1.0,
+                "{smooth:?}"
+            );
+        }
+        let raw = run(1.0);
+        let classes: Vec<u8> = raw.iter().map(|r| r.0).collect();
+        assert_eq!(classes, [2, 2, 3, 0, 2, 3]);
+        assert_eq!(raw[2], (3, 0.4, 0.7));
     }
 
     #[test]

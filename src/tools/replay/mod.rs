@@ -24,7 +24,9 @@
 //! centre lies within their box grown by 1 m, over all cycles; `recognition`: share of
 //! those whose nearest reported obstacle has the true class (`n/a` without ground truth).
 //! `min_gap_m`: smallest distance front bumper → obstacle box over the run (`n/a` without
-//! truth). Latency: wall time from the driver's receipt of the last byte of the newest scan
+//! truth). `class_changes` (appended): share of the obstacles on the bus whose track id had
+//! another class in the cycle before (how often the class a controller reads flickers).
+//! Latency: wall time from the driver's receipt of the last byte of the newest scan
 //! a cycle used to that cycle's frames written to the bus.
 
 pub mod golden;
@@ -85,6 +87,10 @@ struct Args {
     /// Classify without the camera's evidence (to compare with laser + camera).
     #[arg(long)]
     laser_only: bool,
+    /// The tracker's class smoothing weight (`TrackParams::class_alpha`; 1 reports every
+    /// cycle's class as it came, the behaviour before session 9).
+    #[arg(long)]
+    class_alpha: Option<f32>,
 }
 
 /// How to replay.
@@ -102,6 +108,8 @@ pub struct Options {
     pub render: Option<render::RenderRequest>,
     /// Classify without the camera's evidence (the camera still feeds the heartbeat).
     pub laser_only: bool,
+    /// The tracker's class smoothing weight (default `TrackParams::class_alpha`).
+    pub class_alpha: Option<f32>,
 }
 
 /// Golden comparison outcome.
@@ -206,6 +214,11 @@ pub struct Score {
     pub effective_detected: u64,
     /// Of the effectively detected, with the true class.
     pub effective_recognised: u64,
+    /// Obstacles on the bus (`UGV_ObjA`/`ObjB` pairs), summed over cycles.
+    pub reports: u64,
+    /// Of those, a track id reported in the cycle before with another class: how often the
+    /// class a controller reads flickers.
+    pub class_changes: u64,
 }
 
 impl Score {
@@ -216,6 +229,13 @@ impl Score {
         self.recognised += o.recognised;
         self.effective_detected += o.effective_detected;
         self.effective_recognised += o.effective_recognised;
+        self.reports += o.reports;
+        self.class_changes += o.class_changes;
+    }
+
+    /// Share of the bus's obstacle reports whose track changed class since the cycle before.
+    pub fn class_change_rate(&self) -> Option<f64> {
+        Self::ratio(self.class_changes, self.reports)
     }
 
     fn ratio(a: u64, b: u64) -> Option<f64> {
@@ -271,7 +291,7 @@ fn fmt_opt(v: Option<f64>) -> String {
 /// paper's Table 4 columns, see [`Score`]).
 pub fn summary_line(s: &Summary) -> String {
     format!(
-        "replay: scenario={} cycles={} detection={} recognition={} brake_events={} min_gap_m={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden={} allocations_after_start={} effective_detection={} effective_recognition={} ms_per_frame={}",
+        "replay: scenario={} cycles={} detection={} recognition={} brake_events={} min_gap_m={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden={} allocations_after_start={} effective_detection={} effective_recognition={} ms_per_frame={} class_changes={}",
         s.name,
         s.cycles,
         fmt_opt(s.detection),
@@ -286,6 +306,7 @@ pub fn summary_line(s: &Summary) -> String {
         fmt_opt(s.score.effective_detection()),
         fmt_opt(s.score.effective_recognition()),
         s.ms_per_frame.map_or("n/a".into(), |m| format!("{m:.3}")),
+        fmt_opt(s.score.class_change_rate()),
     )
 }
 
@@ -408,6 +429,7 @@ fn expectation_met(out: &[(i64, CanFrame)], expect: &str) -> bool {
 }
 
 struct Reported {
+    id: u8,
     class: ObjectClass,
     x: f32,
     y: f32,
@@ -444,7 +466,8 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         _ => None,
     };
     let mut cam_frame = Box::new(CamFrame::new());
-    let mut engine = TaskPerception::from_manifest(&m, profile, !opts.laser_only)?;
+    let mut engine =
+        TaskPerception::from_manifest(&m, profile, !opts.laser_only, opts.class_alpha)?;
     // ---- recording of this run (golden and channel files) ----
     let mut rec_lasers: Vec<Vec<ChannelRecord>> = vec![Vec::new(); m.lasers.len()];
     let mut rec_can: Vec<(i64, CanFrame)> = Vec::new();
@@ -489,6 +512,9 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
     let mut brake_on = false;
     let mut brake_events = 0u64;
     let (mut truth_total, mut truth_detected, mut truth_recognised) = (0u64, 0u64, 0u64);
+    // The class each track id had on the bus in the cycle before (`None`: not reported).
+    let mut last_class: [Option<ObjectClass>; 256] = [None; 256];
+    let (mut reports, mut class_changes) = (0u64, 0u64);
     let (mut eff_detected, mut eff_recognised) = (0u64, 0u64);
     let allocs0 = alloc_guard::count();
     writeln!(
@@ -574,6 +600,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                         {
                             if b.track_id == id {
                                 reported.push(Reported {
+                                    id,
                                     class,
                                     x: b.x_m,
                                     y: b.y_m,
@@ -587,6 +614,14 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
                     _ => {}
                 }
             }
+            let mut this_class: [Option<ObjectClass>; 256] = [None; 256];
+            for r in &reported {
+                reports += 1;
+                let before = last_class[usize::from(r.id)];
+                class_changes += u64::from(before.is_some_and(|c| c != r.class));
+                this_class[usize::from(r.id)] = Some(r.class);
+            }
+            last_class = this_class;
             if let Some(b) = brake {
                 if b.request && !brake_on {
                     brake_events += 1;
@@ -921,6 +956,8 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
             recognised: truth_recognised,
             effective_detected: eff_detected,
             effective_recognised: eff_recognised,
+            reports,
+            class_changes,
         },
         ms_per_frame,
         brake_events,
@@ -1080,7 +1117,7 @@ impl Total {
 pub fn total_line(t: &Total) -> String {
     let l = t.latency_us();
     format!(
-        "replay-total: scenarios={} cycles={} detection={} recognition={} effective_detection={} effective_recognition={} ms_per_frame={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden_mismatches={} allocations_after_start={}",
+        "replay-total: scenarios={} cycles={} detection={} recognition={} effective_detection={} effective_recognition={} ms_per_frame={} latency_p50_us={} latency_p99_us={} latency_max_us={} golden_mismatches={} allocations_after_start={} class_changes={}",
         t.scenarios,
         t.cycles,
         fmt_opt(t.score.detection()),
@@ -1094,6 +1131,7 @@ pub fn total_line(t: &Total) -> String {
         t.golden_mismatches,
         t.allocations_after_start
             .map_or("n/a".into(), |k| k.to_string()),
+        fmt_opt(t.score.class_change_rate()),
     )
 }
 
@@ -1216,6 +1254,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         verbose: a.verbose,
         render: None,
         laser_only: a.laser_only,
+        class_alpha: a.class_alpha,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

@@ -16,7 +16,7 @@ use anyhow::anyhow;
 use crate::config::Roi;
 use crate::decide::corridor::{frames_per_cycle, CorridorParams, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor, TxCounts};
-use crate::decide::track::Detection;
+use crate::decide::track::{Detection, TrackParams};
 use crate::io::camera::Frame as CameraFrame;
 use crate::io::record::ScanRecord;
 use crate::nn::Profile;
@@ -127,6 +127,7 @@ impl TaskPerception {
         m: &Manifest,
         profile: Profile,
         camera_evidence: bool,
+        class_alpha: Option<f32>,
     ) -> anyhow::Result<Self> {
         let lasers: Vec<LaserSpec> = m
             .lasers
@@ -164,6 +165,10 @@ impl TaskPerception {
                 detect,
                 profile,
                 corridor,
+                track: TrackParams {
+                    class_alpha: class_alpha.unwrap_or(TrackParams::default().class_alpha),
+                    ..TrackParams::default()
+                },
                 ..CycleParams::default()
             },
             lasers: lasers.clone(),
