@@ -150,10 +150,17 @@ impl ObstacleBox {
 
     /// Half extents of the footprint along and across a direction `heading` (rad).
     fn half_extents(&self, heading: f32) -> (f32, f32) {
-        let (s, c) = libm::sincosf(self.yaw - heading);
-        let (l, w) = (self.length.max(0.0) * 0.5, self.width.max(0.0) * 0.5);
-        (l * c.abs() + w * s.abs(), l * s.abs() + w * c.abs())
+        half_extents(self.length, self.width, self.yaw - heading)
     }
+}
+
+/// Half extents (along, across) of a `length` × `width` footprint turned by `angle` (rad)
+/// from a direction: the half sides of the rectangle bounding it along that direction
+/// (negative sizes count as 0).
+pub fn half_extents(length: f32, width: f32, angle: f32) -> (f32, f32) {
+    let (s, c) = libm::sincosf(angle);
+    let (l, w) = (length.max(0.0) * 0.5, width.max(0.0) * 0.5);
+    (l * c.abs() + w * s.abs(), l * s.abs() + w * c.abs())
 }
 
 /// Where a box lies relative to the predicted path.

@@ -22,6 +22,7 @@
 //! No allocation after [`CameraStage::new`], no panic on any frame or box.
 
 use crate::config::budget;
+use crate::decide::corridor::half_extents;
 use crate::fusion::camera::{
     camera_mass, ground_water_mass, water_obstacle, CameraBpaConfig, CameraFeatures,
 };
@@ -502,9 +503,7 @@ impl WaterMap {
         (length, width, yaw): (f32, f32, f32),
         mut f: impl FnMut(u16, u16),
     ) {
-        let (s, c) = libm::sincosf(yaw);
-        let hx = 0.5 * (length * c.abs() + width * s.abs());
-        let hy = 0.5 * (length * s.abs() + width * c.abs());
+        let (hx, hy) = half_extents(length, width, yaw);
         let span = |lo: f32, hi: f32, o: f32, n: usize| {
             let a = ((lo - o) / WATER_CELL_M).floor().max(0.0);
             let b = ((hi - o) / WATER_CELL_M).ceil().min(n as f32);

@@ -18,7 +18,8 @@
 use crate::config::budget;
 use crate::config::Roi;
 use crate::decide::corridor::{
-    frames_per_cycle, BrakeParams, CorridorParams, CycleResult, VehicleOutput, MAX_OBSTACLES,
+    frames_per_cycle, half_extents, BrakeParams, CorridorParams, CycleResult, VehicleOutput,
+    MAX_OBSTACLES,
 };
 use crate::decide::track::{Clip, Detection, EgoMotion, TrackParams};
 use crate::fusion::classify::{Classifier, Evidence};
@@ -342,8 +343,7 @@ fn empty_result() -> CycleResult {
 /// the region of interest (`roi`, cells of `edge` metres) cuts it.
 pub fn detection_of(o: &Obstacle, roi: &Roi, edge: f32, profile: Profile) -> Detection {
     let b = &o.bbox;
-    let (sy, cy) = libm::sincosf(b.yaw);
-    let hx = 0.5 * b.length * cy.abs() + 0.5 * b.width * sy.abs();
+    let (hx, _) = half_extents(b.length, b.width, b.yaw);
     let clip = if b.x - hx <= roi.x_min + edge {
         Clip::Rear
     } else if b.x + hx >= roi.x_max - edge {

@@ -14,6 +14,7 @@
 //!
 //! No allocation: a fixed table of [`MAX_REMEMBERED`] regions.
 
+use crate::decide::corridor::half_extents;
 use crate::decide::track::{wrap_angle, Detection};
 use crate::perception::pose::Pose2;
 use crate::time::{Duration, Instant};
@@ -251,8 +252,7 @@ fn grow(r: &mut Remembered, e: &Remembered) {
 
 /// Half the box's extent along the vehicle's x axis.
 fn reach_along_x(d: &Detection) -> f32 {
-    let (s, c) = libm::sincosf(d.yaw);
-    0.5 * (d.length * c.abs() + d.width * s.abs())
+    half_extents(d.length, d.width, d.yaw).0
 }
 
 /// The two regions' circles (half their diagonals) meet.
