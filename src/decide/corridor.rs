@@ -14,7 +14,9 @@
 //! nearest candidate gives distance, time to collision (arc distance over closing speed along
 //! the path), and the deceleration that stops the vehicle a safety gap before it. Brake rises
 //! at `TTC < brake_ttc_s` (or distance below `min_gap_m`), emergency at
-//! `TTC < emergency_ttc_s`; each falls only after its condition has been false, against a
+//! `TTC < emergency_ttc_s` when the vehicle is not already slowing as stopping needs (the
+//! deceleration that stops it before the obstacle exceeds the measured one by
+//! [`BrakeParams::emergency_shortfall_mps2`]); each falls only after its condition has been false, against a
 //! threshold raised by `ttc_hysteresis_s`, for `release_cycles` consecutive cycles, so the
 //! request does not chatter.
 //!
@@ -303,6 +305,12 @@ pub struct BrakeParams {
     pub stop_gap_m: f32,
     /// Largest deceleration requested (m/s²); the emergency value.
     pub max_decel_mps2: f32,
+    /// The emergency stage rises only when, besides `TTC < emergency_ttc_s`, the deceleration
+    /// needed to stop `stop_gap_m` before the obstacle exceeds the vehicle's measured
+    /// deceleration by more than this (m/s²): a vehicle already slowing as the brake asked
+    /// does not get an emergency stop at the end of every stop. `None` (default): the time to
+    /// collision alone raises it.
+    pub emergency_shortfall_mps2: Option<f32>,
 }
 
 impl Default for BrakeParams {
@@ -319,9 +327,15 @@ impl Default for BrakeParams {
             min_gap_m: 2.0,
             stop_gap_m: 1.0,
             max_decel_mps2: 8.0,
+            emergency_shortfall_mps2: None,
         }
     }
 }
+
+/// A [`BrakeParams::emergency_shortfall_mps2`] to try (`replay --emergency-shortfall`; not
+/// the default: with it the urban stop ends 1.2 m before the pedestrian, where the detector
+/// loses it, README *The tracker follows the seen part*).
+pub const EMERGENCY_SHORTFALL_MPS2: f32 = 0.5;
 
 /// A latch with hysteresis: rises at once, falls after `release` clear cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -357,6 +371,10 @@ pub struct BrakeLogic {
     brake: Latch,
     emergency: Latch,
     held_decel: f32,
+    /// The vehicle's measured deceleration (m/s², smoothed; positive when slowing) and the
+    /// speed sample it was last updated from ([`BrakeLogic::observe_speed`]).
+    decel_mps2: f32,
+    last_speed: Option<(Instant, f32)>,
 }
 
 impl BrakeLogic {
@@ -367,7 +385,38 @@ impl BrakeLogic {
             brake: Latch::default(),
             emergency: Latch::default(),
             held_decel: 0.0,
+            decel_mps2: 0.0,
+            last_speed: None,
         }
+    }
+
+    /// Feeds the vehicle's speed at `now`: the measured deceleration is the drop in speed
+    /// over the interval (smoothed over two cycles). A gap of more than a second, time going
+    /// backwards or a non-finite speed forgets it (0: not slowing, the emergency's old rule).
+    pub fn observe_speed(&mut self, now: Instant, speed_mps: f32) {
+        if !speed_mps.is_finite() {
+            self.last_speed = None;
+            self.decel_mps2 = 0.0;
+            return;
+        }
+        if let Some((t, v)) = self.last_speed {
+            let dt = now.since(t).as_secs_f32();
+            if dt > 1e-3 && dt <= 1.0 {
+                let a = (v - speed_mps) / dt;
+                self.decel_mps2 += 0.5 * (a - self.decel_mps2);
+            } else if !(dt > 0.0 && dt <= 1.0) {
+                self.decel_mps2 = 0.0;
+            }
+        }
+        if !self.decel_mps2.is_finite() {
+            self.decel_mps2 = 0.0;
+        }
+        self.last_speed = Some((now, speed_mps));
+    }
+
+    /// The vehicle's measured deceleration (m/s², positive when slowing).
+    pub fn measured_decel_mps2(&self) -> f32 {
+        self.decel_mps2
     }
 
     /// The parameters.
@@ -405,10 +454,17 @@ impl BrakeLogic {
             Some((h, _)) => {
                 let ttc = h.ttc_s().unwrap_or(f32::INFINITY);
                 let near = moving && h.distance_m < p.min_gap_m;
+                // Short of what stopping needs: the emergency may rise (it holds on the time
+                // to collision alone, so it does not chatter while it brakes hard).
+                let short = p.emergency_shortfall_mps2.is_none_or(|m| {
+                    let room = (h.distance_m - p.stop_gap_m).max(0.1);
+                    let v = h.closing_mps.max(0.0);
+                    v * v / (2.0 * room) > self.decel_mps2 + m
+                });
                 (
                     ttc < p.brake_ttc_s || near,
                     ttc < p.brake_ttc_s + p.ttc_hysteresis_s || near,
-                    ttc < p.emergency_ttc_s,
+                    ttc < p.emergency_ttc_s && short,
                     ttc < p.emergency_ttc_s + p.ttc_hysteresis_s,
                 )
             }
@@ -646,6 +702,7 @@ impl<const N: usize> VehicleOutput<N> {
             let rb = b.x * b.x + b.y * b.y;
             ra.total_cmp(&rb).then(a.id.cmp(&b.id))
         });
+        self.brake.observe_speed(now, ego.speed_mps);
         let brake = self.brake.step(&corridor, boxes, untrusted);
         let (steer, _) = steering_corridor(&corridor, boxes, !untrusted);
         for (b, r) in boxes.iter().zip(self.reprs.iter_mut()) {
@@ -845,6 +902,54 @@ mod tests {
         let r = logic.step(&c, &[obstacle(10.0, 0.0)], false); // ttc 0.85
         assert!(r.emergency && r.request);
         assert_eq!(r.decel_mps2, 8.0);
+    }
+
+    /// 4.8 m/s, 5.9 m from the obstacle: TTC 1.23 → 1.15 s at constant speed. A vehicle
+    /// slowing at 2.5 m/s² (stopping 1 m before it needs 2.35) gets no emergency stop; one
+    /// that keeps its speed does, and so does every vehicle under the old rule.
+    #[test]
+    fn no_emergency_stop_for_a_vehicle_already_slowing_as_needed() {
+        let run = |decel: f32, shortfall: Option<f32>| {
+            let mut logic = BrakeLogic::new(BrakeParams {
+                emergency_shortfall_mps2: shortfall,
+                ..BrakeParams::default()
+            });
+            let (mut v, mut d) = (6.0f32, 8.7f32);
+            let (mut emergency, mut min_ttc) = (false, f32::INFINITY);
+            for k in 0..12 {
+                logic.observe_speed(Instant::from_millis(100 * k), v);
+                let c = Corridor::from_motion(v, 0.0, CorridorParams::default());
+                // Near face `d` ahead of the 1 m front bumper.
+                let r = logic.step(&c, &[obstacle(d + 1.5, 0.0)], false);
+                assert!(r.request, "cycle {k}: no brake request at TTC {}", r.ttc_s);
+                emergency |= r.emergency;
+                min_ttc = min_ttc.min(r.ttc_s);
+                d -= v * 0.1;
+                v = (v - decel * 0.1).max(0.0);
+            }
+            assert!(
+                min_ttc < 1.1,
+                "the run never came below the emergency's 1.2 s: {min_ttc}"
+            );
+            (emergency, logic.measured_decel_mps2())
+        };
+        let (slowing, measured) = run(2.5, Some(EMERGENCY_SHORTFALL_MPS2));
+        assert!(
+            (measured - 2.5).abs() < 0.1,
+            "measured deceleration {measured}"
+        );
+        assert!(
+            !slowing,
+            "an emergency stop for a vehicle slowing at 2.5 m/s²"
+        );
+        assert!(
+            run(0.0, Some(EMERGENCY_SHORTFALL_MPS2)).0,
+            "no emergency at constant speed"
+        );
+        assert!(
+            run(2.5, None).0,
+            "the old rule: the time to collision alone"
+        );
     }
 
     #[test]

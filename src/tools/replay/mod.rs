@@ -91,6 +91,11 @@ struct Args {
     /// cycle's class as it came, the behaviour before session 9).
     #[arg(long)]
     class_alpha: Option<f32>,
+    /// Raise the emergency stage only when stopping needs this much more deceleration than
+    /// the vehicle's measured one (m/s², `BrakeParams::emergency_shortfall_mps2`; default:
+    /// the time to collision alone).
+    #[arg(long)]
+    emergency_shortfall: Option<f32>,
 }
 
 /// How to replay.
@@ -110,6 +115,8 @@ pub struct Options {
     pub laser_only: bool,
     /// The tracker's class smoothing weight (default `TrackParams::class_alpha`).
     pub class_alpha: Option<f32>,
+    /// `BrakeParams::emergency_shortfall_mps2` (default `None`).
+    pub emergency_shortfall: Option<f32>,
 }
 
 /// Golden comparison outcome.
@@ -466,8 +473,13 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         _ => None,
     };
     let mut cam_frame = Box::new(CamFrame::new());
-    let mut engine =
-        TaskPerception::from_manifest(&m, profile, !opts.laser_only, opts.class_alpha)?;
+    let mut engine = TaskPerception::from_manifest(
+        &m,
+        profile,
+        !opts.laser_only,
+        opts.class_alpha,
+        opts.emergency_shortfall,
+    )?;
     // ---- recording of this run (golden and channel files) ----
     let mut rec_lasers: Vec<Vec<ChannelRecord>> = vec![Vec::new(); m.lasers.len()];
     let mut rec_can: Vec<(i64, CanFrame)> = Vec::new();
@@ -1255,6 +1267,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         render: None,
         laser_only: a.laser_only,
         class_alpha: a.class_alpha,
+        emergency_shortfall: a.emergency_shortfall,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

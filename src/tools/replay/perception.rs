@@ -14,7 +14,7 @@
 use anyhow::anyhow;
 
 use crate::config::Roi;
-use crate::decide::corridor::{frames_per_cycle, CorridorParams, MAX_OBSTACLES};
+use crate::decide::corridor::{frames_per_cycle, BrakeParams, CorridorParams, MAX_OBSTACLES};
 use crate::decide::status::{MonitorParams, SensorSpec, StatusMonitor, TxCounts};
 use crate::decide::track::{Detection, TrackParams};
 use crate::io::camera::Frame as CameraFrame;
@@ -128,6 +128,7 @@ impl TaskPerception {
         profile: Profile,
         camera_evidence: bool,
         class_alpha: Option<f32>,
+        emergency_shortfall: Option<f32>,
     ) -> anyhow::Result<Self> {
         let lasers: Vec<LaserSpec> = m
             .lasers
@@ -165,11 +166,14 @@ impl TaskPerception {
                 detect,
                 profile,
                 corridor,
+                brake: BrakeParams {
+                    emergency_shortfall_mps2: emergency_shortfall,
+                    ..BrakeParams::default()
+                },
                 track: TrackParams {
                     class_alpha: class_alpha.unwrap_or(TrackParams::default().class_alpha),
                     ..TrackParams::default()
                 },
-                ..CycleParams::default()
             },
             lasers: lasers.clone(),
             pose: PoseParams::default(),
