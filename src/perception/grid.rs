@@ -330,6 +330,71 @@ impl Binner {
         let iy = (((p.y - self.oy) * self.inv) as u32).min(self.ny1);
         Some((ix, iy))
     }
+
+    /// [`Binner::cell`] for [`BIN_LANES`] points at once, with no branch per point, so the
+    /// compiler vectorises it: lane `k` holds `ix · ny + iy` of `pts[k]`, or [`NO_CELL`]
+    /// outside the region of interest, the same as [`Binner::cell`] gives (unit test). The
+    /// row and column come back too, as integer-valued `f32` (exact), for the caller's own
+    /// lattice arithmetic; outside the region of interest they are some cell's, in range.
+    #[inline(always)]
+    pub fn cells(&self, pts: &[Point; BIN_LANES]) -> BinnedLanes {
+        let (nx1, ny1, ny) = (self.nx1 as f32, self.ny1 as f32, (self.ny1 + 1) as f32);
+        let mut out = BinnedLanes {
+            cell: [0; BIN_LANES],
+            row: [0.0; BIN_LANES],
+            col: [0.0; BIN_LANES],
+        };
+        for (k, p) in pts.iter().enumerate() {
+            let inside = self.roi.contains(p.x, p.y, p.z);
+            // Clamped before the truncation, which is then a floor of a value in
+            // [0, 2²²]: the same as the saturating cast and `min` of `cell` inside the ROI
+            // (offsets there are ≥ 0), and NaN-free outside it (`max` drops a NaN).
+            let ix = floor_small(((p.x - self.ox) * self.inv).max(0.0).min(nx1));
+            let iy = floor_small(((p.y - self.oy) * self.inv).max(0.0).min(ny1));
+            let keep = (inside as u32).wrapping_neg();
+            out.cell[k] = (small_to_u32(ix * ny + iy) & keep) | !keep;
+            out.row[k] = ix;
+            out.col[k] = iy;
+        }
+        out
+    }
+}
+
+/// Points per call of [`Binner::cells`].
+pub const BIN_LANES: usize = 8;
+
+/// The cells of [`BIN_LANES`] points ([`Binner::cells`]).
+#[derive(Debug, Clone, Copy)]
+pub struct BinnedLanes {
+    /// Cell index per lane, [`NO_CELL`] outside the region of interest.
+    pub cell: [u32; BIN_LANES],
+    /// Row (x) per lane, an integer as `f32`.
+    pub row: [f32; BIN_LANES],
+    /// Column (y) per lane, an integer as `f32`.
+    pub col: [f32; BIN_LANES],
+}
+
+// Cell indices (and any lattice index below them) are exact in `f32` and below 2²³, which
+// `small_to_u32` needs.
+const _: () = assert!(GRID_MAX_CELLS_X * GRID_MAX_CELLS_Y < 1 << 23);
+
+/// 2²³: adding it to an `f32` in [0, 2²²] rounds that value to an integer (the spacing of
+/// `f32` there is 1).
+const TWO_23: f32 = 8_388_608.0;
+
+/// `⌊v⌋` for `v` in [0, 2²²] (exact), from float operations only: rounded to the nearest
+/// integer by adding and taking away 2²³, then 1 less where that rounded up. Unlike a
+/// saturating cast to an integer, this vectorises on the baseline x86-64 target.
+#[inline(always)]
+pub fn floor_small(v: f32) -> f32 {
+    let r = (v + TWO_23) - TWO_23;
+    r - f32::from_bits(((r > v) as u32).wrapping_neg() & 1.0f32.to_bits())
+}
+
+/// An integer-valued `f32` in [0, 2²³) as `u32` (exact): its bits after adding 2²³.
+#[inline(always)]
+pub fn small_to_u32(v: f32) -> u32 {
+    (v + TWO_23).to_bits() - TWO_23.to_bits()
 }
 
 /// Statistics of the points in one grid column.
@@ -490,6 +555,92 @@ mod tests {
                     "round {round} index {i}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn binning_lanes_equal_the_cell_of_each_point() {
+        let mut seed = 0x0bad_5eed_1234_4321u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let rois = [
+            (-20.0, 20.0, -20.0, 20.0, 0.1),
+            (0.0, 20.0, -10.0, 10.0, 0.1),
+            (-20.0, 20.0, -20.0, 20.0, 0.2),
+            (-7.3, 13.1, -9.9, 4.4, 0.15),
+            (-22.4, 22.3, -22.4, 22.35, 0.1),
+        ];
+        for (x_min, x_max, y_min, y_max, cell) in rois {
+            let r = Roi {
+                x_min,
+                x_max,
+                y_min,
+                y_max,
+                z_min: -3.0,
+                z_max: 3.0,
+            };
+            let g = GridGeometry::new(r, cell, 0.1).unwrap();
+            let b = g.binner();
+            let (ox, oy) = (g.ix0 as f32 * cell, g.iy0 as f32 * cell);
+            for round in 0..4000 {
+                let mut pts = [Point::new(0.0, 0.0, 0.0, 0.0); BIN_LANES];
+                for (k, p) in pts.iter_mut().enumerate() {
+                    let u = |v: u64| (v % 1_000_000) as f32 / 1_000_000.0;
+                    *p = Point::new(
+                        -25.0 + 50.0 * u(rnd()),
+                        -25.0 + 50.0 * u(rnd()),
+                        -4.0 + 8.0 * u(rnd()),
+                        0.0,
+                    );
+                    // Edges, cell boundaries, the last float before a far edge, NaN, ∞, −0.
+                    let edge = (rnd() % 400) as f32;
+                    match (round * BIN_LANES + k) % 24 {
+                        0 => p.x = x_min,
+                        1 => p.x = x_max,
+                        2 => p.y = y_min,
+                        3 => p.y = y_max,
+                        4 => p.x = f32::from_bits(x_max.to_bits() - 1),
+                        5 => p.y = f32::from_bits(y_max.to_bits() - 1),
+                        6 => p.x = edge * cell + ox,
+                        7 => p.y = edge * cell + oy,
+                        8 => p.x = f32::NAN,
+                        9 => p.z = f32::INFINITY,
+                        10 => p.y = f32::NEG_INFINITY,
+                        11 => p.x = -0.0,
+                        12 => p.z = f32::NAN,
+                        _ => {}
+                    }
+                }
+                let lanes = b.cells(&pts);
+                for (k, p) in pts.iter().enumerate() {
+                    let want = b.cell(p).map_or(NO_CELL, |(ix, iy)| ix * g.ny() as u32 + iy);
+                    assert_eq!(lanes.cell[k], want, "{p:?} in {r:?} at {cell}");
+                    if let Some((ix, iy)) = b.cell(p) {
+                        assert_eq!((lanes.row[k], lanes.col[k]), (ix as f32, iy as f32));
+                    }
+                    assert!(lanes.row[k] >= 0.0 && lanes.row[k] < g.nx() as f32);
+                    assert!(lanes.col[k] >= 0.0 && lanes.col[k] < g.ny() as f32);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn floor_small_is_the_floor() {
+        let mut v = 0.0f32;
+        while v < 1000.0 {
+            for w in [v, f32::from_bits(v.to_bits() + 1), v + 0.5, v + 0.999_999] {
+                assert_eq!(floor_small(w), libm::floorf(w), "{w}");
+                assert_eq!(small_to_u32(floor_small(w)), libm::floorf(w) as u32);
+            }
+            v += 1.0;
+        }
+        for w in [4_194_304.0f32, 4_194_303.5, 123_456.75] {
+            assert_eq!(floor_small(w), libm::floorf(w));
         }
     }
 
