@@ -34,9 +34,7 @@
 use crate::config::budget::{
     GRID_MAX_CELLS, GRID_MAX_CELLS_X, GRID_MAX_CELLS_Y, GROUND_MAX_PATCHES,
 };
-use crate::perception::grid::{
-    floor_small, small_to_u32, Column, GridGeometry, InsertStats, VoxelGrid, BIN_LANES, NO_CELL,
-};
+use crate::perception::grid::{Column, GridGeometry, InsertStats, VoxelGrid, NO_CELL};
 use crate::point::Point;
 
 mod envelope;
@@ -358,43 +356,7 @@ impl<'a> GroundMap<'a> {
         let m = (1u64 << 32) / pk.max(1) + 1;
         let np = if prepared.is_ok() { self.pnx * pny } else { 0 };
         let patches = &mut self.patches[..np];
-        // Whole chunks through the vectorised binning: cell and patch of every lane first,
-        // then the patches of the lanes inside the ROI. The patch row is ⌊ix / pk⌋ =
-        // ⌊(ix + ½) / pk⌋, which `(ix + ½) · (1 / pk)` in `f32` gives exactly: the true
-        // quotient lies at least ½ / pk from an integer and the two roundings move it by
-        // less than that while ix < 2²². Patch indices are exact in `f32` (below the cells).
-        let (inv_pk, pny_f) = (1.0 / pk.max(1) as f32, pny as f32);
-        let mut pts = points[..n].chunks_exact(BIN_LANES);
-        let mut slots = point_cell[..n].chunks_exact_mut(BIN_LANES);
-        for (chunk, out) in (&mut pts).zip(&mut slots) {
-            let (Ok(chunk), Ok(out)) = (
-                <&[Point; BIN_LANES]>::try_from(chunk),
-                <&mut [u32; BIN_LANES]>::try_from(out),
-            ) else {
-                continue; // chunks_exact: cannot happen
-            };
-            let lanes = bin.cells(chunk);
-            let mut patch = [0u32; BIN_LANES];
-            for (k, q) in patch.iter_mut().enumerate() {
-                let pr = floor_small((lanes.row[k] + 0.5) * inv_pk);
-                let pc = floor_small((lanes.col[k] + 0.5) * inv_pk);
-                *q = small_to_u32(pr * pny_f + pc);
-            }
-            *out = lanes.cell;
-            for ((p, &c), &q) in chunk.iter().zip(&lanes.cell).zip(&patch) {
-                if c == NO_CELL {
-                    continue;
-                }
-                stats.in_grid += 1;
-                if let Some(q) = patches.get_mut(q as usize) {
-                    q.n += 1;
-                    q.low = fmin(q.low, p.z);
-                    q.top = fmax(q.top, p.z);
-                }
-            }
-        }
-        // The last few points one by one (the same cells and patches).
-        for (p, slot) in pts.remainder().iter().zip(slots.into_remainder().iter_mut()) {
+        for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
             let Some((ix, iy)) = bin.cell(p) else {
                 *slot = NO_CELL;
                 continue;
