@@ -63,9 +63,86 @@ pub fn label_components(
     parent: &mut [u32],
     max_clusters: usize,
 ) -> Result<LabelStats, ClusterError> {
+    let ny = geom.ny();
+    if image.len() < geom.len() {
+        return Err(ClusterError::BufferTooSmall);
+    }
+    // The next run of row r at or after column c: its first set byte, then the first clear.
+    let next_run = |r: usize, c: usize| {
+        let row = &image[r * ny..(r + 1) * ny];
+        let c0 = next_set_byte(row, c)?;
+        let mut c1 = c0;
+        while c1 < ny && row[c1] != 0 {
+            c1 += 1;
+        }
+        Some((c0, c1))
+    };
+    label_runs(geom, next_run, labels, runs, parent, max_clusters)
+}
+
+/// [`label_components`] of an image given as bit rows (`nx` rows of `⌈ny / 32⌉` words, bit
+/// `c % 32` of word `c / 32` set when cell `(r, c)` is, bits past `ny` clear), as
+/// [`crate::perception::morph::MorphScratch::dilated_bits`] holds the dilation: the same
+/// labels and statistics as on the unpacked image (unit test), with the runs found a word at
+/// a time.
+///
+/// # Errors
+/// [`ClusterError::BufferTooSmall`] when `bits` holds fewer than `nx · ⌈ny / 32⌉` words or
+/// another buffer fewer than `geom.len()` entries.
+pub fn label_components_bits(
+    geom: &GridGeometry,
+    bits: &[u32],
+    labels: &mut [u16],
+    runs: &mut [u32],
+    parent: &mut [u32],
+    max_clusters: usize,
+) -> Result<LabelStats, ClusterError> {
+    let (ny, w) = (geom.ny(), geom.ny().div_ceil(32));
+    if bits.len() < geom.nx() * w {
+        return Err(ClusterError::BufferTooSmall);
+    }
+    let next_run = |r: usize, c: usize| next_run_bits(&bits[r * w..(r + 1) * w], ny, c);
+    label_runs(geom, next_run, labels, runs, parent, max_clusters)
+}
+
+/// The first run of set bits of `row` (`ny` columns) at or after column `from`: its first
+/// column and the column after its last.
+#[inline]
+fn next_run_bits(row: &[u32], ny: usize, from: usize) -> Option<(usize, usize)> {
+    let mut k = from / 32;
+    let mut word = row.get(k)? & (u32::MAX << (from % 32));
+    while word == 0 {
+        k += 1;
+        word = *row.get(k)?;
+    }
+    let c0 = k * 32 + word.trailing_zeros() as usize;
+    if c0 >= ny {
+        return None;
+    }
+    let mut clear = !row[k] & (u32::MAX << (c0 % 32));
+    while clear == 0 {
+        k += 1;
+        match row.get(k) {
+            Some(v) => clear = !v,
+            None => return Some((c0, ny)),
+        }
+    }
+    Some((c0, (k * 32 + clear.trailing_zeros() as usize).min(ny)))
+}
+
+/// The labelling of [`label_components`] over the runs `next_run(row, from)` gives (the next
+/// run of the row at or after column `from`, `(first column, column after the last)`).
+fn label_runs(
+    geom: &GridGeometry,
+    next_run: impl Fn(usize, usize) -> Option<(usize, usize)>,
+    labels: &mut [u16],
+    runs: &mut [u32],
+    parent: &mut [u32],
+    max_clusters: usize,
+) -> Result<LabelStats, ClusterError> {
     let (nx, ny) = (geom.nx(), geom.ny());
     let n = nx * ny;
-    if image.len() < n || labels.len() < n || runs.len() < n || parent.len() < n {
+    if labels.len() < n || runs.len() < n || parent.len() < n {
         return Err(ClusterError::BufferTooSmall);
     }
     let max_clusters = max_clusters.min(u16::MAX as usize) as u32;
@@ -73,15 +150,11 @@ pub fn label_components(
     let mut nruns = 0usize;
     let (mut prev_start, mut prev_end) = (0usize, 0usize);
     for r in 0..nx {
-        let row = &image[r * ny..(r + 1) * ny];
         let start = nruns;
         let mut j = prev_start;
         let mut c = 0usize;
-        while let Some(c0) = next_set_byte(row, c) {
-            c = c0;
-            while c < ny && row[c] != 0 {
-                c += 1;
-            }
+        while let Some((c0, c1)) = next_run(r, c) {
+            c = c1;
             let k = nruns;
             runs[k] = c0 as u32 | (c as u32) << 16;
             parent[k] = k as u32;
@@ -122,13 +195,12 @@ pub fn label_components(
             };
         }
     }
-    // Pass 3: paint.
+    // Pass 3: paint, row by row (the row of run k is where pass 1 found it).
     labels[..n].fill(NO_LABEL);
     let mut k = 0usize;
     for r in 0..nx {
-        let row = &image[r * ny..(r + 1) * ny];
         let mut c = 0usize;
-        while next_set_byte(row, c).is_some() {
+        while next_run(r, c).is_some() {
             let span = runs[k];
             let (c0, c1) = ((span & 0xFFFF) as usize, (span >> 16) as usize);
             let l = (parent[k] & !FLAG) as u16;
@@ -305,8 +377,10 @@ impl ClusterAcc {
         let r = reflectance as f64;
         self.refl_sum += r;
         self.refl_sum_sq += r * r;
-        self.z_min = self.z_min.min(z);
-        self.z_max = self.z_max.max(z);
+        // Plain compares, not `f32::min` / `max` (whose NaN handling costs five instructions
+        // each): the same result, since neither bound is ever NaN (they start at ±∞).
+        self.z_min = if z < self.z_min { z } else { self.z_min };
+        self.z_max = if z > self.z_max { z } else { self.z_max };
     }
 
     /// Add one occupied cell: its mask of occupied height voxels and the ground height under
@@ -1048,6 +1122,61 @@ mod tests {
             ..Roi::default()
         };
         GridGeometry::new(roi, 0.1, 0.1).unwrap()
+    }
+
+    #[test]
+    fn labelling_the_bit_rows_equals_labelling_the_bytes() {
+        let mut rnd = xorshift(0x5eed_b175_0f_1abe1);
+        // Grid widths around the word size and the all-around grid; cell sizes give ny.
+        let sides = [
+            (1.0, 0.1),
+            (3.1, 0.1),
+            (3.2, 0.1),
+            (3.3, 0.1),
+            (6.5, 0.1),
+            (44.0, 0.1),
+        ];
+        for (side, cell) in sides {
+            let roi = Roi {
+                x_min: -1.0,
+                x_max: 2.0,
+                y_min: 0.0,
+                y_max: side,
+                ..Roi::default()
+            };
+            let g = GridGeometry::new(roi, cell, 0.1).unwrap();
+            let (n, ny, w) = (g.len(), g.ny(), g.ny().div_ceil(32));
+            for round in 0..60 {
+                let density = [2, 10, 30, 50, 70, 95][round % 6];
+                let mut img = std::vec![0u8; n];
+                for c in random_cells(&g, &mut rnd, round % 3 == 0, density) {
+                    img[c as usize] = 1 + (rnd() % 200) as u8; // any non-zero is set
+                }
+                let mut bits = std::vec![0u32; g.nx() * w];
+                for (i, &v) in img.iter().enumerate() {
+                    if v != 0 {
+                        bits[(i / ny) * w + (i % ny) / 32] |= 1 << (i % ny % 32);
+                    }
+                }
+                let cap = [3, 40, 65535][round % 3];
+                let (mut l1, mut r1, mut p1) =
+                    (std::vec![7u16; n], std::vec![0u32; n], std::vec![0u32; n]);
+                let (mut l2, mut r2, mut p2) =
+                    (std::vec![9u16; n], std::vec![5u32; n], std::vec![5u32; n]);
+                let want = label_components(&g, &img, &mut l1, &mut r1, &mut p1, cap).unwrap();
+                let got = label_components_bits(&g, &bits, &mut l2, &mut r2, &mut p2, cap).unwrap();
+                assert_eq!(want, got, "side {side} round {round}");
+                assert_eq!(l1, l2, "side {side} round {round}");
+            }
+            // Too few words is refused, not read past.
+            let short = std::vec![0u32; g.nx() * w - 1];
+            let (mut l, mut r, mut p) =
+                (std::vec![0u16; n], std::vec![0u32; n], std::vec![0u32; n]);
+            assert_eq!(
+                label_components_bits(&g, &short, &mut l, &mut r, &mut p, 10),
+                Err(ClusterError::BufferTooSmall)
+            );
+        }
     }
 
     #[test]

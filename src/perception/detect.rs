@@ -27,7 +27,8 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
+    label_components, label_components_bits, split_component, ClusterAcc, LabelStats, Piece,
+    NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, ground_refutes, lshape_points, lshape_rect, part_fits_class,
@@ -1009,7 +1010,8 @@ impl<'a> Detector<'a> {
                 &mut self.morph,
             )
         } else {
-            morph::dilate(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
+            // Left in bits where the bitset path runs: the labelling reads them there.
+            morph::dilate_bits(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
         };
         if done.is_err() {
             let n = geom.len();
@@ -1024,14 +1026,19 @@ impl<'a> Detector<'a> {
         let cap = self.clusters.len().min(CLUSTERS_MAX_CLUSTERS);
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
-        self.label_stats = label_components(
-            &geom,
-            self.morph.dilated,
-            self.labels,
-            self.stack,
-            self.parent,
-            cap,
-        )
+        self.label_stats = match self.morph.dilated_bits(&geom) {
+            Some(bits) => {
+                label_components_bits(&geom, bits, self.labels, self.stack, self.parent, cap)
+            }
+            None => label_components(
+                &geom,
+                self.morph.dilated,
+                self.labels,
+                self.stack,
+                self.parent,
+                cap,
+            ),
+        }
         .unwrap_or_default();
         self.group_cells();
         if let Some(split) = self.cfg.split {
@@ -1463,10 +1470,13 @@ impl<'a> Detector<'a> {
             remap[idx + 1] = self.merge[r].label as u16;
         }
         // Every labelled cell, with obstacle points or only dilated, follows its old label's
-        // root. The labels are read 16 at a time: an empty stretch of the grid is one test.
+        // root. The labels are read 16 at a time: an empty stretch of the grid is one test
+        // (an OR of all 16, without an exit per label, so it compiles to a few vector
+        // operations; `NO_LABEL` is 0).
+        const _: () = assert!(NO_LABEL == 0);
         let n = geom.len();
         for run in self.labels[..n].chunks_mut(16) {
-            if run.iter().all(|&l| l == NO_LABEL) {
+            if run.iter().fold(0, |any, &l| any | l) == NO_LABEL {
                 continue;
             }
             for l in run.iter_mut() {

@@ -27,7 +27,8 @@
 //! dilated (scatter) or tested (gather) with row-wise word operations; the union over the
 //! radii is exactly the scatter dilation and the gather erosion above. When a row holds more
 //! radius runs than [`MAX_RUNS`] (an element that changes size too often along a row) the
-//! summed-area path runs instead; both give the same images (tested).
+//! summed-area path runs instead; both give the same images (tested). [`dilate_bits`] leaves
+//! the dilation in its bit rows for a caller that labels the components from them.
 //!
 //! Storage comes from the caller ([`MorphScratch`]); nothing allocates and nothing panics.
 
@@ -112,6 +113,9 @@ pub struct MorphScratch<'a> {
     radius_for: Option<(GridGeometry, Element, Layout)>,
     /// Bit `k` set: some cell has half-width `k` (bitset path).
     radii: u128,
+    /// Set by [`dilate_bits`] when the dilation of that geometry was left only as bits
+    /// ([`MorphScratch::dilated_bits`]); cleared by every other call.
+    bits_for: Option<GridGeometry>,
 }
 
 /// Layout of [`MorphScratch::radius`].
@@ -145,7 +149,20 @@ impl<'a> MorphScratch<'a> {
             dilated,
             radius_for: None,
             radii: 0,
+            bits_for: None,
         }
+    }
+
+    /// The dilation [`dilate_bits`] left as bits for `geom`: `nx` rows of `⌈ny / 32⌉` words,
+    /// bit `c % 32` of word `c / 32` of row `r` set when cell `(r, c)` is (bits past `ny`
+    /// clear). `None` when the last morphology call was not [`dilate_bits`] on this
+    /// geometry, or it wrote the bytes of [`MorphScratch::dilated`] instead.
+    pub fn dilated_bits(&self, geom: &GridGeometry) -> Option<&[u32]> {
+        if self.bits_for != Some(*geom) {
+            return None;
+        }
+        let plane = geom.nx() * geom.ny().div_ceil(32);
+        self.integral.get(plane..2 * plane)
     }
 }
 
@@ -211,7 +228,7 @@ pub fn close(
     out: &mut [u8],
     scratch: &mut MorphScratch<'_>,
 ) -> Result<(), MorphError> {
-    close_via(geom, element, occupancy, Some(out), scratch, false)
+    close_via(geom, element, occupancy, Some(out), scratch, false, false)
 }
 
 /// The dilation of [`close`] alone, into `scratch.dilated` (the same image [`close`] leaves
@@ -226,11 +243,29 @@ pub fn dilate(
     occupancy: &[u8],
     scratch: &mut MorphScratch<'_>,
 ) -> Result<(), MorphError> {
-    close_via(geom, element, occupancy, None, scratch, false)
+    close_via(geom, element, occupancy, None, scratch, false, false)
+}
+
+/// [`dilate`], except that on the bitset path the dilation is left only as bits
+/// ([`MorphScratch::dilated_bits`]) and `scratch.dilated` is not written: for a caller that
+/// labels the components from the bits, which saves unpacking them into bytes. On the
+/// summed-area path (too many half-width runs in a row, or no room for the bit planes) the
+/// dilation is in `scratch.dilated` as with [`dilate`], and `dilated_bits` gives `None`.
+///
+/// # Errors
+/// [`MorphError::ImageTooSmall`] when an image holds fewer than `geom.len()` cells.
+pub fn dilate_bits(
+    geom: &GridGeometry,
+    element: &Element,
+    occupancy: &[u8],
+    scratch: &mut MorphScratch<'_>,
+) -> Result<(), MorphError> {
+    close_via(geom, element, occupancy, None, scratch, false, true)
 }
 
 /// [`close`] (the erosion into `out`; without `out` the dilation alone, [`dilate`]), on the
-/// summed-area path when `summed` (for comparing the two paths).
+/// summed-area path when `summed` (for comparing the two paths); with `bits_only` and no
+/// `out`, a dilation on the bitset path stays in bits ([`dilate_bits`]).
 fn close_via(
     geom: &GridGeometry,
     element: &Element,
@@ -238,7 +273,9 @@ fn close_via(
     out: Option<&mut [u8]>,
     scratch: &mut MorphScratch<'_>,
     summed: bool,
+    bits_only: bool,
 ) -> Result<(), MorphError> {
+    scratch.bits_for = None;
     let (nx, ny) = (geom.nx(), geom.ny());
     let n = nx * ny;
     if occupancy.len() < n
@@ -271,7 +308,13 @@ fn close_via(
         scratch.radius_for = Some((*geom, *element, layout));
     }
     match scratch.radius_for {
-        Some((_, _, Layout::Runs)) => close_bits(nx, ny, occupancy, out, scratch),
+        Some((_, _, Layout::Runs)) => {
+            let keep_bits = bits_only && out.is_none();
+            close_bits(nx, ny, occupancy, out, scratch, keep_bits);
+            if keep_bits {
+                scratch.bits_for = Some(*geom);
+            }
+        }
         _ => close_summed(nx, ny, occupancy, out, scratch),
     }
     Ok(())
@@ -537,13 +580,14 @@ fn row_op(
 }
 
 /// The closing on bitsets, `scratch.radius` holding the run lists (the dilation alone
-/// without `out`).
+/// without `out`; with `keep_bits` it is left in bits, not unpacked into `scratch.dilated`).
 fn close_bits(
     nx: usize,
     ny: usize,
     occupancy: &[u8],
     out: Option<&mut [u8]>,
     scratch: &mut MorphScratch<'_>,
+    keep_bits: bool,
 ) {
     let w = ny.div_ceil(32);
     let ws = w + 2 * MARGIN_WORDS;
@@ -611,6 +655,9 @@ fn close_bits(
         for dd in d.chunks_exact_mut(w) {
             dd[w - 1] &= keep;
         }
+    }
+    if keep_bits {
+        return; // the dilation stays in `d`, plane 2 of `integral` (`dilated_bits`)
     }
     unpack(d, nx, ny, w, scratch.dilated);
     let Some(out) = out else {
@@ -902,6 +949,7 @@ mod tests {
         let mut bufs_ref = Bufs::new();
         let mut bufs_dilate = Bufs::new();
         let mut seed = 1u64;
+        let mut bits_seen = 0;
         for (x_min, x_max, y_min, y_max) in rois {
             let roi = Roi {
                 x_min,
@@ -921,7 +969,7 @@ mod tests {
                     let mut st = bufs.scratch();
                     close(&g, &e, &occ, &mut out, &mut st).unwrap();
                     let mut st_ref = bufs_ref.scratch();
-                    close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true).unwrap();
+                    close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true, false).unwrap();
                     let first = |a: &[u8], b: &[u8]| a.iter().zip(b).position(|(x, y)| x != y);
                     assert_eq!(
                         first(&st.dilated[..n], &st_ref.dilated[..n]),
@@ -942,16 +990,36 @@ mod tests {
                     for summed in [false, true] {
                         let mut st_d = bufs_dilate.scratch();
                         st_d.dilated[..n].fill(0x33);
-                        close_via(&g, &e, &occ, None, &mut st_d, summed).unwrap();
+                        close_via(&g, &e, &occ, None, &mut st_d, summed, false).unwrap();
                         assert_eq!(
                             first(&st_d.dilated[..n], &st_ref.dilated[..n]),
                             None,
                             "dilate (summed {summed}), {roi:?} {e:?} {percent} %"
                         );
                     }
+                    // `dilate_bits` leaves the same dilation as bits, and no bytes, where the
+                    // bitset path runs; elsewhere the bytes, as `dilate`.
+                    let mut st_b = bufs_dilate.scratch();
+                    st_b.dilated[..n].fill(0x33);
+                    dilate_bits(&g, &e, &occ, &mut st_b).unwrap();
+                    let w = g.ny().div_ceil(32);
+                    let mut packed = std::vec![0u32; g.nx() * w];
+                    pack(&st_ref.dilated[..n], g.nx(), g.ny(), w, &mut packed);
+                    match st_b.dilated_bits(&g) {
+                        Some(bits) => {
+                            assert_eq!(bits, &packed[..], "dilate_bits, {roi:?} {e:?} {percent} %");
+                            assert!(st_b.dilated[..n].iter().all(|&v| v == 0x33));
+                            bits_seen += 1;
+                        }
+                        None => assert_eq!(first(&st_b.dilated[..n], &st_ref.dilated[..n]), None),
+                    }
+                    // Any other call forgets them.
+                    dilate(&g, &e, &occ, &mut st_b).unwrap();
+                    assert!(st_b.dilated_bits(&g).is_none());
                 }
             }
         }
+        assert!(bits_seen > 0, "the bitset path never ran");
     }
 
     #[test]
@@ -981,7 +1049,7 @@ mod tests {
         let mut bufs_ref = Bufs::new();
         let mut st_ref = bufs_ref.scratch();
         let mut want = std::vec![0x5au8; n];
-        close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true).unwrap();
+        close_via(&g, &e, &occ, Some(&mut want), &mut st_ref, true, false).unwrap();
         assert_eq!(out, want);
         // The default element on the same geometry runs on bitsets.
         close(&g, &Element::ADAPTIVE, &occ, &mut out, &mut st).unwrap();
