@@ -98,3 +98,38 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
         assert!(seen_obstacles > 10, "only {seen_obstacles} obstacles");
     }
 }
+
+/// The labelling reads the dilation from the morphology's bit plane, which later passes of
+/// the cluster stage reuse as scratch: a second `cluster` of the same frame must dilate
+/// again, not read what they left there, and give the same obstacles.
+#[test]
+fn clustering_a_frame_twice_gives_the_same_obstacles() {
+    let scene = ugv_perception::tools::scene::default_frame_points();
+    for roi in [
+        ugv_perception::config::Roi::default(),
+        ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+    ] {
+        let cfg = DetectConfig {
+            roi,
+            ..DetectConfig::default()
+        };
+        let mut storage = DetectorStorage::new();
+        let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+        let want = format!("{:?}", det.process(&scene));
+        assert!(!det.obstacles().is_empty());
+        det.bin(&scene);
+        det.segment_ground();
+        det.occupancy(&scene);
+        det.morphology();
+        det.cluster(&scene);
+        det.cluster(&scene);
+        det.finish(&scene);
+        assert_eq!(format!("{:?}", det.obstacles()), want, "roi {roi:?}");
+    }
+}

@@ -619,6 +619,10 @@ pub struct Detector<'a> {
     occupancy: &'a mut [u8],
     closed: &'a mut [u8],
     morph: MorphScratch<'a>,
+    /// The morphology ran since the last labelling. The dilation may live in the bit plane
+    /// of `morph.integral`, which the split passes and the merge-back reuse as scratch, so
+    /// a second [`Detector::cluster`] of one frame dilates again rather than read it.
+    dilation_fresh: bool,
     labels: &'a mut [u16],
     stack: &'a mut [u32],
     parent: &'a mut [u32],
@@ -702,6 +706,7 @@ impl<'a> Detector<'a> {
             occupancy: bufs.occupancy,
             closed: bufs.closed,
             morph: bufs.morph,
+            dilation_fresh: false,
             labels: bufs.labels,
             stack: bufs.stack,
             parent: bufs.parent,
@@ -1013,6 +1018,7 @@ impl<'a> Detector<'a> {
             // Left in bits where the bitset path runs: the labelling reads them there.
             morph::dilate_bits(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
         };
+        self.dilation_fresh = true;
         if done.is_err() {
             let n = geom.len();
             self.closed[..n].copy_from_slice(&self.occupancy[..n]);
@@ -1020,10 +1026,15 @@ impl<'a> Detector<'a> {
         }
     }
 
-    /// Stage 4c: connected components and per-cluster statistics.
+    /// Stage 4c: connected components and per-cluster statistics (after the morphology of
+    /// the frame; called again without one, it dilates again first).
     pub fn cluster(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
         let cap = self.clusters.len().min(CLUSTERS_MAX_CLUSTERS);
+        if !self.dilation_fresh {
+            self.morphology();
+        }
+        self.dilation_fresh = false;
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
         self.label_stats = match self.morph.dilated_bits(&geom) {
