@@ -8,6 +8,20 @@
 use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use ugv_perception::point::Point;
 
+/// The forward ROI and the all-around one.
+fn rois() -> [ugv_perception::config::Roi; 2] {
+    [
+        ugv_perception::config::Roi::default(),
+        ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+    ]
+}
+
 /// Obstacles and counts of `points` on `det`, as text.
 fn run(det: &mut Detector<'_>, points: &[Point]) -> String {
     det.process(points);
@@ -71,16 +85,7 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
         Vec::new(),
         variant(&scene, 0.0, 0.0, 3),
     ];
-    for roi in [
-        ugv_perception::config::Roi::default(),
-        ugv_perception::config::Roi {
-            x_min: -20.0,
-            x_max: 20.0,
-            y_min: -20.0,
-            y_max: 20.0,
-            ..Default::default()
-        },
-    ] {
+    for roi in rois() {
         let cfg = DetectConfig {
             roi,
             ..DetectConfig::default()
@@ -105,16 +110,7 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
 #[test]
 fn clustering_a_frame_twice_gives_the_same_obstacles() {
     let scene = ugv_perception::tools::scene::default_frame_points();
-    for roi in [
-        ugv_perception::config::Roi::default(),
-        ugv_perception::config::Roi {
-            x_min: -20.0,
-            x_max: 20.0,
-            y_min: -20.0,
-            y_max: 20.0,
-            ..Default::default()
-        },
-    ] {
+    for roi in rois() {
         let cfg = DetectConfig {
             roi,
             ..DetectConfig::default()

@@ -1126,7 +1126,7 @@ mod tests {
 
     #[test]
     fn labelling_the_bit_rows_equals_labelling_the_bytes() {
-        let mut rnd = xorshift(0x5eed_b175_0f_1abe1);
+        let mut rnd = xorshift(0x05ee_db17_50f1_abe1);
         // Grid widths around the word size and the all-around grid; cell sizes give ny.
         let sides = [
             (1.0, 0.1),
