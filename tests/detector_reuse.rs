@@ -109,23 +109,31 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
 /// again, not read what they left there, and give the same obstacles.
 #[test]
 fn clustering_a_frame_twice_gives_the_same_obstacles() {
-    let scene = ugv_perception::tools::scene::default_frame_points();
-    for roi in rois() {
+    let mut scenes = vec![ugv_perception::tools::scene::default_frame_points()];
+    // A real all-around frame, whose merge-back and split passes use more of the scratch.
+    let kitti = ugv_perception::tools::ground_eval::default_data_dir()
+        .join("kitti_full/training/velodyne/000000.bin");
+    if let Ok(points) = ugv_perception::tools::ground_eval::read_points(&kitti, 1.0) {
+        scenes.push(points);
+    } else {
+        eprintln!("SKIPPED the KITTI frame: {} not found", kitti.display());
+    }
+    for (scene, roi) in scenes.iter().flat_map(|s| rois().map(|r| (s, r))) {
         let cfg = DetectConfig {
             roi,
             ..DetectConfig::default()
         };
         let mut storage = DetectorStorage::new();
         let mut det = Detector::new(cfg, storage.buffers()).unwrap();
-        let want = format!("{:?}", det.process(&scene));
+        let want = format!("{:?}", det.process(scene));
         assert!(!det.obstacles().is_empty());
-        det.bin(&scene);
+        det.bin(scene);
         det.segment_ground();
-        det.occupancy(&scene);
+        det.occupancy(scene);
         det.morphology();
-        det.cluster(&scene);
-        det.cluster(&scene);
-        det.finish(&scene);
+        det.cluster(scene);
+        det.cluster(scene);
+        det.finish(scene);
         assert_eq!(format!("{:?}", det.obstacles()), want, "roi {roi:?}");
     }
 }
