@@ -8,6 +8,20 @@
 use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage};
 use ugv_perception::point::Point;
 
+/// The forward ROI and the all-around one.
+fn rois() -> [ugv_perception::config::Roi; 2] {
+    [
+        ugv_perception::config::Roi::default(),
+        ugv_perception::config::Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -20.0,
+            y_max: 20.0,
+            ..Default::default()
+        },
+    ]
+}
+
 /// Obstacles and counts of `points` on `det`, as text.
 fn run(det: &mut Detector<'_>, points: &[Point]) -> String {
     det.process(points);
@@ -71,16 +85,7 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
         Vec::new(),
         variant(&scene, 0.0, 0.0, 3),
     ];
-    for roi in [
-        ugv_perception::config::Roi::default(),
-        ugv_perception::config::Roi {
-            x_min: -20.0,
-            x_max: 20.0,
-            y_min: -20.0,
-            y_max: 20.0,
-            ..Default::default()
-        },
-    ] {
+    for roi in rois() {
         let cfg = DetectConfig {
             roi,
             ..DetectConfig::default()
@@ -96,5 +101,39 @@ fn a_reused_detector_gives_a_fresh_detectors_result_on_every_frame() {
             assert_eq!(got, run(&mut fresh, f), "frame {i}, roi {roi:?}");
         }
         assert!(seen_obstacles > 10, "only {seen_obstacles} obstacles");
+    }
+}
+
+/// The labelling reads the dilation from the morphology's bit plane, which later passes of
+/// the cluster stage reuse as scratch: a second `cluster` of the same frame must dilate
+/// again, not read what they left there, and give the same obstacles.
+#[test]
+fn clustering_a_frame_twice_gives_the_same_obstacles() {
+    let mut scenes = vec![ugv_perception::tools::scene::default_frame_points()];
+    // A real all-around frame, whose merge-back and split passes use more of the scratch.
+    let kitti = ugv_perception::tools::ground_eval::default_data_dir()
+        .join("kitti_full/training/velodyne/000000.bin");
+    if let Ok(points) = ugv_perception::tools::ground_eval::read_points(&kitti, 1.0) {
+        scenes.push(points);
+    } else {
+        eprintln!("SKIPPED the KITTI frame: {} not found", kitti.display());
+    }
+    for (scene, roi) in scenes.iter().flat_map(|s| rois().map(|r| (s, r))) {
+        let cfg = DetectConfig {
+            roi,
+            ..DetectConfig::default()
+        };
+        let mut storage = DetectorStorage::new();
+        let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+        let want = format!("{:?}", det.process(scene));
+        assert!(!det.obstacles().is_empty());
+        det.bin(scene);
+        det.segment_ground();
+        det.occupancy(scene);
+        det.morphology();
+        det.cluster(scene);
+        det.cluster(scene);
+        det.finish(scene);
+        assert_eq!(format!("{:?}", det.obstacles()), want, "roi {roi:?}");
     }
 }

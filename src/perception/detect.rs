@@ -27,7 +27,8 @@ use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
 use crate::perception::cluster::{
-    label_components, split_component, ClusterAcc, LabelStats, Piece, NO_LABEL,
+    label_components, label_components_bits, split_component, ClusterAcc, LabelStats, Piece,
+    NO_LABEL,
 };
 use crate::perception::features::{
     complete_rect, features, fit_box, ground_refutes, lshape_points, lshape_rect, part_fits_class,
@@ -623,6 +624,10 @@ pub struct Detector<'a> {
     occupancy: &'a mut [u8],
     closed: &'a mut [u8],
     morph: MorphScratch<'a>,
+    /// The morphology ran since the last labelling. The dilation may live in the bit plane
+    /// of `morph.integral`, which the split passes and the merge-back reuse as scratch, so
+    /// a second [`Detector::cluster`] of one frame dilates again rather than read it.
+    dilation_fresh: bool,
     labels: &'a mut [u16],
     stack: &'a mut [u32],
     parent: &'a mut [u32],
@@ -706,6 +711,7 @@ impl<'a> Detector<'a> {
             occupancy: bufs.occupancy,
             closed: bufs.closed,
             morph: bufs.morph,
+            dilation_fresh: false,
             labels: bufs.labels,
             stack: bufs.stack,
             parent: bufs.parent,
@@ -1014,8 +1020,10 @@ impl<'a> Detector<'a> {
                 &mut self.morph,
             )
         } else {
-            morph::dilate(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
+            // Left in bits where the bitset path runs: the labelling reads them there.
+            morph::dilate_bits(&geom, &self.cfg.element, self.occupancy, &mut self.morph)
         };
+        self.dilation_fresh = true;
         if done.is_err() {
             let n = geom.len();
             self.closed[..n].copy_from_slice(&self.occupancy[..n]);
@@ -1023,20 +1031,30 @@ impl<'a> Detector<'a> {
         }
     }
 
-    /// Stage 4c: connected components and per-cluster statistics.
+    /// Stage 4c: connected components and per-cluster statistics (after the morphology of
+    /// the frame; called again without one, it dilates again first).
     pub fn cluster(&mut self, points: &[Point]) {
         let geom = *self.grid.geometry();
         let cap = self.clusters.len().min(CLUSTERS_MAX_CLUSTERS);
+        if !self.dilation_fresh {
+            self.morphology();
+        }
+        self.dilation_fresh = false;
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
-        self.label_stats = label_components(
-            &geom,
-            self.morph.dilated,
-            self.labels,
-            self.stack,
-            self.parent,
-            cap,
-        )
+        self.label_stats = match self.morph.dilated_bits(&geom) {
+            Some(bits) => {
+                label_components_bits(&geom, bits, self.labels, self.stack, self.parent, cap)
+            }
+            None => label_components(
+                &geom,
+                self.morph.dilated,
+                self.labels,
+                self.stack,
+                self.parent,
+                cap,
+            ),
+        }
         .unwrap_or_default();
         self.group_cells();
         if let Some(split) = self.cfg.split {
@@ -1468,10 +1486,13 @@ impl<'a> Detector<'a> {
             remap[idx + 1] = self.merge[r].label as u16;
         }
         // Every labelled cell, with obstacle points or only dilated, follows its old label's
-        // root. The labels are read 16 at a time: an empty stretch of the grid is one test.
+        // root. The labels are read 16 at a time: an empty stretch of the grid is one test
+        // (an OR of all 16, without an exit per label, so it compiles to a few vector
+        // operations; `NO_LABEL` is 0).
+        const _: () = assert!(NO_LABEL == 0);
         let n = geom.len();
         for run in self.labels[..n].chunks_mut(16) {
-            if run.iter().all(|&l| l == NO_LABEL) {
+            if run.iter().fold(0, |any, &l| any | l) == NO_LABEL {
                 continue;
             }
             for l in run.iter_mut() {
