@@ -308,8 +308,9 @@ pub struct BrakeParams {
     /// The emergency stage rises only when, besides `TTC < emergency_ttc_s`, the deceleration
     /// needed to stop `stop_gap_m` before the obstacle exceeds the vehicle's measured
     /// deceleration by more than this (m/s²): a vehicle already slowing as the brake asked
-    /// does not get an emergency stop at the end of every stop. `None` (default): the time to
-    /// collision alone raises it.
+    /// does not get an emergency stop at the end of every stop. Default
+    /// [`EMERGENCY_SHORTFALL_MPS2`]; `None`: the time to collision alone raises it (the rule
+    /// before session 9).
     pub emergency_shortfall_mps2: Option<f32>,
 }
 
@@ -327,14 +328,14 @@ impl Default for BrakeParams {
             min_gap_m: 2.0,
             stop_gap_m: 1.0,
             max_decel_mps2: 8.0,
-            emergency_shortfall_mps2: None,
+            emergency_shortfall_mps2: Some(EMERGENCY_SHORTFALL_MPS2),
         }
     }
 }
 
-/// A [`BrakeParams::emergency_shortfall_mps2`] to try (`replay --emergency-shortfall`; not
-/// the default: with it the urban stop ends 1.2 m before the pedestrian, where the detector
-/// loses it, README *The tracker follows the seen part*).
+/// Default [`BrakeParams::emergency_shortfall_mps2`] (m/s²): the vehicle's measured
+/// deceleration may fall this far short of what stopping `stop_gap_m` before the obstacle
+/// needs before the emergency stage rises.
 pub const EMERGENCY_SHORTFALL_MPS2: f32 = 0.5;
 
 /// A latch with hysteresis: rises at once, falls after `release` clear cycles.

@@ -61,6 +61,8 @@ use crate::io::health::DriverHealth;
 use crate::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
 use crate::io::record::{scan_channel, ScanChannel};
 use crate::perception::camera::registration::Camera;
+use crate::perception::detect::DetectConfig;
+use crate::perception::ground::KnownGround;
 use crate::perception::pose::PoseParams;
 use crate::sync::queue::DropOldestQueue;
 use crate::time::{Duration, Instant};
@@ -787,10 +789,17 @@ pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
     if let Some(w) = cfg.vehicle.width_m {
         corridor.vehicle_width_m = w;
     }
+    let mut detect = DetectConfig::default();
+    // The ground the vehicle stands on (`GroundConfig::known_ground`).
+    detect.ground.known_ground = Some(KnownGround::vehicle(
+        corridor.front_x_m,
+        corridor.vehicle_width_m,
+    ));
     PipelineParams {
         cycle: CycleParams {
             profile: cfg.task.profile,
             corridor,
+            detect,
             ..Default::default()
         },
         lasers: cfg

@@ -136,6 +136,14 @@ pub struct GroundConfig {
     /// Probability test and Markov smoothing: chain probability that a neighbour keeps the
     /// label. Default 0.8 (0.7 and 0.9 measured worse on Argoverse 2).
     pub markov_stay: f32,
+    /// Where the ground height is known without a return: the ground the vehicle stands on
+    /// (its footprint in the vehicle frame, z = 0 there). No sensor sees under the vehicle,
+    /// and a scanner mounted high sees no road within metres of the bumper; without this, an
+    /// obstacle standing where no ground return lies within the opening's window is its own
+    /// lowest surface and passes as ground (measured: the HIL urban pedestrian lost 1.6 m in
+    /// front of the MRS1104). Its empty patches count as ground measurements at `z`. Default
+    /// `None` (a data set's frames carry no vehicle: KITTI's are in the sensor frame).
+    pub known_ground: Option<KnownGround>,
     /// Global plane: half-height of the band around the plane that counts as road (m).
     /// Default 0.25 m.
     pub plane_band_m: f32,
@@ -162,6 +170,51 @@ impl Default for GroundConfig {
             prob_threshold: 0.5,
             markov_stay: 0.8,
             plane_band_m: 0.25,
+            known_ground: None,
+        }
+    }
+}
+
+/// A rectangle of the grid's frame whose ground height is known ([`GroundConfig::known_ground`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KnownGround {
+    /// Extent along x (m): `[min, max]`.
+    pub x_m: [f32; 2],
+    /// Extent along y (m): `[min, max]`.
+    pub y_m: [f32; 2],
+    /// Ground height there (m).
+    pub z_m: f32,
+}
+
+impl KnownGround {
+    /// The footprint of a vehicle whose frame has its origin on the ground under the rear
+    /// axle: from the origin to the front bumper `front_x_m`, `width_m` wide, at z = 0.
+    pub fn vehicle(front_x_m: f32, width_m: f32) -> Self {
+        let w = 0.5 * width_m.max(0.0);
+        Self {
+            x_m: [0.0, front_x_m.max(0.0)],
+            y_m: [-w, w],
+            z_m: 0.0,
+        }
+    }
+
+    /// Empty patches whose centre lies inside become ground measurements at `z_m`.
+    fn seed(&self, patches: &mut [GroundPatch], lat: Lattice, geom: &GridGeometry, pk: usize) {
+        if !(self.z_m.is_finite() && self.x_m.iter().chain(&self.y_m).all(|v| v.is_finite())) {
+            return;
+        }
+        let mid = (pk as f32 - 1.0) * 0.5;
+        for (pr, row) in patches.chunks_exact_mut(lat.ny).enumerate() {
+            for (pc, q) in row.iter_mut().enumerate() {
+                let (x, y) = geom.rc_center((pr * pk) as f32 + mid, (pc * pk) as f32 + mid);
+                let inside = (self.x_m[0]..=self.x_m[1]).contains(&x)
+                    && (self.y_m[0]..=self.y_m[1]).contains(&y);
+                if inside && q.n == 0 {
+                    q.low = self.z_m;
+                    q.top = self.z_m;
+                    q.n = 1;
+                }
+            }
         }
     }
 }
@@ -446,11 +499,13 @@ impl<'a> GroundMap<'a> {
             ..GroundStats::default()
         };
         stats.occupied_patches = patches.iter().filter(|p| p.n > 0).count() as u32;
-
         let lat = Lattice {
             nx: self.pnx,
             ny: self.pny,
         };
+        if let Some(k) = &cfg.known_ground {
+            k.seed(patches, lat, &geom, pk);
+        }
         let patch_m = pk as f32 * geom.cell_m();
         match cfg.method {
             GroundMethod::LowerEnvelope => lower_envelope(patches, lat, patch_m, cfg),
@@ -736,6 +791,74 @@ mod tests {
             }
         }
         (pts, truth)
+    }
+
+    /// A scanner mounted high sees no road within metres of the bumper: ground returns only
+    /// from 9 m on, and a person 1.3 m ahead of a 3.6 m bumper, of whom only the torso
+    /// (0.8–1.7 m) is seen. No ground return lies within the opening's 4 m window, so the
+    /// person is its own lowest surface: the ground estimate under it stands at 0.8 m and
+    /// its lower returns pass as ground. With the ground the vehicle stands on
+    /// (`known_ground`) the estimate under the person is the road's and every return of it
+    /// is an obstacle; the far road is unchanged.
+    #[test]
+    fn the_ground_under_the_vehicle_keeps_a_person_near_the_bumper_an_obstacle() {
+        let mut pts = Vec::new();
+        for i in 0..55 {
+            for j in 0..100 {
+                pts.push(Point::new(
+                    9.05 + 0.2 * i as f32,
+                    -9.95 + 0.2 * j as f32,
+                    0.0,
+                    0.1,
+                ));
+            }
+        }
+        let road = pts.len();
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..10 {
+                    let (x, y, z) = (
+                        4.9 + 0.1 * i as f32,
+                        -0.2 + 0.1 * j as f32,
+                        0.8 + 0.1 * k as f32,
+                    );
+                    pts.push(Point::new(x, y, z, 0.5));
+                }
+            }
+        }
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let called_ground = |cfg: &GroundConfig| {
+            let mut s = scene();
+            let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+            let mut pc = vec![NO_CELL; pts.len()];
+            grid.insert(&pts, &mut pc);
+            let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+            map.segment(&grid, cfg).unwrap();
+            let mut ground = [0usize; 2];
+            for (i, (p, &c)) in pts.iter().zip(&pc).enumerate() {
+                if c != NO_CELL && map.is_ground(c as usize, p.z) {
+                    ground[usize::from(i >= road)] += 1;
+                }
+            }
+            let under = map.ground_height(pc[road] as usize).unwrap();
+            (ground, under)
+        };
+        let without = called_ground(&GroundConfig::default());
+        let with = called_ground(&GroundConfig {
+            known_ground: Some(KnownGround::vehicle(3.6, 2.0)),
+            ..GroundConfig::default()
+        });
+        let ((without, under_without), (with, under_with)) = (without, with);
+        assert!(
+            under_without > 0.7 && without[1] >= 50,
+            "without it: ground {under_without} m under the person, {without:?} called ground"
+        );
+        assert!(
+            under_with.abs() < 0.1,
+            "ground under the person {under_with} m"
+        );
+        assert_eq!(with[1], 0, "person points called ground: {with:?}");
+        assert_eq!(with[0], without[0], "the far road: {with:?} vs {without:?}");
     }
 
     /// Segment `pts` with `cfg` and return (wrong calls, map heights checker result).

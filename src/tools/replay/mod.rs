@@ -92,10 +92,14 @@ struct Args {
     #[arg(long)]
     class_alpha: Option<f32>,
     /// Raise the emergency stage only when stopping needs this much more deceleration than
-    /// the vehicle's measured one (m/s², `BrakeParams::emergency_shortfall_mps2`; default:
-    /// the time to collision alone).
-    #[arg(long)]
+    /// the vehicle's measured one (m/s², `BrakeParams::emergency_shortfall_mps2`, default
+    /// 0.5); a negative value: the time to collision alone (the rule before session 9).
+    #[arg(long, allow_hyphen_values = true)]
     emergency_shortfall: Option<f32>,
+    /// Do not give the ground segmentation the ground under the vehicle
+    /// (`GroundConfig::known_ground`; the behaviour before session 9).
+    #[arg(long)]
+    no_known_ground: bool,
 }
 
 /// How to replay.
@@ -115,8 +119,10 @@ pub struct Options {
     pub laser_only: bool,
     /// The tracker's class smoothing weight (default `TrackParams::class_alpha`).
     pub class_alpha: Option<f32>,
-    /// `BrakeParams::emergency_shortfall_mps2` (default `None`).
+    /// `BrakeParams::emergency_shortfall_mps2` (`None`: its default; negative: off).
     pub emergency_shortfall: Option<f32>,
+    /// Leave `GroundConfig::known_ground` unset.
+    pub no_known_ground: bool,
 }
 
 /// Golden comparison outcome.
@@ -479,6 +485,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         !opts.laser_only,
         opts.class_alpha,
         opts.emergency_shortfall,
+        !opts.no_known_ground,
     )?;
     // ---- recording of this run (golden and channel files) ----
     let mut rec_lasers: Vec<Vec<ChannelRecord>> = vec![Vec::new(); m.lasers.len()];
@@ -1268,6 +1275,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         laser_only: a.laser_only,
         class_alpha: a.class_alpha,
         emergency_shortfall: a.emergency_shortfall,
+        no_known_ground: a.no_known_ground,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

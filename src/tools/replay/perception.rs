@@ -23,6 +23,7 @@ use crate::nn::Profile;
 use crate::perception::accumulate::Mount;
 use crate::perception::camera::registration::Camera;
 use crate::perception::detect::DetectConfig;
+use crate::perception::ground::KnownGround;
 use crate::perception::pose::PoseParams;
 use crate::point::Point;
 use crate::runtime::camera::{CameraParams, CameraStats};
@@ -129,6 +130,7 @@ impl TaskPerception {
         camera_evidence: bool,
         class_alpha: Option<f32>,
         emergency_shortfall: Option<f32>,
+        known_ground: bool,
     ) -> anyhow::Result<Self> {
         let lasers: Vec<LaserSpec> = m
             .lasers
@@ -145,7 +147,7 @@ impl TaskPerception {
         // The pipeline keeps references into its storage for its whole life: leak it once at
         // start-up (one storage per replay).
         let storage: &'static mut PipelineStorage = Box::leak(Box::new(PipelineStorage::new()));
-        let detect = DetectConfig {
+        let mut detect = DetectConfig {
             roi: Roi {
                 x_min: 0.0,
                 x_max: 25.0,
@@ -161,13 +163,24 @@ impl TaskPerception {
             front_x_m: m.vehicle.front_overhang_m,
             ..CorridorParams::default()
         };
+        // The ground the vehicle stands on (`GroundConfig::known_ground`).
+        if known_ground {
+            detect.ground.known_ground = Some(KnownGround::vehicle(
+                corridor.front_x_m,
+                corridor.vehicle_width_m,
+            ));
+        }
         let params = PipelineParams {
             cycle: CycleParams {
                 detect,
                 profile,
                 corridor,
                 brake: BrakeParams {
-                    emergency_shortfall_mps2: emergency_shortfall,
+                    emergency_shortfall_mps2: match emergency_shortfall {
+                        None => BrakeParams::default().emergency_shortfall_mps2,
+                        Some(m) if m < 0.0 => None,
+                        Some(m) => Some(m),
+                    },
                     ..BrakeParams::default()
                 },
                 track: TrackParams {
