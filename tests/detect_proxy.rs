@@ -93,3 +93,48 @@ fn proxy_refuses_zero_cases() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--proxy"));
 }
+
+#[test]
+fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let args = [
+        "--roi",
+        "-20,20,-20,20",
+        "--proxy",
+        "48",
+        "--proxy-range",
+        "15,30",
+        "--proxy-sensor",
+        "mix",
+    ];
+    let a = proxy(&args);
+    assert_eq!(a, proxy(&args), "deterministic");
+    assert!(a.starts_with("proxy: 48 cases"), "{a}");
+    let r = rows(&a, "adaptive");
+    let all = r.iter().find(|x| x.0 == "all").expect("pooled row");
+    assert_eq!(all.2, 48);
+    // Every case lies in a 5 m bin of 15–30 m and is re-sampled as one of the three sensors.
+    let bins: Vec<&str> = r
+        .iter()
+        .filter(|x| x.0 == "range")
+        .map(|x| x.1.as_str())
+        .collect();
+    assert!(bins.iter().all(|b| ["15-20 m", "20-25 m", "25-30 m"].contains(b)), "{bins:?}");
+    for group in ["range", "sensor", "mount", "range, kind"] {
+        let n: usize = r.iter().filter(|x| x.0 == group).map(|x| x.2).sum();
+        assert_eq!(n, 48, "{group} bins hold every case once");
+    }
+    assert!(r.iter().filter(|x| x.0 == "sensor").count() >= 2, "{r:?}");
+    // The standard proxy is not changed by the new options' existence: no far groups.
+    let std = proxy(&["--proxy", "48"]);
+    assert!(!std.contains("| sensor |") && !std.contains("| range, kind |"));
+    // The sensor re-samples the hosts itself.
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["eval", "--proxy", "8", "--proxy-sensor", "32", "--keep-rings", "2"])
+        .output()
+        .expect("binary runs");
+    assert!(!out.status.success());
+}

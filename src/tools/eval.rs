@@ -172,6 +172,18 @@ struct Args {
     /// The LiDARNet objects CSV for the proxy's cut-outs (default: the shared data's).
     #[arg(long)]
     lidarnet: Option<PathBuf>,
+    /// Far proxy: place the pedestrians' centres MIN–MAX m from the sensor (default 5–30 m),
+    /// reported in 5 m bins.
+    #[arg(long, value_parser = super::detect::parse_pair)]
+    proxy_range: Option<[f32; 2]>,
+    /// Far proxy: re-sample every case (host and pedestrian) as this sensor sees it
+    /// (`32`, `40`, `64` beams, or `mix`: one drawn per case; see `proxy_sensor`); cases
+    /// whose cut-out is too sparse for its rings at the new range are not drawn.
+    #[arg(long)]
+    proxy_sensor: Option<String>,
+    /// Far proxy: the target sensor's mount above the ground, drawn per case (m).
+    #[arg(long, value_parser = super::detect::parse_pair, default_value = "1.5,2.5")]
+    proxy_mount: [f32; 2],
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -780,11 +792,25 @@ fn proxy(
     if n == 0 {
         bail!("--proxy needs at least one case");
     }
+    let sensor = match a.proxy_sensor.as_deref() {
+        None => None,
+        Some("mix") => Some(None),
+        Some(name) => match super::proxy_sensor::target_sensor(name) {
+            Some(i) => Some(Some(i)),
+            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, mix"),
+        },
+    };
+    if sensor.is_some() && a.keep_rings > 1 {
+        bail!("--proxy-sensor re-samples the hosts itself: give it without --keep-rings");
+    }
     let opts = p::ProxyOptions {
         cases: n,
         seed: a.proxy_seed,
         keep_rings: a.keep_rings,
         z_offset: a.z_offset,
+        range_m: a.proxy_range.map(|[lo, hi]| (lo, hi)),
+        sensor,
+        mount_m: (a.proxy_mount[0], a.proxy_mount[1]),
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);

@@ -49,6 +49,7 @@
 
 use super::dataset::{self, Class, Labelled, LabelledFrame};
 use super::eval::{match_objects, miss_stage, miss_stage_of, MISS_STAGES};
+use super::proxy_sensor::{self, TargetPose, TARGET_SENSORS};
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use anyhow::bail;
@@ -78,6 +79,8 @@ pub struct PedSource {
     pub centre: [f32; 2],
     /// Height of its highest return above the feet (m).
     pub height: f32,
+    /// Its coarsest vertical sampling ([`proxy_sensor::level_spacing`], m).
+    pub level_spacing: f32,
 }
 
 impl PedSource {
@@ -139,12 +142,14 @@ fn ped_from_points(
     }
     let n = pts.len() as f32;
     pts.iter_mut().for_each(|p| p.z -= lo);
+    let level_spacing = proxy_sensor::level_spacing(&pts);
     Some(PedSource {
         name,
         kind,
         points: pts,
         centre: [sx / n, sy / n],
         height,
+        level_spacing,
     })
 }
 
@@ -187,6 +192,16 @@ pub fn host_sensor(source: &str) -> (f32, f32, f32) {
         "argoverse2" => (0.33, 0.2, 1.9),
         // HDL-64E, sensor frame.
         _ => (0.42, 0.17, 0.0),
+    }
+}
+
+/// The host sensor's height above the ground under it (m), per data set (KITTI and
+/// SemanticKITTI: 1.73 m, sensor frame; Argoverse 2: 1.9 m, ego frame with the ground near
+/// 0): where a far proxy's target sensor stands is measured from that ground.
+pub fn host_mount(source: &str) -> f32 {
+    match source {
+        "argoverse2" => 1.9,
+        _ => 1.73,
     }
 }
 
@@ -243,6 +258,8 @@ pub struct Case {
     pub range: f32,
     /// The pedestrian as a label (centre, extent).
     pub label: Labelled,
+    /// The sensor the case is re-sampled as (`--proxy-sensor`); `None`: the host's.
+    pub target: Option<TargetPose>,
 }
 
 /// A host frame with its points' angles from the sensor (degrees: azimuth, elevation; and
@@ -251,6 +268,8 @@ struct Host {
     angles: Vec<[f32; 3]>,
     steps: (f32, f32),
     sensor_z: f32,
+    /// Height of the ground under the sensor (m).
+    ground_z: f32,
 }
 
 fn host_angles(f: &LabelledFrame, sensor_z: f32) -> Vec<[f32; 3]> {
@@ -326,6 +345,14 @@ fn box_distance(l: &Labelled, x: f32, y: f32) -> f32 {
 /// on the host grid. Also the number of pedestrian returns kept.
 fn build(case: &Case, frame: &LabelledFrame, host: &Host, src: &PedSource) -> (Vec<Point>, usize) {
     let placed = place(src, case.rot, case.shift, case.ground_z);
+    if let Some(pose) = &case.target {
+        return proxy_sensor::resample(
+            &frame.points,
+            0.5 * host.steps.0,
+            Some((&placed, ped_half_gap(src))),
+            pose,
+        );
+    }
     let (el_step, az_step) = host.steps;
     let key = |az: f32, el: f32| {
         (
@@ -399,6 +426,12 @@ fn build(case: &Case, frame: &LabelledFrame, host: &Host, src: &PedSource) -> (V
     (out, kept)
 }
 
+/// How far (m) a cut-out point may be moved onto a target's ring: half its level spacing,
+/// at least 1.5 cm (points within 3 cm are one level).
+fn ped_half_gap(src: &PedSource) -> f32 {
+    0.5 * src.level_spacing.max(0.03)
+}
+
 fn wrap_deg(a: f32) -> f32 {
     (a + 540.0).rem_euclid(360.0) - 180.0
 }
@@ -469,6 +502,38 @@ pub struct ProxyOptions {
     pub keep_rings: usize,
     /// Added to the host sensor's height (`--z-offset`).
     pub z_offset: f32,
+    /// Range of the pedestrians' centres (m; `--proxy-range`); `None`: 5–30 m and the
+    /// standard bins.
+    pub range_m: Option<(f32, f32)>,
+    /// Re-sample each case as a target sensor (`--proxy-sensor`): `None` the host's grid
+    /// (the standard proxy), `Some(None)` one of [`TARGET_SENSORS`] drawn per case,
+    /// `Some(Some(i))` that one.
+    pub sensor: Option<Option<usize>>,
+    /// The target sensor's mount above the ground (m; `--proxy-mount`), drawn per case.
+    pub mount_m: (f32, f32),
+}
+
+impl ProxyOptions {
+    /// The range bins of the report (lower edges, the last one the upper end): the standard
+    /// ones, or 5 m bins over `--proxy-range`.
+    pub fn range_bins(&self) -> Vec<f32> {
+        match self.range_m {
+            None => RANGE_BINS.to_vec(),
+            Some((lo, hi)) => {
+                let mut v = vec![lo];
+                while v[v.len() - 1] + 5.0 < hi - 1e-3 {
+                    v.push(v[v.len() - 1] + 5.0);
+                }
+                v.push(hi);
+                v
+            }
+        }
+    }
+
+    /// True for the far proxy (a range or a sensor given): its extra groups are reported.
+    fn far(&self) -> bool {
+        self.range_m.is_some() || self.sensor.is_some()
+    }
 }
 
 /// The detector that draws the cases: `base`'s ROI, cell and height band with the element
@@ -561,6 +626,11 @@ pub fn draw_cases(
         (0..peds.len()).partition(|&i| peds[i].kind == "dev");
     // Cases per frame, as even as the count allows.
     let per_frame = opts.cases.div_ceil(frames.len());
+    let bins = opts.range_bins();
+    let range_refusal: &'static str = match opts.range_m {
+        None => "range outside 5-30 m",
+        Some(_) => "range outside --proxy-range",
+    };
     for (fi, f) in frames.iter().enumerate() {
         let host = make_host(f, opts);
         det.process(&f.points);
@@ -638,6 +708,17 @@ pub fn draw_cases(
                 }
             };
             let phase = [rng.unit(), rng.unit()];
+            // The far proxy's sensor (drawn only then: the standard cases stay as they were).
+            let sensor_pose = opts.sensor.map(|one| {
+                let sensor = one.unwrap_or_else(|| rng.below(TARGET_SENSORS.len()));
+                let mount_m = opts.mount_m.0 + (opts.mount_m.1 - opts.mount_m.0) * rng.unit();
+                TargetPose {
+                    sensor,
+                    z: host.ground_z + mount_m,
+                    mount_m,
+                    phase: [rng.unit(), rng.unit()],
+                }
+            });
             // Place the centre: two rounds, as the rotation depends on the final bearing.
             let mut target = (tx, ty);
             let mut rot = 0.0;
@@ -670,8 +751,8 @@ pub fn draw_cases(
                 }
             }
             let range = target.0.hypot(target.1);
-            if !(RANGE_BINS[0]..RANGE_BINS[RANGE_BINS.len() - 1]).contains(&range) {
-                *rejected.entry("range outside 5-30 m").or_default() += 1;
+            if !(bins[0]..bins[bins.len() - 1]).contains(&range) {
+                *rejected.entry(range_refusal).or_default() += 1;
                 continue;
             }
             if range < 0.95 * src.range() {
@@ -695,6 +776,14 @@ pub fn draw_cases(
             if !flat.is_some_and(|(lo, hi)| hi - lo <= 0.15) {
                 *rejected.entry("ground not flat").or_default() += 1;
                 continue;
+            }
+            if let Some(pose) = &sensor_pose {
+                if !proxy_sensor::dense_enough(pose, src.level_spacing, range) {
+                    *rejected
+                        .entry("cut-out too sparse for the target's rings")
+                        .or_default() += 1;
+                    continue;
+                }
             }
             let shift = range - src.range();
             let placed = place(src, rot, shift, g);
@@ -770,6 +859,7 @@ pub fn draw_cases(
                 gap,
                 range,
                 label,
+                target: sensor_pose,
             };
             let (pts, _) = build(&case, f, &host, src);
             if label.count_inside(&pts) < MIN_CASE_POINTS {
@@ -804,6 +894,7 @@ fn make_host(f: &LabelledFrame, opts: &ProxyOptions) -> Host {
         angles: host_angles(f, sensor_z),
         steps: (el * k, az),
         sensor_z,
+        ground_z: sensor_z - host_mount(f.source),
     }
 }
 
@@ -817,18 +908,18 @@ fn groups(
     case: &Case,
     frames: &[LabelledFrame],
     peds: &[PedSource],
+    opts: &ProxyOptions,
 ) -> Vec<(&'static str, String)> {
+    let range_bins = opts.range_bins();
+    let range_name = |k: usize| format!("{:.0}-{:.0} m", range_bins[k], range_bins[k + 1]);
     let mut g = vec![
         ("all", "all".to_string()),
         ("data", frames[case.frame].source.to_string()),
         ("kind", case.neighbour.kind().to_string()),
         ("source", peds[case.ped].kind.to_string()),
     ];
-    if let Some(k) = bin(&RANGE_BINS, case.range) {
-        g.push((
-            "range",
-            format!("{:.0}-{:.0} m", RANGE_BINS[k], RANGE_BINS[k + 1]),
-        ));
+    if let Some(k) = bin(&range_bins, case.range) {
+        g.push(("range", range_name(k)));
     }
     if case.neighbour == Neighbour::Alone {
         g.push(("gap", "alone".into()));
@@ -845,11 +936,27 @@ fn groups(
         ));
     }
     if case.neighbour != Neighbour::Alone {
-        if let Some(k) = bin(&RANGE_BINS, case.range) {
+        if let Some(k) = bin(&range_bins, case.range) {
+            g.push(("range, beside", range_name(k)));
+        }
+    }
+    if opts.far() {
+        if let Some(k) = bin(&range_bins, case.range) {
             g.push((
-                "range, beside",
-                format!("{:.0}-{:.0} m", RANGE_BINS[k], RANGE_BINS[k + 1]),
+                "range, kind",
+                format!("{} {}", range_name(k), case.neighbour.kind()),
             ));
+            if let Some(t) = &case.target {
+                g.push((
+                    "range, sensor",
+                    format!("{} {}", range_name(k), TARGET_SENSORS[t.sensor].name),
+                ));
+            }
+        }
+        if let Some(t) = &case.target {
+            g.push(("sensor", TARGET_SENSORS[t.sensor].name.to_string()));
+            let m = if t.mount_m < 2.0 { "1.5-2.0 m" } else { "2.0-2.5 m" };
+            g.push(("mount", m.to_string()));
         }
     }
     g
@@ -885,6 +992,11 @@ pub fn score_cases(
     let mut out: ProxyScores = Vec::new();
     for case in cases {
         let f = &frames[case.frame];
+        // Re-sampled as a target sensor, the host alone is that case's own.
+        let host_alone = case.target.map(|pose| {
+            let (pts, _) = proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
+            det.process(&pts).iter().filter(|o| o.verdict.keep).count()
+        });
         let (pts, _) = build(case, f, &hosts[case.frame], &peds[case.ped]);
         let frame = LabelledFrame {
             name: f.name.clone(),
@@ -918,7 +1030,7 @@ pub fn score_cases(
             has_neighbour: case.neighbour != Neighbour::Alone,
             neighbour,
             kept: kept.len(),
-            added: kept.len() as i64 - base[case.frame] as i64,
+            added: kept.len() as i64 - host_alone.unwrap_or(base[case.frame]) as i64,
             on_ped,
             lost_at,
         };
@@ -929,9 +1041,12 @@ pub fn score_cases(
         }
         if let Some(v) = verbose {
             println!(
-                "{v:<12} proxy {}/{} {} beside {} gap {:.2} m at ({:.1}, {:.1}) r {:.1} m: pedestrian {} neighbour {}{}",
+                "{v:<12} proxy {}/{}{} {} beside {} gap {:.2} m at ({:.1}, {:.1}) r {:.1} m: pedestrian {} neighbour {}{}",
                 f.source,
                 f.name,
+                case.target
+                    .map(|t| format!(" as {} {:.2} m up", TARGET_SENSORS[t.sensor].name, t.mount_m))
+                    .unwrap_or_default(),
                 peds[case.ped].name,
                 case.neighbour.kind(),
                 case.gap,
@@ -943,7 +1058,7 @@ pub fn score_cases(
                 lost_at.map(|s| format!(" (lost: {})", MISS_STAGES[s])).unwrap_or_default(),
             );
         }
-        for g in groups(case, frames, peds) {
+        for g in groups(case, frames, peds, opts) {
             match out.iter_mut().find(|(k, _)| *k == g) {
                 Some((_, s)) => s.add(&r),
                 None => {
@@ -963,6 +1078,10 @@ pub fn score_cases(
         "gap",
         "kind",
         "source",
+        "range, kind",
+        "sensor",
+        "range, sensor",
+        "mount",
     ];
     out.sort_by(|a, b| {
         let ka = order.iter().position(|o| *o == a.0 .0);
@@ -1069,6 +1188,9 @@ mod tests {
             seed: 1,
             keep_rings: 1,
             z_offset: 0.0,
+            range_m: None,
+            sensor: None,
+            mount_m: (1.5, 2.5),
         };
         let host = make_host(&frame, &opts);
         let label = Labelled {
@@ -1088,6 +1210,7 @@ mod tests {
             gap: 0.0,
             range: 10.0,
             label,
+            target: None,
         };
         let (out, kept) = build(&case, &frame, &host, &src);
         // At 10 m the 0.4 m body spans 2.3° (13 azimuth cells of 0.17°), 1.65 m spans 9.4°
