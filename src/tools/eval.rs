@@ -136,6 +136,11 @@ struct Args {
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
     person_gap: Option<f32>,
+    /// Person pass: the horizontal angle between returns of a scan line to expect (degrees;
+    /// `PersonSplit::angular_step_deg`, default the pass's): the pass joins cells across
+    /// `range × step`, the spacing of one surface's returns.
+    #[arg(long)]
+    person_angular_step: Option<f32>,
     /// Person pass: leave the components whose footprint is that of one car whole (the
     /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
     /// searching them and refusing pieces inside the car the rest would be.
@@ -964,6 +969,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_person_car_exemption {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.car_length_m = (f32::INFINITY, f32::INFINITY);
+        }
+    }
+    if let Some(v) = a.person_angular_step {
+        if !(v.is_finite() && (0.01..=2.0).contains(&v)) {
+            bail!("--person-angular-step must be a number of degrees in 0.01..=2");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.angular_step_deg = v;
         }
     }
     if let Some(v) = a.person_gap {

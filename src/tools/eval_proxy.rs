@@ -997,7 +997,8 @@ pub fn score_cases(
             let (pts, _) = proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
             det.process(&pts).iter().filter(|o| o.verdict.keep).count()
         });
-        let (pts, _) = build(case, f, &hosts[case.frame], &peds[case.ped]);
+        let (pts, ped_returns) = build(case, f, &hosts[case.frame], &peds[case.ped]);
+        let host_points = pts.len() - ped_returns;
         let frame = LabelledFrame {
             name: f.name.clone(),
             source: f.source,
@@ -1037,7 +1038,7 @@ pub fn score_cases(
         if let (Some(v), Some(_)) = (verbose, lost_at) {
             let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
             let (_, note) = miss_stage(&frame, &det, &case.label, &taken);
-            println!("{v:<12} proxy miss: {note}");
+            println!("{v:<12} proxy miss: {note}; {}", body_note(case, &frame, &det, host_points));
         }
         if let Some(v) = verbose {
             println!(
@@ -1089,6 +1090,29 @@ pub fn score_cases(
         ka.cmp(&kb).then_with(|| a.0 .1.cmp(&b.0 .1))
     });
     Ok(out)
+}
+
+/// What the detector made of a missed pedestrian's own returns (the case's last points from
+/// `host_points` on): how many, their heights above the case's ground, the detector's ground
+/// at the body's centre above the case's ground, and how many it took for ground.
+fn body_note(case: &Case, frame: &LabelledFrame, det: &Detector<'_>, host_points: usize) -> String {
+    let body = &frame.points[host_points.min(frame.points.len())..];
+    let (lo, hi) = body.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+        (lo.min(p.z - case.ground_z), hi.max(p.z - case.ground_z))
+    });
+    let ground = det
+        .geometry()
+        .cell_index(case.label.center[0], case.label.center[1])
+        .and_then(|c| det.ground().ground_height(c))
+        .map(|g| format!("{:+.2} m", g - case.ground_z))
+        .unwrap_or_else(|| "none".into());
+    let obstacle = (host_points..frame.points.len())
+        .filter(|&i| det.is_obstacle_point(i))
+        .count();
+    format!(
+        "body {} returns {lo:.2}-{hi:.2} m up, {obstacle} obstacle points; detector ground at its centre {ground}",
+        body.len()
+    )
 }
 
 fn frac(a: usize, b: usize) -> String {

@@ -256,14 +256,15 @@ mod tests {
         let pts = body(25.0);
         let (out, kept) = resample(&[], 0.21, Some((&pts, 0.015)), &p);
         assert_eq!(out.len(), kept);
-        // 1.7 m at 25 m spans 3.9°: 2 or 3 rings of 1.33°; 0.4 m spans 0.92°: 5–6 cells.
+        // 1.7 m at 25 m spans 3.9°: 2 or 3 rings of 1.33°; 0.4 m spans 0.92°: 6–7 azimuth
+        // cells of 0.16°.
         let mut rings: Vec<i32> = out
             .iter()
             .map(|q| ((q.z.atan2(q.x.hypot(q.y)).to_degrees() / 1.33) - 0.5).round() as i32)
             .collect();
         rings.dedup();
         assert!((2..=3).contains(&rings.len()), "{rings:?}");
-        assert!((10..=18).contains(&kept), "{kept}");
+        assert!((12..=21).contains(&kept), "{kept}");
         for q in &out {
             let el = q.z.atan2(q.x.hypot(q.y)).to_degrees() / 1.33 - 0.5;
             assert!((el - el.round()).abs() < 1e-3, "{q:?} off its ring");
