@@ -138,3 +138,44 @@ fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
         .expect("binary runs");
     assert!(!out.status.success());
 }
+
+/// Pedestrians found and obstacles per found pedestrian of the pooled adaptive row.
+fn pooled(text: &str) -> (usize, f64) {
+    let l = text
+        .lines()
+        .find(|l| l.starts_with("| adaptive | all | all |"))
+        .expect("pooled row");
+    let f: Vec<&str> = l.split('|').map(str::trim).collect();
+    (
+        f[5].split('/').next().unwrap().parse().unwrap(),
+        f[10].parse().unwrap(),
+    )
+}
+
+#[test]
+fn far_pedestrians_beside_poles_are_cut_from_short_components() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    // Real cut-outs 15–30 m away beside the dev frames' real structures and cars, as 32-,
+    // 40- and 64-beam sensors see them: the person pass searching components of 0.8–1.2 m
+    // (`PersonSplit::short_min_length_m`) finds more of them than without, and does not cut
+    // found pedestrians into pieces.
+    let args = [
+        "--roi",
+        "-20,20,-20,20",
+        "--proxy",
+        "96",
+        "--proxy-range",
+        "15,30",
+        "--proxy-sensor",
+        "mix",
+    ];
+    let (with, per_object) = pooled(&proxy(&args));
+    let mut without_args = args.to_vec();
+    without_args.push("--no-short-person");
+    let (without, _) = pooled(&proxy(&without_args));
+    assert!(with > without, "short components searched: {with} found, without: {without}");
+    assert!(per_object <= 1.05, "found pedestrians in {per_object} obstacles each");
+}

@@ -275,6 +275,17 @@ pub struct PersonSplit {
     /// … and its highest at most this high (m, default 2.1: no person is taller; a post, a
     /// trunk or a stretch of wall reaches higher).
     pub structure_max_top_m: f32,
+    /// Components shorter than [`PersonSplit::min_length_m`] but longer than this (m,
+    /// default 0.8) are searched too. Far away a sparse sensor sees a person as the arc of
+    /// its near side, 0.4–0.6 m, so a person 0.2–0.5 m from a pole, a sign, a trunk or a
+    /// second person makes a component of 0.7–1.2 m, which the dilation's 0.7–1.0 m reach
+    /// there joins. In such a short component a piece is cut only when what is left stands
+    /// upright beside it — its returns from at most
+    /// [`PersonSplit::structure_max_bottom_m`] to at least [`PersonSplit::min_top_m`] above
+    /// the ground — so the scraps of one person's own returns (an arm, a shoulder) are not
+    /// cut off it. `None`: only components longer than `min_length_m`
+    /// (`eval --no-short-person`).
+    pub short_min_length_m: Option<f32>,
 }
 
 impl PersonSplit {
@@ -353,6 +364,7 @@ impl Default for PersonSplit {
             structure_window_m: Some(1.2),
             structure_max_bottom_m: 0.5,
             structure_max_top_m: 2.1,
+            short_min_length_m: Some(0.8),
         }
     }
 }
@@ -1218,7 +1230,10 @@ impl<'a> Detector<'a> {
         let max_label = cap.min(CLUSTERS_MAX_CLUSTERS) as u16;
         let mut next = k as u16 + 1;
         let step = person.angular_step_deg.to_radians();
-        let min_length_cells = person.min_length_m / cell;
+        let min_length_m = person
+            .short_min_length_m
+            .map_or(person.min_length_m, |m| m.min(person.min_length_m));
+        let min_length_cells = min_length_m / cell;
         let mut hull = Hull::new();
         for idx in 0..k {
             let (start, end) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
@@ -1236,9 +1251,12 @@ impl<'a> Detector<'a> {
             let (l0, l1) = person.car_length_m;
             let one_car =
                 rect.width <= person.car_max_width_m && rect.length >= l0 && rect.length <= l1;
-            if rect.length <= person.min_length_m || (one_car && person.car_outline_m.is_none()) {
+            if rect.length <= min_length_m || (one_car && person.car_outline_m.is_none()) {
                 continue;
             }
+            // Shorter than the standard search: a piece is cut only beside an upright rest.
+            let upright_rest = (rect.length <= person.min_length_m)
+                .then_some((person.structure_max_bottom_m, person.min_top_m));
             let outline = person
                 .car_outline_m
                 .filter(|_| one_car || person.outline_on_every_component);
@@ -1295,6 +1313,7 @@ impl<'a> Detector<'a> {
                             )
                         }),
                         (outline, person.max_extent_m),
+                        upright_rest,
                         &mut hull,
                     );
                     next = first_new + kept;
@@ -1543,6 +1562,7 @@ impl<'a> Detector<'a> {
         (clear, window): (f32, f32),
         structure: Option<(f32, (f32, f32))>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
+        upright_rest: Option<(f32, f32)>,
         hull: &mut Hull,
     ) -> u16 {
         let geom = *self.grid.geometry();
@@ -1562,6 +1582,16 @@ impl<'a> Detector<'a> {
         }
         let mut map = [label; 32];
         let mut kept = 0u16;
+        if let Some((max_bottom, min_top)) = upright_rest {
+            // A short component: what is left must stand beside the piece (a pole, a sign,
+            // a trunk, a person), not be a scrap of the piece's own body.
+            let upright = self
+                .piece_heights(start, end, label)
+                .is_some_and(|(lo, hi)| lo <= max_bottom && hi >= min_top);
+            if !upright {
+                judged = 0;
+            }
+        }
         if car.is_some() {
             // A car-sized component: a person is cut off only beside a car, that is when what
             // is left is longer than any person piece. When it falls apart into person-sized

@@ -141,6 +141,15 @@ struct Args {
     /// `range × step`, the spacing of one surface's returns.
     #[arg(long)]
     person_angular_step: Option<f32>,
+    /// Person pass: search the components longer than this (m; `PersonSplit::min_length_m`,
+    /// default the pass's).
+    #[arg(long)]
+    person_min_length: Option<f32>,
+    /// Ablation: the person pass searches only components longer than its `min_length_m`
+    /// (1.2 m), not the shorter ones down to `PersonSplit::short_min_length_m` (0.8 m) whose
+    /// rest stands upright beside the piece.
+    #[arg(long)]
+    no_short_person: bool,
     /// Person pass: leave the components whose footprint is that of one car whole (the
     /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
     /// searching them and refusing pieces inside the car the rest would be.
@@ -977,6 +986,19 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.angular_step_deg = v;
+        }
+    }
+    if a.no_short_person {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.short_min_length_m = None;
+        }
+    }
+    if let Some(v) = a.person_min_length {
+        if !(v.is_finite() && (0.0..=5.0).contains(&v)) {
+            bail!("--person-min-length must be a number of m in 0..=5");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.min_length_m = v;
         }
     }
     if let Some(v) = a.person_gap {

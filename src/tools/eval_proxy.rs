@@ -1106,11 +1106,31 @@ fn body_note(case: &Case, frame: &LabelledFrame, det: &Detector<'_>, host_points
         .and_then(|c| det.ground().ground_height(c))
         .map(|g| format!("{:+.2} m", g - case.ground_z))
         .unwrap_or_else(|| "none".into());
-    let obstacle = (host_points..frame.points.len())
-        .filter(|&i| det.is_obstacle_point(i))
-        .count();
+    // Each body return: outside the grid, ground (at most the tolerance above the ground of
+    // its cell), an obstacle point, or cut (overhang, above the height band).
+    let (mut outside, mut on_ground, mut obstacle, mut cut) = (0, 0, 0, 0);
+    let (mut g_lo, mut g_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for (k, p) in body.iter().enumerate() {
+        let g = det
+            .geometry()
+            .cell_index(p.x, p.y)
+            .and_then(|c| det.ground().ground_height(c));
+        if let Some(g) = g {
+            g_lo = g_lo.min(g - case.ground_z);
+            g_hi = g_hi.max(g - case.ground_z);
+        }
+        if det.is_obstacle_point(host_points + k) {
+            obstacle += 1;
+        } else {
+            match g {
+                None => outside += 1,
+                Some(g) if p.z <= g + det.ground().point_tol_m() => on_ground += 1,
+                Some(_) => cut += 1,
+            }
+        }
+    }
     format!(
-        "body {} returns {lo:.2}-{hi:.2} m up, {obstacle} obstacle points; detector ground at its centre {ground}",
+        "body {} returns {lo:.2}-{hi:.2} m up: {obstacle} obstacle, {on_ground} ground, {cut} cut, {outside} outside the grid; detector ground at its centre {ground}, under its returns {g_lo:+.2}..{g_hi:+.2} m",
         body.len()
     )
 }
