@@ -122,7 +122,11 @@ fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
         .filter(|x| x.0 == "range")
         .map(|x| x.1.as_str())
         .collect();
-    assert!(bins.iter().all(|b| ["15-20 m", "20-25 m", "25-30 m"].contains(b)), "{bins:?}");
+    assert!(
+        bins.iter()
+            .all(|b| ["15-20 m", "20-25 m", "25-30 m"].contains(b)),
+        "{bins:?}"
+    );
     for group in ["range", "sensor", "mount", "range, kind"] {
         let n: usize = r.iter().filter(|x| x.0 == group).map(|x| x.2).sum();
         assert_eq!(n, 48, "{group} bins hold every case once");
@@ -133,7 +137,15 @@ fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
     assert!(!std.contains("| sensor |") && !std.contains("| range, kind |"));
     // The sensor re-samples the hosts itself.
     let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
-        .args(["eval", "--proxy", "8", "--proxy-sensor", "32", "--keep-rings", "2"])
+        .args([
+            "eval",
+            "--proxy",
+            "8",
+            "--proxy-sensor",
+            "32",
+            "--keep-rings",
+            "2",
+        ])
         .output()
         .expect("binary runs");
     assert!(!out.status.success());
@@ -176,6 +188,12 @@ fn far_pedestrians_beside_poles_are_cut_from_short_components() {
     let mut without_args = args.to_vec();
     without_args.push("--no-short-person");
     let (without, _) = pooled(&proxy(&without_args));
-    assert!(with > without, "short components searched: {with} found, without: {without}");
-    assert!(per_object <= 1.05, "found pedestrians in {per_object} obstacles each");
+    assert!(
+        with > without,
+        "short components searched: {with} found, without: {without}"
+    );
+    assert!(
+        per_object <= 1.05,
+        "found pedestrians in {per_object} obstacles each"
+    );
 }

@@ -955,7 +955,11 @@ fn groups(
         }
         if let Some(t) = &case.target {
             g.push(("sensor", TARGET_SENSORS[t.sensor].name.to_string()));
-            let m = if t.mount_m < 2.0 { "1.5-2.0 m" } else { "2.0-2.5 m" };
+            let m = if t.mount_m < 2.0 {
+                "1.5-2.0 m"
+            } else {
+                "2.0-2.5 m"
+            };
             g.push(("mount", m.to_string()));
         }
     }
@@ -994,7 +998,8 @@ pub fn score_cases(
         let f = &frames[case.frame];
         // Re-sampled as a target sensor, the host alone is that case's own.
         let host_alone = case.target.map(|pose| {
-            let (pts, _) = proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
+            let (pts, _) =
+                proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
             det.process(&pts).iter().filter(|o| o.verdict.keep).count()
         });
         let (pts, ped_returns) = build(case, f, &hosts[case.frame], &peds[case.ped]);
@@ -1038,7 +1043,10 @@ pub fn score_cases(
         if let (Some(v), Some(_)) = (verbose, lost_at) {
             let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
             let (_, note) = miss_stage(&frame, &det, &case.label, &taken);
-            println!("{v:<12} proxy miss: {note}; {}", body_note(case, &frame, &det, host_points));
+            println!(
+                "{v:<12} proxy miss: {note}; {}",
+                body_note(case, &frame, &det, host_points)
+            );
         }
         if let Some(v) = verbose {
             println!(
@@ -1097,9 +1105,11 @@ pub fn score_cases(
 /// at the body's centre above the case's ground, and how many it took for ground.
 fn body_note(case: &Case, frame: &LabelledFrame, det: &Detector<'_>, host_points: usize) -> String {
     let body = &frame.points[host_points.min(frame.points.len())..];
-    let (lo, hi) = body.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-        (lo.min(p.z - case.ground_z), hi.max(p.z - case.ground_z))
-    });
+    let (lo, hi) = body
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.z - case.ground_z), hi.max(p.z - case.ground_z))
+        });
     let ground = det
         .geometry()
         .cell_index(case.label.center[0], case.label.center[1])

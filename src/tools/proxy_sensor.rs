@@ -115,7 +115,11 @@ impl TargetPose {
 /// within 3 cm of each other in height are one level): the coarsest vertical sampling it
 /// holds, what a target's rings must exceed for the re-sampling to find a point on each.
 pub fn level_spacing(points: &[Point]) -> f32 {
-    let mut z: Vec<f32> = points.iter().map(|p| p.z).filter(|z| z.is_finite()).collect();
+    let mut z: Vec<f32> = points
+        .iter()
+        .map(|p| p.z)
+        .filter(|z| z.is_finite())
+        .collect();
     z.sort_by(f32::total_cmp);
     z.windows(2)
         .map(|w| w[1] - w[0])
@@ -244,7 +248,12 @@ mod tests {
         let mut pts = Vec::new();
         for j in 0..9 {
             for k in 0..86 {
-                pts.push(Point::new(x, -0.2 + 0.05 * j as f32, -1.73 + 0.02 * k as f32, 0.0));
+                pts.push(Point::new(
+                    x,
+                    -0.2 + 0.05 * j as f32,
+                    -1.73 + 0.02 * k as f32,
+                    0.0,
+                ));
             }
         }
         pts
@@ -279,7 +288,12 @@ mod tests {
         let mut wall = Vec::new();
         for i in 0..200 {
             for k in 0..200 {
-                wall.push(Point::new(30.0, -2.0 + 0.02 * i as f32, -1.73 + 0.02 * k as f32, 0.0));
+                wall.push(Point::new(
+                    30.0,
+                    -2.0 + 0.02 * i as f32,
+                    -1.73 + 0.02 * k as f32,
+                    0.0,
+                ));
             }
         }
         let (out, kept) = resample(&wall, 0.21, Some((&pts, 0.015)), &p);
@@ -293,7 +307,10 @@ mod tests {
         // Levels 0.02 m apart are one level (gap 0): dense enough at 20 m on 32 beams
         // (0.46 m); levels 0.6 m apart are not.
         assert_eq!(level_spacing(&pts), 0.0);
-        let two = [Point::new(20.0, 0.0, 0.0, 0.0), Point::new(20.0, 0.0, 0.6, 0.0)];
+        let two = [
+            Point::new(20.0, 0.0, 0.0, 0.0),
+            Point::new(20.0, 0.0, 0.6, 0.0),
+        ];
         assert!((level_spacing(&two) - 0.6).abs() < 1e-5);
         assert!(dense_enough(&p, level_spacing(&pts), 20.0));
         assert!(!dense_enough(&p, 0.6, 20.0));
