@@ -94,22 +94,27 @@ fn proxy_refuses_zero_cases() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--proxy"));
 }
 
+/// The far proxy's arguments for `cases` cases: all around, 15–30 m, the three sensors mixed.
+fn far_args(cases: &str) -> [&str; 8] {
+    [
+        "--roi",
+        "-20,20,-20,20",
+        "--proxy",
+        cases,
+        "--proxy-range",
+        "15,30",
+        "--proxy-sensor",
+        "mix",
+    ]
+}
+
 #[test]
 fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
     if !data_present() {
         println!("SKIPPED: no shared data");
         return;
     }
-    let args = [
-        "--roi",
-        "-20,20,-20,20",
-        "--proxy",
-        "48",
-        "--proxy-range",
-        "15,30",
-        "--proxy-sensor",
-        "mix",
-    ];
+    let args = far_args("48");
     let a = proxy(&args);
     assert_eq!(a, proxy(&args), "deterministic");
     assert!(a.starts_with("proxy: 48 cases"), "{a}");
@@ -174,16 +179,7 @@ fn far_pedestrians_beside_poles_are_cut_from_short_components() {
     // 40- and 64-beam sensors see them: the person pass searching components of 0.8–1.2 m
     // (`PersonSplit::short_min_length_m`) finds more of them than without, and does not cut
     // found pedestrians into pieces.
-    let args = [
-        "--roi",
-        "-20,20,-20,20",
-        "--proxy",
-        "96",
-        "--proxy-range",
-        "15,30",
-        "--proxy-sensor",
-        "mix",
-    ];
+    let args = far_args("96");
     let (with, per_object) = pooled(&proxy(&args));
     let mut without_args = args.to_vec();
     without_args.push("--no-short-person");
