@@ -93,3 +93,103 @@ fn proxy_refuses_zero_cases() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--proxy"));
 }
+
+/// The far proxy's arguments for `cases` cases: all around, 15–30 m, the three sensors mixed.
+fn far_args(cases: &str) -> [&str; 8] {
+    [
+        "--roi",
+        "-20,20,-20,20",
+        "--proxy",
+        cases,
+        "--proxy-range",
+        "15,30",
+        "--proxy-sensor",
+        "mix",
+    ]
+}
+
+#[test]
+fn the_far_proxy_places_cases_in_its_range_on_the_target_sensors() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let args = far_args("48");
+    let a = proxy(&args);
+    assert_eq!(a, proxy(&args), "deterministic");
+    assert!(a.starts_with("proxy: 48 cases"), "{a}");
+    let r = rows(&a, "adaptive");
+    let all = r.iter().find(|x| x.0 == "all").expect("pooled row");
+    assert_eq!(all.2, 48);
+    // Every case lies in a 5 m bin of 15–30 m and is re-sampled as one of the three sensors.
+    let bins: Vec<&str> = r
+        .iter()
+        .filter(|x| x.0 == "range")
+        .map(|x| x.1.as_str())
+        .collect();
+    assert!(
+        bins.iter()
+            .all(|b| ["15-20 m", "20-25 m", "25-30 m"].contains(b)),
+        "{bins:?}"
+    );
+    for group in ["range", "sensor", "mount", "range, kind"] {
+        let n: usize = r.iter().filter(|x| x.0 == group).map(|x| x.2).sum();
+        assert_eq!(n, 48, "{group} bins hold every case once");
+    }
+    assert!(r.iter().filter(|x| x.0 == "sensor").count() >= 2, "{r:?}");
+    // The standard proxy is not changed by the new options' existence: no far groups.
+    let std = proxy(&["--proxy", "48"]);
+    assert!(!std.contains("| sensor |") && !std.contains("| range, kind |"));
+    // The sensor re-samples the hosts itself.
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args([
+            "eval",
+            "--proxy",
+            "8",
+            "--proxy-sensor",
+            "32",
+            "--keep-rings",
+            "2",
+        ])
+        .output()
+        .expect("binary runs");
+    assert!(!out.status.success());
+}
+
+/// Pedestrians found and obstacles per found pedestrian of the pooled adaptive row.
+fn pooled(text: &str) -> (usize, f64) {
+    let l = text
+        .lines()
+        .find(|l| l.starts_with("| adaptive | all | all |"))
+        .expect("pooled row");
+    let f: Vec<&str> = l.split('|').map(str::trim).collect();
+    (
+        f[5].split('/').next().unwrap().parse().unwrap(),
+        f[10].parse().unwrap(),
+    )
+}
+
+#[test]
+fn far_pedestrians_beside_poles_are_cut_from_short_components() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    // Real cut-outs 15–30 m away beside the dev frames' real structures and cars, as 32-,
+    // 40- and 64-beam sensors see them: the person pass searching components of 0.8–1.2 m
+    // (`PersonSplit::short_min_length_m`) finds more of them than without, and does not cut
+    // found pedestrians into pieces.
+    let args = far_args("96");
+    let (with, per_object) = pooled(&proxy(&args));
+    let mut without_args = args.to_vec();
+    without_args.push("--no-short-person");
+    let (without, _) = pooled(&proxy(&without_args));
+    assert!(
+        with > without,
+        "short components searched: {with} found, without: {without}"
+    );
+    assert!(
+        per_object <= 1.05,
+        "found pedestrians in {per_object} obstacles each"
+    );
+}

@@ -136,6 +136,20 @@ struct Args {
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
     person_gap: Option<f32>,
+    /// Person pass: the horizontal angle between returns of a scan line to expect (degrees;
+    /// `PersonSplit::angular_step_deg`, default the pass's): the pass joins cells across
+    /// `range × step`, the spacing of one surface's returns.
+    #[arg(long)]
+    person_angular_step: Option<f32>,
+    /// Person pass: search the components longer than this (m; `PersonSplit::min_length_m`,
+    /// default the pass's).
+    #[arg(long)]
+    person_min_length: Option<f32>,
+    /// Ablation: the person pass searches only components longer than its `min_length_m`
+    /// (1.2 m), not the shorter ones down to `PersonSplit::short_min_length_m` (0.8 m) whose
+    /// rest stands upright beside the piece.
+    #[arg(long)]
+    no_short_person: bool,
     /// Person pass: leave the components whose footprint is that of one car whole (the
     /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
     /// searching them and refusing pieces inside the car the rest would be.
@@ -172,6 +186,18 @@ struct Args {
     /// The LiDARNet objects CSV for the proxy's cut-outs (default: the shared data's).
     #[arg(long)]
     lidarnet: Option<PathBuf>,
+    /// Far proxy: place the pedestrians' centres MIN–MAX m from the sensor (default 5–30 m),
+    /// reported in 5 m bins.
+    #[arg(long, value_parser = super::detect::parse_pair)]
+    proxy_range: Option<[f32; 2]>,
+    /// Far proxy: re-sample every case (host and pedestrian) as this sensor sees it
+    /// (`32`, `40`, `64` beams, or `mix`: one drawn per case; see `proxy_sensor`); cases
+    /// whose cut-out is too sparse for its rings at the new range are not drawn.
+    #[arg(long)]
+    proxy_sensor: Option<String>,
+    /// Far proxy: the target sensor's mount above the ground, drawn per case (m).
+    #[arg(long, value_parser = super::detect::parse_pair, default_value = "1.5,2.5")]
+    proxy_mount: [f32; 2],
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -780,11 +806,25 @@ fn proxy(
     if n == 0 {
         bail!("--proxy needs at least one case");
     }
+    let sensor = match a.proxy_sensor.as_deref() {
+        None => None,
+        Some("mix") => Some(None),
+        Some(name) => match super::proxy_sensor::target_sensor(name) {
+            Some(i) => Some(Some(i)),
+            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, mix"),
+        },
+    };
+    if sensor.is_some() && a.keep_rings > 1 {
+        bail!("--proxy-sensor re-samples the hosts itself: give it without --keep-rings");
+    }
     let opts = p::ProxyOptions {
         cases: n,
         seed: a.proxy_seed,
         keep_rings: a.keep_rings,
         z_offset: a.z_offset,
+        range_m: a.proxy_range.map(|[lo, hi]| (lo, hi)),
+        sensor,
+        mount_m: (a.proxy_mount[0], a.proxy_mount[1]),
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);
@@ -938,6 +978,27 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_person_car_exemption {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.car_length_m = (f32::INFINITY, f32::INFINITY);
+        }
+    }
+    if let Some(v) = a.person_angular_step {
+        if !(v.is_finite() && (0.01..=2.0).contains(&v)) {
+            bail!("--person-angular-step must be a number of degrees in 0.01..=2");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.angular_step_deg = v;
+        }
+    }
+    if a.no_short_person {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.short_min_length_m = None;
+        }
+    }
+    if let Some(v) = a.person_min_length {
+        if !(v.is_finite() && (0.0..=5.0).contains(&v)) {
+            bail!("--person-min-length must be a number of m in 0..=5");
+        }
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.min_length_m = v;
         }
     }
     if let Some(v) = a.person_gap {
