@@ -77,6 +77,9 @@ fn features(i: usize) -> FeatureVector {
         verticality: 0.6 - 0.5 * k,
         z_centroid: 0.5,
         z_spread: 0.29,
+        face_depth: 0.3 * k,
+        side_depth: 0.3 + 0.5 * k,
+        side_share: 0.1 + 0.2 * k,
     }
 }
 

@@ -337,6 +337,9 @@ mod tests {
             verticality: 0.1,
             z_centroid: 0.5,
             z_spread: 0.29,
+            face_depth: 0.05,
+            side_depth: 0.05,
+            side_share: 0.9,
         }
     }
 

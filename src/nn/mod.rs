@@ -444,6 +444,9 @@ mod tests {
             verticality: 0.1,
             z_centroid: 0.5,
             z_spread: 0.29,
+            face_depth: 0.05,
+            side_depth: 0.05,
+            side_share: 0.9,
         };
         let pole = FeatureVector {
             area: 0.09,
@@ -462,6 +465,9 @@ mod tests {
             verticality: 0.99,
             z_centroid: 0.5,
             z_spread: 0.29,
+            face_depth: 0.0,
+            side_depth: 0.0,
+            side_share: 1.0,
         };
         assert_eq!(net.infer(&car).class, 0, "{:?}", net.infer(&car));
         assert_ne!(net.infer(&pole).class, 0);

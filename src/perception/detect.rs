@@ -1827,7 +1827,10 @@ impl<'a> Detector<'a> {
                 self.stats.small_clusters += 1;
                 continue;
             };
-            let f = features(acc, &b, geom.cell_m(), geom.z_cell_m());
+            let cells = self.stack[start..end]
+                .iter()
+                .map(|&i| (geom.cell_center(i as usize), self.cell_bits[i as usize]));
+            let f = features(acc, &b, cells, geom.cell_m(), geom.z_cell_m());
             let front = front_view(acc, &b);
             let verdict = effective::fuse(&b, &front, &self.cfg.effective);
             if !verdict.keep {

@@ -45,7 +45,7 @@ pub struct BoxModel {
 }
 
 /// Number of values in [`FeatureVector::to_array`].
-pub const FEATURE_LEN: usize = 18;
+pub const FEATURE_LEN: usize = 21;
 
 /// The feature vector of one obstacle.
 ///
@@ -95,6 +95,20 @@ pub struct FeatureVector {
     /// Standard deviation of the points' height as a share of the box height, 0–1 (points
     /// spread evenly over the height: about 0.29; bunched at one level: low).
     pub z_spread: f32,
+    /// Mean depth of the occupied top-view cells inside the footprint rectangle — each
+    /// cell's distance to the nearest side, less half a cell — as a share of the
+    /// rectangle's half-width less half a cell, 0–1 ([`face_shape`]): a car shows the
+    /// sensor one or two planar faces, whose cells lie on the rectangle's sides (near 0); a
+    /// bush's rounded, porous surface leaves cells inside it; a filled rectangle gives 1/3.
+    pub face_depth: f32,
+    /// [`FeatureVector::face_depth`] of the *body* cells only — those with a return in the
+    /// band from 25 % to 55 % of the cluster's height ([`BODY_BAND`]) — 0–1: a sensor above
+    /// a car sees its roof and bonnet inside the footprint, but the body below the windows
+    /// only on the faces it looks at; a bush's foliage at that height fills its inside.
+    pub side_depth: f32,
+    /// Share of the body cells within [`SIDE_CELLS`] cells of the footprint rectangle's
+    /// sides, 0–1.
+    pub side_share: f32,
 }
 
 impl FeatureVector {
@@ -118,6 +132,9 @@ impl FeatureVector {
         "verticality",
         "z_centroid",
         "z_spread",
+        "face_depth",
+        "side_depth",
+        "side_share",
     ];
 
     /// The features as one array (order of [`FeatureVector::NAMES`]).
@@ -141,6 +158,9 @@ impl FeatureVector {
             self.verticality,
             self.z_centroid,
             self.z_spread,
+            self.face_depth,
+            self.side_depth,
+            self.side_share,
         ]
     }
 
@@ -164,6 +184,9 @@ impl FeatureVector {
             verticality: f[15],
             z_centroid: f[16],
             z_spread: f[17],
+            face_depth: f[18],
+            side_depth: f[19],
+            side_share: f[20],
         }
     }
 }
@@ -456,9 +479,86 @@ pub fn covariance_eigenvalues(c: &[f64; 6]) -> [f32; 3] {
     v
 }
 
-/// The feature vector of a cluster and its box; `cell_m` and `z_cell_m` are the grid's cell
-/// and height-voxel sizes (for the voxel density and the footprint fill).
-pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> FeatureVector {
+/// Share of the cluster's height (from its lowest to its highest voxel) where its body
+/// cells have a return ([`FeatureVector::side_depth`]): below a car's window line, above
+/// its wheels and the kerb.
+pub const BODY_BAND: (f32, f32) = (0.25, 0.55);
+
+/// Depth (cells) within which a body cell counts as on the rectangle's sides
+/// ([`FeatureVector::side_share`]): the outermost two rings, for a face sampled with a
+/// cell's jitter.
+pub const SIDE_CELLS: f32 = 1.5;
+
+/// The face shape of a cluster ([`FeatureVector::face_depth`], [`FeatureVector::side_depth`],
+/// [`FeatureVector::side_share`]), a second pass over its occupied top-view cells: each
+/// cell's centre and its mask of occupied height voxels (bit k: voxel k of the grid's
+/// column, as [`ClusterAcc::add_cell`] receives them), about the box's footprint rectangle.
+/// Cells, not points, so that neither the sensor's beams nor the range weigh in (a cell
+/// holds a face's returns whether one ring or four hit it). O(cells), no allocation. All
+/// three are 0 without cells (the side features also without body cells).
+pub fn face_shape<I>(acc: &ClusterAcc, b: &BoxModel, cells: I, cell_m: f32) -> [f32; 3]
+where
+    I: Iterator<Item = ((f32, f32), u64)>,
+{
+    if acc.z_union == 0 || !(b.length.is_finite() && b.width.is_finite() && b.yaw.is_finite()) {
+        return [0.0; 3];
+    }
+    let half = 0.5 * cell_m;
+    let (s, c) = (libm::sinf(b.yaw), libm::cosf(b.yaw));
+    let (hl, hw) = (0.5 * b.length - half, 0.5 * b.width - half);
+    let lo = acc.z_union.trailing_zeros();
+    let span = (63 - acc.z_union.leading_zeros() - lo) as f32;
+    let band_lo = lo + libm::ceilf(BODY_BAND.0 * span) as u32;
+    let band_hi = (lo + libm::floorf(BODY_BAND.1 * span) as u32).clamp(band_lo, 63);
+    let band = (u64::MAX >> (63 - band_hi)) & (u64::MAX << band_lo);
+    let (mut n, mut depth) = (0u32, 0.0f32);
+    let (mut body, mut body_depth, mut on_side) = (0u32, 0.0f32, 0u32);
+    for ((x, y), bits) in cells {
+        if bits == 0 {
+            continue;
+        }
+        let (dx, dy) = (x - b.x, y - b.y);
+        let u = libm::fabsf(dx * c + dy * s);
+        let v = libm::fabsf(-dx * s + dy * c);
+        let d = (hl - u).min(hw - v).max(0.0);
+        depth += d;
+        n += 1;
+        if bits & band != 0 {
+            body += 1;
+            body_depth += d;
+            on_side += u32::from(d < SIDE_CELLS * cell_m);
+        }
+    }
+    let scale = hw.max(half);
+    let share = |sum: f32, k: u32| {
+        if k == 0 {
+            0.0
+        } else {
+            (sum / k as f32 / scale).clamp(0.0, 1.0)
+        }
+    };
+    let side_share = if body == 0 {
+        0.0
+    } else {
+        on_side as f32 / body as f32
+    };
+    [share(depth, n), share(body_depth, body), side_share]
+}
+
+/// The feature vector of a cluster and its box; `cells` are its occupied top-view cells
+/// (centre, height-voxel mask; for [`face_shape`]); `cell_m` and `z_cell_m` are the grid's
+/// cell and height-voxel sizes (for the voxel density and the footprint fill).
+pub fn features<I>(
+    acc: &ClusterAcc,
+    b: &BoxModel,
+    cells: I,
+    cell_m: f32,
+    z_cell_m: f32,
+) -> FeatureVector
+where
+    I: Iterator<Item = ((f32, f32), u64)>,
+{
+    let [face_depth, side_depth, side_share] = face_shape(acc, b, cells, cell_m);
     let area = b.length * b.width;
     let box_cells = (area / (cell_m * cell_m)).max(1.0);
     let box_levels = libm::ceilf(b.height / z_cell_m).max(1.0);
@@ -507,6 +607,9 @@ pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> F
         verticality,
         z_centroid,
         z_spread,
+        face_depth,
+        side_depth,
+        side_share,
     }
 }
 
@@ -580,7 +683,16 @@ pub fn from_points(
     }
     let rect = hull.min_area_rect(cell_m * 0.5)?;
     let b = fit_box(&acc, &rect)?;
-    let f = features(&acc, &b, cell_m, z_cell_m);
+    let cells = bits
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b != 0)
+        .map(|(i, b)| {
+            let cx = (ix0 + (i / OBJECT_GRID) as f32 + 0.5) * cell_m;
+            let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
+            ((cx, cy), *b)
+        });
+    let f = features(&acc, &b, cells, cell_m, z_cell_m);
     Some((b, f, drops))
 }
 
@@ -1456,5 +1568,54 @@ mod tests {
         assert!(!part_fits_class(&rect(10.0, 0.0, 6.0, 0.4, 0.0), 4.4, 1.8));
         // A cyclist's part: 1.8 × 0.6 m expected.
         assert!(!part_fits_class(&rect(10.0, 0.0, 1.5, 1.4, 0.0), 1.8, 0.6));
+    }
+
+    #[test]
+    fn face_shape_tells_a_planar_outline_from_a_rounded_crown() {
+        // A car seen at a corner: two planar faces (4.4 m and 1.8 m), 1.5 m tall, flat top.
+        let mut corner = Vec::new();
+        for k in 0..30 {
+            let z = k as f32 * 0.05;
+            for i in 0..=88 {
+                corner.push(Point::new(10.0 + i as f32 * 0.05, 2.0, z, 0.3));
+            }
+            for j in 0..=36 {
+                corner.push(Point::new(10.0, 2.0 + j as f32 * 0.05, z, 0.3));
+            }
+        }
+        let (_, car, _) = from_points(&corner, 0.1, 0.1, Some(0.0)).unwrap();
+        // A dome-shaped crown (1.8 m across, 1.6 m tall): its near half, and the returns
+        // the leaves let in below its surface.
+        let mut crown = Vec::new();
+        for a in 0..60 {
+            let t = core::f32::consts::PI * a as f32 / 59.0;
+            for e in 0..20 {
+                let el = core::f32::consts::FRAC_PI_2 * e as f32 / 19.0;
+                for r in [0.9f32, 0.7, 0.5] {
+                    let rr = r * libm::cosf(el);
+                    crown.push(Point::new(
+                        20.0 - rr * libm::sinf(t),
+                        rr * libm::cosf(t),
+                        1.6 * r / 0.9 * libm::sinf(el),
+                        0.3,
+                    ));
+                }
+            }
+        }
+        let (_, bush, _) = from_points(&crown, 0.1, 0.1, Some(0.0)).unwrap();
+        assert!(car.face_depth < 0.05, "{car:?}");
+        assert!(bush.face_depth > 0.15, "{bush:?}");
+        assert!(
+            car.side_depth < 0.05 && bush.side_depth > 0.15,
+            "{car:?} {bush:?}"
+        );
+        assert!(
+            car.side_share > 0.95 && bush.side_share < 0.8,
+            "{car:?} {bush:?}"
+        );
+        for f in [car, bush] {
+            let a = f.to_array();
+            assert_eq!(FeatureVector::from_array(&a), f);
+        }
     }
 }

@@ -119,6 +119,11 @@ struct Args {
     /// (measured, not deployed).
     #[arg(long)]
     street_furniture: bool,
+    /// Per class (the profile's order, comma-separated; urban: car, pedestrian, cyclist,
+    /// other vehicle, other), a factor on the draw weight of the simulator's clusters of
+    /// that class (default: 1 each, as before).
+    #[arg(long, value_delimiter = ',')]
+    sim_class_share: Vec<f32>,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -202,7 +207,22 @@ fn fold3(c: &train::Confusion) -> String {
     )
 }
 
-/// The mask of a named feature set (A–J) or of a comma-separated list of feature names.
+/// The per-class factors of `--sim-class-share` (one per class of the profile, or none: 1
+/// each).
+fn sim_class_share(v: &[f32], classes: usize) -> Result<[f32; crate::nn::MAX_OUTPUTS]> {
+    let mut out = [1.0; crate::nn::MAX_OUTPUTS];
+    if v.is_empty() {
+        return Ok(out);
+    }
+    anyhow::ensure!(
+        v.len() == classes && v.iter().all(|x| x.is_finite() && *x >= 0.0),
+        "--sim-class-share takes {classes} factors >= 0, one per class, got {v:?}"
+    );
+    out[..classes].copy_from_slice(v);
+    Ok(out)
+}
+
+/// The mask of a named feature set (A–K) or of a comma-separated list of feature names.
 fn mask_of(name: &str) -> Result<u32> {
     if let Some((_, _, m)) = FEATURE_SETS
         .iter()
@@ -217,7 +237,7 @@ fn mask_of(name: &str) -> Result<u32> {
             .position(|n| n.eq_ignore_ascii_case(f))
             .with_context(|| {
                 format!(
-                    "unknown feature set or feature `{f}` (sets A to J, or names: {})",
+                    "unknown feature set or feature `{f}` (sets A to K, or names: {})",
                     FeatureVector::NAMES.join(", ")
                 )
             })?;
@@ -525,6 +545,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             Profile::Urban => sim_data::URBAN_SIM_SHARE,
             Profile::OffRoad => 1.0,
         }),
+        sim_class_share: sim_class_share(&a.sim_class_share, classes.len())?,
         ..Default::default()
     };
     println!(
@@ -541,6 +562,12 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         cfg.input_noise,
         cfg.sim_share
     );
+    if !a.sim_class_share.is_empty() {
+        println!(
+            "simulator share per class: {:?}",
+            &cfg.sim_class_share[..classes.len()]
+        );
+    }
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
     let dep = train::deploy(
         &samples,

@@ -54,7 +54,7 @@ impl Rng {
 }
 
 /// Feature subsets of paper 000's Table 6 (bit k ⇔ `FeatureVector::NAMES[k]`).
-pub const FEATURE_SETS: [(&str, &str, u32); 10] = [
+pub const FEATURE_SETS: [(&str, &str, u32); 11] = [
     ("A", "area + volume", 0b11),
     ("B", "A + voxel density", 0b111),
     ("C", "B + reflectance variance", 0b1111),
@@ -71,6 +71,11 @@ pub const FEATURE_SETS: [(&str, &str, u32); 10] = [
     // this one leaves out the length, bit 9.)
     ("I", "H without length", 0b1111_1100_0111_0000),
     ("J", "H + area + volume + density", 0b1111_1110_0111_0111),
+    (
+        "K",
+        "H + face shape: face depth, side depth, side share",
+        0b1_1100_1111_1110_0111_0000,
+    ),
 ];
 
 /// The feature set the embedded networks use: H, the shape alone — the covariance's
@@ -125,6 +130,11 @@ pub struct TrainConfig {
     /// Total draw weight of the simulator's clusters relative to one real data set (with
     /// [`TrainConfig::balance`]; 1: alike).
     pub sim_share: f32,
+    /// Per class of the profile (in [`Profile::classes`] order), a factor on the draw weight
+    /// of the simulator's clusters of that class, after [`TrainConfig::sim_share`] (1: as
+    /// the balance gives; below 1, the simulator teaches that class less than the real data
+    /// sets do).
+    pub sim_class_share: [f32; MAX_OUTPUTS],
 }
 
 impl Default for TrainConfig {
@@ -144,6 +154,7 @@ impl Default for TrainConfig {
             average_last: AVERAGE_LAST_EPOCHS,
             input_noise: INPUT_NOISE,
             sim_share: 1.0,
+            sim_class_share: [1.0; MAX_OUTPUTS],
         }
     }
 }
@@ -905,10 +916,21 @@ pub fn run_split(
     let xtr: Vec<Vec<f32>> = train.iter().map(|s| st.apply(&s.0)).collect();
     let ytr: Vec<usize> = train.iter().map(|s| s.1).collect();
     let weights = cfg.balance.then(|| {
-        balance_weights_with(
+        let mut w = balance_weights_with(
             &train.iter().map(|s| (s.2, s.1)).collect::<Vec<_>>(),
             f64::from(cfg.sim_share),
-        )
+        );
+        for (w, s) in w.iter_mut().zip(&train) {
+            if s.2 == super::sim_data::SOURCE {
+                *w *= cfg
+                    .sim_class_share
+                    .get(s.1)
+                    .copied()
+                    .unwrap_or(1.0)
+                    .max(0.0);
+            }
+        }
+        w
     });
     let mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
     let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
