@@ -14,7 +14,10 @@
 //! (Eq. 13), 3-D voxel density = occupied voxels / voxels of the box (Eq. 14), reflectance
 //! variance — the true sample variance Σ(r − r̄)² / (n − 1) (the paper's Eq. 15 lacks the
 //! square), the eigenvalues of the point covariance (Eq. 16, nalgebra's symmetric
-//! eigen-decomposition, descending), the point count and the horizontal range of the centre.
+//! eigen-decomposition, descending), the point count and the horizontal range of the centre;
+//! then shape values that do not follow the sensor (sides, footprint fill, eigenvalue ratios,
+//! height profile) and, from a second pass over the occupied cells, the face shape
+//! ([`face_shape`]: how deep inside the footprint rectangle the cells and the body's cells lie).
 //!
 //! [`from_points`] computes the same box and features for a cut-out object (training data),
 //! with a local grid aligned like the vehicle-frame grid, so training and detection see one
@@ -49,7 +52,7 @@ pub const FEATURE_LEN: usize = 21;
 
 /// The feature vector of one obstacle.
 ///
-/// The first nine values are paper 000's (Eq. 12–16, point count, range). The last seven
+/// The first nine values are paper 000's (Eq. 12–16, point count, range). The others
 /// describe the shape only, in ways that do not depend on how many beams the sensor has, how
 /// densely it samples the object at its range, or how it scales reflectance: the box's three
 /// sides, the share of its footprint cells that hold returns (top view: a 32-beam sensor
