@@ -733,3 +733,20 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::sim_class_share;
+
+    #[test]
+    fn sim_class_share_takes_one_factor_per_class_or_none() {
+        let none = sim_class_share(&[], 5).unwrap();
+        assert!(none.iter().all(|&f| f == 1.0));
+        let some = sim_class_share(&[1.0, 0.33, 0.33, 1.0, 1.0], 5).unwrap();
+        assert_eq!(some[1], 0.33);
+        assert_eq!(some[5..], none[5..]);
+        assert!(sim_class_share(&[1.0, 0.5], 5).is_err());
+        assert!(sim_class_share(&[1.0, -0.5, 1.0, 1.0, 1.0], 5).is_err());
+        assert!(sim_class_share(&[1.0, f32::NAN, 1.0, 1.0, 1.0], 5).is_err());
+    }
+}
