@@ -190,6 +190,7 @@ fn replay_all_scores_each_scenario_and_the_total() {
         "effective_detection",
         "effective_recognition",
         "ms_per_frame",
+        "class_changes",
     ];
     for l in &replays {
         let keys: Vec<&str> = l["replay: ".len()..]
@@ -219,6 +220,17 @@ fn replay_all_scores_each_scenario_and_the_total() {
         (a.score.detected + b.score.detected) as f64 / (a.score.truth + b.score.truth) as f64;
     assert!(last.contains(&format!(" detection={pooled:.3} ")), "{last}");
     assert!(last.contains(" golden_mismatches=0 "), "{last}");
+    // How often a track's class on the bus changed, pooled over the bus's reports.
+    assert!(
+        a.score.reports > 0,
+        "the simulated scenario put obstacles on the bus"
+    );
+    let changes = (a.score.class_changes + b.score.class_changes) as f64
+        / (a.score.reports + b.score.reports) as f64;
+    assert!(
+        last.ends_with(&format!(" class_changes={changes:.3}")),
+        "{last}"
+    );
     let rows = text.lines().filter(|l| l.starts_with("| ")).count();
     assert_eq!(
         rows,
