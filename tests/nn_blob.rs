@@ -4,7 +4,8 @@
 use std::path::Path;
 
 use ugv_perception::nn::{blob, Profile, OFFROAD_BLOB, URBAN_BLOB};
-use ugv_perception::tools::train::{data, network as train};
+use ugv_perception::perception::features::FEATURE_LEN;
+use ugv_perception::tools::train::{data, network as train, sim_data};
 
 #[test]
 fn committed_blobs_match_the_training_output() {
@@ -94,17 +95,32 @@ fn committed_blobs_match_the_training_output() {
         let gap = (out.float_confusion.accuracy() - out.int8_confusion.accuracy()).abs();
         assert!(gap <= 0.02, "{name}: float/int8 gap {gap}");
         // Off-road's held-out split includes the simulator's clusters (partial views of
-        // rocks and shrubs from four scan lines: about 71 % right), urban's the real ones.
-        let floor = if profile == Profile::Urban {
-            0.85
+        // rocks and shrubs from four scan lines: about 71 % right) and is held to 0.80 as a
+        // whole. Urban's includes the simulated MRS1104 streets since session 8 (about 82 %
+        // right): its floor of 0.85 is on the real held-out objects (`train` prints them as
+        // "pooled, real data sets only"), as before the simulator joined.
+        let (accuracy, floor) = if profile == Profile::Urban {
+            let sim: Vec<&[f32; FEATURE_LEN]> = samples
+                .iter()
+                .filter(|s| s.source == sim_data::SOURCE)
+                .map(|s| &s.features)
+                .collect();
+            let real: Vec<_> = out.test.iter().filter(|t| !sim.contains(&&t.0)).collect();
+            assert!(
+                real.len() < out.test.len() && !real.is_empty(),
+                "{name}: {} real of {} held out",
+                real.len(),
+                out.test.len()
+            );
+            let right = real
+                .iter()
+                .filter(|t| dep.quant.infer_array(&t.0).class as usize == t.1)
+                .count();
+            (right as f64 / real.len() as f64, 0.85)
         } else {
-            0.80
+            (out.int8_confusion.accuracy(), 0.80)
         };
-        assert!(
-            out.int8_confusion.accuracy() > floor,
-            "{name}: accuracy {}",
-            out.int8_confusion.accuracy()
-        );
+        assert!(accuracy > floor, "{name}: accuracy {accuracy}");
     }
     let _ = Path::new(env!("CARGO_MANIFEST_DIR"));
 }
