@@ -16,7 +16,8 @@
 //! at `TTC < brake_ttc_s` (or distance below `min_gap_m`), emergency at
 //! `TTC < emergency_ttc_s` when the vehicle is not already slowing as stopping needs (the
 //! deceleration that stops it before the obstacle exceeds the measured one by
-//! [`BrakeParams::emergency_shortfall_mps2`]); each falls only after its condition has been false, against a
+//! [`BrakeParams::emergency_shortfall_mps2`]); each falls only after its condition has been
+//! false, against a
 //! threshold raised by `ttc_hysteresis_s`, for `release_cycles` consecutive cycles, so the
 //! request does not chatter.
 //!
@@ -184,6 +185,14 @@ impl PathHit {
     /// Time to collision (s), `None` when the gap is not closing.
     pub fn ttc_s(&self) -> Option<f32> {
         (self.closing_mps > 1e-3).then(|| self.distance_m / self.closing_mps)
+    }
+
+    /// Constant deceleration (m/s²) that closes the gap to `stop_gap_m` exactly as the
+    /// closing speed reaches 0 (the room counts as at least 0.1 m).
+    pub fn stopping_decel_mps2(&self, stop_gap_m: f32) -> f32 {
+        let room = (self.distance_m - stop_gap_m).max(0.1);
+        let v = self.closing_mps.max(0.0);
+        v * v / (2.0 * room)
     }
 }
 
@@ -457,11 +466,9 @@ impl BrakeLogic {
                 let near = moving && h.distance_m < p.min_gap_m;
                 // Short of what stopping needs: the emergency may rise (it holds on the time
                 // to collision alone, so it does not chatter while it brakes hard).
-                let short = p.emergency_shortfall_mps2.is_none_or(|m| {
-                    let room = (h.distance_m - p.stop_gap_m).max(0.1);
-                    let v = h.closing_mps.max(0.0);
-                    v * v / (2.0 * room) > self.decel_mps2 + m
-                });
+                let short = p
+                    .emergency_shortfall_mps2
+                    .is_none_or(|m| h.stopping_decel_mps2(p.stop_gap_m) > self.decel_mps2 + m);
                 (
                     ttc < p.brake_ttc_s || near,
                     ttc < p.brake_ttc_s + p.ttc_hysteresis_s || near,
@@ -493,9 +500,7 @@ impl BrakeLogic {
             out.class = ObjectClass::from_raw(b.class);
             out.pl = b.pl.clamp(0.0, 1.0);
             if brake {
-                let room = (h.distance_m - p.stop_gap_m).max(0.1);
-                let v = h.closing_mps.max(0.0);
-                let a = v * v / (2.0 * room);
+                let a = h.stopping_decel_mps2(p.stop_gap_m);
                 out.decel_mps2 = if emergency {
                     p.max_decel_mps2
                 } else {

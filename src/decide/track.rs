@@ -684,28 +684,32 @@ fn birth(id: u8, d: &Detection, now: Instant, p: &TrackParams) -> Track {
 
 /// The class evidence of one measurement ([`Track::class_evidence`]).
 fn measured_evidence(d: &Detection) -> [[f32; 2]; CLASS_CODES] {
+    let c = usize::from(d.class);
+    if !has_class_evidence(d) {
+        return [[0.0, 1.0]; CLASS_CODES];
+    }
     let (bel, pl) = (d.bel.clamp(0.0, 1.0), d.pl.clamp(0.0, 1.0));
     let mut e = [[0.0, 1.0 - bel]; CLASS_CODES];
     e[0] = [0.0, 1.0];
-    if let Some(m) = e.get_mut(usize::from(d.class)).filter(|_| d.class != 0) {
-        *m = [bel, pl];
-    } else {
-        e = [[0.0, 1.0]; CLASS_CODES];
-    }
+    e[c] = [bel, pl];
     e
+}
+
+/// Whether `d` names a class (not *undecided*, within [`CLASS_CODES`]).
+fn has_class_evidence(d: &Detection) -> bool {
+    d.class != 0 && usize::from(d.class) < CLASS_CODES
 }
 
 /// The track's class after measurement `d`: smoothed evidence with weight `alpha`, the class
 /// of highest smoothed belief reported (ties to the measured class). With `alpha` ≥ 1 (or not
 /// finite) the measurement's class, belief and plausibility as they came.
 fn update_class(t: &mut Track, d: &Detection, alpha: f32) {
-    let (bel, pl) = (d.bel.clamp(0.0, 1.0), d.pl.clamp(0.0, 1.0));
     if alpha.is_nan() || alpha >= 1.0 {
         t.class_evidence = measured_evidence(d);
-        (t.class, t.bel, t.pl) = (d.class, bel, pl);
+        (t.class, t.bel, t.pl) = (d.class, d.bel.clamp(0.0, 1.0), d.pl.clamp(0.0, 1.0));
         return;
     }
-    if d.class == 0 || usize::from(d.class) >= CLASS_CODES {
+    if !has_class_evidence(d) {
         return; // no class evidence: the track keeps what it had
     }
     let a = alpha.max(0.0);
@@ -859,7 +863,7 @@ mod tests {
                     x: near + 2.2,
                     length: 4.4,
                     width: 1.8,
-                    class: 0,
+                    class: 1, // car: completed
                     completion: [1.7, 0.0],
                     ..det(0.0, 0.0)
                 }
@@ -868,7 +872,7 @@ mod tests {
                     x: seen,
                     length: 1.0,
                     width: 1.8,
-                    class: 5,
+                    class: 9, // other: the seen part only
                     ..det(0.0, 0.0)
                 }
             };

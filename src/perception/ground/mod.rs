@@ -205,11 +205,13 @@ impl KnownGround {
         }
         let mid = (pk as f32 - 1.0) * 0.5;
         for (pr, row) in patches.chunks_exact_mut(lat.ny).enumerate() {
+            let (x, _) = geom.rc_center((pr * pk) as f32 + mid, 0.0);
+            if !(self.x_m[0]..=self.x_m[1]).contains(&x) {
+                continue; // a lattice row outside the rectangle
+            }
             for (pc, q) in row.iter_mut().enumerate() {
-                let (x, y) = geom.rc_center((pr * pk) as f32 + mid, (pc * pk) as f32 + mid);
-                let inside = (self.x_m[0]..=self.x_m[1]).contains(&x)
-                    && (self.y_m[0]..=self.y_m[1]).contains(&y);
-                if inside && q.n == 0 {
+                let (_, y) = geom.rc_center(0.0, (pc * pk) as f32 + mid);
+                if (self.y_m[0]..=self.y_m[1]).contains(&y) && q.n == 0 {
                     q.low = self.z_m;
                     q.top = self.z_m;
                     q.n = 1;
