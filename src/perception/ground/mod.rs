@@ -795,15 +795,8 @@ mod tests {
         (pts, truth)
     }
 
-    /// A scanner mounted high sees no road within metres of the bumper: ground returns only
-    /// from 9 m on, and a person 1.3 m ahead of a 3.6 m bumper, of whom only the torso
-    /// (0.8–1.7 m) is seen. No ground return lies within the opening's 4 m window, so the
-    /// person is its own lowest surface: the ground estimate under it stands at 0.8 m and
-    /// its lower returns pass as ground. With the ground the vehicle stands on
-    /// (`known_ground`) the estimate under the person is the road's and every return of it
-    /// is an obstacle; the far road is unchanged.
-    #[test]
-    fn the_ground_under_the_vehicle_keeps_a_person_near_the_bumper_an_obstacle() {
+    /// The road a scanner mounted high sees: returns only from 9 m on (x 9–20 m, y ±10 m).
+    fn far_road() -> Vec<Point> {
         let mut pts = Vec::new();
         for i in 0..55 {
             for j in 0..100 {
@@ -815,42 +808,67 @@ mod tests {
                 ));
             }
         }
-        let road = pts.len();
+        pts
+    }
+
+    /// A person's torso (0.8–1.7 m, the part such a scanner sees near the bumper), 0.5 m
+    /// square from `(x0, y0)`, appended to `pts`.
+    fn torso(pts: &mut Vec<Point>, x0: f32, y0: f32) {
         for i in 0..5 {
             for j in 0..5 {
                 for k in 0..10 {
                     let (x, y, z) = (
-                        4.9 + 0.1 * i as f32,
-                        -0.2 + 0.1 * j as f32,
+                        x0 + 0.1 * i as f32,
+                        y0 + 0.1 * j as f32,
                         0.8 + 0.1 * k as f32,
                     );
                     pts.push(Point::new(x, y, z, 0.5));
                 }
             }
         }
+    }
+
+    /// Segment `pts` with `cfg`: (points before / from `split` called ground, the ground
+    /// height under point `split`).
+    fn ground_calls(pts: &[Point], split: usize, cfg: &GroundConfig) -> ([usize; 2], f32) {
         let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
-        let called_ground = |cfg: &GroundConfig| {
-            let mut s = scene();
-            let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
-            let mut pc = vec![NO_CELL; pts.len()];
-            grid.insert(&pts, &mut pc);
-            let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-            map.segment(&grid, cfg).unwrap();
-            let mut ground = [0usize; 2];
-            for (i, (p, &c)) in pts.iter().zip(&pc).enumerate() {
-                if c != NO_CELL && map.is_ground(c as usize, p.z) {
-                    ground[usize::from(i >= road)] += 1;
-                }
+        let mut s = scene();
+        let mut grid = VoxelGrid::new(geom, &mut s.cols).unwrap();
+        let mut pc = vec![NO_CELL; pts.len()];
+        grid.insert(pts, &mut pc);
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        map.segment(&grid, cfg).unwrap();
+        let mut ground = [0usize; 2];
+        for (i, (p, &c)) in pts.iter().zip(&pc).enumerate() {
+            if c != NO_CELL && map.is_ground(c as usize, p.z) {
+                ground[usize::from(i >= split)] += 1;
             }
-            let under = map.ground_height(pc[road] as usize).unwrap();
-            (ground, under)
-        };
-        let without = called_ground(&GroundConfig::default());
-        let with = called_ground(&GroundConfig {
+        }
+        (ground, map.ground_height(pc[split] as usize).unwrap())
+    }
+
+    /// The footprint of a 2 m wide vehicle with its bumper at 3.6 m as `known_ground`.
+    fn known() -> GroundConfig {
+        GroundConfig {
             known_ground: Some(KnownGround::vehicle(3.6, 2.0)),
             ..GroundConfig::default()
-        });
-        let ((without, under_without), (with, under_with)) = (without, with);
+        }
+    }
+
+    /// A scanner mounted high sees no road within metres of the bumper: ground returns only
+    /// from 9 m on, and a person 1.3 m ahead of a 3.6 m bumper, of whom only the torso
+    /// (0.8–1.7 m) is seen. No ground return lies within the opening's 4 m window, so the
+    /// person is its own lowest surface: the ground estimate under it stands at 0.8 m and
+    /// its lower returns pass as ground. With the ground the vehicle stands on
+    /// (`known_ground`) the estimate under the person is the road's and every return of it
+    /// is an obstacle; the far road is unchanged.
+    #[test]
+    fn the_ground_under_the_vehicle_keeps_a_person_near_the_bumper_an_obstacle() {
+        let mut pts = far_road();
+        let road = pts.len();
+        torso(&mut pts, 4.9, -0.2);
+        let (without, under_without) = ground_calls(&pts, road, &GroundConfig::default());
+        let (with, under_with) = ground_calls(&pts, road, &known());
         assert!(
             under_without > 0.7 && without[1] >= 50,
             "without it: ground {under_without} m under the person, {without:?} called ground"
@@ -861,6 +879,39 @@ mod tests {
         );
         assert_eq!(with[1], 0, "person points called ground: {with:?}");
         assert_eq!(with[0], without[0], "the far road: {with:?} vs {without:?}");
+    }
+
+    /// The same person at and beside the bumper's corner: from the bumper to 2.4 m ahead of
+    /// it, its torso's inner side from the footprint's edge (y 1.05 m of a 2 m wide vehicle)
+    /// to 1 m beside it. Every one is an obstacle with the footprint and its own ground
+    /// without; from 1.5 m beside the vehicle (y 2.5 m) the footprint no longer reaches
+    /// (measured: the whole torso's lower part called ground again, 75 of 250 returns; a
+    /// bound on the ground's rise away from the footprint of 0.5 per metre, the approach
+    /// angle, took that to 50–75 and was not kept).
+    #[test]
+    fn the_footprint_reaches_a_person_at_the_bumper_corner_and_a_metre_beside_it() {
+        let road = far_road().len();
+        for y in [1.05f32, 1.5, 2.0] {
+            for x in [3.7f32, 4.9, 6.0] {
+                let mut pts = far_road();
+                torso(&mut pts, x, y);
+                let (with, under) = ground_calls(&pts, road, &known());
+                let (without, _) = ground_calls(&pts, road, &GroundConfig::default());
+                assert!(
+                    without[1] >= 50,
+                    "({x}, {y}) without the footprint: {without:?}"
+                );
+                assert_eq!(
+                    with[1], 0,
+                    "({x}, {y}): person points called ground: {with:?}"
+                );
+                assert!(
+                    under.abs() < 0.1,
+                    "({x}, {y}): ground {under} m under the person"
+                );
+                assert_eq!(with[0], without[0], "({x}, {y}): the far road");
+            }
+        }
     }
 
     /// Segment `pts` with `cfg` and return (wrong calls, map heights checker result).
