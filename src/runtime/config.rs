@@ -7,6 +7,8 @@
 use std::net::SocketAddr;
 use std::path::Path;
 
+use crate::decide::corridor::BrakeParams;
+use crate::decide::track::CLASS_ALPHA;
 use crate::nn::Profile;
 use crate::perception::accumulate::Mount;
 
@@ -165,6 +167,14 @@ pub struct VehicleConfig {
     pub width_m: Option<f32>,
 }
 
+/// `[track]`: the tracker's parameters a vehicle engineer sets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackConfig {
+    /// Weight of a cycle's class evidence in the track's smoothed class (0 < α ≤ 1; 1: the
+    /// bus carries each cycle's class as it came). Default [`CLASS_ALPHA`].
+    pub class_alpha: f32,
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -178,6 +188,10 @@ pub struct RunConfig {
     pub task: TaskConfig,
     /// Vehicle geometry.
     pub vehicle: VehicleConfig,
+    /// Brake thresholds (`[brake]`; the defaults of [`BrakeParams`] where a key is absent).
+    pub brake: BrakeParams,
+    /// Tracker (`[track]`).
+    pub track: TrackConfig,
 }
 
 /// A configuration error: which key, and what is wrong with it.
@@ -238,6 +252,18 @@ pub const CAMERA_KEYS: &[&str] = &[
 ];
 /// The keys of `[can]`.
 pub const CAN_KEYS: &[&str] = &["backend", "channel", "bitrate", "tty_baud"];
+/// The keys of `[brake]`.
+pub const BRAKE_KEYS: &[&str] = &[
+    "brake_ttc_s",
+    "emergency_ttc_s",
+    "min_gap_m",
+    "stop_gap_m",
+    "max_decel_mps2",
+    "emergency_shortfall_mps2",
+    "pl_min",
+];
+/// The keys of `[track]`.
+pub const TRACK_KEYS: &[&str] = &["class_alpha"];
 /// The keys of `[task]`.
 pub const TASK_KEYS: &[&str] = &[
     "cycle_ms",
@@ -350,7 +376,13 @@ impl RunConfig {
         let root: Table = text
             .parse()
             .map_err(|e: toml::de::Error| err("", format!("not valid TOML: {e}")))?;
-        check_keys(&root, "", &["laser", "camera", "can", "task", "vehicle"])?;
+        check_keys(
+            &root,
+            "",
+            &[
+                "laser", "camera", "can", "task", "vehicle", "brake", "track",
+            ],
+        )?;
         let lasers = match root.get("laser") {
             None => return Err(err("laser", "at least one [[laser]] is required")),
             Some(v) => v
@@ -405,6 +437,8 @@ impl RunConfig {
         let tty_baud = get_u32(can_t, "can", "tty_baud")?.unwrap_or(115_200);
         let task = parse_task(sub(&root, "", "task")?, slowest_scan_ms)?;
         let vehicle = parse_vehicle(sub(&root, "", "vehicle")?)?;
+        let brake = parse_brake(sub(&root, "", "brake")?)?;
+        let track = parse_track(sub(&root, "", "track")?)?;
         Ok(Self {
             lasers: out_lasers,
             camera,
@@ -416,8 +450,70 @@ impl RunConfig {
             },
             task,
             vehicle,
+            brake,
+            track,
         })
     }
+}
+
+/// A number of `[path] k` within `lo..=hi`, `None` when absent.
+fn get_ranged(
+    t: &Table,
+    path: &str,
+    k: &str,
+    lo: f64,
+    hi: f64,
+) -> Result<Option<f32>, ConfigError> {
+    match get_f64(t, path, k)? {
+        Some(v) if !(lo..=hi).contains(&v) => {
+            Err(err(&format!("{path}.{k}"), format!("must be {lo}..={hi}")))
+        }
+        v => Ok(v.map(|v| v as f32)),
+    }
+}
+
+fn parse_brake(t: Option<&Table>) -> Result<BrakeParams, ConfigError> {
+    let mut b = BrakeParams::default();
+    let Some(t) = t else {
+        return Ok(b);
+    };
+    check_keys(t, "brake", BRAKE_KEYS)?;
+    let set = |k: &str, lo: f64, hi: f64, v: &mut f32| -> Result<(), ConfigError> {
+        if let Some(x) = get_ranged(t, "brake", k, lo, hi)? {
+            *v = x;
+        }
+        Ok(())
+    };
+    set("brake_ttc_s", 0.1, 20.0, &mut b.brake_ttc_s)?;
+    set("emergency_ttc_s", 0.1, 20.0, &mut b.emergency_ttc_s)?;
+    set("min_gap_m", 0.0, 50.0, &mut b.min_gap_m)?;
+    set("stop_gap_m", 0.0, 20.0, &mut b.stop_gap_m)?;
+    set("max_decel_mps2", 0.5, 15.0, &mut b.max_decel_mps2)?;
+    set("pl_min", 0.0, 1.0, &mut b.pl_min)?;
+    // Negative: the time to collision alone raises the emergency (the rule before session 9).
+    if let Some(x) = get_ranged(t, "brake", "emergency_shortfall_mps2", -1.0, 15.0)? {
+        b.emergency_shortfall_mps2 = (x >= 0.0).then_some(x);
+    }
+    if b.emergency_ttc_s > b.brake_ttc_s {
+        return Err(err(
+            "brake.emergency_ttc_s",
+            format!("must not exceed brake_ttc_s ({})", b.brake_ttc_s),
+        ));
+    }
+    Ok(b)
+}
+
+fn parse_track(t: Option<&Table>) -> Result<TrackConfig, ConfigError> {
+    let mut c = TrackConfig {
+        class_alpha: CLASS_ALPHA,
+    };
+    if let Some(t) = t {
+        check_keys(t, "track", TRACK_KEYS)?;
+        if let Some(a) = get_ranged(t, "track", "class_alpha", 0.01, 1.0)? {
+            c.class_alpha = a;
+        }
+    }
+    Ok(c)
 }
 
 fn parse_vehicle(t: Option<&Table>) -> Result<VehicleConfig, ConfigError> {
@@ -428,17 +524,9 @@ fn parse_vehicle(t: Option<&Table>) -> Result<VehicleConfig, ConfigError> {
         });
     };
     check_keys(t, "vehicle", &["front_bumper_x_m", "width_m"])?;
-    let ranged = |k: &str, lo: f64, hi: f64| -> Result<Option<f32>, ConfigError> {
-        match get_f64(t, "vehicle", k)? {
-            Some(v) if !(lo..=hi).contains(&v) => {
-                Err(err(&format!("vehicle.{k}"), format!("must be {lo}..={hi}")))
-            }
-            v => Ok(v.map(|v| v as f32)),
-        }
-    };
     Ok(VehicleConfig {
-        front_bumper_x_m: ranged("front_bumper_x_m", 0.0, 20.0)?,
-        width_m: ranged("width_m", 0.3, 6.0)?,
+        front_bumper_x_m: get_ranged(t, "vehicle", "front_bumper_x_m", 0.0, 20.0)?,
+        width_m: get_ranged(t, "vehicle", "width_m", 0.3, 6.0)?,
     })
 }
 
@@ -700,6 +788,34 @@ realtime = false
     }
 
     #[test]
+    fn brake_and_track_keys_set_the_decisions_and_are_checked() {
+        let c = RunConfig::parse(ISSUE_EXAMPLE).unwrap();
+        assert_eq!(c.brake, BrakeParams::default());
+        assert_eq!(c.track.class_alpha, CLASS_ALPHA);
+        let with = format!(
+            "{ISSUE_EXAMPLE}\n[brake]\nstop_gap_m = 2.5\nemergency_shortfall_mps2 = -1\nbrake_ttc_s = 4\n[track]\nclass_alpha = 1\n"
+        );
+        let c = RunConfig::parse(&with).unwrap();
+        assert_eq!(c.brake.stop_gap_m, 2.5);
+        assert_eq!(c.brake.brake_ttc_s, 4.0);
+        assert_eq!(c.brake.emergency_shortfall_mps2, None);
+        assert_eq!(
+            c.brake.emergency_ttc_s,
+            BrakeParams::default().emergency_ttc_s
+        );
+        assert_eq!(c.track.class_alpha, 1.0);
+        let bad = |extra: &str| {
+            RunConfig::parse(&format!("{ISSUE_EXAMPLE}\n{extra}\n"))
+                .unwrap_err()
+                .key
+        };
+        assert_eq!(bad("[brake]\nemergency_ttc_s = 5"), "brake.emergency_ttc_s");
+        assert_eq!(bad("[brake]\nmax_decel_mps2 = 40"), "brake.max_decel_mps2");
+        assert_eq!(bad("[brake]\nstop_gap = 1"), "brake.stop_gap");
+        assert_eq!(bad("[track]\nclass_alpha = 0"), "track.class_alpha");
+    }
+
+    #[test]
     fn the_issue_example_parses() {
         let c = RunConfig::parse(ISSUE_EXAMPLE).unwrap();
         assert_eq!(c.lasers.len(), 1);
@@ -782,6 +898,8 @@ realtime = false
             ("[camera]", CAMERA_KEYS),
             ("[can]", CAN_KEYS),
             ("[task]", TASK_KEYS),
+            ("[brake]", BRAKE_KEYS),
+            ("[track]", TRACK_KEYS),
         ];
         let rows: Vec<&str> = readme.lines().filter(|l| l.starts_with("| `[")).collect();
         for (section, keys) in sections {

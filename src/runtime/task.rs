@@ -81,6 +81,7 @@ use super::pipeline::{
 };
 use super::watch::{oldest_seen, LaserWatch};
 use crate::decide::corridor::CorridorParams;
+use crate::decide::track::TrackParams;
 
 /// A vehicle input handed from the can-io thread to the perception thread.
 pub use super::pipeline::VehicleInput;
@@ -800,6 +801,11 @@ pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
             profile: cfg.task.profile,
             corridor,
             detect,
+            brake: cfg.brake,
+            track: TrackParams {
+                class_alpha: cfg.track.class_alpha,
+                ..TrackParams::default()
+            },
             ..Default::default()
         },
         lasers: cfg
@@ -1117,4 +1123,46 @@ fn start_camera(cfg: &CameraConfig) -> Result<(CameraDriver, CameraFeed), TaskEr
             params,
         },
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::decide::corridor::BrakeParams;
+
+    const CONFIG: &str = r#"
+[[laser]]
+driver = "cola-b"
+address = "127.0.0.1:2112"
+
+[can]
+backend = "candump"
+channel = "/tmp/x.log"
+
+[vehicle]
+front_bumper_x_m = 3.6
+width_m = 1.9
+"#;
+
+    /// The file's vehicle, brake and track keys reach the cycle's parameters, and the ground
+    /// the vehicle stands on is its footprint.
+    #[test]
+    fn the_configured_vehicle_brake_and_track_reach_the_cycle() {
+        let plain = pipeline_params(&RunConfig::parse(CONFIG).unwrap()).cycle;
+        assert_eq!(plain.brake, BrakeParams::default());
+        assert_eq!(plain.track.class_alpha, TrackParams::default().class_alpha);
+        assert_eq!(plain.corridor.front_x_m, 3.6);
+        assert_eq!(
+            plain.detect.ground.known_ground,
+            Some(KnownGround::vehicle(3.6, 1.9))
+        );
+        let text = format!(
+            "{CONFIG}\n[brake]\nstop_gap_m = 2.5\nemergency_shortfall_mps2 = -1\n[track]\nclass_alpha = 1.0\n"
+        );
+        let set = pipeline_params(&RunConfig::parse(&text).unwrap()).cycle;
+        assert_eq!(set.brake.stop_gap_m, 2.5);
+        assert_eq!(set.brake.emergency_shortfall_mps2, None);
+        assert_eq!(set.track.class_alpha, 1.0);
+        assert_eq!(set.track.gate_m, plain.track.gate_m);
+    }
 }
