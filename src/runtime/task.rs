@@ -806,7 +806,6 @@ pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
                 class_alpha: cfg.track.class_alpha,
                 ..TrackParams::default()
             },
-            ..Default::default()
         },
         lasers: cfg
             .lasers
