@@ -193,3 +193,53 @@ fn far_pedestrians_beside_poles_are_cut_from_short_components() {
         "found pedestrians in {per_object} obstacles each"
     );
 }
+
+/// The found pedestrians' classes (the appended `recognised` and `found called` columns)
+/// account for every found pedestrian; `--urban-weights` with the embedded blob's own file
+/// changes nothing, and a blob of another profile is refused.
+#[test]
+fn the_found_pedestrians_classes_are_counted_and_the_weights_can_be_swapped() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let base = ["--proxy", "48", "--proxy-seed", "7"];
+    let a = proxy(&base);
+    let l = a
+        .lines()
+        .find(|l| l.starts_with("| adaptive | all | all |"))
+        .expect("pooled row");
+    let f: Vec<&str> = l.split('|').map(str::trim).collect();
+    let found: usize = f[5].split('/').next().unwrap().parse().unwrap();
+    let recognised: usize = f[12].split('/').next().unwrap().parse().unwrap();
+    let called: Vec<&str> = f[13].split_whitespace().collect();
+    let total: usize = called
+        .chunks(2)
+        .map(|c| c[1].parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(total, found, "every found pedestrian has a class: {l}");
+    let as_ped = called
+        .chunks(2)
+        .find(|c| c[0] == "pedestrian")
+        .map_or(0, |c| c[1].parse().unwrap());
+    assert_eq!(recognised, as_ped, "{l}");
+    assert!(
+        recognised * 2 > found,
+        "most found pedestrians are called so: {l}"
+    );
+    let urban = concat!(env!("CARGO_MANIFEST_DIR"), "/src/nn/weights_urban.bin");
+    let mut with = base.to_vec();
+    with.extend(["--urban-weights", urban]);
+    assert_eq!(proxy(&with), a, "the embedded blob's own file");
+    let offroad = concat!(env!("CARGO_MANIFEST_DIR"), "/src/nn/weights_offroad.bin");
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+        .args(["eval", "--proxy", "8", "--urban-weights", offroad])
+        .output()
+        .expect("binary runs");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not an urban network"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

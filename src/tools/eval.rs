@@ -198,6 +198,35 @@ struct Args {
     /// Far proxy: the target sensor's mount above the ground, drawn per case (m).
     #[arg(long, value_parser = super::detect::parse_pair, default_value = "1.5,2.5")]
     proxy_mount: [f32; 2],
+    /// Classify with this urban network blob instead of the embedded one (e.g. one that
+    /// `train --lodo --lodo-out DIR` wrote without a data set, to score recognition on
+    /// objects the network never saw).
+    #[arg(long)]
+    urban_weights: Option<PathBuf>,
+}
+
+/// The urban classifier: the embedded network, or the blob at `weights`.
+///
+/// # Errors
+/// The file does not read, its blob is refused, or it is not an urban network.
+pub fn urban_classifier(
+    weights: Option<&std::path::Path>,
+) -> anyhow::Result<crate::fusion::classify::Classifier> {
+    use crate::fusion::classify::{Classifier, ClassifierConfig};
+    use crate::nn::Profile;
+    let Some(path) = weights else {
+        return Classifier::new(Profile::Urban).map_err(|e| anyhow::anyhow!("classifier: {e}"));
+    };
+    let bytes = std::fs::read(path)
+        .map_err(|e| anyhow::anyhow!("--urban-weights {}: {e}", path.display()))?;
+    let net = crate::nn::blob::parse(&bytes)
+        .map_err(|e| anyhow::anyhow!("--urban-weights {}: {e}", path.display()))?;
+    if net.profile != Profile::Urban {
+        bail!("--urban-weights {}: not an urban network", path.display());
+    }
+    let config = ClassifierConfig::for_profile(Profile::Urban)
+        .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
+    Classifier::with(net, config).map_err(|e| anyhow::anyhow!("classifier: {e}"))
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -679,7 +708,14 @@ pub fn evaluate(
     min_points: usize,
     verbose: bool,
 ) -> anyhow::Result<Vec<(&'static str, VariantScores)>> {
-    evaluate_with(frames, base, min_points, verbose, None)
+    evaluate_with(
+        frames,
+        base,
+        min_points,
+        verbose,
+        None,
+        urban_classifier(None)?,
+    )
 }
 
 /// [`evaluate`] with the adaptive element's slope replaced when `slope` is given.
@@ -692,6 +728,7 @@ pub fn evaluate_with(
     min_points: usize,
     verbose: bool,
     slope: Option<f32>,
+    classifier: crate::fusion::classify::Classifier,
 ) -> anyhow::Result<Vec<(&'static str, VariantScores)>> {
     let mut storage = DetectorStorage::new();
     let mut out = Vec::new();
@@ -703,8 +740,6 @@ pub fn evaluate_with(
         };
         let mut det = Detector::new(cfg, storage.buffers())
             .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
-        let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
         det.set_classifier(Some(classifier));
         let mut v = VariantScores::default();
         for f in frames {
@@ -847,7 +882,17 @@ fn proxy(
     for (name, element) in variants(a.element_slope) {
         let c = DetectConfig { element, ..cfg };
         let verbose = a.verbose.then_some(name);
-        let scores = p::score_cases(&cases, frames, peds, c, &opts, &mut storage, verbose)?;
+        let classifier = urban_classifier(a.urban_weights.as_deref())?;
+        let scores = p::score_cases(
+            &cases,
+            frames,
+            peds,
+            c,
+            &opts,
+            &mut storage,
+            verbose,
+            classifier,
+        )?;
         p::print_scores(name, &scores);
     }
     Ok(ExitCode::SUCCESS)
@@ -1081,7 +1126,15 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n);
     }
-    let variants = evaluate_with(&frames, cfg, a.min_points, a.verbose, a.element_slope)?;
+    let classifier = urban_classifier(a.urban_weights.as_deref())?;
+    let variants = evaluate_with(
+        &frames,
+        cfg,
+        a.min_points,
+        a.verbose,
+        a.element_slope,
+        classifier,
+    )?;
     let pooled: Vec<(&str, Score)> = variants
         .iter()
         .map(|(n, v)| (*n, v.pooled.clone()))

@@ -50,6 +50,7 @@
 use super::dataset::{self, Class, Labelled, LabelledFrame};
 use super::eval::{match_objects, miss_stage, miss_stage_of, MISS_STAGES};
 use super::proxy_sensor::{self, TargetPose, TARGET_SENSORS};
+use crate::fusion::classify::Classifier;
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use anyhow::bail;
@@ -460,7 +461,20 @@ pub struct ProxyScore {
     pub ped_hit: usize,
     /// Missed pedestrians by the stage that lost them.
     pub lost_at: [usize; MISS_STAGES.len()],
+    /// Found pedestrians by the urban class their obstacle was given ([`CALLED`]).
+    pub called: [usize; CALLED.len()],
 }
+
+/// The classes a found pedestrian's obstacle can be given (urban profile order, then no
+/// decision).
+pub const CALLED: [&str; 6] = [
+    "car",
+    "pedestrian",
+    "cyclist",
+    "other_vehicle",
+    "other",
+    "unknown",
+];
 
 impl ProxyScore {
     fn add(&mut self, o: &CaseResult) {
@@ -476,6 +490,9 @@ impl ProxyScore {
         if let Some(s) = o.lost_at {
             self.lost_at[s] += 1;
         }
+        if let Some(c) = o.called {
+            self.called[c] += 1;
+        }
     }
 }
 
@@ -489,6 +506,8 @@ pub struct CaseResult {
     added: i64,
     on_ped: usize,
     lost_at: Option<usize>,
+    /// The found pedestrian's class ([`CALLED`] index).
+    called: Option<usize>,
 }
 
 /// Options of the proxy.
@@ -577,7 +596,7 @@ fn in_roi(cfg: &DetectConfig, x: f32, y: f32) -> bool {
 fn detector<'a>(
     cfg: DetectConfig,
     storage: &'a mut DetectorStorage,
-    classify: bool,
+    classifier: Option<Classifier>,
 ) -> anyhow::Result<Detector<'a>> {
     let mut det = Detector::new(
         DetectConfig {
@@ -587,11 +606,7 @@ fn detector<'a>(
         storage.buffers(),
     )
     .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
-    if classify {
-        let classifier = crate::fusion::classify::Classifier::new(crate::nn::Profile::Urban)
-            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
-        det.set_classifier(Some(classifier));
-    }
+    det.set_classifier(classifier);
     Ok(det)
 }
 
@@ -615,7 +630,7 @@ pub fn draw_cases(
     opts: &ProxyOptions,
     storage: &mut DetectorStorage,
 ) -> anyhow::Result<(Vec<Case>, BTreeMap<&'static str, usize>)> {
-    let mut det = detector(reference, storage, false)?;
+    let mut det = detector(reference, storage, None)?;
     let mut rng = Rng(opts.seed);
     let mut cases = Vec::new();
     let mut rejected: BTreeMap<&'static str, usize> = BTreeMap::new();
@@ -973,6 +988,7 @@ pub type ProxyScores = Vec<((&'static str, String), ProxyScore)>;
 ///
 /// # Errors
 /// A configuration the budget refuses.
+#[allow(clippy::too_many_arguments)]
 pub fn score_cases(
     cases: &[Case],
     frames: &[LabelledFrame],
@@ -981,8 +997,9 @@ pub fn score_cases(
     opts: &ProxyOptions,
     storage: &mut DetectorStorage,
     verbose: Option<&str>,
+    classifier: Classifier,
 ) -> anyhow::Result<ProxyScores> {
-    let mut det = detector(cfg, storage, true)?;
+    let mut det = detector(cfg, storage, Some(classifier))?;
     // Kept obstacles of each host alone.
     let mut base = vec![0usize; frames.len()];
     for (k, f) in frames.iter().enumerate() {
@@ -1039,6 +1056,12 @@ pub fn score_cases(
             added: kept.len() as i64 - host_alone.unwrap_or(base[case.frame]) as i64,
             on_ped,
             lost_at,
+            called: m[0].map(|j| {
+                kept[j]
+                    .class
+                    .class
+                    .map_or(CALLED.len() - 1, |c| usize::from(c).min(CALLED.len() - 2))
+            }),
         };
         if let (Some(v), Some(_)) = (verbose, lost_at) {
             let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
@@ -1155,8 +1178,8 @@ fn frac(a: usize, b: usize) -> String {
 
 /// Print one variant's table (Markdown).
 pub fn print_scores(variant: &str, scores: &ProxyScores) {
-    println!("| variant | group | bin | cases | pedestrian | neighbour | both | det/frame | added det | ped per object | pedestrians lost at |");
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| variant | group | bin | cases | pedestrian | neighbour | both | det/frame | added det | ped per object | pedestrians lost at | recognised | found called |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for ((g, name), s) in scores {
         let mut lost = String::new();
         for (k, st) in MISS_STAGES.iter().enumerate() {
@@ -1164,9 +1187,15 @@ pub fn print_scores(variant: &str, scores: &ProxyScores) {
                 lost.push_str(&format!("{st} {} ", s.lost_at[k]));
             }
         }
+        let mut called = String::new();
+        for (k, c) in CALLED.iter().enumerate() {
+            if s.called[k] > 0 {
+                called.push_str(&format!("{c} {} ", s.called[k]));
+            }
+        }
         let n = s.cases.max(1) as f64;
         println!(
-            "| {variant} | {g} | {name} | {} | {} | {} | {} | {:.2} | {:+.2} | {:.2} | {} |",
+            "| {variant} | {g} | {name} | {} | {} | {} | {} | {:.2} | {:+.2} | {:.2} | {} | {} | {} |",
             s.cases,
             frac(s.ped, s.cases),
             frac(s.neighbour, s.with_neighbour),
@@ -1175,6 +1204,8 @@ pub fn print_scores(variant: &str, scores: &ProxyScores) {
             s.added as f64 / n,
             s.on_ped as f64 / s.ped_hit.max(1) as f64,
             lost.trim_end(),
+            frac(s.called[1], s.ped),
+            called.trim_end(),
         );
     }
 }

@@ -60,6 +60,12 @@ struct Args {
     /// Also report leave-one-dataset-out: train on all data sets but one, test on that one.
     #[arg(long)]
     lodo: bool,
+    /// With `--lodo`: write each leave-one-dataset-out run's network, calibrated and
+    /// discounted from the other runs as the fused left-out figures use it, to
+    /// `DIR/<profile>_without_<data set>.bin` (for `eval --urban-weights`: recognition
+    /// scored on objects the network never saw).
+    #[arg(long, requires = "lodo")]
+    lodo_out: Option<PathBuf>,
     /// Visit every training object once per epoch instead of drawing data sets and classes
     /// alike (for comparison).
     #[arg(long)]
@@ -707,6 +713,19 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         );
         if train::calibrates_across_sensors(profile) {
             report_lodo_fused(&dep.lodo, profile, cfg.calibrate_discounted);
+        }
+    }
+    if let Some(dir) = &a.lodo_out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (left, o) in &dep.lodo {
+            let Some(blob) =
+                train::lodo_blob(&dep.lodo, left, o, profile, cfg.calibrate_discounted)
+            else {
+                continue;
+            };
+            let p = dir.join(format!("{}_without_{left}.bin", a.profile));
+            std::fs::write(&p, &blob).with_context(|| format!("writing {}", p.display()))?;
+            println!("wrote {} ({} bytes)", p.display(), blob.len());
         }
     }
     if let Some(p) = &a.out {

@@ -1224,6 +1224,61 @@ impl FusedLodo {
     }
 }
 
+/// The network of the leave-one-dataset-out run `o` (data set `left` left out) as it would
+/// be deployed on that data set's sensor: calibrated (temperature, fitted after the discount
+/// with `discounted_t`) and discounted (one reliability, or one per class with `per_class`)
+/// from the *other* runs only. `None` when there are no other runs. Also its temperature.
+pub fn lodo_network(
+    lodo: &[(&'static str, Outcome)],
+    left: &str,
+    o: &Outcome,
+    profile: Profile,
+    per_class: bool,
+    discounted_t: bool,
+) -> Option<(QuantNet, f32)> {
+    let others: Vec<&(&'static str, Outcome)> = lodo.iter().filter(|(l, _)| *l != left).collect();
+    if others.is_empty() {
+        return None;
+    }
+    let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
+        .iter()
+        .flat_map(|(_, r)| {
+            r.test_logits
+                .iter()
+                .zip(&r.test)
+                .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+                .map(|(z, t)| (z.clone(), t.1))
+        })
+        .unzip();
+    let overall = mean_lodo_accuracy(&others);
+    let temperature = if discounted_t {
+        fit_temperature_discounted(&logits, &y, overall)
+    } else {
+        fit_temperature(&logits, &y)
+    };
+    let mut q = quantize(
+        &o.mlp.with_temperature(temperature),
+        &o.standardizer,
+        profile,
+        overall,
+    );
+    if per_class {
+        q.class_reliability = class_precision(&others, profile.classes().len(), overall);
+    }
+    Some((q, temperature))
+}
+
+/// The blob of [`lodo_network`]'s network (for `eval --urban-weights`).
+pub fn lodo_blob(
+    lodo: &[(&'static str, Outcome)],
+    left: &str,
+    o: &Outcome,
+    profile: Profile,
+    discounted_t: bool,
+) -> Option<Vec<u8>> {
+    lodo_network(lodo, left, o, profile, false, discounted_t).map(|(q, _)| emit_blob(&q))
+}
+
 /// The deployed decision measured as on a sensor never seen: for each left-out data set,
 /// its run's network calibrated (temperature; fitted after the discount with
 /// `discounted_t`) and discounted (one reliability, or one per class with `per_class`)
@@ -1247,36 +1302,7 @@ pub fn lodo_fused(
     }
     lodo.iter()
         .filter_map(|(left, o)| {
-            let others: Vec<&(&'static str, Outcome)> =
-                lodo.iter().filter(|(l, _)| l != left).collect();
-            if others.is_empty() {
-                return None;
-            }
-            let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
-                .iter()
-                .flat_map(|(_, r)| {
-                    r.test_logits
-                        .iter()
-                        .zip(&r.test)
-                        .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
-                        .map(|(z, t)| (z.clone(), t.1))
-                })
-                .unzip();
-            let overall = mean_lodo_accuracy(&others);
-            let temperature = if discounted_t {
-                fit_temperature_discounted(&logits, &y, overall)
-            } else {
-                fit_temperature(&logits, &y)
-            };
-            let mut q = quantize(
-                &o.mlp.with_temperature(temperature),
-                &o.standardizer,
-                profile,
-                overall,
-            );
-            if per_class {
-                q.class_reliability = class_precision(&others, n_out, overall);
-            }
+            let (q, temperature) = lodo_network(lodo, left, o, profile, per_class, discounted_t)?;
             let c = Classifier::with(q, config).ok()?;
             let mut confusion = vec![vec![0usize; n_out + 1]; n_out];
             for (f, t, _) in scored_left_out(o) {
