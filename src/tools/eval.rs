@@ -203,6 +203,22 @@ struct Args {
     /// objects the network never saw).
     #[arg(long)]
     urban_weights: Option<PathBuf>,
+    /// The class decision's thresholds MIN_BETP,MIN_MARGIN (default the profile's, 0.4,0.05:
+    /// below them the answer is unknown; `0,0` always names a class).
+    #[arg(long, value_parser = parse_rule)]
+    decision_rule: Option<[f32; 2]>,
+}
+
+/// Parse `MIN_BETP,MIN_MARGIN`: two numbers in 0..=1.
+fn parse_rule(s: &str) -> Result<[f32; 2], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("`{t}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if (0.0..=1.0).contains(a) && (0.0..=1.0).contains(b) => Ok([*a, *b]),
+        _ => Err("expected MIN_BETP,MIN_MARGIN, both 0..=1".into()),
+    }
 }
 
 /// The urban classifier: the embedded network, or the blob at `weights`.
@@ -211,12 +227,27 @@ struct Args {
 /// The file does not read, its blob is refused, or it is not an urban network.
 pub fn urban_classifier(
     weights: Option<&std::path::Path>,
+    rule: Option<[f32; 2]>,
 ) -> anyhow::Result<crate::fusion::classify::Classifier> {
     use crate::fusion::classify::{Classifier, ClassifierConfig};
     use crate::nn::Profile;
-    let Some(path) = weights else {
-        return Classifier::new(Profile::Urban).map_err(|e| anyhow::anyhow!("classifier: {e}"));
+    let mut config = ClassifierConfig::for_profile(Profile::Urban)
+        .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
+    if let Some([betp, margin]) = rule {
+        config.rule.min_betp = f64::from(betp);
+        config.rule.min_margin = f64::from(margin);
+    }
+    let net = match weights {
+        None => crate::nn::blob::parse(Profile::Urban.embedded_blob())
+            .map_err(|e| anyhow::anyhow!("classifier: {e}"))?,
+        Some(path) => urban_blob(path)?,
     };
+    Classifier::with(net, config).map_err(|e| anyhow::anyhow!("classifier: {e}"))
+}
+
+/// The urban network of the blob file at `path`.
+fn urban_blob(path: &std::path::Path) -> anyhow::Result<crate::nn::QuantNet> {
+    use crate::nn::Profile;
     let bytes = std::fs::read(path)
         .map_err(|e| anyhow::anyhow!("--urban-weights {}: {e}", path.display()))?;
     let net = crate::nn::blob::parse(&bytes)
@@ -224,9 +255,7 @@ pub fn urban_classifier(
     if net.profile != Profile::Urban {
         bail!("--urban-weights {}: not an urban network", path.display());
     }
-    let config = ClassifierConfig::for_profile(Profile::Urban)
-        .map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
-    Classifier::with(net, config).map_err(|e| anyhow::anyhow!("classifier: {e}"))
+    Ok(net)
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -714,7 +743,7 @@ pub fn evaluate(
         min_points,
         verbose,
         None,
-        urban_classifier(None)?,
+        urban_classifier(None, None)?,
     )
 }
 
@@ -882,7 +911,7 @@ fn proxy(
     for (name, element) in variants(a.element_slope) {
         let c = DetectConfig { element, ..cfg };
         let verbose = a.verbose.then_some(name);
-        let classifier = urban_classifier(a.urban_weights.as_deref())?;
+        let classifier = urban_classifier(a.urban_weights.as_deref(), a.decision_rule)?;
         let scores = p::score_cases(
             &cases,
             frames,
@@ -1126,7 +1155,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n);
     }
-    let classifier = urban_classifier(a.urban_weights.as_deref())?;
+    let classifier = urban_classifier(a.urban_weights.as_deref(), a.decision_rule)?;
     let variants = evaluate_with(
         &frames,
         cfg,
