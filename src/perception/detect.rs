@@ -869,10 +869,11 @@ impl<'a> Detector<'a> {
         let cell_points = &mut *self.cell_points;
         let cell_bits = &mut *self.cell_bits;
         let occupied_bits = &mut self.occupied_bits[..nw];
-        let (mut ground_points, mut overhang_points, mut obstacle_points) = (0u32, 0u32, 0u32);
+        let mut overhang_points = 0u32;
         // Obstacle points listed from the front, ground points from the back, in the branches
         // the tests take anyway: the later per-point passes visit only the points they need.
-        // A point takes at most one slot, so neither end reaches the other.
+        // A point takes at most one slot, so neither end reaches the other, and the two ends
+        // are the ground and obstacle counts.
         let n = self.n_points.min(points.len());
         let order = &mut self.point_order[..n];
         let (mut front, mut back) = (0usize, n);
@@ -881,14 +882,22 @@ impl<'a> Detector<'a> {
             .zip(self.point_cell.iter_mut())
             .enumerate()
         {
-            if *c == NO_CELL {
-                continue;
-            }
+            // One look-up answers three questions: is the point binned (`NO_CELL` lies past
+            // every cell), is the ground known there, and how high is it.
             let cell = *c as usize;
-            // One ground look-up serves both tests (`is_ground`, `height_above_ground`).
-            let g = heights.get(cell).map(|h| h.height);
-            if g.is_some_and(|g| p.z <= g + tol) {
-                ground_points += 1;
+            let Some(g) = heights.get(cell).map(|h| h.height) else {
+                if *c == NO_CELL {
+                    continue;
+                }
+                // No ground known under the cell: an obstacle point.
+                if let Some(o) = order.get_mut(front) {
+                    *o = i as u32;
+                }
+                front += 1;
+                add_obstacle_point(&geom, cell, p.z, cell_points, cell_bits, occupied_bits);
+                continue;
+            };
+            if p.z <= g + tol {
                 *c |= NOT_OBSTACLE;
                 back -= 1;
                 if let Some(o) = order.get_mut(back) {
@@ -896,30 +905,18 @@ impl<'a> Detector<'a> {
                 }
                 continue;
             }
-            if g.is_some_and(|g| p.z - g > max_height) {
+            if p.z - g > max_height {
                 overhang_points += 1;
                 *c |= NOT_OBSTACLE;
                 continue;
             }
-            obstacle_points += 1;
             if let Some(o) = order.get_mut(front) {
                 *o = i as u32;
             }
             front += 1;
-            // Binned cells lie inside the grid, so both look-ups succeed.
-            let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
-                continue;
-            };
-            // Mark the cell (cells < 64 · nw) at every obstacle point: no branch on whether
-            // it is the cell's first, which the scan order makes hard to predict.
-            if let Some(w) = occupied_bits.get_mut(cell / 64) {
-                *w |= 1u64 << (cell % 64);
-            }
-            *k = k.saturating_add(1);
-            if let Some(l) = geom.z_level(p.z) {
-                *bits |= 1u64 << l;
-            }
+            add_obstacle_point(&geom, cell, p.z, cell_points, cell_bits, occupied_bits);
         }
+        let (ground_points, obstacle_points) = ((n - back) as u32, front as u32);
         self.stats.ground_points += ground_points;
         self.stats.overhang_points += overhang_points;
         self.stats.obstacle_points += obstacle_points;
@@ -2134,6 +2131,31 @@ impl<'a> Detector<'a> {
         self.cluster(points);
         self.finish(points);
         &self.obstacles
+    }
+}
+
+/// One obstacle point of height `z` in `cell` (a binned cell, below `geom.len()`): the cell's
+/// count, its height-voxel mask and its mark in the occupied-cell bitmap. The mark is set at
+/// every point, with no branch on whether it is the cell's first, which the scan order makes
+/// hard to predict.
+#[inline(always)]
+fn add_obstacle_point(
+    geom: &GridGeometry,
+    cell: usize,
+    z: f32,
+    cell_points: &mut [u16],
+    cell_bits: &mut [u64],
+    occupied_bits: &mut [u64],
+) {
+    let (Some(k), Some(bits)) = (cell_points.get_mut(cell), cell_bits.get_mut(cell)) else {
+        return;
+    };
+    if let Some(w) = occupied_bits.get_mut(cell / 64) {
+        *w |= 1u64 << (cell % 64);
+    }
+    *k = k.saturating_add(1);
+    if let Some(l) = geom.z_level(z) {
+        *bits |= 1u64 << l;
     }
 }
 

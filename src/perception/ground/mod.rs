@@ -405,10 +405,19 @@ impl<'a> GroundMap<'a> {
         let ny = geom.ny() as u32;
         let prepared = self.prepare(geom, cfg);
         self.binned = prepared.is_ok().then_some(*geom);
-        let (pk, pny) = (self.pk as u64, self.pny);
-        // Row or column → patch row or column without a division: q = (i · m) >> 32 with
-        // m = ⌊2³² / pk⌋ + 1 is exact for i < 2¹⁶ (grid sides are far smaller).
-        let m = (1u64 << 32) / pk.max(1) + 1;
+        let (pk, pny) = (self.pk.max(1), self.pny);
+        // The first patch of each grid row's patch row and the patch column of each grid
+        // column, once per frame: a point then finds its patch by two table look-ups.
+        let (nx, nyc) = (geom.nx().min(LINE_MAX), geom.ny().min(LINE_MAX));
+        let mut row_patch = [0u32; LINE_MAX];
+        let mut col_patch = [0u32; LINE_MAX];
+        for (r, v) in row_patch[..nx].iter_mut().enumerate() {
+            *v = ((r / pk) * pny) as u32;
+        }
+        for (c, v) in col_patch[..nyc].iter_mut().enumerate() {
+            *v = (c / pk) as u32;
+        }
+        let (row_patch, col_patch) = (&row_patch[..nx], &col_patch[..nyc]);
         let np = if prepared.is_ok() { self.pnx * pny } else { 0 };
         let patches = &mut self.patches[..np];
         for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
@@ -418,9 +427,11 @@ impl<'a> GroundMap<'a> {
             };
             *slot = ix * ny + iy;
             stats.in_grid += 1;
-            let pr = ((ix as u64 * m) >> 32) as usize;
-            let pc = ((iy as u64 * m) >> 32) as usize;
-            if let Some(q) = patches.get_mut(pr * pny + pc) {
+            let (Some(&pr), Some(&pc)) = (row_patch.get(ix as usize), col_patch.get(iy as usize))
+            else {
+                continue;
+            };
+            if let Some(q) = patches.get_mut((pr + pc) as usize) {
                 q.n += 1;
                 // The point is inside the ROI, so p.z is finite: plain compares.
                 q.low = fmin(q.low, p.z);
