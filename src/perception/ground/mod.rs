@@ -420,16 +420,17 @@ impl<'a> GroundMap<'a> {
         let (row_patch, col_patch) = (&row_patch[..nx], &col_patch[..nyc]);
         let np = if prepared.is_ok() { self.pnx * pny } else { 0 };
         let patches = &mut self.patches[..np];
-        for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
+        let mut in_grid = 0u32;
+        let mut bin_one = |p: &Point, slot: &mut u32| {
             let Some((ix, iy)) = bin.cell(p) else {
                 *slot = NO_CELL;
-                continue;
+                return;
             };
             *slot = ix * ny + iy;
-            stats.in_grid += 1;
+            in_grid += 1;
             let (Some(&pr), Some(&pc)) = (row_patch.get(ix as usize), col_patch.get(iy as usize))
             else {
-                continue;
+                return;
             };
             if let Some(q) = patches.get_mut((pr + pc) as usize) {
                 q.n += 1;
@@ -437,7 +438,27 @@ impl<'a> GroundMap<'a> {
                 q.low = fmin(q.low, p.z);
                 q.top = fmax(q.top, p.z);
             }
+        };
+        // Two halves of the frame side by side: consecutive points mostly fall in one patch,
+        // so one stream would wait at every point on the last point's store to that patch;
+        // the halves lie in different parts of the sweep and their updates overlap. A
+        // patch's count, lowest and highest point do not depend on the order of its points
+        // (up to the sign of a zero height).
+        let half = n / 2;
+        let (first, second) = points[..2 * half].split_at(half);
+        let (first_cells, second_cells) = point_cell[..2 * half].split_at_mut(half);
+        for ((p0, c0), (p1, c1)) in first
+            .iter()
+            .zip(first_cells.iter_mut())
+            .zip(second.iter().zip(second_cells.iter_mut()))
+        {
+            bin_one(p0, c0);
+            bin_one(p1, c1);
         }
+        if let (Some(p), Some(c)) = (points[..n].get(2 * half), point_cell[..n].get_mut(2 * half)) {
+            bin_one(p, c);
+        }
+        stats.in_grid += in_grid;
         stats.outside_roi += n as u32 - stats.in_grid;
         stats
     }
