@@ -1138,6 +1138,11 @@ mod tests {
         both_paths(&pts, &GroundConfig::default(), wide, 0.1);
         both_paths(&pts, &GroundConfig::default(), wide, 0.2);
         both_paths(&[], &GroundConfig::default(), wide, 0.1);
+        // Binning walks the two halves of the frame side by side: odd and tiny frames leave
+        // one point over, and either parity must give the same lattice.
+        for k in [1, 2, 3, pts.len() - 1] {
+            both_paths(&pts[..k], &GroundConfig::default(), wide, 0.1);
+        }
     }
 
     #[test]
