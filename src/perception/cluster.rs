@@ -359,6 +359,14 @@ impl ClusterAcc {
         if self.n == 0 {
             self.origin = [x, y, z];
         }
+        self.add_point_past_origin(x, y, z, reflectance);
+    }
+
+    /// [`ClusterAcc::add_point`] without the test for the first point: for a caller that
+    /// set [`ClusterAcc::origin`] to the first point itself (the detector does so where its
+    /// loop switches to a cluster with no points yet, not at every point).
+    #[inline(always)]
+    pub fn add_point_past_origin(&mut self, x: f32, y: f32, z: f32, reflectance: f32) {
         self.n += 1;
         let d = [
             (x - self.origin[0]) as f64,

@@ -1103,8 +1103,13 @@ impl<'a> Detector<'a> {
                 }
                 cur = clusters[idx];
                 cur_idx = idx;
+                // A cluster's first point always switches to it: its origin is set here,
+                // once, rather than tested for at every point.
+                if cur.n == 0 {
+                    cur.origin = [p.x, p.y, p.z];
+                }
             }
-            cur.add_point(p.x, p.y, p.z, p.reflectance);
+            cur.add_point_past_origin(p.x, p.y, p.z, p.reflectance);
         }
         if let Some(acc) = clusters.get_mut(cur_idx) {
             *acc = cur;
