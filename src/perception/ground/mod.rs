@@ -405,28 +405,60 @@ impl<'a> GroundMap<'a> {
         let ny = geom.ny() as u32;
         let prepared = self.prepare(geom, cfg);
         self.binned = prepared.is_ok().then_some(*geom);
-        let (pk, pny) = (self.pk as u64, self.pny);
-        // Row or column → patch row or column without a division: q = (i · m) >> 32 with
-        // m = ⌊2³² / pk⌋ + 1 is exact for i < 2¹⁶ (grid sides are far smaller).
-        let m = (1u64 << 32) / pk.max(1) + 1;
+        let (pk, pny) = (self.pk.max(1), self.pny);
+        // The first patch of each grid row's patch row and the patch column of each grid
+        // column, once per frame: a point then finds its patch by two table look-ups.
+        let (nx, nyc) = (geom.nx().min(LINE_MAX), geom.ny().min(LINE_MAX));
+        let mut row_patch = [0u32; LINE_MAX];
+        let mut col_patch = [0u32; LINE_MAX];
+        for (r, v) in row_patch[..nx].iter_mut().enumerate() {
+            *v = ((r / pk) * pny) as u32;
+        }
+        for (c, v) in col_patch[..nyc].iter_mut().enumerate() {
+            *v = (c / pk) as u32;
+        }
+        let (row_patch, col_patch) = (&row_patch[..nx], &col_patch[..nyc]);
         let np = if prepared.is_ok() { self.pnx * pny } else { 0 };
         let patches = &mut self.patches[..np];
-        for (p, slot) in points[..n].iter().zip(point_cell[..n].iter_mut()) {
+        let mut in_grid = 0u32;
+        let mut bin_one = |p: &Point, slot: &mut u32| {
             let Some((ix, iy)) = bin.cell(p) else {
                 *slot = NO_CELL;
-                continue;
+                return;
             };
             *slot = ix * ny + iy;
-            stats.in_grid += 1;
-            let pr = ((ix as u64 * m) >> 32) as usize;
-            let pc = ((iy as u64 * m) >> 32) as usize;
-            if let Some(q) = patches.get_mut(pr * pny + pc) {
+            in_grid += 1;
+            let (Some(&pr), Some(&pc)) = (row_patch.get(ix as usize), col_patch.get(iy as usize))
+            else {
+                return;
+            };
+            if let Some(q) = patches.get_mut((pr + pc) as usize) {
                 q.n += 1;
                 // The point is inside the ROI, so p.z is finite: plain compares.
                 q.low = fmin(q.low, p.z);
                 q.top = fmax(q.top, p.z);
             }
+        };
+        // Two halves of the frame side by side: consecutive points mostly fall in one patch,
+        // so one stream would wait at every point on the last point's store to that patch;
+        // the halves lie in different parts of the sweep and their updates overlap. A
+        // patch's count, lowest and highest point do not depend on the order of its points
+        // (up to the sign of a zero height).
+        let half = n / 2;
+        let (first, second) = points[..2 * half].split_at(half);
+        let (first_cells, second_cells) = point_cell[..2 * half].split_at_mut(half);
+        for ((p0, c0), (p1, c1)) in first
+            .iter()
+            .zip(first_cells.iter_mut())
+            .zip(second.iter().zip(second_cells.iter_mut()))
+        {
+            bin_one(p0, c0);
+            bin_one(p1, c1);
         }
+        if let (Some(p), Some(c)) = (points[..n].get(2 * half), point_cell[..n].get_mut(2 * half)) {
+            bin_one(p, c);
+        }
+        stats.in_grid += in_grid;
         stats.outside_roi += n as u32 - stats.in_grid;
         stats
     }
@@ -1157,6 +1189,11 @@ mod tests {
         both_paths(&pts, &GroundConfig::default(), wide, 0.1);
         both_paths(&pts, &GroundConfig::default(), wide, 0.2);
         both_paths(&[], &GroundConfig::default(), wide, 0.1);
+        // Binning walks the two halves of the frame side by side: odd and tiny frames leave
+        // one point over, and either parity must give the same lattice.
+        for k in [1, 2, 3, pts.len() - 1] {
+            both_paths(&pts[..k], &GroundConfig::default(), wide, 0.1);
+        }
     }
 
     #[test]
