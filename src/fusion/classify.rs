@@ -26,7 +26,7 @@
 use super::bpa::{self, BpaError, FuzzyFeature, ShapeAffinity, SourceEvidence};
 use super::dst::{self, Decision, DecisionRule, DstError, Mass, MAX_CLASSES};
 use crate::nn::blob::{self, BlobError};
-use crate::nn::{NetOutput, Profile, QuantNet};
+use crate::nn::{mass_by_class, NetOutput, Profile, QuantNet, MAX_OUTPUTS};
 use crate::perception::features::FeatureVector;
 
 /// How the fused mass function was obtained.
@@ -210,23 +210,58 @@ impl Classifier {
 
     /// Classify one obstacle.
     pub fn classify(&self, f: &FeatureVector, ev: &Evidence) -> Classification {
+        let net = self.net.infer(f);
+        self.decide(f, net, &net.probabilities(), ev)
+    }
+
+    /// Classify one obstacle by a seed ensemble: this classifier's network and `members`
+    /// (networks of the same profile and inputs trained with other seeds, each calibrated
+    /// by its own temperature). The network source is the mean of the members' soft-max
+    /// probabilities, discounted by this network's reliabilities (set to the ensemble's);
+    /// [`Classification::net`] is this network's own answer. Without members it is
+    /// [`Classifier::classify`]. Cost: one inference per member.
+    pub fn classify_ensemble(
+        &self,
+        members: &[QuantNet],
+        f: &FeatureVector,
+        ev: &Evidence,
+    ) -> Classification {
+        let net = self.net.infer(f);
+        let mut probs = net.probabilities();
+        if !members.is_empty() {
+            for m in members {
+                for (p, q) in probs.iter_mut().zip(m.infer(f).probabilities()) {
+                    *p += q;
+                }
+            }
+            let k = (members.len() + 1) as f64;
+            probs.iter_mut().for_each(|p| *p /= k);
+        }
+        self.decide(f, net, &probs, ev)
+    }
+
+    /// The fused decision from the network's answer `net` and the soft-max probabilities
+    /// `probs` the network source reads (its own, or an ensemble's mean).
+    fn decide(
+        &self,
+        f: &FeatureVector,
+        net: NetOutput,
+        probs: &[f64; MAX_OUTPUTS],
+        ev: &Evidence,
+    ) -> Classification {
         let n = self.net.n_out() as u8;
         let vac = self.vacuous;
         let mut dropped = 0u8;
-        let net = self.net.infer(f);
         let reliability = (self.net.reliability as f64).clamp(0.0, 1.0);
-        let m_net = net
-            .mass_by_class(&self.net.class_reliability)
-            .unwrap_or_else(|_| {
-                dropped += 1;
-                vac
-            });
+        let m_net = mass_by_class(probs, net.n, &self.net.class_reliability).unwrap_or_else(|_| {
+            dropped += 1;
+            vac
+        });
         // Feature evidence by equations 1–3. The network's probabilities take part as a
         // source (weight = its reliability) so that R_i weighs each feature against the
         // network; its own mass stays the discounted soft-max. A missing feature is left out
         // of the assignment (a lone source would get R = 1 and no ignorance at all) and is
         // vacuous.
-        let probs = net.probabilities();
         let mut p_net = [0.0; MAX_CLASSES];
         p_net[..probs.len().min(MAX_CLASSES)]
             .copy_from_slice(&probs[..probs.len().min(MAX_CLASSES)]);

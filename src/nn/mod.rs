@@ -294,14 +294,27 @@ impl NetOutput {
     /// [`DstError::BadWeight`] unless every used entry is in `[0, 1]`;
     /// [`DstError::BadFrameSize`] if the network has no output.
     pub fn mass_by_class(&self, reliability: &[f32; MAX_OUTPUTS]) -> Result<Mass, DstError> {
-        let p = self.probabilities();
-        let n = (self.n as usize).min(MAX_OUTPUTS);
-        let mut r = [0.0f64; MAX_OUTPUTS];
-        for (d, &s) in r.iter_mut().zip(reliability) {
-            *d = f64::from(s);
-        }
-        Mass::from_scores(&p[..n])?.discount_by_class(&r[..n])
+        mass_by_class(&self.probabilities(), self.n, reliability)
     }
+}
+
+/// The mass function of the probabilities `p` of `n` classes discounted per class
+/// ([`Mass::discount_by_class`]): the mass of class `c` is `reliability[c]·p_c`, Θ takes
+/// the rest ([`NetOutput::mass_by_class`], or an ensemble's mean probabilities).
+///
+/// # Errors
+/// As [`NetOutput::mass_by_class`].
+pub fn mass_by_class(
+    p: &[f64; MAX_OUTPUTS],
+    n: u8,
+    reliability: &[f32; MAX_OUTPUTS],
+) -> Result<Mass, DstError> {
+    let n = (n as usize).min(MAX_OUTPUTS);
+    let mut r = [0.0f64; MAX_OUTPUTS];
+    for (d, &s) in r.iter_mut().zip(reliability) {
+        *d = f64::from(s);
+    }
+    Mass::from_scores(&p[..n])?.discount_by_class(&r[..n])
 }
 
 impl QuantNet {

@@ -31,8 +31,8 @@ use crate::perception::cluster::{
     NO_LABEL,
 };
 use crate::perception::features::{
-    complete_rect, features, fit_box, ground_refutes, lshape_points, lshape_rect, part_fits_class,
-    rect_at, BoxModel, FeatureVector, Hull, Rect, RowEnds,
+    complete_rect, face_shape, features, fit_box, ground_refutes, lshape_points, lshape_rect,
+    part_fits_class, rect_at, BoxModel, FeatureVector, Hull, Rect, RowEnds, FACE_VALUES_MASK,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
@@ -113,6 +113,15 @@ pub struct DetectConfig {
     /// after the dilation. Nothing in the pipeline reads it (clusters are the components of
     /// the dilated image), so by default (false) the morphology stops at the dilation.
     pub closed_image: bool,
+    /// The face values ([`crate::perception::features::face_shape`]) are set to 0 on
+    /// obstacles whose fitted box is shorter than this (m; default
+    /// [`crate::perception::features::FACE_MIN_LENGTH_M`], 0: kept everywhere), as the
+    /// training program does for a network trained so (`train --face-min-length`).
+    pub face_min_length_m: f32,
+    /// Compute the face values of every obstacle even when the classifier's network does
+    /// not read them (default false: they are computed only without a classifier — the
+    /// training program reads them — or for a network whose feature mask selects one).
+    pub face_values_always: bool,
 }
 
 impl Default for DetectConfig {
@@ -138,6 +147,8 @@ impl Default for DetectConfig {
             merge_back: Some(MergeBack::default()),
             report_rejected: false,
             closed_image: false,
+            face_min_length_m: crate::perception::features::FACE_MIN_LENGTH_M,
+            face_values_always: false,
         }
     }
 }
@@ -1851,6 +1862,11 @@ impl<'a> Detector<'a> {
         let mut refit = false;
         self.fit_slot[..k].fill(NO_SLOT);
         self.completed_from.fill(None);
+        let face_values = self.cfg.face_values_always
+            || self
+                .classifier
+                .as_ref()
+                .is_none_or(|c| c.net.feature_mask & FACE_VALUES_MASK != 0);
         for idx in 0..k {
             if self.clusters[idx].n < self.cfg.min_cluster_points {
                 self.stats.small_clusters += 1;
@@ -1883,10 +1899,15 @@ impl<'a> Detector<'a> {
                 self.stats.small_clusters += 1;
                 continue;
             };
-            let cells = self.stack[start..end]
-                .iter()
-                .map(|&i| (geom.cell_center(i as usize), self.cell_bits[i as usize]));
-            let f = features(acc, &b, cells, geom.cell_m(), geom.z_cell_m());
+            let mut f = features(acc, &b, geom.cell_m(), geom.z_cell_m());
+            if face_values {
+                let cells = self.stack[start..end]
+                    .iter()
+                    .map(|&i| (geom.cell_center(i as usize), self.cell_bits[i as usize]));
+                [f.face_depth, f.side_depth, f.side_share] =
+                    face_shape(acc, &b, cells, geom.cell_m());
+                f = f.with_faces_from(self.cfg.face_min_length_m);
+            }
             let front = front_view(acc, &b);
             let verdict = effective::fuse(&b, &front, &self.cfg.effective);
             if !verdict.keep {

@@ -194,6 +194,33 @@ impl FeatureVector {
     }
 }
 
+/// Shortest fitted footprint (m, the box's longer side) whose face values
+/// ([`FeatureVector::face_depth`], [`FeatureVector::side_depth`],
+/// [`FeatureVector::side_share`]) describe faces: below a small car's outline (its width,
+/// 1.5 m) nothing has a planar side a few cells deep to look at — a person's or a post's
+/// footprint is 3–8 cells across, so how many of them lie on its outline says how densely
+/// the sensor sampled it (near and dense: filled; far and sparse: a ring), not its shape.
+/// Chosen from the objects' sizes before any measurement, not tuned.
+pub const FACE_MIN_LENGTH_M: f32 = 1.5;
+
+impl FeatureVector {
+    /// The same features with the face values set to 0 (their value without cells, read
+    /// as *no face*) when the box's longer side is shorter than `min_length_m`
+    /// ([`FACE_MIN_LENGTH_M`]; 0 keeps them everywhere).
+    pub fn with_faces_from(self, min_length_m: f32) -> Self {
+        if self.length < min_length_m {
+            FeatureVector {
+                face_depth: 0.0,
+                side_depth: 0.0,
+                side_share: 0.0,
+                ..self
+            }
+        } else {
+            self
+        }
+    }
+}
+
 /// Wrap an angle into `(−π/2, π/2]`.
 fn wrap_half_pi(mut a: f32) -> f32 {
     while a > FRAC_PI_2 {
@@ -548,20 +575,14 @@ where
     [share(depth, n), share(body_depth, body), side_share]
 }
 
-/// The feature vector of a cluster and its box; `cells` are its occupied top-view cells
-/// (centre, height-voxel mask; for [`face_shape`]); `cell_m` and `z_cell_m` are the grid's
-/// cell and height-voxel sizes (for the voxel density and the footprint fill).
-pub fn features<I>(
-    acc: &ClusterAcc,
-    b: &BoxModel,
-    cells: I,
-    cell_m: f32,
-    z_cell_m: f32,
-) -> FeatureVector
-where
-    I: Iterator<Item = ((f32, f32), u64)>,
-{
-    let [face_depth, side_depth, side_share] = face_shape(acc, b, cells, cell_m);
+/// The features of [`FeatureVector::NAMES`] selected by this mask: the face values, which
+/// need the second pass over the cells ([`face_shape`]).
+pub const FACE_VALUES_MASK: u32 = 0b111 << 18;
+
+/// The feature vector of a cluster and its box, but for the face values (0 here: the
+/// caller adds [`face_shape`] where a network reads them); `cell_m` and `z_cell_m` are the
+/// grid's cell and height-voxel sizes (for the voxel density and the footprint fill).
+pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> FeatureVector {
     let area = b.length * b.width;
     let box_cells = (area / (cell_m * cell_m)).max(1.0);
     let box_levels = libm::ceilf(b.height / z_cell_m).max(1.0);
@@ -610,9 +631,9 @@ where
         verticality,
         z_centroid,
         z_spread,
-        face_depth,
-        side_depth,
-        side_share,
+        face_depth: 0.0,
+        side_depth: 0.0,
+        side_share: 0.0,
     }
 }
 
@@ -695,7 +716,8 @@ pub fn from_points(
             let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
             ((cx, cy), *b)
         });
-    let f = features(&acc, &b, cells, cell_m, z_cell_m);
+    let mut f = features(&acc, &b, cell_m, z_cell_m);
+    [f.face_depth, f.side_depth, f.side_share] = face_shape(&acc, &b, cells, cell_m);
     Some((b, f, drops))
 }
 

@@ -1,4 +1,4 @@
-//! `ugv-perception bench [FILE.bin] [--runs N] [--warmup N] [--element adaptive|traditional] [--cpu K] [--clock wall|thread]`:
+//! `ugv-perception bench [FILE.bin] [--runs N] [--warmup N] [--element adaptive|traditional] [--cpu K] [--clock wall|thread] [--face-values-always]`:
 //! per-stage and whole-detection latency, p50 / p99 / max over N runs on one thread.
 //!
 //! Default frame: KITTI `kitti_full/training/velodyne/000000.bin` (120k points) from
@@ -52,6 +52,11 @@ struct Args {
     /// out the time it waits preempted on a loaded machine).
     #[arg(long, default_value = "wall")]
     clock: String,
+    /// Compute every obstacle's face values although the embedded network does not read
+    /// them (`DetectConfig::face_values_always`; the cost before they were gated on its
+    /// feature mask).
+    #[arg(long)]
+    face_values_always: bool,
 }
 
 /// The clock stages are timed by.
@@ -214,6 +219,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     let points = &storage_points[..n];
     let cfg = DetectConfig {
         element: super::detect::parse_element(&a.element)?,
+        face_values_always: a.face_values_always,
         ..a.grid.checked_config()?
     };
     let base_cfg = DetectConfig {

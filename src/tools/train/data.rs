@@ -403,6 +403,8 @@ pub fn detector_clusters(
             y_max: 20.0,
             ..Default::default()
         },
+        // The raw face values: the training applies `TrainConfig::face_min_length_m`.
+        face_min_length_m: 0.0,
         ..DetectConfig::default()
     };
     let mut storage = DetectorStorage::new();

@@ -124,6 +124,18 @@ struct Args {
     /// that class (default: 1 each, as before).
     #[arg(long, value_delimiter = ',')]
     sim_class_share: Vec<f32>,
+    /// The face values (face_depth, side_depth, side_share) of objects whose fitted box is
+    /// shorter than this (m) are set to 0 — no planar face, the values would carry the
+    /// sampling density — before training and scoring; 0 keeps them everywhere (session 9).
+    /// Changes nothing for a feature set without them (H).
+    #[arg(long, default_value_t = crate::perception::features::FACE_MIN_LENGTH_M)]
+    face_min_length: f32,
+    /// With `--lodo`: also train the leave-one-dataset-out runs with these seeds
+    /// (comma-separated) and report the fused decision of the seed ensemble (the mean of
+    /// the members' calibrated probabilities; `--seed` is the first member) beside each
+    /// seed's own.
+    #[arg(long, value_delimiter = ',')]
+    ensemble_seeds: Vec<u64>,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -330,10 +342,11 @@ fn report_fusion(
 /// runs only ([`train::lodo_fused`]): with one reliability for every class and with one
 /// per class; road users are cars and pedestrians (urban), unknown counts as wrong.
 fn report_lodo_fused(
-    lodo: &[(&'static str, train::Outcome)],
+    members: &[&[(&'static str, train::Outcome)]],
     profile: Profile,
     discounted_t: bool,
 ) {
+    let lodo = members;
     let classes = profile.classes();
     let road: &[usize] = if profile == Profile::Urban {
         &[0, 1]
@@ -387,6 +400,9 @@ fn report_lodo_fused(
             100.0 * mean_road,
             100.0 * mean_all
         );
+        if profile == Profile::Urban && !per_class && dt == discounted_t {
+            report_pedestrian_bins(&runs);
+        }
     }
     // The decision rule's thresholds (one reliability): road users per left-out data set,
     // the mean, unknown answers and the share right among the decided.
@@ -435,6 +451,110 @@ fn report_lodo_fused(
             pct_of(ok, decided)
         );
     }
+}
+
+/// The seed ensemble on the left-out data sets: `first` (the leave-one-dataset-out runs
+/// of `cfg.seed`) and the runs of each of `seeds`; each seed's own fused road users (their
+/// mean and spread), then the ensemble's tables ([`report_lodo_fused`]).
+fn report_ensemble(
+    samples: &[data::Sample],
+    profile: Profile,
+    cfg: &TrainConfig,
+    seeds: &[u64],
+    first: &[(&'static str, train::Outcome)],
+    trainable: &dyn Fn(&data::Sample) -> bool,
+) {
+    let others: Vec<Vec<(&'static str, train::Outcome)>> = seeds
+        .iter()
+        .map(|&seed| {
+            let c = TrainConfig { seed, ..*cfg };
+            train::lodo_runs(samples, profile, &c, trainable)
+        })
+        .collect();
+    let mut members: Vec<&[(&'static str, train::Outcome)]> = vec![first];
+    members.extend(others.iter().map(|m| &m[..]));
+    let all_seeds: Vec<u64> = std::iter::once(cfg.seed).chain(seeds.iter().copied()).collect();
+    let road = [0usize, 1];
+    let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
+    println!("\nseed ensemble of {} (one reliability, temperature after the discount): each seed alone, then the ensemble", all_seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", "));
+    let mut means = Vec::new();
+    for (seed, m) in all_seeds.iter().zip(&members) {
+        let runs = train::lodo_fused(&[m], profile, false, cfg.calibrate_discounted, None);
+        let mean = runs.iter().map(|r| frac(r.recognised(&road))).sum::<f64>()
+            / runs.len().max(1) as f64;
+        means.push(mean);
+        let per: Vec<String> = runs
+            .iter()
+            .map(|r| format!("{} {}", r.left, pct_of(r.recognised(&road).0, r.recognised(&road).1)))
+            .collect();
+        println!("  seed {seed}: {}; mean road users {:.1} %", per.join(", "), 100.0 * mean);
+    }
+    let k = means.len().max(1) as f64;
+    let mu = means.iter().sum::<f64>() / k;
+    let (lo, hi) = means
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &m| (a.min(m), b.max(m)));
+    println!(
+        "  single seeds: mean road users {:.1} % (spread {:.1}–{:.1} %)",
+        100.0 * mu,
+        100.0 * lo,
+        100.0 * hi
+    );
+    println!("\n# seed ensemble ({} members)", members.len());
+    report_lodo_fused(&members, profile, cfg.calibrate_discounted);
+}
+
+/// Range bins (m) and point-count bins of [`report_pedestrian_bins`]: lower bounds.
+const RANGE_BINS_M: [f32; 3] = [0.0, 10.0, 20.0];
+const POINT_BINS: [u32; 4] = [0, 50, 100, 300];
+
+/// Left-out pedestrians (class 1) recognised by the fused decision, per range bin and per
+/// point-count bin, per left-out data set and all together (the hidden frames' pedestrians
+/// are recognised about half the time: which bin loses).
+fn report_pedestrian_bins(runs: &[FusedLodo]) {
+    fn label<T: std::fmt::Display>(bins: &[T], k: usize, unit: &str) -> String {
+        match bins.get(k + 1) {
+            Some(hi) => format!("{}–{hi}{unit}", bins[k]),
+            None => format!("{}+{unit}", bins[k]),
+        }
+    }
+    let mut header = String::from("| left-out pedestrians |");
+    for k in 0..RANGE_BINS_M.len() {
+        header.push_str(&format!(" {} |", label(&RANGE_BINS_M, k, " m")));
+    }
+    for k in 0..POINT_BINS.len() {
+        header.push_str(&format!(" {} |", label(&POINT_BINS, k, " points")));
+    }
+    println!("\n{header}");
+    println!(
+        "|{}",
+        " --- |".repeat(1 + RANGE_BINS_M.len() + POINT_BINS.len())
+    );
+    let in_bin = |lo: f32, hi: Option<f32>, v: f32| v >= lo && hi.is_none_or(|h| v < h);
+    let row = |name: &str, rs: &[&FusedLodo]| {
+        let mut line = format!("| {name} |");
+        let sum = |keep: &dyn Fn(f32, u32) -> bool| {
+            rs.iter().fold((0, 0), |(a, b), r| {
+                let (o, n) = r.recognised_where(1, keep);
+                (a + o, b + n)
+            })
+        };
+        for k in 0..RANGE_BINS_M.len() {
+            let hi = RANGE_BINS_M.get(k + 1).copied();
+            let (o, n) = sum(&|r, _| in_bin(RANGE_BINS_M[k], hi, r));
+            line.push_str(&format!(" {o}/{n} |"));
+        }
+        for k in 0..POINT_BINS.len() {
+            let hi = POINT_BINS.get(k + 1).map(|&h| h as f32);
+            let (o, n) = sum(&|_, p| in_bin(POINT_BINS[k] as f32, hi, p as f32));
+            line.push_str(&format!(" {o}/{n} |"));
+        }
+        println!("{line}");
+    };
+    for r in runs {
+        row(r.left, &[r]);
+    }
+    row("all left out", &runs.iter().collect::<Vec<_>>());
 }
 
 /// Write the training objects to `path` as CSV: source, group, label, class index (empty
@@ -546,6 +666,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             Profile::OffRoad => 1.0,
         }),
         sim_class_share: sim_class_share(&a.sim_class_share, classes.len())?,
+        face_min_length_m: a.face_min_length,
         ..Default::default()
     };
     println!(
@@ -569,13 +690,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         );
     }
     let bar = progress_bar(cfg.epochs, &format!("{} {}", a.profile, a.features));
-    let dep = train::deploy(
-        &samples,
-        profile,
-        &cfg,
-        &|s: &data::Sample| !(a.cut_outs_only && s.from_detector || a.no_thin && s.augmented),
-        Some(&bar),
-    );
+    let trainable =
+        |s: &data::Sample| !(a.cut_outs_only && s.from_detector || a.no_thin && s.augmented);
+    let dep = train::deploy(&samples, profile, &cfg, &trainable, Some(&bar));
     bar.finish_and_clear();
     let out = &dep.pooled;
     let (tr, te) = data::split(&samples, cfg.seed);
@@ -706,7 +823,10 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             100.0 * mean
         );
         if train::calibrates_across_sensors(profile) {
-            report_lodo_fused(&dep.lodo, profile, cfg.calibrate_discounted);
+            report_lodo_fused(&[&dep.lodo], profile, cfg.calibrate_discounted);
+            if !a.ensemble_seeds.is_empty() {
+                report_ensemble(&samples, profile, &cfg, &a.ensemble_seeds, &dep.lodo, &trainable);
+            }
         }
     }
     if let Some(p) = &a.out {

@@ -14,7 +14,7 @@ use crate::nn::{
     blob, default_transform, QLayer, QuantNet, Transform, ACT_SCALE, HIDDEN1, HIDDEN2, INPUT_SCALE,
     LOGIT_ONE, MAX_INPUTS, MAX_OUTPUTS, PREACT_SCALE,
 };
-use crate::perception::features::FEATURE_LEN;
+use crate::perception::features::{FeatureVector, FACE_MIN_LENGTH_M, FEATURE_LEN};
 use crate::tools::train::data::{self, Sample};
 
 /// Small deterministic generator (splitmix64).
@@ -135,6 +135,11 @@ pub struct TrainConfig {
     /// the balance gives; below 1, the simulator teaches that class less than the real data
     /// sets do).
     pub sim_class_share: [f32; MAX_OUTPUTS],
+    /// The face values of objects whose box is shorter than this (m) are set to 0 before
+    /// training and scoring ([`FeatureVector::with_faces_from`]; the detector does the same
+    /// with `DetectConfig::face_min_length_m`); 0 keeps them everywhere. Changes nothing
+    /// for a feature set without them (H).
+    pub face_min_length_m: f32,
 }
 
 impl Default for TrainConfig {
@@ -155,6 +160,7 @@ impl Default for TrainConfig {
             input_noise: INPUT_NOISE,
             sim_share: 1.0,
             sim_class_share: [1.0; MAX_OUTPUTS],
+            face_min_length_m: FACE_MIN_LENGTH_M,
         }
     }
 }
@@ -903,8 +909,11 @@ pub fn run_split(
         idx.iter()
             .filter(|&&i| !(real_only && samples[i].augmented))
             .filter_map(|&i| {
-                data::class_of(profile, &samples[i].label)
-                    .map(|c| (samples[i].features, c, samples[i].source))
+                data::class_of(profile, &samples[i].label).map(|c| {
+                    let f = FeatureVector::from_array(&samples[i].features)
+                        .with_faces_from(cfg.face_min_length_m);
+                    (f.to_array(), c, samples[i].source)
+                })
             })
             .collect()
     };
@@ -1066,26 +1075,7 @@ pub fn deploy(
     let (tr, te) = data::split(samples, cfg.seed);
     let tr: Vec<usize> = tr.into_iter().filter(|&i| trainable(&samples[i])).collect();
     let pooled = run_split(samples, &tr, &te, profile, cfg, progress);
-    let mut sources: Vec<&'static str> = samples
-        .iter()
-        .filter(|s| data::class_of(profile, &s.label).is_some())
-        .map(|s| s.source)
-        .collect();
-    sources.sort_unstable();
-    sources.dedup();
-    sources.retain(|s| is_left_out(profile, s));
-    let mut lodo = Vec::new();
-    if sources.len() > 1 {
-        for &left in &sources {
-            let (tr, te): (Vec<usize>, Vec<usize>) =
-                (0..samples.len()).partition(|&i| samples[i].source != left);
-            let tr: Vec<usize> = tr.into_iter().filter(|&i| trainable(&samples[i])).collect();
-            let o = run_split(samples, &tr, &te, profile, cfg, None);
-            if !o.test.is_empty() {
-                lodo.push((left, o));
-            }
-        }
-    }
+    let lodo = lodo_runs(samples, profile, cfg, trainable);
     let across = calibrates_across_sensors(profile) && !lodo.is_empty();
     let (logits, y) = if across {
         calibration_set(&lodo)
@@ -1121,6 +1111,38 @@ pub fn deploy(
         quant,
         blob,
     }
+}
+
+/// One leave-one-dataset-out run per data set holding objects of `profile` (and left out
+/// per [`is_left_out`]): trained on the others' samples that `trainable` accepts, measured
+/// on it; none with a single data set.
+pub fn lodo_runs(
+    samples: &[Sample],
+    profile: Profile,
+    cfg: &TrainConfig,
+    trainable: &dyn Fn(&Sample) -> bool,
+) -> Vec<(&'static str, Outcome)> {
+    let mut sources: Vec<&'static str> = samples
+        .iter()
+        .filter(|s| data::class_of(profile, &s.label).is_some())
+        .map(|s| s.source)
+        .collect();
+    sources.sort_unstable();
+    sources.dedup();
+    sources.retain(|s| is_left_out(profile, s));
+    let mut lodo = Vec::new();
+    if sources.len() > 1 {
+        for &left in &sources {
+            let (tr, te): (Vec<usize>, Vec<usize>) =
+                (0..samples.len()).partition(|&i| samples[i].source != left);
+            let tr: Vec<usize> = tr.into_iter().filter(|&i| trainable(&samples[i])).collect();
+            let o = run_split(samples, &tr, &te, profile, cfg, None);
+            if !o.test.is_empty() {
+                lodo.push((left, o));
+            }
+        }
+    }
+    lodo
 }
 
 /// The left-out objects of a leave-one-dataset-out run whose class it was trained on, with
@@ -1194,13 +1216,17 @@ pub fn class_precision(
 pub struct FusedLodo {
     /// The data set left out.
     pub left: &'static str,
-    /// Temperature fitted on the other runs' left-out objects.
+    /// Temperature fitted on the other runs' left-out objects (of the first member of an
+    /// ensemble).
     pub temperature: f32,
     /// Class reliabilities from the other runs (all equal to their mean accuracy when one
     /// reliability serves every class).
     pub class_reliability: [f32; MAX_OUTPUTS],
     /// Rows truth, columns the decision; the last column is *unknown*.
     pub confusion: Vec<Vec<usize>>,
+    /// Every scored object: (range m, points, true class, decision column as in
+    /// `confusion`).
+    pub answers: Vec<(f32, u32, usize, usize)>,
 }
 
 impl FusedLodo {
@@ -1222,6 +1248,15 @@ impl FusedLodo {
             .map(|r| r.last().copied().unwrap_or(0))
             .sum()
     }
+
+    /// (recognised, total) of the objects of class `c` that `keep` accepts by (range,
+    /// points).
+    pub fn recognised_where(&self, c: usize, keep: impl Fn(f32, u32) -> bool) -> (usize, usize) {
+        self.answers
+            .iter()
+            .filter(|a| a.2 == c && keep(a.0, a.1))
+            .fold((0, 0), |(ok, n), a| (ok + usize::from(a.3 == c), n + 1))
+    }
 }
 
 /// The deployed decision measured as on a sensor never seen: for each left-out data set,
@@ -1229,15 +1264,19 @@ impl FusedLodo {
 /// `discounted_t`) and discounted (one reliability, or one per class with `per_class`)
 /// from the *other* runs only, then the fused decision of
 /// [`crate::fusion::classify::Classifier`] on its left-out objects of trained classes.
+/// With more than one member (the leave-one-dataset-out runs of deployments trained with
+/// other seeds, all on the same data), each member's network is calibrated so from its
+/// own other runs and the decision reads the mean of the members' calibrated soft-max
+/// probabilities ([`Classifier::classify_ensemble`](crate::fusion::classify::Classifier::classify_ensemble)),
+/// discounted by the mean of their reliabilities.
 pub fn lodo_fused(
-    lodo: &[(&'static str, Outcome)],
+    members: &[&[(&'static str, Outcome)]],
     profile: Profile,
     per_class: bool,
     discounted_t: bool,
     rule: Option<crate::fusion::dst::DecisionRule>,
 ) -> Vec<FusedLodo> {
     use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
-    use crate::perception::features::FeatureVector;
     let n_out = profile.classes().len();
     let Ok(mut config) = ClassifierConfig::for_profile(profile) else {
         return Vec::new();
@@ -1245,53 +1284,78 @@ pub fn lodo_fused(
     if let Some(r) = rule {
         config.rule = r;
     }
+    let Some(lodo) = members.first() else {
+        return Vec::new();
+    };
+    // One member's network for left-out set `left`, calibrated and discounted from its
+    // other runs: (network, temperature).
+    let calibrated = |runs: &[(&'static str, Outcome)], left: &str| -> Option<(QuantNet, f32)> {
+        let (_, o) = runs.iter().find(|(l, _)| *l == left)?;
+        let others: Vec<&(&'static str, Outcome)> =
+            runs.iter().filter(|(l, _)| *l != left).collect();
+        if others.is_empty() {
+            return None;
+        }
+        let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
+            .iter()
+            .flat_map(|(_, r)| {
+                r.test_logits
+                    .iter()
+                    .zip(&r.test)
+                    .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
+                    .map(|(z, t)| (z.clone(), t.1))
+            })
+            .unzip();
+        let overall = mean_lodo_accuracy(&others);
+        let temperature = if discounted_t {
+            fit_temperature_discounted(&logits, &y, overall)
+        } else {
+            fit_temperature(&logits, &y)
+        };
+        let mut q = quantize(
+            &o.mlp.with_temperature(temperature),
+            &o.standardizer,
+            profile,
+            overall,
+        );
+        if per_class {
+            q.class_reliability = class_precision(&others, n_out, overall);
+        }
+        Some((q, temperature))
+    };
     lodo.iter()
         .filter_map(|(left, o)| {
-            let others: Vec<&(&'static str, Outcome)> =
-                lodo.iter().filter(|(l, _)| l != left).collect();
-            if others.is_empty() {
-                return None;
+            let nets: Vec<(QuantNet, f32)> =
+                members.iter().filter_map(|m| calibrated(m, left)).collect();
+            let (first, temperature) = *nets.first()?;
+            let mut q = first;
+            // The ensemble's discount: the mean of its members' (one member: its own).
+            let k = nets.len() as f32;
+            q.reliability = nets.iter().map(|(n, _)| n.reliability).sum::<f32>() / k;
+            for c in 0..n_out {
+                q.class_reliability[c] =
+                    nets.iter().map(|(n, _)| n.class_reliability[c]).sum::<f32>() / k;
             }
-            let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
-                .iter()
-                .flat_map(|(_, r)| {
-                    r.test_logits
-                        .iter()
-                        .zip(&r.test)
-                        .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
-                        .map(|(z, t)| (z.clone(), t.1))
-                })
-                .unzip();
-            let overall = mean_lodo_accuracy(&others);
-            let temperature = if discounted_t {
-                fit_temperature_discounted(&logits, &y, overall)
-            } else {
-                fit_temperature(&logits, &y)
-            };
-            let mut q = quantize(
-                &o.mlp.with_temperature(temperature),
-                &o.standardizer,
-                profile,
-                overall,
-            );
-            if per_class {
-                q.class_reliability = class_precision(&others, n_out, overall);
-            }
+            let rest: Vec<QuantNet> = nets[1..].iter().map(|(n, _)| *n).collect();
             let c = Classifier::with(q, config).ok()?;
             let mut confusion = vec![vec![0usize; n_out + 1]; n_out];
+            let mut answers = Vec::new();
             for (f, t, _) in scored_left_out(o) {
-                let r = c.classify(&FeatureVector::from_array(f), &Evidence::default());
+                let fv = FeatureVector::from_array(f);
+                let r = c.classify_ensemble(&rest, &fv, &Evidence::default());
                 let col = r
                     .decision
                     .verdict
                     .map_or(n_out, |k| (k as usize).min(n_out));
                 confusion[t][col] += 1;
+                answers.push((fv.range, fv.points, t, col));
             }
             Some(FusedLodo {
                 left,
                 temperature,
                 class_reliability: q.class_reliability,
                 confusion,
+                answers,
             })
         })
         .collect()

@@ -304,6 +304,8 @@ fn replay_detector(storage: &mut DetectorStorage) -> Result<Detector<'_>> {
             z_min: -3.2,
             z_max: 3.2,
         },
+        // The raw face values: the training applies `TrainConfig::face_min_length_m`.
+        face_min_length_m: 0.0,
         ..DetectConfig::default()
     };
     Detector::new(cfg, storage.buffers())
