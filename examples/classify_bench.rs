@@ -1,6 +1,6 @@
 //! Benchmark of the classification path: int8 network inference per object, one Dempster
 //! fusion of three sources over five classes, and one full obstacle decision
-//! (`fusion::classify`). Run with `cargo run --release --example classify_bench`.
+//! (`fusion::classify`), alone and as a seed ensemble of three. Run with `cargo run --release --example classify_bench`.
 //!
 //! Each figure is the median over 31 batches of the per-call time in a batch of calls on
 //! varied inputs (so nothing is hoisted out of the loop), plus the slowest batch. Two clocks:
@@ -137,6 +137,20 @@ fn main() {
         black_box(classifier.classify(black_box(&inputs[i % inputs.len()]), &ev));
     });
 
+    // A seed ensemble of three (two more members; copies cost what other seeds cost).
+    let members = [classifier.net, classifier.net];
+    let ens = time_per_call(5_000, |i| {
+        let ev = Evidence {
+            penetration: Some((i % 10) as f64 / 10.0),
+            camera: None,
+        };
+        black_box(classifier.classify_ensemble(
+            black_box(&members),
+            black_box(&inputs[i % inputs.len()]),
+            &ev,
+        ));
+    });
+
     println!("classification benchmarks, per call (median / slowest of {BATCHES} batches)");
     println!("| stage | CPU time median | CPU slowest | wall median | wall slowest | target |");
     println!("| --- | --- | --- | --- | --- | --- |");
@@ -151,6 +165,11 @@ fn main() {
     row(
         "full decision (net + shape + penetration + camera slot)",
         cl,
+        "—",
+    );
+    row(
+        "the same, seed ensemble of 3 (`classify_ensemble`, two more networks)",
+        ens,
         "—",
     );
 }

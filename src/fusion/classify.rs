@@ -389,6 +389,30 @@ mod tests {
     }
 
     #[test]
+    fn an_ensemble_of_one_or_of_copies_decides_as_its_network() {
+        let c = Classifier::new(Profile::Urban).unwrap();
+        let f = car();
+        let alone = c.classify(&f, &Evidence::default());
+        assert_eq!(c.classify_ensemble(&[], &f, &Evidence::default()), alone);
+        let copies = c.classify_ensemble(&[c.net, c.net], &f, &Evidence::default());
+        assert_eq!(copies.decision, alone.decision);
+        // A member whose car and other outputs are swapped calls the car *other*: the
+        // mean of the two probabilities lowers the car's belief (or changes the class).
+        let mut swapped = c.net;
+        swapped.l3.w.swap(0, 4);
+        swapped.l3.bias.swap(0, 4);
+        swapped.l3.mult.swap(0, 4);
+        swapped.l3.shift.swap(0, 4);
+        assert_eq!(swapped.infer(&f).class, 4);
+        let mixed = c.classify_ensemble(&[swapped], &f, &Evidence::default());
+        assert_eq!(alone.decision.best, 0);
+        assert!(
+            mixed.decision.best != 0 || mixed.decision.bel < alone.decision.bel,
+            "{mixed:?} vs {alone:?}"
+        );
+    }
+
+    #[test]
     fn car_is_classified_with_an_interval() {
         let c = Classifier::new(Profile::Urban).unwrap();
         let r = c.classify(&car(), &Evidence::default());

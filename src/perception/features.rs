@@ -1643,4 +1643,26 @@ mod tests {
             assert_eq!(FeatureVector::from_array(&a), f);
         }
     }
+
+    #[test]
+    fn face_values_are_zero_below_a_small_cars_outline_only() {
+        let f = FeatureVector {
+            length: 1.2,
+            width: 0.6,
+            face_depth: 0.2,
+            side_depth: 0.1,
+            side_share: 0.9,
+            fill: 0.7,
+            ..Default::default()
+        };
+        let short = f.with_faces_from(FACE_MIN_LENGTH_M);
+        assert_eq!(
+            [short.face_depth, short.side_depth, short.side_share],
+            [0.0; 3]
+        );
+        assert_eq!(short.fill, 0.7, "the other values stay");
+        assert_eq!(f.with_faces_from(0.0), f, "0 keeps them everywhere");
+        let long = FeatureVector { length: 1.6, ..f };
+        assert_eq!(long.with_faces_from(FACE_MIN_LENGTH_M), long);
+    }
 }

@@ -473,27 +473,41 @@ fn report_ensemble(
         .collect();
     let mut members: Vec<&[(&'static str, train::Outcome)]> = vec![first];
     members.extend(others.iter().map(|m| &m[..]));
-    let all_seeds: Vec<u64> = std::iter::once(cfg.seed).chain(seeds.iter().copied()).collect();
+    let all_seeds: Vec<u64> = std::iter::once(cfg.seed)
+        .chain(seeds.iter().copied())
+        .collect();
     let road = [0usize, 1];
     let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
     println!("\nseed ensemble of {} (one reliability, temperature after the discount): each seed alone, then the ensemble", all_seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", "));
     let mut means = Vec::new();
     for (seed, m) in all_seeds.iter().zip(&members) {
         let runs = train::lodo_fused(&[m], profile, false, cfg.calibrate_discounted, None);
-        let mean = runs.iter().map(|r| frac(r.recognised(&road))).sum::<f64>()
-            / runs.len().max(1) as f64;
+        let mean =
+            runs.iter().map(|r| frac(r.recognised(&road))).sum::<f64>() / runs.len().max(1) as f64;
         means.push(mean);
         let per: Vec<String> = runs
             .iter()
-            .map(|r| format!("{} {}", r.left, pct_of(r.recognised(&road).0, r.recognised(&road).1)))
+            .map(|r| {
+                format!(
+                    "{} {}",
+                    r.left,
+                    pct_of(r.recognised(&road).0, r.recognised(&road).1)
+                )
+            })
             .collect();
-        println!("  seed {seed}: {}; mean road users {:.1} %", per.join(", "), 100.0 * mean);
+        println!(
+            "  seed {seed}: {}; mean road users {:.1} %",
+            per.join(", "),
+            100.0 * mean
+        );
     }
     let k = means.len().max(1) as f64;
     let mu = means.iter().sum::<f64>() / k;
     let (lo, hi) = means
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &m| (a.min(m), b.max(m)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &m| {
+            (a.min(m), b.max(m))
+        });
     println!(
         "  single seeds: mean road users {:.1} % (spread {:.1}–{:.1} %)",
         100.0 * mu,
@@ -539,14 +553,14 @@ fn report_pedestrian_bins(runs: &[FusedLodo]) {
                 (a + o, b + n)
             })
         };
-        for k in 0..RANGE_BINS_M.len() {
+        for (k, &lo) in RANGE_BINS_M.iter().enumerate() {
             let hi = RANGE_BINS_M.get(k + 1).copied();
-            let (o, n) = sum(&|r, _| in_bin(RANGE_BINS_M[k], hi, r));
+            let (o, n) = sum(&|r, _| in_bin(lo, hi, r));
             line.push_str(&format!(" {o}/{n} |"));
         }
-        for k in 0..POINT_BINS.len() {
+        for (k, &lo) in POINT_BINS.iter().enumerate() {
             let hi = POINT_BINS.get(k + 1).map(|&h| h as f32);
-            let (o, n) = sum(&|_, p| in_bin(POINT_BINS[k] as f32, hi, p as f32));
+            let (o, n) = sum(&|_, p| in_bin(lo as f32, hi, p as f32));
             line.push_str(&format!(" {o}/{n} |"));
         }
         println!("{line}");
@@ -825,7 +839,14 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         if train::calibrates_across_sensors(profile) {
             report_lodo_fused(&[&dep.lodo], profile, cfg.calibrate_discounted);
             if !a.ensemble_seeds.is_empty() {
-                report_ensemble(&samples, profile, &cfg, &a.ensemble_seeds, &dep.lodo, &trainable);
+                report_ensemble(
+                    &samples,
+                    profile,
+                    &cfg,
+                    &a.ensemble_seeds,
+                    &dep.lodo,
+                    &trainable,
+                );
             }
         }
     }

@@ -1333,8 +1333,11 @@ pub fn lodo_fused(
             let k = nets.len() as f32;
             q.reliability = nets.iter().map(|(n, _)| n.reliability).sum::<f32>() / k;
             for c in 0..n_out {
-                q.class_reliability[c] =
-                    nets.iter().map(|(n, _)| n.class_reliability[c]).sum::<f32>() / k;
+                q.class_reliability[c] = nets
+                    .iter()
+                    .map(|(n, _)| n.class_reliability[c])
+                    .sum::<f32>()
+                    / k;
             }
             let rest: Vec<QuantNet> = nets[1..].iter().map(|(n, _)| *n).collect();
             let c = Classifier::with(q, config).ok()?;
