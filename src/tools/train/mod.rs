@@ -629,6 +629,13 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             s.label = "cyclist".into();
         }
     }
+    // The face values as the network reads them (`TrainConfig::face_min_length_m`, which
+    // training applies anyway), so the accuracy tables below score the same inputs.
+    for s in &mut samples {
+        s.features = FeatureVector::from_array(&s.features)
+            .with_faces_from(a.face_min_length)
+            .to_array();
+    }
     // With --cut-outs-only the detector's clusters are only tested on, never trained on.
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
