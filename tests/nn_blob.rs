@@ -100,12 +100,14 @@ fn committed_blobs_match_the_training_output() {
         // right): its floor of 0.85 is on the real held-out objects (`train` prints them as
         // "pooled, real data sets only"), as before the simulator joined.
         let (accuracy, floor) = if profile == Profile::Urban {
-            let sim: Vec<&[f32; FEATURE_LEN]> = samples
+            // As the network reads them (`out.test` holds those inputs).
+            let cfg = train::TrainConfig::default();
+            let sim: Vec<[f32; FEATURE_LEN]> = samples
                 .iter()
                 .filter(|s| s.source == sim_data::SOURCE)
-                .map(|s| &s.features)
+                .map(|s| cfg.inputs(&s.features))
                 .collect();
-            let real: Vec<_> = out.test.iter().filter(|t| !sim.contains(&&t.0)).collect();
+            let real: Vec<_> = out.test.iter().filter(|t| !sim.contains(&t.0)).collect();
             assert!(
                 real.len() < out.test.len() && !real.is_empty(),
                 "{name}: {} real of {} held out",

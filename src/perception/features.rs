@@ -17,7 +17,9 @@
 //! eigen-decomposition, descending), the point count and the horizontal range of the centre;
 //! then shape values that do not follow the sensor (sides, footprint fill, eigenvalue ratios,
 //! height profile) and, from a second pass over the occupied cells, the face shape
-//! ([`face_shape`]: how deep inside the footprint rectangle the cells and the body's cells lie).
+//! ([`face_shape`]: how deep inside the footprint rectangle the cells and the body's cells lie;
+//! the detector runs that pass only where a network reads it, and sets the values to 0 on
+//! footprints shorter than [`FACE_MIN_LENGTH_M`]).
 //!
 //! [`from_points`] computes the same box and features for a cut-out object (training data),
 //! with a local grid aligned like the vehicle-frame grid, so training and detection see one

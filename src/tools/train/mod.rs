@@ -629,13 +629,6 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
             s.label = "cyclist".into();
         }
     }
-    // The face values as the network reads them (`TrainConfig::face_min_length_m`, which
-    // training applies anyway), so the accuracy tables below score the same inputs.
-    for s in &mut samples {
-        s.features = FeatureVector::from_array(&s.features)
-            .with_faces_from(a.face_min_length)
-            .to_array();
-    }
     // With --cut-outs-only the detector's clusters are only tested on, never trained on.
     for m in &missing {
         eprintln!("warning: {m} not found, skipped");
@@ -690,6 +683,11 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         face_min_length_m: a.face_min_length,
         ..Default::default()
     };
+    // The features as the network reads them (`TrainConfig::inputs`, which training
+    // applies anyway), so that the accuracy tables below score the same inputs.
+    for s in &mut samples {
+        s.features = cfg.inputs(&s.features);
+    }
     println!(
         "network: {}-{}-{}-{} ({}), lr {}, {} epochs, seed {}, weights averaged over the last {:.0} % of the epochs, input noise {}, simulator share {}",
         cfg.feature_mask.count_ones(),

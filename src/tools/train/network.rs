@@ -14,7 +14,9 @@ use crate::nn::{
     blob, default_transform, QLayer, QuantNet, Transform, ACT_SCALE, HIDDEN1, HIDDEN2, INPUT_SCALE,
     LOGIT_ONE, MAX_INPUTS, MAX_OUTPUTS, PREACT_SCALE,
 };
-use crate::perception::features::{FeatureVector, FACE_MIN_LENGTH_M, FEATURE_LEN};
+use crate::perception::features::{
+    FeatureVector, FACE_MIN_LENGTH_M, FACE_VALUES_MASK, FEATURE_LEN,
+};
 use crate::tools::train::data::{self, Sample};
 
 /// Small deterministic generator (splitmix64).
@@ -162,6 +164,20 @@ impl Default for TrainConfig {
             sim_class_share: [1.0; MAX_OUTPUTS],
             face_min_length_m: FACE_MIN_LENGTH_M,
         }
+    }
+}
+
+impl TrainConfig {
+    /// A sample's features as this configuration's network reads them: the face values set
+    /// to 0 below [`TrainConfig::face_min_length_m`] when the feature set selects one of them
+    /// ([`FeatureVector::with_faces_from`]); otherwise unchanged.
+    pub fn inputs(&self, f: &[f32; FEATURE_LEN]) -> [f32; FEATURE_LEN] {
+        if self.feature_mask & FACE_VALUES_MASK == 0 {
+            return *f;
+        }
+        FeatureVector::from_array(f)
+            .with_faces_from(self.face_min_length_m)
+            .to_array()
     }
 }
 
@@ -909,11 +925,8 @@ pub fn run_split(
         idx.iter()
             .filter(|&&i| !(real_only && samples[i].augmented))
             .filter_map(|&i| {
-                data::class_of(profile, &samples[i].label).map(|c| {
-                    let f = FeatureVector::from_array(&samples[i].features)
-                        .with_faces_from(cfg.face_min_length_m);
-                    (f.to_array(), c, samples[i].source)
-                })
+                data::class_of(profile, &samples[i].label)
+                    .map(|c| (cfg.inputs(&samples[i].features), c, samples[i].source))
             })
             .collect()
     };
