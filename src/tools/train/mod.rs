@@ -424,18 +424,8 @@ fn report_lodo_fused(
         };
         let runs = train::lodo_fused(lodo, profile, false, discounted_t, Some(rule));
         let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
-        let per: Vec<String> = runs
-            .iter()
-            .map(|r| {
-                format!(
-                    "{} {}",
-                    r.left,
-                    pct_of(r.recognised(road).0, r.recognised(road).1)
-                )
-            })
-            .collect();
+        let (per, mean_road) = per_left_out(&runs, road);
         let k = runs.len().max(1) as f64;
-        let mean_road = runs.iter().map(|r| frac(r.recognised(road))).sum::<f64>() / k;
         let mean_all = runs.iter().map(|r| frac(r.recognised(&all))).sum::<f64>() / k;
         let unknown: usize = runs.iter().map(FusedLodo::unknown).sum();
         let (ok, n) = runs.iter().fold((0, 0), |(a, b), r| {
@@ -444,8 +434,7 @@ fn report_lodo_fused(
         });
         let decided = n - unknown;
         println!(
-            "  {betp:.2} / {margin:.2}: {}; mean {:.1} %, five-class {:.1} %, unknown {unknown} of {n}, correct among decided {}",
-            per.join(", "),
+            "  {betp:.2} / {margin:.2}: {per}; mean {:.1} %, five-class {:.1} %, unknown {unknown} of {n}, correct among decided {}",
             100.0 * mean_road,
             100.0 * mean_all,
             pct_of(ok, decided)
@@ -477,27 +466,14 @@ fn report_ensemble(
         .chain(seeds.iter().copied())
         .collect();
     let road = [0usize, 1];
-    let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
     println!("\nseed ensemble of {} (one reliability, temperature after the discount): each seed alone, then the ensemble", all_seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", "));
     let mut means = Vec::new();
     for (seed, m) in all_seeds.iter().zip(&members) {
         let runs = train::lodo_fused(&[m], profile, false, cfg.calibrate_discounted, None);
-        let mean =
-            runs.iter().map(|r| frac(r.recognised(&road))).sum::<f64>() / runs.len().max(1) as f64;
+        let (per, mean) = per_left_out(&runs, &road);
         means.push(mean);
-        let per: Vec<String> = runs
-            .iter()
-            .map(|r| {
-                format!(
-                    "{} {}",
-                    r.left,
-                    pct_of(r.recognised(&road).0, r.recognised(&road).1)
-                )
-            })
-            .collect();
         println!(
-            "  seed {seed}: {}; mean road users {:.1} %",
-            per.join(", "),
+            "  seed {seed}: {per}; mean road users {:.1} %",
             100.0 * mean
         );
     }
@@ -516,6 +492,27 @@ fn report_ensemble(
     );
     println!("\n# seed ensemble ({} members)", members.len());
     report_lodo_fused(&members, profile, cfg.calibrate_discounted);
+}
+
+/// Objects of `classes` recognised per left-out data set ("argoverse2 83.0 % (78/94), …")
+/// and the mean of the sets' shares.
+fn per_left_out(runs: &[FusedLodo], classes: &[usize]) -> (String, f64) {
+    let per: Vec<String> = runs
+        .iter()
+        .map(|r| {
+            let (ok, n) = r.recognised(classes);
+            format!("{} {}", r.left, pct_of(ok, n))
+        })
+        .collect();
+    let mean = runs
+        .iter()
+        .map(|r| {
+            let (ok, n) = r.recognised(classes);
+            ok as f64 / n.max(1) as f64
+        })
+        .sum::<f64>()
+        / runs.len().max(1) as f64;
+    (per.join(", "), mean)
 }
 
 /// Range bins (m) and point-count bins of [`report_pedestrian_bins`]: lower bounds.

@@ -1062,7 +1062,14 @@ pub fn pooled_calibration_set(pooled: &Outcome) -> (Vec<Vec<f32>>, Vec<usize>) {
 /// out — says nothing about how confident the network should be): their float logits and
 /// classes.
 pub fn calibration_set(lodo: &[(&'static str, Outcome)]) -> (Vec<Vec<f32>>, Vec<usize>) {
-    lodo.iter()
+    calibration_set_of(lodo)
+}
+
+/// [`calibration_set`] over any runs.
+fn calibration_set_of<'a>(
+    runs: impl IntoIterator<Item = &'a (&'static str, Outcome)>,
+) -> (Vec<Vec<f32>>, Vec<usize>) {
+    runs.into_iter()
         .flat_map(|(_, o)| {
             o.test_logits
                 .iter()
@@ -1309,16 +1316,7 @@ pub fn lodo_fused(
         if others.is_empty() {
             return None;
         }
-        let (logits, y): (Vec<Vec<f32>>, Vec<usize>) = others
-            .iter()
-            .flat_map(|(_, r)| {
-                r.test_logits
-                    .iter()
-                    .zip(&r.test)
-                    .filter(|(_, t)| r.counts.0.get(t.1).copied().unwrap_or(0) > 0)
-                    .map(|(z, t)| (z.clone(), t.1))
-            })
-            .unzip();
+        let (logits, y) = calibration_set_of(others.iter().copied());
         let overall = mean_lodo_accuracy(&others);
         let temperature = if discounted_t {
             fit_temperature_discounted(&logits, &y, overall)
