@@ -17,7 +17,9 @@
 //! eigen-decomposition, descending), the point count and the horizontal range of the centre;
 //! then shape values that do not follow the sensor (sides, footprint fill, eigenvalue ratios,
 //! height profile) and, from a second pass over the occupied cells, the face shape
-//! ([`face_shape`]: how deep inside the footprint rectangle the cells and the body's cells lie).
+//! ([`face_shape`]: how deep inside the footprint rectangle the cells and the body's cells lie;
+//! the detector runs that pass only where a network reads it, and sets the values to 0 on
+//! footprints shorter than [`FACE_MIN_LENGTH_M`]).
 //!
 //! [`from_points`] computes the same box and features for a cut-out object (training data),
 //! with a local grid aligned like the vehicle-frame grid, so training and detection see one
@@ -190,6 +192,33 @@ impl FeatureVector {
             face_depth: f[18],
             side_depth: f[19],
             side_share: f[20],
+        }
+    }
+}
+
+/// Shortest fitted footprint (m, the box's longer side) whose face values
+/// ([`FeatureVector::face_depth`], [`FeatureVector::side_depth`],
+/// [`FeatureVector::side_share`]) describe faces: below a small car's outline (its width,
+/// 1.5 m) nothing has a planar side a few cells deep to look at — a person's or a post's
+/// footprint is 3–8 cells across, so how many of them lie on its outline says how densely
+/// the sensor sampled it (near and dense: filled; far and sparse: a ring), not its shape.
+/// Chosen from the objects' sizes before any measurement, not tuned.
+pub const FACE_MIN_LENGTH_M: f32 = 1.5;
+
+impl FeatureVector {
+    /// The same features with the face values set to 0 (their value without cells, read
+    /// as *no face*) when the box's longer side is shorter than `min_length_m`
+    /// ([`FACE_MIN_LENGTH_M`]; 0 keeps them everywhere).
+    pub fn with_faces_from(self, min_length_m: f32) -> Self {
+        if self.length < min_length_m {
+            FeatureVector {
+                face_depth: 0.0,
+                side_depth: 0.0,
+                side_share: 0.0,
+                ..self
+            }
+        } else {
+            self
         }
     }
 }
@@ -548,20 +577,14 @@ where
     [share(depth, n), share(body_depth, body), side_share]
 }
 
-/// The feature vector of a cluster and its box; `cells` are its occupied top-view cells
-/// (centre, height-voxel mask; for [`face_shape`]); `cell_m` and `z_cell_m` are the grid's
-/// cell and height-voxel sizes (for the voxel density and the footprint fill).
-pub fn features<I>(
-    acc: &ClusterAcc,
-    b: &BoxModel,
-    cells: I,
-    cell_m: f32,
-    z_cell_m: f32,
-) -> FeatureVector
-where
-    I: Iterator<Item = ((f32, f32), u64)>,
-{
-    let [face_depth, side_depth, side_share] = face_shape(acc, b, cells, cell_m);
+/// The features of [`FeatureVector::NAMES`] selected by this mask: the face values, which
+/// need the second pass over the cells ([`face_shape`]).
+pub const FACE_VALUES_MASK: u32 = 0b111 << 18;
+
+/// The feature vector of a cluster and its box, but for the face values (0 here: the
+/// caller adds [`face_shape`] where a network reads them); `cell_m` and `z_cell_m` are the
+/// grid's cell and height-voxel sizes (for the voxel density and the footprint fill).
+pub fn features(acc: &ClusterAcc, b: &BoxModel, cell_m: f32, z_cell_m: f32) -> FeatureVector {
     let area = b.length * b.width;
     let box_cells = (area / (cell_m * cell_m)).max(1.0);
     let box_levels = libm::ceilf(b.height / z_cell_m).max(1.0);
@@ -610,9 +633,9 @@ where
         verticality,
         z_centroid,
         z_spread,
-        face_depth,
-        side_depth,
-        side_share,
+        face_depth: 0.0,
+        side_depth: 0.0,
+        side_share: 0.0,
     }
 }
 
@@ -695,7 +718,8 @@ pub fn from_points(
             let cy = (iy0 + (i % OBJECT_GRID) as f32 + 0.5) * cell_m;
             ((cx, cy), *b)
         });
-    let f = features(&acc, &b, cells, cell_m, z_cell_m);
+    let mut f = features(&acc, &b, cell_m, z_cell_m);
+    [f.face_depth, f.side_depth, f.side_share] = face_shape(&acc, &b, cells, cell_m);
     Some((b, f, drops))
 }
 
@@ -1620,5 +1644,27 @@ mod tests {
             let a = f.to_array();
             assert_eq!(FeatureVector::from_array(&a), f);
         }
+    }
+
+    #[test]
+    fn face_values_are_zero_below_a_small_cars_outline_only() {
+        let f = FeatureVector {
+            length: 1.2,
+            width: 0.6,
+            face_depth: 0.2,
+            side_depth: 0.1,
+            side_share: 0.9,
+            fill: 0.7,
+            ..Default::default()
+        };
+        let short = f.with_faces_from(FACE_MIN_LENGTH_M);
+        assert_eq!(
+            [short.face_depth, short.side_depth, short.side_share],
+            [0.0; 3]
+        );
+        assert_eq!(short.fill, 0.7, "the other values stay");
+        assert_eq!(f.with_faces_from(0.0), f, "0 keeps them everywhere");
+        let long = FeatureVector { length: 1.6, ..f };
+        assert_eq!(long.with_faces_from(FACE_MIN_LENGTH_M), long);
     }
 }
