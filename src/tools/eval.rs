@@ -191,13 +191,26 @@ struct Args {
     #[arg(long, value_parser = super::detect::parse_pair)]
     proxy_range: Option<[f32; 2]>,
     /// Far proxy: re-sample every case (host and pedestrian) as this sensor sees it
-    /// (`32`, `40`, `64` beams, or `mix`: one drawn per case; see `proxy_sensor`); cases
+    /// (`32`, `40`, `64`, `128` beams, or `mix`: one of the first three drawn per case; see `proxy_sensor`); cases
     /// whose cut-out is too sparse for its rings at the new range are not drawn.
     #[arg(long)]
     proxy_sensor: Option<String>,
     /// Far proxy: the target sensor's mount above the ground, drawn per case (m).
     #[arg(long, value_parser = super::detect::parse_pair, default_value = "1.5,2.5")]
     proxy_mount: [f32; 2],
+    /// Proxy: place every pedestrian beside this kind only (`car`, `structure`, `alone`, or
+    /// `person`: a group of two on open ground); default: car, structure or alone drawn.
+    #[arg(long)]
+    proxy_beside: Option<String>,
+    /// Proxy: the gap wanted between the neighbour and the body, MIN,MAX (m); default
+    /// 0.2–1.5 m (0.2–1.0 m to a companion).
+    #[arg(long, value_parser = super::detect::parse_pair)]
+    proxy_gap: Option<[f32; 2]>,
+    /// Proxy: place every pedestrian on this side of its neighbour (`left`, `right`,
+    /// `front`, or `behind`: the neighbour hides part of the body); default: left, right or
+    /// front drawn.
+    #[arg(long)]
+    proxy_side: Option<String>,
 }
 
 /// Names of the timed stages, in pipeline order.
@@ -811,7 +824,7 @@ fn proxy(
         Some("mix") => Some(None),
         Some(name) => match super::proxy_sensor::target_sensor(name) {
             Some(i) => Some(Some(i)),
-            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, mix"),
+            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, 128, mix"),
         },
     };
     if sensor.is_some() && a.keep_rings > 1 {
@@ -825,6 +838,21 @@ fn proxy(
         range_m: a.proxy_range.map(|[lo, hi]| (lo, hi)),
         sensor,
         mount_m: (a.proxy_mount[0], a.proxy_mount[1]),
+        beside: match a.proxy_beside.as_deref() {
+            None => None,
+            Some(name) => match p::Beside::parse(name) {
+                Some(b) => Some(b),
+                None => bail!("--proxy-beside: `{name}` is none of car, structure, alone, person"),
+            },
+        },
+        gap_m: a.proxy_gap.map(|[lo, hi]| (lo, hi)),
+        side: match a.proxy_side.as_deref() {
+            None => None,
+            Some(name) => match p::SIDES.iter().position(|s| *s == name) {
+                Some(i) => Some(i),
+                None => bail!("--proxy-side: `{name}` is none of {}", p::SIDES.join(", ")),
+            },
+        },
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);

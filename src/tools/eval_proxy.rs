@@ -49,7 +49,7 @@
 
 use super::dataset::{self, Class, Labelled, LabelledFrame};
 use super::eval::{match_objects, miss_stage, miss_stage_of, MISS_STAGES};
-use super::proxy_sensor::{self, TargetPose, TARGET_SENSORS};
+use super::proxy_sensor::{self, TargetPose, MIX_SENSORS, TARGET_SENSORS};
 use crate::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use crate::point::Point;
 use anyhow::bail;
@@ -214,7 +214,53 @@ pub enum Neighbour {
     Structure(Labelled),
     /// Nothing within 2 m.
     Alone,
+    /// A second pedestrian (`--proxy-beside person`: a group of two on open ground): its
+    /// box and where its cut-out stands.
+    Person(Labelled, Companion),
 }
+
+/// The second pedestrian of a group: its cut-out, turned by `rot` about the sensor and
+/// moved `shift` along its new bearing, on the first one's ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Companion {
+    /// Cut-out index.
+    pub ped: usize,
+    /// Rotation about the sensor (rad).
+    pub rot: f32,
+    /// Shift along the new bearing (m).
+    pub shift: f32,
+}
+
+/// The neighbour kind `--proxy-beside` asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Beside {
+    /// A labelled car of the host frame.
+    Car,
+    /// An unlabelled structure.
+    Structure,
+    /// Nothing within 2 m.
+    Alone,
+    /// A second pedestrian (a group of two).
+    Person,
+}
+
+impl Beside {
+    /// From its name (`car`, `structure`, `alone`, `person`).
+    pub fn parse(name: &str) -> Option<Beside> {
+        match name {
+            "car" => Some(Beside::Car),
+            "structure" => Some(Beside::Structure),
+            "alone" => Some(Beside::Alone),
+            "person" => Some(Beside::Person),
+            _ => None,
+        }
+    }
+}
+
+/// The side of the neighbour a pedestrian is placed on (`--proxy-side`): left or right as
+/// seen from the sensor, in front (nearer the sensor), behind (farther: the neighbour hides
+/// part of the body).
+pub const SIDES: [&str; 4] = ["left", "right", "front", "behind"];
 
 impl Neighbour {
     /// Report name.
@@ -223,12 +269,13 @@ impl Neighbour {
             Neighbour::Car(_) => "car",
             Neighbour::Structure(_) => "structure",
             Neighbour::Alone => "alone",
+            Neighbour::Person(..) => "person",
         }
     }
 
     fn label(&self) -> Option<Labelled> {
         match self {
-            Neighbour::Car(l) | Neighbour::Structure(l) => Some(*l),
+            Neighbour::Car(l) | Neighbour::Structure(l) | Neighbour::Person(l, _) => Some(*l),
             Neighbour::Alone => None,
         }
     }
@@ -342,14 +389,26 @@ fn box_distance(l: &Labelled, x: f32, y: f32) -> f32 {
 }
 
 /// The case's points: the host's (minus the shadowed ones) then the pedestrian's returns
-/// on the host grid. Also the number of pedestrian returns kept.
-fn build(case: &Case, frame: &LabelledFrame, host: &Host, src: &PedSource) -> (Vec<Point>, usize) {
-    let placed = place(src, case.rot, case.shift, case.ground_z);
+/// (and a companion's) on the host grid. Also the number of pedestrian returns kept.
+fn build(
+    case: &Case,
+    frame: &LabelledFrame,
+    host: &Host,
+    peds: &[PedSource],
+) -> (Vec<Point>, usize) {
+    let src = &peds[case.ped];
+    let mut placed = place(src, case.rot, case.shift, case.ground_z);
+    let mut half_gap = ped_half_gap(src);
+    if let Neighbour::Person(_, c) = case.neighbour {
+        let other = &peds[c.ped];
+        placed.extend(place(other, c.rot, c.shift, case.ground_z));
+        half_gap = half_gap.min(ped_half_gap(other));
+    }
     if let Some(pose) = &case.target {
         return proxy_sensor::resample(
             &frame.points,
             0.5 * host.steps.0,
-            Some((&placed, ped_half_gap(src))),
+            Some((&placed, half_gap)),
             pose,
         );
     }
@@ -511,6 +570,15 @@ pub struct ProxyOptions {
     pub sensor: Option<Option<usize>>,
     /// The target sensor's mount above the ground (m; `--proxy-mount`), drawn per case.
     pub mount_m: (f32, f32),
+    /// Only this neighbour kind (`--proxy-beside`); `None`: car 40 %, structure 40 %, alone
+    /// 20 % where the frame holds them (the standard draw).
+    pub beside: Option<Beside>,
+    /// The gap wanted between the neighbour and the body (m; `--proxy-gap`); `None`:
+    /// 0.2–1.5 m (a companion: 0.2–1.0 m).
+    pub gap_m: Option<(f32, f32)>,
+    /// Only this side of the neighbour (index in [`SIDES`]; `--proxy-side`); `None`: left,
+    /// right or in front, drawn.
+    pub side: Option<usize>,
 }
 
 impl ProxyOptions {
@@ -676,26 +744,35 @@ pub fn draw_cases(
         while drawn < per_frame && attempts < 200 * per_frame {
             attempts += 1;
             let pick = rng.unit();
-            let neighbour = if pick < 0.4 && !cars.is_empty() {
-                Neighbour::Car(cars[rng.below(cars.len())])
-            } else if pick < 0.8 && !structures.is_empty() {
-                Neighbour::Structure(structures[rng.below(structures.len())])
-            } else {
-                Neighbour::Alone
+            let neighbour = match opts.beside {
+                None => {
+                    if pick < 0.4 && !cars.is_empty() {
+                        Neighbour::Car(cars[rng.below(cars.len())])
+                    } else if pick < 0.8 && !structures.is_empty() {
+                        Neighbour::Structure(structures[rng.below(structures.len())])
+                    } else {
+                        Neighbour::Alone
+                    }
+                }
+                Some(Beside::Car) if !cars.is_empty() => {
+                    Neighbour::Car(cars[rng.below(cars.len())])
+                }
+                Some(Beside::Structure) if !structures.is_empty() => {
+                    Neighbour::Structure(structures[rng.below(structures.len())])
+                }
+                // A group is placed as one pedestrian alone, then its companion beside it.
+                Some(Beside::Alone | Beside::Person) => Neighbour::Alone,
+                Some(_) => {
+                    *rejected
+                        .entry("no neighbour of that kind in the frame")
+                        .or_default() += 1;
+                    break;
+                }
             };
-            // One draw in four from the dev frames' own pedestrians (15 against LiDARNet's
-            // 100, mostly recorded too far away for the near bins).
-            let pool = if rng.unit() < 0.25 && !dev.is_empty() {
-                &dev
-            } else if !lidarnet.is_empty() {
-                &lidarnet
-            } else {
-                &dev
-            };
-            let src_i = pool[rng.below(pool.len())];
+            let src_i = draw_ped(&mut rng, &dev, &lidarnet);
             let src = &peds[src_i];
-            let gap_want = 0.2 + 1.3 * rng.unit();
-            let side = rng.below(3); // 0 left, 1 right, 2 in front
+            let gap_want = draw_gap(&mut rng, opts.gap_m, 1.5);
+            let side = draw_side(&mut rng, opts.side);
             let (tx, ty) = match neighbour.label() {
                 Some(n) => (n.center[0], n.center[1]),
                 None => {
@@ -710,7 +787,7 @@ pub fn draw_cases(
             let phase = [rng.unit(), rng.unit()];
             // The far proxy's sensor (drawn only then: the standard cases stay as they were).
             let sensor_pose = opts.sensor.map(|one| {
-                let sensor = one.unwrap_or_else(|| rng.below(TARGET_SENSORS.len()));
+                let sensor = one.unwrap_or_else(|| rng.below(MIX_SENSORS));
                 let mount_m = opts.mount_m.0 + (opts.mount_m.1 - opts.mount_m.0) * rng.unit();
                 TargetPose {
                     sensor,
@@ -719,37 +796,8 @@ pub fn draw_cases(
                     phase: [rng.unit(), rng.unit()],
                 }
             });
-            // Place the centre: two rounds, as the rotation depends on the final bearing.
-            let mut target = (tx, ty);
-            let mut rot = 0.0;
-            for _ in 0..2 {
-                let bearing = target.1.atan2(target.0);
-                rot = bearing - src.centre[1].atan2(src.centre[0]);
-                if let Some(n) = neighbour.label() {
-                    let nb = n.center[1].atan2(n.center[0]);
-                    let (ux, uy) = match side {
-                        0 => (-nb.sin(), nb.cos()),
-                        1 => (nb.sin(), -nb.cos()),
-                        _ => (-nb.cos(), -nb.sin()),
-                    };
-                    // Support of the neighbour's box along u, of the body along −u.
-                    let (s, c) = n.yaw.sin_cos();
-                    let h_n = 0.5 * n.size[0] * (ux * c + uy * s).abs()
-                        + 0.5 * n.size[1] * (-ux * s + uy * c).abs();
-                    let placed = place(src, rot, 0.0, 0.0);
-                    let (pc, pcs) = rot.sin_cos();
-                    let (cx, cy) = (
-                        pcs * src.centre[0] - pc * src.centre[1],
-                        pc * src.centre[0] + pcs * src.centre[1],
-                    );
-                    let h_p = placed
-                        .iter()
-                        .map(|p| -((p.x - cx) * ux + (p.y - cy) * uy))
-                        .fold(0.0f32, f32::max);
-                    let d = h_n + gap_want + h_p;
-                    target = (n.center[0] + d * ux, n.center[1] + d * uy);
-                }
-            }
+            let (target, rot) =
+                place_beside(src, (tx, ty), neighbour.label().as_ref(), side, gap_want);
             let range = target.0.hypot(target.1);
             if !(bins[0]..bins[bins.len() - 1]).contains(&range) {
                 *rejected.entry(range_refusal).or_default() += 1;
@@ -795,21 +843,7 @@ pub fn draw_cases(
             } else {
                 0.15
             };
-            let reach = placed
-                .iter()
-                .map(|p| (p.x - target.0).hypot(p.y - target.1))
-                .fold(0.0f32, f32::max)
-                + 2.0;
-            let nearest = obstacle_pts
-                .iter()
-                .filter(|q| (q.x - target.0).abs() <= reach && (q.y - target.1).abs() <= reach)
-                .map(|q| {
-                    placed
-                        .iter()
-                        .map(|p| (p.x - q.x).hypot(p.y - q.y))
-                        .fold(f32::INFINITY, f32::min)
-                })
-                .fold(f32::INFINITY, f32::min);
+            let nearest = nearest_distance(&placed, target, &obstacle_pts);
             if nearest < clear {
                 *rejected.entry("not free").or_default() += 1;
                 continue;
@@ -821,34 +855,17 @@ pub fn draw_cases(
                     .fold(f32::INFINITY, f32::min),
                 None => 0.0,
             };
-            if neighbour != Neighbour::Alone && !(0.15..=1.6).contains(&gap) {
+            let gap_ok = match opts.gap_m {
+                None => 0.15..=1.6,
+                Some((lo, hi)) => (lo - 0.05)..=(hi + 0.1),
+            };
+            if neighbour != Neighbour::Alone && !gap_ok.contains(&gap) {
                 *rejected.entry("gap off").or_default() += 1;
                 continue;
             }
             let gap = gap.min(nearest);
-            let (mut x0, mut x1, mut y0, mut y1) = (
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-            );
-            for p in &placed {
-                x0 = x0.min(p.x);
-                x1 = x1.max(p.x);
-                y0 = y0.min(p.y);
-                y1 = y1.max(p.y);
-            }
-            let label = Labelled {
-                class: Class::Pedestrian,
-                center: [target.0, target.1, g + 0.5 * (src.height + 0.1)],
-                size: [
-                    (x1 - x0 + 0.1).max(0.5),
-                    (y1 - y0 + 0.1).max(0.5),
-                    src.height + 0.2,
-                ],
-                yaw: 0.0,
-            };
-            let case = Case {
+            let label = ped_label(&placed, target, g, src);
+            let mut case = Case {
                 frame: fi,
                 ped: src_i,
                 neighbour,
@@ -861,16 +878,67 @@ pub fn draw_cases(
                 label,
                 target: sensor_pose,
             };
-            let (pts, _) = build(&case, f, &host, src);
+            if opts.beside == Some(Beside::Person) {
+                // The companion: another cut-out beside the first, on its ground, open
+                // ground around both; the gap is the bodies' nearest points' distance.
+                let j = draw_ped(&mut rng, &dev, &lidarnet);
+                let other = &peds[j];
+                let gap_want = draw_gap(&mut rng, opts.gap_m, 1.0);
+                let side = draw_side(&mut rng, opts.side);
+                let (t2, rot2) = place_beside(other, target, Some(&label), side, gap_want);
+                let r2 = t2.0.hypot(t2.1);
+                if r2 < 0.95 * other.range() || !in_roi(&reference, t2.0, t2.1) {
+                    *rejected.entry("no room for a companion").or_default() += 1;
+                    continue;
+                }
+                if !ground_at(t2.0, t2.1).is_some_and(|h| (h - g).abs() <= 0.15) {
+                    *rejected.entry("companion's ground not flat").or_default() += 1;
+                    continue;
+                }
+                if let Some(pose) = &sensor_pose {
+                    if !proxy_sensor::dense_enough(pose, other.level_spacing, r2) {
+                        *rejected
+                            .entry("cut-out too sparse for the target's rings")
+                            .or_default() += 1;
+                        continue;
+                    }
+                }
+                let shift2 = r2 - other.range();
+                let placed2 = place(other, rot2, shift2, g);
+                if nearest_distance(&placed2, t2, &obstacle_pts) < 2.0 {
+                    *rejected.entry("not free").or_default() += 1;
+                    continue;
+                }
+                let between = nearest_distance(&placed2, t2, &placed);
+                if !(0.1..=1.6).contains(&between) {
+                    *rejected.entry("gap off").or_default() += 1;
+                    continue;
+                }
+                case.gap = between;
+                case.neighbour = Neighbour::Person(
+                    ped_label(&placed2, t2, g, other),
+                    Companion {
+                        ped: j,
+                        rot: rot2,
+                        shift: shift2,
+                    },
+                );
+            }
+            let (pts, _) = build(&case, f, &host, peds);
             if label.count_inside(&pts) < MIN_CASE_POINTS {
                 *rejected.entry("pedestrian < 20 points").or_default() += 1;
                 continue;
             }
-            if let Neighbour::Car(n) = neighbour {
-                if n.count_inside(&pts) < MIN_CASE_POINTS {
+            match case.neighbour {
+                Neighbour::Car(n) if n.count_inside(&pts) < MIN_CASE_POINTS => {
                     *rejected.entry("car < 20 points").or_default() += 1;
                     continue;
                 }
+                Neighbour::Person(n, _) if n.count_inside(&pts) < MIN_CASE_POINTS => {
+                    *rejected.entry("companion < 20 points").or_default() += 1;
+                    continue;
+                }
+                _ => {}
             }
             cases.push(case);
             drawn += 1;
@@ -880,6 +948,125 @@ pub fn draw_cases(
         bail!("no proxy case could be drawn in this ROI");
     }
     Ok((cases, rejected))
+}
+
+/// One cut-out: one draw in four from the dev frames' own pedestrians (15 against
+/// LiDARNet's 100, mostly recorded too far away for the near bins).
+fn draw_ped(rng: &mut Rng, dev: &[usize], lidarnet: &[usize]) -> usize {
+    let pool = if rng.unit() < 0.25 && !dev.is_empty() {
+        dev
+    } else if !lidarnet.is_empty() {
+        lidarnet
+    } else {
+        dev
+    };
+    pool[rng.below(pool.len())]
+}
+
+/// The gap wanted (m): `0.2 … widest` or `--proxy-gap`'s range.
+fn draw_gap(rng: &mut Rng, gap_m: Option<(f32, f32)>, widest: f32) -> f32 {
+    let u = rng.unit();
+    match gap_m {
+        None => 0.2 + (widest - 0.2) * u,
+        Some((lo, hi)) => lo + (hi - lo) * u,
+    }
+}
+
+/// The side (index in [`SIDES`]): left, right or in front drawn, or `--proxy-side`'s.
+fn draw_side(rng: &mut Rng, side: Option<usize>) -> usize {
+    let drawn = rng.below(3);
+    side.unwrap_or(drawn)
+}
+
+/// Where the cut-out's centre goes and its rotation about the sensor: at `start`, or
+/// beside the box `n` on `side` with `gap_want` between the box and the body (two rounds,
+/// as the rotation depends on the final bearing).
+fn place_beside(
+    src: &PedSource,
+    start: (f32, f32),
+    n: Option<&Labelled>,
+    side: usize,
+    gap_want: f32,
+) -> ((f32, f32), f32) {
+    let mut target = start;
+    let mut rot = 0.0;
+    for _ in 0..2 {
+        let bearing = target.1.atan2(target.0);
+        rot = bearing - src.centre[1].atan2(src.centre[0]);
+        if let Some(n) = n {
+            let nb = n.center[1].atan2(n.center[0]);
+            let (ux, uy) = match side {
+                0 => (-nb.sin(), nb.cos()),
+                1 => (nb.sin(), -nb.cos()),
+                2 => (-nb.cos(), -nb.sin()),
+                _ => (nb.cos(), nb.sin()),
+            };
+            // Support of the neighbour's box along u, of the body along −u.
+            let (s, c) = n.yaw.sin_cos();
+            let h_n = 0.5 * n.size[0] * (ux * c + uy * s).abs()
+                + 0.5 * n.size[1] * (-ux * s + uy * c).abs();
+            let placed = place(src, rot, 0.0, 0.0);
+            let (pc, pcs) = rot.sin_cos();
+            let (cx, cy) = (
+                pcs * src.centre[0] - pc * src.centre[1],
+                pc * src.centre[0] + pcs * src.centre[1],
+            );
+            let h_p = placed
+                .iter()
+                .map(|p| -((p.x - cx) * ux + (p.y - cy) * uy))
+                .fold(0.0f32, f32::max);
+            let d = h_n + gap_want + h_p;
+            target = (n.center[0] + d * ux, n.center[1] + d * uy);
+        }
+    }
+    (target, rot)
+}
+
+/// The ground-plane distance (m) from `placed` to the nearest of `others` near `centre`
+/// (within the body's reach + 2 m; infinity when none is).
+fn nearest_distance(placed: &[Point], centre: (f32, f32), others: &[Point]) -> f32 {
+    let reach = placed
+        .iter()
+        .map(|p| (p.x - centre.0).hypot(p.y - centre.1))
+        .fold(0.0f32, f32::max)
+        + 2.0;
+    others
+        .iter()
+        .filter(|q| (q.x - centre.0).abs() <= reach && (q.y - centre.1).abs() <= reach)
+        .map(|q| {
+            placed
+                .iter()
+                .map(|p| (p.x - q.x).hypot(p.y - q.y))
+                .fold(f32::INFINITY, f32::min)
+        })
+        .fold(f32::INFINITY, f32::min)
+}
+
+/// The placed body as a pedestrian label: centred at `target`, its extent grown by 0.1 m
+/// (at least 0.5 m), from the ground `g` to 0.2 m above its top.
+fn ped_label(placed: &[Point], target: (f32, f32), g: f32, src: &PedSource) -> Labelled {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for p in placed {
+        x0 = x0.min(p.x);
+        x1 = x1.max(p.x);
+        y0 = y0.min(p.y);
+        y1 = y1.max(p.y);
+    }
+    Labelled {
+        class: Class::Pedestrian,
+        center: [target.0, target.1, g + 0.5 * (src.height + 0.1)],
+        size: [
+            (x1 - x0 + 0.1).max(0.5),
+            (y1 - y0 + 0.1).max(0.5),
+            src.height + 0.2,
+        ],
+        yaw: 0.0,
+    }
 }
 
 fn make_host(f: &LabelledFrame, opts: &ProxyOptions) -> Host {
@@ -1002,7 +1189,7 @@ pub fn score_cases(
                 proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
             det.process(&pts).iter().filter(|o| o.verdict.keep).count()
         });
-        let (pts, ped_returns) = build(case, f, &hosts[case.frame], &peds[case.ped]);
+        let (pts, ped_returns) = build(case, f, &hosts[case.frame], peds);
         let host_points = pts.len() - ped_returns;
         let frame = LabelledFrame {
             name: f.name.clone(),
@@ -1245,6 +1432,9 @@ mod tests {
             range_m: None,
             sensor: None,
             mount_m: (1.5, 2.5),
+            beside: None,
+            gap_m: None,
+            side: None,
         };
         let host = make_host(&frame, &opts);
         let label = Labelled {
@@ -1266,7 +1456,7 @@ mod tests {
             label,
             target: None,
         };
-        let (out, kept) = build(&case, &frame, &host, &src);
+        let (out, kept) = build(&case, &frame, &host, std::slice::from_ref(&src));
         // At 10 m the 0.4 m body spans 2.3° (13 azimuth cells of 0.17°), 1.65 m spans 9.4°
         // (22 elevation cells of 0.42°): at most 14 × 23 returns, far fewer than its 1632.
         assert!(kept > 100 && kept <= 14 * 23, "kept {kept}");
@@ -1281,7 +1471,10 @@ mod tests {
             .collect();
         assert!(through.is_empty(), "{through:?}");
         // Deterministic.
-        assert_eq!(build(&case, &frame, &host, &src).0, out);
+        assert_eq!(
+            build(&case, &frame, &host, std::slice::from_ref(&src)).0,
+            out
+        );
     }
 
     #[test]

@@ -39,8 +39,10 @@ pub struct TargetSensor {
 
 /// The target sensors: the 32-beam HDL-32E (1.33°, 0.16° at 10 Hz, −30.7° … +10.7°); a
 /// 40-beam sensor at its outer spacing (1.0°, 0.2°, −25° … +15°); a 64-beam sensor over 33°
-/// (0.53°, 1024 columns: 0.35°, ±16.6°).
-pub const TARGET_SENSORS: [TargetSensor; 3] = [
+/// (0.53°, 1024 columns: 0.35°, ±16.6°); a 128-beam sensor (0.35°, 2048 columns: 0.18°,
+/// ±22.5°), drawn only when named (`--proxy-sensor 128`): `mix` draws among the first
+/// [`MIX_SENSORS`], so its cases stay those of session 9.
+pub const TARGET_SENSORS: [TargetSensor; 4] = [
     TargetSensor {
         name: "32-beam",
         el_step_deg: 1.33,
@@ -59,9 +61,19 @@ pub const TARGET_SENSORS: [TargetSensor; 3] = [
         az_step_deg: 0.35,
         fov_deg: (-16.6, 16.6),
     },
+    TargetSensor {
+        name: "128-beam",
+        el_step_deg: 0.35,
+        az_step_deg: 0.18,
+        fov_deg: (-22.5, 22.5),
+    },
 ];
 
-/// The sensor named `name` (`32`, `40`, `64`, with or without `-beam`).
+/// How many of [`TARGET_SENSORS`] `--proxy-sensor mix` draws from (the 32-, 40- and
+/// 64-beam ones).
+pub const MIX_SENSORS: usize = 3;
+
+/// The sensor named `name` (`32`, `40`, `64`, `128`, with or without `-beam`).
 pub fn target_sensor(name: &str) -> Option<usize> {
     let n = name.trim_end_matches("-beam");
     TARGET_SENSORS
