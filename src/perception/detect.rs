@@ -287,6 +287,40 @@ pub struct PersonSplit {
     /// cut off it. `None`: only components longer than `min_length_m`
     /// (`eval --no-short-person`).
     pub short_min_length_m: Option<f32>,
+    /// In the rectangle test of every other component (a car, a car with something beside
+    /// it, a short component), the rest's bits smaller than the piece that lie wholly
+    /// within this distance (m, default 1.2, as [`PersonSplit::structure_window_m`]) of the
+    /// piece's centre are left out of the rest's rectangle: a person's own stray returns
+    /// (an arm, a bag), a mirror or a lone return beside it are no surface of the car it
+    /// stands by, yet they stretched the rectangle over the person standing 0.2–0.4 m
+    /// beside a car (README, *Pedestrians beside cars; what the proxies did not model*).
+    /// `None`: every cell of the rest within [`PersonSplit::clearance_window_m`] (`eval
+    /// --no-person-strays`).
+    pub stray_window_m: Option<f32>,
+}
+
+/// A square window of the grid as bits (row `r_lo + i`, column `c_lo + j` is bit `j` of
+/// `bits[i]`), `n` × `n` cells: the rest's cells near a person piece that
+/// [`Detector::kept_bits`] keeps.
+struct WindowBits {
+    bits: [u32; WindowBits::W],
+    n: usize,
+    r_lo: isize,
+    c_lo: isize,
+}
+
+impl WindowBits {
+    /// Widest window (cells).
+    const W: usize = 31;
+
+    /// Whether the cell at (`r`, `c`) is kept: outside the window every cell is.
+    fn keeps(&self, r: usize, c: usize) -> bool {
+        let (dr, dc) = (r as isize - self.r_lo, c as isize - self.c_lo);
+        if !(0..self.n as isize).contains(&dr) || !(0..self.n as isize).contains(&dc) {
+            return true;
+        }
+        self.bits[dr as usize] & (1 << dc) != 0
+    }
 }
 
 impl PersonSplit {
@@ -366,6 +400,7 @@ impl Default for PersonSplit {
             structure_max_bottom_m: 0.5,
             structure_max_top_m: 2.1,
             short_min_length_m: Some(0.8),
+            stray_window_m: Some(1.2),
         }
     }
 }
@@ -1322,7 +1357,11 @@ impl<'a> Detector<'a> {
                 person_like,
             ) {
                 if given > 0 {
-                    let clear = (person.min_clearance_m, person.clearance_window_m);
+                    let clear = (
+                        person.min_clearance_m,
+                        person.clearance_window_m,
+                        person.stray_window_m,
+                    );
                     let kept = self.keep_outside(
                         idx,
                         start,
@@ -1585,7 +1624,7 @@ impl<'a> Detector<'a> {
         start: usize,
         end: usize,
         (first, next): (u16, u16),
-        (clear, window): (f32, f32),
+        (clear, window, strays): (f32, f32, Option<f32>),
         structure: Option<(f32, (f32, f32))>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
@@ -1654,7 +1693,10 @@ impl<'a> Detector<'a> {
                 }
                 continue;
             }
-            // Cells are visited in row-major order, as the hull needs.
+            // Cells are visited in row-major order, as the hull needs; with `strays`, the
+            // rest's bits smaller than the piece wholly near it are left out.
+            let near =
+                strays.and_then(|reach| self.kept_bits(start, end, label, (cx, cy), reach, c));
             hull.clear();
             let mut rc = geom.row_cursor();
             let mut ends = RowEnds::new(hull);
@@ -1662,7 +1704,10 @@ impl<'a> Detector<'a> {
                 let (r, c) = rc.rc(i as usize);
                 if self.labels[i as usize] == label {
                     let (x, y) = geom.rc_center(r as f32, c as f32);
-                    if libm::fabsf(x - cx) <= window && libm::fabsf(y - cy) <= window {
+                    if libm::fabsf(x - cx) <= window
+                        && libm::fabsf(y - cy) <= window
+                        && near.as_ref().is_none_or(|k| k.keeps(r, c))
+                    {
                         ends.push((x, y));
                     }
                 }
@@ -1730,12 +1775,38 @@ impl<'a> Detector<'a> {
         min_cells: u32,
         hull: &mut Hull,
     ) {
-        const W: usize = 31;
         hull.clear();
-        let geom = self.grid.geometry();
-        let Some(centre) = geom.cell_index(at.0, at.1) else {
+        let Some(k) = self.kept_bits(start, end, label, at, reach, min_cells) else {
             return;
         };
+        let geom = self.grid.geometry();
+        let mut ends = RowEnds::new(hull);
+        for (r, &bits) in k.bits[..k.n].iter().enumerate() {
+            let mut b = bits;
+            while b != 0 {
+                let c = b.trailing_zeros() as isize;
+                b &= b - 1;
+                ends.push(geom.rc_center((k.r_lo + r as isize) as f32, (k.c_lo + c) as f32));
+            }
+        }
+    }
+
+    /// The cells labelled `label` among `stack[start..end]` within `reach` m (at most 15
+    /// cells) of `at` in both axes, as a window bitmap, without the bits of fewer than
+    /// `min_cells` touching cells that lie wholly inside the window. `None` when `at` is
+    /// off the grid. O(cells + window); no allocation (a fill list on the stack).
+    fn kept_bits(
+        &self,
+        start: usize,
+        end: usize,
+        label: u16,
+        at: (f32, f32),
+        reach: f32,
+        min_cells: u32,
+    ) -> Option<WindowBits> {
+        const W: usize = WindowBits::W;
+        let geom = self.grid.geometry();
+        let centre = geom.cell_index(at.0, at.1)?;
         let (r0, c0) = geom.cell_rc(centre);
         let h = (libm::floorf(reach / geom.cell_m()) as usize).min(W / 2);
         let n = 2 * h + 1;
@@ -1783,15 +1854,12 @@ impl<'a> Detector<'a> {
                 }
             }
         }
-        let mut ends = RowEnds::new(hull);
-        for (r, &bits) in keep[..n].iter().enumerate() {
-            let mut b = bits;
-            while b != 0 {
-                let c = b.trailing_zeros() as isize;
-                b &= b - 1;
-                ends.push(geom.rc_center((r_lo + r as isize) as f32, (c_lo + c) as f32));
-            }
-        }
+        Some(WindowBits {
+            bits: keep,
+            n,
+            r_lo,
+            c_lo,
+        })
     }
 
     /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and

@@ -150,6 +150,11 @@ struct Args {
     /// rest stands upright beside the piece.
     #[arg(long)]
     no_short_person: bool,
+    /// Ablation: the person pass's rectangle test takes every cell of the rest near the
+    /// piece, the rest's bits smaller than the piece wholly beside it too
+    /// (`PersonSplit::stray_window_m` = None).
+    #[arg(long)]
+    no_person_strays: bool,
     /// Person pass: leave the components whose footprint is that of one car whole (the
     /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
     /// searching them and refusing pieces inside the car the rest would be.
@@ -1019,6 +1024,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_short_person {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.short_min_length_m = None;
+        }
+    }
+    if a.no_person_strays {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.stray_window_m = None;
         }
     }
     if let Some(v) = a.person_min_length {
