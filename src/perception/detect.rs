@@ -290,13 +290,62 @@ pub struct PersonSplit {
     /// In the rectangle test of every other component (a car, a car with something beside
     /// it, a short component), the rest's bits smaller than the piece that lie wholly
     /// within this distance (m, default 1.2, as [`PersonSplit::structure_window_m`]) of the
-    /// piece's centre are left out of the rest's rectangle: a person's own stray returns
+    /// piece's centre are left out of the rest's rectangle, for a piece that stands on the
+    /// ground and is no taller than a person ([`PersonSplit::structure_max_bottom_m`],
+    /// [`PersonSplit::structure_max_top_m`]: a post, a trunk, a wall reach higher; a car's
+    /// bonnet or roof floats): a person's own stray returns
     /// (an arm, a bag), a mirror or a lone return beside it are no surface of the car it
     /// stands by, yet they stretched the rectangle over the person standing 0.2–0.4 m
     /// beside a car (README, *Pedestrians beside cars; what the proxies did not model*).
     /// `None`: every cell of the rest within [`PersonSplit::clearance_window_m`] (`eval
     /// --no-person-strays`).
     pub stray_window_m: Option<f32>,
+}
+
+/// The touching (8-connected) cells of `bits` from `seed` (row, column) into `list`, taken
+/// out of `bits`: their count, and whether one lies on the `n` × `n` window's edge.
+fn fill_bit(
+    bits: &mut [u32; WindowBits::W],
+    n: usize,
+    seed: (usize, usize),
+    list: &mut [(u8, u8); WindowBits::W * WindowBits::W],
+) -> (usize, bool) {
+    bits[seed.0] &= !(1 << seed.1);
+    list[0] = (seed.0 as u8, seed.1 as u8);
+    let (mut len, mut i, mut edge) = (1usize, 0usize, false);
+    while i < len {
+        let (pr, pc) = (list[i].0 as usize, list[i].1 as usize);
+        i += 1;
+        edge |= pr == 0 || pr == n - 1 || pc == 0 || pc == n - 1;
+        let cols = (0b111u32 << pc) >> 1;
+        let (lo, hi) = (pr.saturating_sub(1), (pr + 1).min(n - 1));
+        for (rr, line) in bits.iter_mut().enumerate().skip(lo).take(hi + 1 - lo) {
+            let mut hits = *line & cols;
+            *line &= !hits;
+            while hits != 0 {
+                list[len] = (rr as u8, hits.trailing_zeros() as u8);
+                len += 1;
+                hits &= hits - 1;
+            }
+        }
+    }
+    (len, edge)
+}
+
+/// `bits` (an `n` × `n` window) grown by two cells in every direction (Chebyshev).
+fn dilate2(bits: &[u32; WindowBits::W], n: usize) -> [u32; WindowBits::W] {
+    let mask = (1u32 << n) - 1;
+    let mut wide = [0u32; WindowBits::W];
+    for (w, &b) in wide.iter_mut().zip(bits.iter()).take(n) {
+        *w = (b | b << 1 | b << 2 | b >> 1 | b >> 2) & mask;
+    }
+    let mut out = [0u32; WindowBits::W];
+    for (r, o) in out.iter_mut().enumerate().take(n) {
+        for w in &wide[r.saturating_sub(2)..(r + 3).min(n)] {
+            *o |= w;
+        }
+    }
+    out
 }
 
 /// A square window of the grid as bits (row `r_lo + i`, column `c_lo + j` is bit `j` of
@@ -1360,7 +1409,12 @@ impl<'a> Detector<'a> {
                     let clear = (
                         person.min_clearance_m,
                         person.clearance_window_m,
-                        person.stray_window_m,
+                        person.stray_window_m.map(|w| {
+                            (
+                                w,
+                                (person.structure_max_bottom_m, person.structure_max_top_m),
+                            )
+                        }),
                     );
                     let kept = self.keep_outside(
                         idx,
@@ -1624,7 +1678,7 @@ impl<'a> Detector<'a> {
         start: usize,
         end: usize,
         (first, next): (u16, u16),
-        (clear, window, strays): (f32, f32, Option<f32>),
+        (clear, window, strays): (f32, f32, Option<(f32, (f32, f32))>),
         structure: Option<(f32, (f32, f32))>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
@@ -1694,9 +1748,24 @@ impl<'a> Detector<'a> {
                 continue;
             }
             // Cells are visited in row-major order, as the hull needs; with `strays`, the
-            // rest's bits smaller than the piece wholly near it are left out.
-            let near =
-                strays.and_then(|reach| self.kept_bits(start, end, label, (cx, cy), reach, c));
+            // rest's bits smaller than the piece wholly near it are left out when the piece
+            // stands on the ground and is no taller than a person.
+            let near = strays
+                .filter(|&(_, (max_bottom, max_top))| {
+                    self.piece_heights(start, end, first + j as u16)
+                        .is_some_and(|(lo, hi)| lo <= max_bottom && hi <= max_top)
+                })
+                .and_then(|(reach, _)| {
+                    self.kept_bits(
+                        start,
+                        end,
+                        label,
+                        (cx, cy),
+                        reach,
+                        c,
+                        Some(first + j as u16),
+                    )
+                });
             hull.clear();
             let mut rc = geom.row_cursor();
             let mut ends = RowEnds::new(hull);
@@ -1776,7 +1845,7 @@ impl<'a> Detector<'a> {
         hull: &mut Hull,
     ) {
         hull.clear();
-        let Some(k) = self.kept_bits(start, end, label, at, reach, min_cells) else {
+        let Some(k) = self.kept_bits(start, end, label, at, reach, min_cells, None) else {
             return;
         };
         let geom = self.grid.geometry();
@@ -1793,8 +1862,11 @@ impl<'a> Detector<'a> {
 
     /// The cells labelled `label` among `stack[start..end]` within `reach` m (at most 15
     /// cells) of `at` in both axes, as a window bitmap, without the bits of fewer than
-    /// `min_cells` touching cells that lie wholly inside the window. `None` when `at` is
-    /// off the grid. O(cells + window); no allocation (a fill list on the stack).
+    /// `min_cells` touching cells that lie wholly inside the window, unless (with `piece`,
+    /// the person piece's label) such a bit lies within one empty cell of both the piece and
+    /// a kept bit. `None` when `at` is off the grid. O(cells + window); no allocation (a
+    /// fill list on the stack).
+    #[allow(clippy::too_many_arguments)]
     fn kept_bits(
         &self,
         start: usize,
@@ -1803,6 +1875,7 @@ impl<'a> Detector<'a> {
         at: (f32, f32),
         reach: f32,
         min_cells: u32,
+        piece: Option<u16>,
     ) -> Option<WindowBits> {
         const W: usize = WindowBits::W;
         let geom = self.grid.geometry();
@@ -1812,44 +1885,55 @@ impl<'a> Detector<'a> {
         let n = 2 * h + 1;
         let (r_lo, c_lo) = (r0 as isize - h as isize, c0 as isize - h as isize);
         let mut todo = [0u32; W];
+        let mut own = [0u32; W];
         for &i in &self.stack[start..end] {
-            if self.labels[i as usize] != label {
+            let l = self.labels[i as usize];
+            if l != label && Some(l) != piece {
                 continue;
             }
             let (r, c) = geom.cell_rc(i as usize);
             let (dr, dc) = (r as isize - r_lo, c as isize - c_lo);
             if (0..n as isize).contains(&dr) && (0..n as isize).contains(&dc) {
-                todo[dr as usize] |= 1 << dc;
+                let line = if l == label { &mut todo } else { &mut own };
+                line[dr as usize] |= 1 << dc;
             }
         }
         // Touching bits by a fill over the window; big ones or those reaching its edge stay.
         let mut keep = [0u32; W];
+        let mut small = [0u32; W];
         let mut list = [(0u8, 0u8); W * W];
         for r in 0..n {
             while todo[r] != 0 {
                 let c = todo[r].trailing_zeros() as usize;
-                todo[r] &= !(1 << c);
-                list[0] = (r as u8, c as u8);
-                let (mut len, mut i, mut edge) = (1usize, 0usize, false);
-                while i < len {
-                    let (pr, pc) = (list[i].0 as usize, list[i].1 as usize);
-                    i += 1;
-                    edge |= pr == 0 || pr == n - 1 || pc == 0 || pc == n - 1;
-                    let cols = (0b111u32 << pc) >> 1;
-                    let (lo, hi) = (pr.saturating_sub(1), (pr + 1).min(n - 1));
-                    for (rr, line) in todo.iter_mut().enumerate().skip(lo).take(hi + 1 - lo) {
-                        let mut hits = *line & cols;
-                        *line &= !hits;
-                        while hits != 0 {
-                            list[len] = (rr as u8, hits.trailing_zeros() as u8);
-                            len += 1;
-                            hits &= hits - 1;
-                        }
-                    }
+                let (len, edge) = fill_bit(&mut todo, n, (r, c), &mut list);
+                let to = if edge || len >= min_cells as usize {
+                    &mut keep
+                } else {
+                    &mut small
+                };
+                for &(pr, pc) in &list[..len] {
+                    to[pr as usize] |= 1 << pc;
                 }
-                if edge || len >= min_cells as usize {
-                    for &(pr, pc) in &list[..len] {
-                        keep[pr as usize] |= 1 << pc;
+            }
+        }
+        if piece.is_some() {
+            // A small bit within one empty cell of both the piece and a kept bit bridges
+            // them: a stretch of the same surface (a car's rear seen end-on in pieces),
+            // not a stray beside the piece. It stays.
+            let (near_own, near_keep) = (dilate2(&own, n), dilate2(&keep, n));
+            for r in 0..n {
+                while small[r] != 0 {
+                    let c = small[r].trailing_zeros() as usize;
+                    let (len, _) = fill_bit(&mut small, n, (r, c), &mut list);
+                    let touches = |near: &[u32; W]| {
+                        list[..len]
+                            .iter()
+                            .any(|&(pr, pc)| near[pr as usize] & (1 << pc) != 0)
+                    };
+                    if touches(&near_own) && touches(&near_keep) {
+                        for &(pr, pc) in &list[..len] {
+                            keep[pr as usize] |= 1 << pc;
+                        }
                     }
                 }
             }
