@@ -1750,6 +1750,8 @@ impl<'a> Detector<'a> {
             // Cells are visited in row-major order, as the hull needs; with `strays`, the
             // rest's bits smaller than the piece wholly near it are left out when the piece
             // stands on the ground and is no taller than a person.
+            // A person is at most 0.8 m across (the gate's 1.2 m footprint holds a stride).
+            let max_extent_cells = libm::ceilf(0.8 / geom.cell_m()) as usize;
             let near = strays
                 .filter(|&(_, (max_bottom, max_top))| {
                     self.piece_heights(start, end, first + j as u16)
@@ -1763,7 +1765,7 @@ impl<'a> Detector<'a> {
                         (cx, cy),
                         reach,
                         c,
-                        Some(first + j as u16),
+                        Some((first + j as u16, max_extent_cells)),
                     )
                 });
             hull.clear();
@@ -1875,7 +1877,7 @@ impl<'a> Detector<'a> {
         at: (f32, f32),
         reach: f32,
         min_cells: u32,
-        piece: Option<u16>,
+        piece: Option<(u16, usize)>,
     ) -> Option<WindowBits> {
         const W: usize = WindowBits::W;
         let geom = self.grid.geometry();
@@ -1888,7 +1890,7 @@ impl<'a> Detector<'a> {
         let mut own = [0u32; W];
         for &i in &self.stack[start..end] {
             let l = self.labels[i as usize];
-            if l != label && Some(l) != piece {
+            if l != label && piece.is_none_or(|(p, _)| l != p) {
                 continue;
             }
             let (r, c) = geom.cell_rc(i as usize);
@@ -1916,11 +1918,26 @@ impl<'a> Detector<'a> {
                 }
             }
         }
-        if piece.is_some() {
+        if let Some((_, max_extent)) = piece {
             // A small bit within one empty cell of both the piece and a kept bit bridges
-            // them: a stretch of the same surface (a car's rear seen end-on in pieces),
-            // not a stray beside the piece. It stays.
+            // them, and one within one empty cell of the piece that makes it wider than a
+            // person (`max_extent` cells) continues it: a stretch of the same surface (a
+            // car's rear seen end-on in pieces), not a stray beside the piece. It stays.
             let (near_own, near_keep) = (dilate2(&own, n), dilate2(&keep, n));
+            let span = |rows: (usize, usize), cols: (usize, usize)| {
+                (rows.1 + 1)
+                    .saturating_sub(rows.0)
+                    .max((cols.1 + 1).saturating_sub(cols.0))
+            };
+            let mut own_rows = (usize::MAX, 0usize);
+            let mut own_cols = (usize::MAX, 0usize);
+            for (r, &b) in own[..n].iter().enumerate().filter(|(_, &b)| b != 0) {
+                own_rows = (own_rows.0.min(r), own_rows.1.max(r));
+                own_cols = (
+                    own_cols.0.min(b.trailing_zeros() as usize),
+                    own_cols.1.max(31 - b.leading_zeros() as usize),
+                );
+            }
             for r in 0..n {
                 while small[r] != 0 {
                     let c = small[r].trailing_zeros() as usize;
@@ -1930,7 +1947,15 @@ impl<'a> Detector<'a> {
                             .iter()
                             .any(|&(pr, pc)| near[pr as usize] & (1 << pc) != 0)
                     };
-                    if touches(&near_own) && touches(&near_keep) {
+                    let widens = || {
+                        let (mut rows, mut cols) = (own_rows, own_cols);
+                        for &(pr, pc) in &list[..len] {
+                            rows = (rows.0.min(pr as usize), rows.1.max(pr as usize));
+                            cols = (cols.0.min(pc as usize), cols.1.max(pc as usize));
+                        }
+                        span(rows, cols) > max_extent
+                    };
+                    if touches(&near_own) && (touches(&near_keep) || widens()) {
                         for &(pr, pc) in &list[..len] {
                             keep[pr as usize] |= 1 << pc;
                         }
