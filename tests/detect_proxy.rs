@@ -193,3 +193,80 @@ fn far_pedestrians_beside_poles_are_cut_from_short_components() {
         "found pedestrians in {per_object} obstacles each"
     );
 }
+
+#[test]
+fn pedestrians_beside_cars_are_cut_without_the_rests_stray_bits() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    // Real cut-outs 0.2–1.0 m beside the dev frames' real labelled cars (forward ROI): with
+    // the rest's stray bits left out of the person pass's rectangle test
+    // (`PersonSplit::stray_window_m`) more are found than with every cell of the rest, and
+    // the found ones are not cut into pieces.
+    let args = [
+        "--roi",
+        "0,20,-10,10",
+        "--proxy",
+        "96",
+        "--proxy-beside",
+        "car",
+        "--proxy-gap",
+        "0.2,1.0",
+    ];
+    let text = proxy(&args);
+    // Only car neighbours are drawn (frames without a labelled car give none).
+    let kinds: Vec<String> = rows(&text, "adaptive")
+        .into_iter()
+        .filter(|x| x.0 == "kind")
+        .map(|x| x.1)
+        .collect();
+    assert_eq!(kinds, ["car"], "{text}");
+    let (with, per_object) = pooled(&text);
+    let mut without_args = args.to_vec();
+    without_args.push("--no-person-strays");
+    let (without, _) = pooled(&proxy(&without_args));
+    assert!(
+        with > without,
+        "stray bits left out: {with} found, with them: {without}"
+    );
+    assert!(
+        per_object <= 1.05,
+        "found pedestrians in {per_object} obstacles each"
+    );
+}
+
+#[test]
+fn proxy_groups_place_a_second_pedestrian_and_bad_names_are_refused() {
+    if !data_present() {
+        println!("SKIPPED: no shared data");
+        return;
+    }
+    let text = proxy(&["--proxy", "24", "--proxy-beside", "person"]);
+    let r = rows(&text, "adaptive");
+    let kinds: Vec<&str> = r
+        .iter()
+        .filter(|x| x.0 == "kind")
+        .map(|x| x.1.as_str())
+        .collect();
+    assert_eq!(kinds, ["person"], "{text}");
+    // The companion is a scored neighbour: its column is filled.
+    let all = text
+        .lines()
+        .find(|l| l.starts_with("| adaptive | all | all |"))
+        .expect("pooled row");
+    let neighbour = all.split('|').map(str::trim).nth(6).unwrap();
+    assert!(neighbour.contains("/24 = "), "{all}");
+    for bad in [
+        ["--proxy-beside", "tree"],
+        ["--proxy-side", "above"],
+        ["--proxy-sensor", "16"],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_ugv-perception"))
+            .args(["eval", "--proxy", "8"])
+            .args(bad)
+            .output()
+            .expect("binary runs");
+        assert!(!out.status.success(), "{bad:?} accepted");
+    }
+}
