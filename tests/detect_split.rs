@@ -674,8 +674,11 @@ fn a_pedestrian_before_a_hedge_band_is_cut_out_but_not_a_post() {
         .collect();
     let rectangle_rule = DetectConfig {
         split: Some(SplitConfig {
+            // The rectangle rule of before both: every cell of the rest near the piece
+            // (the stray bits left out since session 10 also free this pedestrian).
             person: Some(ugv_perception::perception::detect::PersonSplit {
                 structure_window_m: None,
+                stray_window_m: None,
                 ..Default::default()
             }),
             ..SplitConfig::default()
