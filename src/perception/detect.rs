@@ -302,6 +302,10 @@ pub struct PersonSplit {
     pub stray_window_m: Option<f32>,
 }
 
+/// A window (m) about a person piece and the bounds it must stand within (highest bottom,
+/// highest top above the ground, m).
+type StandingWindow = (f32, (f32, f32));
+
 /// The touching (8-connected) cells of `bits` from `seed` (row, column) into `list`, taken
 /// out of `bits`: their count, and whether one lies on the `n` × `n` window's edge.
 fn fill_bit(
@@ -1678,8 +1682,8 @@ impl<'a> Detector<'a> {
         start: usize,
         end: usize,
         (first, next): (u16, u16),
-        (clear, window, strays): (f32, f32, Option<(f32, (f32, f32))>),
-        structure: Option<(f32, (f32, f32))>,
+        (clear, window, strays): (f32, f32, Option<StandingWindow>),
+        structure: Option<StandingWindow>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
         hull: &mut Hull,
