@@ -298,6 +298,93 @@ pub struct PersonSplit {
     /// cut off it. `None`: only components longer than `min_length_m`
     /// (`eval --no-short-person`).
     pub short_min_length_m: Option<f32>,
+    /// In the rectangle test of every other component (a car, a car with something beside
+    /// it, a short component), the rest's bits smaller than the piece that lie wholly
+    /// within this distance (m, default 1.2, as [`PersonSplit::structure_window_m`]) of the
+    /// piece's centre are left out of the rest's rectangle, for a piece that stands on the
+    /// ground and is no taller than a person ([`PersonSplit::structure_max_bottom_m`],
+    /// [`PersonSplit::structure_max_top_m`]: a post, a trunk, a wall reach higher; a car's
+    /// bonnet or roof floats): a person's own stray returns
+    /// (an arm, a bag), a mirror or a lone return beside it are no surface of the car it
+    /// stands by, yet they stretched the rectangle over the person standing 0.2–0.4 m
+    /// beside a car (README, *Pedestrians beside cars; what the proxies did not model*).
+    /// `None`: every cell of the rest within [`PersonSplit::clearance_window_m`] (`eval
+    /// --no-person-strays`).
+    pub stray_window_m: Option<f32>,
+}
+
+/// A window (m) about a person piece and the bounds it must stand within (highest bottom,
+/// highest top above the ground, m).
+type StandingWindow = (f32, (f32, f32));
+
+/// The touching (8-connected) cells of `bits` from `seed` (row, column) into `list`, taken
+/// out of `bits`: their count, and whether one lies on the `n` × `n` window's edge.
+fn fill_bit(
+    bits: &mut [u32; WindowBits::W],
+    n: usize,
+    seed: (usize, usize),
+    list: &mut [(u8, u8); WindowBits::W * WindowBits::W],
+) -> (usize, bool) {
+    bits[seed.0] &= !(1 << seed.1);
+    list[0] = (seed.0 as u8, seed.1 as u8);
+    let (mut len, mut i, mut edge) = (1usize, 0usize, false);
+    while i < len {
+        let (pr, pc) = (list[i].0 as usize, list[i].1 as usize);
+        i += 1;
+        edge |= pr == 0 || pr == n - 1 || pc == 0 || pc == n - 1;
+        let cols = (0b111u32 << pc) >> 1;
+        let (lo, hi) = (pr.saturating_sub(1), (pr + 1).min(n - 1));
+        for (rr, line) in bits.iter_mut().enumerate().skip(lo).take(hi + 1 - lo) {
+            let mut hits = *line & cols;
+            *line &= !hits;
+            while hits != 0 {
+                list[len] = (rr as u8, hits.trailing_zeros() as u8);
+                len += 1;
+                hits &= hits - 1;
+            }
+        }
+    }
+    (len, edge)
+}
+
+/// `bits` (an `n` × `n` window) grown by two cells in every direction (Chebyshev).
+fn dilate2(bits: &[u32; WindowBits::W], n: usize) -> [u32; WindowBits::W] {
+    let mask = (1u32 << n) - 1;
+    let mut wide = [0u32; WindowBits::W];
+    for (w, &b) in wide.iter_mut().zip(bits.iter()).take(n) {
+        *w = (b | b << 1 | b << 2 | b >> 1 | b >> 2) & mask;
+    }
+    let mut out = [0u32; WindowBits::W];
+    for (r, o) in out.iter_mut().enumerate().take(n) {
+        for w in &wide[r.saturating_sub(2)..(r + 3).min(n)] {
+            *o |= w;
+        }
+    }
+    out
+}
+
+/// A square window of the grid as bits (row `r_lo + i`, column `c_lo + j` is bit `j` of
+/// `bits[i]`), `n` × `n` cells: the rest's cells near a person piece that
+/// [`Detector::kept_bits`] keeps.
+struct WindowBits {
+    bits: [u32; WindowBits::W],
+    n: usize,
+    r_lo: isize,
+    c_lo: isize,
+}
+
+impl WindowBits {
+    /// Widest window (cells).
+    const W: usize = 31;
+
+    /// Whether the cell at (`r`, `c`) is kept: outside the window every cell is.
+    fn keeps(&self, r: usize, c: usize) -> bool {
+        let (dr, dc) = (r as isize - self.r_lo, c as isize - self.c_lo);
+        if !(0..self.n as isize).contains(&dr) || !(0..self.n as isize).contains(&dc) {
+            return true;
+        }
+        self.bits[dr as usize] & (1 << dc) != 0
+    }
 }
 
 impl PersonSplit {
@@ -377,6 +464,7 @@ impl Default for PersonSplit {
             structure_max_bottom_m: 0.5,
             structure_max_top_m: 2.1,
             short_min_length_m: Some(0.8),
+            stray_window_m: Some(1.2),
         }
     }
 }
@@ -1335,7 +1423,16 @@ impl<'a> Detector<'a> {
                 person_like,
             ) {
                 if given > 0 {
-                    let clear = (person.min_clearance_m, person.clearance_window_m);
+                    let clear = (
+                        person.min_clearance_m,
+                        person.clearance_window_m,
+                        person.stray_window_m.map(|w| {
+                            (
+                                w,
+                                (person.structure_max_bottom_m, person.structure_max_top_m),
+                            )
+                        }),
+                    );
                     let kept = self.keep_outside(
                         idx,
                         start,
@@ -1598,8 +1695,8 @@ impl<'a> Detector<'a> {
         start: usize,
         end: usize,
         (first, next): (u16, u16),
-        (clear, window): (f32, f32),
-        structure: Option<(f32, (f32, f32))>,
+        (clear, window, strays): (f32, f32, Option<StandingWindow>),
+        structure: Option<StandingWindow>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
         hull: &mut Hull,
@@ -1667,7 +1764,27 @@ impl<'a> Detector<'a> {
                 }
                 continue;
             }
-            // Cells are visited in row-major order, as the hull needs.
+            // Cells are visited in row-major order, as the hull needs; with `strays`, the
+            // rest's bits smaller than the piece wholly near it are left out when the piece
+            // stands on the ground and is no taller than a person.
+            // A person is at most 0.8 m across (the gate's 1.2 m footprint holds a stride).
+            let max_extent_cells = libm::ceilf(0.8 / geom.cell_m()) as usize;
+            let near = strays
+                .filter(|&(_, (max_bottom, max_top))| {
+                    self.piece_heights(start, end, first + j as u16)
+                        .is_some_and(|(lo, hi)| lo <= max_bottom && hi <= max_top)
+                })
+                .and_then(|(reach, _)| {
+                    self.kept_bits(
+                        start,
+                        end,
+                        label,
+                        (cx, cy),
+                        reach,
+                        c,
+                        Some((first + j as u16, max_extent_cells)),
+                    )
+                });
             hull.clear();
             let mut rc = geom.row_cursor();
             let mut ends = RowEnds::new(hull);
@@ -1675,7 +1792,10 @@ impl<'a> Detector<'a> {
                 let (r, c) = rc.rc(i as usize);
                 if self.labels[i as usize] == label {
                     let (x, y) = geom.rc_center(r as f32, c as f32);
-                    if libm::fabsf(x - cx) <= window && libm::fabsf(y - cy) <= window {
+                    if libm::fabsf(x - cx) <= window
+                        && libm::fabsf(y - cy) <= window
+                        && near.as_ref().is_none_or(|k| k.keeps(r, c))
+                    {
                         ends.push((x, y));
                     }
                 }
@@ -1743,68 +1863,129 @@ impl<'a> Detector<'a> {
         min_cells: u32,
         hull: &mut Hull,
     ) {
-        const W: usize = 31;
         hull.clear();
-        let geom = self.grid.geometry();
-        let Some(centre) = geom.cell_index(at.0, at.1) else {
+        let Some(k) = self.kept_bits(start, end, label, at, reach, min_cells, None) else {
             return;
         };
+        let geom = self.grid.geometry();
+        let mut ends = RowEnds::new(hull);
+        for (r, &bits) in k.bits[..k.n].iter().enumerate() {
+            let mut b = bits;
+            while b != 0 {
+                let c = b.trailing_zeros() as isize;
+                b &= b - 1;
+                ends.push(geom.rc_center((k.r_lo + r as isize) as f32, (k.c_lo + c) as f32));
+            }
+        }
+    }
+
+    /// The cells labelled `label` among `stack[start..end]` within `reach` m (at most 15
+    /// cells) of `at` in both axes, as a window bitmap, without the bits of fewer than
+    /// `min_cells` touching cells that lie wholly inside the window, unless (with `piece`,
+    /// the person piece's label) such a bit lies within one empty cell of both the piece and
+    /// a kept bit. `None` when `at` is off the grid. O(cells + window); no allocation (a
+    /// fill list on the stack).
+    #[allow(clippy::too_many_arguments)]
+    fn kept_bits(
+        &self,
+        start: usize,
+        end: usize,
+        label: u16,
+        at: (f32, f32),
+        reach: f32,
+        min_cells: u32,
+        piece: Option<(u16, usize)>,
+    ) -> Option<WindowBits> {
+        const W: usize = WindowBits::W;
+        let geom = self.grid.geometry();
+        let centre = geom.cell_index(at.0, at.1)?;
         let (r0, c0) = geom.cell_rc(centre);
         let h = (libm::floorf(reach / geom.cell_m()) as usize).min(W / 2);
         let n = 2 * h + 1;
         let (r_lo, c_lo) = (r0 as isize - h as isize, c0 as isize - h as isize);
         let mut todo = [0u32; W];
+        let mut own = [0u32; W];
         for &i in &self.stack[start..end] {
-            if self.labels[i as usize] != label {
+            let l = self.labels[i as usize];
+            if l != label && piece.is_none_or(|(p, _)| l != p) {
                 continue;
             }
             let (r, c) = geom.cell_rc(i as usize);
             let (dr, dc) = (r as isize - r_lo, c as isize - c_lo);
             if (0..n as isize).contains(&dr) && (0..n as isize).contains(&dc) {
-                todo[dr as usize] |= 1 << dc;
+                let line = if l == label { &mut todo } else { &mut own };
+                line[dr as usize] |= 1 << dc;
             }
         }
         // Touching bits by a fill over the window; big ones or those reaching its edge stay.
         let mut keep = [0u32; W];
+        let mut small = [0u32; W];
         let mut list = [(0u8, 0u8); W * W];
         for r in 0..n {
             while todo[r] != 0 {
                 let c = todo[r].trailing_zeros() as usize;
-                todo[r] &= !(1 << c);
-                list[0] = (r as u8, c as u8);
-                let (mut len, mut i, mut edge) = (1usize, 0usize, false);
-                while i < len {
-                    let (pr, pc) = (list[i].0 as usize, list[i].1 as usize);
-                    i += 1;
-                    edge |= pr == 0 || pr == n - 1 || pc == 0 || pc == n - 1;
-                    let cols = (0b111u32 << pc) >> 1;
-                    let (lo, hi) = (pr.saturating_sub(1), (pr + 1).min(n - 1));
-                    for (rr, line) in todo.iter_mut().enumerate().skip(lo).take(hi + 1 - lo) {
-                        let mut hits = *line & cols;
-                        *line &= !hits;
-                        while hits != 0 {
-                            list[len] = (rr as u8, hits.trailing_zeros() as u8);
-                            len += 1;
-                            hits &= hits - 1;
+                let (len, edge) = fill_bit(&mut todo, n, (r, c), &mut list);
+                let to = if edge || len >= min_cells as usize {
+                    &mut keep
+                } else {
+                    &mut small
+                };
+                for &(pr, pc) in &list[..len] {
+                    to[pr as usize] |= 1 << pc;
+                }
+            }
+        }
+        if let Some((_, max_extent)) = piece {
+            // A small bit within one empty cell of both the piece and a kept bit bridges
+            // them, and one within one empty cell of the piece that makes it wider than a
+            // person (`max_extent` cells) continues it: a stretch of the same surface (a
+            // car's rear seen end-on in pieces), not a stray beside the piece. It stays.
+            let (near_own, near_keep) = (dilate2(&own, n), dilate2(&keep, n));
+            let span = |rows: (usize, usize), cols: (usize, usize)| {
+                (rows.1 + 1)
+                    .saturating_sub(rows.0)
+                    .max((cols.1 + 1).saturating_sub(cols.0))
+            };
+            let mut own_rows = (usize::MAX, 0usize);
+            let mut own_cols = (usize::MAX, 0usize);
+            for (r, &b) in own[..n].iter().enumerate().filter(|(_, &b)| b != 0) {
+                own_rows = (own_rows.0.min(r), own_rows.1.max(r));
+                own_cols = (
+                    own_cols.0.min(b.trailing_zeros() as usize),
+                    own_cols.1.max(31 - b.leading_zeros() as usize),
+                );
+            }
+            for r in 0..n {
+                while small[r] != 0 {
+                    let c = small[r].trailing_zeros() as usize;
+                    let (len, _) = fill_bit(&mut small, n, (r, c), &mut list);
+                    let touches = |near: &[u32; W]| {
+                        list[..len]
+                            .iter()
+                            .any(|&(pr, pc)| near[pr as usize] & (1 << pc) != 0)
+                    };
+                    let widens = || {
+                        let (mut rows, mut cols) = (own_rows, own_cols);
+                        for &(pr, pc) in &list[..len] {
+                            rows = (rows.0.min(pr as usize), rows.1.max(pr as usize));
+                            cols = (cols.0.min(pc as usize), cols.1.max(pc as usize));
+                        }
+                        span(rows, cols) > max_extent
+                    };
+                    if touches(&near_own) && (touches(&near_keep) || widens()) {
+                        for &(pr, pc) in &list[..len] {
+                            keep[pr as usize] |= 1 << pc;
                         }
                     }
                 }
-                if edge || len >= min_cells as usize {
-                    for &(pr, pc) in &list[..len] {
-                        keep[pr as usize] |= 1 << pc;
-                    }
-                }
             }
         }
-        let mut ends = RowEnds::new(hull);
-        for (r, &bits) in keep[..n].iter().enumerate() {
-            let mut b = bits;
-            while b != 0 {
-                let c = b.trailing_zeros() as isize;
-                b &= b - 1;
-                ends.push(geom.rc_center((r_lo + r as isize) as f32, (c_lo + c) as f32));
-            }
-        }
+        Some(WindowBits {
+            bits: keep,
+            n,
+            r_lo,
+            c_lo,
+        })
     }
 
     /// After cluster `idx`'s cells `stack[start..end]` were split into labels `idx + 1` and

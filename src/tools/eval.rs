@@ -150,6 +150,11 @@ struct Args {
     /// rest stands upright beside the piece.
     #[arg(long)]
     no_short_person: bool,
+    /// Ablation: the person pass's rectangle test takes every cell of the rest near the
+    /// piece, the rest's bits smaller than the piece wholly beside it too
+    /// (`PersonSplit::stray_window_m` = None).
+    #[arg(long)]
+    no_person_strays: bool,
     /// Person pass: leave the components whose footprint is that of one car whole (the
     /// blanket exemption of before; `PersonSplit::car_outline_m` = None), instead of
     /// searching them and refusing pieces inside the car the rest would be.
@@ -191,13 +196,26 @@ struct Args {
     #[arg(long, value_parser = super::detect::parse_pair)]
     proxy_range: Option<[f32; 2]>,
     /// Far proxy: re-sample every case (host and pedestrian) as this sensor sees it
-    /// (`32`, `40`, `64` beams, or `mix`: one drawn per case; see `proxy_sensor`); cases
+    /// (`32`, `40`, `64`, `128` beams, or `mix`: one of the first three drawn per case; see `proxy_sensor`); cases
     /// whose cut-out is too sparse for its rings at the new range are not drawn.
     #[arg(long)]
     proxy_sensor: Option<String>,
     /// Far proxy: the target sensor's mount above the ground, drawn per case (m).
     #[arg(long, value_parser = super::detect::parse_pair, default_value = "1.5,2.5")]
     proxy_mount: [f32; 2],
+    /// Proxy: place every pedestrian beside this kind only (`car`, `structure`, `alone`, or
+    /// `person`: a group of two on open ground); default: car, structure or alone drawn.
+    #[arg(long)]
+    proxy_beside: Option<String>,
+    /// Proxy: the gap wanted between the neighbour and the body, MIN,MAX (m); default
+    /// 0.2–1.5 m (0.2–1.0 m to a companion).
+    #[arg(long, value_parser = super::detect::parse_pair)]
+    proxy_gap: Option<[f32; 2]>,
+    /// Proxy: place every pedestrian on this side of its neighbour (`left`, `right`,
+    /// `front`, or `behind`: the neighbour hides part of the body); default: left, right or
+    /// front drawn.
+    #[arg(long)]
+    proxy_side: Option<String>,
     /// Classify with this urban network blob instead of the embedded one (e.g. one that
     /// `train --lodo --lodo-out DIR` wrote without a data set, to score recognition on
     /// objects the network never saw).
@@ -875,7 +893,7 @@ fn proxy(
         Some("mix") => Some(None),
         Some(name) => match super::proxy_sensor::target_sensor(name) {
             Some(i) => Some(Some(i)),
-            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, mix"),
+            None => bail!("--proxy-sensor: `{name}` is none of 32, 40, 64, 128, mix"),
         },
     };
     if sensor.is_some() && a.keep_rings > 1 {
@@ -889,6 +907,21 @@ fn proxy(
         range_m: a.proxy_range.map(|[lo, hi]| (lo, hi)),
         sensor,
         mount_m: (a.proxy_mount[0], a.proxy_mount[1]),
+        beside: match a.proxy_beside.as_deref() {
+            None => None,
+            Some(name) => match p::Beside::parse(name) {
+                Some(b) => Some(b),
+                None => bail!("--proxy-beside: `{name}` is none of car, structure, alone, person"),
+            },
+        },
+        gap_m: a.proxy_gap.map(|[lo, hi]| (lo, hi)),
+        side: match a.proxy_side.as_deref() {
+            None => None,
+            Some(name) => match p::SIDES.iter().position(|s| *s == name) {
+                Some(i) => Some(i),
+                None => bail!("--proxy-side: `{name}` is none of {}", p::SIDES.join(", ")),
+            },
+        },
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);
@@ -1065,6 +1098,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_short_person {
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.short_min_length_m = None;
+        }
+    }
+    if a.no_person_strays {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.stray_window_m = None;
         }
     }
     if let Some(v) = a.person_min_length {
