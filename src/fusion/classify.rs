@@ -98,7 +98,20 @@ impl ClassifierConfig {
             shape_weight: 0.6,
             penetration_weight: 0.5,
             high_conflict: 0.7,
-            rule: DecisionRule::default(),
+            // Urban: the best class is named whatever its BetP and its margin over the
+            // second (conflict and ignorance still give unknown). Measured on the left-out
+            // data sets (seeds 2026 / 7 / 11, README *Naming the best class…*): road users
+            // 87.8 → 89.2 %, every left-out set equal or better on every seed; the 0.4 /
+            // 0.05 thresholds mostly turned far sparse pedestrians into unknown. Off-road
+            // keeps them: its classes are not measured across sensors.
+            rule: match profile {
+                Profile::Urban => DecisionRule {
+                    min_betp: 0.0,
+                    min_margin: 0.0,
+                    ..DecisionRule::default()
+                },
+                Profile::OffRoad => DecisionRule::default(),
+            },
         })
     }
 }

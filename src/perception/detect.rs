@@ -535,7 +535,16 @@ pub struct ClassDecision {
     pub pl: f32,
     /// Dempster's conflict between the sources.
     pub conflict: f32,
+    /// Pignistic probability of `best`.
+    pub betp: f32,
 }
+
+/// The box completion grows a box to its class's size only when the class's BetP reaches
+/// this: the decision rule's threshold before session 10, when a class was named only then.
+/// Naming the best class whatever its BetP (the urban rule since) must not reshape boxes on
+/// a guess (measured: with the completion on every named class one more KITTI fragment is
+/// grown into its object's box, forward at 1 ring in 2 per object 1.09 → 1.18).
+pub const COMPLETION_MIN_BETP: f32 = 0.4;
 
 impl ClassDecision {
     /// No classifier: unknown, vacuous interval [0, 1].
@@ -545,7 +554,27 @@ impl ClassDecision {
         bel: 0.0,
         pl: 1.0,
         conflict: 0.0,
+        betp: 0.0,
     };
+
+    /// The decision of a fused classification.
+    pub fn of(r: &crate::fusion::classify::Classification) -> Self {
+        let d = r.decision;
+        ClassDecision {
+            class: d.verdict.ok(),
+            best: d.best,
+            bel: d.bel as f32,
+            pl: d.pl as f32,
+            conflict: r.conflict as f32,
+            betp: d.betp as f32,
+        }
+    }
+
+    /// The class the box completion grows the box to: the named class when its BetP
+    /// reaches [`COMPLETION_MIN_BETP`].
+    pub fn completion_class(&self) -> Option<u8> {
+        self.class.filter(|_| self.betp >= COMPLETION_MIN_BETP)
+    }
 
     /// The class name in `profile` (`"unknown"` when undecided).
     pub fn name(&self, profile: Option<Profile>) -> &'static str {
@@ -2102,23 +2131,13 @@ impl<'a> Detector<'a> {
             // The laser penetration rate needs beams traced through the box; not measured
             // here, so that source is vacuous (the decision degrades, it does not fail).
             let class = match &self.classifier {
-                Some(c) if verdict.keep => {
-                    let r = c.classify(&f, &Evidence::default());
-                    let d = r.decision;
-                    ClassDecision {
-                        class: d.verdict.ok(),
-                        best: d.best,
-                        bel: d.bel as f32,
-                        pl: d.pl as f32,
-                        conflict: r.conflict as f32,
-                    }
-                }
+                Some(c) if verdict.keep => ClassDecision::of(&c.classify(&f, &Evidence::default())),
                 _ => ClassDecision::UNKNOWN,
             };
             let mut b = b;
             let mut seen = [b.x, b.y];
             if self.cfg.box_completion {
-                let extent = match (self.profile(), class.class) {
+                let extent = match (self.profile(), class.completion_class()) {
                     (Some(p), Some(c)) => expected_extent(p, c),
                     _ => None,
                 };
@@ -2229,7 +2248,7 @@ impl<'a> Detector<'a> {
                 continue;
             }
             let Some([l, w]) = profile
-                .zip(o.class.class)
+                .zip(o.class.completion_class())
                 .and_then(|(p, c)| expected_extent(p, c))
             else {
                 continue;

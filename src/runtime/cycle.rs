@@ -198,15 +198,8 @@ impl<'a> Cycle<'a> {
                             camera: Some(m),
                         },
                     );
-                    let d = r.decision;
                     let fused = Obstacle {
-                        class: ClassDecision {
-                            class: d.verdict.ok(),
-                            best: d.best,
-                            bel: d.bel as f32,
-                            pl: d.pl as f32,
-                            conflict: r.conflict as f32,
-                        },
+                        class: ClassDecision::of(&r),
                         ..*o
                     };
                     detection_of(&fused, &roi, edge, self.profile)

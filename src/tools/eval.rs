@@ -221,8 +221,9 @@ struct Args {
     /// objects the network never saw).
     #[arg(long)]
     urban_weights: Option<PathBuf>,
-    /// The class decision's thresholds MIN_BETP,MIN_MARGIN (default the profile's, 0.4,0.05:
-    /// below them the answer is unknown; `0,0` always names a class).
+    /// The class decision's thresholds MIN_BETP,MIN_MARGIN, below which the answer is
+    /// unknown (default the urban profile's, 0,0 since session 10: the best class is named;
+    /// `0.4,0.05` is the rule before).
     #[arg(long, value_parser = parse_rule)]
     decision_rule: Option<[f32; 2]>,
 }
