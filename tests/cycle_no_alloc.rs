@@ -97,6 +97,7 @@ fn ten_thousand_whole_cycles_allocate_nothing() {
                 speed_mps: 8.0,
                 yaw_rate_rps: 0.01,
             },
+            pose: Some(pose.pose()),
             untrusted: monitor.output_untrusted(now),
         });
         for f in cycle.frames() {

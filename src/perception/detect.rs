@@ -35,6 +35,9 @@ use crate::perception::features::{
     part_fits_class, rect_at, BoxModel, FeatureVector, Hull, Rect, RowEnds, FACE_VALUES_MASK,
 };
 use crate::perception::grid::{GridError, GridGeometry, NO_CELL};
+use crate::perception::ground::memory::GroundMemory;
+#[cfg(feature = "std")]
+use crate::perception::ground::memory::{GroundMemoryParams, RememberedPatch};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::perception::morph::{self, Element, MorphScratch};
 use crate::point::Point;
@@ -734,7 +737,7 @@ pub mod bytes {
     /// lattice and the per-point cell index; there is no column table).
     pub const GRID: usize = size_of::<GridGeometry>();
     /// Region `ground`.
-    pub const GROUND: usize = GroundMap::BYTES;
+    pub const GROUND: usize = GroundMap::BYTES + GroundMemory::BYTES;
     /// Region `morph`: per-cell counts, masks, images, labels, stack and scratch.
     pub const MORPH: usize = GRID_MAX_CELLS * (2 + 8 + 1 + 1 + 2 + 4 + 4)
         + GRID_MAX_CELLS.div_ceil(64) * 8
@@ -917,6 +920,12 @@ impl<'a> Detector<'a> {
     /// The ground map of the last frame.
     pub fn ground(&self) -> &GroundMap<'a> {
         &self.ground
+    }
+
+    /// The ground map, to seed it between [`Detector::bin`] and [`Detector::segment_ground`]
+    /// (a [`GroundMemory`]).
+    pub fn ground_mut(&mut self) -> &mut GroundMap<'a> {
+        &mut self.ground
     }
 
     /// The obstacles of the last frame.
@@ -2562,6 +2571,9 @@ pub struct DetectorStorage {
     parent: std::vec::Vec<u32>,
     clusters: std::vec::Vec<ClusterAcc>,
     box_points: std::vec::Vec<[f32; 2]>,
+    memory_held: std::vec::Vec<RememberedPatch>,
+    memory_next: std::vec::Vec<RememberedPatch>,
+    memory_seeded: std::vec::Vec<u32>,
 }
 
 #[cfg(feature = "std")]
@@ -2588,7 +2600,41 @@ impl DetectorStorage {
             parent: std::vec![0; cells],
             clusters: std::vec![ClusterAcc::EMPTY; CLUSTERS_MAX_CLUSTERS],
             box_points: std::vec![[0.0; 2]; OBSTACLES_MAX_OBSTACLES * OBSTACLES_BOX_POINTS],
+            memory_held: std::vec![RememberedPatch::EMPTY; GroundMemory::STORAGE_LEN],
+            memory_next: std::vec![RememberedPatch::EMPTY; GroundMemory::STORAGE_LEN],
+            memory_seeded: std::vec![0; GroundMemory::STORAGE_LEN],
         }
+    }
+
+    /// The buffers for [`Detector::new`] and a [`GroundMemory`] of `params` beside them.
+    pub fn buffers_with_memory(
+        &mut self,
+        params: GroundMemoryParams,
+    ) -> (DetectorBuffers<'_>, GroundMemory<'_>) {
+        let memory = GroundMemory::new(
+            params,
+            &mut self.memory_held,
+            &mut self.memory_next,
+            &mut self.memory_seeded,
+        );
+        let buffers = DetectorBuffers {
+            point_cell: &mut self.point_cell,
+            point_order: &mut self.point_order,
+            occupied_bits: &mut self.occupied_bits,
+            ground_cells: &mut self.ground_cells,
+            ground_patches: &mut self.ground_patches,
+            cell_points: &mut self.cell_points,
+            cell_bits: &mut self.cell_bits,
+            occupancy: &mut self.occupancy,
+            closed: &mut self.closed,
+            morph: MorphScratch::new(&mut self.integral, &mut self.radius, &mut self.dilated),
+            labels: &mut self.labels,
+            stack: &mut self.stack,
+            parent: &mut self.parent,
+            clusters: &mut self.clusters,
+            box_points: &mut self.box_points,
+        };
+        (buffers, memory)
     }
 
     /// The buffers for [`Detector::new`].

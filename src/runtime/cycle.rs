@@ -25,6 +25,8 @@ use crate::decide::track::{Clip, Detection, EgoMotion, TrackParams};
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::nn::Profile;
 use crate::perception::detect::{ClassDecision, DetectConfig, Detector, DetectorStorage, Obstacle};
+use crate::perception::ground::memory::{GroundMemory, GroundMemoryParams, GroundMemoryStats};
+use crate::perception::pose::Pose2;
 use crate::point::Point;
 use crate::time::Instant;
 use crate::wire::can::CanFrame;
@@ -44,6 +46,9 @@ pub struct CycleParams {
     pub brake: BrakeParams,
     /// Driving and steering corridor.
     pub corridor: CorridorParams,
+    /// The ground remembered where it was seen (`perception::ground::memory`), used in the
+    /// cycles given a pose ([`CycleInput::pose`]); `None` leaves it out.
+    pub ground_memory: Option<GroundMemoryParams>,
 }
 
 impl Default for CycleParams {
@@ -55,6 +60,7 @@ impl Default for CycleParams {
             track: TrackParams::default(),
             brake: BrakeParams::default(),
             corridor: CorridorParams::default(),
+            ground_memory: Some(GroundMemoryParams::default()),
         }
     }
 }
@@ -91,6 +97,9 @@ pub struct CycleInput<'p> {
     pub points: &'p [Point],
     /// The vehicle's motion (zero when unknown).
     pub ego: EgoMotion,
+    /// The local pose at `now` (`perception::pose`), for the ground memory; `None` when no
+    /// pose is kept (the cycle then remembers nothing).
+    pub pose: Option<Pose2>,
     /// The status is not Ok: the brake request is marked degraded, the corridor invalid.
     pub untrusted: bool,
 }
@@ -117,6 +126,7 @@ pub struct CycleReport {
 /// The perception cycle with all its state (tracks, brake hysteresis, counters).
 pub struct Cycle<'a> {
     det: Detector<'a>,
+    memory: Option<GroundMemory<'a>>,
     classifier: Classifier,
     profile: Profile,
     output: Box<VehicleOutput>,
@@ -135,13 +145,16 @@ impl<'a> Cycle<'a> {
     /// # Errors
     /// [`CycleError`] when the detector or the classifier cannot be built.
     pub fn new(params: CycleParams, storage: &'a mut DetectorStorage) -> Result<Self, CycleError> {
-        let mut det =
-            Detector::new(params.detect, storage.buffers()).map_err(|_| CycleError::Detector)?;
+        let (buffers, memory) =
+            storage.buffers_with_memory(params.ground_memory.unwrap_or_default());
+        let mut det = Detector::new(params.detect, buffers).map_err(|_| CycleError::Detector)?;
+        let memory = params.ground_memory.map(|_| memory);
         let classifier = Classifier::new(params.profile).map_err(|_| CycleError::Classifier)?;
         det.set_classifier(Some(classifier));
         let blank = CanFrame::new_standard8(0, [0; 8]).map_err(|_| CycleError::Detector)?;
         Ok(Self {
             det,
+            memory,
             classifier,
             profile: params.profile,
             output: Box::new(VehicleOutput::new(
@@ -180,7 +193,25 @@ impl<'a> Cycle<'a> {
         let invalid = input.points.len() as u32 - valid;
         let roi = self.det.config().roi;
         let edge = self.det.config().cell_m;
-        let obstacles = self.det.process(input.points);
+        let obstacles = match (self.memory.as_mut(), input.pose) {
+            (Some(memory), Some(pose)) => {
+                // The stages of `Detector::process`, the remembered ground seeded between
+                // the binning and the segmentation.
+                let det = &mut self.det;
+                det.bin(input.points);
+                let geom = *det.geometry();
+                let known = det.config().ground.known_ground;
+                memory.seed(det.ground_mut(), &geom, known.as_ref(), pose, input.now);
+                det.segment_ground();
+                memory.remember(det.ground(), &geom, known.as_ref(), pose, input.now);
+                det.occupancy(input.points);
+                det.morphology();
+                det.cluster(input.points);
+                det.finish(input.points);
+                det.obstacles()
+            }
+            _ => self.det.process(input.points),
+        };
         let mut nd = 0;
         let mut dropped = 0u32;
         for o in obstacles.iter().filter(|o| o.verdict.keep) {
@@ -316,6 +347,11 @@ impl<'a> Cycle<'a> {
         &self.det
     }
 
+    /// Counts of the ground memory's last cycle; `None` when it is left out.
+    pub fn ground_memory_stats(&self) -> Option<GroundMemoryStats> {
+        self.memory.as_ref().map(|m| m.stats())
+    }
+
     /// The class profile.
     pub fn profile(&self) -> Profile {
         self.profile
@@ -374,6 +410,11 @@ mod tests {
             now: Instant::from_millis(0),
             points: &nans,
             ego: EgoMotion::default(),
+            pose: Some(Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            }),
             untrusted: false,
         });
         assert_eq!((r.valid_points, r.invalid_points), (0, 100));
@@ -394,6 +435,7 @@ mod tests {
             now: Instant::from_millis(0),
             points: &pts,
             ego: EgoMotion::default(),
+            pose: None,
             untrusted: false,
         });
         assert_eq!(r.truncated_points, 7);

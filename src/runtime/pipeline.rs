@@ -485,6 +485,7 @@ impl<'a> Pipeline<'a> {
                 speed_mps: v,
                 yaw_rate_rps: w,
             },
+            pose: Some(pose),
             untrusted,
         };
         let mut camera = CameraStats::default();

@@ -26,6 +26,7 @@ use crate::decide::track::EgoMotion;
 use crate::io::can::candump::CandumpWriter;
 use crate::io::can::CanBackend;
 use crate::perception::detect::DetectorStorage;
+use crate::perception::pose::Pose2;
 use crate::point::{Frame, Point};
 use crate::runtime::cycle::{Cycle, CycleInput, CycleParams};
 use crate::time::{Duration, Instant};
@@ -230,6 +231,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             now,
             points: &points,
             ego,
+            // The embedded scene moves the vehicle straight along x.
+            pose: Some(Pose2 {
+                x: travelled,
+                y: 0.0,
+                yaw: 0.0,
+            }),
             untrusted,
         });
         truncated += u64::from(report.truncated_points) + u64::from(report.detections_dropped);

@@ -40,6 +40,7 @@ use crate::point::Point;
 mod envelope;
 mod fill;
 mod markov;
+pub mod memory;
 mod plane;
 
 use envelope::lower_envelope;
@@ -196,6 +197,11 @@ impl KnownGround {
             y_m: [-w, w],
             z_m: 0.0,
         }
+    }
+
+    /// True when the vehicle-frame point `(x, y)` lies inside the rectangle.
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        (self.x_m[0]..=self.x_m[1]).contains(&x) && (self.y_m[0]..=self.y_m[1]).contains(&y)
     }
 
     /// Empty patches whose centre lies inside become ground measurements at `z_m`.
@@ -642,6 +648,53 @@ impl<'a> GroundMap<'a> {
         self.pk
     }
 
+    /// Patches of the lattice of the last [`GroundMap::bin_points`] or segmentation
+    /// (row-major, `⌈nx / k⌉ × ⌈ny / k⌉` for a patch of `k` cells).
+    pub fn patch_count(&self) -> usize {
+        self.pnx * self.pny
+    }
+
+    /// The patch holding the vehicle-frame point `(x, y)` of `geom` (the geometry the lattice
+    /// was laid for), `None` outside the grid.
+    pub fn patch_at(&self, geom: &GridGeometry, x: f32, y: f32) -> Option<usize> {
+        let (r, c) = geom.cell_rc(geom.cell_index(x, y)?);
+        let i = (r / self.pk) * self.pny + c / self.pk;
+        (i < self.patch_count()).then_some(i)
+    }
+
+    /// Vehicle-frame centre of patch `i` of `geom`'s lattice.
+    pub fn patch_center(&self, geom: &GridGeometry, i: usize) -> (f32, f32) {
+        let ny = self.pny.max(1);
+        let mid = (self.pk as f32 - 1.0) * 0.5;
+        let (pr, pc) = (i / ny, i % ny);
+        geom.rc_center((pr * self.pk) as f32 + mid, (pc * self.pk) as f32 + mid)
+    }
+
+    /// Makes the empty patch `i` of the binned lattice a ground measurement at height `z`,
+    /// as [`GroundConfig::known_ground`] does with its rectangle: call it between
+    /// [`GroundMap::bin_points`] and [`GroundMap::segment_binned`]. False (nothing changed)
+    /// for a patch holding returns, out of range, or a non-finite `z`.
+    pub fn seed_empty_patch(&mut self, i: usize, z: f32) -> bool {
+        let np = self.patch_count();
+        match self.patches[..np].get_mut(i) {
+            Some(q) if q.n == 0 && z.is_finite() => {
+                (q.low, q.top, q.n) = (z, z, 1);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The ground height of patch `i` when the last segmentation accepted it as a ground
+    /// measurement (not a height carried in from elsewhere), else `None`.
+    pub fn patch_ground(&self, i: usize) -> Option<f32> {
+        if self.ncells == 0 {
+            return None;
+        }
+        let q = self.patches[..self.patch_count()].get(i)?;
+        (q.ground && q.g.is_finite()).then_some(q.g)
+    }
+
     /// The cells whose ground height [`GroundMap::ground_height`] gives: those of the last
     /// segmentation, none when no ground was found anywhere. `heights().get(cell)` is
     /// `ground_height(cell)` as one slice look-up (for per-point loops).
@@ -750,6 +803,44 @@ struct Lattice {
     ny: usize,
 }
 
+/// Synthetic scenes shared by the ground tests and the memory's.
+#[cfg(test)]
+mod tests_support {
+    use crate::point::Point;
+
+    /// Flat road (z = 0) from `x0` to 11 m beyond it, ±10 m, a return every 0.2 m.
+    pub(super) fn far_road_from(x0: f32) -> Vec<Point> {
+        let mut pts = Vec::new();
+        for i in 0..55 {
+            for j in 0..100 {
+                pts.push(Point::new(
+                    x0 + 0.2 * i as f32,
+                    -9.95 + 0.2 * j as f32,
+                    0.0,
+                    0.1,
+                ));
+            }
+        }
+        pts
+    }
+
+    /// A person's torso (0.8–1.7 m), 0.5 m square from `(x0, y0)`, appended to `pts`.
+    pub(super) fn torso_at(pts: &mut Vec<Point>, x0: f32, y0: f32) {
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..10 {
+                    let (x, y, z) = (
+                        x0 + 0.1 * i as f32,
+                        y0 + 0.1 * j as f32,
+                        0.8 + 0.1 * k as f32,
+                    );
+                    pts.push(Point::new(x, y, z, 0.5));
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::envelope::{filter_line, Scratch};
@@ -829,35 +920,13 @@ mod tests {
 
     /// The road a scanner mounted high sees: returns only from 9 m on (x 9–20 m, y ±10 m).
     fn far_road() -> Vec<Point> {
-        let mut pts = Vec::new();
-        for i in 0..55 {
-            for j in 0..100 {
-                pts.push(Point::new(
-                    9.05 + 0.2 * i as f32,
-                    -9.95 + 0.2 * j as f32,
-                    0.0,
-                    0.1,
-                ));
-            }
-        }
-        pts
+        super::tests_support::far_road_from(9.05)
     }
 
     /// A person's torso (0.8–1.7 m, the part such a scanner sees near the bumper), 0.5 m
     /// square from `(x0, y0)`, appended to `pts`.
     fn torso(pts: &mut Vec<Point>, x0: f32, y0: f32) {
-        for i in 0..5 {
-            for j in 0..5 {
-                for k in 0..10 {
-                    let (x, y, z) = (
-                        x0 + 0.1 * i as f32,
-                        y0 + 0.1 * j as f32,
-                        0.8 + 0.1 * k as f32,
-                    );
-                    pts.push(Point::new(x, y, z, 0.5));
-                }
-            }
-        }
+        super::tests_support::torso_at(pts, x0, y0)
     }
 
     /// Segment `pts` with `cfg`: (points before / from `split` called ground, the ground

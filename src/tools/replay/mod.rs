@@ -100,6 +100,10 @@ struct Args {
     /// (`GroundConfig::known_ground`; the behaviour before session 9).
     #[arg(long)]
     no_known_ground: bool,
+    /// Do not seed the ground seen in earlier cycles into the patches the scanner does not
+    /// see (`perception::ground::memory`; the behaviour before session 11).
+    #[arg(long)]
+    no_ground_memory: bool,
 }
 
 /// How to replay.
@@ -123,6 +127,8 @@ pub struct Options {
     pub emergency_shortfall: Option<f32>,
     /// Leave `GroundConfig::known_ground` unset.
     pub no_known_ground: bool,
+    /// Leave the ground memory out (`CycleParams::ground_memory`).
+    pub no_ground_memory: bool,
 }
 
 /// Golden comparison outcome.
@@ -486,6 +492,7 @@ pub fn replay(dir: &Path, opts: &Options, out: &mut dyn Write) -> Result<Summary
         opts.class_alpha,
         opts.emergency_shortfall,
         !opts.no_known_ground,
+        !opts.no_ground_memory,
     )?;
     // ---- recording of this run (golden and channel files) ----
     let mut rec_lasers: Vec<Vec<ChannelRecord>> = vec![Vec::new(); m.lasers.len()];
@@ -1276,6 +1283,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         class_alpha: a.class_alpha,
         emergency_shortfall: a.emergency_shortfall,
         no_known_ground: a.no_known_ground,
+        no_ground_memory: a.no_ground_memory,
     };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

@@ -23,6 +23,7 @@ use crate::nn::Profile;
 use crate::perception::accumulate::Mount;
 use crate::perception::camera::registration::Camera;
 use crate::perception::detect::DetectConfig;
+use crate::perception::ground::memory::GroundMemoryParams;
 use crate::perception::ground::KnownGround;
 use crate::perception::pose::PoseParams;
 use crate::point::Point;
@@ -131,6 +132,7 @@ impl TaskPerception {
         class_alpha: Option<f32>,
         emergency_shortfall: Option<f32>,
         known_ground: bool,
+        ground_memory: bool,
     ) -> anyhow::Result<Self> {
         let lasers: Vec<LaserSpec> = m
             .lasers
@@ -187,6 +189,7 @@ impl TaskPerception {
                     class_alpha: class_alpha.unwrap_or(TrackParams::default().class_alpha),
                     ..TrackParams::default()
                 },
+                ground_memory: ground_memory.then(GroundMemoryParams::default),
             },
             lasers: lasers.clone(),
             pose: PoseParams::default(),
