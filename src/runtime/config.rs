@@ -11,6 +11,8 @@ use crate::decide::corridor::BrakeParams;
 use crate::decide::track::CLASS_ALPHA;
 use crate::nn::Profile;
 use crate::perception::accumulate::Mount;
+use crate::perception::ground::memory::GroundMemoryParams;
+use crate::time::Duration;
 
 /// Which driver reads a laser.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -175,6 +177,27 @@ pub struct TrackConfig {
     pub class_alpha: f32,
 }
 
+/// `[ground]`: the ground memory (`perception::ground::memory`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundMemoryConfig {
+    /// Remember the ground seen in earlier cycles (default true).
+    pub memory: bool,
+    /// Forget a remembered patch after this much travel (m, 1..=200; default 20).
+    pub memory_travel_m: f32,
+    /// Forget a remembered patch after this long (s, 0.1..=600; default 30).
+    pub memory_age_s: f32,
+}
+
+impl GroundMemoryConfig {
+    /// The memory's parameters, `None` when it is switched off.
+    pub fn params(&self) -> Option<GroundMemoryParams> {
+        self.memory.then(|| GroundMemoryParams {
+            max_travel_m: self.memory_travel_m,
+            max_age: Duration::from_millis((self.memory_age_s * 1000.0).round() as i64),
+        })
+    }
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -192,6 +215,8 @@ pub struct RunConfig {
     pub brake: BrakeParams,
     /// Tracker (`[track]`).
     pub track: TrackConfig,
+    /// Ground memory (`[ground]`).
+    pub ground: GroundMemoryConfig,
 }
 
 /// A configuration error: which key, and what is wrong with it.
@@ -264,6 +289,8 @@ pub const BRAKE_KEYS: &[&str] = &[
 ];
 /// The keys of `[track]`.
 pub const TRACK_KEYS: &[&str] = &["class_alpha"];
+/// The keys of `[ground]`.
+pub const GROUND_KEYS: &[&str] = &["memory", "memory_travel_m", "memory_age_s"];
 /// The keys of `[task]`.
 pub const TASK_KEYS: &[&str] = &[
     "cycle_ms",
@@ -380,7 +407,7 @@ impl RunConfig {
             &root,
             "",
             &[
-                "laser", "camera", "can", "task", "vehicle", "brake", "track",
+                "laser", "camera", "can", "task", "vehicle", "brake", "track", "ground",
             ],
         )?;
         let lasers = match root.get("laser") {
@@ -439,6 +466,7 @@ impl RunConfig {
         let vehicle = parse_vehicle(sub(&root, "", "vehicle")?)?;
         let brake = parse_brake(sub(&root, "", "brake")?)?;
         let track = parse_track(sub(&root, "", "track")?)?;
+        let ground = parse_ground(sub(&root, "", "ground")?)?;
         Ok(Self {
             lasers: out_lasers,
             camera,
@@ -452,6 +480,7 @@ impl RunConfig {
             vehicle,
             brake,
             track,
+            ground,
         })
     }
 }
@@ -511,6 +540,28 @@ fn parse_track(t: Option<&Table>) -> Result<TrackConfig, ConfigError> {
         check_keys(t, "track", TRACK_KEYS)?;
         if let Some(a) = get_ranged(t, "track", "class_alpha", 0.01, 1.0)? {
             c.class_alpha = a;
+        }
+    }
+    Ok(c)
+}
+
+fn parse_ground(t: Option<&Table>) -> Result<GroundMemoryConfig, ConfigError> {
+    let d = GroundMemoryParams::default();
+    let mut c = GroundMemoryConfig {
+        memory: true,
+        memory_travel_m: d.max_travel_m,
+        memory_age_s: d.max_age.as_secs_f32(),
+    };
+    if let Some(t) = t {
+        check_keys(t, "ground", GROUND_KEYS)?;
+        if let Some(m) = get_bool(t, "ground", "memory")? {
+            c.memory = m;
+        }
+        if let Some(x) = get_ranged(t, "ground", "memory_travel_m", 1.0, 200.0)? {
+            c.memory_travel_m = x;
+        }
+        if let Some(x) = get_ranged(t, "ground", "memory_age_s", 0.1, 600.0)? {
+            c.memory_age_s = x;
         }
     }
     Ok(c)
@@ -804,6 +855,16 @@ realtime = false
             BrakeParams::default().emergency_ttc_s
         );
         assert_eq!(c.track.class_alpha, 1.0);
+        assert_eq!(c.ground.params(), Some(GroundMemoryParams::default()));
+        let off =
+            RunConfig::parse(&format!("{ISSUE_EXAMPLE}\n[ground]\nmemory = false\n")).unwrap();
+        assert_eq!(off.ground.params(), None);
+        let set = format!("{ISSUE_EXAMPLE}\n[ground]\nmemory_travel_m = 5\nmemory_age_s = 2.5\n");
+        let p = RunConfig::parse(&set).unwrap().ground.params().unwrap();
+        assert_eq!(
+            (p.max_travel_m, p.max_age),
+            (5.0, Duration::from_millis(2500))
+        );
         let bad = |extra: &str| {
             RunConfig::parse(&format!("{ISSUE_EXAMPLE}\n{extra}\n"))
                 .unwrap_err()
@@ -813,6 +874,9 @@ realtime = false
         assert_eq!(bad("[brake]\nmax_decel_mps2 = 40"), "brake.max_decel_mps2");
         assert_eq!(bad("[brake]\nstop_gap = 1"), "brake.stop_gap");
         assert_eq!(bad("[track]\nclass_alpha = 0"), "track.class_alpha");
+        assert_eq!(bad("[ground]\nmemory = 1"), "ground.memory");
+        assert_eq!(bad("[ground]\nmemory_age_s = 0"), "ground.memory_age_s");
+        assert_eq!(bad("[ground]\nmemories = true"), "ground.memories");
     }
 
     #[test]
@@ -900,6 +964,7 @@ realtime = false
             ("[task]", TASK_KEYS),
             ("[brake]", BRAKE_KEYS),
             ("[track]", TRACK_KEYS),
+            ("[ground]", GROUND_KEYS),
         ];
         let rows: Vec<&str> = readme.lines().filter(|l| l.starts_with("| `[")).collect();
         for (section, keys) in sections {

@@ -62,7 +62,6 @@ use crate::io::lms2xx_serial::{Lms2xxConfig, Lms2xxDriver};
 use crate::io::record::{scan_channel, ScanChannel};
 use crate::perception::camera::registration::Camera;
 use crate::perception::detect::DetectConfig;
-use crate::perception::ground::memory::GroundMemoryParams;
 use crate::perception::ground::KnownGround;
 use crate::perception::pose::PoseParams;
 use crate::sync::queue::DropOldestQueue;
@@ -807,7 +806,7 @@ pub fn pipeline_params(cfg: &RunConfig) -> PipelineParams {
                 class_alpha: cfg.track.class_alpha,
                 ..TrackParams::default()
             },
-            ground_memory: Some(GroundMemoryParams::default()),
+            ground_memory: cfg.ground.params(),
         },
         lasers: cfg
             .lasers
