@@ -783,18 +783,65 @@ pub fn lshape_points(points: &[[f32; 2]], step_deg: f32) -> Option<f32> {
     const D0: f32 = 0.01;
     let score_at = |a: f32| -> f32 {
         let (c, s) = (libm::cosf(a), libm::sinf(a));
-        let (u0, u1, w0, w1) = extent(points.iter().map(|&[x, y]| (x, y)), c, s);
-        let mut score = 0.0f32;
-        for &[x, y] in points {
+        let (u0, u1, w0, w1) = extent_lanes(points, c, s);
+        let term = |[x, y]: [f32; 2]| -> f32 {
             let u = x * c + y * s;
             let w = -x * s + y * c;
             let d1 = (u - u0).min(u1 - u);
             let d2 = (w - w0).min(w1 - w);
-            score += 1.0 / d1.min(d2).max(D0);
+            1.0 / d1.min(d2).max(D0)
+        };
+        // Four points' terms side by side (independent, so they can share vector
+        // registers), summed in point order: the same f32 sum, bit for bit.
+        let mut score = 0.0f32;
+        let mut quads = points.chunks_exact(LANES);
+        for q in &mut quads {
+            let t: [f32; LANES] = core::array::from_fn(|l| term(q[l]));
+            for v in t {
+                score += v;
+            }
+        }
+        for &p in quads.remainder() {
+            score += term(p);
         }
         score
     };
     best_heading(step_deg, 6, score_at)
+}
+
+/// Lanes of [`lshape_points`]' per-heading loops.
+const LANES: usize = 4;
+
+/// [`extent`] of `points`, with the minima and maxima kept per lane of four points and then
+/// combined. Minimum and maximum do not depend on the order of their operands except for
+/// the sign of a zero (and a NaN, which both ignore), so each bound equals `extent`'s up to
+/// that sign; [`lshape_points`] only subtracts the bounds from projections no smaller
+/// (larger) than them and clamps the difference to at least 0.01 m, where ±0 agree. Not for
+/// a rectangle's centre, whose zero sign would show.
+fn extent_lanes(points: &[[f32; 2]], c: f32, s: f32) -> (f32, f32, f32, f32) {
+    let mut lo = [[f32::INFINITY; LANES]; 2];
+    let mut hi = [[f32::NEG_INFINITY; LANES]; 2];
+    let mut quads = points.chunks_exact(LANES);
+    for q in &mut quads {
+        for l in 0..LANES {
+            let [x, y] = q[l];
+            let u = x * c + y * s;
+            let w = -x * s + y * c;
+            lo[0][l] = lo[0][l].min(u);
+            hi[0][l] = hi[0][l].max(u);
+            lo[1][l] = lo[1][l].min(w);
+            hi[1][l] = hi[1][l].max(w);
+        }
+    }
+    let (mut u0, mut u1, mut w0, mut w1) =
+        extent(quads.remainder().iter().map(|&[x, y]| (x, y)), c, s);
+    for l in 0..LANES {
+        u0 = u0.min(lo[0][l]);
+        u1 = u1.max(hi[0][l]);
+        w0 = w0.min(lo[1][l]);
+        w1 = w1.max(hi[1][l]);
+    }
+    (u0, u1, w0, w1)
 }
 
 /// The rectangle of heading `angle` (rad) holding `points`, each side pushed out by `pad`
@@ -1415,6 +1462,66 @@ mod tests {
         pts.push([p[0] - 0.6, p[1] + 0.5]);
         let h = lshape_points(&pts, 3.0).unwrap();
         assert!(angle_diff_mod_half_pi(h, yaw) < 1.0f32.to_radians(), "{h}");
+    }
+
+    /// `lshape_points` as it was before its loops ran in lanes: one point at a time.
+    fn lshape_points_one_by_one(points: &[[f32; 2]], step_deg: f32) -> Option<f32> {
+        if points.len() < 3 || step_deg.is_nan() || step_deg <= 0.0 || step_deg > 90.0 {
+            return None;
+        }
+        let score_at = |a: f32| -> f32 {
+            let (c, s) = (libm::cosf(a), libm::sinf(a));
+            let (u0, u1, w0, w1) = extent(points.iter().map(|&[x, y]| (x, y)), c, s);
+            let mut score = 0.0f32;
+            for &[x, y] in points {
+                let u = x * c + y * s;
+                let w = -x * s + y * c;
+                let d1 = (u - u0).min(u1 - u);
+                let d2 = (w - w0).min(w1 - w);
+                score += 1.0 / d1.min(d2).max(0.01);
+            }
+            score
+        };
+        best_heading(step_deg, 6, score_at)
+    }
+
+    #[test]
+    fn point_search_in_lanes_equals_the_point_by_point_search() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for case in 0..600 {
+            let n = 3 + case % 70;
+            let (cx, cy) = (next() * 40.0 - 20.0, next() * 40.0 - 20.0);
+            let (len, wid, yaw) = (0.3 + next() * 5.0, 0.2 + next() * 2.0, next() * 3.2 - 1.6);
+            let pts: Vec<[f32; 2]> = (0..n)
+                .map(|i| {
+                    let (u, w) = match (case + i) % 4 {
+                        0 => (next() * len, 0.0),
+                        1 => (0.0, next() * wid),
+                        _ => (next() * len, next() * wid),
+                    };
+                    let (c, s) = (yaw.cos(), yaw.sin());
+                    let p = [cx + u * c - w * s, cy + u * s + w * c];
+                    // Some returns exactly on an axis or at the origin (zero projections).
+                    match i % 11 {
+                        3 => [0.0, p[1]],
+                        7 => [-0.0, 0.0],
+                        9 if i > 0 => [p[0], p[0]],
+                        _ => p,
+                    }
+                })
+                .collect();
+            for step in [3.0f32, 7.5, 90.0] {
+                let a = lshape_points(&pts, step).map(f32::to_bits);
+                let b = lshape_points_one_by_one(&pts, step).map(f32::to_bits);
+                assert_eq!(a, b, "case {case}, {n} points, step {step}");
+            }
+        }
     }
 
     #[test]
