@@ -1958,7 +1958,14 @@ impl<'a> Detector<'a> {
         let (r_lo, c_lo) = (r0 as isize - h as isize, c0 as isize - h as isize);
         let mut todo = [0u32; W];
         let mut own = [0u32; W];
+        // The window's rows are one stretch of cell indices: cells outside it are passed
+        // over before their label is read or their row divided out.
+        let ny = geom.ny();
+        let rows = r_lo.max(0) as usize * ny..(r_lo + n as isize) as usize * ny;
         for &i in &self.stack[start..end] {
+            if !rows.contains(&(i as usize)) {
+                continue;
+            }
             let l = self.labels[i as usize];
             if l != label && piece.is_none_or(|(p, _)| l != p) {
                 continue;
