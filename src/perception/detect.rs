@@ -803,11 +803,6 @@ pub struct Detector<'a> {
     ground_from: usize,
     /// Points the occupancy pass listed (the frame's, up to `n_points`).
     n_listed: usize,
-    /// Runs of consecutive obstacle points of one cluster, recorded by the cluster
-    /// statistics into the free union–find buffer (`parent`, as `start, end, cluster`
-    /// triples of positions in `point_order`); `None` when they were not recorded for this
-    /// frame's labels or did not fit. See [`Detector::refit_boxes`].
-    point_runs: Option<usize>,
 }
 
 impl<'a> Detector<'a> {
@@ -880,7 +875,6 @@ impl<'a> Detector<'a> {
             n_obstacle: 0,
             ground_from: 0,
             n_listed: 0,
-            point_runs: None,
         })
     }
 
@@ -965,7 +959,6 @@ impl<'a> Detector<'a> {
         let n = points.len().min(self.point_cell.len());
         self.n_points = n;
         (self.n_obstacle, self.ground_from, self.n_listed) = (0, 0, 0);
-        self.point_runs = None;
         self.stats.truncated_points = (points.len() - n) as u32;
         // The ground lattice is measured straight from the points (no column table).
         let geom = *self.grid.geometry();
@@ -1056,7 +1049,6 @@ impl<'a> Detector<'a> {
         self.stats.overhang_points += overhang_points;
         self.stats.obstacle_points += obstacle_points;
         (self.n_obstacle, self.ground_from, self.n_listed) = (front, back, n);
-        self.point_runs = None;
         if self.cfg.clearance_m.is_finite() && self.cut_overhang_cells() {
             self.cut_overhang_points(points);
         }
@@ -1221,19 +1213,7 @@ impl<'a> Detector<'a> {
         let mut cur = ClusterAcc::EMPTY;
         let mut cur_idx = usize::MAX;
         let point_cell = &*self.point_cell;
-        // Where the loop switches clusters, the run of the last one is recorded (the
-        // union–find buffer is free until the next labelling): the box refit then visits
-        // only the runs of the clusters it fits, not every obstacle point.
-        let runs = &mut *self.parent;
-        let (mut n_runs, mut run_start) = (0usize, 0usize);
-        let mut record = |start: usize, end: usize, idx: usize| {
-            if let Some(r) = runs.get_mut(3 * n_runs..3 * n_runs + 3) {
-                r.copy_from_slice(&[start as u32, end as u32, idx as u32]);
-            }
-            n_runs += 1;
-        };
-        let n_obstacle = self.n_obstacle;
-        for (j, &i) in self.point_order[..n_obstacle].iter().enumerate() {
+        for &i in &self.point_order[..self.n_obstacle] {
             let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get(i as usize)) else {
                 continue;
             };
@@ -1248,9 +1228,7 @@ impl<'a> Detector<'a> {
             if idx != cur_idx {
                 if let Some(acc) = clusters.get_mut(cur_idx) {
                     *acc = cur;
-                    record(run_start, j, cur_idx);
                 }
-                run_start = j;
                 cur = clusters[idx];
                 cur_idx = idx;
                 // A cluster's first point always switches to it: its origin is set here,
@@ -1263,9 +1241,7 @@ impl<'a> Detector<'a> {
         }
         if let Some(acc) = clusters.get_mut(cur_idx) {
             *acc = cur;
-            record(run_start, n_obstacle, cur_idx);
         }
-        self.point_runs = (3 * n_runs <= self.parent.len()).then_some(n_runs);
     }
 
     /// The occupied cells of every cluster, grouped by label in row-major order (a counting
@@ -2247,52 +2223,28 @@ impl<'a> Detector<'a> {
         let (fit_seen, fit_taken) = (&mut self.fit_seen, &mut self.fit_taken);
         let (fit_stride, box_points) = (&self.fit_stride, &mut *self.box_points);
         let point_cell = &*self.point_cell;
-        let order = &self.point_order[..self.n_obstacle];
-        // The points of one cluster, in frame order, take every stride-th into its slot.
-        let mut take = |s: usize, p: &Point| {
+        for &i in &self.point_order[..self.n_obstacle] {
+            let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get(i as usize)) else {
+                continue;
+            };
+            if *c & NOT_OBSTACLE != 0 {
+                continue; // cut as an overhang
+            }
+            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
+            if l == NO_LABEL {
+                continue;
+            }
+            let slot = fit_slot.get(l as usize - 1).copied().unwrap_or(NO_SLOT);
+            let s = slot as usize;
+            if s >= m {
+                continue;
+            }
             let seen = fit_seen[s];
             fit_seen[s] = seen + 1;
             let taken = fit_taken[s] as usize;
             if seen.is_multiple_of(fit_stride[s]) && taken < kcap {
                 box_points[s * kcap + taken] = [p.x, p.y];
                 fit_taken[s] += 1;
-            }
-        };
-        // An obstacle point of cluster `l` (1-based) that the statistics counted.
-        let point_of = |i: u32| -> Option<(&Point, u16)> {
-            let (p, c) = (points.get(i as usize)?, point_cell.get(i as usize)?);
-            if *c & NOT_OBSTACLE != 0 {
-                return None; // cut as an overhang
-            }
-            let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
-            (l != NO_LABEL && l as usize <= k).then_some((p, l))
-        };
-        if let Some(n_runs) = self.point_runs {
-            // Only the runs of the fitted clusters (recorded by the statistics, in frame
-            // order): the same points in the same order as the pass over all of them below.
-            for r in self.parent[..3 * n_runs].chunks_exact(3) {
-                let (a, b, idx) = (r[0] as usize, r[1] as usize, r[2] as usize);
-                let s = fit_slot.get(idx).copied().unwrap_or(NO_SLOT) as usize;
-                if s >= m {
-                    continue;
-                }
-                for &i in order.get(a..b).unwrap_or_default() {
-                    if let Some((p, l)) = point_of(i) {
-                        if l as usize == idx + 1 {
-                            take(s, p);
-                        }
-                    }
-                }
-            }
-        } else {
-            for &i in order {
-                let Some((p, l)) = point_of(i) else {
-                    continue;
-                };
-                let s = fit_slot.get(l as usize - 1).copied().unwrap_or(NO_SLOT) as usize;
-                if s < m {
-                    take(s, p);
-                }
             }
         }
         let profile = self.profile();
