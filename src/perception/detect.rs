@@ -2223,7 +2223,16 @@ impl<'a> Detector<'a> {
         let (fit_seen, fit_taken) = (&mut self.fit_seen, &mut self.fit_taken);
         let (fit_stride, box_points) = (&self.fit_stride, &mut *self.box_points);
         let point_cell = &*self.point_cell;
+        // The fitted clusters' points still to come: the statistics counted each cluster's
+        // points under the same tests as below, so once all are seen the pass can stop.
+        let mut remaining: usize = (self.fit_slot[..k].iter().zip(&self.clusters[..k]))
+            .filter(|(&slot, _)| (slot as usize) < m)
+            .map(|(_, acc)| acc.n as usize)
+            .sum();
         for &i in &self.point_order[..self.n_obstacle] {
+            if remaining == 0 {
+                break;
+            }
             let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get(i as usize)) else {
                 continue;
             };
@@ -2231,14 +2240,15 @@ impl<'a> Detector<'a> {
                 continue; // cut as an overhang
             }
             let l = labels.get(*c as usize).copied().unwrap_or(NO_LABEL);
-            if l == NO_LABEL {
-                continue;
+            if l == NO_LABEL || l as usize > k {
+                continue; // as the statistics
             }
             let slot = fit_slot.get(l as usize - 1).copied().unwrap_or(NO_SLOT);
             let s = slot as usize;
             if s >= m {
                 continue;
             }
+            remaining = remaining.wrapping_sub(1); // never below 0 (else: no early stop)
             let seen = fit_seen[s];
             fit_seen[s] = seen + 1;
             let taken = fit_taken[s] as usize;
