@@ -226,6 +226,21 @@ struct Args {
     /// `0.4,0.05` is the rule before).
     #[arg(long, value_parser = parse_rule)]
     decision_rule: Option<[f32; 2]>,
+    /// Perturbation: the sensor mounted pitched and rolled by PITCH_DEG,ROLL_DEG (positive
+    /// pitch nose down, positive roll left side up); points and labels turn about the
+    /// sensor's origin (`perturb`). Also with `--proxy`.
+    #[arg(long, value_parser = super::perturb::parse_tilt, allow_hyphen_values = true)]
+    tilt: Option<(f32, f32)>,
+    /// Perturbation: Gaussian noise of this σ (m) along each return's ray (seeded).
+    #[arg(long, value_parser = super::perturb::parse_noise)]
+    range_noise: Option<f32>,
+    /// Perturbation: drop this share of the returns, in runs of RUN azimuth steps of one
+    /// scan line (default 1; seeded): SHARE[,RUN].
+    #[arg(long, value_parser = super::perturb::parse_dropout)]
+    dropout: Option<(f32, u32)>,
+    /// Seed of `--range-noise` and `--dropout`.
+    #[arg(long, default_value_t = 2026)]
+    perturb_seed: u64,
 }
 
 /// Parse `MIN_BETP,MIN_MARGIN`: two numbers in 0..=1.
@@ -884,6 +899,7 @@ fn proxy(
     cfg: DetectConfig,
     a: &Args,
     n: usize,
+    perturb: super::perturb::Perturb,
 ) -> anyhow::Result<ExitCode> {
     use super::eval_proxy as p;
     if n == 0 {
@@ -923,6 +939,7 @@ fn proxy(
                 None => bail!("--proxy-side: `{name}` is none of {}", p::SIDES.join(", ")),
             },
         },
+        perturb,
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);
@@ -1042,6 +1059,48 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         for f in &mut frames {
             if f.source != "argoverse2" {
                 f.points = keep_rings(&f.points, a.keep_rings);
+            }
+        }
+    }
+    let perturb = super::perturb::Perturb {
+        tilt: a.tilt.unwrap_or((0.0, 0.0)),
+        range_noise_m: a.range_noise.unwrap_or(0.0),
+        dropout: a.dropout.unwrap_or((0.0, 1)),
+        seed: a.perturb_seed,
+    };
+    // The labelled frames perturbed in their own frame (before `--z-offset`); the proxy
+    // perturbs each case as it scores it, on cases drawn from the frames as recorded.
+    if a.proxy.is_none() && !perturb.is_identity() {
+        for (k, f) in frames.iter_mut().enumerate() {
+            let o = super::perturb::sensor_origin(f.source);
+            let (el, az, _) = super::eval_proxy::host_sensor(f.source);
+            let rings = if f.source == "argoverse2" {
+                1
+            } else {
+                a.keep_rings
+            };
+            let steps = (el * rings as f32, az);
+            // Dropout and noise first; the tilt then turns points and labels together. The
+            // upright box around a turned one also holds ground returns below its low
+            // corners, so whether an object is scored is judged on its own box before the
+            // turn (the points in it are the points in the turned box): a label whose box
+            // holds fewer than `--min-points` is not scored (class `other`), as untilted.
+            let untilted = super::perturb::Perturb {
+                tilt: (0.0, 0.0),
+                ..perturb
+            };
+            untilted.points(&mut f.points, o, steps, k as u64);
+            let counts: Vec<usize> = f.labels.iter().map(|l| l.count_inside(&f.points)).collect();
+            let turn = super::perturb::Perturb {
+                tilt: perturb.tilt,
+                ..super::perturb::Perturb::default()
+            };
+            turn.points(&mut f.points, o, steps, k as u64);
+            for (l, n) in f.labels.iter_mut().zip(counts) {
+                turn.label(l, o);
+                if l.class.is_scored() && n < a.min_points {
+                    l.class = dataset::Class::Other;
+                }
             }
         }
     }
@@ -1192,7 +1251,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         cfg.clearance_m = f32::INFINITY;
     }
     if let Some(n) = a.proxy {
-        return proxy(&frames, &proxy_peds, reference, cfg, &a, n);
+        return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);
     }
     let classifier = urban_classifier(a.urban_weights.as_deref(), a.decision_rule)?;
     let variants = evaluate_with(

@@ -598,6 +598,10 @@ pub struct ProxyOptions {
     /// Only this side of the neighbour (index in [`SIDES`]; `--proxy-side`); `None`: left,
     /// right or in front, drawn.
     pub side: Option<usize>,
+    /// Tilt, range noise and dropout applied to each case's points and labels when it is
+    /// scored (`--tilt`, `--range-noise`, `--dropout`; [`super::perturb`]); the cases are drawn
+    /// on the frames as recorded, so they are the same with and without it.
+    pub perturb: super::perturb::Perturb,
 }
 
 impl ProxyOptions {
@@ -1187,53 +1191,81 @@ pub fn score_cases(
     classifier: Classifier,
 ) -> anyhow::Result<ProxyScores> {
     let mut det = detector(cfg, storage, Some(classifier))?;
+    let hosts: Vec<Host> = frames.iter().map(|f| make_host(f, opts)).collect();
+    let pt = opts.perturb;
+    // The sensor's origin and angular grid a case's perturbation works in: the target's
+    // when the case is re-sampled, else the host's.
+    let sensor_of = |case: &Case| match case.target {
+        Some(pose) => {
+            let t = &TARGET_SENSORS[pose.sensor];
+            ([0.0, 0.0, pose.z], (t.el_step_deg, t.az_step_deg))
+        }
+        None => {
+            let h = &hosts[case.frame];
+            ([0.0, 0.0, h.sensor_z], h.steps)
+        }
+    };
     // Kept obstacles of each host alone.
     let mut base = vec![0usize; frames.len()];
     for (k, f) in frames.iter().enumerate() {
-        base[k] = det
-            .process(&f.points)
-            .iter()
-            .filter(|o| o.verdict.keep)
-            .count();
+        let mut pts = f.points.clone();
+        let h = &hosts[k];
+        pt.points(&mut pts, [0.0, 0.0, h.sensor_z], h.steps, k as u64);
+        base[k] = det.process(&pts).iter().filter(|o| o.verdict.keep).count();
     }
-    let hosts: Vec<Host> = frames.iter().map(|f| make_host(f, opts)).collect();
     let mut out: ProxyScores = Vec::new();
-    for case in cases {
+    for (ci, case) in cases.iter().enumerate() {
         let f = &frames[case.frame];
+        let (origin, steps) = sensor_of(case);
+        let stream = (1 << 32) | ci as u64;
         // Re-sampled as a target sensor, the host alone is that case's own.
         let host_alone = case.target.map(|pose| {
-            let (pts, _) =
+            let (mut pts, _) =
                 proxy_sensor::resample(&f.points, 0.5 * hosts[case.frame].steps.0, None, &pose);
+            pt.points(&mut pts, origin, steps, stream);
             det.process(&pts).iter().filter(|o| o.verdict.keep).count()
         });
-        let (pts, ped_returns) = build(case, f, &hosts[case.frame], peds);
-        let host_points = pts.len() - ped_returns;
+        let (mut pts, ped_returns) = build(case, f, &hosts[case.frame], peds);
+        let mut host_points = pts.len() - ped_returns;
+        if !pt.is_identity() {
+            // The pedestrian's returns come last (`build`): perturbed on their own (the
+            // same dropout runs, the noise drawn on from the host's), so the host's count
+            // stays known.
+            let mut ped_pts = pts.split_off(host_points);
+            pt.points_from(&mut pts, origin, steps, stream, 0);
+            pt.points_from(&mut ped_pts, origin, steps, stream, host_points as u64);
+            host_points = pts.len();
+            pts.extend(ped_pts);
+        }
+        let mut labels: Vec<Labelled> = std::iter::once(case.label)
+            .chain(case.neighbour.label())
+            .collect();
+        labels.iter_mut().for_each(|l| pt.label(l, origin));
         let frame = LabelledFrame {
             name: f.name.clone(),
             source: f.source,
             points: pts,
-            labels: std::iter::once(case.label)
-                .chain(case.neighbour.label())
-                .collect(),
+            labels,
         };
+        let case_label = frame.labels[0];
         det.process(&frame.points);
         let kept: Vec<&Obstacle> = det.obstacles().iter().filter(|o| o.verdict.keep).collect();
         let m = match_objects(&frame.labels, &kept);
         let ped = m[0].is_some();
         let neighbour = m.get(1).is_some_and(|x| x.is_some());
         let grown = Labelled {
-            size: [case.label.size[0] + 0.6, case.label.size[1] + 0.6, 100.0],
-            ..case.label
+            size: [case_label.size[0] + 0.6, case_label.size[1] + 0.6, 100.0],
+            ..case_label
         };
         let on_ped = kept
             .iter()
-            .filter(|o| grown.contains(&Point::new(o.bbox.x, o.bbox.y, case.label.center[2], 0.0)))
+            .filter(|o| grown.contains(&Point::new(o.bbox.x, o.bbox.y, case_label.center[2], 0.0)))
             .count();
         let lost_at = if ped {
             None
         } else {
             let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
-            Some(miss_stage_of(&frame, &det, &case.label, &taken).0)
+            Some(miss_stage_of(&frame, &det, &case_label, &taken).0)
         };
         let r = CaseResult {
             ped,
@@ -1252,7 +1284,7 @@ pub fn score_cases(
         };
         if let (Some(v), Some(_)) = (verbose, lost_at) {
             let taken: Vec<u16> = m.iter().flatten().map(|&j| kept[j].cluster).collect();
-            let (_, note) = miss_stage(&frame, &det, &case.label, &taken);
+            let (_, note) = miss_stage(&frame, &det, &case_label, &taken);
             println!(
                 "{v:<12} proxy miss: {note}; {}",
                 body_note(case, &frame, &det, host_points)
@@ -1269,8 +1301,8 @@ pub fn score_cases(
                 peds[case.ped].name,
                 case.neighbour.kind(),
                 case.gap,
-                case.label.center[0],
-                case.label.center[1],
+                case_label.center[0],
+                case_label.center[1],
                 case.range,
                 if ped { "found" } else { "missed" },
                 if !r.has_neighbour { "-" } else if neighbour { "found" } else { "missed" },
@@ -1322,7 +1354,7 @@ fn body_note(case: &Case, frame: &LabelledFrame, det: &Detector<'_>, host_points
         });
     let ground = det
         .geometry()
-        .cell_index(case.label.center[0], case.label.center[1])
+        .cell_index(frame.labels[0].center[0], frame.labels[0].center[1])
         .and_then(|c| det.ground().ground_height(c))
         .map(|g| format!("{:+.2} m", g - case.ground_z))
         .unwrap_or_else(|| "none".into());
@@ -1466,6 +1498,7 @@ mod tests {
             beside: None,
             gap_m: None,
             side: None,
+            perturb: super::super::perturb::Perturb::default(),
         };
         let host = make_host(&frame, &opts);
         let label = Labelled {

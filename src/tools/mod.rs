@@ -13,6 +13,7 @@ pub mod eval_proxy;
 pub mod ground_eval;
 pub mod logger;
 pub mod memory_map;
+pub mod perturb;
 pub mod proxy_sensor;
 pub mod recording;
 pub mod replay;
