@@ -122,6 +122,18 @@ pub struct DetectConfig {
     /// not read them (default false: they are computed only without a classifier — the
     /// training program reads them — or for a network whose feature mask selects one).
     pub face_values_always: bool,
+    /// How far below the ROI's `z_min` the crop reaches (m; 0: not at all). The height band
+    /// (64 voxels from `z_min`) is fixed in the sensor's frame, but a mount pitched or rolled
+    /// by θ sees the ground at range r lower by r·sin θ: at 2.5 m up and 3°, the ground at
+    /// the ±20 m ROI's far corner (31 m with the margin) lies at −4.1 m, below the default
+    /// −3.2 m. With this, the returns down to `z_min − ground_band_m` are binned and the
+    /// ground is segmented on them; when the lowest ground found lies below `z_min`, the
+    /// height voxels start there for that frame (the band follows the ground down, its
+    /// 0.1 m voxels kept; its top comes down as far). 2 m holds the ground at 31 m for
+    /// tilts up to 3.7°. Default 0 (off): on KITTI the widened crop takes in a few returns
+    /// 1.5–4 m below the road (6 in 000000), which lower their patches and, as the lowest
+    /// ground, the whole band; measured in README "Tilted mounts … (session 11)".
+    pub ground_band_m: f32,
 }
 
 impl Default for DetectConfig {
@@ -149,6 +161,7 @@ impl Default for DetectConfig {
             closed_image: false,
             face_min_length_m: crate::perception::features::FACE_MIN_LENGTH_M,
             face_values_always: false,
+            ground_band_m: 0.0,
         }
     }
 }
@@ -815,7 +828,8 @@ impl<'a> Detector<'a> {
         // Validate the ROI itself first, then widen it by the margin the budget allows.
         GridGeometry::new(cfg.roi, cfg.cell_m, cfg.z_cell_m).map_err(DetectError::Grid)?;
         let geom = GridGeometry::new(grid_roi(&cfg), cfg.cell_m, cfg.z_cell_m)
-            .map_err(DetectError::Grid)?;
+            .map_err(DetectError::Grid)?
+            .with_z_origin(cfg.roi.z_min);
         let n = geom.len();
         let short = bufs.cell_points.len() < n
             || bufs.cell_bits.len() < n
@@ -977,6 +991,16 @@ impl<'a> Detector<'a> {
             .ground
             .segment_binned(self.grid.geometry(), &self.cfg.ground)
             .unwrap_or_default();
+        // The height band follows a ground found below it (`DetectConfig::ground_band_m`).
+        let z_min = self.cfg.roi.z_min;
+        let z0 = if self.cfg.ground_band_m > 0.0 {
+            self.ground
+                .lowest_ground(self.grid.geometry())
+                .map_or(z_min, |g| g.min(z_min).max(z_min - self.cfg.ground_band_m))
+        } else {
+            z_min
+        };
+        self.grid = self.grid.with_z_origin(z0);
     }
 
     /// Stage 4a: obstacle points and the top-view occupancy image.
@@ -2523,11 +2547,17 @@ fn grid_roi(cfg: &DetectConfig) -> Roi {
     let m = want
         .min(libm::floorf(spare_x * 0.5) * c)
         .min(libm::floorf(spare_y * 0.5) * c);
+    let below = if cfg.ground_band_m.is_finite() {
+        cfg.ground_band_m.max(0.0)
+    } else {
+        0.0
+    };
     Roi {
         x_min: r.x_min - m,
         x_max: r.x_max + m,
         y_min: r.y_min - m,
         y_max: r.y_max + m,
+        z_min: r.z_min - below,
         ..r
     }
 }

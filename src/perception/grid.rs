@@ -86,6 +86,9 @@ pub struct GridGeometry {
     z_cell_m: f32,
     inv_cell: f32,
     inv_z_cell: f32,
+    /// Bottom of height voxel 0 (m): the ROI's `z_min` unless moved
+    /// ([`GridGeometry::with_z_origin`]).
+    z0: f32,
     ix0: i32,
     iy0: i32,
     nx: usize,
@@ -137,6 +140,7 @@ impl GridGeometry {
             z_cell_m,
             inv_cell: 1.0 / cell_m,
             inv_z_cell: 1.0 / z_cell_m,
+            z0: roi.z_min,
             ix0,
             iy0,
             nx,
@@ -240,10 +244,26 @@ impl GridGeometry {
         )
     }
 
-    /// Height voxel of `z`, `None` outside `[z_min, z_min + 64·z_cell)`.
+    /// The geometry with its height voxels starting at `z0` (m) instead (the crop is the
+    /// ROI's still): the detector moves them down to the lowest ground of a frame whose
+    /// ground lies below the band (`DetectConfig::ground_band_m`).
+    pub fn with_z_origin(self, z0: f32) -> Self {
+        Self {
+            z0: if z0.is_finite() { z0 } else { self.z0 },
+            ..self
+        }
+    }
+
+    /// Bottom of height voxel 0 (m).
+    pub fn z_origin(&self) -> f32 {
+        self.z0
+    }
+
+    /// Height voxel of `z`, `None` outside `[z0, z0 + 64·z_cell)` (`z0` the ROI's `z_min`
+    /// unless moved, [`GridGeometry::with_z_origin`]).
     #[inline]
     pub fn z_level(&self, z: f32) -> Option<u32> {
-        let l = (z - self.roi.z_min) * self.inv_z_cell;
+        let l = (z - self.z0) * self.inv_z_cell;
         // Negative and NaN fail the first test; truncation is floor for l ≥ 0.
         if !(l >= 0.0 && l < GRID_Z_LEVELS as f32) {
             return None;
@@ -266,7 +286,7 @@ impl GridGeometry {
     /// Bottom height (m) of height voxel `level`.
     #[inline]
     pub fn z_of_level(&self, level: u32) -> f32 {
-        self.roi.z_min + level as f32 * self.z_cell_m
+        self.z0 + level as f32 * self.z_cell_m
     }
 }
 
@@ -460,6 +480,21 @@ impl<'a> VoxelGrid<'a> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn height_voxels_follow_a_moved_origin() {
+        let g = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        assert_eq!(g.z_origin(), Roi::default().z_min);
+        let m = g.with_z_origin(-4.0);
+        assert_eq!(m.z_level(-3.95), Some(0));
+        assert_eq!(g.z_level(-3.95), None);
+        assert!((m.z_of_level(10) - -3.0).abs() < 1e-6);
+        assert_eq!(m.z_level(-4.0 + 6.45), None);
+        // A non-finite origin keeps the one before; the crop (the ROI) is not moved.
+        assert_eq!(m.with_z_origin(f32::NAN).z_origin(), -4.0);
+        assert_eq!(m.roi(), g.roi());
+    }
+
     use super::*;
 
     #[test]

@@ -238,6 +238,11 @@ struct Args {
     /// scan line (default 1; seeded): SHARE[,RUN].
     #[arg(long, value_parser = super::perturb::parse_dropout)]
     dropout: Option<(f32, u32)>,
+    /// How far below the height band's floor the crop reaches and the band may follow a
+    /// ground found there (m; `DetectConfig::ground_band_m`, default 0: the fixed band; an
+    /// experiment, off by default).
+    #[arg(long)]
+    ground_band: Option<f32>,
     /// Seed of `--range-noise` and `--dropout`.
     #[arg(long, default_value_t = 2026)]
     perturb_seed: u64,
@@ -1249,6 +1254,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;
+    }
+    if let Some(v) = a.ground_band {
+        if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+            bail!("--ground-band must be a number of m in 0..=10");
+        }
+        cfg.ground_band_m = v;
     }
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);

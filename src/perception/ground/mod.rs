@@ -646,6 +646,50 @@ impl<'a> GroundMap<'a> {
     /// segmentation, none when no ground was found anywhere. `heights().get(cell)` is
     /// `ground_height(cell)` as one slice look-up (for per-point loops).
     #[inline]
+    /// The lowest ground of the last segmentation on `geom` (m): the least-squares plane
+    /// through the ground patches' lowest points at the grid's lowest corner (a tilted
+    /// mount's ground is a plane in the sensor's frame), never below the lowest ground
+    /// measurement. A plane, not the lowest patch: a lone return metres below the road
+    /// makes its patch a pit. `None` when it found no ground. One pass over the patches,
+    /// computed only when asked.
+    pub fn lowest_ground(&self, geom: &GridGeometry) -> Option<f32> {
+        if !self.any_ground {
+            return None;
+        }
+        let (pk, pny) = (self.pk, self.pny);
+        let mut lowest = f32::INFINITY;
+        let mut m = [0.0f64; 9]; // n, Σx, Σy, Σz, Σxx, Σxy, Σyy, Σxz, Σyz
+        let half = (pk as f32 - 1.0) * 0.5;
+        let patches = self.patches.get(..self.pnx * pny)?;
+        for (k, p) in patches.iter().enumerate().filter(|(_, p)| p.ground) {
+            lowest = fmin(lowest, p.low);
+            let (x, y) = geom.rc_center((k / pny * pk) as f32 + half, (k % pny * pk) as f32 + half);
+            let (x, y, z) = (f64::from(x), f64::from(y), f64::from(p.low));
+            for (v, d) in m
+                .iter_mut()
+                .zip([1.0, x, y, z, x * x, x * y, y * y, x * z, y * z])
+            {
+                *v += d;
+            }
+        }
+        let low = match plane_fit(&m) {
+            Some((a, b, c)) => {
+                let (x0, y0) = geom.rc_center(-0.5, -0.5);
+                let (x1, y1) = geom.rc_center(geom.nx() as f32 - 0.5, geom.ny() as f32 - 0.5);
+                let (x0, y0, x1, y1) = (f64::from(x0), f64::from(y0), f64::from(x1), f64::from(y1));
+                let corner = [(x0, y0), (x0, y1), (x1, y0), (x1, y1)]
+                    .iter()
+                    .map(|&(x, y)| a * x + b * y + c)
+                    .fold(f64::INFINITY, f64::min);
+                fmax(corner as f32, lowest)
+            }
+            None => lowest,
+        };
+        low.is_finite().then_some(low)
+    }
+
+    /// The estimated ground height of every cell, indexed as the grid's cells; empty when
+    /// the last segmentation found no ground.
     pub fn heights(&self) -> &[GroundCell] {
         if !self.any_ground {
             return &[];
@@ -750,8 +794,65 @@ struct Lattice {
     ny: usize,
 }
 
+/// The plane z = a·x + b·y + c through the sums `m` (n, Σx, Σy, Σz, Σxx, Σxy, Σyy, Σxz,
+/// Σyz) by least squares, solved about the centroid; `None` when degenerate or fewer than
+/// three points.
+fn plane_fit(m: &[f64; 9]) -> Option<(f64, f64, f64)> {
+    let n = m[0];
+    if n < 3.0 {
+        return None;
+    }
+    let (mx, my, mz) = (m[1] / n, m[2] / n, m[3] / n);
+    let sxx = m[4] / n - mx * mx;
+    let sxy = m[5] / n - mx * my;
+    let syy = m[6] / n - my * my;
+    let sxz = m[7] / n - mx * mz;
+    let syz = m[8] / n - my * mz;
+    let det = sxx * syy - sxy * sxy;
+    if !(det.is_finite() && det > 1e-9) {
+        return None;
+    }
+    let a = (sxz * syy - syz * sxy) / det;
+    let b = (syz * sxx - sxz * sxy) / det;
+    let c = mz - a * mx - b * my;
+    (a.is_finite() && b.is_finite() && c.is_finite()).then_some((a, b, c))
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn plane_fit_recovers_a_tilted_plane() {
+        let mut m = [0.0f64; 9];
+        for i in 0..20 {
+            for j in 0..15 {
+                let (x, y) = (i as f64 - 3.0, j as f64 * 0.7 - 5.0);
+                let z = 0.05 * x - 0.03 * y - 1.7;
+                for (v, d) in m
+                    .iter_mut()
+                    .zip([1.0, x, y, z, x * x, x * y, y * y, x * z, y * z])
+                {
+                    *v += d;
+                }
+            }
+        }
+        let (a, b, c) = plane_fit(&m).unwrap();
+        assert!((a - 0.05).abs() < 1e-9 && (b + 0.03).abs() < 1e-9 && (c + 1.7).abs() < 1e-9);
+        // Collinear points (and fewer than three) give no plane.
+        let mut line = [0.0f64; 9];
+        for i in 0..10 {
+            let (x, y, z) = (i as f64, 2.0 * i as f64, 0.0);
+            for (v, d) in line
+                .iter_mut()
+                .zip([1.0, x, y, z, x * x, x * y, y * y, x * z, y * z])
+            {
+                *v += d;
+            }
+        }
+        assert!(plane_fit(&line).is_none());
+        assert!(plane_fit(&[0.0; 9]).is_none());
+    }
+
     use super::envelope::{filter_line, Scratch};
     use super::markov::{forward_backward, phi, phi_fast};
     use super::*;
