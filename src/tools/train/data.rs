@@ -120,6 +120,10 @@ pub struct Views {
     pub per_cut_out: usize,
     /// [`View::reach_m`] of every view.
     pub reach_m: f32,
+    /// Views per detector cluster of KITTI and Argoverse 2 ([`detector_clusters`]: its
+    /// points, those inside its box above the ground margin, resampled as the cut-outs'
+    /// are); 0: none (the default — measured, not deployed).
+    pub per_cluster: usize,
 }
 
 impl Views {
@@ -127,11 +131,13 @@ impl Views {
     pub const DEFAULT: Views = Views {
         per_cut_out: VIEWS_PER_CUT_OUT,
         reach_m: VIEW_REACH_M,
+        per_cluster: 0,
     };
     /// No views.
     pub const NONE: Views = Views {
         per_cut_out: 0,
         reach_m: 0.0,
+        per_cluster: 0,
     };
     /// The same with at most `n` views per cut-out.
     pub fn at_most(self, n: usize) -> Views {
@@ -391,6 +397,7 @@ pub fn detector_clusters(
     group: impl Fn(&crate::tools::dataset::LabelledFrame) -> String,
     parked: &[Vec<bool>],
     augmented: bool,
+    views: Views,
     out: &mut Vec<Sample>,
 ) -> Result<()> {
     use crate::perception::detect::{DetectConfig, Detector, DetectorStorage};
@@ -466,10 +473,54 @@ pub fn detector_clusters(
                 from_detector: true,
                 augmented,
             });
+            if views.per_cluster > 0 && !augmented {
+                // The cluster's points: inside its box, above its ground plus the margin
+                // the cut-outs leave.
+                let b = &o.bbox;
+                let ground = b.z - b.height / 2.0;
+                let (c, s) = (b.yaw.cos(), b.yaw.sin());
+                let pts: Vec<Point> = f
+                    .points
+                    .iter()
+                    .filter(|p| {
+                        let (dx, dy) = (p.x - b.x, p.y - b.y);
+                        let u = c * dx + s * dy;
+                        let v = -s * dx + c * dy;
+                        u.abs() <= b.length / 2.0 + CLUSTER_VIEW_MARGIN_M
+                            && v.abs() <= b.width / 2.0 + CLUSTER_VIEW_MARGIN_M
+                            && p.z >= ground + GROUND_MARGIN_M
+                            && p.z <= ground + b.height + CLUSTER_VIEW_MARGIN_M
+                    })
+                    .copied()
+                    .collect();
+                if pts.len() >= MIN_POINTS {
+                    let g = group(f);
+                    let start = out.len();
+                    let seed = view_seed(&format!("{g}/cluster/{}", f.name), out.len());
+                    push_views(
+                        out,
+                        &pts,
+                        Some(ground),
+                        label,
+                        &g,
+                        f.source,
+                        Views {
+                            per_cut_out: views.per_cluster,
+                            ..views
+                        },
+                        seed,
+                    );
+                    out[start..].iter_mut().for_each(|s| s.from_detector = true);
+                }
+            }
         }
     }
     Ok(())
 }
+
+/// Margin (m) about a detector cluster's box within which its points are gathered for its
+/// resampled views (the box was fitted over them; half a cell keeps the outline's returns).
+pub const CLUSTER_VIEW_MARGIN_M: f32 = 0.05;
 
 /// The default data root: `../shared/data/lidar` beside the crate.
 pub fn default_root() -> PathBuf {
@@ -889,8 +940,8 @@ pub fn load_all_with(
         if d.join("label_2").is_dir() {
             let frames = crate::tools::dataset::load_kitti(&d)?;
             let group = |f: &crate::tools::dataset::LabelledFrame| kitti_group(&d, &f.name);
-            detector_clusters(&frames, group, &[], false, &mut out)?;
-            detector_clusters(&thinned(&frames), group, &[], true, &mut out)?;
+            detector_clusters(&frames, group, &[], false, views, &mut out)?;
+            detector_clusters(&thinned(&frames), group, &[], true, Views::NONE, &mut out)?;
         }
     }
     if av.is_dir() {
@@ -909,8 +960,15 @@ pub fn load_all_with(
                 Ok(parked_two_wheelers(&dataset::argoverse_boxes(&text)?))
             })
             .collect::<Result<Vec<_>>>()?;
-        detector_clusters(&frames, group, &parked, false, &mut out)?;
-        detector_clusters(&thinned(&frames), group, &parked, true, &mut out)?;
+        detector_clusters(&frames, group, &parked, false, views, &mut out)?;
+        detector_clusters(
+            &thinned(&frames),
+            group,
+            &parked,
+            true,
+            Views::NONE,
+            &mut out,
+        )?;
     }
     Ok((out, stats, missing))
 }

@@ -15,6 +15,7 @@ use clap::Parser;
 use crate::fusion::classify::{Classifier, ClassifierConfig, Evidence};
 use crate::perception::features::FeatureVector;
 pub mod data;
+pub mod errors;
 pub mod network;
 pub mod sim_data;
 
@@ -66,6 +67,11 @@ struct Args {
     /// scored on objects the network never saw).
     #[arg(long, requires = "lodo")]
     lodo_out: Option<PathBuf>,
+    /// With `--lodo`: where the left-out road users are lost (`errors::report`): the fused
+    /// decision's confusion by kind of object, road users by range band and points, the
+    /// inputs outside what the other data sets show for the class, every lost road user.
+    #[arg(long, requires = "lodo")]
+    lodo_errors: bool,
     /// Visit every training object once per epoch instead of drawing data sets and classes
     /// alike (for comparison).
     #[arg(long)]
@@ -84,6 +90,11 @@ struct Args {
     /// range factor spans 1 to max(2, reach / range)); 0 for ×1–2 only, as before.
     #[arg(long, default_value_t = data::VIEW_REACH_M)]
     view_reach: f32,
+    /// Resampled views per detector cluster of KITTI and Argoverse 2 (its points inside its
+    /// box, seen as `--views` sees a cut-out: farther, coarser beams, another mount, partly
+    /// occluded); 0: none (the default; measured, not deployed).
+    #[arg(long, default_value_t = 0)]
+    cluster_views: usize,
     /// L2 weight decay per back-propagation step (0: none).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f32,
@@ -142,6 +153,11 @@ struct Args {
     /// seed's own.
     #[arg(long, value_delimiter = ',')]
     ensemble_seeds: Vec<u64>,
+    /// Class-prior correction (logit adjustment): lower each output's bias by this times
+    /// the log of its class's share of the training draws (`network::draw_prior`); 1: the
+    /// prior-free decision, 0: none (measured, not deployed).
+    #[arg(long, default_value_t = 0.0)]
+    prior_correction: f32,
 }
 
 /// int8 accuracy of `quant` over `samples[idx]` that `keep` accepts and the profile labels:
@@ -620,6 +636,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         data::Views {
             per_cut_out: a.views,
             reach_m: a.view_reach,
+            per_cluster: a.cluster_views,
         },
         a.urban_sim_worlds,
         a.street_furniture,
@@ -684,6 +701,7 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         }),
         sim_class_share: sim_class_share(&a.sim_class_share, classes.len())?,
         face_min_length_m: a.face_min_length,
+        prior_correction: a.prior_correction,
         ..Default::default()
     };
     // The features as the network reads them (`TrainConfig::inputs`, which training
@@ -846,6 +864,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         );
         if train::calibrates_across_sensors(profile) {
             report_lodo_fused(&[&dep.lodo], profile, cfg.calibrate_discounted);
+            if a.lodo_errors {
+                errors::report(&samples, &dep.lodo, profile, &cfg, &trainable);
+            }
             if !a.ensemble_seeds.is_empty() {
                 report_ensemble(
                     &samples,

@@ -142,6 +142,12 @@ pub struct TrainConfig {
     /// with `DetectConfig::face_min_length_m`); 0 keeps them everywhere. Changes nothing
     /// for a feature set without them (H).
     pub face_min_length_m: f32,
+    /// Class-prior correction of the trained network (logit adjustment, Menon et al. 2021):
+    /// each output's bias is lowered by `prior_correction · ln π_c`, π_c the share of class
+    /// `c` in the training draws ([`draw_prior`]: the balanced draw's class mix, an artefact
+    /// of which data sets were pooled — LiDARNet's bushes, the simulator's streets — not of
+    /// the scenes a sensor meets); 1 gives the prior-free (balanced) decision, 0 none.
+    pub prior_correction: f32,
 }
 
 impl Default for TrainConfig {
@@ -163,6 +169,7 @@ impl Default for TrainConfig {
             sim_share: 1.0,
             sim_class_share: [1.0; MAX_OUTPUTS],
             face_min_length_m: FACE_MIN_LENGTH_M,
+            prior_correction: 0.0,
         }
     }
 }
@@ -795,6 +802,23 @@ pub fn balance_weights_with(items: &[(&str, usize)], sim_share: f64) -> Vec<f32>
         .collect()
 }
 
+/// The class shares of the training draws: per class, the summed draw weight of its samples
+/// (1 each without `weights`) over the total; 0 for a class without samples.
+pub fn draw_prior(y: &[usize], weights: Option<&[f32]>, n_out: usize) -> Vec<f32> {
+    let mut w = vec![0.0f64; n_out];
+    for (i, &c) in y.iter().enumerate() {
+        if let Some(slot) = w.get_mut(c) {
+            *slot += weights.map_or(1.0, |v| {
+                f64::from(v.get(i).copied().unwrap_or(0.0).max(0.0))
+            });
+        }
+    }
+    let total: f64 = w.iter().sum();
+    w.iter()
+        .map(|&v| if total > 0.0 { (v / total) as f32 } else { 0.0 })
+        .collect()
+}
+
 /// Mean negative log-likelihood of the true classes under `softmax(z / t)`.
 pub fn nll(logits: &[Vec<f32>], y: &[usize], t: f32) -> f64 {
     let n = logits.len().max(1) as f64;
@@ -954,7 +978,15 @@ pub fn run_split(
         }
         w
     });
-    let mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
+    let mut mlp = train_mlp(&xtr, &ytr, n_out, cfg, weights.as_deref(), progress);
+    if cfg.prior_correction != 0.0 {
+        let prior = draw_prior(&ytr, weights.as_deref(), n_out);
+        for (b, p) in mlp.b[2].iter_mut().zip(&prior) {
+            if *p > 0.0 {
+                *b -= cfg.prior_correction * p.ln();
+            }
+        }
+    }
     let xte: Vec<Vec<f32>> = test.iter().map(|s| st.apply(&s.0)).collect();
     let float_pred: Vec<usize> = xte.iter().map(|x| mlp.predict(x)).collect();
     let float_confusion =
