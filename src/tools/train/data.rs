@@ -122,9 +122,18 @@ pub struct Views {
     pub reach_m: f32,
     /// Views per detector cluster of KITTI and Argoverse 2 ([`detector_clusters`]: its
     /// points, those inside its box above the ground margin, resampled as the cut-outs'
-    /// are); 0: none (the default — measured, not deployed).
+    /// are); 0: none.
     pub per_cluster: usize,
 }
+
+/// Resampled views of every detector cluster of KITTI and Argoverse 2 for the urban profile
+/// ([`Views::for_profile`]; `train --cluster-views`). Leaving Argoverse 2 out, the network
+/// is trained on 7 KITTI car clusters (14 with the thinned frames): the partial views,
+/// merges and fragments the detector hands over, as a sparser, farther or differently
+/// mounted sensor would see them, were otherwise shown only by the cut-outs' views and the
+/// simulator's four-line clusters (`train --lodo --lodo-errors`, README session 11). The
+/// off-road profile keeps none (not measured there).
+pub const VIEWS_PER_CLUSTER: usize = 3;
 
 impl Views {
     /// The default: [`VIEWS_PER_CUT_OUT`] views reaching [`VIEW_REACH_M`].
@@ -139,6 +148,18 @@ impl Views {
         reach_m: 0.0,
         per_cluster: 0,
     };
+    /// The default of `profile`: [`Views::DEFAULT`], with [`VIEWS_PER_CLUSTER`] views per
+    /// detector cluster for the urban profile.
+    pub fn for_profile(profile: Profile) -> Views {
+        match profile {
+            Profile::Urban => Views {
+                per_cluster: VIEWS_PER_CLUSTER,
+                ..Views::DEFAULT
+            },
+            Profile::OffRoad => Views::DEFAULT,
+        }
+    }
+
     /// The same with at most `n` views per cut-out.
     pub fn at_most(self, n: usize) -> Views {
         Views {
@@ -854,7 +875,7 @@ pub fn load_for(root: &Path, profile: Profile) -> Result<(Vec<Sample>, LoadStats
     load_for_with(
         root,
         profile,
-        Views::DEFAULT,
+        Views::for_profile(profile),
         super::sim_data::URBAN_WORLDS,
         false,
     )

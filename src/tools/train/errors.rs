@@ -319,3 +319,27 @@ pub fn report(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{bin_of, quantile, POINT_BINS, RANGE_BANDS_M};
+
+    #[test]
+    fn bins_take_their_lower_bound_and_the_last_is_open() {
+        assert_eq!(bin_of(&RANGE_BANDS_M, 0.0), 0);
+        assert_eq!(bin_of(&RANGE_BANDS_M, 9.99), 0);
+        assert_eq!(bin_of(&RANGE_BANDS_M, 10.0), 1);
+        assert_eq!(bin_of(&RANGE_BANDS_M, 65.0), 3);
+        assert_eq!(bin_of(&POINT_BINS, 49.0), 0);
+        assert_eq!(bin_of(&POINT_BINS, 300.0), 3);
+    }
+
+    #[test]
+    fn quantiles_are_nearest_rank_and_none_when_empty() {
+        let v: Vec<f32> = (0..101).map(|k| k as f32).collect();
+        assert_eq!(quantile(&v, 0.01), Some(1.0));
+        assert_eq!(quantile(&v, 0.99), Some(99.0));
+        assert_eq!(quantile(&v, 2.0), Some(100.0));
+        assert_eq!(quantile(&[], 0.5), None);
+    }
+}

@@ -92,9 +92,10 @@ struct Args {
     view_reach: f32,
     /// Resampled views per detector cluster of KITTI and Argoverse 2 (its points inside its
     /// box, seen as `--views` sees a cut-out: farther, coarser beams, another mount, partly
-    /// occluded); 0: none (the default; measured, not deployed).
-    #[arg(long, default_value_t = 0)]
-    cluster_views: usize,
+    /// occluded); 0: none (before). Default `data::VIEWS_PER_CLUSTER` (3) for the urban
+    /// profile, 0 for the off-road one.
+    #[arg(long)]
+    cluster_views: Option<usize>,
     /// L2 weight decay per back-propagation step (0: none).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f32,
@@ -636,7 +637,9 @@ pub fn main(args: &[String]) -> Result<ExitCode> {
         data::Views {
             per_cut_out: a.views,
             reach_m: a.view_reach,
-            per_cluster: a.cluster_views,
+            per_cluster: a
+                .cluster_views
+                .unwrap_or(data::Views::for_profile(profile).per_cluster),
         },
         a.urban_sim_worlds,
         a.street_furniture,

@@ -1673,4 +1673,15 @@ mod tests {
         assert!((c.accuracy() - 0.75).abs() < 1e-12);
         assert!(c.render(&["a", "b"]).contains('2'));
     }
+
+    #[test]
+    fn draw_prior_is_the_weighted_class_mix() {
+        let y = [0usize, 0, 1, 4];
+        let p = super::draw_prior(&y, None, 5);
+        assert_eq!(p, vec![0.5, 0.25, 0.0, 0.0, 0.25]);
+        let w = [1.0f32, 1.0, 2.0, 0.0];
+        let p = super::draw_prior(&y, Some(&w), 5);
+        assert_eq!(p, vec![0.5, 0.5, 0.0, 0.0, 0.0]);
+        assert_eq!(super::draw_prior(&[], None, 2), vec![0.0, 0.0]);
+    }
 }
