@@ -2686,23 +2686,7 @@ impl DetectorStorage {
 
     /// The buffers for [`Detector::new`].
     pub fn buffers(&mut self) -> DetectorBuffers<'_> {
-        DetectorBuffers {
-            point_cell: &mut self.point_cell,
-            point_order: &mut self.point_order,
-            occupied_bits: &mut self.occupied_bits,
-            ground_cells: &mut self.ground_cells,
-            ground_patches: &mut self.ground_patches,
-            cell_points: &mut self.cell_points,
-            cell_bits: &mut self.cell_bits,
-            occupancy: &mut self.occupancy,
-            closed: &mut self.closed,
-            morph: MorphScratch::new(&mut self.integral, &mut self.radius, &mut self.dilated),
-            labels: &mut self.labels,
-            stack: &mut self.stack,
-            parent: &mut self.parent,
-            clusters: &mut self.clusters,
-            box_points: &mut self.box_points,
-        }
+        self.buffers_with_memory(GroundMemoryParams::default()).0
     }
 }
 

@@ -359,119 +359,49 @@ mod tests {
     #[test]
     fn remembered_ground_is_forgotten_by_distance_and_time_and_never_overrides_returns() {
         let cfg = GroundConfig::default();
-        let mut s = store();
-        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-        let mut mem = GroundMemory::new(
-            GroundMemoryParams {
-                max_travel_m: 5.0,
-                max_age: Duration::from_millis(2000),
-            },
-            &mut s.held,
-            &mut s.next,
-            &mut s.seeded,
-        );
-        let at = |x: f32| Pose2 {
-            x,
-            y: 0.0,
-            yaw: 0.0,
+        let params = GroundMemoryParams {
+            max_travel_m: 5.0,
+            max_age: Duration::from_millis(2000),
         };
         let road = far_road_from(9.05);
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &road,
-            0,
-            at(0.0),
-            Instant::from_millis(0),
-        );
-        let held = mem.stats().held;
-        assert!(held > 100);
+        let none: [Point; 0] = [];
+        // One cycle on `pts` with the vehicle at x = `x` at `ms`: patches seeded.
+        let step = |map: &mut GroundMap<'_>, mem: &mut GroundMemory<'_>, pts: &[Point], x, ms| {
+            let pose = Pose2 {
+                x,
+                y: 0.0,
+                yaw: 0.0,
+            };
+            cycle(map, Some(mem), &cfg, pts, 0, pose, Instant::from_millis(ms));
+            mem.stats().seeded
+        };
+        let mut s = store();
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        let mut mem = GroundMemory::new(params, &mut s.held, &mut s.next, &mut s.seeded);
+        step(&mut map, &mut mem, &road, 0.0, 0);
+        assert!(mem.stats().held > 100);
         // The same road seen again: every patch holds returns, nothing is seeded.
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &road,
-            0,
-            at(0.0),
-            Instant::from_millis(100),
-        );
-        assert_eq!(mem.stats().seeded, 0);
+        assert_eq!(step(&mut map, &mut mem, &road, 0.0, 100), 0);
         // Nothing seen, 4 m on: the remembered road is seeded (it moved 4 m back in the
         // vehicle frame), 1 s later still; 2 m further (6 m travelled) it is forgotten.
-        let none: [Point; 0] = [];
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &none,
+        assert!(step(&mut map, &mut mem, &none, 4.0, 200) > 100);
+        assert!(step(&mut map, &mut mem, &none, 4.0, 1200) > 100);
+        assert_eq!(
+            step(&mut map, &mut mem, &none, 6.0, 1300),
             0,
-            at(4.0),
-            Instant::from_millis(200),
+            "forgotten after 6 m"
         );
-        assert!(mem.stats().seeded > 100, "{:?}", mem.stats());
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &none,
-            0,
-            at(4.0),
-            Instant::from_millis(1200),
-        );
-        assert!(mem.stats().seeded > 100, "{:?}", mem.stats());
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &none,
-            0,
-            at(6.0),
-            Instant::from_millis(1300),
-        );
-        assert_eq!(mem.stats().seeded, 0, "forgotten after 6 m");
         // Standing still: forgotten after the age limit.
-        let mut s3 = store();
-        let mut map = GroundMap::new(&mut s3.cells, &mut s3.patches);
-        let mut mem = GroundMemory::new(
-            GroundMemoryParams {
-                max_travel_m: 5.0,
-                max_age: Duration::from_millis(2000),
-            },
-            &mut s3.held,
-            &mut s3.next,
-            &mut s3.seeded,
-        );
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &road,
+        let mut s = store();
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        let mut mem = GroundMemory::new(params, &mut s.held, &mut s.next, &mut s.seeded);
+        step(&mut map, &mut mem, &road, 0.0, 0);
+        assert!(step(&mut map, &mut mem, &none, 0.0, 1900) > 100);
+        assert_eq!(
+            step(&mut map, &mut mem, &none, 0.0, 2100),
             0,
-            at(0.0),
-            Instant::from_millis(0),
+            "forgotten after 2.1 s"
         );
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &none,
-            0,
-            at(0.0),
-            Instant::from_millis(1900),
-        );
-        assert!(mem.stats().seeded > 100);
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &none,
-            0,
-            at(0.0),
-            Instant::from_millis(2100),
-        );
-        assert_eq!(mem.stats().seeded, 0, "forgotten after 2.1 s");
     }
 
     /// Storage shorter than the lattice: the memory stays empty, nothing panics.
@@ -495,24 +425,10 @@ mod tests {
             y: 0.0,
             yaw: 0.0,
         };
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &road,
-            0,
-            pose,
-            Instant::from_millis(0),
-        );
-        cycle(
-            &mut map,
-            Some(&mut mem),
-            &cfg,
-            &road,
-            0,
-            pose,
-            Instant::from_millis(100),
-        );
+        for ms in [0, 100] {
+            let now = Instant::from_millis(ms);
+            cycle(&mut map, Some(&mut mem), &cfg, &road, 0, pose, now);
+        }
         assert_eq!(mem.stats(), GroundMemoryStats::default());
     }
 }
