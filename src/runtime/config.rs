@@ -194,6 +194,7 @@ impl GroundMemoryConfig {
         self.memory.then(|| GroundMemoryParams {
             max_travel_m: self.memory_travel_m,
             max_age: Duration::from_millis((self.memory_age_s * 1000.0).round() as i64),
+            ..GroundMemoryParams::default()
         })
     }
 }

@@ -33,6 +33,10 @@ use crate::time::{Duration, Instant};
 /// No remembered patch seeds this patch.
 const NONE: u32 = u32::MAX;
 
+/// Height a remembered patch may differ from the vehicle's ground beyond the grade bound
+/// (m): a kerb, the road's camber.
+const GRADE_SLACK_M: f32 = 0.1;
+
 /// One remembered ground patch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RememberedPatch {
@@ -59,9 +63,15 @@ impl RememberedPatch {
     };
 }
 
-/// When a remembered patch is forgotten.
+/// When a remembered patch is forgotten, and when it is not believed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundMemoryParams {
+    /// Largest grade between the vehicle (z = 0 under it) and a remembered patch for it to be
+    /// seeded: `|z| ≤ max_grade · distance + 0.1 m`. Default 0.2, the ground fill's
+    /// `GroundConfig::fill_max_grade`. The pose is planar: a height remembered in the vehicle
+    /// frame of its moment is off by the change of pitch since times the distance (driving
+    /// onto a ramp); this bound keeps such heights out where they would be implausible.
+    pub max_grade: f32,
     /// Distance travelled since it was seen (m). Default 20 m: odometry from wheel speed and
     /// yaw rate drifts about 1–2 % of the distance, 0.2–0.4 m here, under half a patch.
     pub max_travel_m: f32,
@@ -72,6 +82,7 @@ pub struct GroundMemoryParams {
 impl Default for GroundMemoryParams {
     fn default() -> Self {
         Self {
+            max_grade: 0.2,
             max_travel_m: 20.0,
             max_age: Duration::from_millis(30_000),
         }
@@ -172,7 +183,9 @@ impl<'a> GroundMemory<'a> {
                 continue;
             }
             let (x, y) = pose.to_vehicle(e.x, e.y);
-            if known.is_some_and(|g| g.contains(x, y)) {
+            if known.is_some_and(|g| g.contains(x, y))
+                || e.z.abs() > self.params.max_grade * libm::hypotf(x, y) + GRADE_SLACK_M
+            {
                 continue;
             }
             let Some(i) = map.patch_at(geom, x, y) else {
@@ -362,6 +375,7 @@ mod tests {
         let params = GroundMemoryParams {
             max_travel_m: 5.0,
             max_age: Duration::from_millis(2000),
+            ..GroundMemoryParams::default()
         };
         let road = far_road_from(9.05);
         let none: [Point; 0] = [];
@@ -402,6 +416,64 @@ mod tests {
             0,
             "forgotten after 2.1 s"
         );
+    }
+
+    /// A remembered height steeper from the vehicle than the grade bound is not seeded: the
+    /// same road remembered 1 m higher (as after a change of pitch) seeds nothing within 4.5 m
+    /// of the vehicle and the far part still.
+    #[test]
+    fn a_remembered_height_steeper_than_the_grade_bound_is_not_seeded() {
+        let cfg = GroundConfig::default();
+        let mut s = store();
+        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
+        let mut mem = GroundMemory::new(
+            GroundMemoryParams::default(),
+            &mut s.held,
+            &mut s.next,
+            &mut s.seeded,
+        );
+        let raised: Vec<Point> = far_road_from(1.05)
+            .into_iter()
+            .map(|p| Point { z: 1.0, ..p })
+            .collect();
+        let at = |x: f32| Pose2 {
+            x,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        cycle(
+            &mut map,
+            Some(&mut mem),
+            &cfg,
+            &raised,
+            0,
+            at(0.0),
+            Instant::from_millis(0),
+        );
+        let none: [Point; 0] = [];
+        cycle(
+            &mut map,
+            Some(&mut mem),
+            &cfg,
+            &none,
+            0,
+            at(0.0),
+            Instant::from_millis(100),
+        );
+        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
+        let (mut near, mut far) = (0, 0);
+        for i in 0..map.patch_count() {
+            if map.patch_ground(i).is_some() {
+                let (x, y) = map.patch_center(&geom, i);
+                if libm::hypotf(x, y) < 4.5 {
+                    near += 1;
+                } else {
+                    far += 1;
+                }
+            }
+        }
+        assert_eq!(near, 0, "seeded within 4.5 m");
+        assert!(far > 100, "the far part: {far}");
     }
 
     /// Storage shorter than the lattice: the memory stays empty, nothing panics.
