@@ -40,7 +40,9 @@ use crate::perception::ground::memory::GroundMemory;
 use crate::perception::ground::memory::{GroundMemoryParams, RememberedPatch};
 use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch, GroundStats};
 use crate::perception::morph::{self, Element, MorphScratch};
+use crate::perception::pose::Pose2;
 use crate::point::Point;
+use crate::time::Instant;
 
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
 const NOT_OBSTACLE: u32 = 1 << 31;
@@ -934,12 +936,6 @@ impl<'a> Detector<'a> {
     /// The ground map of the last frame.
     pub fn ground(&self) -> &GroundMap<'a> {
         &self.ground
-    }
-
-    /// The ground map, to seed it between [`Detector::bin`] and [`Detector::segment_ground`]
-    /// (a [`GroundMemory`]).
-    pub fn ground_mut(&mut self) -> &mut GroundMap<'a> {
-        &mut self.ground
     }
 
     /// The obstacles of the last frame.
@@ -2400,8 +2396,28 @@ impl<'a> Detector<'a> {
 
     /// Run every stage on one frame; returns its obstacles.
     pub fn process(&mut self, points: &[Point]) -> &[Obstacle] {
+        self.process_remembering(points, None)
+    }
+
+    /// [`Detector::process`] with a ground memory: `memory` (the memory, the vehicle's local
+    /// pose and the frame's time) seeds the patches without returns between the binning and
+    /// the segmentation and remembers the segmentation's ground after it.
+    pub fn process_remembering(
+        &mut self,
+        points: &[Point],
+        memory: Option<(&mut GroundMemory<'_>, Pose2, Instant)>,
+    ) -> &[Obstacle] {
         self.bin(points);
-        self.segment_ground();
+        match memory {
+            Some((memory, pose, now)) => {
+                let geom = *self.grid.geometry();
+                let known = self.cfg.ground.known_ground;
+                memory.seed(&mut self.ground, &geom, known.as_ref(), pose, now);
+                self.segment_ground();
+                memory.remember(&self.ground, &geom, known.as_ref(), pose, now);
+            }
+            None => self.segment_ground(),
+        }
         self.occupancy(points);
         self.morphology();
         self.cluster(points);

@@ -193,25 +193,10 @@ impl<'a> Cycle<'a> {
         let invalid = input.points.len() as u32 - valid;
         let roi = self.det.config().roi;
         let edge = self.det.config().cell_m;
-        let obstacles = match (self.memory.as_mut(), input.pose) {
-            (Some(memory), Some(pose)) => {
-                // The stages of `Detector::process`, the remembered ground seeded between
-                // the binning and the segmentation.
-                let det = &mut self.det;
-                det.bin(input.points);
-                let geom = *det.geometry();
-                let known = det.config().ground.known_ground;
-                memory.seed(det.ground_mut(), &geom, known.as_ref(), pose, input.now);
-                det.segment_ground();
-                memory.remember(det.ground(), &geom, known.as_ref(), pose, input.now);
-                det.occupancy(input.points);
-                det.morphology();
-                det.cluster(input.points);
-                det.finish(input.points);
-                det.obstacles()
-            }
-            _ => self.det.process(input.points),
-        };
+        let memory = self.memory.as_mut().zip(input.pose);
+        let obstacles = self
+            .det
+            .process_remembering(input.points, memory.map(|(m, pose)| (m, pose, input.now)));
         let mut nd = 0;
         let mut dropped = 0u32;
         for o in obstacles.iter().filter(|o| o.verdict.keep) {

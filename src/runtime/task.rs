@@ -1164,5 +1164,14 @@ width_m = 1.9
         assert_eq!(set.brake.emergency_shortfall_mps2, None);
         assert_eq!(set.track.class_alpha, 1.0);
         assert_eq!(set.track.gate_m, plain.track.gate_m);
+        assert_eq!(
+            plain.ground_memory,
+            Some(crate::perception::ground::memory::GroundMemoryParams::default())
+        );
+        let off = pipeline_params(
+            &RunConfig::parse(&format!("{CONFIG}\n[ground]\nmemory = false\n")).unwrap(),
+        )
+        .cycle;
+        assert_eq!(off.ground_memory, None);
     }
 }

@@ -272,6 +272,15 @@ mod tests {
         seeded: Vec<u32>,
     }
 
+    impl Store {
+        /// A map and a memory of `params` on this storage.
+        fn parts(&mut self, params: GroundMemoryParams) -> (GroundMap<'_>, GroundMemory<'_>) {
+            let map = GroundMap::new(&mut self.cells, &mut self.patches);
+            let mem = GroundMemory::new(params, &mut self.held, &mut self.next, &mut self.seeded);
+            (map, mem)
+        }
+    }
+
     fn store() -> Store {
         Store {
             cells: vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN],
@@ -326,13 +335,7 @@ mod tests {
             ..GroundConfig::default()
         };
         let mut s = store();
-        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-        let mut mem = GroundMemory::new(
-            GroundMemoryParams::default(),
-            &mut s.held,
-            &mut s.next,
-            &mut s.seeded,
-        );
+        let (mut map, mut mem) = s.parts(GroundMemoryParams::default());
         // 7 m back the road from 9 m ahead of that place covered where the person stands.
         let back = Pose2 {
             x: -7.0,
@@ -390,8 +393,7 @@ mod tests {
             mem.stats().seeded
         };
         let mut s = store();
-        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-        let mut mem = GroundMemory::new(params, &mut s.held, &mut s.next, &mut s.seeded);
+        let (mut map, mut mem) = s.parts(params);
         step(&mut map, &mut mem, &road, 0.0, 0);
         assert!(mem.stats().held > 100);
         // The same road seen again: every patch holds returns, nothing is seeded.
@@ -407,8 +409,7 @@ mod tests {
         );
         // Standing still: forgotten after the age limit.
         let mut s = store();
-        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-        let mut mem = GroundMemory::new(params, &mut s.held, &mut s.next, &mut s.seeded);
+        let (mut map, mut mem) = s.parts(params);
         step(&mut map, &mut mem, &road, 0.0, 0);
         assert!(step(&mut map, &mut mem, &none, 0.0, 1900) > 100);
         assert_eq!(
@@ -425,13 +426,7 @@ mod tests {
     fn a_remembered_height_steeper_than_the_grade_bound_is_not_seeded() {
         let cfg = GroundConfig::default();
         let mut s = store();
-        let mut map = GroundMap::new(&mut s.cells, &mut s.patches);
-        let mut mem = GroundMemory::new(
-            GroundMemoryParams::default(),
-            &mut s.held,
-            &mut s.next,
-            &mut s.seeded,
-        );
+        let (mut map, mut mem) = s.parts(GroundMemoryParams::default());
         let raised: Vec<Point> = far_road_from(1.05)
             .into_iter()
             .map(|p| Point { z: 1.0, ..p })
