@@ -392,11 +392,13 @@ fn report_lodo_fused(
     ] {
         let runs = train::lodo_fused(lodo, profile, per_class, dt, None);
         println!("\nfused decision on the left-out data sets ({name}, calibrated and discounted by the other runs):");
-        println!("| left out | temperature | class reliabilities | five classes | car | pedestrian | road users | unknown |");
-        println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
-        let (mut mean_road, mut mean_all) = (0.0, 0.0);
+        println!("| left out | temperature | class reliabilities | five classes | car | pedestrian | road users | unknown | road users within {SCORED_REACH_M:.1} m |");
+        println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+        let (mut mean_road, mut mean_all, mut mean_near) = (0.0, 0.0, 0.0);
         for r in &runs {
             let frac = |(ok, n): (usize, usize)| ok as f64 / n.max(1) as f64;
+            let near = within_reach(r, road);
+            mean_near += frac(near) / runs.len() as f64;
             let (ro, rn) = r.recognised(road);
             let (ao, an) = r.recognised(&all);
             let (co, cn) = r.recognised(&[0]);
@@ -404,7 +406,7 @@ fn report_lodo_fused(
             mean_road += frac((ro, rn)) / runs.len() as f64;
             mean_all += frac((ao, an)) / runs.len() as f64;
             println!(
-                "| {} | {:.2} | {} | {} | {co}/{cn} | {po}/{pn} | {} | {} |",
+                "| {} | {:.2} | {} | {} | {co}/{cn} | {po}/{pn} | {} | {} | {} |",
                 r.left,
                 r.temperature,
                 r.class_reliability
@@ -415,13 +417,15 @@ fn report_lodo_fused(
                     .join(" / "),
                 pct_of(ao, an),
                 pct_of(ro, rn),
-                r.unknown()
+                r.unknown(),
+                pct_of(near.0, near.1)
             );
         }
         println!(
-            "fused ({name}): mean road users {:.1} %, mean five classes {:.1} %",
+            "fused ({name}): mean road users {:.1} %, mean five classes {:.1} %, mean road users within {SCORED_REACH_M:.1} m {:.1} %",
             100.0 * mean_road,
-            100.0 * mean_all
+            100.0 * mean_all,
+            100.0 * mean_near
         );
         if profile == Profile::Urban && !per_class && dt == discounted_t {
             report_pedestrian_bins(&runs);
@@ -519,6 +523,21 @@ fn report_ensemble(
 
 /// Objects of `classes` recognised per left-out data set ("argoverse2 83.0 % (78/94), …")
 /// and the mean of the sets' shares.
+/// The farthest an object scored on the hidden frames can lie: the corner of the ±20 m
+/// all-around ROI (the forward ROI, 0–20 m × ±10 m, reaches 22.4 m). The left-out data sets
+/// label objects out to 65 m; the figures within this reach are the ones those frames
+/// can test (a superset of the ROI: objects beyond 20 m along an axis are kept too).
+const SCORED_REACH_M: f32 = 28.3;
+
+/// (correct, total) over the left-out objects of `classes` whose range is within
+/// [`SCORED_REACH_M`]; unknown counts as wrong.
+fn within_reach(r: &FusedLodo, classes: &[usize]) -> (usize, usize) {
+    classes.iter().fold((0, 0), |(ok, n), &c| {
+        let (o, t) = r.recognised_where(c, |range, _| range <= SCORED_REACH_M);
+        (ok + o, n + t)
+    })
+}
+
 fn per_left_out(runs: &[FusedLodo], classes: &[usize]) -> (String, f64) {
     let per: Vec<String> = runs
         .iter()
