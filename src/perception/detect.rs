@@ -47,18 +47,6 @@ use crate::time::Instant;
 /// Flag in the per-point cell index: the point is in the grid but not an obstacle point.
 const NOT_OBSTACLE: u32 = 1 << 31;
 
-/// Cells per block of the cell-order occupancy pass (row-major cell indices `k·512 ..
-/// (k + 1)·512`, a little more than one row of the 440-cell all-around grid): its ground
-/// heights, counts and masks are 7 KB, which stay in the first-level cache.
-pub const CHUNK_CELLS: usize = 1 << CHUNK_SHIFT;
-const CHUNK_SHIFT: u32 = 11;
-/// Blocks of the largest grid, plus one.
-const CHUNKS_MAX: usize = crate::config::budget::GRID_MAX_CELLS.div_ceil(CHUNK_CELLS) + 1;
-/// Streams (contiguous parts of the frame) the cell-order sort runs side by side, each with
-/// its own counters: consecutive points mostly fall in one block, so a single counter would
-/// wait at every point on the last point's store to it.
-const SORT_STREAMS: usize = 4;
-
 /// No box refit for this cluster (in `Detector::fit_slot`).
 const NO_SLOT: u16 = u16::MAX;
 
@@ -151,12 +139,6 @@ pub struct DetectConfig {
     /// 1.5–4 m below the road (6 in 000000), which lower their patches and, as the lowest
     /// ground, the whole band; measured in README "Tilted mounts … (session 11)".
     pub ground_band_m: f32,
-    /// The occupancy pass visits the binned points in cell order
-    /// ([`Detector::occupancy`]): a counting sort by blocks of [`CHUNK_CELLS`] cells into
-    /// the labelling's buffers (free until then), so its per-cell reads and updates stay in
-    /// one block's few kilobytes. The same output bit for bit (session 12's experiment,
-    /// measured in README "Speed: … cell order (session 12)").
-    pub occupancy_in_cell_order: bool,
 }
 
 impl Default for DetectConfig {
@@ -185,7 +167,6 @@ impl Default for DetectConfig {
             face_min_length_m: crate::perception::features::FACE_MIN_LENGTH_M,
             face_values_always: false,
             ground_band_m: 0.0,
-            occupancy_in_cell_order: true,
         }
     }
 }
@@ -840,10 +821,6 @@ pub struct Detector<'a> {
     ground_from: usize,
     /// Points the occupancy pass listed (the frame's, up to `n_points`).
     n_listed: usize,
-    /// Obstacle points the cell-order occupancy pass left in `stack` (packed point index and
-    /// cell, [`pack_key`]) and `parent` (height bits), in cell-block order; 0 when it did
-    /// not run. Valid until the labelling overwrites both.
-    n_cell_order: usize,
 }
 
 impl<'a> Detector<'a> {
@@ -917,7 +894,6 @@ impl<'a> Detector<'a> {
             n_obstacle: 0,
             ground_from: 0,
             n_listed: 0,
-            n_cell_order: 0,
         })
     }
 
@@ -1051,35 +1027,11 @@ impl<'a> Detector<'a> {
         let cell_bits = &mut *self.cell_bits;
         let occupied_bits = &mut self.occupied_bits[..nw];
         let mut overhang_points = 0u32;
-        let n = self.n_points.min(points.len());
-        let by_cell = self.cfg.occupancy_in_cell_order
-            && self.stack.len() >= n
-            && self.parent.len() >= n
-            && n <= (u32::MAX >> CHUNK_SHIFT) as usize;
-        if by_cell {
-            let (front, back, overhang, kept) = occupancy_by_cell(
-                &geom,
-                tol,
-                max_height,
-                &points[..n],
-                &mut self.point_cell[..n],
-                &mut self.point_order[..n],
-                &mut self.stack[..n],
-                &mut self.parent[..n],
-                heights,
-                cell_points,
-                cell_bits,
-                occupied_bits,
-            );
-            self.n_cell_order = if kept == front { kept } else { 0 };
-            self.finish_occupancy(points, n, front, back, overhang);
-            return;
-        }
-        self.n_cell_order = 0;
         // Obstacle points listed from the front, ground points from the back, in the branches
         // the tests take anyway: the later per-point passes visit only the points they need.
         // A point takes at most one slot, so neither end reaches the other, and the two ends
         // are the ground and obstacle counts.
+        let n = self.n_points.min(points.len());
         let order = &mut self.point_order[..n];
         let (mut front, mut back) = (0usize, n);
         for (i, (p, c)) in points[..n]
@@ -1121,20 +1073,6 @@ impl<'a> Detector<'a> {
             front += 1;
             add_obstacle_point(&geom, cell, p.z, cell_points, cell_bits, occupied_bits);
         }
-        self.finish_occupancy(points, n, front, back, overhang_points);
-    }
-
-    /// The rest of [`Detector::occupancy`] after its per-point pass: the counts, the overhang
-    /// cut and the occupancy image.
-    fn finish_occupancy(
-        &mut self,
-        points: &[Point],
-        n: usize,
-        front: usize,
-        back: usize,
-        overhang_points: u32,
-    ) {
-        let nw = self.grid.geometry().len().div_ceil(64);
         let (ground_points, obstacle_points) = ((n - back) as u32, front as u32);
         self.stats.ground_points += ground_points;
         self.stats.overhang_points += overhang_points;
@@ -1215,28 +1153,6 @@ impl<'a> Detector<'a> {
         let cell_points = &mut *self.cell_points;
         let point_cell = &mut *self.point_cell;
         let mut cut_points = 0u32;
-        if self.n_cell_order == self.n_obstacle && self.n_obstacle > 0 {
-            // The obstacle points in cell order, as the cell-order pass left them in the
-            // labelling's buffers: the cut levels and counts read stay in one block.
-            let n = self.n_obstacle;
-            for (&i, &zb) in self.stack[..n].iter().zip(&self.parent[..n]) {
-                let Some(c) = point_cell.get_mut(i as usize) else {
-                    continue;
-                };
-                let cell = *c as usize;
-                let (Some(&cut), Some(k)) = (closed.get(cell), cell_points.get_mut(cell)) else {
-                    continue;
-                };
-                if cut != NO_CUT && geom.z_level(f32::from_bits(zb)).is_none_or(|l| l >= cut as u32) {
-                    *c |= NOT_OBSTACLE;
-                    cut_points += 1;
-                    *k = k.saturating_sub(1);
-                }
-            }
-            self.stats.obstacle_points -= cut_points;
-            self.stats.overhang_points += cut_points;
-            return;
-        }
         for &i in &self.point_order[..self.n_obstacle] {
             let (Some(p), Some(c)) = (points.get(i as usize), point_cell.get_mut(i as usize))
             else {
@@ -1290,8 +1206,6 @@ impl<'a> Detector<'a> {
             self.morphology();
         }
         self.dilation_fresh = false;
-        // The labelling overwrites the cell-order records in `stack` and `parent`.
-        self.n_cell_order = 0;
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
         self.label_stats = match self.morph.dilated_bits(&geom) {
@@ -2535,232 +2449,6 @@ fn add_obstacle_point(
     if let Some(l) = geom.z_level(z) {
         *bits |= 1u64 << l;
     }
-}
-
-/// A point index and its cell packed for the cell-order sort: the index above the cell's
-/// offset in its block of [`CHUNK_CELLS`] cells (the block is where the key lies).
-#[inline(always)]
-fn pack_key(i: usize, cell: u32) -> u32 {
-    ((i as u32) << CHUNK_SHIFT) | (cell & (CHUNK_CELLS as u32 - 1))
-}
-
-/// Point index and cell of a key of block `chunk` ([`pack_key`]).
-#[inline(always)]
-fn unpack_key_in(key: u32, chunk: usize) -> (usize, usize) {
-    (
-        (key >> CHUNK_SHIFT) as usize,
-        (chunk << CHUNK_SHIFT) | (key as usize & (CHUNK_CELLS - 1)),
-    )
-}
-
-/// The per-point pass of [`Detector::occupancy`] in cell order, with the same results as
-/// the pass in frame order (every count, mask, bit, flag and the obstacle list in frame
-/// order; the ground list holds the same points in another order, which its one reader,
-/// the completion refusal, does not depend on).
-///
-/// 1. Count the binned points per block of [`CHUNK_CELLS`] cells, in [`SORT_STREAMS`]
-///    contiguous parts of the frame side by side (one counter table each).
-/// 2. Offsets per (block, stream), then place each point's key ([`pack_key`]) into `keys`
-///    and its height's bits into `zs`: block by block, the points of a block together.
-/// 3. Block by block, the ground test and the obstacle update as in frame order: a block's
-///    ground heights (2 KB), counts (1 KB) and masks (4 KB) are read from the first-level
-///    cache rather than from 5 MB of per-cell tables at random. Ground points are listed
-///    from the back of `order`; obstacle points are the unflagged ones, and their (point,
-///    height) records are kept, compacted, at the front of `keys` / `zs` for the overhang
-///    cut.
-/// 4. The obstacle list in frame order: one pass over the flags, branch-free.
-///
-/// Returns the obstacle count (front), the start of the ground list (back), the overhang
-/// count and the obstacle records kept (equal to the obstacle count but for a cell past the
-/// grid, which binning never gives).
-#[allow(clippy::too_many_arguments)]
-fn occupancy_by_cell(
-    geom: &GridGeometry,
-    tol: f32,
-    max_height: f32,
-    points: &[Point],
-    point_cell: &mut [u32],
-    order: &mut [u32],
-    keys: &mut [u32],
-    zs: &mut [u32],
-    heights: &[GroundCell],
-    cell_points: &mut [u16],
-    cell_bits: &mut [u64],
-    occupied_bits: &mut [u64],
-) -> (usize, usize, u32, usize) {
-    let n = points.len().min(point_cell.len()).min(order.len());
-    let n = n.min(keys.len()).min(zs.len());
-    let chunks = geom.len().div_ceil(CHUNK_CELLS).min(CHUNKS_MAX - 1);
-    // 1. Counts per block and stream.
-    let part = n.div_ceil(SORT_STREAMS);
-    let mut count = [[0u32; CHUNKS_MAX]; SORT_STREAMS];
-    {
-        let mut parts = point_cell[..n].chunks(part.max(1));
-        let (s0, s1, s2, s3) = (
-            parts.next().unwrap_or(&[]),
-            parts.next().unwrap_or(&[]),
-            parts.next().unwrap_or(&[]),
-            parts.next().unwrap_or(&[]),
-        );
-        let [c0, c1, c2, c3] = &mut count;
-        let add = |c: &mut [u32; CHUNKS_MAX], cell: u32| {
-            // `NO_CELL` (and any cell past the grid) has a block past the table.
-            if let Some(k) = c.get_mut((cell >> CHUNK_SHIFT) as usize) {
-                *k += 1;
-            }
-        };
-        for (j, &a) in s0.iter().enumerate() {
-            add(c0, a);
-            if let Some(&b) = s1.get(j) {
-                add(c1, b);
-            }
-            if let Some(&b) = s2.get(j) {
-                add(c2, b);
-            }
-            if let Some(&b) = s3.get(j) {
-                add(c3, b);
-            }
-        }
-    }
-    // 2. Offsets (block-major, then stream) and the placement.
-    let mut start = [0u32; CHUNKS_MAX];
-    let mut next = [[0u32; CHUNKS_MAX]; SORT_STREAMS];
-    let mut total = 0u32;
-    for k in 0..CHUNKS_MAX {
-        start[k] = total;
-        for s in 0..SORT_STREAMS {
-            next[s][k] = total;
-            // Blocks past the grid hold no point; keep them empty.
-            if k < chunks {
-                total += count[s][k];
-            }
-        }
-    }
-    let binned = total as usize;
-    {
-        let [n0, n1, n2, n3] = &mut next;
-        let mut place = |nx: &mut [u32; CHUNKS_MAX], i: usize, cell: u32, z: f32| {
-            let Some(slot) = nx.get_mut((cell >> CHUNK_SHIFT) as usize) else {
-                return;
-            };
-            let at = *slot as usize;
-            if let (Some(k), Some(zb)) = (keys.get_mut(at), zs.get_mut(at)) {
-                *k = pack_key(i, cell);
-                *zb = z.to_bits();
-                *slot += 1;
-            }
-        };
-        let p = part.max(1);
-        let limit = |s: usize| (s * p).min(n)..((s + 1) * p).min(n);
-        let (r0, r1, r2, r3) = (limit(0), limit(1), limit(2), limit(3));
-        for j in 0..r0.len() {
-            let i0 = r0.start + j;
-            place(n0, i0, point_cell[i0], points[i0].z);
-            let i1 = r1.start + j;
-            if i1 < r1.end {
-                place(n1, i1, point_cell[i1], points[i1].z);
-            }
-            let i2 = r2.start + j;
-            if i2 < r2.end {
-                place(n2, i2, point_cell[i2], points[i2].z);
-            }
-            let i3 = r3.start + j;
-            if i3 < r3.end {
-                place(n3, i3, point_cell[i3], points[i3].z);
-            }
-        }
-    }
-    // 3. Block by block. Obstacle records are written back at `w <= r` (the slot just read
-    // or an earlier one), with the full cell in the key's low bits.
-    let mut back = n;
-    let mut w = 0usize;
-    let mut overhang = 0u32;
-    // Every cell has a ground height (the map was segmented): the tests are selects, with
-    // no branch on the outcome (ground, overhang and obstacle points alternate along a ring).
-    let all_heights = heights.len() >= geom.len();
-    for k in 0..chunks {
-        let (a, b) = (start[k] as usize, start[k + 1] as usize);
-        if all_heights {
-            for r in a..b.min(binned) {
-                let (i, cell) = unpack_key_in(keys[r], k);
-                let z = f32::from_bits(zs[r]);
-                let (Some(c), Some(h), Some(kp), Some(bits), Some(word)) = (
-                    point_cell.get_mut(i),
-                    heights.get(cell),
-                    cell_points.get_mut(cell),
-                    cell_bits.get_mut(cell),
-                    occupied_bits.get_mut(cell / 64),
-                ) else {
-                    continue;
-                };
-                let g = h.height;
-                let ground = z <= g + tol;
-                let over = !ground & (z - g > max_height);
-                let obstacle = !(ground | over);
-                *c |= if obstacle { 0 } else { NOT_OBSTACLE };
-                // The slot below the ground list is free: written always, kept for ground.
-                if let Some(o) = order.get_mut(back.wrapping_sub(1)) {
-                    *o = i as u32;
-                }
-                back -= usize::from(ground);
-                overhang += u32::from(over);
-                *kp = kp.saturating_add(u16::from(obstacle));
-                let bit = match geom.z_level(z) {
-                    Some(l) => 1u64 << l,
-                    None => 0,
-                };
-                *bits |= if obstacle { bit } else { 0 };
-                *word |= u64::from(obstacle) << (cell % 64);
-                keys[w] = i as u32;
-                zs[w] = z.to_bits();
-                w += usize::from(obstacle);
-            }
-            continue;
-        }
-        for r in a..b.min(binned) {
-            let (i, cell) = unpack_key_in(keys[r], k);
-            let z = f32::from_bits(zs[r]);
-            let Some(c) = point_cell.get_mut(i) else {
-                continue;
-            };
-            let obstacle = match heights.get(cell).map(|h| h.height) {
-                // No ground known under the cell: an obstacle point.
-                None => true,
-                Some(g) if z <= g + tol => {
-                    *c |= NOT_OBSTACLE;
-                    back -= 1;
-                    if let Some(o) = order.get_mut(back) {
-                        *o = i as u32;
-                    }
-                    false
-                }
-                Some(g) if z - g > max_height => {
-                    overhang += 1;
-                    *c |= NOT_OBSTACLE;
-                    false
-                }
-                Some(_) => true,
-            };
-            if obstacle {
-                add_obstacle_point(geom, cell, z, cell_points, cell_bits, occupied_bits);
-                keys[w] = i as u32;
-                zs[w] = z.to_bits();
-                w += 1;
-            }
-        }
-    }
-    // 4. The obstacle list in frame order from the flags: each index is written at the front
-    // and the front moves past it when the point is an obstacle point (unbinned points carry
-    // `NO_CELL`, which has the flag bit). Writes past the last obstacle would land on the
-    // ground list when it starts right there, so they stop at its start.
-    let mut front = 0usize;
-    for (i, &c) in point_cell[..n].iter().enumerate() {
-        if front < back {
-            order[front] = i as u32;
-        }
-        front += usize::from(c & NOT_OBSTACLE == 0);
-    }
-    (front, back, overhang, w)
 }
 
 /// The indices of the set bits of a bitmap (bit `i % 64` of word `i / 64`), ascending: one
