@@ -14,6 +14,11 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use ugv_perception::wire::can::messages::VEH_MOTION;
+
+/// The heartbeat's period: `[task] cycle_ms` of config/emulator.toml.
+const HEARTBEAT_MS: u64 = 100;
+
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
@@ -191,8 +196,20 @@ fn the_readme_runs_the_task_against_the_emulator() {
     );
     assert!(field(last, "status_frames") >= cycles, "{last}");
     // 4 s is more than three laps of the 1.07 s recording: no wrap (nor anything else)
-    // made the laser time out, in any heartbeat the vehicle saw.
-    assert_eq!(field(last, "sensor_timeout_frames"), 0, "{last}");
+    // made a sensor time out, in any heartbeat the vehicle saw — as long as the vehicle side
+    // itself kept sending. On a loaded machine the emulator (not a real-time process) can be
+    // starved past the `VEH_Motion` time-out; then the task must say so instead.
+    let gap_ms = field(last, "max_motion_gap_ms");
+    let timeout_ms = u64::from(VEH_MOTION.timeout_ms);
+    if gap_ms <= timeout_ms / 2 {
+        assert_eq!(field(last, "sensor_timeout_frames"), 0, "{last}");
+    } else if gap_ms > timeout_ms + HEARTBEAT_MS + 20 {
+        // Beyond the time-out by more than a heartbeat (`cycle_ms` of config/emulator.toml)
+        // and the bus's 20 ms: the vehicle went silent across at least one heartbeat.
+        assert!(field(last, "sensor_timeout_frames") >= 1, "{last}");
+    } else {
+        println!("emulator's VEH_Motion gap {gap_ms} ms, within a heartbeat of the {timeout_ms} ms time-out: not judged");
+    }
     assert!(
         field(last, "veh_motion_sent") >= field(summary, "can_rx"),
         "{last}\n{summary}"

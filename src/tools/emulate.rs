@@ -22,8 +22,10 @@
 //! It prints `emulate: ready` when all are up, one status line per second, and on SIGINT /
 //! SIGTERM (or after `--duration-s`) the last line
 //! `emulate: summary: seconds=T connections=C scans_sent=S veh_motion_sent=V frames_from_task=F status_frames=H brake_requests=B sensor_timeout_frames=K`
-//! (K: `UGV_Status` frames with the sensor time-out fault; with `--lms2xx-link` the line ends
-//! ` lms2xx_scans_sent=L`),
+//! (K: `UGV_Status` frames with the sensor time-out fault; with `--lms2xx-link` the line goes
+//! on with ` lms2xx_scans_sent=L`; it ends with ` max_motion_gap_ms=G`, the longest interval
+//! between two `VEH_Motion` frames the vehicle side wrote — a starved emulator makes the
+//! task's vehicle time-out trip, and this tells the two apart),
 //! removes the link and exits 0. A test double: it allocates freely.
 
 use std::collections::BTreeMap;
@@ -152,6 +154,9 @@ struct Bus {
     sensor_timeout_frames: u64,
     brake_requests: u64,
     last_state: Option<messages::SystemState>,
+    /// When the last `VEH_Motion` was written, and the longest interval between two.
+    last_motion: Option<Instant>,
+    max_motion_gap: Duration,
 }
 
 impl Bus {
@@ -312,7 +317,14 @@ fn serve(
                 let mut line = [0u8; slcan::MAX_LINE];
                 let n = slcan::encode_frame(&f, &mut line);
                 match pty.write_master_within(&line[..n], period) {
-                    Ok(_) => bus.veh_motion_sent += 1,
+                    Ok(_) => {
+                        bus.veh_motion_sent += 1;
+                        let sent = Instant::now();
+                        if let Some(last) = bus.last_motion {
+                            bus.max_motion_gap = bus.max_motion_gap.max(sent - last);
+                        }
+                        bus.last_motion = Some(sent);
+                    }
                     // Nobody reads the bus (the task is not running): drop the frame.
                     Err(e) if e.kind() == std::io::ErrorKind::TimedOut => bus.write_timeouts += 1,
                     Err(e) => return Err(anyhow!("writing the slcan pty: {e}")),
@@ -365,7 +377,7 @@ fn serve(
             e.stats.scans_sent.load(Ordering::Relaxed)
         )?;
     }
-    writeln!(out)?;
+    writeln!(out, " max_motion_gap_ms={}", bus.max_motion_gap.as_millis())?;
     out.flush()?;
     Ok(ExitCode::SUCCESS)
 }
