@@ -522,6 +522,13 @@ pub struct MergeBack {
     /// nothing from its windows or dark paint, so a thinned sensor sees it as pieces up to a
     /// window's length apart (measured with the flatter element, not taken).
     pub min_reach_m: f32,
+    /// The scan-line gap (degrees; 0: off): two pieces beyond the reach are still joined when
+    /// the gap between them is one that missing returns leave — seen from the sensor it
+    /// subtends at most this angle of azimuth, the pieces lie at the same range (their range
+    /// intervals within the reach of each other), and they return from the same heights
+    /// (height bands above the ground overlapping by at least half the shorter) — while
+    /// tests (2) and (3) still hold. See [`scan_gap_joins`].
+    pub scan_gap_deg: f32,
 }
 
 impl Default for MergeBack {
@@ -536,6 +543,7 @@ impl Default for MergeBack {
             max_length_m: 5.0,
             max_width_m: 2.0,
             min_reach_m: 0.0,
+            scan_gap_deg: 0.0,
         }
     }
 }
@@ -1559,12 +1567,21 @@ impl<'a> Detector<'a> {
                 && gate
                     .gate_at(libm::hypotf(x, y), cell)
                     .accepts(&p, &geom, &self.ground);
+            // Height band above the ground (NaN without cells or ground: never scan-joined).
+            let heights = match self.ground.ground_height(p.root_cell as usize) {
+                Some(g) if p.z_union != 0 => [
+                    geom.z_of_level(p.z_union.trailing_zeros()) - g,
+                    geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g,
+                ],
+                _ => [f32::NAN; 2],
+            };
             self.merge[idx] = MergeEntry {
                 rows: [p.rows.0, p.rows.1],
                 cols: [p.cols.0, p.cols.1],
                 parent: idx as u32,
                 person: u32::from(person),
                 label: 0,
+                heights,
             };
         }
         let root = |merge: &mut [MergeEntry], mut i: usize| -> usize {
@@ -1578,6 +1595,13 @@ impl<'a> Detector<'a> {
         let max_cells = libm::ceilf(mb.max_length_m / cell) as u32;
         let mut hull = Hull::new();
         let mut merged = false;
+        // The scan-line gap's ground bitmap (built at its first candidate pair).
+        let tail = self
+            .morph
+            .integral
+            .len()
+            .saturating_sub(geom.len().div_ceil(32));
+        let mut ground_ready = false;
         for i in 0..k {
             if self.merge[i].person != 0 || self.merge[i].is_empty() {
                 continue;
@@ -1605,7 +1629,48 @@ impl<'a> Detector<'a> {
                 let reach = (2 * u32::from(mb.reach.radius_cells(range, cell)) + 1)
                     .max(libm::floorf(mb.min_reach_m / cell) as u32);
                 if dr.max(dc) > reach {
-                    continue;
+                    // Beyond the reach: only across a gap missing returns leave.
+                    let tol = mb.scan_gap_deg.to_radians();
+                    let far = near(&bi).max(near(&bj));
+                    // Bounding boxes farther apart than that angle at the farther range
+                    // (plus a cell) cannot be such a gap: no per-cell work.
+                    let bound = libm::ceilf((far * libm::tanf(tol) + cell) / cell) as u32;
+                    if !(tol > 0.0 && dr.max(dc) <= bound) {
+                        continue;
+                    }
+                    let (ei, ej) = (self.merge[i], self.merge[j]);
+                    let (ai, aj) = (self.ranges[i], self.ranges[j]);
+                    if !ground_ready {
+                        // Cells holding a ground return, a bitmap in the tail of the
+                        // integral image (the union copies below stay under `tail`).
+                        let bits = &mut self.morph.integral[tail..];
+                        bits.fill(0);
+                        for &p in &self.point_order[self.ground_from..self.n_listed] {
+                            let c = self
+                                .point_cell
+                                .get(p as usize)
+                                .map_or(NO_CELL, |c| c & !NOT_OBSTACLE);
+                            if let Some(w) = bits.get_mut(c as usize / 32) {
+                                *w |= 1 << (c % 32);
+                            }
+                        }
+                        ground_ready = true;
+                    }
+                    let bits = &self.morph.integral[tail..];
+                    let joins = scan_gap_joins(
+                        &geom,
+                        (
+                            &self.stack[ai.0 as usize..ai.1 as usize],
+                            &self.stack[aj.0 as usize..aj.1 as usize],
+                        ),
+                        (ei.heights, ej.heights),
+                        tol,
+                        reach as f32 * cell,
+                        |c| bits.get(c / 32).is_some_and(|w| w >> (c % 32) & 1 != 0),
+                    );
+                    if !joins {
+                        continue;
+                    }
                 }
                 let (ri, rj) = (root(&mut self.merge, i), root(&mut self.merge, j));
                 if ri == rj {
@@ -1619,7 +1684,7 @@ impl<'a> Detector<'a> {
                         continue;
                     }
                     let (a, b) = (self.ranges[g].0 as usize, self.ranges[g].1 as usize);
-                    if m + (b - a) > self.morph.integral.len() {
+                    if m + (b - a) > tail {
                         m = usize::MAX;
                         break;
                     }
@@ -2484,11 +2549,129 @@ impl Iterator for SetBits<'_> {
     }
 }
 
+/// The merge-back's scan-line gap test ([`MergeBack::scan_gap_deg`]) for two pieces with
+/// cells `a` and `b` (grid indices) and height bands `ha`, `hb` above the ground (m): a run of
+/// missing returns of a scan line removes the surface over some azimuth steps, so the two
+/// pieces it leaves of one surface (1) are separated, seen from the sensor, by at most the
+/// run's angle `tol` (rad) of azimuth, (2) lie at the same range — their range intervals
+/// within `reach_m` of each other, so a piece behind or before the other (a person before a
+/// car) is not such a gap — and (3) return from the same heights: the same lasers cross both,
+/// so their height bands overlap by at least half the shorter one (a person's band reaches
+/// above a car's; a kerb or a roof line lies below or above it). Each cell counts with its
+/// extent (half a cell around its centre, in angle and range). Bearings are taken about
+/// the direction to the first cell of `a`, so a pair behind the sensor (±180°) is measured
+/// across, not around.
+///
+/// And (4) the gap casts the pieces' shadow: through a gap between two objects the sensor
+/// sees the ground behind them, through a gap of missing returns it sees nothing there. A
+/// ray through the gap at height z at range r meets the ground at r · h / (h − z) for a
+/// sensor h above it: for any height between the bumper (0.3 m) and a car's roof it lies
+/// beyond 1.2 r (h ≤ 2.5 m), so the ground 1.3 r … 2 r behind a car is its shadow, which no
+/// ray over its roof reaches either (a roof above h / 2 sends them beyond 2 r). So the
+/// gap's bearing band from 1.3 to 2 times the nearer range is sampled (every cell along,
+/// every cell across), and `ground_seen(cell)` (a ground return in the cell) at two samples
+/// refuses; so does a band of which fewer than [`SHADOW_MIN_SAMPLES`] samples, or less than
+/// half, lie in the grid (no evidence either way: beyond about 60 % of the grid's reach the
+/// band leaves it). O(cells + samples), no allocation.
+pub fn scan_gap_joins(
+    geom: &GridGeometry,
+    (a, b): (&[u32], &[u32]),
+    (ha, hb): ([f32; 2], [f32; 2]),
+    tol: f32,
+    reach_m: f32,
+    ground_seen: impl Fn(usize) -> bool,
+) -> bool {
+    let overlap = ha[1].min(hb[1]) - ha[0].max(hb[0]);
+    let shorter = (ha[1] - ha[0]).min(hb[1] - hb[0]);
+    // NaN (no ground, no cells) fails every comparison.
+    if !(overlap >= 0.5 * shorter && shorter >= 0.0) {
+        return false;
+    }
+    let Some(&first) = a.first() else {
+        return false;
+    };
+    if b.is_empty() {
+        return false;
+    }
+    let (ux, uy) = geom.cell_center(first as usize);
+    let norm = libm::hypotf(ux, uy);
+    if norm.is_nan() || norm < 1e-3 {
+        return false;
+    }
+    let (ux, uy) = (ux / norm, uy / norm);
+    let half = geom.cell_m() * 0.5;
+    // [bearing min, max, range min, max] of a piece's cells.
+    let extent = |cells: &[u32]| {
+        let mut e = [
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for &c in cells {
+            let (x, y) = geom.cell_center(c as usize);
+            let r = libm::hypotf(x, y).max(half);
+            let t = libm::atan2f(ux * y - uy * x, ux * x + uy * y);
+            let w = half / r;
+            e = [
+                e[0].min(t - w),
+                e[1].max(t + w),
+                e[2].min(r - half),
+                e[3].max(r + half),
+            ];
+        }
+        e
+    };
+    let (ea, eb) = (extent(a), extent(b));
+    let angle_gap = (eb[0] - ea[1]).max(ea[0] - eb[1]).max(0.0);
+    let range_gap = (eb[2] - ea[3]).max(ea[2] - eb[3]).max(0.0);
+    if !(angle_gap <= tol && range_gap <= reach_m) {
+        return false;
+    }
+    // (4) The band between the pieces' facing edges, 1.3–2 times the nearer range out.
+    let (lo, hi) = if eb[0] >= ea[1] {
+        (ea[1], eb[0])
+    } else if ea[0] >= eb[1] {
+        (eb[1], ea[0])
+    } else {
+        return true; // bearings overlap: no band between them to look through
+    };
+    let near = ea[2].min(eb[2]).max(half);
+    let cell = geom.cell_m();
+    let (mut tried, mut samples, mut seen) = (0u32, 0u32, 0u32);
+    let mut r = 1.3 * near;
+    while r <= 2.0 * near {
+        let step = cell / r;
+        let mut t = lo;
+        while t <= hi {
+            let (st, ct) = libm::sincosf(t);
+            let (x, y) = (r * (ux * ct - uy * st), r * (uy * ct + ux * st));
+            tried += 1;
+            if let Some(i) = geom.cell_index(x, y) {
+                samples += 1;
+                if ground_seen(i) {
+                    seen += 1;
+                    if seen >= 2 {
+                        return false;
+                    }
+                }
+            }
+            t += step;
+        }
+        r += cell;
+    }
+    samples >= SHADOW_MIN_SAMPLES && 2 * samples >= tried
+}
+
+/// Samples of the gap's shadow band ([`scan_gap_joins`]) that must lie in the grid for a
+/// scan-line join: with fewer, nothing says whether the gap shows the ground behind it.
+pub const SHADOW_MIN_SAMPLES: u32 = 8;
+
 /// One cluster in [`Detector::merge_back`]: its cells' bounding rows and columns, its parent
 /// in the union–find over clusters, whether it looks like a person (never merged), and its
 /// new label once the merges are done.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct MergeEntry {
     /// First and last grid row of its cells (`u32::MAX, 0` without cells).
     rows: [u32; 2],
@@ -2500,6 +2683,8 @@ struct MergeEntry {
     person: u32,
     /// Its label after the merge (at a root; 0 elsewhere).
     label: u32,
+    /// Lowest and highest return above the ground under its first cell (m; NaN unknown).
+    heights: [f32; 2],
 }
 
 impl MergeEntry {
@@ -2509,6 +2694,7 @@ impl MergeEntry {
         parent: 0,
         person: 0,
         label: 0,
+        heights: [f32::NAN; 2],
     };
 
     /// Whether the cluster has no cells.

@@ -132,6 +132,11 @@ struct Args {
     /// default 0: the former element's reach alone).
     #[arg(long)]
     merge_min_reach: Option<f32>,
+    /// Merge-back: join pieces beyond the reach across a gap that missing returns of a scan
+    /// line leave: at most this angle of azimuth between them seen from the sensor, at the
+    /// same range, the same heights (degrees; `MergeBack::scan_gap_deg`; 0: off).
+    #[arg(long)]
+    merge_scan_gap: Option<f32>,
     /// Person pass: join cells across at least this gap (m) when looking for person pieces
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
@@ -1192,6 +1197,14 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(mb) = cfg.merge_back.as_mut() {
             mb.min_reach_m = v;
+        }
+    }
+    if let Some(v) = a.merge_scan_gap {
+        if !(v.is_finite() && (0.0..=20.0).contains(&v)) {
+            bail!("--merge-scan-gap must be a number of degrees in 0..=20");
+        }
+        if let Some(mb) = cfg.merge_back.as_mut() {
+            mb.scan_gap_deg = v;
         }
     }
     if a.no_merge_back {
