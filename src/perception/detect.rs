@@ -1602,14 +1602,17 @@ impl<'a> Detector<'a> {
             .len()
             .saturating_sub(geom.len().div_ceil(32));
         let mut ground_ready = false;
+        let scan_gap = mb.scan_gap_deg > 0.0;
         for i in 0..k {
-            if self.merge[i].person != 0 || self.merge[i].is_empty() {
+            if self.merge[i].is_empty() || (self.merge[i].person != 0 && !scan_gap) {
                 continue;
             }
             for j in i + 1..k {
-                if self.merge[j].person != 0 || self.merge[j].is_empty() {
+                if self.merge[j].is_empty() || (self.merge[j].person != 0 && !scan_gap) {
                     continue;
                 }
+                // A person-shaped piece joins only across a scan-line gap (its shadow test).
+                let person = self.merge[i].person != 0 || self.merge[j].person != 0;
                 let (bi, bj) = (self.merge[i].bounds(), self.merge[j].bounds());
                 let dr = bj[0].saturating_sub(bi[1]).max(bi[0].saturating_sub(bj[1]));
                 let dc = bj[2].saturating_sub(bi[3]).max(bi[2].saturating_sub(bj[3]));
@@ -1628,8 +1631,9 @@ impl<'a> Detector<'a> {
                 let range = near(&bi).min(near(&bj));
                 let reach = (2 * u32::from(mb.reach.radius_cells(range, cell)) + 1)
                     .max(libm::floorf(mb.min_reach_m / cell) as u32);
-                if dr.max(dc) > reach {
-                    // Beyond the reach: only across a gap missing returns leave.
+                if dr.max(dc) > reach || person {
+                    // Beyond the reach, or a person-shaped piece: only across a gap missing
+                    // returns leave.
                     let tol = mb.scan_gap_deg.to_radians();
                     let far = near(&bi).max(near(&bj));
                     // Bounding boxes farther apart than that angle at the farther range
@@ -1657,6 +1661,7 @@ impl<'a> Detector<'a> {
                         ground_ready = true;
                     }
                     let bits = &self.morph.integral[tail..];
+                    let (ground, cell_bits) = (&self.ground, &*self.cell_bits);
                     let joins = scan_gap_joins(
                         &geom,
                         (
@@ -1666,7 +1671,16 @@ impl<'a> Detector<'a> {
                         (ei.heights, ej.heights),
                         tol,
                         reach as f32 * cell,
-                        |c| bits.get(c / 32).is_some_and(|w| w >> (c % 32) & 1 != 0),
+                        |c| {
+                            bits.get(c / 32).is_some_and(|w| w >> (c % 32) & 1 != 0)
+                                || cell_bits.get(c).is_some_and(|&z| {
+                                    z != 0
+                                        && ground.ground_height(c).is_some_and(|g| {
+                                            geom.z_of_level(z.trailing_zeros()) - g
+                                                <= SEEN_THROUGH_BELOW_M
+                                        })
+                                })
+                        },
                     );
                     if !joins {
                         continue;
@@ -2569,7 +2583,8 @@ impl Iterator for SetBits<'_> {
 /// beyond 1.2 r (h ≤ 2.5 m), so the ground 1.3 r … 2 r behind a car is its shadow, which no
 /// ray over its roof reaches either (a roof above h / 2 sends them beyond 2 r). So the
 /// gap's bearing band from 1.3 to 2 times the nearer range is sampled (every cell along,
-/// every cell across), and `ground_seen(cell)` (a ground return in the cell) at two samples
+/// every cell across), and `ground_seen(cell)` (the detector: a ground return in the cell,
+/// or an obstacle return at most [`SEEN_THROUGH_BELOW_M`] above the ground) at two samples
 /// refuses; so does a band of which fewer than [`SHADOW_MIN_SAMPLES`] samples, or less than
 /// half, lie in the grid (no evidence either way: beyond about 60 % of the grid's reach the
 /// band leaves it). O(cells + samples), no allocation.
@@ -2634,7 +2649,9 @@ pub fn scan_gap_joins(
     } else if ea[0] >= eb[1] {
         (eb[1], ea[0])
     } else {
-        return true; // bearings overlap: no band between them to look through
+        // Bearings overlap: no gap of missing azimuth between them (one before the other,
+        // or touching: the reach decides those, and never for a person-shaped piece).
+        return false;
     };
     let near = ea[2].min(eb[2]).max(half);
     let cell = geom.cell_m();
@@ -2662,6 +2679,11 @@ pub fn scan_gap_joins(
     }
     samples >= SHADOW_MIN_SAMPLES && 2 * samples >= tried
 }
+
+/// An obstacle cell in a gap's shadow band ([`scan_gap_joins`]) whose lowest return lies at
+/// most this high above the ground was seen through the gap (m): over a car's roof (1.5 m) a
+/// sensor at most 2.5 m up sees nothing lower than 2 · 1.5 − 2.5 = 0.5 m within 2 r.
+pub const SEEN_THROUGH_BELOW_M: f32 = 0.5;
 
 /// Samples of the gap's shadow band ([`scan_gap_joins`]) that must lie in the grid for a
 /// scan-line join: with fewer, nothing says whether the gap shows the ground behind it.

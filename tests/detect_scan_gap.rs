@@ -1,0 +1,146 @@
+//! The merge-back's scan-line gap join (`MergeBack::scan_gap_deg`, session 12) on scenes
+//! ray-cast as a 64-beam sensor 1.73 m above a flat ground sees them (HDL-64E-like: rings
+//! every 0.4° from −24° to +2°, returns every 0.2° of azimuth):
+//! - a car seen from behind at 10 m whose returns over 3.4° of azimuth are missing on every
+//!   ring (a lost packet): two pieces 0.6 m apart, beyond the merge-back's reach there
+//!   (0.5 m); without the join they are two obstacles, with it one;
+//! - a pedestrian 0.5 m beside the end of a small car seen broadside, at the same range, no
+//!   returns missing (together they fit one car's footprint): two obstacles with the join,
+//!   since through the gap the sensor sees the ground behind, which no gap of missing
+//!   returns shows; with no ground returned behind them (a dark road) the join takes it.
+//!
+//! Synthetic, no data needed.
+
+use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use ugv_perception::point::Point;
+
+/// Ground height in the sensor frame (m).
+const GROUND: f32 = -1.73;
+
+/// An axis-aligned box `[x0, x1] × [y0, y1] × [z0, z1]` (sensor frame).
+type Aabb = [f32; 6];
+
+/// Distance along the unit ray `d` from the origin to box `b` (slab method), if it meets it.
+fn hit_box(d: [f32; 3], b: &Aabb) -> Option<f32> {
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for k in 0..3 {
+        let (lo, hi) = (b[2 * k], b[2 * k + 1]);
+        if d[k].abs() < 1e-9 {
+            if !(lo..=hi).contains(&0.0) {
+                return None;
+            }
+            continue;
+        }
+        let (a, c) = ((lo / d[k]), (hi / d[k]));
+        t0 = t0.max(a.min(c));
+        t1 = t1.min(a.max(c));
+    }
+    (t0 <= t1 && t0 > 0.0).then_some(t0)
+}
+
+/// Returns of the sensor over azimuths −40°…40° (boxes and the ground within `ground_m`),
+/// leaving out the azimuths in `missing` (degrees) on every ring.
+fn scan(boxes: &[Aabb], missing: Option<(f32, f32)>, ground_m: f32) -> Vec<Point> {
+    let mut pts = Vec::new();
+    for ring in 0..66 {
+        let el = (-24.0f32 + ring as f32 * 0.4).to_radians();
+        for step in 0..400 {
+            let az_deg = -40.0 + step as f32 * 0.2;
+            if missing.is_some_and(|(a, b)| (a..b).contains(&az_deg)) {
+                continue;
+            }
+            let az = az_deg.to_radians();
+            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let mut t = boxes
+                .iter()
+                .filter_map(|b| hit_box(d, b))
+                .fold(f32::INFINITY, f32::min);
+            if d[2] < 0.0 {
+                let tg = GROUND / d[2];
+                if tg * el.cos() <= ground_m {
+                    t = t.min(tg);
+                }
+            }
+            if t.is_finite() {
+                pts.push(Point::new(t * d[0], t * d[1], t * d[2], 0.3));
+            }
+        }
+    }
+    pts
+}
+
+/// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at x = 10.
+const CAR: Aabb = [10.0, 14.4, -0.85, 0.85, GROUND + 0.25, GROUND + 1.5];
+
+fn run(scan_gap_deg: f32, points: &[Point]) -> Vec<Obstacle> {
+    let mut cfg = DetectConfig::default();
+    cfg.merge_back.as_mut().unwrap().scan_gap_deg = scan_gap_deg;
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+    det.process(points).to_vec()
+}
+
+/// Obstacles whose box centre lies in `b`'s footprint grown by `m`.
+fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
+    obs.iter()
+        .filter(|o| {
+            (b[0] - m..=b[1] + m).contains(&o.bbox.x) && (b[2] - m..=b[3] + m).contains(&o.bbox.y)
+        })
+        .count()
+}
+
+#[test]
+fn two_pieces_of_a_car_across_a_lost_packet_join() {
+    // 3.4° missing at 10 m: 0.6 m of the rear face and the roof behind it (y −0.28 … 0.32).
+    let pts = scan(&[CAR], Some((-1.6, 1.8)), 40.0);
+    let gap = pts
+        .iter()
+        .filter(|p| (10.0..10.2).contains(&p.x) && p.z > GROUND + 0.3)
+        .map(|p| p.y)
+        .fold((f32::NEG_INFINITY, f32::INFINITY), |(lo, hi), y| {
+            (
+                if y < 0.0 { lo.max(y) } else { lo },
+                if y > 0.0 { hi.min(y) } else { hi },
+            )
+        });
+    assert!(gap.1 - gap.0 > 0.55, "gap {gap:?}");
+    let without = run(0.0, &pts);
+    assert_eq!(centred_in(&without, &CAR, 0.3), 2, "{without:#?}");
+    let with = run(4.0, &pts);
+    assert_eq!(centred_in(&with, &CAR, 0.3), 1, "{with:#?}");
+    // The joined obstacle spans the car's width.
+    let car = with
+        .iter()
+        .find(|o| centred_in(&[**o], &CAR, 0.3) == 1)
+        .unwrap();
+    assert!(car.bbox.length.max(car.bbox.width) > 1.5, "{car:?}");
+}
+
+#[test]
+fn a_pedestrian_half_a_metre_beside_a_car_s_end_stays_apart() {
+    // A small car (3.2 m, KITTI's smallest are 3.1 m) seen broadside at 10 m, so that the
+    // pedestrian and the car together still fit one car's footprint (4.2 × 1.7 m) and only
+    // the gap tells them apart; the pedestrian 0.5 × 0.5 m, 1.75 m tall, 0.5 m beside the
+    // car's end, its front at the car's side (the same range).
+    let car: Aabb = [10.0, 11.7, -1.6, 1.6, GROUND + 0.25, GROUND + 1.5];
+    let ped: Aabb = [10.0, 10.5, 2.1, 2.6, GROUND, GROUND + 1.75];
+    let pts = scan(&[car, ped], None, 40.0);
+    for gap in [0.0, 4.0] {
+        let obs = run(gap, &pts);
+        assert_eq!(centred_in(&obs, &ped, 0.2), 1, "gap {gap}: {obs:#?}");
+        // (The car itself comes as its side and its roof line, 0.9 m behind: two pieces.)
+        assert!(centred_in(&obs, &car, 0.3) >= 1, "gap {gap}: {obs:#?}");
+        assert!(
+            obs.iter()
+                .all(|o| centred_in(&[*o], &ped, 0.2) == 0 || o.bbox.length < 1.2),
+            "gap {gap}: {obs:#?}"
+        );
+    }
+    // What keeps it apart is what the sensor sees through the gap: with no ground returned
+    // beyond 12 m (a black, wet road) nothing says the gap is not one of missing returns,
+    // and the join takes the pedestrian (a limit of the rule, shown here so that this test
+    // fails when the shadow test stops working).
+    let dark = scan(&[car, ped], None, 12.0);
+    assert_eq!(centred_in(&run(0.0, &dark), &ped, 0.2), 1);
+    assert_eq!(centred_in(&run(4.0, &dark), &ped, 0.2), 0);
+}
