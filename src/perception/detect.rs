@@ -509,6 +509,8 @@ impl Default for SplitConfig {
 /// not rebuilt; and (3) neither looks like a person by the person pass's tests
 /// ([`PersonSplit`]): a person standing beside a car stays apart, a car's corner, roof or
 /// bonnet (flat, low or not person-tall) goes back to it.
+/// With [`MergeBack::scan_gap_deg`] (off by default) pairs beyond (1), or failing (3), may
+/// still join across a gap of missing returns ([`scan_gap_joins`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MergeBack {
     /// The element whose reach bounds a merge (default 0.3 m + 0.025 m/m, 0.3–0.9 m: the
@@ -522,12 +524,18 @@ pub struct MergeBack {
     /// nothing from its windows or dark paint, so a thinned sensor sees it as pieces up to a
     /// window's length apart (measured with the flatter element, not taken).
     pub min_reach_m: f32,
-    /// The scan-line gap (degrees; 0: off): two pieces beyond the reach are still joined when
-    /// the gap between them is one that missing returns leave — seen from the sensor it
-    /// subtends at most this angle of azimuth, the pieces lie at the same range (their range
-    /// intervals within the reach of each other), and they return from the same heights
-    /// (height bands above the ground overlapping by at least half the shorter) — while
-    /// tests (2) and (3) still hold. See [`scan_gap_joins`].
+    /// The scan-line gap (degrees; 0: off, the default — measured in session 12, not taken:
+    /// it joins pedestrians to structures beside them): two pieces beyond the reach, or with
+    /// a person-shaped one, are still joined when the gap between them is one that missing
+    /// returns leave — seen from the sensor it subtends more than none and at most this
+    /// angle of azimuth, the pieces lie at the same range (range intervals within the reach
+    /// of each other), return from the same heights, and the sensor sees nothing through
+    /// the gap where it would see the ground behind two separate objects — while test (2)
+    /// still holds. Test (3) is replaced there: a car seen end-on that loses 0.6 m of its
+    /// rear falls into two person-shaped pieces. See [`scan_gap_joins`]. 4° is a run of 20
+    /// azimuth steps of 0.2° (`eval --dropout 0.3,20`), or about one lost UDP packet of a
+    /// 16/32-beam sensor (12 data blocks: HDL-32E 12 × 0.16° ≈ 2°, VLP-16 24 firings × 0.2°
+    /// = 4.8° at 10 Hz).
     pub scan_gap_deg: f32,
 }
 
