@@ -673,6 +673,9 @@ pub struct FrameStats {
     pub obstacles: u32,
     /// Box completions refused ([`DetectConfig::completion_refusal`]).
     pub completions_refused: u32,
+    /// Ground patches whose lowest return was refused as a lone return below the road
+    /// ([`crate::perception::ground::GroundConfig::refuse_pits`]).
+    pub pit_patches: u32,
 }
 
 /// Why a detector could not be built.
@@ -996,6 +999,7 @@ impl<'a> Detector<'a> {
             .ground
             .segment_binned(self.grid.geometry(), &self.cfg.ground)
             .unwrap_or_default();
+        self.stats.pit_patches = self.ground_stats.pit_patches;
         // The height band follows a ground found below it (`DetectConfig::ground_band_m`).
         let z_min = self.cfg.roi.z_min;
         let z0 = if self.cfg.ground_band_m > 0.0 {

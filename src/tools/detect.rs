@@ -282,7 +282,7 @@ pub fn obstacle_json(o: &Obstacle, profile: Option<Profile>) -> String {
 /// The frame's counters as one `key=value` line.
 pub fn stats_line(s: &FrameStats, non_finite: u32, overflow: u32) -> String {
     format!(
-        "points={} non_finite={} over_budget={} in_roi={} outside_roi={} ground={} overhang={} obstacle_points={} clusters={} clusters_dropped={} small={} rejected={} obstacles={} obstacles_dropped={} margin_clusters={} completions_refused={}",
+        "points={} non_finite={} over_budget={} in_roi={} outside_roi={} ground={} overhang={} obstacle_points={} clusters={} clusters_dropped={} small={} rejected={} obstacles={} obstacles_dropped={} margin_clusters={} completions_refused={} pits={}",
         s.input_points + non_finite + overflow,
         non_finite,
         overflow + s.truncated_points,
@@ -298,7 +298,8 @@ pub fn stats_line(s: &FrameStats, non_finite: u32, overflow: u32) -> String {
         s.obstacles,
         s.obstacles_dropped,
         s.outside_roi_clusters,
-        s.completions_refused
+        s.completions_refused,
+        s.pit_patches
     )
 }
 

@@ -243,6 +243,10 @@ struct Args {
     /// experiment, off by default).
     #[arg(long)]
     ground_band: Option<f32>,
+    /// Refuse lone returns below the road before the ground stage
+    /// (`GroundConfig::refuse_pits`; an experiment, off by default).
+    #[arg(long)]
+    refuse_pits: bool,
     /// Seed of `--range-noise` and `--dropout`.
     #[arg(long, default_value_t = 2026)]
     perturb_seed: u64,
@@ -1261,6 +1265,12 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         cfg.ground_band_m = v;
     }
+    if a.refuse_pits {
+        cfg.ground.refuse_pits = true;
+    }
+    if std::env::var_os("UGV_PIT_DIAG").is_some() {
+        pit_diag(&frames, cfg)?;
+    }
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);
     }
@@ -1280,6 +1290,189 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     print_report(&pooled, a.min_points);
     print_summary(&variants);
     Ok(ExitCode::SUCCESS)
+}
+
+/// Scratch (session 12): which patches change ground height between `cfg` and the fixed
+/// band, and do they lie at a pit.
+fn pit_diag(frames: &[LabelledFrame], cfg: DetectConfig) -> anyhow::Result<()> {
+    let fixed = DetectConfig {
+        ground_band_m: 0.0,
+        ..cfg
+    };
+    let mut sa = DetectorStorage::new();
+    let mut sb = DetectorStorage::new();
+    let mut da = Detector::new(cfg, sa.buffers()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut db = Detector::new(fixed, sb.buffers()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let depth = 0.2 * 2.0 * core::f32::consts::SQRT_2 * 0.8 + 0.15;
+    let mut tot = [0usize; 9];
+    for f in frames {
+        da.process(&f.points);
+        db.process(&f.points);
+        let geom = *da.geometry();
+        let (ga, gb) = (da.ground(), db.ground());
+        let pk = ga.patch_cells();
+        let (nx, ny) = (geom.nx(), geom.ny());
+        let (pnx, pny) = (nx.div_ceil(pk), ny.div_ceil(pk));
+        let pits = |g: &crate::perception::ground::GroundMap<'_>| -> Vec<(usize, f32, f32)> {
+            let mut out = Vec::new();
+            for pr in 0..pnx {
+                for pc in 0..pny {
+                    let Some(low) = g.patch_low(pr * pny + pc) else {
+                        continue;
+                    };
+                    let mut nb: Vec<f32> = Vec::new();
+                    for rr in pr.saturating_sub(1)..=(pr + 1).min(pnx - 1) {
+                        for cc in pc.saturating_sub(1)..=(pc + 1).min(pny - 1) {
+                            if (rr, cc) != (pr, pc) {
+                                if let Some(v) = g.patch_low(rr * pny + cc) {
+                                    nb.push(v);
+                                }
+                            }
+                        }
+                    }
+                    nb.sort_by(f32::total_cmp);
+                    if nb.len() >= 2 && nb[1] - low > depth {
+                        out.push((pr * pny + pc, low, nb[1] - low));
+                    }
+                }
+            }
+            out
+        };
+        let (pa, pb) = (pits(ga), pits(gb));
+        let near = |i: usize, k: usize| {
+            pa.iter().any(|&(j, _, _)| {
+                (i / pny).abs_diff(j / pny) <= k && (i % pny).abs_diff(j % pny) <= k
+            })
+        };
+        let (ha, hb) = (ga.heights(), gb.heights());
+        let mut dmax = vec![0.0f32; pnx * pny];
+        for (c, (a, b)) in ha.iter().zip(hb).enumerate() {
+            let (r, cc) = (c / ny, c % ny);
+            let p = (r / pk) * pny + cc / pk;
+            dmax[p] = dmax[p].max((a.height - b.height).abs());
+        }
+        let changed: Vec<usize> = (0..pnx * pny).filter(|&p| dmax[p] > 0.1).collect();
+        let c1 = changed.iter().filter(|&&p| near(p, 1)).count();
+        let far: Vec<usize> = changed.iter().copied().filter(|&p| !near(p, 1)).collect();
+        let lower_here = far
+            .iter()
+            .filter(|&&p| match (ga.patch_low(p), gb.patch_low(p)) {
+                (Some(a), Some(b)) => a < b - 0.3,
+                (Some(_), None) => true,
+                _ => false,
+            })
+            .count();
+        let ex: String = far
+            .iter()
+            .take(12)
+            .map(|&p| {
+                let (x, y) = ga.patch_center(&geom, p);
+                format!(
+                    " ({x:.1},{y:.1}) lowA={:?} lowB={:?} gA={:?} gB={:?} dh={:.2}",
+                    ga.patch_low(p).map(|v| (v * 100.0).round() / 100.0),
+                    gb.patch_low(p).map(|v| (v * 100.0).round() / 100.0),
+                    ga.patch_ground(p).map(|v| (v * 100.0).round() / 100.0),
+                    gb.patch_ground(p).map(|v| (v * 100.0).round() / 100.0),
+                    dmax[p]
+                )
+            })
+            .collect();
+        println!(
+            "pitfar {} {} far_changed={} new_low_in_patch={}{ex}",
+            f.source,
+            f.name,
+            far.len(),
+            lower_here
+        );
+        let c2 = changed.iter().filter(|&&p| near(p, 2)).count();
+        let (mut flips, mut f1, mut f2) = (0, 0, 0);
+        let mut by_patch = std::collections::BTreeMap::<usize, (u32, u32, f32, f32)>::new();
+        for (i, pt) in f.points.iter().enumerate() {
+            if da.is_obstacle_point(i) != db.is_obstacle_point(i) {
+                if let Some(cell) = geom.cell_index(pt.x, pt.y) {
+                    let (r, cc) = geom.cell_rc(cell);
+                    let e = by_patch
+                        .entry((r / pk) * pny + cc / pk)
+                        .or_insert((0, 0, f32::INFINITY, f32::NEG_INFINITY));
+                    if da.is_obstacle_point(i) {
+                        e.0 += 1;
+                    } else {
+                        e.1 += 1;
+                    }
+                    e.2 = e.2.min(pt.z);
+                    e.3 = e.3.max(pt.z);
+                }
+                flips += 1;
+                if let Some(cell) = geom.cell_index(pt.x, pt.y) {
+                    let (r, cc) = geom.cell_rc(cell);
+                    let p = (r / pk) * pny + cc / pk;
+                    f1 += usize::from(near(p, 1));
+                    f2 += usize::from(near(p, 2));
+                }
+            }
+        }
+        let mut bp: Vec<_> = by_patch.into_iter().collect();
+        bp.sort_by_key(|(_, v)| std::cmp::Reverse(v.0 + v.1));
+        let r2 = |v: Option<f32>| v.map(|v| (v * 100.0).round() / 100.0);
+        println!(
+            "pitflip {} {}{}",
+            f.source,
+            f.name,
+            bp.iter()
+                .take(10)
+                .map(|(p, v)| {
+                    let (x, y) = ga.patch_center(&geom, *p);
+                    format!(
+                        " ({x:.1},{y:.1}) obstA={} obstB={} z={:.2}..{:.2} lowA={:?} gA={:?} gB={:?} hA={:.2} hB={:.2}",
+                        v.0,
+                        v.1,
+                        v.2,
+                        v.3,
+                        r2(ga.patch_low(*p)),
+                        r2(ga.patch_ground(*p)),
+                        r2(gb.patch_ground(*p)),
+                        geom.cell_index(x, y).and_then(|c| ga.ground_height(c)).unwrap_or(f32::NAN),
+                        geom.cell_index(x, y).and_then(|c| gb.ground_height(c)).unwrap_or(f32::NAN),
+                    )
+                })
+                .collect::<String>()
+        );
+        println!(
+            "pitdiag {} {} pits(band)={} pits(fixed)={} changed_patches={} near1={} near2={} flipped_points={} near1={} near2={} z0={:.2} pits:{}",
+            f.source,
+            f.name,
+            pa.len(),
+            pb.len(),
+            changed.len(),
+            c1,
+            c2,
+            flips,
+            f1,
+            f2,
+            geom.z_origin(),
+            pa.iter()
+                .map(|&(i, low, d)| {
+                    let (x, y) = ga.patch_center(&geom, i);
+                    format!(" ({x:.1},{y:.1}) z={low:.2} d={d:.2} dh={:.2}", dmax[i])
+                })
+                .collect::<String>()
+        );
+        for (t, v) in tot.iter_mut().zip([
+            pa.len(),
+            pb.len(),
+            changed.len(),
+            c1,
+            c2,
+            flips,
+            f1,
+            f2,
+            1,
+        ]) {
+            *t += v;
+        }
+    }
+    println!("pitdiag total pits(band), pits(fixed), changed, near1, near2, flipped, near1, near2, frames: {tot:?}");
+    Ok(())
 }
 
 #[cfg(test)]

@@ -41,6 +41,7 @@ mod envelope;
 mod fill;
 mod markov;
 pub mod memory;
+mod pits;
 mod plane;
 
 use envelope::lower_envelope;
@@ -148,6 +149,14 @@ pub struct GroundConfig {
     /// Global plane: half-height of the band around the plane that counts as road (m).
     /// Default 0.25 m.
     pub plane_band_m: f32,
+    /// Refuse lone returns below the road: after the method, a ground patch whose lowest
+    /// point lies more than the fill's grade bound over two patch diagonals plus `dh0_m`
+    /// (0.60 m at the defaults) below the lower median of its 8 neighbours' lowest points is
+    /// no ground measurement; the fill gives it their height
+    /// (`pits` module; counted in [`GroundStats::pit_patches`]). An opening keeps such a
+    /// pit, and the ground there and around it would drop under the road returns. Not for
+    /// the global plane. Default false.
+    pub refuse_pits: bool,
 }
 
 impl Default for GroundConfig {
@@ -172,6 +181,7 @@ impl Default for GroundConfig {
             markov_stay: 0.8,
             plane_band_m: 0.25,
             known_ground: None,
+            refuse_pits: false,
         }
     }
 }
@@ -314,6 +324,9 @@ pub struct GroundStats {
     pub occupied_patches: u32,
     /// Patches accepted as ground measurements.
     pub ground_patches: u32,
+    /// Patches whose lowest return was refused as a lone return below the road
+    /// ([`GroundConfig::refuse_pits`]).
+    pub pit_patches: u32,
 }
 
 /// Per-cell ground height and class on caller-provided storage.
@@ -552,6 +565,9 @@ impl<'a> GroundMap<'a> {
             GroundMethod::ProbabilityMarkov => probability_markov(patches, lat, &geom, pk, cfg),
             GroundMethod::GlobalPlane => {}
         }
+        if cfg.refuse_pits && cfg.method != GroundMethod::GlobalPlane {
+            stats.pit_patches = pits::refuse_pits(patches, lat, pits::pit_depth(cfg, patch_m));
+        }
         let plane = if cfg.method == GroundMethod::GlobalPlane {
             global_plane(patches, lat, &geom, pk, cfg)
         } else {
@@ -683,6 +699,13 @@ impl<'a> GroundMap<'a> {
             }
             _ => false,
         }
+    }
+
+    /// The lowest point of patch `i` of the last lattice (m; after a refused pit, the height
+    /// it took), `None` for an empty patch or out of range.
+    pub fn patch_low(&self, i: usize) -> Option<f32> {
+        let q = self.patches[..self.patch_count()].get(i)?;
+        (q.n > 0 && q.low.is_finite()).then_some(q.low)
     }
 
     /// The ground height of patch `i` when the last segmentation accepted it as a ground
