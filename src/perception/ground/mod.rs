@@ -149,13 +149,12 @@ pub struct GroundConfig {
     /// Global plane: half-height of the band around the plane that counts as road (m).
     /// Default 0.25 m.
     pub plane_band_m: f32,
-    /// Refuse lone returns below the road: after the method, a ground patch whose lowest
-    /// point lies more than the fill's grade bound over two patch diagonals plus `dh0_m`
-    /// (0.60 m at the defaults) below the lower median of its 8 neighbours' lowest points is
-    /// no ground measurement; the fill gives it their height
-    /// (`pits` module; counted in [`GroundStats::pit_patches`]). An opening keeps such a
-    /// pit, and the ground there and around it would drop under the road returns. Not for
-    /// the global plane. Default false.
+    /// Refuse lone returns below the road before the method: a patch whose lowest point
+    /// lies more than the fill's grade bound over two patch diagonals plus `dh0_m` (0.60 m
+    /// at the defaults) below the lower median of its 8 neighbours' lowest points takes that
+    /// median as its lowest point (`pits` module; counted in [`GroundStats::pit_patches`]).
+    /// An opening keeps such a pit, and the ground there and around it would drop under the
+    /// road returns. Not for the global plane (its fit has its own band). Default false.
     pub refuse_pits: bool,
 }
 
@@ -560,13 +559,13 @@ impl<'a> GroundMap<'a> {
             k.seed(patches, lat, &geom, pk);
         }
         let patch_m = pk as f32 * geom.cell_m();
+        if cfg.refuse_pits && cfg.method != GroundMethod::GlobalPlane {
+            stats.pit_patches = pits::refuse_pits(patches, lat, pits::pit_depth(cfg, patch_m));
+        }
         match cfg.method {
             GroundMethod::LowerEnvelope => lower_envelope(patches, lat, patch_m, cfg),
             GroundMethod::ProbabilityMarkov => probability_markov(patches, lat, &geom, pk, cfg),
             GroundMethod::GlobalPlane => {}
-        }
-        if cfg.refuse_pits && cfg.method != GroundMethod::GlobalPlane {
-            stats.pit_patches = pits::refuse_pits(patches, lat, pits::pit_depth(cfg, patch_m));
         }
         let plane = if cfg.method == GroundMethod::GlobalPlane {
             global_plane(patches, lat, &geom, pk, cfg)
@@ -699,13 +698,6 @@ impl<'a> GroundMap<'a> {
             }
             _ => false,
         }
-    }
-
-    /// The lowest point of patch `i` of the last lattice (m; after a refused pit, the height
-    /// it took), `None` for an empty patch or out of range.
-    pub fn patch_low(&self, i: usize) -> Option<f32> {
-        let q = self.patches[..self.patch_count()].get(i)?;
-        (q.n > 0 && q.low.is_finite()).then_some(q.low)
     }
 
     /// The ground height of patch `i` when the last segmentation accepted it as a ground
