@@ -136,8 +136,10 @@ pub struct DetectConfig {
     /// height voxels start there for that frame (the band follows the ground down, its
     /// 0.1 m voxels kept; its top comes down as far). 2 m holds the ground at 31 m for
     /// tilts up to 3.7°. Default 0 (off): on KITTI the widened crop takes in a few returns
-    /// 1.5–4 m below the road (6 in 000000), which lower their patches and, as the lowest
-    /// ground, the whole band; measured in README "Tilted mounts … (session 11)".
+    /// 1.5–4 m below the road (6 in 000000), which make their patches pits the ground
+    /// follows down (measured in README "Tilted mounts … (session 11)"); with
+    /// [`GroundConfig::refuse_pits`] they are refused (README "Lone returns below the road
+    /// … (session 12)").
     pub ground_band_m: f32,
 }
 
