@@ -162,148 +162,6 @@ mod tests {
         let (mut pts, body) = road_and_pedestrian(|_, _| ROAD);
         // One reflected return 1.3 m below the road in the patch next to the pedestrian's
         // (patches of 0.8 m: the pedestrian's is x 9.6–10.4, this one 10.4–11.2).
-        let lone = Point::new(10.6, 2.3, ROAD - 1.3, 0.1);
-        pts.insert(body, lone);
-        let body = body + 1;
-        // Under the pedestrian's side towards the return, and at the return.
-        let at = [(10.35, 2.35), (10.6, 2.3)];
-        let (kept, _, n) = segment(&pts, body, &at, false);
-        assert_eq!(n, 0);
-        assert!(
-            kept[0] < ROAD - 0.3,
-            "without the refusal the pit lowers the ground under the pedestrian: {kept:?}"
-        );
-        let (refused, called, n) = segment(&pts, body, &at, true);
-        assert_eq!(n, 1, "one patch refused and counted");
-        for h in &refused {
-            assert!(
-                (h - ROAD).abs() < 0.02,
-                "ground stays the road's: {refused:?}"
-            );
-        }
-        // The body from 0.3 m up is not ground (its lowest 0.1–0.2 m are within the
-        // tolerance), and the lone return, below the ground now, is a ground point.
-        assert!(called <= 2 * 12, "body points called ground: {called}");
-        assert!(pts[body - 1].z < refused[1]);
-    }
-
-    #[test]
-    fn three_lone_returns_in_adjacent_patches_are_all_refused() {
-        let (mut pts, body) = road_and_pedestrian(|_, _| ROAD);
-        // A group, as under a car: three patches in a row beside the pedestrian's.
-        for (k, x) in [10.6, 11.4, 12.2].into_iter().enumerate() {
-            pts.insert(body, Point::new(x, 2.3, ROAD - 2.0 - 0.3 * k as f32, 0.1));
-        }
-        let body = body + 3;
-        let (h, _, n) = segment(&pts, body, &[(10.35, 2.35), (11.4, 2.3)], true);
-        assert_eq!(n, 3);
-        assert!(h.iter().all(|h| (h - ROAD).abs() < 0.02), "{h:?}");
-    }
-
-    #[test]
-    fn a_real_downhill_grade_and_a_kerb_are_kept() {
-        // Flat to 5 m, then 20 % downhill (the fill's largest grade), a 0.2 m kerb down at
-        // y = −4 m: nothing is refused, every height as without the refusal.
-        let g = |x: f32, y: f32| {
-            let grade = -0.2 * (x - 5.0).max(0.0);
-            ROAD + grade - if y < -4.0 { 0.2 } else { 0.0 }
-        };
-        let (pts, body) = road_and_pedestrian(g);
-        let at: Vec<(f32, f32)> = (0..40)
-            .flat_map(|i| (0..40).map(move |j| (0.25 + 0.5 * i as f32, -9.75 + 0.5 * j as f32)))
-            .collect();
-        let (off, called_off, _) = segment(&pts, body, &at, false);
-        let (on, called_on, n) = segment(&pts, body, &at, true);
-        assert_eq!(n, 0);
-        assert_eq!(off, on);
-        assert_eq!(called_off, called_on);
-        // And the ground follows the grade (the downhill's far end lies 3 m lower).
-        let far = at.iter().position(|&(x, y)| x > 19.5 && y > 0.0).unwrap();
-        assert!(
-            (on[far] - g(at[far].0, at[far].1)).abs() < 0.1,
-            "{}",
-            on[far]
-        );
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use crate::config::Roi;
-    use crate::perception::grid::{Column, GridGeometry, VoxelGrid, NO_CELL};
-    use crate::perception::ground::{GroundCell, GroundConfig, GroundMap, GroundPatch};
-    use crate::point::Point;
-
-    const ROAD: f32 = -1.73;
-
-    /// Road returns every 0.1 m over the default ROI following `ground`, except inside the
-    /// 0.4 × 0.4 m footprint of a pedestrian at (10.0–10.4, 2.1–2.5), who stands 1.7 m tall
-    /// on it (returns every 0.1 m on the faces and the top); the body's points come last,
-    /// from the returned index on.
-    fn road_and_pedestrian(ground: impl Fn(f32, f32) -> f32) -> (Vec<Point>, usize) {
-        let mut pts = Vec::new();
-        let inside = |x: f32, y: f32| (10.0..10.4).contains(&x) && (2.1..2.5).contains(&y);
-        for i in 0..200 {
-            for j in 0..200 {
-                let (x, y) = (0.05 + 0.1 * i as f32, -9.95 + 0.1 * j as f32);
-                if !inside(x, y) {
-                    pts.push(Point::new(x, y, ground(x, y), 0.1));
-                }
-            }
-        }
-        let body = pts.len();
-        for i in 0..4 {
-            for j in 0..4 {
-                let (x, y) = (10.05 + 0.1 * i as f32, 2.15 + 0.1 * j as f32);
-                for k in 1..=17 {
-                    let edge = i == 0 || i == 3 || j == 0 || j == 3 || k == 17;
-                    if edge {
-                        pts.push(Point::new(x, y, ground(x, y) + 0.1 * k as f32, 0.5));
-                    }
-                }
-            }
-        }
-        (pts, body)
-    }
-
-    /// Segment `pts`: (the ground height under each of `at`, body points from `body` on
-    /// called ground, patches refused as pits).
-    fn segment(
-        pts: &[Point],
-        body: usize,
-        at: &[(f32, f32)],
-        refuse_pits: bool,
-    ) -> (Vec<f32>, usize, u32) {
-        let geom = GridGeometry::new(Roi::default(), 0.1, 0.1).unwrap();
-        let mut cols = vec![Column::EMPTY; crate::config::budget::GRID_MAX_CELLS];
-        let mut cells = vec![GroundCell::UNKNOWN; GroundMap::STORAGE_LEN];
-        let mut patches = vec![GroundPatch::EMPTY; GroundMap::PATCH_STORAGE_LEN];
-        let mut grid = VoxelGrid::new(geom, &mut cols).unwrap();
-        let mut pc = vec![NO_CELL; pts.len()];
-        grid.insert(pts, &mut pc);
-        let mut map = GroundMap::new(&mut cells, &mut patches);
-        let cfg = GroundConfig {
-            refuse_pits,
-            ..GroundConfig::default()
-        };
-        let stats = map.segment(&grid, &cfg).unwrap();
-        let heights = at
-            .iter()
-            .map(|&(x, y)| map.ground_height(geom.cell_index(x, y).unwrap()).unwrap())
-            .collect();
-        let called = pts[body..]
-            .iter()
-            .zip(&pc[body..])
-            .filter(|(p, &c)| c != NO_CELL && map.is_ground(c as usize, p.z))
-            .count();
-        (heights, called, stats.pit_patches)
-    }
-
-    #[test]
-    fn a_lone_return_below_a_flat_road_does_not_lower_the_ground_beside_it() {
-        let (mut pts, body) = road_and_pedestrian(|_, _| ROAD);
-        // One reflected return 1.3 m below the road in the patch next to the pedestrian's
-        // (patches of 0.8 m: the pedestrian's is x 9.6–10.4, this one 10.4–11.2).
         pts.insert(body, Point::new(10.6, 2.3, ROAD - 1.3, 0.1));
         let body = body + 1;
         // Under the pedestrian's side towards the return, and at the return.
@@ -331,9 +189,10 @@ mod tests {
     #[test]
     fn three_lone_returns_in_adjacent_patches_are_all_refused() {
         let (mut pts, body) = road_and_pedestrian(|_, _| ROAD);
-        // A group, as under a car: three patches in a row beside the pedestrian's.
+        // A group, as under a car: three patches in a row beside the pedestrian's, 1.0–1.4 m
+        // below the road (within the default band).
         for (k, x) in [10.6, 11.4, 12.2].into_iter().enumerate() {
-            pts.insert(body, Point::new(x, 2.3, ROAD - 2.0 - 0.3 * k as f32, 0.1));
+            pts.insert(body, Point::new(x, 2.3, ROAD - 1.0 - 0.2 * k as f32, 0.1));
         }
         let body = body + 3;
         let (h, _, n) = segment(&pts, body, &[(10.35, 2.35), (11.4, 2.3)], true);
