@@ -136,8 +136,10 @@ pub struct DetectConfig {
     /// height voxels start there for that frame (the band follows the ground down, its
     /// 0.1 m voxels kept; its top comes down as far). 2 m holds the ground at 31 m for
     /// tilts up to 3.7°. Default 0 (off): on KITTI the widened crop takes in a few returns
-    /// 1.5–4 m below the road (6 in 000000), which lower their patches and, as the lowest
-    /// ground, the whole band; measured in README "Tilted mounts … (session 11)".
+    /// 1.5–4 m below the road (6 in 000000), which make their patches pits the ground
+    /// follows down (measured in README "Tilted mounts … (session 11)"); with
+    /// [`GroundConfig::refuse_pits`] they are refused (README "Lone returns below the road
+    /// … (session 12)").
     pub ground_band_m: f32,
 }
 
@@ -689,6 +691,9 @@ pub struct FrameStats {
     pub obstacles: u32,
     /// Box completions refused ([`DetectConfig::completion_refusal`]).
     pub completions_refused: u32,
+    /// Ground patches whose lowest return was refused as a lone return below the road
+    /// ([`crate::perception::ground::GroundConfig::refuse_pits`]).
+    pub pit_patches: u32,
 }
 
 /// Why a detector could not be built.
@@ -1012,6 +1017,7 @@ impl<'a> Detector<'a> {
             .ground
             .segment_binned(self.grid.geometry(), &self.cfg.ground)
             .unwrap_or_default();
+        self.stats.pit_patches = self.ground_stats.pit_patches;
         // The height band follows a ground found below it (`DetectConfig::ground_band_m`).
         let z_min = self.cfg.roi.z_min;
         let z0 = if self.cfg.ground_band_m > 0.0 {

@@ -248,6 +248,10 @@ struct Args {
     /// experiment, off by default).
     #[arg(long)]
     ground_band: Option<f32>,
+    /// Refuse lone returns below the road before the ground stage
+    /// (`GroundConfig::refuse_pits`; an experiment, off by default).
+    #[arg(long)]
+    refuse_pits: bool,
     /// Seed of `--range-noise` and `--dropout`.
     #[arg(long, default_value_t = 2026)]
     perturb_seed: u64,
@@ -1273,6 +1277,9 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             bail!("--ground-band must be a number of m in 0..=10");
         }
         cfg.ground_band_m = v;
+    }
+    if a.refuse_pits {
+        cfg.ground.refuse_pits = true;
     }
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);

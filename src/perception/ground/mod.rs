@@ -41,6 +41,7 @@ mod envelope;
 mod fill;
 mod markov;
 pub mod memory;
+mod pits;
 mod plane;
 
 use envelope::lower_envelope;
@@ -148,6 +149,13 @@ pub struct GroundConfig {
     /// Global plane: half-height of the band around the plane that counts as road (m).
     /// Default 0.25 m.
     pub plane_band_m: f32,
+    /// Refuse lone returns below the road before the method: a patch whose lowest point
+    /// lies more than the fill's grade bound over two patch diagonals plus `dh0_m` (0.60 m
+    /// at the defaults) below the lower median of its 8 neighbours' lowest points takes that
+    /// median as its lowest point (`pits` module; counted in [`GroundStats::pit_patches`]).
+    /// An opening keeps such a pit, and the ground there and around it would drop under the
+    /// road returns. Not for the global plane (its fit has its own band). Default false.
+    pub refuse_pits: bool,
 }
 
 impl Default for GroundConfig {
@@ -172,6 +180,7 @@ impl Default for GroundConfig {
             markov_stay: 0.8,
             plane_band_m: 0.25,
             known_ground: None,
+            refuse_pits: false,
         }
     }
 }
@@ -314,6 +323,9 @@ pub struct GroundStats {
     pub occupied_patches: u32,
     /// Patches accepted as ground measurements.
     pub ground_patches: u32,
+    /// Patches whose lowest return was refused as a lone return below the road
+    /// ([`GroundConfig::refuse_pits`]).
+    pub pit_patches: u32,
 }
 
 /// Per-cell ground height and class on caller-provided storage.
@@ -547,6 +559,9 @@ impl<'a> GroundMap<'a> {
             k.seed(patches, lat, &geom, pk);
         }
         let patch_m = pk as f32 * geom.cell_m();
+        if cfg.refuse_pits && cfg.method != GroundMethod::GlobalPlane {
+            stats.pit_patches = pits::refuse_pits(patches, lat, pits::pit_depth(cfg, patch_m));
+        }
         match cfg.method {
             GroundMethod::LowerEnvelope => lower_envelope(patches, lat, patch_m, cfg),
             GroundMethod::ProbabilityMarkov => probability_markov(patches, lat, &geom, pk, cfg),
