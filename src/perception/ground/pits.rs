@@ -11,7 +11,7 @@
 //!
 //! The test: a patch's lowest point lies more than `depth` below the lower median of the
 //! lowest points of its 8 neighbours that hold returns — so up to three adjacent patches of
-//! lone returns in a 3 × 3 window are caught, and a patch with fewer than two such neighbours
+//! lone returns in a 3 × 3 window are caught, and a patch with fewer than four such neighbours
 //! is never refused. `depth` is what the fill's grade bound can explain between two lowest
 //! points in adjacent patches (at most two patch diagonals apart) plus the envelope's step
 //! threshold (a kerb). A refused patch takes that median as its lowest point, so the method
