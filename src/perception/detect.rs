@@ -307,6 +307,14 @@ pub struct PersonSplit {
     /// … and its highest at most this high (m, default 2.1: no person is taller; a post, a
     /// trunk or a stretch of wall reaches higher).
     pub structure_max_top_m: f32,
+    /// In that hull (with [`PersonSplit::structure_window_m`]), only the rest's bit
+    /// (touching cells within the window) nearest to the piece: the surface the person
+    /// stands by. A second surface within the window that does not touch it there is
+    /// another object — a person stands between a wall and a post, in a gap between two
+    /// hedges — and with it in the hull the person's centre falls inside (default false:
+    /// measured, README *Proxy pedestrians in a rejected structure (session 12)*;
+    /// `eval --structure-nearest` turns it on).
+    pub structure_nearest_surface: bool,
     /// Components shorter than [`PersonSplit::min_length_m`] but longer than this (m,
     /// default 0.8) are searched too. Far away a sparse sensor sees a person as the arc of
     /// its near side, 0.4–0.6 m, so a person 0.2–0.5 m from a pole, a sign, a trunk or a
@@ -397,6 +405,35 @@ impl WindowBits {
     /// Widest window (cells).
     const W: usize = 31;
 
+    /// Keeps only the bit (8-connected cells) holding the set cell nearest to the window's
+    /// centre (ties: the first in row-major order); nothing when no cell is set.
+    fn keep_nearest_bit(&mut self) {
+        let n = self.n;
+        let h = (n / 2) as isize;
+        let mut best: Option<((usize, usize), isize)> = None;
+        for (r, &line) in self.bits[..n].iter().enumerate() {
+            let mut b = line;
+            while b != 0 {
+                let c = b.trailing_zeros() as usize;
+                b &= b - 1;
+                let (dr, dc) = (r as isize - h, c as isize - h);
+                let d = dr * dr + dc * dc;
+                if best.is_none_or(|(_, bd)| d < bd) {
+                    best = Some(((r, c), d));
+                }
+            }
+        }
+        let mut only = [0u32; WindowBits::W];
+        if let Some((seed, _)) = best {
+            let mut list = [(0u8, 0u8); WindowBits::W * WindowBits::W];
+            let (len, _) = fill_bit(&mut self.bits, n, seed, &mut list);
+            for &(r, c) in &list[..len] {
+                only[usize::from(r)] |= 1 << c;
+            }
+        }
+        self.bits = only;
+    }
+
     /// Whether the cell at (`r`, `c`) is kept: outside the window every cell is.
     fn keeps(&self, r: usize, c: usize) -> bool {
         let (dr, dc) = (r as isize - self.r_lo, c as isize - self.c_lo);
@@ -483,6 +520,7 @@ impl Default for PersonSplit {
             structure_window_m: Some(1.2),
             structure_max_bottom_m: 0.5,
             structure_max_top_m: 2.1,
+            structure_nearest_surface: false,
             short_min_length_m: Some(0.8),
             stray_window_m: Some(1.2),
         }
@@ -1521,8 +1559,11 @@ impl<'a> Detector<'a> {
                         clear,
                         structure.map(|w| {
                             (
-                                w,
-                                (person.structure_max_bottom_m, person.structure_max_top_m),
+                                (
+                                    w,
+                                    (person.structure_max_bottom_m, person.structure_max_top_m),
+                                ),
+                                person.structure_nearest_surface,
                             )
                         }),
                         (outline, person.max_extent_m),
@@ -1847,7 +1888,7 @@ impl<'a> Detector<'a> {
         end: usize,
         (first, next): (u16, u16),
         (clear, window, strays): (f32, f32, Option<StandingWindow>),
-        structure: Option<StandingWindow>,
+        structure: Option<(StandingWindow, bool)>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
         hull: &mut Hull,
@@ -1902,10 +1943,10 @@ impl<'a> Detector<'a> {
         for (j, &(sx, sy, c)) in sums[..judged].iter().enumerate() {
             let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
             let half = geom.cell_m() * 0.5;
-            if let Some((reach, (max_bottom, max_top))) = structure {
+            if let Some(((reach, (max_bottom, max_top)), nearest)) = structure {
                 // Bits of the rest smaller than the piece itself, wholly near it, are not a
-                // surface it stands beside.
-                self.local_rest_hull(start, end, label, (cx, cy), reach, c, hull);
+                // surface it stands beside (with `nearest`, nor any but the nearest).
+                self.local_rest_hull(start, end, label, (cx, cy), (reach, nearest), c, hull);
                 let standing = self
                     .piece_heights(start, end, first + j as u16)
                     .is_some_and(|(lo, hi)| lo <= max_bottom && hi <= max_top);
@@ -2001,8 +2042,10 @@ impl<'a> Detector<'a> {
     /// Into `hull`: the cells labelled `label` among `stack[start..end]` within `reach` m
     /// (at most 15 cells) of `at` in both axes, without the bits of fewer than `min_cells`
     /// touching cells that lie wholly inside that window (a person's own stray returns, a
-    /// lone return of the structure: nothing a person stands beside). Row-major, as the hull
-    /// needs. O(cells + window); no allocation (window bitmaps and a fill list on the stack).
+    /// lone return of the structure: nothing a person stands beside); with `nearest`, only
+    /// the bit (touching cells within the window) holding the kept cell nearest to `at`.
+    /// Row-major, as the hull needs. O(cells + window); no allocation (window bitmaps and a
+    /// fill list on the stack).
     #[allow(clippy::too_many_arguments)]
     fn local_rest_hull(
         &self,
@@ -2010,14 +2053,17 @@ impl<'a> Detector<'a> {
         end: usize,
         label: u16,
         at: (f32, f32),
-        reach: f32,
+        (reach, nearest): (f32, bool),
         min_cells: u32,
         hull: &mut Hull,
     ) {
         hull.clear();
-        let Some(k) = self.kept_bits(start, end, label, at, reach, min_cells, None) else {
+        let Some(mut k) = self.kept_bits(start, end, label, at, reach, min_cells, None) else {
             return;
         };
+        if nearest {
+            k.keep_nearest_bit();
+        }
         let geom = self.grid.geometry();
         let mut ends = RowEnds::new(hull);
         for (r, &bits) in k.bits[..k.n].iter().enumerate() {
@@ -2968,7 +3014,47 @@ fn cells_rect(
 
 #[cfg(test)]
 mod tests {
-    use super::SetBits;
+    use super::{SetBits, WindowBits};
+
+    #[test]
+    fn the_nearest_surface_is_kept_with_its_touching_cells_only() {
+        // A 7 × 7 window, centre (3, 3): a bit of two cells 2 from the centre with a
+        // diagonal neighbour, and a larger bit 3 away on the other side.
+        let mut k = WindowBits {
+            bits: [0; WindowBits::W],
+            n: 7,
+            r_lo: 10,
+            c_lo: 20,
+        };
+        let set = |k: &mut WindowBits, r: usize, c: usize| k.bits[r] |= 1 << c;
+        for (r, c) in [(3, 5), (2, 5), (1, 6)] {
+            set(&mut k, r, c);
+        }
+        for (r, c) in [(1, 0), (2, 0), (3, 0), (4, 0), (5, 0)] {
+            set(&mut k, r, c);
+        }
+        k.keep_nearest_bit();
+        let mut kept: std::vec::Vec<(usize, usize)> = std::vec::Vec::new();
+        for r in 0..7 {
+            for c in 0..7 {
+                if k.keeps(10 + r, 20 + c) {
+                    kept.push((r, c));
+                }
+            }
+        }
+        assert_eq!(kept, std::vec![(1, 6), (2, 5), (3, 5)]);
+        // Outside the window every cell is kept, as before.
+        assert!(k.keeps(0, 0));
+        // An empty window stays empty.
+        let mut e = WindowBits {
+            bits: [0; WindowBits::W],
+            n: 5,
+            r_lo: 0,
+            c_lo: 0,
+        };
+        e.keep_nearest_bit();
+        assert!(e.bits.iter().all(|&b| b == 0));
+    }
 
     #[test]
     fn set_bits_are_the_set_indices_in_order() {

@@ -174,6 +174,10 @@ struct Args {
     /// (`PersonSplit::structure_window_m`; default the pass's).
     #[arg(long)]
     structure_window: Option<f32>,
+    /// Person pass: in a component too large for any road user, the clearance to the hull of
+    /// the rest's nearest surface only (`PersonSplit::structure_nearest_surface`).
+    #[arg(long)]
+    structure_nearest: bool,
     /// Ablation: in components too large for any road user, the person pass's clearance
     /// against the rest's rectangle as in any other component
     /// (`PersonSplit::structure_window_m` = None).
@@ -1220,6 +1224,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.structure_window_m = Some(v);
+        }
+    }
+    if a.structure_nearest {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.structure_nearest_surface = true;
         }
     }
     if a.no_structure_person {
