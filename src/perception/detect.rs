@@ -1594,7 +1594,9 @@ impl<'a> Detector<'a> {
             return;
         }
         let gate = self.cfg.split.and_then(|s| s.person).unwrap_or_default();
-        // Per cluster: rows, cols, parent, person flag.
+        let scan_gap = mb.scan_gap_deg > 0.0;
+        // Per cluster: rows, cols, parent, person flag (and the heights the scan-line gap
+        // test reads, only when it is on).
         for idx in 0..k {
             let (a, b) = (self.ranges[idx].0 as usize, self.ranges[idx].1 as usize);
             let mut p = Piece {
@@ -1623,7 +1625,10 @@ impl<'a> Detector<'a> {
                     .gate_at(libm::hypotf(x, y), cell)
                     .accepts(&p, &geom, &self.ground);
             // Height band above the ground (NaN without cells or ground: never scan-joined).
-            let heights = match self.ground.ground_height(p.root_cell as usize) {
+            let ground = scan_gap
+                .then(|| self.ground.ground_height(p.root_cell as usize))
+                .flatten();
+            let heights = match ground {
                 Some(g) if p.z_union != 0 => [
                     geom.z_of_level(p.z_union.trailing_zeros()) - g,
                     geom.z_of_level(63 - p.z_union.leading_zeros()) + geom.z_cell_m() - g,
@@ -1657,7 +1662,6 @@ impl<'a> Detector<'a> {
             .len()
             .saturating_sub(geom.len().div_ceil(32));
         let mut ground_ready = false;
-        let scan_gap = mb.scan_gap_deg > 0.0;
         for i in 0..k {
             if self.merge[i].is_empty() || (self.merge[i].person != 0 && !scan_gap) {
                 continue;

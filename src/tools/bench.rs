@@ -57,13 +57,8 @@ struct Args {
     /// feature mask).
     #[arg(long)]
     face_values_always: bool,
-    /// Refuse lone returns below the road (`GroundConfig::refuse_pits`; off by default).
-    #[arg(long)]
-    refuse_pits: bool,
-    /// How far below the height band the crop reaches (m; `DetectConfig::ground_band_m`,
-    /// default 0).
-    #[arg(long)]
-    ground_band: Option<f32>,
+    #[command(flatten)]
+    ground: super::detect::GroundArgs,
 }
 
 /// The clock stages are timed by.
@@ -229,13 +224,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         face_values_always: a.face_values_always,
         ..a.grid.checked_config()?
     };
-    cfg.ground.refuse_pits = a.refuse_pits;
-    if let Some(v) = a.ground_band {
-        if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
-            anyhow::bail!("--ground-band must be a number of m in 0..=10");
-        }
-        cfg.ground_band_m = v;
-    }
+    a.ground.apply(&mut cfg)?;
     let base_cfg = DetectConfig {
         roi_margin_m: 0.0,
         clearance_m: f32::INFINITY,

@@ -105,6 +105,39 @@ pub struct GridArgs {
     pub cell: Option<f32>,
 }
 
+/// The ground experiments shared by `eval` and `bench` (both off by default).
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct GroundArgs {
+    /// How far below the height band's floor the crop reaches and the band may follow a
+    /// ground found there (m; `DetectConfig::ground_band_m`, default 0: the fixed band; an
+    /// experiment, off by default).
+    #[arg(long)]
+    pub ground_band: Option<f32>,
+    /// Refuse lone returns below the road before the ground stage
+    /// (`GroundConfig::refuse_pits`; an experiment, off by default).
+    #[arg(long)]
+    pub refuse_pits: bool,
+}
+
+impl GroundArgs {
+    /// Sets these options in `cfg`.
+    ///
+    /// # Errors
+    /// A `--ground-band` that is not a number of metres in 0..=10.
+    pub fn apply(&self, cfg: &mut DetectConfig) -> anyhow::Result<()> {
+        if let Some(v) = self.ground_band {
+            if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+                bail!("--ground-band must be a number of m in 0..=10");
+            }
+            cfg.ground_band_m = v;
+        }
+        if self.refuse_pits {
+            cfg.ground.refuse_pits = true;
+        }
+        Ok(())
+    }
+}
+
 /// Largest grid cell (m) for a detector configuration: the smallest footprint its
 /// effective-obstacle templates fully accept (the person/bicycle template's lower edge,
 /// 0.2 m by default). A larger cell cannot resolve the smallest obstacle it should report:

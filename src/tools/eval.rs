@@ -247,15 +247,8 @@ struct Args {
     /// scan line (default 1; seeded): SHARE[,RUN].
     #[arg(long, value_parser = super::perturb::parse_dropout)]
     dropout: Option<(f32, u32)>,
-    /// How far below the height band's floor the crop reaches and the band may follow a
-    /// ground found there (m; `DetectConfig::ground_band_m`, default 0: the fixed band; an
-    /// experiment, off by default).
-    #[arg(long)]
-    ground_band: Option<f32>,
-    /// Refuse lone returns below the road before the ground stage
-    /// (`GroundConfig::refuse_pits`; an experiment, off by default).
-    #[arg(long)]
-    refuse_pits: bool,
+    #[command(flatten)]
+    ground: super::detect::GroundArgs,
     /// Seed of `--range-noise` and `--dropout`.
     #[arg(long, default_value_t = 2026)]
     perturb_seed: u64,
@@ -1281,15 +1274,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.no_overhang {
         cfg.clearance_m = f32::INFINITY;
     }
-    if let Some(v) = a.ground_band {
-        if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
-            bail!("--ground-band must be a number of m in 0..=10");
-        }
-        cfg.ground_band_m = v;
-    }
-    if a.refuse_pits {
-        cfg.ground.refuse_pits = true;
-    }
+    a.ground.apply(&mut cfg)?;
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);
     }
