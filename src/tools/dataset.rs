@@ -118,6 +118,8 @@ pub struct LabelledFrame {
     pub points: Vec<Point>,
     /// The labelled boxes.
     pub labels: Vec<Labelled>,
+    /// The class of every point, where the data set labels points (SemanticKITTI).
+    pub point_classes: Option<std::sync::Arc<super::eval_semantic::PointClasses>>,
 }
 
 /// Read every record of a float32 `x y z reflectance` file, scaling reflectance by `scale`;
@@ -420,6 +422,7 @@ pub fn load_kitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
             source: "kitti",
             points: read_bin(&bin, 1.0)?,
             labels: kitti_labels(&label, &calib)?,
+            point_classes: None,
         });
     }
     Ok(out)
@@ -447,6 +450,7 @@ pub fn load_argoverse(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
             source: "argoverse2",
             points: read_bin(&bin, 1.0 / 255.0)?,
             labels,
+            point_classes: None,
         });
     }
     Ok(out)
@@ -574,11 +578,13 @@ pub fn load_semantickitti(dir: &Path) -> anyhow::Result<Vec<LabelledFrame>> {
         let points = read_records(&bin, 1.0)?;
         let boxes =
             semantickitti_labels(&points, &labels).with_context(|| format!("{}", bin.display()))?;
+        let classes = super::eval_semantic::PointClasses::new(&points, &labels);
         out.push(LabelledFrame {
             name: stem,
             source: "semantickitti",
             points: points.into_iter().filter(Point::is_finite).collect(),
             labels: boxes,
+            point_classes: Some(std::sync::Arc::new(classes)),
         });
     }
     Ok(out)

@@ -383,6 +383,11 @@ pub struct Score {
     pub kitti_unmatched: usize,
     /// Kept obstacles on KITTI.
     pub kitti_kept: usize,
+    /// Kept obstacles on frames that label every point, by the group of class most of their
+    /// points carry ([`super::eval_semantic::GROUPS`], then not found).
+    pub semantic_kept: [usize; super::eval_semantic::UNFOUND + 1],
+    /// Of which matching no labelled object.
+    pub semantic_unmatched: [usize; super::eval_semantic::UNFOUND + 1],
     /// Recognition: matched scored objects whose class decision equals the label.
     pub recognised: usize,
     /// Matched scored objects decided *unknown*.
@@ -647,6 +652,28 @@ pub fn score_frame(
             .count();
         s.merged += (holds >= 2) as usize;
     }
+    if let Some(classes) = &f.point_classes {
+        let groups = super::eval_semantic::kept_groups(f, classes, det, &kept);
+        for (j, &g) in groups.iter().enumerate() {
+            s.semantic_kept[g] += 1;
+            if !matched[j] {
+                s.semantic_unmatched[g] += 1;
+                let b = &kept[j].bbox;
+                line.push_str(&format!(
+                    "\n    unmatched obstacle at ({:.2}, {:.2}) {:.1}x{:.1}x{:.1}: mostly {}",
+                    b.x,
+                    b.y,
+                    b.length,
+                    b.width,
+                    b.height,
+                    super::eval_semantic::GROUPS
+                        .get(g)
+                        .copied()
+                        .unwrap_or("points not found")
+                ));
+            }
+        }
+    }
     if f.source == "argoverse2" {
         s.av2_kept += kept.len();
         s.av2_false += unexplained;
@@ -711,6 +738,15 @@ pub fn print_report(variants: &[(&str, Score)], min_points: usize) {
         );
     }
     println!("* KITTI obstacles matching no label (KITTI labels only some classes in the camera view: not judged)");
+    for (name, s) in variants {
+        if s.semantic_kept.iter().sum::<usize>() > 0 {
+            println!(
+                "{name:<12} SemanticKITTI kept obstacles by their points' class: {}; of which matching no label: {}",
+                super::eval_semantic::line(&s.semantic_kept),
+                super::eval_semantic::line(&s.semantic_unmatched)
+            );
+        }
+    }
     for (name, s) in variants {
         let matched: usize = s.detected.iter().sum();
         println!(

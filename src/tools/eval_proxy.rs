@@ -1246,6 +1246,7 @@ pub fn score_cases(
             source: f.source,
             points: pts,
             labels,
+            point_classes: None,
         };
         let case_label = frame.labels[0];
         det.process(&frame.points);
@@ -1486,6 +1487,7 @@ mod tests {
             source: "kitti",
             points: pts,
             labels: Vec::new(),
+            point_classes: None,
         };
         let opts = ProxyOptions {
             cases: 1,

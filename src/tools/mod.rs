@@ -10,6 +10,7 @@ pub mod dst;
 pub mod emulate;
 pub mod eval;
 pub mod eval_proxy;
+pub mod eval_semantic;
 pub mod ground_eval;
 pub mod logger;
 pub mod memory_map;
