@@ -163,7 +163,7 @@ fn detect_refuses_dev_zero_after_the_frame_budget() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("more than 131072 points") && err.contains("max_points"),
+        err.contains("not one frame") && err.contains("max_points"),
         "{err}"
     );
 }

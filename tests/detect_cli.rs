@@ -106,29 +106,60 @@ fn bad_input_is_an_error_or_a_counted_drop() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("non_finite=2"), "{err}");
     assert!(err.contains("outside_roi=1"), "{err}");
-    // A frame larger than the budget: refused with the budget's name, after reading at most
-    // the budget plus one record.
-    let n = ugv_perception::config::budget::FRAME_MAX_POINTS + 10;
-    let mut big = Vec::with_capacity(n * 16);
-    for i in 0..n {
-        for v in [30.0 + (i % 100) as f32 * 0.01, 0.0, 0.0, 0.5f32] {
-            big.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    let big = tmp("big.bin", &big);
-    let out = detect(&[big.to_str().unwrap()]);
-    assert!(!out.status.success());
+    // More records than the budget, all outside the ROI (30 m ahead): the points the
+    // detector would crop are not stored, so the frame is read whole and counted outside.
+    let budget = ugv_perception::config::budget::FRAME_MAX_POINTS;
+    let n = budget + 10;
+    let record = |x: f32, y: f32, z: f32| {
+        [x, y, z, 0.5f32]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>()
+    };
+    let far: Vec<u8> = (0..n)
+        .flat_map(|i| record(30.0 + (i % 100) as f32 * 0.01, 0.0, 0.0))
+        .collect();
+    let far = tmp("far.bin", &far);
+    let out = detect(&[far.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
     assert!(
-        err.contains("more than 131072 points") && err.contains("memory.toml [frame] max_points"),
+        err.contains(&format!("points={n} ")) && err.contains(&format!("outside_roi={n} ")),
         "{err}"
+    );
+    assert!(err.contains("over_budget=0 "), "{err}");
+    // More points inside the ROI than the budget: thinned evenly, counted, and said so. A
+    // wall 1 m tall across the view at 10 m, over a flat road, 1.5 × the budget.
+    let n = budget + budget / 2;
+    let wall: Vec<u8> = (0..n)
+        .flat_map(|i| {
+            let u = (i % 4096) as f32 / 4096.0;
+            let v = (i / 4096) as f32 / (n / 4096 + 1) as f32;
+            if i % 2 == 0 {
+                record(10.0, -3.0 + 6.0 * u, -1.7 + v)
+            } else {
+                record(2.0 + 16.0 * v, -9.0 + 18.0 * u, -1.7)
+            }
+        })
+        .collect();
+    let wall = tmp("wall.bin", &wall);
+    let out = detect(&[wall.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let thinned = n - n.div_ceil(2);
+    assert!(err.contains(&format!("over_budget={thinned} ")), "{err}");
+    assert!(err.contains("one in 2 kept"), "{err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.lines().any(|l| l.contains("\"x\":10.")),
+        "the wall at 10 m is still found: {stdout}"
     );
     // A missing file and a bad ROI are errors.
     assert!(!detect(&["/nonexistent/frame.bin"]).status.success());
     assert!(!detect(&[empty.to_str().unwrap(), "--roi", "5,1,0,1"])
         .status
         .success());
-    for p in [odd, empty, nan, big] {
+    for p in [odd, empty, nan, far, wall] {
         let _ = std::fs::remove_file(p);
     }
 }

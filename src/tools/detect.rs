@@ -28,7 +28,9 @@ use std::process::ExitCode;
 )]
 struct Args {
     /// float32 little-endian x y z reflectance records (KITTI velodyne layout); `-` reads
-    /// standard input. At most memory.toml [frame] max_points records.
+    /// standard input. Points outside the ROI and its margin are not stored; more than
+    /// memory.toml [frame] max_points inside are thinned evenly (counted as over_budget); a
+    /// file of more than 4 × max_points records is refused.
     file: std::path::PathBuf,
     #[command(flatten)]
     grid: GridArgs,
@@ -350,11 +352,16 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     }
     let mut cfg = a.grid.checked_config()?;
     cfg.element = parse_element(&a.element)?;
-    let mut points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
-    let (n, non_finite, overflow) = read_xyzr(&a.file, a.reflectance_scale, &mut points)?;
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers())
         .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+    // Only the points the detector's grid takes are stored, thinned evenly past the budget.
+    let binner = det.geometry().binner();
+    let mut points = vec![Point::default(); crate::config::budget::FRAME_MAX_POINTS];
+    let read = super::frame_read::read_path(&a.file, a.reflectance_scale, &mut points, |p| {
+        binner.cell(p).is_some()
+    })?;
+    let n = read.stored;
     let profile = parse_profile(&a.profile)?;
     let classifier = Classifier::new(profile).map_err(|e| anyhow::anyhow!("classifier: {e}"))?;
     det.set_classifier(Some(classifier));
@@ -364,7 +371,20 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     for o in det.obstacles() {
         writeln!(out, "{}", obstacle_json(o, det.profile()))?;
     }
-    eprintln!("{}", stats_line(det.stats(), non_finite, overflow));
+    // Cropped points are the detector's outside-ROI points, counted where it counts them.
+    let mut stats = *det.stats();
+    stats.input_points += read.cropped;
+    stats.outside_roi += read.cropped;
+    eprintln!("{}", stats_line(&stats, read.non_finite, read.thinned));
+    if read.thinned > 0 {
+        eprintln!(
+            "note: {} points in the region over the frame budget (memory.toml [frame] \
+             max_points = {}): one in {} kept, evenly over the sweep",
+            read.thinned,
+            crate::config::budget::FRAME_MAX_POINTS,
+            read.stride
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

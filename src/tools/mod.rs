@@ -11,6 +11,7 @@ pub mod emulate;
 pub mod eval;
 pub mod eval_proxy;
 pub mod eval_semantic;
+pub mod frame_read;
 pub mod ground_eval;
 pub mod logger;
 pub mod memory_map;
