@@ -151,10 +151,12 @@ pub struct GroundConfig {
     pub plane_band_m: f32,
     /// Refuse lone returns below the road before the method: a patch whose lowest point
     /// lies more than the fill's grade bound over two patch diagonals plus `dh0_m` (0.60 m
-    /// at the defaults) below the lower median of its 8 neighbours' lowest points takes that
-    /// median as its lowest point (`pits` module; counted in [`GroundStats::pit_patches`]).
-    /// An opening keeps such a pit, and the ground there and around it would drop under the
-    /// road returns. Not for the global plane (its fit has its own band). Default false.
+    /// at the defaults) below both the frame's plane (fitted to the lowest lattice) and the
+    /// lower median of its voting neighbours' lowest points (those at most as far above
+    /// the plane) takes that median, capped at the plane plus `dh0_m`, as its lowest point
+    /// (`pits` module; counted in [`GroundStats::pit_patches`]). An opening keeps such a
+    /// pit, and the ground there and around it would drop under the road returns. Not for
+    /// the global plane (its fit has its own band). Default false.
     pub refuse_pits: bool,
 }
 
@@ -560,7 +562,9 @@ impl<'a> GroundMap<'a> {
         }
         let patch_m = pk as f32 * geom.cell_m();
         if cfg.refuse_pits && cfg.method != GroundMethod::GlobalPlane {
-            stats.pit_patches = pits::refuse_pits(patches, lat, pits::pit_depth(cfg, patch_m));
+            let depth = pits::pit_depth(cfg, patch_m);
+            let step = finite_or(cfg.dh0_m, 0.15).max(0.0);
+            stats.pit_patches = pits::refuse_pits(patches, lat, &geom, pk, depth, step);
         }
         match cfg.method {
             GroundMethod::LowerEnvelope => lower_envelope(patches, lat, patch_m, cfg),
