@@ -301,12 +301,13 @@ mod tests {
     }
 
     /// The mirror beside a car (KITTI 000000 at (0–5, −6.8) in the ego frame, README "Pits
-    /// that do not lift the ground to an object's top (session 13)"): road at z = 0 over the ROI except in the
-    /// car's shadow; two parked cars nose to tail, 10.4 m long against the grid's edge (x 0.8–11.2, y −10…−7.6),, shows
-    /// only its roof (1.2–1.5 m); the row of patches along its side (y −7.6…−6.8) holds its
-    /// face (0–1.5 m at y = −7.2) and the face mirrored in the road (down to −1.3 m), and the
-    /// two patch rows beyond (y −6.8…−5.2) are shadowed. Returns (points, the index the face
-    /// points start at, the index the roof points start at).
+    /// that do not lift the ground to an object's top (session 13)"): road at z = 0 over the
+    /// ROI except in the cars' shadow; two parked cars nose to tail, 10.4 m long against the
+    /// grid's edge (x 0.8–11.2, y −10…−7.6), show only their roofs (1.2–1.5 m); the row of
+    /// patches along their side (y −7.6…−6.8) holds their face (0–1.5 m at y = −7.2) and the
+    /// face mirrored in the road (down to −1.3 m), and the two patch rows beyond (y −6.8…−5.2)
+    /// are shadowed. Returns (points, the index the face points start at, the index the roof
+    /// points start at).
     fn mirror_beside_a_car() -> (Vec<Point>, usize, usize) {
         let mut pts = Vec::new();
         let car_x = |x: f32| (0.8..11.2).contains(&x);
