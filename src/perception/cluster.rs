@@ -880,13 +880,12 @@ fn split_by_dilation(
     if m == 0 || !(1..=32).contains(&r) || forest.len() < m {
         return None;
     }
-    // Rows and columns without a division per cell (`cells` are in row-major order).
-    let mut rc = geom.row_cursor();
+    // The bounding box from each row's end cells (`cells` are in row-major order; a cell
+    // outside the box, which only a list out of that order can give, is refused below).
     let (mut r_lo, mut r_hi, mut c_lo, mut c_hi) = (usize::MAX, 0, usize::MAX, 0);
-    for &c in cells {
-        let (row, col) = rc.rc(c as usize);
+    for (row, first, last) in geom.row_runs(cells) {
         (r_lo, r_hi) = (r_lo.min(row), r_hi.max(row));
-        (c_lo, c_hi) = (c_lo.min(col), c_hi.max(col));
+        (c_lo, c_hi) = (c_lo.min(first), c_hi.max(last));
     }
     if r_hi >= nx {
         return None;
@@ -911,7 +910,10 @@ fn split_by_dilation(
     let mut rc = geom.row_cursor();
     for &c in cells {
         let (row, col) = rc.rc(c as usize);
-        let (row, col) = (row - r_lo, col - c_lo);
+        let (row, col) = (row.wrapping_sub(r_lo), col.wrapping_sub(c_lo));
+        if row >= rows_in || col >= cols {
+            return None; // not in row-major order: the window search handles it
+        }
         a[row * wpr + col / 32] |= 1 << (col % 32);
     }
     for line in a.chunks_exact_mut(wpr) {

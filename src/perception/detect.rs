@@ -2984,41 +2984,101 @@ impl Default for DetectorStorage {
         Self::new()
     }
 }
-/// The longer side, in cells, of the axis-aligned bounding box of `cells` (grid indices;
-/// at least one).
+/// The longer side, in cells, of the axis-aligned bounding box of `cells` (grid indices in
+/// row-major order; at least one).
 fn axis_extent_cells(geom: &GridGeometry, cells: &[u32]) -> usize {
     let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
-    let mut rc = geom.row_cursor();
-    for &i in cells {
-        let (r, c) = rc.rc(i as usize);
+    for (r, first, last) in geom.row_runs(cells) {
         r0 = r0.min(r);
         r1 = r1.max(r);
-        c0 = c0.min(c);
-        c1 = c1.max(c);
+        c0 = c0.min(first);
+        c1 = c1.max(last);
     }
     (r1 - r0).max(c1 - c0) + 1
 }
 
-/// The minimum-area rectangle of the cells' squares (`hull` is the reused scratch hull).
+/// The minimum-area rectangle of the cells' squares (`hull` is the reused scratch hull;
+/// `cells` in row-major order). Only each row's end cells are pushed, as [`RowEnds`]
+/// would push them: the cells between lie on the segment joining them.
 fn cells_rect(
     geom: &GridGeometry,
     cells: &[u32],
     hull: &mut Hull,
 ) -> Option<crate::perception::features::Rect> {
     hull.clear();
-    let mut rc = geom.row_cursor();
-    let mut ends = RowEnds::new(hull);
-    for &i in cells {
-        let (r, c) = rc.rc(i as usize);
-        ends.push(geom.rc_center(r as f32, c as f32));
+    for (r, first, last) in geom.row_runs(cells) {
+        hull.push(geom.rc_center(r as f32, first as f32));
+        if last != first {
+            hull.push(geom.rc_center(r as f32, last as f32));
+        }
     }
-    drop(ends);
     hull.min_area_rect(geom.cell_m() * 0.5)
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{SetBits, WindowBits};
+    use super::{axis_extent_cells, cells_rect, GridGeometry, SetBits, WindowBits};
+    use crate::config::Roi;
+    use crate::perception::features::{Hull, RowEnds};
+
+    /// The row-end search gives the rectangle and extent of the cell-by-cell forms, bit for
+    /// bit: 500 random row-major cell lists (1 to all cells of a random box, rows of one
+    /// cell and full rows, the grid's first and last row and column included).
+    #[test]
+    fn row_ends_by_search_equal_the_cell_by_cell_forms() {
+        let roi = Roi {
+            x_min: -20.0,
+            x_max: 20.0,
+            y_min: -12.0,
+            y_max: 12.0,
+            ..Roi::default()
+        };
+        let geom = GridGeometry::new(roi, 0.1, 0.1).unwrap();
+        let mut seed = 0x2026_1222u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let (mut h1, mut h2) = (Hull::new(), Hull::new());
+        for t in 0..500 {
+            let (nx, ny) = (geom.nx(), geom.ny());
+            let r0 = rnd() as usize % nx;
+            let r1 = (r0 + 1 + rnd() as usize % 40).min(nx);
+            let c0 = if t % 5 == 0 { 0 } else { rnd() as usize % ny };
+            let c1 = if t % 7 == 0 {
+                ny
+            } else {
+                (c0 + 1 + rnd() as usize % 60).min(ny)
+            };
+            let density = 1 + rnd() % 100;
+            let mut cells: std::vec::Vec<u32> = (r0..r1)
+                .flat_map(|r| (c0..c1).map(move |c| (r * ny + c) as u32))
+                .filter(|_| rnd() % 100 < density)
+                .collect();
+            if cells.is_empty() {
+                cells.push((r0 * ny + c0) as u32);
+            }
+            h1.clear();
+            let mut rc = geom.row_cursor();
+            let mut ends = RowEnds::new(&mut h1);
+            let (mut a0, mut a1, mut b0, mut b1) = (usize::MAX, 0, usize::MAX, 0);
+            for &i in &cells {
+                let (r, c) = rc.rc(i as usize);
+                ends.push(geom.rc_center(r as f32, c as f32));
+                (a0, a1, b0, b1) = (a0.min(r), a1.max(r), b0.min(c), b1.max(c));
+            }
+            drop(ends);
+            let want = h1.min_area_rect(geom.cell_m() * 0.5);
+            let got = cells_rect(&geom, &cells, &mut h2);
+            let bits = |r: Option<crate::perception::features::Rect>| {
+                r.map(|r| [r.x, r.y, r.length, r.width, r.yaw].map(f32::to_bits))
+            };
+            assert_eq!(bits(got), bits(want), "list {t}");
+            assert_eq!(axis_extent_cells(&geom, &cells), (a1 - a0).max(b1 - b0) + 1);
+        }
+    }
 
     #[test]
     fn the_nearest_surface_is_kept_with_its_touching_cells_only() {

@@ -211,6 +211,16 @@ impl GridGeometry {
         (index / self.ny, index % self.ny)
     }
 
+    /// The rows of the row-major cell list `cells`: [`RowRuns`].
+    #[inline]
+    pub fn row_runs<'c>(&self, cells: &'c [u32]) -> RowRuns<'c> {
+        RowRuns {
+            cells,
+            ny: self.ny.max(1),
+            at: 0,
+        }
+    }
+
     /// A [`RowCursor`] over this grid's rows.
     #[inline]
     pub fn row_cursor(&self) -> RowCursor {
@@ -319,6 +329,44 @@ impl RowCursor {
         self.row = index / self.ny;
         self.base = self.row * self.ny;
         (self.row, index - self.base)
+    }
+}
+
+/// The rows of a row-major cell list (ascending grid indices): row, first and last column
+/// of each row holding cells, in order. A row's end is found by an exponential search from
+/// its first cell (about 2·log₂ of its length probes), not by visiting its cells. A list
+/// out of order gives rows out of order (and columns past a row's end), never a panic.
+pub struct RowRuns<'c> {
+    cells: &'c [u32],
+    ny: usize,
+    at: usize,
+}
+
+impl Iterator for RowRuns<'_> {
+    type Item = (usize, usize, usize);
+
+    #[inline]
+    fn next(&mut self) -> Option<Self::Item> {
+        let rest = self.cells.get(self.at..)?;
+        let first = *rest.first()? as usize;
+        let row = first / self.ny;
+        let end = (row + 1) * self.ny;
+        let below = |c: &u32| (*c as usize) < end;
+        // rest[lo] lies in the row; rest[hi] (if any) does not.
+        let mut hi = 1;
+        while hi < rest.len() && below(&rest[hi]) {
+            hi *= 2;
+        }
+        let lo = hi / 2;
+        let hi = hi.min(rest.len());
+        let len = lo + rest[lo..hi].partition_point(below);
+        self.at += len;
+        let last = rest[len - 1] as usize;
+        Some((
+            row,
+            first - row * self.ny,
+            last.saturating_sub(row * self.ny),
+        ))
     }
 }
 
