@@ -26,6 +26,7 @@ use crate::config::Roi;
 use crate::fusion::classify::{Classifier, Evidence};
 use crate::fusion::effective::{self, EffectiveConfig, FrontView, Verdict};
 use crate::nn::Profile;
+use crate::perception::beams::{self, BeamGeometry};
 use crate::perception::cluster::{
     label_components, label_components_bits, split_component, ClusterAcc, LabelStats, Piece,
     NO_LABEL,
@@ -271,6 +272,16 @@ pub struct PersonSplit {
     /// clusters the recognition network is trained on (`train`): turning them on needs the
     /// blobs retrained with them (see the README, *Boxes from raw points*).
     pub vertical_step_deg: f32,
+    /// Take the vertical step from the frame itself ([`crate::perception::beams`]: the
+    /// median gap between the rings −10° … +1° from the sensor, over the frame's obstacle
+    /// returns) instead of [`PersonSplit::vertical_step_deg`], which stays the fallback when
+    /// the frame tells too little ("unknown"). With this set and a vertical step in force,
+    /// the standing test of a piece beside a structure or of its strays
+    /// ([`PersonSplit::structure_max_bottom_m`]) allows its lowest return up to
+    /// `max(structure_max_bottom_m, r · vertical_step)` above the ground: the lowest ring
+    /// on a person at range `r` may lie that high. Default false (`eval
+    /// --person-vertical-step auto`).
+    pub vertical_step_from_frame: bool,
     /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
     pub max_bottom_m: f32,
     /// Obstacle points a person piece needs (default 10; a person at 20 m leaves about 25 on
@@ -513,6 +524,7 @@ impl Default for PersonSplit {
             min_top_m: 1.2,
             person_height_m: 1.6,
             vertical_step_deg: 0.0,
+            vertical_step_from_frame: false,
             max_bottom_m: 1.0,
             min_points: 10,
             min_clearance_m: 0.25,
@@ -880,6 +892,13 @@ pub struct Detector<'a> {
     ground_from: usize,
     /// Points the occupancy pass listed (the frame's, up to `n_points`).
     n_listed: usize,
+    /// The beam geometry read from the last frame ([`Detector::estimate_beams`]).
+    beams: Option<BeamGeometry>,
+    /// The split passes of this frame: [`DetectConfig::split`] with the vertical step read
+    /// from the frame when [`PersonSplit::vertical_step_from_frame`] asks for it.
+    frame_split: Option<SplitConfig>,
+    /// The vertical step of this frame's standing test (radians; 0: the fixed bound).
+    standing_step_rad: f32,
 }
 
 impl<'a> Detector<'a> {
@@ -953,6 +972,9 @@ impl<'a> Detector<'a> {
             n_obstacle: 0,
             ground_from: 0,
             n_listed: 0,
+            beams: None,
+            frame_split: cfg.split,
+            standing_step_rad: 0.0,
         })
     }
 
@@ -980,6 +1002,24 @@ impl<'a> Detector<'a> {
     /// Change the structuring element (to compare adaptive and traditional on one frame).
     pub fn set_element(&mut self, element: Element) {
         self.cfg.element = element;
+    }
+
+    /// The beam geometry of the last frame, when it was read ([`Detector::estimate_beams`];
+    /// [`Detector::cluster`] reads it when [`PersonSplit::vertical_step_from_frame`] is set).
+    pub fn beam_geometry(&self) -> Option<BeamGeometry> {
+        self.beams
+    }
+
+    /// Read the beam geometry ([`crate::perception::beams::estimate`]) from the last frame's
+    /// obstacle points (after [`Detector::occupancy`]; `points` the frame's). Scratch: the
+    /// union–find forest, free until the labelling.
+    pub fn estimate_beams(&mut self, points: &[Point]) -> Option<BeamGeometry> {
+        let n = self.n_obstacle.min(self.point_order.len());
+        let it = self.point_order[..n]
+            .iter()
+            .filter_map(|&i| points.get(i as usize));
+        self.beams = beams::estimate(it, n, self.parent);
+        self.beams
     }
 
     /// Counts of the last frame.
@@ -1266,6 +1306,23 @@ impl<'a> Detector<'a> {
             self.morphology();
         }
         self.dilation_fresh = false;
+        // The split passes of this frame: the vertical step from the frame when asked.
+        self.frame_split = self.cfg.split;
+        self.standing_step_rad = 0.0;
+        let from_frame = self
+            .cfg
+            .split
+            .and_then(|s| s.person)
+            .is_some_and(|p| p.vertical_step_from_frame);
+        if from_frame {
+            let est = self.estimate_beams(points);
+            if let Some(ps) = self.frame_split.as_mut().and_then(|s| s.person.as_mut()) {
+                if let Some(g) = est {
+                    ps.vertical_step_deg = g.vertical_step_deg;
+                }
+                self.standing_step_rad = ps.vertical_step_deg.to_radians();
+            }
+        }
         // Components of the *dilated* image: fragments of one object within the element's
         // reach join, also at an outer corner where the erosion would cut them apart again.
         self.label_stats = match self.morph.dilated_bits(&geom) {
@@ -1283,7 +1340,7 @@ impl<'a> Detector<'a> {
         }
         .unwrap_or_default();
         self.group_cells();
-        if let Some(split) = self.cfg.split {
+        if let Some(split) = self.frame_split {
             self.split_large(&split, cap);
         }
         if let Some(mb) = self.cfg.merge_back {
@@ -1593,7 +1650,7 @@ impl<'a> Detector<'a> {
         if k < 2 {
             return;
         }
-        let gate = self.cfg.split.and_then(|s| s.person).unwrap_or_default();
+        let gate = self.frame_split.and_then(|s| s.person).unwrap_or_default();
         let scan_gap = mb.scan_gap_deg > 0.0;
         // Per cluster: rows, cols, parent, person flag (and the heights the scan-line gap
         // test reads, only when it is on).
@@ -1947,7 +2004,10 @@ impl<'a> Detector<'a> {
         for (j, &(sx, sy, c)) in sums[..judged].iter().enumerate() {
             let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
             let half = geom.cell_m() * 0.5;
+            // The lowest ring on a person at this range may lie `r · step` above the ground.
+            let ring_bottom = libm::hypotf(cx, cy) * self.standing_step_rad;
             if let Some(((reach, (max_bottom, max_top)), nearest)) = structure {
+                let max_bottom = max_bottom.max(ring_bottom);
                 // Bits of the rest smaller than the piece itself, wholly near it, are not a
                 // surface it stands beside (with `nearest`, nor any but the nearest).
                 self.local_rest_hull(start, end, label, (cx, cy), (reach, nearest), c, hull);
@@ -1967,6 +2027,7 @@ impl<'a> Detector<'a> {
             let max_extent_cells = libm::ceilf(0.8 / geom.cell_m()) as usize;
             let near = strays
                 .filter(|&(_, (max_bottom, max_top))| {
+                    let max_bottom = max_bottom.max(ring_bottom);
                     self.piece_heights(start, end, first + j as u16)
                         .is_some_and(|(lo, hi)| lo <= max_bottom && hi <= max_top)
                 })

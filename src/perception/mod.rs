@@ -8,6 +8,7 @@
 //! | [`accumulate`] | scans placed with mount and pose into a bounded history (pushbroom, multi-layer, several lasers) |
 //! | [`grid`] | region-of-interest crop and the vehicle-frame voxel grid |
 //! | [`ground`] | road / ground segmentation |
+//! | [`beams`] | the sensor's beam geometry (ring spacing, azimuth step) read from the frame |
 //! | [`morph`] | top-view occupancy, depth-adaptive and traditional dilation/erosion |
 //! | [`cluster`] | connected components and per-cluster statistics |
 //! | [`features`] | oriented box model and the feature vector |
@@ -15,6 +16,7 @@
 //! | [`camera`] | the camera path: registration, traversable colour model, camera evidence |
 
 pub mod accumulate;
+pub mod beams;
 pub mod camera;
 pub mod cluster;
 pub mod detect;

@@ -111,9 +111,20 @@ struct Args {
     #[arg(long)]
     no_completion_refusal: bool,
     /// Range-dependent person gates for beams this far apart (degrees, e.g. 1.4 for 32-beam
-    /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`).
+    /// sensors; default 0: fixed gates; `PersonSplit::vertical_step_deg`), or `auto`: the
+    /// step read from each frame (`PersonSplit::vertical_step_from_frame`, with the
+    /// range-dependent standing bound; `auto,DEG`: DEG where the frame tells too little,
+    /// default 0: the fixed gates there).
     #[arg(long)]
-    person_vertical_step: Option<f32>,
+    person_vertical_step: Option<String>,
+    /// Print the beam geometry read from every frame (`perception::beams`) against the
+    /// sensor's nominal spacing (stderr, one line a frame).
+    #[arg(long)]
+    beams: bool,
+    /// Far proxy: move the host returns the target keeps onto its ring lines, so the
+    /// re-sampled frame's rings are cones about the target (`TargetPose::snap_host`).
+    #[arg(long)]
+    proxy_snap_rings: bool,
     /// Person pass: judge a person piece's clearance against what is left within this
     /// many m of it (`PersonSplit::clearance_window_m`; `inf`: the whole rest, as before).
     #[arg(long)]
@@ -951,6 +962,8 @@ fn proxy(
             },
         },
         perturb,
+        beams: a.beams,
+        snap_rings: a.proxy_snap_rings,
     };
     let mut storage = DetectorStorage::new();
     let reference = p::reference_config(reference);
@@ -987,6 +1000,22 @@ fn proxy(
         p::print_scores(name, &scores);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One frame's beam geometry for the `--beams` lines.
+pub fn beams_note(g: Option<crate::perception::beams::BeamGeometry>) -> String {
+    match g {
+        None => "estimate unknown".into(),
+        Some(g) => format!(
+            "estimate {:.2} / {} deg, sensor z {:.2} ({} ring gaps, {} returns)",
+            g.vertical_step_deg,
+            g.azimuth_step_deg
+                .map_or("unknown".into(), |a| format!("{a:.2}")),
+            g.sensor_z_m,
+            g.ring_gaps,
+            g.samples
+        ),
+    }
 }
 
 /// Every `k`-th laser ring of a scan stored ring by ring with the azimuth rising along each
@@ -1137,12 +1166,24 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
     if a.box_from_cells {
         cfg.box_from_points = false;
     }
-    if let Some(v) = a.person_vertical_step {
+    if let Some(arg) = a.person_vertical_step.as_deref() {
+        let (auto, num) = match arg.strip_prefix("auto") {
+            Some(rest) => (
+                true,
+                rest.strip_prefix(',')
+                    .unwrap_or(if rest.is_empty() { "0" } else { rest }),
+            ),
+            None => (false, arg),
+        };
+        let v: f32 = num.parse().map_err(|_| {
+            anyhow::anyhow!("--person-vertical-step takes degrees, auto or auto,DEG")
+        })?;
         if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
             bail!("--person-vertical-step must be a number of degrees in 0..=10");
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.vertical_step_deg = v;
+            ps.vertical_step_from_frame = auto;
         }
     }
     if let Some(v) = a.person_clearance_window {
@@ -1275,6 +1316,29 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         cfg.clearance_m = f32::INFINITY;
     }
     a.ground.apply(&mut cfg)?;
+    if a.beams && a.proxy.is_none() {
+        let mut storage = DetectorStorage::new();
+        let mut det = Detector::new(cfg, storage.buffers())
+            .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
+        for f in &frames {
+            det.process(&f.points);
+            let g = det.estimate_beams(&f.points);
+            let (el, az, z) = super::eval_proxy::host_sensor(f.source);
+            let k = if f.source == "argoverse2" {
+                1
+            } else {
+                a.keep_rings.max(1)
+            };
+            println!(
+                "beams {}/{} (1 ring in {k}): nominal {:.2} / {:.2} deg, sensor z {z:.2}; {}",
+                f.source,
+                f.name,
+                el * k as f32,
+                az,
+                beams_note(g)
+            );
+        }
+    }
     if let Some(n) = a.proxy {
         return proxy(&frames, &proxy_peds, reference, cfg, &a, n, perturb);
     }

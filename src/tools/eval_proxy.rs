@@ -602,6 +602,12 @@ pub struct ProxyOptions {
     /// scored (`--tilt`, `--range-noise`, `--dropout`; [`super::perturb`]); the cases are drawn
     /// on the frames as recorded, so they are the same with and without it.
     pub perturb: super::perturb::Perturb,
+    /// Print each case's beam geometry read from its frame against the sensor it is
+    /// sampled as (`eval --beams`; [`crate::perception::beams`]).
+    pub beams: bool,
+    /// The far proxy's host returns are moved onto the target's ring lines
+    /// ([`super::proxy_sensor::TargetPose::snap_host`], `--proxy-snap-rings`).
+    pub snap_rings: bool,
 }
 
 impl ProxyOptions {
@@ -813,6 +819,7 @@ pub fn draw_cases(
                     z: host.ground_z + mount_m,
                     mount_m,
                     phase: [rng.unit(), rng.unit()],
+                    snap_host: opts.snap_rings,
                 }
             });
             let (target, rot) =
@@ -1249,6 +1256,22 @@ pub fn score_cases(
         };
         let case_label = frame.labels[0];
         det.process(&frame.points);
+        if opts.beams {
+            let (name, nominal) = match case.target {
+                Some(t) => (TARGET_SENSORS[t.sensor].name, steps),
+                None => (f.source, steps),
+            };
+            let g = det.estimate_beams(&frame.points);
+            println!(
+                "beams proxy {}/{} as {name}: nominal {:.2} / {:.2} deg, sensor z {:.2}; {}",
+                f.source,
+                f.name,
+                nominal.0,
+                nominal.1,
+                origin[2],
+                super::eval::beams_note(g)
+            );
+        }
         let kept: Vec<&Obstacle> = det.obstacles().iter().filter(|o| o.verdict.keep).collect();
         let m = match_objects(&frame.labels, &kept);
         let ped = m[0].is_some();
@@ -1499,6 +1522,8 @@ mod tests {
             gap_m: None,
             side: None,
             perturb: super::super::perturb::Perturb::default(),
+            beams: false,
+            snap_rings: false,
         };
         let host = make_host(&frame, &opts);
         let label = Labelled {

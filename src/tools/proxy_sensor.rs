@@ -92,6 +92,13 @@ pub struct TargetPose {
     pub mount_m: f32,
     /// Phase of the ring and azimuth grids (in steps).
     pub phase: [f32; 2],
+    /// The host returns kept are moved onto their ring's line (by at most half the host's
+    /// beam spacing in elevation, as the pedestrian's are), so every ring of the re-sampled
+    /// frame is a cone about the target, as a real target sensor's would be (`eval
+    /// --proxy-snap-rings`). Default false: they keep their heights, so the host's own rings
+    /// show through within each target ring's band (README *The beam geometry read from
+    /// the frame (session 13)*).
+    pub snap_host: bool,
 }
 
 impl TargetPose {
@@ -193,7 +200,7 @@ pub fn resample(
     }
     let mut visible: HashMap<(i32, i32), bool> = cells.keys().map(|&k| (k, true)).collect();
     // Host: per (ring, azimuth cell) the nearest return within the band of a ring.
-    let mut host_cells: HashMap<(i32, i32), (f32, usize)> = HashMap::new();
+    let mut host_cells: HashMap<(i32, i32), (f32, usize, f32)> = HashMap::new();
     for (i, p) in host.iter().enumerate() {
         let d = p.x.hypot(p.y);
         if !p.is_finite() || d < 0.1 {
@@ -220,16 +227,29 @@ pub fn resample(
             }
         }
         match host_cells.get_mut(&key) {
-            Some(c) if d < c.0 => *c = (d, i),
+            Some(c) if d < c.0 => *c = (d, i, e),
             Some(_) => {}
             None => {
-                host_cells.insert(key, (d, i));
+                host_cells.insert(key, (d, i, e));
             }
         }
     }
-    let mut keep: Vec<usize> = host_cells.into_values().map(|(_, i)| i).collect();
-    keep.sort_unstable();
-    let mut out: Vec<Point> = keep.into_iter().map(|i| host[i]).collect();
+    let mut keep: Vec<(usize, f32, f32)> = host_cells
+        .into_values()
+        .map(|(d, i, e)| (i, d, e))
+        .collect();
+    keep.sort_unstable_by_key(|k| k.0);
+    let mut out: Vec<Point> = keep
+        .into_iter()
+        .map(|(i, d, e)| {
+            let p = host[i];
+            if pose.snap_host {
+                Point::new(p.x, p.y, pose.z + d * e.to_radians().tan(), p.reflectance)
+            } else {
+                p
+            }
+        })
+        .collect();
     // The pedestrian's returns in a fixed order (the map's is not).
     let mut ped_pts: Vec<((i32, i32), Point)> = cells
         .into_iter()
@@ -252,6 +272,7 @@ mod tests {
             z: 0.0,
             mount_m: 1.73,
             phase: [0.5, 0.5],
+            snap_host: false,
         }
     }
 
