@@ -28,15 +28,16 @@
 //! and range, fewer than [`MIN_GAPS`] ring gaps, or a median outside 0.1–3°; the azimuth
 //! step alone is `None` with fewer than [`MIN_GAPS`] gaps on its ring.
 //!
-//! Cost: one pass over the points picks an even stride subsample of at most [`SAMPLES`]
-//! (height, inverse range, sector) into a caller's scratch; the height search runs on it;
-//! one more pass marks the ring's azimuths. No allocation; the histograms (8 × 264 `u16`)
+//! Cost: an even stride subsample of at most [`SAMPLES`] returns (height, inverse range,
+//! sector) into a caller's scratch; the height search runs on it (coarse to fine on 512,
+//! 1024 and all samples); only when the azimuth step is asked for, one more pass over every
+//! point marks the ring's azimuths (the detector's gates do not ask). No allocation; the histograms (8 × 264 `u16`)
 //! and the azimuth bitmap (4.5 KB) live on the stack.
 
 use crate::point::Point;
 
 /// Most returns the height search and the histograms run on (an even stride subsample).
-pub const SAMPLES: usize = 4096;
+pub const SAMPLES: usize = 2048;
 /// `u32` words of scratch [`estimate`] needs: three per sample.
 pub const SCRATCH_LEN: usize = 3 * SAMPLES;
 /// Fewest returns (in the range band and the slope band) for an estimate.
@@ -124,19 +125,41 @@ fn median_index(hist: &[u16], total: u32) -> Option<usize> {
 }
 
 /// The frame's beam geometry from `points` (any order; the caller passes the returns that
-/// are not ground); `count` is how many the iterator yields (for the subsample's stride),
-/// `scratch` at least [`SCRATCH_LEN`] words. `None`: too few returns or rings to tell.
-pub fn estimate<'p, I>(points: I, count: usize, scratch: &mut [u32]) -> Option<BeamGeometry>
-where
-    I: Iterator<Item = &'p Point> + Clone,
-{
+/// are not ground), `scratch` at least [`SCRATCH_LEN`] words; with `azimuth`, also the
+/// azimuth step (one more pass over every point). `None`: too few returns or rings to tell.
+pub fn estimate(points: &[Point], scratch: &mut [u32], azimuth: bool) -> Option<BeamGeometry> {
+    run(points.len(), |k| points.get(k), scratch, azimuth)
+}
+
+/// [`estimate`] over `points[order[k]]` (the detector's obstacle-point list; an index out
+/// of `points` is skipped).
+pub fn estimate_indexed(
+    points: &[Point],
+    order: &[u32],
+    scratch: &mut [u32],
+    azimuth: bool,
+) -> Option<BeamGeometry> {
+    run(
+        order.len(),
+        |k| order.get(k).and_then(|&i| points.get(i as usize)),
+        scratch,
+        azimuth,
+    )
+}
+
+fn run<'p>(
+    count: usize,
+    at: impl Fn(usize) -> Option<&'p Point>,
+    scratch: &mut [u32],
+    azimuth: bool,
+) -> Option<BeamGeometry> {
     if scratch.len() < SCRATCH_LEN || count == 0 {
         return None;
     }
     // Pass 1: an even stride subsample of the returns in the range band.
     let stride = count.div_ceil(SAMPLES).max(1);
     let mut n = 0usize;
-    for p in points.clone().step_by(stride) {
+    for p in (0..count).step_by(stride).filter_map(&at) {
         if n == SAMPLES {
             break;
         }
@@ -154,26 +177,26 @@ where
         return None;
     }
     let samples = &scratch[..3 * n];
-    // The sensor's height: coarse over the height band on a quarter, then fine on all.
-    let coarse_stride = (n / 1024).max(1);
-    let mut best = (0u64, 0.0f32);
-    for k in 0..=64 {
-        let h = -3.2 + 0.1 * k as f32;
-        let s = sharpness(samples, h, coarse_stride);
-        if s > best.0 {
-            best = (s, h);
+    // The sensor's height: every 0.2 m over the height band on 512 samples, every 0.05 m
+    // within 0.2 m of the best on 1024, every 0.01 m within 0.04 m of that on all.
+    let mut h = 0.0f32;
+    for (from, step, steps, take) in [
+        (-3.2f32, 0.2f32, 32i32, 512usize),
+        (-0.2, 0.05, 8, 1024),
+        (-0.04, 0.01, 8, SAMPLES),
+    ] {
+        let stride = (n / take).max(1);
+        let base = if steps == 32 { from } else { h + from };
+        let mut best = (0u64, base);
+        for k in 0..=steps {
+            let c = base + step * k as f32;
+            let s = sharpness(samples, c, stride);
+            if s > best.0 {
+                best = (s, c);
+            }
         }
+        h = best.1;
     }
-    let h0 = best.1;
-    let mut best = (0u64, h0);
-    for k in -5i32..=5 {
-        let h = h0 + 0.02 * k as f32;
-        let s = sharpness(samples, h, 1);
-        if s > best.0 {
-            best = (s, h);
-        }
-    }
-    let h = best.1;
     // Per-sector histograms at that height.
     let mut hist = [[0u16; BINS]; SECTORS];
     let mut in_band = 0usize;
@@ -236,13 +259,22 @@ where
     if !(0.1..=3.0).contains(&step) {
         return None;
     }
+    if !azimuth {
+        return Some(BeamGeometry {
+            sensor_z_m: h,
+            vertical_step_deg: step,
+            ring_gaps: n_gaps,
+            azimuth_step_deg: None,
+            samples: in_band as u32,
+        });
+    }
     // Pass 2: the azimuths of the strongest ring's returns.
     let (lo, hi) = (
         SLOPE_LO + (strongest.1 - 1.0) * BIN,
         SLOPE_LO + (strongest.1 + 1.0) * BIN,
     );
     let mut bits = [0u64; AZ_WORDS];
-    for p in points {
+    for p in (0..count).filter_map(&at) {
         let r2 = p.x * p.x + p.y * p.y;
         if !(r2 >= RANGE_M.0 * RANGE_M.0 && r2 <= RANGE_M.1 * RANGE_M.1) {
             continue;
@@ -336,7 +368,7 @@ mod tests {
 
     fn est(pts: &[Point]) -> Option<BeamGeometry> {
         let mut scratch = vec![0u32; SCRATCH_LEN];
-        estimate(pts.iter(), pts.len(), &mut scratch)
+        estimate(pts, &mut scratch, true)
     }
 
     #[test]
@@ -377,7 +409,7 @@ mod tests {
         assert!(est(&few).is_none());
         assert!(est(&[]).is_none());
         // Scratch too short: unknown, no panic.
-        assert!(estimate(pts.iter(), pts.len(), &mut [0u32; 10]).is_none());
+        assert!(estimate(&pts, &mut [0u32; 10], true).is_none());
     }
 
     #[test]

@@ -279,7 +279,11 @@ pub struct PersonSplit {
     /// the standing test of a piece beside a structure or of its strays
     /// ([`PersonSplit::structure_max_bottom_m`]) allows its lowest return up to
     /// `max(structure_max_bottom_m, r · vertical_step)` above the ground: the lowest ring
-    /// on a person at range `r` may lie that high. Default false (`eval
+    /// on a person at range `r` may lie that high. And the coarse split keeps a piece
+    /// smaller than [`SplitConfig::min_piece_cells`] only at ranges where the frame's beams
+    /// are too sparse for the fixed gates (a person's highest return below
+    /// [`PersonSplit::min_top_m`], or fewer than [`PersonSplit::min_points`] expected), so
+    /// on a dense sensor the gates are the fixed ones. Default false (`eval
     /// --person-vertical-step auto`).
     pub vertical_step_from_frame: bool,
     /// … and its lowest at most this high (m, default 1.0: legs hidden up to the knee).
@@ -464,6 +468,13 @@ impl PersonSplit {
         let rings = (self.person_height_m / (r * self.vertical_step_deg.to_radians())).max(1.0);
         let per_ring = (0.4 / (r * self.angular_step_deg.to_radians())).max(1.0);
         rings * per_ring
+    }
+
+    /// True when `g` (from [`PersonSplit::gate_at`]) is looser than the fixed gates: the
+    /// beams at its range are too sparse for a person's highest return to reach
+    /// [`PersonSplit::min_top_m`] or for it to leave [`PersonSplit::min_points`] returns.
+    fn sparser_than_fixed(&self, g: &PersonGate) -> bool {
+        g.min_top_m < self.min_top_m || g.min_points < self.min_points
     }
 
     /// The person tests at range `r` (m) for cells of edge `cell` (m).
@@ -1011,14 +1022,12 @@ impl<'a> Detector<'a> {
     }
 
     /// Read the beam geometry ([`crate::perception::beams::estimate`]) from the last frame's
-    /// obstacle points (after [`Detector::occupancy`]; `points` the frame's). Scratch: the
-    /// union–find forest, free until the labelling.
-    pub fn estimate_beams(&mut self, points: &[Point]) -> Option<BeamGeometry> {
+    /// obstacle points (after [`Detector::occupancy`]; `points` the frame's), with the
+    /// azimuth step when `azimuth`. Scratch: the union–find forest, free until the labelling
+    /// (after [`Detector::process`] it is overwritten, which no later stage reads).
+    pub fn estimate_beams(&mut self, points: &[Point], azimuth: bool) -> Option<BeamGeometry> {
         let n = self.n_obstacle.min(self.point_order.len());
-        let it = self.point_order[..n]
-            .iter()
-            .filter_map(|&i| points.get(i as usize));
-        self.beams = beams::estimate(it, n, self.parent);
+        self.beams = beams::estimate_indexed(points, &self.point_order[..n], self.parent, azimuth);
         self.beams
     }
 
@@ -1315,7 +1324,7 @@ impl<'a> Detector<'a> {
             .and_then(|s| s.person)
             .is_some_and(|p| p.vertical_step_from_frame);
         if from_frame {
-            let est = self.estimate_beams(points);
+            let est = self.estimate_beams(points, false);
             if let Some(ps) = self.frame_split.as_mut().and_then(|s| s.person.as_mut()) {
                 if let Some(g) = est {
                     ps.vertical_step_deg = g.vertical_step_deg;
@@ -1488,8 +1497,13 @@ impl<'a> Detector<'a> {
                     return false;
                 };
                 let (x, y) = geom.cell_center(p.root_cell as usize);
-                ps.gate_at(libm::hypotf(x, y), cell)
-                    .accepts(p, &geom, ground)
+                let g = ps.gate_at(libm::hypotf(x, y), cell);
+                // With the frame's own step, only where its beams are too sparse for the
+                // fixed gates: a dense sensor keeps the fixed 5-cell minimum.
+                if ps.vertical_step_from_frame && !ps.sparser_than_fixed(&g) {
+                    return false;
+                }
+                g.accepts(p, &geom, ground)
             };
             if let Ok(given) = split_component(
                 &geom,

@@ -59,6 +59,11 @@ struct Args {
     face_values_always: bool,
     #[command(flatten)]
     ground: super::detect::GroundArgs,
+    /// Read the beam geometry from every frame and set the person gates from it
+    /// (`PersonSplit::vertical_step_from_frame`, `eval --person-vertical-step auto`): its
+    /// cost falls in the clusters stage.
+    #[arg(long)]
+    person_step_auto: bool,
 }
 
 /// The clock stages are timed by.
@@ -225,6 +230,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         ..a.grid.checked_config()?
     };
     a.ground.apply(&mut cfg)?;
+    if a.person_step_auto {
+        if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
+            ps.vertical_step_from_frame = true;
+        }
+    }
     let base_cfg = DetectConfig {
         roi_margin_m: 0.0,
         clearance_m: f32::INFINITY,

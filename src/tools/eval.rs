@@ -1322,7 +1322,7 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
         for f in &frames {
             det.process(&f.points);
-            let g = det.estimate_beams(&f.points);
+            let g = det.estimate_beams(&f.points, true);
             let (el, az, z) = super::eval_proxy::host_sensor(f.source);
             let k = if f.source == "argoverse2" {
                 1

@@ -1261,7 +1261,7 @@ pub fn score_cases(
                 Some(t) => (TARGET_SENSORS[t.sensor].name, steps),
                 None => (f.source, steps),
             };
-            let g = det.estimate_beams(&frame.points);
+            let g = det.estimate_beams(&frame.points, true);
             println!(
                 "beams proxy {}/{} as {name}: nominal {:.2} / {:.2} deg, sensor z {:.2}; {}",
                 f.source,
