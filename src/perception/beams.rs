@@ -164,7 +164,7 @@ fn run<'p>(
             break;
         }
         let r2 = p.x * p.x + p.y * p.y;
-        if !(r2 >= RANGE_M.0 * RANGE_M.0 && r2 <= RANGE_M.1 * RANGE_M.1) || !p.z.is_finite() {
+        if !(r2 >= RANGE_M.0 * RANGE_M.0 && r2 <= RANGE_M.1 * RANGE_M.1 && p.z.is_finite()) {
             continue;
         }
         let inv_r = 1.0 / libm::sqrtf(r2);
