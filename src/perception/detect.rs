@@ -339,7 +339,23 @@ pub struct PersonSplit {
     /// `None`: every cell of the rest within [`PersonSplit::clearance_window_m`] (`eval
     /// --no-person-strays`).
     pub stray_window_m: Option<f32>,
+    /// A car's body seen over its own low part (default false; session 13, `eval
+    /// --person-floating-rest`): in a component no larger than one car's footprint
+    /// ([`PersonSplit::car_length_m`]'s upper bound × [`PersonSplit::car_max_width_m`]), a
+    /// person piece is not cut when what is left floats — its lowest return higher than
+    /// [`PersonSplit::max_bottom_m`] above the ground: a roof, a rear window, a bonnet, no
+    /// object standing on the ground — and the piece lies nearer the sensor than it and
+    /// reaches up to within [`FLOATING_REST_REACH_M`] of its lowest return: the near, low
+    /// part of the same body (an end-on car whose rear lost returns comes apart into its
+    /// lower rear and its rear window). A person standing before a car leaves the car's
+    /// bumper and wheels beside them, so that rest stands on the ground.
+    pub floating_rest: bool,
 }
+
+/// [`PersonSplit::floating_rest`]: how far (m) below the floating rest's lowest return the
+/// piece's highest may end and still be the same body's lower part (two height voxels and a
+/// ring's spacing at 20 m of a 64-beam sensor, 0.4° × 20 m ≈ 0.14 m).
+pub const FLOATING_REST_REACH_M: f32 = 0.3;
 
 /// A window (m) about a person piece and the bounds it must stand within (highest bottom,
 /// highest top above the ground, m).
@@ -523,6 +539,7 @@ impl Default for PersonSplit {
             structure_nearest_surface: false,
             short_min_length_m: Some(0.8),
             stray_window_m: Some(1.2),
+            floating_rest: false,
         }
     }
 }
@@ -577,6 +594,16 @@ pub struct MergeBack {
     /// 16/32-beam sensor (12 data blocks: HDL-32E 12 × 0.16° ≈ 2°, VLP-16 24 firings × 0.2°
     /// = 4.8° at 10 Hz).
     pub scan_gap_deg: f32,
+    /// The car's unseen body (default false; session 13, `eval --merge-car-extent`): a pair
+    /// beyond the reach, neither person-shaped, is still joined when the smaller is no
+    /// larger than a person piece ([`PersonSplit::max_extent_m`]), their height bands above
+    /// the ground overlap, and its centre lies inside the footprint a car would have whose
+    /// visible part is the larger ([`crate::perception::features::complete_rect`] of its
+    /// cells' rectangle to [`PersonSplit::car_outline_m`], grown away from the sensor along
+    /// the axes whose faces the sensor cannot see) — test (2) still holds. Nothing stands
+    /// inside a car's unseen body: a bit of its far side, roof or rear window that missing
+    /// returns leave more than the reach behind its near face is the car's.
+    pub car_extent: bool,
 }
 
 impl Default for MergeBack {
@@ -592,6 +619,7 @@ impl Default for MergeBack {
             max_width_m: 2.0,
             min_reach_m: 0.0,
             scan_gap_deg: 0.0,
+            car_extent: false,
         }
     }
 }
@@ -1568,6 +1596,10 @@ impl<'a> Detector<'a> {
                         }),
                         (outline, person.max_extent_m),
                         upright_rest,
+                        (person.floating_rest
+                            && rect.length <= person.car_length_m.1
+                            && rect.width <= person.car_max_width_m)
+                            .then_some(person.max_bottom_m),
                         &mut hull,
                     );
                     next = first_new + kept;
@@ -1625,7 +1657,7 @@ impl<'a> Detector<'a> {
                     .gate_at(libm::hypotf(x, y), cell)
                     .accepts(&p, &geom, &self.ground);
             // Height band above the ground (NaN without cells or ground: never scan-joined).
-            let ground = scan_gap
+            let ground = (scan_gap || mb.car_extent)
                 .then(|| self.ground.ground_height(p.root_cell as usize))
                 .flatten();
             let heights = match ground {
@@ -1690,7 +1722,14 @@ impl<'a> Detector<'a> {
                 let range = near(&bi).min(near(&bj));
                 let reach = (2 * u32::from(mb.reach.radius_cells(range, cell)) + 1)
                     .max(libm::floorf(mb.min_reach_m / cell) as u32);
-                if dr.max(dc) > reach || person {
+                // With the car-extent join, the width the union may have: the completed
+                // car's (its visible part may already be wider than `max_width_m`: cells,
+                // mirrors), as the piece lies inside it.
+                let in_car = (mb.car_extent && !person && dr.max(dc) > reach)
+                    .then(|| self.inside_car_extent(i, j, &gate, &mut hull))
+                    .flatten();
+                let max_width = in_car.map_or(mb.max_width_m, |w| mb.max_width_m.max(w + cell));
+                if in_car.is_none() && (dr.max(dc) > reach || person) {
                     // Beyond the reach, or a person-shaped piece: only across a gap missing
                     // returns leave.
                     let tol = mb.scan_gap_deg.to_radians();
@@ -1779,7 +1818,7 @@ impl<'a> Detector<'a> {
                 drop(ends);
                 let fits = hull
                     .min_area_rect(cell * 0.5)
-                    .is_some_and(|r| r.length <= mb.max_length_m && r.width <= mb.max_width_m);
+                    .is_some_and(|r| r.length <= mb.max_length_m && r.width <= max_width);
                 if fits {
                     let (lo, hi) = (ri.min(rj), ri.max(rj));
                     self.merge[hi].parent = lo as u32;
@@ -1828,6 +1867,59 @@ impl<'a> Detector<'a> {
         }
         self.label_stats.clusters = next as u16;
         self.merge_ranges(k, &remap);
+    }
+
+    /// [`MergeBack::car_extent`]: whether the smaller of clusters `i` and `j` is a piece of
+    /// the car the larger would be — no larger than a person piece, its height band above
+    /// the ground overlapping the larger's, its centre inside the completed footprint
+    /// ([`complete_rect`] to the person pass's car outline) of the larger's cells.
+    fn inside_car_extent(
+        &self,
+        i: usize,
+        j: usize,
+        gate: &PersonSplit,
+        hull: &mut Hull,
+    ) -> Option<f32> {
+        let geom = self.grid.geometry();
+        let cell = geom.cell_m();
+        let size = |g: usize| self.ranges[g].1.saturating_sub(self.ranges[g].0);
+        let (small, big) = if size(i) <= size(j) { (i, j) } else { (j, i) };
+        let (es, eb) = (self.merge[small], self.merge[big]);
+        let max_cells = libm::ceilf(gate.max_extent_m / cell) as u32;
+        let b = es.bounds();
+        if b[1] - b[0] + 1 > max_cells || b[3] - b[2] + 1 > max_cells {
+            return None;
+        }
+        let ([s0, s1], [b0, b1]) = (es.heights, eb.heights);
+        // NaN (no ground) fails every comparison: no join. The larger reaches a car's roof
+        // line (the person gate's top, 1.2 m: lower than any car's roof, 1.4–1.9 m, higher
+        // than a kerb, a hedge's low stretch or a bush, whose 1.3 m stretch seen end-on
+        // the completion would otherwise take for a car's end).
+        // And the smaller floats (lowest return above `structure_max_bottom_m`, 0.5 m): a
+        // car's far part is seen over its near face or is its upper side (roof, windows);
+        // a bit standing on the ground inside the completed footprint says instead that
+        // the larger is no 4.4 m car (a post, a shorter car, a stretch of hedge).
+        if !(s0 <= b1 && b0 <= s1 && b1 >= gate.min_top_m && s0 > gate.structure_max_bottom_m) {
+            return None;
+        }
+        let (l, w) = gate.car_outline_m.unwrap_or((4.4, 1.8));
+        hull.clear();
+        let (a, e) = (self.ranges[big].0 as usize, self.ranges[big].1 as usize);
+        let mut rc = geom.row_cursor();
+        let mut ends = RowEnds::new(hull);
+        for &c in &self.stack[a..e] {
+            let (r, cc) = rc.rc(c as usize);
+            ends.push(geom.rc_center(r as f32, cc as f32));
+        }
+        drop(ends);
+        let rect = hull.min_area_rect(cell * 0.5)?;
+        let car = complete_rect(&rect, l, w);
+        let (cx, cy) = geom.rc_center((b[0] + b[1]) as f32 * 0.5, (b[2] + b[3]) as f32 * 0.5);
+        let (px, py) = (cx - car.x, cy - car.y);
+        let (cs, sn) = (libm::cosf(car.yaw), libm::sinf(car.yaw));
+        let inside = libm::fabsf(px * cs + py * sn) < car.length * 0.5
+            && libm::fabsf(-px * sn + py * cs) < car.width * 0.5;
+        inside.then_some(car.width)
     }
 
     /// After the merge-back relabelled cluster `idx` (of `k`) to `remap[idx + 1]`, the cells
@@ -1895,6 +1987,7 @@ impl<'a> Detector<'a> {
         structure: Option<(StandingWindow, bool)>,
         (car, min_rest_m): (Option<(f32, f32)>, f32),
         upright_rest: Option<(f32, f32)>,
+        floating: Option<f32>,
         hull: &mut Hull,
     ) -> u16 {
         let geom = *self.grid.geometry();
@@ -1944,9 +2037,36 @@ impl<'a> Detector<'a> {
                 judged = 0;
             }
         }
+        // With `floating` (the highest bottom of a standing object): the rest's heights and
+        // its range (centre of its cells), when it floats.
+        let floats = floating.and_then(|max_bottom| {
+            let (lo, _) = self
+                .piece_heights(start, end, label)
+                .filter(|&(lo, _)| lo > max_bottom)?;
+            let (mut sx, mut sy, mut n) = (0.0f32, 0.0f32, 0u32);
+            let mut rc = geom.row_cursor();
+            for &i in &self.stack[start..end] {
+                let (r, c) = rc.rc(i as usize);
+                if self.labels[i as usize] == label {
+                    let (x, y) = geom.rc_center(r as f32, c as f32);
+                    (sx, sy, n) = (sx + x, sy + y, n + 1);
+                }
+            }
+            (n > 0).then(|| (lo, libm::hypotf(sx / n as f32, sy / n as f32)))
+        });
         for (j, &(sx, sy, c)) in sums[..judged].iter().enumerate() {
             let (cx, cy) = (sx / c.max(1) as f32, sy / c.max(1) as f32);
             let half = geom.cell_m() * 0.5;
+            if let Some((rest_lo, rest_range)) = floats {
+                // The near, low part of a floating body is that body's.
+                let under = libm::hypotf(cx, cy) < rest_range
+                    && self
+                        .piece_heights(start, end, first + j as u16)
+                        .is_some_and(|(_, hi)| hi >= rest_lo - FLOATING_REST_REACH_M);
+                if under {
+                    continue;
+                }
+            }
             if let Some(((reach, (max_bottom, max_top)), nearest)) = structure {
                 // Bits of the rest smaller than the piece itself, wholly near it, are not a
                 // surface it stands beside (with `nearest`, nor any but the nearest).

@@ -137,6 +137,16 @@ struct Args {
     /// same range, the same heights (degrees; `MergeBack::scan_gap_deg`; 0: off).
     #[arg(long)]
     merge_scan_gap: Option<f32>,
+    /// Merge-back: join a person-sized piece beyond the reach that lies inside the car the
+    /// other would be, completed away from the sensor, at overlapping heights
+    /// (`MergeBack::car_extent`; session 13).
+    #[arg(long)]
+    merge_car_extent: bool,
+    /// Person pass: do not cut a person piece from a car-sized component whose rest floats
+    /// (lowest return above the person gate's bottom) when the piece lies nearer and reaches
+    /// up to it (`PersonSplit::floating_rest`; session 13).
+    #[arg(long)]
+    person_floating_rest: bool,
     /// Person pass: join cells across at least this gap (m) when looking for person pieces
     /// (`PersonSplit::gap_m`; default the pass's).
     #[arg(long)]
@@ -611,6 +621,59 @@ pub fn score_frame(
                 l.center[0],
                 l.center[1]
             ));
+            // Each obstacle centred on it (session 13): its returns' range, bearing, heights
+            // above the ground, extent along and across the labelled box, and its box.
+            let (c, sn) = (l.yaw.cos(), l.yaw.sin());
+            let geom = det.geometry();
+            for o in kept.iter().filter(|o| {
+                grown.contains(&crate::point::Point::new(
+                    o.bbox.x,
+                    o.bbox.y,
+                    l.center[2],
+                    0.0,
+                ))
+            }) {
+                let mut n = 0usize;
+                let (mut r0, mut r1, mut b0, mut b1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+                let (mut z0, mut z1, mut u0, mut u1, mut w0, mut w1) =
+                    (f32::MAX, f32::MIN, f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+                let ref_b = o.bbox.y.atan2(o.bbox.x);
+                for (i, p) in f.points.iter().enumerate() {
+                    if !det.is_obstacle_point(i) || det.point_label(i) != o.cluster {
+                        continue;
+                    }
+                    n += 1;
+                    let r = p.x.hypot(p.y);
+                    let mut b = p.y.atan2(p.x) - ref_b;
+                    if b > std::f32::consts::PI {
+                        b -= 2.0 * std::f32::consts::PI;
+                    }
+                    if b < -std::f32::consts::PI {
+                        b += 2.0 * std::f32::consts::PI;
+                    }
+                    let g = geom
+                        .cell_index(p.x, p.y)
+                        .and_then(|ci| det.ground().ground_height(ci))
+                        .unwrap_or(f32::NAN);
+                    let (dx, dy) = (p.x - l.center[0], p.y - l.center[1]);
+                    let (u, w) = (dx * c + dy * sn, -dx * sn + dy * c);
+                    r0 = r0.min(r);
+                    r1 = r1.max(r);
+                    b0 = b0.min(b);
+                    b1 = b1.max(b);
+                    z0 = z0.min(p.z - g);
+                    z1 = z1.max(p.z - g);
+                    u0 = u0.min(u);
+                    u1 = u1.max(u);
+                    w0 = w0.min(w);
+                    w1 = w1.max(w);
+                }
+                line.push_str(&format!(
+                    "\n      piece cl {} pts {n}: range {r0:.2}-{r1:.2} bearing {:.2}..{:.2} deg (centre {:.2}) z {z0:.2}-{z1:.2} along {u0:.2}..{u1:.2} across {w0:.2}..{w1:.2}; box ({:.2},{:.2}) {:.1}x{:.1} class {:?}",
+                    o.cluster, b0.to_degrees() + ref_b.to_degrees(), b1.to_degrees() + ref_b.to_degrees(), ref_b.to_degrees(),
+                    o.bbox.x, o.bbox.y, o.bbox.length, o.bbox.width, o.class.class
+                ));
+            }
         }
         s.on_objects += inside;
         s.objects_hit += (inside > 0) as usize;
@@ -1208,6 +1271,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
             mb.scan_gap_deg = v;
         }
     }
+    if a.merge_car_extent {
+        if let Some(mb) = cfg.merge_back.as_mut() {
+            mb.car_extent = true;
+        }
+    }
     if a.no_merge_back {
         cfg.merge_back = None;
     }
@@ -1217,6 +1285,11 @@ pub fn main(args: &[String]) -> anyhow::Result<ExitCode> {
         }
         if let Some(ps) = cfg.split.as_mut().and_then(|sp| sp.person.as_mut()) {
             ps.structure_window_m = Some(v);
+        }
+    }
+    if a.person_floating_rest {
+        if let Some(ps) = cfg.split.as_mut().and_then(|s| s.person.as_mut()) {
+            ps.floating_rest = true;
         }
     }
     if a.structure_nearest {

@@ -1,0 +1,139 @@
+//! The merge-back's car-extent join (`MergeBack::car_extent`, session 13; `eval
+//! --merge-car-extent`, off by default) on scenes ray-cast as a 64-beam sensor 1.73 m above
+//! a flat ground sees them (HDL-64E-like: rings every 0.4° from −24° to +2°, returns every
+//! 0.2° of azimuth):
+//! - a car seen end-on from behind-left at 10 m, its left side at a grazing 4–5°, that lost
+//!   every return more than 0.4 m behind its rear but a bit of the side's upper part 2.4–3.5 m
+//!   behind it (as 30 % dropout in runs loses them, README *(session 13)*): its rear with
+//!   the side's start, and 2 m behind, beyond the merge-back's reach, a bit of the side's
+//!   upper part (the Argoverse 2 car at (10.64, 0.59) under `--dropout 0.3,20`). Without the
+//!   join two obstacles, with it one: the bit lies inside the car the rear would be;
+//! - a pedestrian 0.5 m beside that car's side (no returns lost): two obstacles with the
+//!   join as without it (a person-shaped piece is never taken by it, and it stands off the
+//!   car's outline).
+//!
+//! Synthetic, no data needed.
+
+use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
+use ugv_perception::point::Point;
+
+/// Ground height in the sensor frame (m).
+const GROUND: f32 = -1.73;
+
+/// An axis-aligned box `[x0, x1] × [y0, y1] × [z0, z1]` (sensor frame).
+type Aabb = [f32; 6];
+
+/// Distance along the unit ray `d` from the origin to box `b` (slab method), if it meets it.
+fn hit_box(d: [f32; 3], b: &Aabb) -> Option<f32> {
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for k in 0..3 {
+        let (lo, hi) = (b[2 * k], b[2 * k + 1]);
+        if d[k].abs() < 1e-9 {
+            if !(lo..=hi).contains(&0.0) {
+                return None;
+            }
+            continue;
+        }
+        let (a, c) = ((lo / d[k]), (hi / d[k]));
+        t0 = t0.max(a.min(c));
+        t1 = t1.min(a.max(c));
+    }
+    (t0 <= t1 && t0 > 0.0).then_some(t0)
+}
+
+/// Returns of the sensor over azimuths −40°…40° (boxes and the ground within 40 m), leaving
+/// out the object returns `lost` says are missing (lost returns, as `eval --dropout` loses
+/// them).
+fn scan(boxes: &[Aabb], lost: impl Fn(&Point) -> bool) -> Vec<Point> {
+    let mut pts = Vec::new();
+    for ring in 0..66 {
+        let el = (-24.0f32 + ring as f32 * 0.4).to_radians();
+        for step in 0..400 {
+            let az_deg = -40.0 + step as f32 * 0.2;
+            let az = az_deg.to_radians();
+            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let mut t = boxes
+                .iter()
+                .filter_map(|b| hit_box(d, b))
+                .fold(f32::INFINITY, f32::min);
+            let object = t.is_finite();
+            if d[2] < 0.0 {
+                let tg = GROUND / d[2];
+                if tg * el.cos() <= 40.0 && tg < t {
+                    t = tg;
+                }
+            }
+            if t.is_finite() {
+                let p = Point::new(t * d[0], t * d[1], t * d[2], 0.3);
+                if !(object && lost(&p)) {
+                    pts.push(p);
+                }
+            }
+        }
+    }
+    pts
+}
+
+/// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at
+/// x = 10, its left side at y = −0.9 (seen at 4–5° from the sensor).
+const CAR: Aabb = [10.0, 14.4, -2.6, -0.9, GROUND + 0.25, GROUND + 1.5];
+
+fn run(car_extent: bool, points: &[Point]) -> Vec<Obstacle> {
+    let mut cfg = DetectConfig::default();
+    cfg.merge_back.as_mut().unwrap().car_extent = car_extent;
+    let mut storage = DetectorStorage::new();
+    let mut det = Detector::new(cfg, storage.buffers()).unwrap();
+    det.process(points)
+        .iter()
+        .filter(|o| o.verdict.keep)
+        .copied()
+        .collect()
+}
+
+/// Obstacles whose box centre lies in `b`'s footprint grown by `m`.
+fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
+    obs.iter()
+        .filter(|o| {
+            (b[0] - m..=b[1] + m).contains(&o.bbox.x) && (b[2] - m..=b[3] + m).contains(&o.bbox.y)
+        })
+        .count()
+}
+
+#[test]
+fn an_end_on_car_that_lost_its_side_s_middle_is_one_obstacle() {
+    // Lost: every return more than 0.4 m behind the rear but those 2.4–3.5 m behind it
+    // and more than 1.0 m above the ground: left is a 1.1 m bit of the side's upper part,
+    // 2.0 m behind the rest.
+    let lost = |p: &Point| {
+        let behind = p.x - CAR[0];
+        behind > 0.4 && !((2.4..3.5).contains(&behind) && p.z > GROUND + 1.0)
+    };
+    let pts = scan(&[CAR], lost);
+    let bit = pts
+        .iter()
+        .filter(|p| p.x > CAR[0] + 2.3 && p.z > GROUND + 0.2 && p.x < CAR[1])
+        .count();
+    assert!(bit >= 5, "the far bit holds {bit} returns");
+    let without = run(false, &pts);
+    assert_eq!(centred_in(&without, &CAR, 0.3), 2, "{without:#?}");
+    let with = run(true, &pts);
+    assert_eq!(centred_in(&with, &CAR, 0.3), 1, "{with:#?}");
+}
+
+#[test]
+fn a_pedestrian_half_a_metre_beside_a_car_s_side_stays_apart() {
+    // The pedestrian 0.5 × 0.5 m, 1.75 m tall, 0.5 m left of the car's side, 1 m behind its
+    // rear: beside the car, off its outline.
+    let ped: Aabb = [11.0, 11.5, -0.4, 0.1, GROUND, GROUND + 1.75];
+    let pts = scan(&[CAR, ped], |_| false);
+    for on in [false, true] {
+        let obs = run(on, &pts);
+        assert_eq!(centred_in(&obs, &ped, 0.2), 1, "join {on}: {obs:#?}");
+        assert!(centred_in(&obs, &CAR, 0.3) >= 1, "join {on}: {obs:#?}");
+        assert!(
+            obs.iter()
+                .all(|o| centred_in(&[*o], &ped, 0.2) == 0 || o.bbox.length < 1.2),
+            "join {on}: {obs:#?}"
+        );
+    }
+}
