@@ -17,62 +17,8 @@
 use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use ugv_perception::point::Point;
 
-/// Ground height in the sensor frame (m).
-const GROUND: f32 = -1.73;
-
-/// An axis-aligned box `[x0, x1] × [y0, y1] × [z0, z1]` (sensor frame).
-type Aabb = [f32; 6];
-
-/// Distance along the unit ray `d` from the origin to box `b` (slab method), if it meets it.
-fn hit_box(d: [f32; 3], b: &Aabb) -> Option<f32> {
-    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
-    for k in 0..3 {
-        let (lo, hi) = (b[2 * k], b[2 * k + 1]);
-        if d[k].abs() < 1e-9 {
-            if !(lo..=hi).contains(&0.0) {
-                return None;
-            }
-            continue;
-        }
-        let (a, c) = ((lo / d[k]), (hi / d[k]));
-        t0 = t0.max(a.min(c));
-        t1 = t1.min(a.max(c));
-    }
-    (t0 <= t1 && t0 > 0.0).then_some(t0)
-}
-
-/// Returns of the sensor over azimuths −40°…40° (boxes and the ground within 40 m), leaving
-/// out the object returns `lost` says are missing (lost returns, as `eval --dropout` loses
-/// them).
-fn scan(boxes: &[Aabb], lost: impl Fn(&Point) -> bool) -> Vec<Point> {
-    let mut pts = Vec::new();
-    for ring in 0..66 {
-        let el = (-24.0f32 + ring as f32 * 0.4).to_radians();
-        for step in 0..400 {
-            let az_deg = -40.0 + step as f32 * 0.2;
-            let az = az_deg.to_radians();
-            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-            let mut t = boxes
-                .iter()
-                .filter_map(|b| hit_box(d, b))
-                .fold(f32::INFINITY, f32::min);
-            let object = t.is_finite();
-            if d[2] < 0.0 {
-                let tg = GROUND / d[2];
-                if tg * el.cos() <= 40.0 && tg < t {
-                    t = tg;
-                }
-            }
-            if t.is_finite() {
-                let p = Point::new(t * d[0], t * d[1], t * d[2], 0.3);
-                if !(object && lost(&p)) {
-                    pts.push(p);
-                }
-            }
-        }
-    }
-    pts
-}
+mod raycast_support;
+use raycast_support::{scan, Aabb, GROUND};
 
 /// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at
 /// x = 10, its left side at y = −0.9 (seen at 4–5° from the sensor).
@@ -108,7 +54,7 @@ fn an_end_on_car_that_lost_its_side_s_middle_is_one_obstacle() {
         let behind = p.x - CAR[0];
         behind > 0.4 && !((2.4..3.5).contains(&behind) && p.z > GROUND + 1.0)
     };
-    let pts = scan(&[CAR], lost);
+    let pts = scan(&[CAR], 40.0, |_, p, object| !(object && lost(p)));
     let bit = pts
         .iter()
         .filter(|p| p.x > CAR[0] + 2.3 && p.z > GROUND + 0.2 && p.x < CAR[1])
@@ -125,7 +71,7 @@ fn a_pedestrian_half_a_metre_beside_a_car_s_side_stays_apart() {
     // The pedestrian 0.5 × 0.5 m, 1.75 m tall, 0.5 m left of the car's side, 1 m behind its
     // rear: beside the car, off its outline.
     let ped: Aabb = [11.0, 11.5, -0.4, 0.1, GROUND, GROUND + 1.75];
-    let pts = scan(&[CAR, ped], |_| false);
+    let pts = scan(&[CAR, ped], 40.0, |_, _, _| true);
     for on in [false, true] {
         let obs = run(on, &pts);
         assert_eq!(centred_in(&obs, &ped, 0.2), 1, "join {on}: {obs:#?}");

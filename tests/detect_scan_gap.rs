@@ -14,60 +14,8 @@
 use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage, Obstacle};
 use ugv_perception::point::Point;
 
-/// Ground height in the sensor frame (m).
-const GROUND: f32 = -1.73;
-
-/// An axis-aligned box `[x0, x1] × [y0, y1] × [z0, z1]` (sensor frame).
-type Aabb = [f32; 6];
-
-/// Distance along the unit ray `d` from the origin to box `b` (slab method), if it meets it.
-fn hit_box(d: [f32; 3], b: &Aabb) -> Option<f32> {
-    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
-    for k in 0..3 {
-        let (lo, hi) = (b[2 * k], b[2 * k + 1]);
-        if d[k].abs() < 1e-9 {
-            if !(lo..=hi).contains(&0.0) {
-                return None;
-            }
-            continue;
-        }
-        let (a, c) = ((lo / d[k]), (hi / d[k]));
-        t0 = t0.max(a.min(c));
-        t1 = t1.min(a.max(c));
-    }
-    (t0 <= t1 && t0 > 0.0).then_some(t0)
-}
-
-/// Returns of the sensor over azimuths −40°…40° (boxes and the ground within `ground_m`),
-/// leaving out the azimuths in `missing` (degrees) on every ring.
-fn scan(boxes: &[Aabb], missing: Option<(f32, f32)>, ground_m: f32) -> Vec<Point> {
-    let mut pts = Vec::new();
-    for ring in 0..66 {
-        let el = (-24.0f32 + ring as f32 * 0.4).to_radians();
-        for step in 0..400 {
-            let az_deg = -40.0 + step as f32 * 0.2;
-            if missing.is_some_and(|(a, b)| (a..b).contains(&az_deg)) {
-                continue;
-            }
-            let az = az_deg.to_radians();
-            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-            let mut t = boxes
-                .iter()
-                .filter_map(|b| hit_box(d, b))
-                .fold(f32::INFINITY, f32::min);
-            if d[2] < 0.0 {
-                let tg = GROUND / d[2];
-                if tg * el.cos() <= ground_m {
-                    t = t.min(tg);
-                }
-            }
-            if t.is_finite() {
-                pts.push(Point::new(t * d[0], t * d[1], t * d[2], 0.3));
-            }
-        }
-    }
-    pts
-}
+mod raycast_support;
+use raycast_support::{scan, Aabb, GROUND};
 
 /// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at x = 10.
 const CAR: Aabb = [10.0, 14.4, -0.85, 0.85, GROUND + 0.25, GROUND + 1.5];
@@ -92,7 +40,7 @@ fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
 #[test]
 fn two_pieces_of_a_car_across_a_lost_packet_join() {
     // 3.4° missing at 10 m: 0.6 m of the rear face and the roof behind it (y −0.28 … 0.32).
-    let pts = scan(&[CAR], Some((-1.6, 1.8)), 40.0);
+    let pts = scan(&[CAR], 40.0, |az, _, _| !(-1.6..1.8).contains(&az));
     let gap = pts
         .iter()
         .filter(|p| (10.0..10.2).contains(&p.x) && p.z > GROUND + 0.3)
@@ -124,7 +72,7 @@ fn a_pedestrian_half_a_metre_beside_a_car_s_end_stays_apart() {
     // car's end, its front at the car's side (the same range).
     let car: Aabb = [10.0, 11.7, -1.6, 1.6, GROUND + 0.25, GROUND + 1.5];
     let ped: Aabb = [10.0, 10.5, 2.1, 2.6, GROUND, GROUND + 1.75];
-    let pts = scan(&[car, ped], None, 40.0);
+    let pts = scan(&[car, ped], 40.0, |_, _, _| true);
     for gap in [0.0, 4.0] {
         let obs = run(gap, &pts);
         assert_eq!(centred_in(&obs, &ped, 0.2), 1, "gap {gap}: {obs:#?}");
@@ -140,7 +88,7 @@ fn a_pedestrian_half_a_metre_beside_a_car_s_end_stays_apart() {
     // beyond 12 m (a black, wet road) nothing says the gap is not one of missing returns,
     // and the join takes the pedestrian (a limit of the rule, shown here so that this test
     // fails when the shadow test stops working).
-    let dark = scan(&[car, ped], None, 12.0);
+    let dark = scan(&[car, ped], 12.0, |_, _, _| true);
     assert_eq!(centred_in(&run(0.0, &dark), &ped, 0.2), 1);
     assert_eq!(centred_in(&run(4.0, &dark), &ped, 0.2), 0);
 }
