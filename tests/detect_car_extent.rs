@@ -18,7 +18,7 @@ use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage
 use ugv_perception::point::Point;
 
 mod raycast_support;
-use raycast_support::{scan, Aabb, GROUND};
+use raycast_support::{centred_in, scan, Aabb, GROUND};
 
 /// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at
 /// x = 10, its left side at y = −0.9 (seen at 4–5° from the sensor).
@@ -34,15 +34,6 @@ fn run(car_extent: bool, points: &[Point]) -> Vec<Obstacle> {
         .filter(|o| o.verdict.keep)
         .copied()
         .collect()
-}
-
-/// Obstacles whose box centre lies in `b`'s footprint grown by `m`.
-fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
-    obs.iter()
-        .filter(|o| {
-            (b[0] - m..=b[1] + m).contains(&o.bbox.x) && (b[2] - m..=b[3] + m).contains(&o.bbox.y)
-        })
-        .count()
 }
 
 #[test]

@@ -15,7 +15,7 @@ use ugv_perception::perception::detect::{DetectConfig, Detector, DetectorStorage
 use ugv_perception::point::Point;
 
 mod raycast_support;
-use raycast_support::{scan, Aabb, GROUND};
+use raycast_support::{centred_in, scan, Aabb, GROUND};
 
 /// A car 4.4 × 1.7 m, 1.5 m tall (its body from 0.25 m above the ground), rear face at x = 10.
 const CAR: Aabb = [10.0, 14.4, -0.85, 0.85, GROUND + 0.25, GROUND + 1.5];
@@ -26,15 +26,6 @@ fn run(scan_gap_deg: f32, points: &[Point]) -> Vec<Obstacle> {
     let mut storage = DetectorStorage::new();
     let mut det = Detector::new(cfg, storage.buffers()).unwrap();
     det.process(points).to_vec()
-}
-
-/// Obstacles whose box centre lies in `b`'s footprint grown by `m`.
-fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
-    obs.iter()
-        .filter(|o| {
-            (b[0] - m..=b[1] + m).contains(&o.bbox.x) && (b[2] - m..=b[3] + m).contains(&o.bbox.y)
-        })
-        .count()
 }
 
 #[test]

@@ -1879,16 +1879,7 @@ impl<'a> Detector<'a> {
                 }
                 let cells = &mut self.morph.integral[..m];
                 cells.sort_unstable();
-                hull.clear();
-                let mut rc = geom.row_cursor();
-                let mut ends = RowEnds::new(&mut hull);
-                for &c in cells.iter() {
-                    let (r, cc) = rc.rc(c as usize);
-                    ends.push(geom.rc_center(r as f32, cc as f32));
-                }
-                drop(ends);
-                let fits = hull
-                    .min_area_rect(cell * 0.5)
+                let fits = cells_rect(&geom, cells, &mut hull)
                     .is_some_and(|r| r.length <= mb.max_length_m && r.width <= max_width);
                 if fits {
                     let (lo, hi) = (ri.min(rj), ri.max(rj));
@@ -1974,16 +1965,8 @@ impl<'a> Detector<'a> {
             return None;
         }
         let (l, w) = gate.car_outline_m.unwrap_or((4.4, 1.8));
-        hull.clear();
         let (a, e) = (self.ranges[big].0 as usize, self.ranges[big].1 as usize);
-        let mut rc = geom.row_cursor();
-        let mut ends = RowEnds::new(hull);
-        for &c in &self.stack[a..e] {
-            let (r, cc) = rc.rc(c as usize);
-            ends.push(geom.rc_center(r as f32, cc as f32));
-        }
-        drop(ends);
-        let rect = hull.min_area_rect(cell * 0.5)?;
+        let rect = cells_rect(geom, &self.stack[a..e], hull)?;
         let car = complete_rect(&rect, l, w);
         let (cx, cy) = geom.rc_center((b[0] + b[1]) as f32 * 0.5, (b[2] + b[3]) as f32 * 0.5);
         let (px, py) = (cx - car.x, cy - car.y);

@@ -660,13 +660,7 @@ pub fn score_frame(
                     }
                     n += 1;
                     let r = p.x.hypot(p.y);
-                    let mut b = p.y.atan2(p.x) - ref_b;
-                    if b > std::f32::consts::PI {
-                        b -= 2.0 * std::f32::consts::PI;
-                    }
-                    if b < -std::f32::consts::PI {
-                        b += 2.0 * std::f32::consts::PI;
-                    }
+                    let b = crate::decide::track::wrap_angle(p.y.atan2(p.x) - ref_b);
                     let g = geom
                         .cell_index(p.x, p.y)
                         .and_then(|ci| det.ground().ground_height(ci))

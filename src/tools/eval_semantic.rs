@@ -89,12 +89,22 @@ pub fn kept_groups(
     kept: &[&Obstacle],
 ) -> Vec<usize> {
     let mut counts = vec![[0usize; UNFOUND + 1]; kept.len()];
+    // The first kept obstacle of each cluster label, if any.
+    let top = kept
+        .iter()
+        .map(|o| usize::from(o.cluster))
+        .max()
+        .unwrap_or(0);
+    let mut slot = vec![None; top + 1];
+    for (k, o) in kept.iter().enumerate().rev() {
+        slot[usize::from(o.cluster)] = Some(k);
+    }
     for (i, p) in f.points.iter().enumerate() {
         let lab = det.point_label(i);
         if lab == NO_LABEL {
             continue;
         }
-        if let Some(k) = kept.iter().position(|o| o.cluster == lab) {
+        if let Some(&Some(k)) = slot.get(usize::from(lab)) {
             counts[k][classes.group(p)] += 1;
         }
     }

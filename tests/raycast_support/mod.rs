@@ -1,7 +1,8 @@
 //! A ray-cast 64-beam sensor for synthetic detection scenes: 1.73 m above a flat ground,
 //! HDL-64E-like (rings every 0.4° from −24° to +2°, returns every 0.2° of azimuth over
-//! −40°…40°), seeing axis-aligned boxes and the ground.
+//! −40°…40°), seeing axis-aligned boxes and the ground; and where the obstacles found lie.
 
+use ugv_perception::perception::detect::Obstacle;
 use ugv_perception::point::Point;
 
 /// Ground height in the sensor frame (m).
@@ -59,4 +60,13 @@ pub fn scan(boxes: &[Aabb], ground_m: f32, keep: impl Fn(f32, &Point, bool) -> b
         }
     }
     pts
+}
+
+/// Obstacles whose box centre lies in `b`'s footprint grown by `m`.
+pub fn centred_in(obs: &[Obstacle], b: &Aabb, m: f32) -> usize {
+    obs.iter()
+        .filter(|o| {
+            (b[0] - m..=b[1] + m).contains(&o.bbox.x) && (b[2] - m..=b[3] + m).contains(&o.bbox.y)
+        })
+        .count()
 }
